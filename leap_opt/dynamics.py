@@ -1,0 +1,263 @@
+"""Symbolic (CasADi SX) equations of the LEAP hopper, eqs (1)-(5) of the paper.
+
+State ``x = [q1, q2, q1', q2', I]``: torso height [m], stroke [m], their rates [m/s] and the coil
+current [A]. Foot height ``y = q1 - q2``. All model values enter as *parameters* ``p`` (nothing is
+baked into the expressions), so one built integrator serves any stiffness, damping or mass.
+
+The hybrid system's discrete state is a :class:`Mode`: which of the three contacts (ground, the
+extended stop ``q2 = max``, the bottom stop ``q2 = min``) is active, the voltage applied, whether
+the next foot apex is still to be recorded, and the controller's own parameters. Within one mode
+the right-hand side is smooth; the mode changes at located zero crossings of :attr:`guards`.
+
+Sign conventions and the paper's erratum
+-----------------------------------------
+The spring, damper, coil and stroke-stop forces act between torso and foot; positive pushes the
+torso up and the foot down. The ground force ``F_y`` of eq (5) is >= 0 and pushes the foot *up*:
+the foot equation is ``m2 (q1'' - q2'') = k (q2 - l0) + b q2' - Kf I - m2 g + F_y``. The paper
+prints ``- F_y`` in eq (4); with eq (5) making ``F_y >= 0`` under penetration that sign would pull
+the foot into the ground, so it is a misprint.
+
+Contact law
+-----------
+Ground and both stroke stops use eq (5) in terms of a penetration ``d`` and its rate ``d'``:
+``F = kg d (1 + d'/vmax)`` while ``d > 0`` and ``d' > -vmax``, else 0 (for the ground
+``d = -y``). In a contact mode the force is written ``kg max(d, 0) max(1 + d'/vmax, 0)``; inside the
+mode the ``max`` are inactive, and past a guard (the part of a step that the event loop throws
+away) they keep the force physical so the integrator never sees an explosive wrong-sign law.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from .model import Model
+
+#: Continuous state: torso height, stroke, their rates, coil current.
+STATE_NAMES = ("q1_m", "q2_m", "q1_dot_m_s", "q2_dot_m_s", "current_A")
+
+#: Physical parameters in the order of the parameter vector (the Kf profile follows them).
+PHYSICAL_NAMES = (
+    "m1", "m2", "g", "k", "b", "l0", "R", "L", "Kf0", "kb_follows_kf", "Kb",
+    "q2_min", "q2_max", "kg", "vmax",
+)
+
+#: Mode entries of the parameter vector, after the profile.
+MODE_NAMES = ("ground_contact", "max_stop_contact", "min_stop_contact", "voltage_V", "apex_armed")
+
+#: Quadratures integrated with the state [J]: the energy audit's path integrals.
+QUAD_NAMES = ("electrical_in_J", "copper_loss_J", "damper_loss_J", "contact_loss_J",
+              "emf_mismatch_J")
+
+#: Contact guards, in the order of :attr:`HopperDynamics.guards` (controller guards follow).
+CONTACT_NAMES = ("ground", "max_stop", "min_stop")
+
+
+@dataclass(frozen=True)
+class Mode:
+    """Discrete state of the hybrid system.
+
+    Attributes
+    ----------
+    ground_contact, max_stop_contact, min_stop_contact : bool
+        Which contact laws are active.
+    voltage_V : float
+        Coil voltage held over the mode [V].
+    apex_armed : bool
+        True after a lift-off until the foot apex has been recorded.
+    controller : tuple of float
+        The controller's parameters in the guard expressions (for the bang-bang law: the
+        flight threshold [m] and the branch, -1 compress / 0 off / +1 extend).
+    """
+
+    ground_contact: bool
+    max_stop_contact: bool
+    min_stop_contact: bool
+    voltage_V: float
+    apex_armed: bool
+    controller: tuple[float, ...]
+
+    def values(self) -> list[float]:
+        """The mode part of the parameter vector."""
+        return [float(self.ground_contact), float(self.max_stop_contact),
+                float(self.min_stop_contact), self.voltage_V, float(self.apex_armed),
+                *self.controller]
+
+
+def physical_parameters(model: Model) -> np.ndarray:
+    """The physical part of the parameter vector (``PHYSICAL_NAMES`` then the Kf profile)."""
+    c = model.coil
+    kb_follows = c.back_emf_V_s_m is None
+    values = [
+        model.torso_mass_kg, model.foot_mass_kg, model.gravity_m_s2,
+        model.spring.stiffness_N_m, model.damping_N_s_m, model.spring.rest_length_m,
+        c.resistance_ohm, c.inductance_H, c.force_constant_N_A,
+        1.0 if kb_follows else 0.0, 0.0 if kb_follows else c.back_emf_V_s_m,
+        model.stroke.min_m, model.stroke.max_m,
+        model.ground.stiffness_N_m, model.ground.max_relaxation_speed_m_s,
+    ]
+    return np.array(values + list(c.force_constant_profile), dtype=float)
+
+
+def contact_force(kg: ca.SX, vmax: ca.SX, d: ca.SX, d_rate: ca.SX) -> ca.SX:
+    """Eq (5) in penetration form: ``kg d (1 + d'/vmax)`` for ``d > 0``, ``d' > -vmax``, else 0 [N]."""
+    return kg * ca.fmax(d, 0) * ca.fmax(1 + d_rate / vmax, 0)
+
+
+def contact_margin(vmax: ca.SX, d: ca.SX, d_rate: ca.SX) -> ca.SX:
+    """Positive exactly where the contact law pushes: ``min(d, vmax + d')``."""
+    return ca.fmin(d, vmax + d_rate)
+
+
+class HopperDynamics:
+    """The hopper's symbolic equations for a Kf profile of ``n_profile`` nodes.
+
+    Parameters
+    ----------
+    n_profile : int
+        Number of nodes of the force-constant profile.
+    n_controller : int
+        Number of controller parameters appended to the parameter vector.
+
+    Notes
+    -----
+    ``p = [PHYSICAL_NAMES, profile (n_profile), MODE_NAMES, controller (n_controller)]``.
+    """
+
+    def __init__(self, n_profile: int, n_controller: int) -> None:
+        self.n_profile = n_profile
+        self.n_controller = n_controller
+        self.x = ca.SX.sym("x", len(STATE_NAMES))
+        self.p = ca.SX.sym("p", len(PHYSICAL_NAMES) + n_profile + len(MODE_NAMES) + n_controller)
+        names = PHYSICAL_NAMES + tuple(f"kf{i}" for i in range(n_profile)) + MODE_NAMES
+        self._sym = {name: self.p[i] for i, name in enumerate(names)}
+        self.controller_parameters = self.p[len(names):]
+
+    def __getitem__(self, name: str) -> ca.SX:
+        return self._sym[name]
+
+    @cached_property
+    def force_constant(self) -> ca.SX:
+        """Kf(q2) [N/A]: piecewise linear over equally spaced nodes, clamped outside the stroke."""
+        s = self
+        q2 = self.x[1]
+        span = s["q2_max"] - s["q2_min"]
+        pos = ca.fmin(ca.fmax((q2 - s["q2_min"]) / span, 0), 1) * (self.n_profile - 1)
+        shape = sum(s[f"kf{i}"] * ca.fmax(0, 1 - ca.fabs(pos - i)) for i in range(self.n_profile))
+        return s["Kf0"] * shape
+
+    @cached_property
+    def back_emf_constant(self) -> ca.SX:
+        """Kb(q2) [V s/m]: equal to Kf(q2) unless the model gives a constant."""
+        w = self["kb_follows_kf"]
+        return w * self.force_constant + (1 - w) * self["Kb"]
+
+    @cached_property
+    def forces(self) -> dict[str, ca.SX]:
+        """Forces [N]: ground (up on the foot), stops, coil, and the internal leg force."""
+        s = self
+        q1, q2, v1, v2, current = (self.x[i] for i in range(5))
+        y, y_rate = q1 - q2, v1 - v2
+        ground = s["ground_contact"] * contact_force(s["kg"], s["vmax"], -y, -y_rate)
+        max_stop = s["max_stop_contact"] * contact_force(s["kg"], s["vmax"], q2 - s["q2_max"], v2)
+        min_stop = s["min_stop_contact"] * contact_force(s["kg"], s["vmax"], s["q2_min"] - q2, -v2)
+        coil = self.force_constant * current
+        leg = s["k"] * (s["l0"] - q2) - s["b"] * v2 + coil + min_stop - max_stop
+        return {"ground": ground, "max_stop": max_stop, "min_stop": min_stop, "coil": coil,
+                "leg": leg}
+
+    @cached_property
+    def accelerations(self) -> tuple[ca.SX, ca.SX]:
+        """(q1'', q2'') [m/s^2] from eqs (3) and (4) (with the corrected ground-force sign)."""
+        s, f = self, self.forces
+        torso = (f["leg"] - s["m1"] * s["g"]) / s["m1"]
+        foot = (-f["leg"] - s["m2"] * s["g"] + f["ground"]) / s["m2"]
+        return torso, torso - foot
+
+    @cached_property
+    def current_rate(self) -> ca.SX:
+        """dI/dt [A/s] from the coil circuit, eq (2): ``V - I R - L I' - Kb q2' = 0``."""
+        s = self
+        return (s["voltage_V"] - s["R"] * self.x[4] - self.back_emf_constant * self.x[3]) / s["L"]
+
+    @cached_property
+    def ode(self) -> ca.SX:
+        """The explicit right-hand side x' = f(x, p)."""
+        a1, a2 = self.accelerations
+        return ca.vertcat(self.x[2], self.x[3], a1, a2, self.current_rate)
+
+    def dae(self) -> dict[str, ca.SX]:
+        """Semi-explicit index-1 DAE form (for IDAS).
+
+        Algebraic variables ``z = [q1'', q2'']``. The kinematics (q' = v, v' = z) and the coil
+        circuit (2) are differential; Newton's laws for torso (3) and foot (4) are algebraic:
+        ``0 = m1 z1 - (F_leg - m1 g)`` and ``0 = m2 (z1 - z2) - (-F_leg - m2 g + F_y)``.
+        """
+        s, f = self, self.forces
+        z = ca.SX.sym("z", 2)
+        alg = ca.vertcat(s["m1"] * z[0] - (f["leg"] - s["m1"] * s["g"]),
+                         s["m2"] * (z[0] - z[1]) - (-f["leg"] - s["m2"] * s["g"] + f["ground"]))
+        ode = ca.vertcat(self.x[2], self.x[3], z[0], z[1], self.current_rate)
+        return {"x": self.x, "z": z, "p": self.p, "ode": ode, "alg": alg, "quad": self.quad}
+
+    @cached_property
+    def quad(self) -> ca.SX:
+        """Integrands of ``QUAD_NAMES`` [W]."""
+        s, f = self, self.forces
+        v1, v2, current = self.x[2], self.x[3], self.x[4]
+        contact_power = f["ground"] * (v1 - v2) + (f["min_stop"] - f["max_stop"]) * v2
+        return ca.vertcat(
+            s["voltage_V"] * current,
+            s["R"] * current**2,
+            s["b"] * v2**2,
+            -contact_power,
+            (self.force_constant - self.back_emf_constant) * current * v2,
+        )
+
+    @cached_property
+    def stored_energy(self) -> ca.SX:
+        """[kinetic, gravity, spring, magnetic] energy [J] (gravity zero at q1 = y = 0)."""
+        s = self
+        q1, q2, v1, v2, current = (self.x[i] for i in range(5))
+        kinetic = 0.5 * s["m1"] * v1**2 + 0.5 * s["m2"] * (v1 - v2) ** 2
+        gravity = s["g"] * (s["m1"] * q1 + s["m2"] * (q1 - q2))
+        spring = 0.5 * s["k"] * (s["l0"] - q2) ** 2
+        magnetic = 0.5 * s["L"] * current**2
+        return ca.vertcat(kinetic, gravity, spring, magnetic)
+
+    def contact_margins(self) -> ca.SX:
+        """Margins of the three contact laws, positive where each law pushes."""
+        s = self
+        q1, q2, v1, v2 = (self.x[i] for i in range(4))
+        return ca.vertcat(contact_margin(s["vmax"], q2 - q1, v2 - v1),
+                          contact_margin(s["vmax"], q2 - s["q2_max"], v2),
+                          contact_margin(s["vmax"], s["q2_min"] - q2, -v2))
+
+    def guards(self, controller_guards: ca.SX) -> ca.SX:
+        """All zero-crossing functions: >= 0 while the mode holds, crossing to < 0 ends it.
+
+        Order: the three contacts (``CONTACT_NAMES``), then ``controller_guards``, then the apex
+        guard (the foot's rate, while the apex is armed and the foot is off the ground).
+        """
+        s = self
+        flags = [s["ground_contact"], s["max_stop_contact"], s["min_stop_contact"]]
+        margins = self.contact_margins()
+        contact = [ca.if_else(flag > 0.5, margins[i], -margins[i]) for i, flag in enumerate(flags)]
+        armed = ca.logic_and(s["apex_armed"] > 0.5, s["ground_contact"] < 0.5)
+        apex = ca.if_else(armed, self.x[2] - self.x[3], 1.0)
+        return ca.vertcat(*contact, controller_guards, apex)
+
+    def outputs(self) -> dict[str, ca.SX]:
+        """Derived signals recorded along a trajectory (SI units)."""
+        f = self.forces
+        return {
+            "foot_height_m": self.x[0] - self.x[1],
+            "ground_force_N": f["ground"],
+            "stop_force_N": f["min_stop"] - f["max_stop"],
+            "coil_force_N": f["coil"],
+            "commanded_force_N": self.force_constant * self["voltage_V"] / self["R"],
+            "voltage_V": self["voltage_V"] + 0 * self.x[0],
+        }

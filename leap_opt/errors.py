@@ -1,0 +1,42 @@
+"""Errors that the command line turns into one-line messages and exit codes.
+
+``InputError`` is a user mistake (exit status 2); ``SolverError`` means the numerics could not
+succeed (exit status 1). Both carry enough context to name the file and field at fault.
+"""
+
+from __future__ import annotations
+
+
+class LeapOptError(Exception):
+    """Base class of the errors leap-opt reports without a traceback."""
+
+    exit_status = 1
+
+
+class InputError(LeapOptError):
+    """A bad input: a missing file, bad YAML, a wrong value or an unknown key.
+
+    Parameters
+    ----------
+    source : str
+        Where the input came from: a file path, or ``--set`` for command-line overrides.
+    field : str
+        Dotted path of the offending field (``spring.stiffness_N_m``); empty for the whole file.
+    message : str
+        What is wrong, e.g. ``must be > 0, got -3``.
+    """
+
+    exit_status = 2
+
+    def __init__(self, source: str, field: str, message: str) -> None:
+        self.source = source
+        self.field = field
+        self.message = message
+        parts = [p for p in (source, field, message) if p]
+        super().__init__(": ".join(parts))
+
+
+class SolverError(LeapOptError):
+    """The integrator (or another numerical method) failed; the message gives its reason."""
+
+    exit_status = 1

@@ -1,0 +1,188 @@
+"""The LEAP hopper's parameters: the model file schema (``models/*.yaml``) as typed objects.
+
+SI units throughout; every name carries its unit. The schema is a contract: fields may be added,
+none renamed. :func:`load_model` reads and validates a file, with ``--set`` style overrides.
+The symbolic equations built from these parameters live in :mod:`leap_opt.dynamics`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Sequence
+
+import yaml
+
+from .errors import InputError
+from .schema import apply_overrides, build, check, to_dict
+
+#: The model used when none is named: Table I of the paper with an assumed bell-shaped Kf(q2).
+DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "models" / "leap_table1.yaml"
+
+
+@dataclass(frozen=True)
+class Spring:
+    """Compression spring in parallel with the coil.
+
+    Exactly one of ``damping_ratio`` (b = ratio * 2 sqrt(k m1), the paper's definition) and
+    ``damping_N_s_m`` is given.
+    """
+
+    stiffness_N_m: float = field(metadata=check(gt=0))
+    rest_length_m: float = field(metadata=check(gt=0))
+    damping_ratio: float | None = field(default=None, metadata=check(ge=0, one_of="damping"))
+    damping_N_s_m: float | None = field(default=None, metadata=check(ge=0, one_of="damping"))
+
+    def __post_init__(self) -> None:
+        if (self.damping_ratio is None) == (self.damping_N_s_m is None):
+            raise ValueError("damping_ratio: give exactly one of damping_ratio and damping_N_s_m")
+
+
+@dataclass(frozen=True)
+class Coil:
+    """Voice coil: series R-L circuit with back-EMF, force F = Kf(q2) I (eqs 1-2)."""
+
+    resistance_ohm: float = field(metadata=check(gt=0))
+    inductance_H: float = field(metadata=check(gt=0))
+    force_constant_N_A: float = field(metadata=check(gt=0))
+    force_constant_profile: tuple[float, ...] = field(metadata=check(gt=0, min_len=2))
+    max_voltage_V: float = field(metadata=check(ge=0))
+    back_emf_V_s_m: float | None = field(default=None, metadata=check(gt=0))
+
+
+@dataclass(frozen=True)
+class Stroke:
+    """Travel of the prismatic joint; hard stops at both ends use the ground contact law."""
+
+    min_m: float
+    max_m: float
+
+    def __post_init__(self) -> None:
+        if not self.max_m > self.min_m:
+            raise ValueError(f"max_m: must be > min_m ({self.min_m:g}), got {self.max_m:g}")
+
+
+@dataclass(frozen=True)
+class Ground:
+    """Compliant ground, eq (5): F = -kg y (1 - y'/vmax) while y < 0 and y' < vmax."""
+
+    stiffness_N_m: float = field(metadata=check(gt=0))
+    max_relaxation_speed_m_s: float = field(metadata=check(gt=0))
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    """Settings of the bang-bang law, eq (6)."""
+
+    flight_threshold_m: float
+
+
+@dataclass(frozen=True)
+class InitialState:
+    """Initial torso height q1 and stroke q2; all velocities and the current start at zero."""
+
+    torso_height_m: float
+    stroke_m: float
+
+
+@dataclass(frozen=True)
+class Model:
+    """All parameters of one LEAP hopper (Table I of the paper and the model file)."""
+
+    name: str
+    torso_mass_kg: float = field(metadata=check(gt=0))
+    foot_mass_kg: float = field(metadata=check(gt=0))
+    gravity_m_s2: float = field(metadata=check(ge=0))
+    spring: Spring
+    coil: Coil
+    stroke: Stroke
+    ground: Ground
+    controller: ControllerSettings
+    initial: InitialState
+
+    def __post_init__(self) -> None:
+        lo, hi = self.stroke.min_m, self.stroke.max_m
+        if not lo < self.controller.flight_threshold_m < hi:
+            raise ValueError(f"controller.flight_threshold_m: must lie inside the stroke "
+                             f"({lo:g}, {hi:g}), got {self.controller.flight_threshold_m:g}")
+        if not lo <= self.initial.stroke_m <= hi:
+            raise ValueError(f"initial.stroke_m: must lie within the stroke [{lo:g}, {hi:g}], "
+                             f"got {self.initial.stroke_m:g}")
+        foot = self.initial.torso_height_m - self.initial.stroke_m
+        if foot < 0:
+            raise ValueError(f"initial.torso_height_m: puts the foot {-foot:g} m below the "
+                             f"ground (torso height must be >= stroke_m)")
+
+    @property
+    def damping_N_s_m(self) -> float:
+        """Spring damping b [N s/m], from the ratio (b = ratio * 2 sqrt(k m1)) or as given."""
+        if self.spring.damping_N_s_m is not None:
+            return self.spring.damping_N_s_m
+        return self.spring.damping_ratio * 2.0 * math.sqrt(self.spring.stiffness_N_m
+                                                          * self.torso_mass_kg)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The model in the file schema (what ``load_model`` reads)."""
+        return to_dict(self)
+
+    def with_spring(self, stiffness_N_m: float, damping_ratio: float) -> Model:
+        """A copy with another spring stiffness [N/m] and damping ratio [-]."""
+        spring = replace(self.spring, stiffness_N_m=stiffness_N_m, damping_ratio=damping_ratio,
+                         damping_N_s_m=None)
+        return replace(self, spring=spring)
+
+
+def read_yaml(path: str | Path) -> dict[str, Any]:
+    """Parse a YAML file into a mapping; ``InputError`` naming the file on any failure."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise InputError(str(path), "", "no such file") from None
+    except OSError as exc:
+        raise InputError(str(path), "", f"cannot read: {exc.strerror}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or "syntax error"
+        raise InputError(str(path), "", f"invalid YAML{where}: {problem}") from None
+    if not isinstance(data, dict):
+        raise InputError(str(path), "", "must be a mapping of fields at the top level")
+    return data
+
+
+def model_from_dict(data: dict[str, Any], source: str = "<model>",
+                    overrides: Sequence[str] = ()) -> Model:
+    """Validate a model given as a dictionary, after applying ``PATH=VALUE`` overrides."""
+    data = apply_overrides(Model, data, overrides)
+    # an override is validated like the file, but its errors name --set as the source
+    overridden = {item.partition("=")[0].strip() for item in overrides}
+    try:
+        return build(Model, data, source)
+    except InputError as exc:
+        if any(exc.field == p or exc.field.startswith(p + ".") or exc.field.startswith(p + "[")
+               for p in overridden):
+            raise InputError("--set", exc.field, exc.message) from None
+        raise
+
+
+def load_model(path: str | Path | None = None, overrides: Sequence[str] = ()) -> Model:
+    """Read, override and validate a model file.
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        A model YAML file; the shipped default (``models/leap_table1.yaml``) when omitted.
+    overrides : sequence of str
+        ``PATH=VALUE`` items such as ``spring.stiffness_N_m=600``; values are YAML.
+
+    Raises
+    ------
+    InputError
+        Naming the file (or ``--set``) and the field at fault.
+    """
+    path = Path(path) if path is not None else DEFAULT_MODEL
+    return model_from_dict(read_yaml(path), str(path), overrides)

@@ -1,0 +1,219 @@
+"""Typed, validated configuration objects built from plain dictionaries (parsed YAML).
+
+A configuration class is a frozen dataclass whose fields carry their constraint in the field
+metadata (``field(metadata=check(gt=0))``). :func:`build` turns a nested dictionary into such an
+object, checking types, constraints and unknown keys, and raises :class:`~leap_opt.errors.InputError`
+naming the source file and the dotted field path. :func:`to_dict` is the inverse, so a resolved
+configuration can be written back in the same schema.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import difflib
+import math
+import types
+import typing
+from collections.abc import Mapping
+from typing import Any, TypeVar
+
+import yaml
+
+from .errors import InputError
+
+T = TypeVar("T")
+
+
+def check(
+    *,
+    gt: float | None = None,
+    ge: float | None = None,
+    le: float | None = None,
+    lt: float | None = None,
+    min_len: int | None = None,
+    choices: tuple[str, ...] | None = None,
+    one_of: str | None = None,
+) -> dict[str, Any]:
+    """Field metadata describing a constraint on a number, a list of numbers or a string.
+
+    Bounds apply to a number or to every element of a list; ``min_len`` to a list's length;
+    ``choices`` to a string. Fields of one class sharing a ``one_of`` group are alternatives:
+    an override of one of them (:func:`apply_overrides`) removes the others.
+    """
+    return {"gt": gt, "ge": ge, "le": le, "lt": lt, "min_len": min_len, "choices": choices,
+            "one_of": one_of}
+
+
+def _did_you_mean(name: str, options: typing.Iterable[str]) -> str:
+    close = difflib.get_close_matches(name, list(options), n=1, cutoff=0.6)
+    return f"; did you mean '{close[0]}'?" if close else ""
+
+
+def _join(path: str, name: str) -> str:
+    return f"{path}.{name}" if path else name
+
+
+def _check_number(value: Any, meta: Mapping[str, Any], source: str, path: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise InputError(source, path, f"must be a number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise InputError(source, path, f"must be finite, got {value}")
+    for key, ok, word in (("gt", lambda a, b: a > b, ">"), ("ge", lambda a, b: a >= b, ">="),
+                          ("lt", lambda a, b: a < b, "<"), ("le", lambda a, b: a <= b, "<=")):
+        bound = meta.get(key)
+        if bound is not None and not ok(value, bound):
+            raise InputError(source, path, f"must be {word} {bound:g}, got {value:g}")
+    return value
+
+
+def _build_value(tp: Any, value: Any, meta: Mapping[str, Any], source: str, path: str) -> Any:
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if value is None:
+            return None
+        return _build_value(args[0], value, meta, source, path)
+    if dataclasses.is_dataclass(tp):
+        return build(tp, value, source, path)
+    if tp is float:
+        return _check_number(value, meta, source, path)
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise InputError(source, path, f"must be a whole number, got {value!r}")
+        return int(_check_number(value, meta, source, path))
+    if tp is str:
+        if not isinstance(value, str):
+            raise InputError(source, path, f"must be a string, got {value!r}")
+        choices = meta.get("choices")
+        if choices and value not in choices:
+            raise InputError(source, path, f"must be one of {', '.join(choices)}, got {value!r}"
+                             + _did_you_mean(value, choices))
+        return value
+    if origin is tuple:
+        (item_tp, _) = typing.get_args(tp)
+        if not isinstance(value, (list, tuple)):
+            raise InputError(source, path, f"must be a list, got {value!r}")
+        min_len = meta.get("min_len")
+        if min_len is not None and len(value) < min_len:
+            raise InputError(source, path, f"must have at least {min_len} entries, got {len(value)}")
+        return tuple(_build_value(item_tp, v, meta, source, f"{path}[{i}]")
+                     for i, v in enumerate(value))
+    raise TypeError(f"unsupported field type {tp!r} at {path}")  # a programming error
+
+
+def build(cls: type[T], data: Any, source: str, path: str = "") -> T:
+    """Build the configuration dataclass ``cls`` from a nested dictionary.
+
+    Parameters
+    ----------
+    cls : type
+        A dataclass whose fields may carry :func:`check` metadata.
+    data : Mapping
+        Parsed YAML.
+    source : str
+        The file (or ``--set``) named in error messages.
+    path : str
+        Dotted prefix of ``data`` inside the whole document.
+
+    Raises
+    ------
+    InputError
+        On a missing or unknown key, a wrong type or a violated constraint.
+    """
+    if not isinstance(data, Mapping):
+        raise InputError(source, path, f"must be a mapping of fields, got {data!r}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    for key in data:
+        if key not in fields:
+            raise InputError(source, _join(path, str(key)),
+                             "unknown field" + _did_you_mean(str(key), fields))
+    hints = typing.get_type_hints(cls)
+    values = {}
+    for name, f in fields.items():
+        if name in data:
+            values[name] = _build_value(hints[name], data[name], f.metadata, source,
+                                        _join(path, name))
+        elif f.default is not dataclasses.MISSING:
+            values[name] = f.default
+        elif f.default_factory is not dataclasses.MISSING:
+            values[name] = f.default_factory()
+        else:
+            raise InputError(source, _join(path, name), "missing required field")
+    try:
+        return cls(**values)
+    except ValueError as exc:  # cross-field checks in __post_init__ raise "field: message"
+        field_path, _, message = str(exc).partition(": ")
+        raise InputError(source, _join(path, field_path), message) from None
+
+
+def to_dict(obj: Any) -> Any:
+    """The plain-data form of a configuration object (the inverse of :func:`build`)."""
+    if dataclasses.is_dataclass(obj):
+        return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, tuple):
+        return [to_dict(v) for v in obj]
+    return obj
+
+
+def field_type(cls: type, dotted: str, source: str) -> Any:
+    """The declared type of the field at ``dotted`` inside ``cls``; ``InputError`` if none."""
+    tp: Any = cls
+    walked = ""
+    for name in dotted.split("."):
+        walked = _join(walked, name)
+        if not (isinstance(tp, type) and dataclasses.is_dataclass(tp)):
+            raise InputError(source, walked, "is not a field (its parent is a value)")
+        names = [f.name for f in dataclasses.fields(tp)]
+        if name not in names:
+            raise InputError(source, walked, "unknown field" + _did_you_mean(name, names))
+        tp = _unwrap_optional(typing.get_type_hints(tp)[name])
+    return tp
+
+
+def _unwrap_optional(tp: Any) -> Any:
+    if typing.get_origin(tp) in (typing.Union, types.UnionType):
+        return next(a for a in typing.get_args(tp) if a is not type(None))
+    return tp
+
+
+def _parse_override(item: str, source: str) -> tuple[str, Any]:
+    path, sep, text = item.partition("=")
+    path = path.strip()
+    if not sep or not path:
+        raise InputError(source, item, "expected PATH=VALUE, e.g. spring.stiffness_N_m=600")
+    try:
+        value = yaml.safe_load(text)
+    except yaml.YAMLError:
+        raise InputError(source, path, f"cannot parse value {text!r}") from None
+    return path, value
+
+
+def apply_overrides(cls: type, raw: Mapping[str, Any], overrides: typing.Sequence[str],
+                    source: str = "--set") -> dict[str, Any]:
+    """Return a copy of ``raw`` with ``PATH=VALUE`` overrides applied.
+
+    Every path must name a field of ``cls`` (checked against the schema, not against ``raw``);
+    values are parsed as YAML (``600``, ``null``, ``[1, 0.9]``). The result still has to go
+    through :func:`build`, which validates the values.
+    """
+    result = copy.deepcopy(dict(raw))
+    for item in overrides:
+        path, value = _parse_override(item, source)
+        field_type(cls, path, source)
+        *parents, leaf = path.split(".")
+        node, owner = result, cls
+        for name in parents:
+            child = node.get(name)
+            if not isinstance(child, dict):
+                child = node[name] = {}
+            node = child
+            owner = _unwrap_optional(typing.get_type_hints(owner)[name])
+        group = {f.name: f.metadata.get("one_of") for f in dataclasses.fields(owner)}
+        if group.get(leaf):
+            for other, g in group.items():
+                if g == group[leaf] and other != leaf:
+                    node.pop(other, None)
+        node[leaf] = value
+    return result
