@@ -260,4 +260,7 @@ class HopperDynamics:
             "coil_force_N": f["coil"],
             "commanded_force_N": self.force_constant * self["voltage_V"] / self["R"],
             "voltage_V": self["voltage_V"] + 0 * self.x[0],
+            "ground_contact": self["ground_contact"] + 0 * self.x[0],
+            "max_stop_contact": self["max_stop_contact"] + 0 * self.x[0],
+            "min_stop_contact": self["min_stop_contact"] + 0 * self.x[0],
         }

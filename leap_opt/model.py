@@ -12,9 +12,8 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Sequence
 
-import yaml
-
 from .errors import InputError
+from .io import read_yaml
 from .schema import apply_overrides, build, check, to_dict
 
 #: The model used when none is named: Table I of the paper with an assumed bell-shaped Kf(q2).
@@ -131,27 +130,6 @@ class Model:
         spring = replace(self.spring, stiffness_N_m=stiffness_N_m, damping_ratio=damping_ratio,
                          damping_N_s_m=None)
         return replace(self, spring=spring)
-
-
-def read_yaml(path: str | Path) -> dict[str, Any]:
-    """Parse a YAML file into a mapping; ``InputError`` naming the file on any failure."""
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise InputError(str(path), "", "no such file") from None
-    except OSError as exc:
-        raise InputError(str(path), "", f"cannot read: {exc.strerror}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        problem = getattr(exc, "problem", None) or "syntax error"
-        raise InputError(str(path), "", f"invalid YAML{where}: {problem}") from None
-    if not isinstance(data, dict):
-        raise InputError(str(path), "", "must be a mapping of fields at the top level")
-    return data
 
 
 def model_from_dict(data: dict[str, Any], source: str = "<model>",

@@ -167,6 +167,13 @@ class SimulationResult:
         object.__setattr__(self, "apex_times_s", times)
         object.__setattr__(self, "apex_heights_m", heights)
 
+    def mode_labels(self) -> list[str]:
+        """Per recorded point: ``flight`` or ``stance``, plus ``+max_stop``/``+min_stop``."""
+        base = np.where(self.signals["ground_contact"] > 0.5, "stance", "flight").astype(object)
+        base = base + np.where(self.signals["max_stop_contact"] > 0.5, "+max_stop", "")
+        base = base + np.where(self.signals["min_stop_contact"] > 0.5, "+min_stop", "")
+        return list(base)
+
     @property
     def hops(self) -> int:
         """Number of flight phases with a recorded foot apex."""

@@ -1,0 +1,198 @@
+"""The ``leap-opt`` command line: ``simulate`` and ``sweep``.
+
+Every command prints a short human summary (or one JSON object with ``--json``) and writes a run
+folder under ``results/`` (CSV, ``manifest.json``, a plot). Bad input prints one line naming the
+file and field and exits with status 2; a solver failure prints its reason and exits with 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any, Sequence
+
+from tqdm import tqdm
+
+from . import __version__
+from .errors import InputError, LeapOptError
+from .io import RunFolder, manifest, to_json
+from .model import DEFAULT_MODEL, load_model
+from .plots import plot_simulation, plot_sweep
+from .simulate import INTEGRATORS, STATE_NAMES, SimulationResult, simulate
+from .sweep import (SweepResult, default_workers, load_sweep_problem, resolve_model_path,
+                    run_sweep, sweep_rows)
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return value
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {text}")
+    return value
+
+
+def _model_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--model", type=Path, metavar="FILE",
+                        help="model YAML file (default: the shipped models/leap_table1.yaml)")
+    parser.add_argument("--set", action="append", default=[], metavar="PATH=VALUE",
+                        help="override a model field, e.g. spring.stiffness_N_m=600 (repeatable)")
+
+
+def _output_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", type=Path, metavar="DIR",
+                        help="run folder to create (default: a new folder under results/)")
+    parser.add_argument("--json", action="store_true",
+                        help="print one JSON object instead of the summary")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``leap-opt``."""
+    parser = argparse.ArgumentParser(
+        prog="leap-opt", description="Model, simulate and design voice-coil hopping legs (LEAP).")
+    parser.add_argument("--version", action="version", version=f"leap-opt {__version__}")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    sim = commands.add_parser("simulate", help="simulate one trial with the bang-bang law",
+                              description="Simulate the hopper from the model's initial state "
+                              "with the paper's bang-bang voltage law (eq 6).")
+    _model_options(sim)
+    sim.add_argument("--duration", type=_positive_float, default=10.0, metavar="S",
+                     help="simulated time in s (default: 10, as in the paper)")
+    sim.add_argument("--integrator", choices=INTEGRATORS, default="cvodes",
+                     help="SUNDIALS integrator: cvodes (ODE form) or idas (DAE form)")
+    _output_options(sim)
+    sim.add_argument("--no-plot", action="store_true", help="do not write simulate.png")
+    sim.set_defaults(handler=_simulate)
+
+    sweep = commands.add_parser("sweep", help="steady hop height over a stiffness grid (Fig. 4)",
+                                description="Simulate every stiffness x damping-ratio point of "
+                                "a sweep problem and find the best spring per damping ratio.")
+    sweep.add_argument("--problem", type=Path, metavar="FILE",
+                       help="sweep problem YAML (default: problems/fig4_sweep.yaml)")
+    _model_options(sweep)
+    sweep.add_argument("--workers", type=_positive_int, default=None, metavar="N",
+                       help=f"worker processes (default: all cores, here {default_workers()})")
+    _output_options(sweep)
+    sweep.set_defaults(handler=_sweep)
+    return parser
+
+
+def _simulation_summary(result: SimulationResult) -> dict[str, Any]:
+    return {
+        "steady_state_height_m": result.steady_state_height_m,
+        "apex_heights_m": result.apex_heights_m,
+        "apex_times_s": result.apex_times_s,
+        "hops": result.hops,
+        "duration_s": result.duration_s,
+        "energy": result.energy.to_dict(),
+        "solver": result.solver.to_dict(),
+        "model": result.model.to_dict(),
+    }
+
+
+def _simulate(args: argparse.Namespace) -> int:
+    model = load_model(args.model, args.set)
+    result = simulate(model, duration=args.duration, integrator=args.integrator)
+    with RunFolder("simulate", args.out) as run:
+        columns: dict[str, Any] = {"time_s": result.time_s}
+        columns.update({name: result.states[:, i] for i, name in enumerate(STATE_NAMES)})
+        columns.update(result.signals)
+        columns["mode"] = result.mode_labels()
+        run.write_csv("trajectory.csv", columns)
+        run.write_csv("events.csv", {"time_s": [e.time_s for e in result.events],
+                                     "kind": [e.kind for e in result.events],
+                                     "value": [e.value for e in result.events]})
+        if not args.no_plot:
+            plot_simulation(result, run.file("simulate.png"))
+        inputs = {"model_file": str(args.model or DEFAULT_MODEL), "overrides": args.set,
+                  "model": model.to_dict(), "duration_s": args.duration}
+        run.write_json("manifest.json", manifest("simulate", inputs, result.solver.to_dict(),
+                                                 run.files + ["manifest.json"]))
+    summary = _simulation_summary(result)
+    summary["output_dir"] = str(run.final)
+    if args.json:
+        print(to_json(summary))
+        return 0
+    e, s = result.energy, result.solver
+    print(f"{model.name}: k = {model.spring.stiffness_N_m:g} N/m, b = {model.damping_N_s_m:.3g} "
+          f"N s/m, {result.duration_s:g} s, {s.name}")
+    print(f"  hops {result.hops}, steady-state height {1000 * result.steady_state_height_m:.2f} "
+          "mm (mean foot apex over the second half)")
+    print(f"  energy in {e.electrical_in_J:.2f} J: copper {e.copper_loss_J:.2f} J, damper "
+          f"{e.damper_loss_J:.2f} J, contacts {e.contact_loss_J:.2f} J; residual "
+          f"{e.residual_J:.2e} J ({abs(e.residual_J) / max(e.electrical_in_J, 1e-300):.1e} of in)")
+    print(f"  solver: {s.steps} steps, {s.events} events, {s.wall_time_s:.2f} s wall")
+    print(f"  wrote {run.final}/ ({', '.join(run.files)})")
+    return 0
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    problem, problem_path = load_sweep_problem(args.problem)
+    model_path = args.model or resolve_model_path(problem, problem_path)
+    model = load_model(model_path, args.set)
+    count = len(problem.damping_ratios) * problem.stiffness_N_m.points
+    with tqdm(total=count, desc="sweep", unit="point", file=sys.stderr, disable=None,
+              leave=False) as bar:
+        result = run_sweep(problem, model, workers=args.workers, progress=bar.update)
+    if result.failures == len(result.points):
+        first = result.points[0].status
+        raise LeapOptError(f"every sweep point failed; the first: {first}")
+    with RunFolder("sweep", args.out) as run:
+        run.write_csv("sweep.csv", sweep_rows(result.points))
+        plot_sweep(result, run.file("sweep.png"))
+        inputs = {"problem_file": str(problem_path), "model_file": str(model_path or
+                                                                        DEFAULT_MODEL),
+                  "overrides": args.set, "model": model.to_dict(),
+                  "problem": {"name": problem.name, "stiffness_N_m": vars(problem.stiffness_N_m),
+                              "damping_ratios": problem.damping_ratios,
+                              "duration_s": problem.duration_s,
+                              "integrator": problem.integrator}}
+        solver = {"name": problem.integrator, "points": len(result.points),
+                  "failures": result.failures, "workers": result.workers,
+                  "wall_time_s": result.wall_time_s,
+                  "steps": sum(p.steps for p in result.points)}
+        run.write_json("manifest.json", manifest("sweep", inputs, solver,
+                                                 run.files + ["manifest.json"]))
+    best = result.best()
+    if args.json:
+        print(to_json({
+            "points": [{"stiffness_N_m": p.stiffness_N_m, "damping_ratio": p.damping_ratio,
+                        "height_m": p.height_m, "status": p.status} for p in result.points],
+            "best": best, "failures": result.failures, "workers": result.workers,
+            "wall_time_s": result.wall_time_s, "output_dir": str(run.final)}))
+        return 0
+    print(f"{problem.name}: {model.name}, {len(result.points)} points on {result.workers} "
+          f"workers in {result.wall_time_s:.1f} s ({result.failures} failed)")
+    print("  damping ratio   best k [N/m]   height [mm]")
+    for row in best:
+        print(f"  {row['damping_ratio']:13.2f}   {row['stiffness_N_m']:12.0f}   "
+              f"{1000 * row['height_m']:11.2f}")
+    print(f"  wrote {run.final}/ ({', '.join(run.files)})")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``leap-opt``; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    try:
+        return args.handler(args)
+    except LeapOptError as exc:
+        print(str(exc), file=sys.stderr)
+        return exc.exit_status
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,176 @@
+"""Input and output at the edges: YAML files in, run folders (CSV, JSON, PNG) out.
+
+Every command writes into a *run folder*. It is filled under a temporary name next to its final
+place and renamed when complete, so a folder either holds a whole result or does not exist; an
+existing folder is never overwritten (a default name gets a ``-2``, ``-3`` ... suffix instead,
+and an explicit ``--out`` that exists is refused).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import os
+import platform
+import shutil
+import sys
+import tempfile
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from types import TracebackType
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import yaml
+
+from .errors import InputError
+
+#: Where run folders go unless ``--out`` names one.
+RESULTS_ROOT = Path("results")
+
+
+def read_yaml(path: str | Path) -> dict[str, Any]:
+    """Parse a YAML file into a mapping; ``InputError`` naming the file on any failure."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise InputError(str(path), "", "no such file") from None
+    except OSError as exc:
+        raise InputError(str(path), "", f"cannot read: {exc.strerror}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or "syntax error"
+        raise InputError(str(path), "", f"invalid YAML{where}: {problem}") from None
+    if not isinstance(data, dict):
+        raise InputError(str(path), "", "must be a mapping of fields at the top level")
+    return data
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, Mapping):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist())
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    return value
+
+
+def to_json(value: Any) -> str:
+    """JSON text of nested plain data (NumPy values converted, NaN and inf as null)."""
+    return json.dumps(_jsonable(value), indent=2, allow_nan=False)
+
+
+def versions() -> dict[str, str]:
+    """Versions of Python, leap-opt and the libraries that shape the numbers."""
+    found = {"python": platform.python_version()}
+    for name in ("leap-opt", "casadi", "numpy", "matplotlib", "pyyaml", "tqdm"):
+        try:
+            found[name] = version(name)
+        except PackageNotFoundError:
+            found[name] = "not installed"
+    return found
+
+
+def manifest(command: str, inputs: Mapping[str, Any], solver: Any,
+             outputs: Sequence[str]) -> dict[str, Any]:
+    """What a run folder's ``manifest.json`` records: inputs, versions, solver statistics."""
+    return {
+        "command": command,
+        "argv": sys.argv,
+        "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "versions": versions(),
+        "platform": platform.platform(),
+        "inputs": inputs,
+        "solver": solver,
+        "outputs": list(outputs),
+    }
+
+
+class RunFolder:
+    """A results folder written atomically; use as a context manager.
+
+    Parameters
+    ----------
+    command : str
+        Names the default folder: ``results/<command>-<UTC time>``.
+    out : path, optional
+        The folder to create instead; it must not exist yet.
+    """
+
+    def __init__(self, command: str, out: str | Path | None = None) -> None:
+        self.command = command
+        self.out = Path(out) if out is not None else None
+        if self.out is not None and self.out.exists():
+            raise InputError(str(self.out), "", "already exists; refusing to overwrite it "
+                             "(choose another --out)")
+        self.files: list[str] = []
+        self.path: Path | None = None
+        self.final: Path | None = None
+
+    def __enter__(self) -> RunFolder:
+        parent = self.out.parent if self.out is not None else RESULTS_ROOT
+        parent.mkdir(parents=True, exist_ok=True)
+        self.path = Path(tempfile.mkdtemp(prefix=f".{self.command}-", dir=parent))
+        return self
+
+    def _target(self) -> Path:
+        if self.out is not None:
+            return self.out
+        stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%d-%H%M%S")
+        base = RESULTS_ROOT / f"{self.command}-{stamp}"
+        candidate, n = base, 1
+        while candidate.exists():
+            n += 1
+            candidate = base.with_name(f"{base.name}-{n}")
+        return candidate
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        assert self.path is not None
+        if exc_type is not None:
+            shutil.rmtree(self.path, ignore_errors=True)
+            return
+        target = self._target()
+        if target.exists():
+            shutil.rmtree(self.path, ignore_errors=True)
+            raise InputError(str(target), "", "appeared while the run was writing; "
+                             "refusing to overwrite it")
+        os.rename(self.path, target)
+        self.final = target
+
+    def file(self, name: str) -> Path:
+        """Path of a new file ``name`` inside the folder (recorded in the manifest)."""
+        assert self.path is not None, "use RunFolder as a context manager"
+        self.files.append(name)
+        return self.path / name
+
+    def write_csv(self, name: str, columns: Mapping[str, Sequence[Any]]) -> None:
+        """A tidy CSV: one column per entry of ``columns`` (names carry units)."""
+        names = list(columns)
+        data = [np.asarray(columns[n]) for n in names]
+        rows = zip(*data)
+        with self.file(name).open("w") as f:
+            f.write(",".join(names) + "\n")
+            for row in rows:
+                f.write(",".join(_csv_cell(v) for v in row) + "\n")
+
+    def write_json(self, name: str, value: Any) -> None:
+        """A JSON file of plain data."""
+        self.file(name).write_text(to_json(value) + "\n")
+
+
+def _csv_cell(value: Any) -> str:
+    if isinstance(value, (float, np.floating)):
+        return "" if not np.isfinite(value) else f"{value:.10g}"
+    if isinstance(value, (bool, np.bool_)):
+        return "1" if value else "0"
+    return str(value)

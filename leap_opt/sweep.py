@@ -1,0 +1,204 @@
+"""Parameter sweeps: the paper's Fig. 4 (steady hop height vs spring stiffness and damping).
+
+A sweep problem file (``problems/*.yaml``) names the stiffness grid, the damping ratios and the
+trial length. Points run in parallel worker processes; each worker builds its integrators once
+and reuses them for all its points. A point that fails is recorded with its status and the sweep
+carries on.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable
+
+import numpy as np
+
+from .errors import LeapOptError
+from .io import read_yaml
+from .model import Model
+from .schema import build, check
+from .simulate import INTEGRATORS, simulate
+
+
+@dataclass(frozen=True)
+class StiffnessGrid:
+    """Equally spaced spring stiffnesses [N/m]."""
+
+    start: float = field(metadata=check(gt=0))
+    stop: float = field(metadata=check(gt=0))
+    points: int = field(metadata=check(ge=1))
+
+    def __post_init__(self) -> None:
+        if self.stop < self.start:
+            raise ValueError(f"stop: must be >= start ({self.start:g}), got {self.stop:g}")
+
+    def values(self) -> np.ndarray:
+        """The stiffnesses [N/m]."""
+        return np.linspace(self.start, self.stop, self.points)
+
+
+@dataclass(frozen=True)
+class SweepProblem:
+    """A stiffness x damping-ratio sweep of the steady-state hop height.
+
+    ``model`` is a model file path relative to the problem file; ``--model`` overrides it.
+    """
+
+    name: str
+    stiffness_N_m: StiffnessGrid
+    damping_ratios: tuple[float, ...] = field(metadata=check(ge=0, min_len=1))
+    duration_s: float = field(default=10.0, metadata=check(gt=0))
+    integrator: str = field(default="cvodes", metadata=check(choices=INTEGRATORS))
+    model: str | None = None
+
+
+#: The shipped default problem: the paper's Fig. 4.
+DEFAULT_PROBLEM = Path(__file__).resolve().parent.parent / "problems" / "fig4_sweep.yaml"
+
+
+def load_sweep_problem(path: str | Path | None = None) -> tuple[SweepProblem, Path]:
+    """Read and validate a sweep problem file (the shipped Fig. 4 sweep by default).
+
+    Returns the problem and the path it was read from.
+    """
+    path = Path(path) if path is not None else DEFAULT_PROBLEM
+    problem = build(SweepProblem, read_yaml(path), str(path))
+    return problem, path
+
+
+@dataclass(frozen=True)
+class SweepPoint:
+    """One simulated point of a sweep."""
+
+    stiffness_N_m: float
+    damping_ratio: float
+    height_m: float
+    hops: int
+    status: str
+    wall_time_s: float
+    steps: int
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """All points of a sweep, in grid order, and the best stiffness per damping ratio."""
+
+    problem: SweepProblem
+    model: Model
+    points: list[SweepPoint]
+    wall_time_s: float
+    workers: int
+
+    def best(self) -> list[dict[str, float]]:
+        """Per damping ratio, the grid point of greatest height among those that succeeded."""
+        rows = []
+        for ratio in self.problem.damping_ratios:
+            ok = [p for p in self.points if p.damping_ratio == ratio and p.status == "ok"]
+            if ok:
+                top = max(ok, key=lambda p: p.height_m)
+                rows.append({"damping_ratio": ratio, "stiffness_N_m": top.stiffness_N_m,
+                             "height_m": top.height_m})
+        return rows
+
+    @property
+    def failures(self) -> int:
+        """Number of points that did not succeed."""
+        return sum(p.status != "ok" for p in self.points)
+
+
+def _run_point(model: Model, stiffness: float, ratio: float, duration: float,
+               integrator: str) -> SweepPoint:
+    started = time.perf_counter()
+    try:
+        result = simulate(model.with_spring(stiffness, ratio), duration=duration,
+                          integrator=integrator)
+    except (LeapOptError, RuntimeError, ValueError) as exc:  # recorded; the sweep goes on
+        return SweepPoint(stiffness, ratio, float("nan"), 0, f"failed: {exc}",
+                          time.perf_counter() - started, 0)
+    return SweepPoint(stiffness, ratio, result.steady_state_height_m, result.hops, "ok",
+                      time.perf_counter() - started, result.solver.steps)
+
+
+def _run_batch(model: Model, batch: list[tuple[float, float]], duration: float,
+               integrator: str) -> list[SweepPoint]:
+    return [_run_point(model, k, z, duration, integrator) for k, z in batch]
+
+
+def default_workers() -> int:
+    """Cores this process may use."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def run_sweep(problem: SweepProblem, model: Model, *, workers: int | None = None,
+              progress: Callable[[int], Any] | None = None) -> SweepResult:
+    """Simulate every (stiffness, damping ratio) point of ``problem``.
+
+    Parameters
+    ----------
+    problem : SweepProblem
+        Grid, damping ratios, trial length and integrator.
+    model : Model
+        The model whose spring is varied.
+    workers : int, optional
+        Worker processes; all available cores by default. 1 runs in this process.
+    progress : callable, optional
+        Called with the number of points just finished (for a progress bar).
+
+    Returns
+    -------
+    SweepResult
+        Points in grid order (damping ratio major), failures included with their status.
+    """
+    workers = workers or default_workers()
+    grid = [(float(k), float(z)) for z in problem.damping_ratios
+            for k in problem.stiffness_N_m.values()]
+    started = time.perf_counter()
+    done: dict[tuple[float, float], SweepPoint] = {}
+    if workers == 1:
+        for k, z in grid:
+            done[(k, z)] = _run_point(model, k, z, problem.duration_s, problem.integrator)
+            if progress:
+                progress(1)
+    else:
+        # small batches: few messages between processes, yet a smooth progress bar
+        batches = [grid[i:i + 4] for i in range(0, len(grid), 4)]
+        context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+            futures = [pool.submit(_run_batch, model, b, problem.duration_s, problem.integrator)
+                       for b in batches]
+            for future in as_completed(futures):
+                for point in future.result():
+                    done[(point.stiffness_N_m, point.damping_ratio)] = point
+                if progress:
+                    progress(len(future.result()))
+    points = [done[key] for key in grid]
+    return SweepResult(problem, model, points, time.perf_counter() - started, workers)
+
+
+def resolve_model_path(problem: SweepProblem, problem_path: Path) -> Path | None:
+    """The model file a problem names, relative to the problem file (``None`` if none)."""
+    if problem.model is None:
+        return None
+    return (problem_path.parent / problem.model).resolve()
+
+
+def sweep_rows(points: Iterable[SweepPoint]) -> dict[str, list[Any]]:
+    """Columns of ``sweep.csv``."""
+    points = list(points)
+    return {
+        "stiffness_N_m": [p.stiffness_N_m for p in points],
+        "damping_ratio": [p.damping_ratio for p in points],
+        "height_m": [p.height_m for p in points],
+        "hops": [p.hops for p in points],
+        "status": [p.status for p in points],
+        "steps": [p.steps for p in points],
+        "wall_time_s": [p.wall_time_s for p in points],
+    }
