@@ -13,7 +13,8 @@ from importlib.metadata import PackageNotFoundError, version
 from .controllers import BangBang
 from .errors import InputError, LeapOptError, SolverError
 from .model import Model, load_model, model_from_dict
-from .simulate import EnergyAudit, Event, SimulationResult, simulate
+from .simulation import EnergyAudit, Event, SimulationResult, simulate
+from .sweep import StiffnessGrid, SweepProblem, SweepResult, load_sweep_problem, run_sweep
 
 try:
     __version__ = version("leap-opt")
@@ -22,5 +23,6 @@ except PackageNotFoundError:  # running from a source tree that is not installed
 
 __all__ = [
     "BangBang", "EnergyAudit", "Event", "InputError", "LeapOptError", "Model", "SimulationResult",
-    "SolverError", "load_model", "model_from_dict", "simulate", "__version__",
+    "SolverError", "StiffnessGrid", "SweepProblem", "SweepResult", "load_model",
+    "load_sweep_problem", "model_from_dict", "run_sweep", "simulate", "__version__",
 ]

@@ -19,7 +19,7 @@ from .errors import InputError, LeapOptError
 from .io import RunFolder, manifest, to_json
 from .model import DEFAULT_MODEL, load_model
 from .plots import plot_simulation, plot_sweep
-from .simulate import INTEGRATORS, STATE_NAMES, SimulationResult, simulate
+from .simulation import INTEGRATORS, STATE_NAMES, SimulationResult, simulate
 from .sweep import (SweepResult, default_workers, load_sweep_problem, resolve_model_path,
                     run_sweep, sweep_rows)
 

@@ -13,7 +13,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 import numpy as np  # noqa: E402
 
-from .simulate import SimulationResult  # noqa: E402
+from .simulation import SimulationResult  # noqa: E402
 from .sweep import SweepResult  # noqa: E402
 
 
@@ -49,6 +49,7 @@ def plot_sweep(result: SweepResult, path: Path) -> None:
     """Fig. 4-like: steady hop height vs stiffness, one curve per damping ratio, optima marked."""
     fig, ax = plt.subplots(figsize=(8, 5))
     best = {row["damping_ratio"]: row for row in result.best()}
+    failed_label = "failed points"
     for i, ratio in enumerate(result.problem.damping_ratios):
         pts = [p for p in result.points if p.damping_ratio == ratio]
         k = np.array([p.stiffness_N_m for p in pts])
@@ -56,7 +57,8 @@ def plot_sweep(result: SweepResult, path: Path) -> None:
         ax.plot(k, 100 * h, color=f"C{i}", label=f"{100 * ratio:g} % critical damping")
         failed = [p.stiffness_N_m for p in pts if p.status != "ok"]
         if failed:
-            ax.plot(failed, np.zeros(len(failed)), "x", color=f"C{i}", label="failed points")
+            ax.plot(failed, np.zeros(len(failed)), "x", color=f"C{i}", label=failed_label)
+            failed_label = None
         if ratio in best:
             row = best[ratio]
             ax.plot(row["stiffness_N_m"], 100 * row["height_m"], "o", color=f"C{i}", ms=7)

@@ -22,7 +22,7 @@ from .errors import LeapOptError
 from .io import read_yaml
 from .model import Model
 from .schema import build, check
-from .simulate import INTEGRATORS, simulate
+from .simulation import INTEGRATORS, simulate
 
 
 @dataclass(frozen=True)

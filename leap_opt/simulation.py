@@ -316,6 +316,12 @@ class _Solver:
         return xs.copy(), qs.copy(), g.copy()
 
 
+def _columns(fn: ca.Function, x: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Evaluate ``fn(x, p)`` column by column (a mapped, buffered call: no DM conversions)."""
+    (out,) = _Buffered(fn.map(x.shape[1]), ("i0", "i1"), ("o0",))(x, p)
+    return out.copy()
+
+
 def _solver_reason(integrator: str, text: str) -> str:
     for line in text.splitlines():
         if "returned" in line:
@@ -340,44 +346,42 @@ def _hermite_root(g_a: float, r_a: float, g_b: float, r_b: float, h: float) -> f
     return h * g_a / (g_a - g_b)  # regula falsi
 
 
-@dataclass
-class _Bracket:
-    """A crossing bracketed between ``lo`` and ``hi`` seconds after the left state."""
+def _locate(solver: _Solver, x_a: np.ndarray, p: np.ndarray, hi: float, g_lo: np.ndarray,
+            g_hi: np.ndarray, guess: float, tol_s: float,
+            max_iter: int = 60) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+    """Find the first guard crossing after the state ``x_a``, bracketed within ``2 tol_s``.
 
-    lo: float
-    hi: float
-    g_lo: np.ndarray
-    g_hi: np.ndarray
-
-
-def _locate(solver: _Solver, x_a: np.ndarray, p: ca.DM, bracket: _Bracket, guess: float,
-            tol_s: float, max_iter: int = 60) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
-    """Narrow ``bracket`` to ``2 tol_s`` around the first crossing.
+    The window said a guard crossed between 0 and ``hi`` seconds after ``x_a`` (guards ``g_lo``
+    at 0, ``g_hi`` at ``hi``). Probes integrate from ``x_a`` itself, so the crossing is located
+    on that trajectory; if it has not crossed by ``hi`` (the window's trajectory differs within
+    the tolerances), the search moves on past ``hi``.
 
     Returns the time after ``x_a`` of the state just past the crossing, that state, its
     quadratures since ``x_a`` and its guard values.
     """
+    lo, width = 0.0, hi
+    known_hi: np.ndarray | None = g_hi
     for iteration in range(max_iter):
-        if bracket.hi - bracket.lo <= 2 * tol_s:
-            guess = 0.5 * (bracket.lo + bracket.hi)
-        s = min(max(guess, bracket.lo + tol_s), bracket.hi - tol_s)
+        s = min(max(guess, lo + tol_s), hi - tol_s)
         states, quads, g = solver.run_probe(x_a, p, s - tol_s, 2 * tol_s)
         before, after = g[:, 0], g[:, 1]
         if (before < -_FIRE_TOL).any():
-            bracket = _Bracket(bracket.lo, s - tol_s, bracket.g_lo, before)
+            hi, known_hi = s - tol_s, before
         elif (after < -_FIRE_TOL).any():
             return s + tol_s, states[:, 1], quads[:, 1], after
         else:
-            bracket = _Bracket(s + tol_s, bracket.hi, after, bracket.g_hi)
-        # next guess: regula falsi on the earliest-crossing guard, bisection after a few tries
-        if iteration >= 3:
-            guess = 0.5 * (bracket.lo + bracket.hi)
-            continue
-        crossing = bracket.g_hi < -_FIRE_TOL
-        lo_g, hi_g = bracket.g_lo[crossing], bracket.g_hi[crossing]
-        frac = np.min(lo_g / (lo_g - hi_g))
-        guess = bracket.lo + frac * (bracket.hi - bracket.lo)
-    raise SolverError(f"could not locate an event within {max_iter} iterations")
+            lo, g_lo = s + tol_s, after
+            if hi - lo < 2 * tol_s:  # not crossed on this trajectory yet: look further on
+                hi, known_hi = lo + width, None
+        if known_hi is None:
+            guess = hi
+        elif iteration >= 3 or hi - lo <= 4 * tol_s:
+            guess = 0.5 * (lo + hi)
+        else:  # regula falsi on the earliest-crossing guard
+            crossing = known_hi < -_FIRE_TOL
+            frac = np.min(g_lo[crossing] / (g_lo[crossing] - known_hi[crossing]))
+            guess = lo + frac * (hi - lo)
+    raise SolverError(f"could not locate an event within {max_iter} probes")
 
 
 def _window_span(g: np.ndarray, rate: np.ndarray, longest: float, shortest: float) -> float:
@@ -529,8 +533,7 @@ def simulate(
             np.column_stack([x, xs[:, j]]), p))
         crossing = np.nonzero(g_b < -_FIRE_TOL)[0]
         guess = min(_hermite_root(g_a[i], r_a[i], g_b[i], r_b[i], dt) for i in crossing)
-        offset, x, q_e, g_e = _locate(solver, x, p, _Bracket(0.0, dt, g_a, g_b), guess,
-                                      event_time_tol_s)
+        offset, x, q_e, g_e = _locate(solver, x, p, dt, g_a, g_b, guess, event_time_tol_s)
         span = shortest
         t, quad = t + offset, quad + q_e
 
@@ -555,8 +558,8 @@ def simulate(
         record.add(np.array([t]), x[:, None], quad[:, None], p, always=True)
 
     time_s, x_all, q_all, p_all = record.arrays()
-    signal_values = np.array(solver.signal_fn(x_all, p_all))
-    stored = np.array(solver.energy_fn(x_all[:, [0, -1]], p_all[:, [0, -1]]))
+    signal_values = _columns(solver.signal_fn, x_all, p_all)
+    stored = _columns(solver.energy_fn, x_all[:, [0, -1]], p_all[:, [0, -1]])
     change = stored[:, 1] - stored[:, 0]
     energy = EnergyAudit(*q_all[:, -1], *change[[3, 0, 1, 2]])
     stats = SolverStats(integrator, rtol, atol, solver.steps - steps0, solver.calls - calls0,

@@ -1,0 +1,141 @@
+"""The command line through its installed entry point: outputs, JSON, bad input, exit codes."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from leap_opt import SolverError, cli
+from conftest import MODELS
+
+LEAP_OPT = Path(sys.executable).with_name("leap-opt")
+
+
+def run(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([str(LEAP_OPT), *args], cwd=cwd, capture_output=True, text=True,
+                          timeout=600)
+
+
+def test_simulate_writes_a_run_folder_and_json(tmp_path):
+    out = tmp_path / "run"
+    proc = run("simulate", "--duration", "2", "--set", "spring.stiffness_N_m=600",
+               "--out", str(out), "--json", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout)
+    for key in ("steady_state_height_m", "apex_heights_m", "apex_times_s", "hops", "energy",
+                "solver", "model"):
+        assert key in summary
+    assert summary["model"]["spring"]["stiffness_N_m"] == 600
+    assert {"residual_J", "electrical_in_J"} <= set(summary["energy"])
+    assert {"name", "rtol", "atol", "steps", "wall_time_s"} <= set(summary["solver"])
+    assert summary["hops"] == len(summary["apex_heights_m"]) > 0
+    assert sorted(p.name for p in out.iterdir()) == ["events.csv", "manifest.json",
+                                                    "simulate.png", "trajectory.csv"]
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["inputs"]["model"]["spring"]["stiffness_N_m"] == 600
+    assert manifest["versions"]["casadi"] and manifest["solver"]["steps"] > 0
+    header = (out / "trajectory.csv").read_text().splitlines()[0].split(",")
+    assert header[:6] == ["time_s", "q1_m", "q2_m", "q1_dot_m_s", "q2_dot_m_s", "current_A"]
+    assert {"voltage_V", "ground_force_N", "mode"} <= set(header)
+    kinds = {line.split(",")[1] for line in (out / "events.csv").read_text().splitlines()[1:]}
+    assert {"touchdown", "lift-off", "voltage_switch", "apex"} <= kinds
+
+
+def test_simulate_summary_and_default_folders_are_never_overwritten(tmp_path):
+    first = run("simulate", "--duration", "0.5", "--no-plot", cwd=tmp_path)
+    second = run("simulate", "--duration", "0.5", "--no-plot", cwd=tmp_path)
+    assert first.returncode == second.returncode == 0
+    assert "steady-state height" in first.stdout and "wrote results/simulate-" in first.stdout
+    folders = sorted((tmp_path / "results").iterdir())
+    assert len(folders) == 2 and all((f / "manifest.json").exists() for f in folders)
+    assert not any(f.name.startswith(".") for f in folders)  # no temporary leftovers
+
+
+def _one_line_error(proc: subprocess.CompletedProcess, status: int) -> str:
+    assert proc.returncode == status, (proc.stdout, proc.stderr)
+    assert "Traceback" not in proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    return lines[0]
+
+
+@pytest.mark.parametrize("args, expected", [
+    (["--model", "missing.yaml"], "missing.yaml: no such file"),
+    (["--set", "spring.stiffness_N_m=-3"], "--set: spring.stiffness_N_m: must be > 0, got -3"),
+    (["--set", "spring.stifness_N_m=600"], "did you mean 'stiffness_N_m'?"),
+    (["--set", "controller.flight_threshold_m=1"], "--set: controller.flight_threshold_m: must"),
+    (["--set", "nothing.here=1"], "--set: nothing: unknown field"),
+])
+def test_simulate_bad_input_is_one_line_and_exit_2(tmp_path, args, expected):
+    line = _one_line_error(run("simulate", "--duration", "0.1", *args, cwd=tmp_path), 2)
+    assert expected in line
+
+
+def test_bad_model_file_names_file_and_field(tmp_path, write_yaml, table1):
+    table1["torso_mass_kg"] = -1
+    path = write_yaml(table1, "x.yaml")
+    line = _one_line_error(run("simulate", "--model", str(path), cwd=tmp_path), 2)
+    assert line == f"{path}: torso_mass_kg: must be > 0, got -1"
+
+
+def test_existing_out_folder_is_refused(tmp_path):
+    out = tmp_path / "taken"
+    out.mkdir()
+    line = _one_line_error(run("simulate", "--duration", "0.1", "--out", str(out),
+                               cwd=tmp_path), 2)
+    assert "already exists; refusing to overwrite" in line
+
+
+def test_integrator_failure_exits_1_with_its_reason(monkeypatch, capsys, tmp_path):
+    def failing(*args, **kwargs):
+        raise SolverError('cvodes failed: "CV_TOO_MUCH_WORK". Consult CVODES documentation.')
+
+    monkeypatch.setattr(cli, "simulate", failing)
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["simulate"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ['cvodes failed: "CV_TOO_MUCH_WORK". Consult CVODES documentation.']
+    assert not (tmp_path / "results").exists()
+
+
+def test_sweep_command_json_and_files(tmp_path, write_yaml):
+    problem = write_yaml({"name": "tiny", "model": str(MODELS / "leap_table1.yaml"),
+                          "stiffness_N_m": {"start": 500, "stop": 900, "points": 3},
+                          "damping_ratios": [0.1], "duration_s": 2.0}, "tiny.yaml")
+    out = tmp_path / "sweep"
+    proc = run("sweep", "--problem", str(problem), "--workers", "2", "--out", str(out),
+               "--json", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(proc.stdout)
+    assert [p["stiffness_N_m"] for p in result["points"]] == [500, 700, 900]
+    assert all(p["status"] == "ok" and p["height_m"] > 0 for p in result["points"])
+    best = result["best"][0]
+    assert best["damping_ratio"] == 0.1
+    assert best["height_m"] == max(p["height_m"] for p in result["points"])
+    assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "sweep.csv", "sweep.png"]
+
+
+@pytest.mark.parametrize("edit, expected", [
+    ({"damping_ratios": []}, "damping_ratios: must have at least 1 entries, got 0"),
+    ({"stiffness_N_m": {"start": 900, "stop": 500, "points": 3}},
+     "stiffness_N_m.stop: must be >= start (900), got 500"),
+    ({"integrator": "lsoda"}, "integrator: must be one of cvodes, idas, got 'lsoda'"),
+    ({"duraton_s": 1}, "duraton_s: unknown field; did you mean 'duration_s'?"),
+])
+def test_sweep_bad_problem_is_one_line_and_exit_2(tmp_path, write_yaml, edit, expected):
+    data = {"name": "bad", "stiffness_N_m": {"start": 500, "stop": 900, "points": 3},
+            "damping_ratios": [0.1], **edit}
+    path = write_yaml(data, "bad.yaml")
+    line = _one_line_error(run("sweep", "--problem", str(path), cwd=tmp_path), 2)
+    assert line == f"{path}: {expected}"
+
+
+def test_bad_command_line_values_exit_2(tmp_path):
+    proc = run("sweep", "--workers", "0", cwd=tmp_path)
+    assert proc.returncode == 2 and "must be >= 1" in proc.stderr
+    proc = run("simulate", "--duration", "-1", cwd=tmp_path)
+    assert proc.returncode == 2 and "must be > 0" in proc.stderr
