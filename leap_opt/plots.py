@@ -1,26 +1,25 @@
 """Figures a person would rather look at than read: the paper's Fig. 7 and Fig. 4 analogues.
 
-Plots use matplotlib's non-interactive Agg backend and are written to PNG files.
+Figures are built with matplotlib's object API (``Figure``, no pyplot), so writing a PNG never
+touches the backend of an interactive session or a notebook.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
-import numpy as np  # noqa: E402
-
-from .simulation import SimulationResult  # noqa: E402
-from .sweep import SweepResult  # noqa: E402
+from .simulation import SimulationResult
+from .sweep import SweepResult
 
 
 def plot_simulation(result: SimulationResult, path: Path) -> None:
     """Fig. 7-like: torso and foot height (top), commanded and actual coil force (bottom)."""
     t = result.time_s
-    fig, (top, bottom) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    fig = Figure(figsize=(9, 6), layout="tight")
+    top, bottom = fig.subplots(2, 1, sharex=True)
     top.plot(t, 100 * result.states[:, 0], label="torso height $q_1$")
     top.plot(t, 100 * result.signals["foot_height_m"], label="foot height $q_1 - q_2$")
     if result.hops:
@@ -40,14 +39,13 @@ def plot_simulation(result: SimulationResult, path: Path) -> None:
     bottom.legend(loc="upper right", fontsize=8)
     for ax in (top, bottom):
         ax.grid(alpha=0.3)
-    fig.tight_layout()
     fig.savefig(path, dpi=120)
-    plt.close(fig)
 
 
 def plot_sweep(result: SweepResult, path: Path) -> None:
     """Fig. 4-like: steady hop height vs stiffness, one curve per damping ratio, optima marked."""
-    fig, ax = plt.subplots(figsize=(8, 5))
+    fig = Figure(figsize=(8, 5), layout="tight")
+    ax = fig.subplots()
     best = {row["damping_ratio"]: row for row in result.best()}
     failed_label = "failed points"
     for i, ratio in enumerate(result.problem.damping_ratios):
@@ -70,6 +68,4 @@ def plot_sweep(result: SweepResult, path: Path) -> None:
     ax.set_title(f"{result.problem.name}: {result.model.name}")
     ax.grid(alpha=0.3)
     ax.legend()
-    fig.tight_layout()
     fig.savefig(path, dpi=120)
-    plt.close(fig)

@@ -542,15 +542,16 @@ def simulate(
             name = solver.guard_names[i]
             if i < len(CONTACT_NAMES):
                 contacts[i] = not contacts[i]
-                events.append(Event(t, _CONTACT_EVENTS[(name, contacts[i])]))
+                events.append(Event(float(t), _CONTACT_EVENTS[(name, contacts[i])]))
                 if name == "ground":
                     armed = not contacts[i]
             elif name == "apex":
                 armed = False
-                events.append(Event(t, "apex", float(x[0] - x[1])))
+                events.append(Event(float(t), "apex", float(x[0] - x[1])))
             else:
                 branch = controller.after_event(int(i) - len(CONTACT_NAMES), x, branch)
-                events.append(Event(t, "voltage_switch", controller.voltage(model, branch)))
+                events.append(Event(float(t), "voltage_switch",
+                                    controller.voltage(model, branch)))
         if len(events) > max_events:
             raise SolverError(f"more than {max_events} events by t = {t:.6g} s "
                               f"(chattering between modes?)")
@@ -561,7 +562,8 @@ def simulate(
     signal_values = _columns(solver.signal_fn, x_all, p_all)
     stored = _columns(solver.energy_fn, x_all[:, [0, -1]], p_all[:, [0, -1]])
     change = stored[:, 1] - stored[:, 0]
-    energy = EnergyAudit(*q_all[:, -1], *change[[3, 0, 1, 2]])
+    energy = EnergyAudit(*(float(v) for v in q_all[:, -1]),
+                         *(float(v) for v in change[[3, 0, 1, 2]]))
     stats = SolverStats(integrator, rtol, atol, solver.steps - steps0, solver.calls - calls0,
                         len(events), time.perf_counter() - started)
     signals = {name: signal_values[i] for i, name in enumerate(solver.signal_names)}
