@@ -131,6 +131,11 @@ class HopperDynamics:
         self.n_profile = n_profile
         self.n_controller = n_controller
         self.x = ca.SX.sym("x", len(STATE_NAMES))
+        #: the energy integrals of ``QUAD_NAMES``, integrated as extra states [J]
+        self.energy = ca.SX.sym("energy", len(QUAD_NAMES))
+        #: the integrated state: ``x`` then ``energy`` (CVODES integrates states much faster
+        #: than quadratures)
+        self.xe = ca.vertcat(self.x, self.energy)
         self.p = ca.SX.sym("p", len(PHYSICAL_NAMES) + n_profile + len(MODE_NAMES) + n_controller)
         names = PHYSICAL_NAMES + tuple(f"kf{i}" for i in range(n_profile)) + MODE_NAMES
         self._sym = {name: self.p[i] for i, name in enumerate(names)}
@@ -189,19 +194,24 @@ class HopperDynamics:
         a1, a2 = self.accelerations
         return ca.vertcat(self.x[2], self.x[3], a1, a2, self.current_rate)
 
-    def dae(self) -> dict[str, ca.SX]:
-        """Semi-explicit index-1 DAE form (for IDAS).
+    def ode_form(self) -> dict[str, ca.SX]:
+        """ODE form (for CVODES) of the state with its energy integrals, ``xe' = [f; quad]``."""
+        return {"x": self.xe, "p": self.p, "ode": ca.vertcat(self.ode, self.quad)}
 
-        Algebraic variables ``z = [q1'', q2'']``. The kinematics (q' = v, v' = z) and the coil
-        circuit (2) are differential; Newton's laws for torso (3) and foot (4) are algebraic:
-        ``0 = m1 z1 - (F_leg - m1 g)`` and ``0 = m2 (z1 - z2) - (-F_leg - m2 g + F_y)``.
+    def dae_form(self) -> dict[str, ca.SX]:
+        """Semi-explicit index-1 DAE form (for IDAS) of the state with its energy integrals.
+
+        Algebraic variables ``z = [q1'', q2'']``. The kinematics (q' = v, v' = z), the coil
+        circuit (2) and the energy integrals are differential; Newton's laws for torso (3) and
+        foot (4) are algebraic: ``0 = m1 z1 - (F_leg - m1 g)`` and
+        ``0 = m2 (z1 - z2) - (-F_leg - m2 g + F_y)``.
         """
         s, f = self, self.forces
         z = ca.SX.sym("z", 2)
         alg = ca.vertcat(s["m1"] * z[0] - (f["leg"] - s["m1"] * s["g"]),
                          s["m2"] * (z[0] - z[1]) - (-f["leg"] - s["m2"] * s["g"] + f["ground"]))
-        ode = ca.vertcat(self.x[2], self.x[3], z[0], z[1], self.current_rate)
-        return {"x": self.x, "z": z, "p": self.p, "ode": ode, "alg": alg, "quad": self.quad}
+        ode = ca.vertcat(self.x[2], self.x[3], z[0], z[1], self.current_rate, self.quad)
+        return {"x": self.xe, "z": z, "p": self.p, "ode": ode, "alg": alg}
 
     @cached_property
     def quad(self) -> ca.SX:

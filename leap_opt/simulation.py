@@ -30,7 +30,7 @@ import math
 import time
 from dataclasses import dataclass, field
 from functools import lru_cache
-from typing import Any
+from typing import Any, Sequence
 
 import casadi as ca
 import numpy as np
@@ -49,6 +49,8 @@ _CONTACT_EVENTS = {  # (contact, now active) -> event kind
     ("min_stop", True): "min_stop_contact", ("min_stop", False): "min_stop_release",
 }
 _FIRE_TOL = 1e-12  # a guard fires below -_FIRE_TOL: round-off on an idle guard is not a crossing
+_SCAN_POINTS = 64  # points per scan of the interpolant when locating a crossing
+_CHUNK = 512  # columns per call when evaluating signals along a trajectory
 
 
 @dataclass(frozen=True)
@@ -230,96 +232,94 @@ class _Buffered:
 
 
 class _Solver:
-    """The integrators and helper functions for one :class:`SolverConfig` and controller."""
+    """The integrator and helper functions for one :class:`SolverConfig` and controller.
+
+    The integrated state ``xe`` is the hopper's state followed by its energy integrals.
+    """
 
     def __init__(self, config: SolverConfig, controller: BangBang) -> None:
         self.config = config
         dyn = HopperDynamics(config.n_profile, controller.parameters_size)
+        self.n_state = dyn.xe.shape[0]
         self.guard_names = CONTACT_NAMES + controller.guard_names + ("apex",)
         guards = dyn.guards(controller.guards(dyn.x, dyn.controller_parameters))
         rate = ca.jtimes(guards, dyn.x, dyn.ode)
-        guard_fn = ca.Function("guards", [dyn.x, dyn.p], [guards, rate], ["x", "p"],
-                               ["g", "rate"])
-        values_fn = ca.Function("guard_values", [dyn.x, dyn.p], [guards], ["x", "p"], ["g"])
+        rhs = ca.vertcat(dyn.ode, dyn.quad)
+        point = ca.Function("point", [dyn.xe, dyn.p], [rhs, guards, rate], ["x", "p"],
+                            ["rhs", "g", "rate"])
+        values = ca.Function("guard_values", [dyn.xe, dyn.p], [guards], ["x", "p"], ["g"])
         n = config.window_points
-        self.guards = _Buffered(guard_fn.map("pair_guards", "serial", 2, [1], []), ("x", "p"),
-                                ("g", "rate"))
-        self.window_guards = _Buffered(values_fn.map("window_guards", "serial", n, [1], []),
+        self.points = _Buffered(point.map("pair", "serial", 2, [1], []), ("x", "p"),
+                                ("rhs", "g", "rate"))
+        self.window_guards = _Buffered(values.map("window_guards", "serial", n, [1], []),
                                        ("x", "p"), ("g",))
-        self.probe_guards = _Buffered(values_fn.map("probe_guards", "serial", 2, [1], []),
-                                      ("x", "p"), ("g",))
-        self.energy_fn = ca.Function("stored_energy", [dyn.x, dyn.p], [dyn.stored_energy])
+        self.scan_guards = _Buffered(values.map("scan_guards", "serial", _SCAN_POINTS, [1], []),
+                                     ("x", "p"), ("g",))
+        energy = ca.Function("stored_energy", [dyn.xe, dyn.p], [dyn.stored_energy], ["x", "p"],
+                             ["e"])
+        self.stored_energy = _Buffered(energy.map(2), ("x", "p"), ("e",))
         signals = dyn.outputs()
         self.signal_names = tuple(signals)
-        self.signal_fn = ca.Function("signals", [dyn.x, dyn.p], [ca.vertcat(*signals.values())])
+        signal_fn = ca.Function("signals", [dyn.xe, dyn.p], [ca.vertcat(*signals.values())],
+                                ["x", "p"], ["s"])
+        self.signal_chunk = _Buffered(signal_fn.map(_CHUNK), ("x", "p"), ("s",))
         opts: dict[str, Any] = {"abstol": config.atol, "reltol": config.rtol,
                                 "max_num_steps": config.max_steps,
                                 "disable_internal_warnings": True}
         if config.integrator == "cvodes":
-            dae = {"x": dyn.x, "p": dyn.p, "ode": dyn.ode, "quad": dyn.quad}
+            dae = dyn.ode_form()
             inputs: tuple[str, ...] = ("x0", "p")
         elif config.integrator == "idas":
-            dae = dyn.dae()
+            dae = dyn.dae_form()
             inputs = ("x0", "p", "z0")
-            accelerations = ca.vertcat(*dyn.accelerations)
-            self.accelerations = _Buffered(ca.Function("a", [dyn.x, dyn.p], [accelerations],
-                                                       ["x", "p"], ["a"]), ("x", "p"), ("a",))
+            # the accelerations jump at impacts: keep them out of the error test; z0 is given
+            # consistent (from the explicit form), so IDACalcIC is not needed
+            opts.update(suppress_algebraic=True, calc_ic=False)
+            self.accelerations = _Buffered(
+                ca.Function("a", [dyn.xe, dyn.p], [ca.vertcat(*dyn.accelerations)], ["x", "p"],
+                            ["a"]), ("x", "p"), ("a",))
         else:
             raise ValueError(f"integrator must be one of {', '.join(INTEGRATORS)}")
-        # time is scaled so that one built integrator serves windows and probes of any length:
-        # the window spans p[-1] seconds (points at equal fractions of it), the probe two
-        # intervals of lengths u[0] and u[1]
+        # time is scaled by the last parameter, so that one built integrator serves windows of
+        # any length; its points sit at equal fractions of the window
         span = ca.SX.sym("span")
-        window_dae = dict(dae, p=ca.vertcat(dyn.p, span), ode=span * dae["ode"],
-                          quad=span * dae["quad"])
+        scaled = dict(dae, p=ca.vertcat(dyn.p, span), ode=span * dae["ode"])
         fractions = np.arange(1, n + 1) / n
-        window = ca.integrator("window", config.integrator, window_dae, 0.0, fractions, opts)
-        self.window = _Buffered(window, inputs, ("xf", "qf"))
-        u = ca.SX.sym("u")
-        probe_dae = dict(dae, u=u, ode=u * dae["ode"], quad=u * dae["quad"])
-        probe = ca.integrator("probe", config.integrator, probe_dae, 0.0, [1.0, 2.0], opts)
-        self.probe = _Buffered(probe, inputs + ("u",), ("xf", "qf"))
+        self.window = _Buffered(ca.integrator("window", config.integrator, scaled, 0.0,
+                                              fractions, opts), inputs, ("xf",))
         self.steps = 0
         self.calls = 0
 
-    def _integrate(self, which: str, x: np.ndarray, p: np.ndarray,
-                   extra: tuple[Any, ...] = ()) -> list[np.ndarray]:
-        fn = self.window if which == "window" else self.probe
-        args: tuple[Any, ...] = (x, p)
+    def run_window(self, x: np.ndarray, p: np.ndarray, span_s: float) -> tuple[np.ndarray, ...]:
+        """States and guards at ``window_points`` equally spaced points of a window of
+        ``span_s`` seconds (copies)."""
+        args: tuple[Any, ...] = (x, np.append(p, span_s))
         if self.config.integrator == "idas":
-            args += (self.accelerations(x, p[:self.accelerations.args[1].shape[0]])[0],)
+            args += (self.accelerations(x, p)[0],)
         try:
-            out = fn(*args, *extra)
+            (xs,) = self.window(*args)
         except RuntimeError as exc:
             raise SolverError(_solver_reason(self.config.integrator, str(exc))) from None
         self.calls += 1
-        self.steps += int(fn.buffer.stats()["nsteps"])
+        self.steps += int(self.window.buffer.stats()["nsteps"])
+        (g,) = self.window_guards(xs, p)
+        return xs.copy(), g.copy()
+
+    def signals(self, x: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """The derived signals at every column of ``x`` (with ``p`` per column)."""
+        out = np.empty((len(self.signal_names), x.shape[1]))
+        for start in range(0, x.shape[1], _CHUNK):
+            stop = min(start + _CHUNK, x.shape[1])
+            pad = _CHUNK - (stop - start)  # repeat the last column to fill the chunk
+            cols = np.concatenate([np.arange(start, stop), np.full(pad, stop - 1)])
+            (values,) = self.signal_chunk(x[:, cols], p[:, cols])
+            out[:, start:stop] = values[:, :stop - start]
         return out
 
-    def guard_values(self, xs: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Guards and their time derivatives at two states (columns of ``xs``; copies)."""
-        g, rate = self.guards(xs, p)
-        return g.copy(), rate.copy()
-
-    def run_window(self, x: np.ndarray, p: np.ndarray, span_s: float) -> tuple[np.ndarray, ...]:
-        """States, quadratures and guards at ``window_points`` equally spaced points of a window
-        of ``span_s`` seconds (copies)."""
-        xs, qs = self._integrate("window", x, np.append(p, span_s))
-        (g,) = self.window_guards(xs, p)
-        return xs.copy(), qs.copy(), g.copy()
-
-    def run_probe(self, x: np.ndarray, p: np.ndarray, first_s: float,
-                  second_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """States, quadratures and guards after ``first_s`` and ``first_s + second_s`` (copies)."""
-        xs, qs = self._integrate("probe", x, p, ((first_s, second_s),))
-        (g,) = self.probe_guards(xs, p)
-        return xs.copy(), qs.copy(), g.copy()
-
-
-def _columns(fn: ca.Function, x: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """Evaluate ``fn(x, p)`` column by column (a mapped, buffered call: no DM conversions)."""
-    (out,) = _Buffered(fn.map(x.shape[1]), ("i0", "i1"), ("o0",))(x, p)
-    return out.copy()
+    def at_points(self, a: np.ndarray, b: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Right-hand side, guards and guard rates at two states (columns; copies)."""
+        rhs, g, rate = self.points(np.column_stack([a, b]), p)
+        return rhs.copy(), g.copy(), rate.copy()
 
 
 def _solver_reason(integrator: str, text: str) -> str:
@@ -346,42 +346,40 @@ def _hermite_root(g_a: float, r_a: float, g_b: float, r_b: float, h: float) -> f
     return h * g_a / (g_a - g_b)  # regula falsi
 
 
-def _locate(solver: _Solver, x_a: np.ndarray, p: np.ndarray, hi: float, g_lo: np.ndarray,
-            g_hi: np.ndarray, guess: float, tol_s: float,
-            max_iter: int = 60) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
-    """Find the first guard crossing after the state ``x_a``, bracketed within ``2 tol_s``.
+def _hermite(t_a: float, x_a: np.ndarray, f_a: np.ndarray, t_b: float, x_b: np.ndarray,
+             f_b: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """Cubic Hermite interpolation of the states between two points (columns at ``times``)."""
+    h = t_b - t_a
+    s = (times - t_a) / h
+    h00, h10 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s
+    h01, h11 = -2 * s**3 + 3 * s**2, s**3 - s**2
+    return (np.outer(x_a, h00) + np.outer(h * f_a, h10) + np.outer(x_b, h01)
+            + np.outer(h * f_b, h11))
 
-    The window said a guard crossed between 0 and ``hi`` seconds after ``x_a`` (guards ``g_lo``
-    at 0, ``g_hi`` at ``hi``). Probes integrate from ``x_a`` itself, so the crossing is located
-    on that trajectory; if it has not crossed by ``hi`` (the window's trajectory differs within
-    the tolerances), the search moves on past ``hi``.
 
-    Returns the time after ``x_a`` of the state just past the crossing, that state, its
-    quadratures since ``x_a`` and its guard values.
+def _locate(solver: _Solver, p: np.ndarray, t_a: float, x_a: np.ndarray, t_b: float,
+            x_b: np.ndarray, tol_s: float) -> tuple[float, np.ndarray, np.ndarray]:
+    """The first guard crossing between two close points of one mode, within ``tol_s``.
+
+    Scans the cubic Hermite interpolant of the states (exact at both points, with the
+    right-hand side as slopes) on ``_SCAN_POINTS`` points, then on the first bracket, until the
+    bracket is narrower than ``tol_s``. Returns the time, the (interpolated) state just past the
+    crossing, and its guard values.
     """
-    lo, width = 0.0, hi
-    known_hi: np.ndarray | None = g_hi
-    for iteration in range(max_iter):
-        s = min(max(guess, lo + tol_s), hi - tol_s)
-        states, quads, g = solver.run_probe(x_a, p, s - tol_s, 2 * tol_s)
-        before, after = g[:, 0], g[:, 1]
-        if (before < -_FIRE_TOL).any():
-            hi, known_hi = s - tol_s, before
-        elif (after < -_FIRE_TOL).any():
-            return s + tol_s, states[:, 1], quads[:, 1], after
-        else:
-            lo, g_lo = s + tol_s, after
-            if hi - lo < 2 * tol_s:  # not crossed on this trajectory yet: look further on
-                hi, known_hi = lo + width, None
-        if known_hi is None:
-            guess = hi
-        elif iteration >= 3 or hi - lo <= 4 * tol_s:
-            guess = 0.5 * (lo + hi)
-        else:  # regula falsi on the earliest-crossing guard
-            crossing = known_hi < -_FIRE_TOL
-            frac = np.min(g_lo[crossing] / (g_lo[crossing] - known_hi[crossing]))
-            guess = lo + frac * (hi - lo)
-    raise SolverError(f"could not locate an event within {max_iter} probes")
+    rhs, _, _ = solver.at_points(x_a, x_b, p)
+    lo, hi = t_a, t_b
+    state, g = x_b, None
+    while g is None or hi - lo > tol_s:
+        times = lo + (hi - lo) * np.arange(1, _SCAN_POINTS + 1) / _SCAN_POINTS
+        states = _hermite(t_a, x_a, rhs[:, 0], t_b, x_b, rhs[:, 1], times)
+        (values,) = solver.scan_guards(states, p)
+        fired = np.nonzero((values < -_FIRE_TOL).any(axis=0))[0]
+        if fired.size == 0:  # round-off at the end point itself: the crossing is at t_b
+            return t_b, x_b, solver.at_points(x_b, x_b, p)[1][:, 0]
+        k = int(fired[0])
+        lo, hi = (times[k - 1] if k else lo), times[k]
+        state, g = states[:, k].copy(), values[:, k].copy()
+    return float(hi), state, g
 
 
 def _window_span(g: np.ndarray, rate: np.ndarray, longest: float, shortest: float) -> float:
@@ -394,37 +392,34 @@ def _window_span(g: np.ndarray, rate: np.ndarray, longest: float, shortest: floa
 
 
 class _Trajectory:
-    """Recorded points: times, states, cumulative quadratures and the parameters in force.
+    """Integrated points in time order, with the parameter vector in force at each.
 
-    Of the integrated points, the first in each ``output_interval_s`` bin is kept; events are
-    always kept.
+    :meth:`arrays` keeps the first point in each ``output_interval_s`` bin and every point
+    added with ``always`` (events, the end).
     """
 
-    def __init__(self, x: np.ndarray, quad: np.ndarray, p: np.ndarray,
-                 output_interval_s: float) -> None:
+    def __init__(self, x: np.ndarray, p: np.ndarray, output_interval_s: float) -> None:
         self.interval = output_interval_s
-        self.last_bin = 0.0
         self.times = [np.zeros(1)]
         self.states = [x[:, None]]
-        self.quads = [quad[:, None]]
-        self.params = [p[:, None]]
+        self.params = [p]
+        self.counts = [1]
+        self.always = [np.ones(1, bool)]
 
-    def add(self, times: np.ndarray, states: np.ndarray, quads: np.ndarray, p: np.ndarray,
+    def add(self, times: np.ndarray, states: np.ndarray, p: np.ndarray,
             always: bool = False) -> None:
-        bins = np.floor(times / self.interval)
-        keep = np.ones(times.size, bool) if always else \
-            np.diff(np.concatenate([[self.last_bin], bins])) > 0
-        if not keep.any():
-            return
-        self.last_bin = max(self.last_bin, bins[keep][-1])
-        self.times.append(times[keep])
-        self.states.append(states[:, keep])
-        self.quads.append(quads[:, keep])
-        self.params.append(np.repeat(p[:, None], np.count_nonzero(keep), axis=1))
+        self.times.append(times)
+        self.states.append(states)
+        self.params.append(p)
+        self.counts.append(times.size)
+        self.always.append(np.full(times.size, always))
 
-    def arrays(self) -> tuple[np.ndarray, ...]:
-        return (np.concatenate(self.times), np.column_stack(self.states),
-                np.column_stack(self.quads), np.column_stack(self.params))
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        times = np.concatenate(self.times)
+        bins = np.floor(times / self.interval)
+        keep = np.concatenate(self.always) | (np.diff(bins, prepend=-1.0) > 0)
+        params = np.repeat(np.column_stack(self.params), self.counts, axis=1)
+        return times[keep], np.column_stack(self.states)[:, keep], params[:, keep]
 
 
 def simulate(
@@ -438,6 +433,7 @@ def simulate(
     max_scan_interval_s: float = 2e-4,
     window_points: int = 100,
     event_time_tol_s: float = 1e-9,
+    interpolation_interval_s: float = 5e-6,
     output_interval_s: float = 1e-3,
     max_events: int = 100_000,
     max_steps: int = 50_000,
@@ -464,7 +460,10 @@ def simulate(
     window_points : int
         Points per integrated window.
     event_time_tol_s : float
-        Half-width of the final bracket around each event time [s].
+        Width of the final bracket around each event time [s].
+    interpolation_interval_s : float
+        A crossing is located on the interpolant once it is bracketed by integrated points at
+        most this far apart [s]; a wider bracket is integrated again, more finely, first.
     output_interval_s : float
         Spacing of the recorded trajectory [s]: the first integrated point in each interval is
         kept, plus every event and the final state.
@@ -493,49 +492,47 @@ def simulate(
     physical = physical_parameters(model)
     longest, shortest = window_points * max_scan_interval_s, window_points * 1e-6
 
-    x = np.array([model.initial.torso_height_m, model.initial.stroke_m, 0.0, 0.0, 0.0])
+    x = np.zeros(solver.n_state)  # the state, then its energy integrals (zero at the start)
+    x[:2] = model.initial.torso_height_m, model.initial.stroke_m
     branch = controller.initial_branch(model, x)
 
-    def pack(contacts: tuple[bool, ...], armed: bool) -> np.ndarray:
+    def pack(contacts: Sequence[bool], armed: bool) -> np.ndarray:
         mode = Mode(*contacts, controller.voltage(model, branch), armed,
                     controller.parameters(model, branch))
         return np.concatenate([physical, mode.values()])
 
     # a contact is active at the start where its law pushes
-    margins = -solver.guard_values(np.column_stack([x, x]), pack((False,) * 3, False))[0][:3, 0]
+    margins = -solver.at_points(x, x, pack((False,) * 3, False))[1][:3, 0]
     contacts = [bool(m > _FIRE_TOL) for m in margins]
     armed = False
-    p = pack(tuple(contacts), armed)
-    t, quad = 0.0, np.zeros(len(QUAD_NAMES))
-    record = _Trajectory(x, quad, p, output_interval_s)
+    p = pack(contacts, armed)
+    t = 0.0
+    record = _Trajectory(x, p, output_interval_s)
     events: list[Event] = []
+    span, refine = shortest, None
 
-    span = shortest
     while t < duration * (1 - 1e-15):
-        g_a, r_a = solver.guard_values(np.column_stack([x, x]), p)
-        span = min(max(_window_span(g_a[:, 0], r_a[:, 0], longest, shortest), 2 * span),
-                   duration - t)
-        xs, qs, g = solver.run_window(x, p, span)
-        dt = span / window_points
-        grid = t + dt * np.arange(1, window_points + 1)
+        if refine is None:  # a window a little longer than the predicted next crossing
+            _, g_now, rate_now = solver.at_points(x, x, p)
+            span = min(max(_window_span(g_now[:, 0], rate_now[:, 0], longest, shortest),
+                           2 * span), duration - t)
+        else:  # integrate a bracketed crossing again, more finely
+            span, refine = min(refine, duration - t), None
+        xs, g = solver.run_window(x, p, span)
+        grid = t + span * np.arange(1, window_points + 1) / window_points
         fired = np.nonzero((g < -_FIRE_TOL).any(axis=0))[0]
         if fired.size == 0:
-            record.add(grid, xs, quad[:, None] + qs, p, always=grid[-1] >= duration)
-            x, quad, t = xs[:, -1], quad + qs[:, -1], grid[-1]
+            record.add(grid, xs, p, always=grid[-1] >= duration)
+            x, t = xs[:, -1], grid[-1]
             continue
-
         j = int(fired[0])
         if j > 0:
+            record.add(grid[:j], xs[:, :j], p)
             x, t = xs[:, j - 1], grid[j - 1]
-            record.add(grid[:j], xs[:, :j], quad[:, None] + qs[:, :j], p)
-            quad = quad + qs[:, j - 1]
-        (g_a, g_b), (r_a, r_b) = (v.T for v in solver.guard_values(
-            np.column_stack([x, xs[:, j]]), p))
-        crossing = np.nonzero(g_b < -_FIRE_TOL)[0]
-        guess = min(_hermite_root(g_a[i], r_a[i], g_b[i], r_b[i], dt) for i in crossing)
-        offset, x, q_e, g_e = _locate(solver, x, p, dt, g_a, g_b, guess, event_time_tol_s)
-        span = shortest
-        t, quad = t + offset, quad + q_e
+        if grid[j] - t > interpolation_interval_s:
+            refine = grid[j] - t
+            continue
+        t, x, g_e = _locate(solver, p, t, x, grid[j], xs[:, j], event_time_tol_s)
 
         # apply every transition that fired at this instant
         for i in np.nonzero(g_e < -_FIRE_TOL)[0]:
@@ -549,25 +546,29 @@ def simulate(
                 armed = False
                 events.append(Event(float(t), "apex", float(x[0] - x[1])))
             else:
+                before = controller.voltage(model, branch)
                 branch = controller.after_event(int(i) - len(CONTACT_NAMES), x, branch)
-                events.append(Event(float(t), "voltage_switch",
-                                    controller.voltage(model, branch)))
+                if controller.voltage(model, branch) != before:
+                    events.append(Event(float(t), "voltage_switch",
+                                        controller.voltage(model, branch)))
         if len(events) > max_events:
             raise SolverError(f"more than {max_events} events by t = {t:.6g} s "
                               f"(chattering between modes?)")
-        p = pack(tuple(contacts), armed)
-        record.add(np.array([t]), x[:, None], quad[:, None], p, always=True)
+        p = pack(contacts, armed)
+        record.add(np.array([t]), x[:, None], p, always=True)
+        span = shortest
 
-    time_s, x_all, q_all, p_all = record.arrays()
-    signal_values = _columns(solver.signal_fn, x_all, p_all)
-    stored = _columns(solver.energy_fn, x_all[:, [0, -1]], p_all[:, [0, -1]])
+    time_s, x_all, p_all = record.arrays()
+    signal_values = solver.signals(x_all, p_all)
+    (stored,) = solver.stored_energy(x_all[:, [0, -1]], p_all[:, [0, -1]])
     change = stored[:, 1] - stored[:, 0]
-    energy = EnergyAudit(*(float(v) for v in q_all[:, -1]),
+    energy = EnergyAudit(*(float(v) for v in x_all[len(STATE_NAMES):, -1]),
                          *(float(v) for v in change[[3, 0, 1, 2]]))
     stats = SolverStats(integrator, rtol, atol, solver.steps - steps0, solver.calls - calls0,
                         len(events), time.perf_counter() - started)
     signals = {name: signal_values[i] for i, name in enumerate(solver.signal_names)}
-    return SimulationResult(model, duration, time_s, x_all.T, signals, events, energy, stats)
+    return SimulationResult(model, duration, time_s, x_all[:len(STATE_NAMES)].T, signals,
+                            events, energy, stats)
 
 
 __all__ = ["Event", "EnergyAudit", "SimulationResult", "SolverStats", "simulate", "INTEGRATORS",
