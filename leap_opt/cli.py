@@ -15,13 +15,12 @@ from typing import Any, Sequence
 from tqdm import tqdm
 
 from . import __version__
-from .errors import InputError, LeapOptError
+from .errors import LeapOptError
 from .io import RunFolder, manifest, to_json
 from .model import DEFAULT_MODEL, load_model
 from .plots import plot_simulation, plot_sweep
 from .simulation import INTEGRATORS, STATE_NAMES, SimulationResult, simulate
-from .sweep import (SweepResult, default_workers, load_sweep_problem, resolve_model_path,
-                    run_sweep, sweep_rows)
+from .sweep import default_workers, load_sweep_problem, resolve_model_path, run_sweep, sweep_rows
 
 
 def _positive_float(text: str) -> float:

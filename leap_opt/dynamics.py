@@ -103,7 +103,8 @@ def physical_parameters(model: Model) -> np.ndarray:
 
 
 def contact_force(kg: ca.SX, vmax: ca.SX, d: ca.SX, d_rate: ca.SX) -> ca.SX:
-    """Eq (5) in penetration form: ``kg d (1 + d'/vmax)`` for ``d > 0``, ``d' > -vmax``, else 0 [N]."""
+    """Eq (5) in penetration form [N]: ``kg d (1 + d'/vmax)`` for ``d > 0``, ``d' > -vmax``,
+    else 0."""
     return kg * ca.fmax(d, 0) * ca.fmax(1 + d_rate / vmax, 0)
 
 

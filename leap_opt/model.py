@@ -14,14 +14,14 @@ from typing import Any, Sequence
 
 from .errors import InputError
 from .io import read_yaml
-from .schema import apply_overrides, build, check, to_dict
+from .schema import Config, apply_overrides, build, check, to_dict
 
 #: The model used when none is named: Table I of the paper with an assumed bell-shaped Kf(q2).
 DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "models" / "leap_table1.yaml"
 
 
 @dataclass(frozen=True)
-class Spring:
+class Spring(Config):
     """Compression spring in parallel with the coil.
 
     Exactly one of ``damping_ratio`` (b = ratio * 2 sqrt(k m1), the paper's definition) and
@@ -34,12 +34,13 @@ class Spring:
     damping_N_s_m: float | None = field(default=None, metadata=check(ge=0, one_of="damping"))
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if (self.damping_ratio is None) == (self.damping_N_s_m is None):
             raise ValueError("damping_ratio: give exactly one of damping_ratio and damping_N_s_m")
 
 
 @dataclass(frozen=True)
-class Coil:
+class Coil(Config):
     """Voice coil: series R-L circuit with back-EMF, force F = Kf(q2) I (eqs 1-2)."""
 
     resistance_ohm: float = field(metadata=check(gt=0))
@@ -51,19 +52,20 @@ class Coil:
 
 
 @dataclass(frozen=True)
-class Stroke:
+class Stroke(Config):
     """Travel of the prismatic joint; hard stops at both ends use the ground contact law."""
 
     min_m: float
     max_m: float
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if not self.max_m > self.min_m:
             raise ValueError(f"max_m: must be > min_m ({self.min_m:g}), got {self.max_m:g}")
 
 
 @dataclass(frozen=True)
-class Ground:
+class Ground(Config):
     """Compliant ground, eq (5): F = -kg y (1 - y'/vmax) while y < 0 and y' < vmax."""
 
     stiffness_N_m: float = field(metadata=check(gt=0))
@@ -71,14 +73,14 @@ class Ground:
 
 
 @dataclass(frozen=True)
-class ControllerSettings:
+class ControllerSettings(Config):
     """Settings of the bang-bang law, eq (6)."""
 
     flight_threshold_m: float
 
 
 @dataclass(frozen=True)
-class InitialState:
+class InitialState(Config):
     """Initial torso height q1 and stroke q2; all velocities and the current start at zero."""
 
     torso_height_m: float
@@ -86,7 +88,7 @@ class InitialState:
 
 
 @dataclass(frozen=True)
-class Model:
+class Model(Config):
     """All parameters of one LEAP hopper (Table I of the paper and the model file)."""
 
     name: str
@@ -101,6 +103,7 @@ class Model:
     initial: InitialState
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         lo, hi = self.stroke.min_m, self.stroke.max_m
         if not lo < self.controller.flight_threshold_m < hi:
             raise ValueError(f"controller.flight_threshold_m: must lie inside the stroke "

@@ -1,10 +1,12 @@
 """Typed, validated configuration objects built from plain dictionaries (parsed YAML).
 
-A configuration class is a frozen dataclass whose fields carry their constraint in the field
-metadata (``field(metadata=check(gt=0))``). :func:`build` turns a nested dictionary into such an
-object, checking types, constraints and unknown keys, and raises :class:`~leap_opt.errors.InputError`
-naming the source file and the dotted field path. :func:`to_dict` is the inverse, so a resolved
-configuration can be written back in the same schema.
+A configuration class is a frozen dataclass deriving from :class:`Config`, whose fields carry
+their constraint in the field metadata (``field(metadata=check(gt=0))``); the constraints are
+checked whenever an object is made, in Python or from a file. :func:`build` turns a nested dictionary into such an
+object, checking types, constraints and unknown keys, and raises
+:class:`~leap_opt.errors.InputError` naming the source file and the dotted field path.
+:func:`to_dict` is the inverse, so a resolved configuration can be written back in the same
+schema.
 """
 
 from __future__ import annotations
@@ -54,18 +56,50 @@ def _join(path: str, name: str) -> str:
     return f"{path}.{name}" if path else name
 
 
-def _check_number(value: Any, meta: Mapping[str, Any], source: str, path: str) -> float:
+def _check_type_number(value: Any, source: str, path: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise InputError(source, path, f"must be a number, got {value!r}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise InputError(source, path, f"must be finite, got {value}")
-    for key, ok, word in (("gt", lambda a, b: a > b, ">"), ("ge", lambda a, b: a >= b, ">="),
-                          ("lt", lambda a, b: a < b, "<"), ("le", lambda a, b: a <= b, "<=")):
-        bound = meta.get(key)
-        if bound is not None and not ok(value, bound):
-            raise InputError(source, path, f"must be {word} {bound:g}, got {value:g}")
-    return value
+    return float(value)
+
+
+_BOUNDS = (("gt", lambda a, b: a > b, ">"), ("ge", lambda a, b: a >= b, ">="),
+           ("lt", lambda a, b: a < b, "<"), ("le", lambda a, b: a <= b, "<="))
+
+
+def _check_constraints(value: Any, meta: Mapping[str, Any], name: str) -> None:
+    """Raise ``ValueError("name: message")`` if ``value`` breaks its field's constraints."""
+    if value is None:
+        return
+    if isinstance(value, tuple):
+        min_len = meta.get("min_len")
+        if min_len is not None and len(value) < min_len:
+            raise ValueError(f"{name}: must have at least {min_len} entries, got {len(value)}")
+        for i, item in enumerate(value):
+            _check_constraints(item, meta, f"{name}[{i}]")
+    elif isinstance(value, str):
+        choices = meta.get("choices")
+        if choices and value not in choices:
+            raise ValueError(f"{name}: must be one of {', '.join(choices)}, got {value!r}"
+                             + _did_you_mean(value, choices))
+    elif isinstance(value, (int, float)) and not isinstance(value, bool):
+        if not math.isfinite(value):
+            raise ValueError(f"{name}: must be finite, got {value}")
+        for key, ok, word in _BOUNDS:
+            bound = meta.get(key)
+            if bound is not None and not ok(value, bound):
+                raise ValueError(f"{name}: must be {word} {bound:g}, got {value:g}")
+
+
+class Config:
+    """Base of the configuration dataclasses: field constraints hold for every object made.
+
+    A subclass with cross-field checks calls ``super().__post_init__()`` first and raises
+    ``ValueError("field: message")`` itself.
+    """
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+            _check_constraints(getattr(self, f.name), f.metadata, f.name)
 
 
 def _build_value(tp: Any, value: Any, meta: Mapping[str, Any], source: str, path: str) -> Any:
@@ -78,26 +112,19 @@ def _build_value(tp: Any, value: Any, meta: Mapping[str, Any], source: str, path
     if dataclasses.is_dataclass(tp):
         return build(tp, value, source, path)
     if tp is float:
-        return _check_number(value, meta, source, path)
+        return _check_type_number(value, source, path)
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise InputError(source, path, f"must be a whole number, got {value!r}")
-        return int(_check_number(value, meta, source, path))
+        return value
     if tp is str:
         if not isinstance(value, str):
             raise InputError(source, path, f"must be a string, got {value!r}")
-        choices = meta.get("choices")
-        if choices and value not in choices:
-            raise InputError(source, path, f"must be one of {', '.join(choices)}, got {value!r}"
-                             + _did_you_mean(value, choices))
         return value
     if origin is tuple:
         (item_tp, _) = typing.get_args(tp)
         if not isinstance(value, (list, tuple)):
             raise InputError(source, path, f"must be a list, got {value!r}")
-        min_len = meta.get("min_len")
-        if min_len is not None and len(value) < min_len:
-            raise InputError(source, path, f"must have at least {min_len} entries, got {len(value)}")
         return tuple(_build_value(item_tp, v, meta, source, f"{path}[{i}]")
                      for i, v in enumerate(value))
     raise TypeError(f"unsupported field type {tp!r} at {path}")  # a programming error
@@ -143,7 +170,7 @@ def build(cls: type[T], data: Any, source: str, path: str = "") -> T:
             raise InputError(source, _join(path, name), "missing required field")
     try:
         return cls(**values)
-    except ValueError as exc:  # cross-field checks in __post_init__ raise "field: message"
+    except ValueError as exc:  # Config.__post_init__ and cross-field checks: "field: message"
         field_path, _, message = str(exc).partition(": ")
         raise InputError(source, _join(path, field_path), message) from None
 

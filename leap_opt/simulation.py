@@ -3,25 +3,28 @@
 :func:`simulate` integrates the symbolic model (:mod:`leap_opt.dynamics`) with SUNDIALS CVODES
 (ODE form) or IDAS (DAE form) through CasADi, one smooth mode at a time:
 
-1. From the current state, integrate a *window* in the current mode and evaluate every guard and
-   its time derivative at the window's ``window_points`` equally spaced points. A window ends a
-   little after the earliest crossing that the guards' rates predict, and is never longer than
+1. From the current state, integrate a *window* in the current mode and evaluate every guard at
+   the window's ``window_points`` equally spaced points. A window ends a little after the
+   earliest crossing that the guards' rates predict, and is never longer than
    ``window_points * max_scan_interval_s``, so guards are checked at least that often.
-2. If a guard turns negative between two points, find the crossing: a cubic Hermite estimate from
-   the guard values and rates, then probes that integrate from the last point before the crossing
-   to just before and just after the estimate, until the crossing is bracketed within
-   ``2 * event_time_tol_s``. The state just *after* the crossing starts the next mode, so the new
-   mode's guards start non-negative and cannot fire again at once.
-3. Apply the transition (toggle a contact, switch the controller's branch, record an apex) and
+2. If a guard turns negative between two points further apart than
+   ``interpolation_interval_s``, integrate that interval again as a finer window.
+3. Once the bracket is that fine, scan the cubic Hermite interpolant of the state for the first
+   point where a guard is negative, down to ``event_time_tol_s``. The state just *after* the
+   crossing starts the next mode, so the new mode's guards start non-negative and cannot fire
+   again at once.
+4. Apply the transition (toggle a contact, switch the controller's branch, record an apex) and
    continue from the event.
+
+The integrated state is the hopper's state followed by the energy integrals of the audit.
 
 Why not CasADi's built-in integrator events (casadi 3.8)? They are detected only at output-grid
 points and located by interpolating within the last internal step, which fails ("tout too far back")
 whenever an output interval spans more than one step, and IDAS ignores them. The loop above checks
 the guards on a fine grid inside C++-integrated windows and locates each crossing exactly.
 
-Every model value is an integrator parameter, so the integrators are built once per process and
-configuration (:func:`solver_for`) and then serve any stiffness, damping or model variant.
+Every model value is an integrator parameter, so the integrator is built once per process and
+configuration (:func:`solver_for`) and then serves any stiffness, damping or model variant.
 """
 
 from __future__ import annotations
@@ -36,7 +39,7 @@ import casadi as ca
 import numpy as np
 
 from .controllers import BangBang
-from .dynamics import (CONTACT_NAMES, QUAD_NAMES, STATE_NAMES, HopperDynamics, Mode,
+from .dynamics import (CONTACT_NAMES, STATE_NAMES, HopperDynamics, Mode,
                        physical_parameters)
 from .errors import SolverError
 from .model import Model

@@ -21,12 +21,12 @@ import numpy as np
 from .errors import LeapOptError
 from .io import read_yaml
 from .model import Model
-from .schema import build, check
+from .schema import Config, build, check
 from .simulation import INTEGRATORS, simulate
 
 
 @dataclass(frozen=True)
-class StiffnessGrid:
+class StiffnessGrid(Config):
     """Equally spaced spring stiffnesses [N/m]."""
 
     start: float = field(metadata=check(gt=0))
@@ -34,6 +34,7 @@ class StiffnessGrid:
     points: int = field(metadata=check(ge=1))
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if self.stop < self.start:
             raise ValueError(f"stop: must be >= start ({self.start:g}), got {self.stop:g}")
 
@@ -43,7 +44,7 @@ class StiffnessGrid:
 
 
 @dataclass(frozen=True)
-class SweepProblem:
+class SweepProblem(Config):
     """A stiffness x damping-ratio sweep of the steady-state hop height.
 
     ``model`` is a model file path relative to the problem file; ``--model`` overrides it.
