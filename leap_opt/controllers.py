@@ -22,7 +22,6 @@ import numpy as np
 from .model import Model
 
 OFF, COMPRESS, EXTEND = 0, -1, 1
-_BRANCH_NAMES = {OFF: "off", COMPRESS: "compress", EXTEND: "extend"}
 
 
 @dataclass(frozen=True)
@@ -67,8 +66,3 @@ class BangBang:
     def parameters(self, model: Model, branch: int) -> tuple[float, ...]:
         """The values of ``p`` in :meth:`guards`."""
         return (model.controller.flight_threshold_m, float(branch))
-
-    @staticmethod
-    def branch_name(branch: int) -> str:
-        """Human name of a branch (``compress``, ``off``, ``extend``)."""
-        return _BRANCH_NAMES[branch]

@@ -63,6 +63,7 @@ def plot_sweep(result: SweepResult, path: Path) -> None:
             ax.annotate(f"{row['stiffness_N_m']:.0f} N/m\n{100 * row['height_m']:.2f} cm",
                         (row["stiffness_N_m"], 100 * row["height_m"]),
                         textcoords="offset points", xytext=(8, 4), fontsize=8, color=f"C{i}")
+    ax.set_ylim(bottom=0, top=1.15 * ax.get_ylim()[1])  # room for the optimum labels
     ax.set_xlabel("spring stiffness k [N/m]")
     ax.set_ylabel("steady-state hop height (foot clearance) [cm]")
     ax.set_title(f"{result.problem.name}: {result.model.name}")

@@ -2,8 +2,8 @@
 
 A configuration class is a frozen dataclass deriving from :class:`Config`, whose fields carry
 their constraint in the field metadata (``field(metadata=check(gt=0))``); the constraints are
-checked whenever an object is made, in Python or from a file. :func:`build` turns a nested dictionary into such an
-object, checking types, constraints and unknown keys, and raises
+checked whenever an object is made, in Python or from a file. :func:`build` turns a nested
+dictionary into such an object, checking types, constraints and unknown keys, and raises
 :class:`~leap_opt.errors.InputError` naming the source file and the dotted field path.
 :func:`to_dict` is the inverse, so a resolved configuration can be written back in the same
 schema.

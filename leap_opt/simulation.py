@@ -160,8 +160,6 @@ class SimulationResult:
     events: list[Event]
     energy: EnergyAudit
     solver: SolverStats
-    success: bool = True
-    message: str = "ok"
     apex_times_s: np.ndarray = field(init=False)
     apex_heights_m: np.ndarray = field(init=False)
 
@@ -229,7 +227,8 @@ class _Buffered:
 
     def __call__(self, *values: Any) -> list[np.ndarray]:
         for target, value in zip(self.args, values):
-            target[...] = np.reshape(value, target.shape)
+            target[...] = value if np.shape(value) == target.shape else \
+                np.reshape(value, target.shape)
         self._evaluate()
         return self.results
 
@@ -338,26 +337,14 @@ def solver_for(config: SolverConfig, controller: BangBang) -> _Solver:
     return _Solver(config, controller)
 
 
-def _hermite_root(g_a: float, r_a: float, g_b: float, r_b: float, h: float) -> float:
-    """First zero in (0, h) of the cubic Hermite interpolant of a guard (values g, rates r)."""
-    coeffs = [2 * g_a + h * r_a - 2 * g_b + h * r_b, -3 * g_a - 2 * h * r_a + 3 * g_b - h * r_b,
-              h * r_a, g_a]
-    roots = np.roots(coeffs) if abs(coeffs[0]) + abs(coeffs[1]) > 0 else np.array([])
-    real = sorted(r.real for r in roots if abs(r.imag) < 1e-9 and 0.0 < r.real < 1.0)
-    if real:
-        return real[0] * h
-    return h * g_a / (g_a - g_b)  # regula falsi
-
-
 def _hermite(t_a: float, x_a: np.ndarray, f_a: np.ndarray, t_b: float, x_b: np.ndarray,
              f_b: np.ndarray, times: np.ndarray) -> np.ndarray:
     """Cubic Hermite interpolation of the states between two points (columns at ``times``)."""
     h = t_b - t_a
     s = (times - t_a) / h
-    h00, h10 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s
-    h01, h11 = -2 * s**3 + 3 * s**2, s**3 - s**2
-    return (np.outer(x_a, h00) + np.outer(h * f_a, h10) + np.outer(x_b, h01)
-            + np.outer(h * f_b, h11))
+    s2, s3 = s * s, s * s * s
+    basis = np.stack([2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2])
+    return np.column_stack([x_a, h * f_a, x_b, h * f_b]) @ basis
 
 
 def _locate(solver: _Solver, p: np.ndarray, t_a: float, x_a: np.ndarray, t_b: float,
