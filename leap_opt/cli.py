@@ -8,6 +8,7 @@ file and field and exits with status 2; a solver failure prints its reason and e
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 from typing import Any, Sequence
@@ -15,12 +16,13 @@ from typing import Any, Sequence
 from tqdm import tqdm
 
 from . import __version__
-from .errors import LeapOptError
+from .errors import InputError, LeapOptError
 from .io import RunFolder, manifest, to_json
 from .model import DEFAULT_MODEL, load_model
 from .plots import plot_simulation, plot_sweep
 from .simulation import INTEGRATORS, STATE_NAMES, SimulationResult, simulate
-from .sweep import default_workers, load_sweep_problem, resolve_model_path, run_sweep, sweep_rows
+from .sweep import (SWEPT_FIELDS, default_workers, load_sweep_problem, resolve_model_path,
+                    run_sweep, sweep_rows)
 
 
 def _positive_float(text: str) -> float:
@@ -28,8 +30,8 @@ def _positive_float(text: str) -> float:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    if not (value > 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
     return value
 
 
@@ -43,9 +45,10 @@ def _positive_int(text: str) -> int:
     return value
 
 
-def _model_options(parser: argparse.ArgumentParser) -> None:
+def _model_options(parser: argparse.ArgumentParser,
+                   default: str = "the shipped models/leap_table1.yaml") -> None:
     parser.add_argument("--model", type=Path, metavar="FILE",
-                        help="model YAML file (default: the shipped models/leap_table1.yaml)")
+                        help=f"model YAML file (default: {default})")
     parser.add_argument("--set", action="append", default=[], metavar="PATH=VALUE",
                         help="override a model field, e.g. spring.stiffness_N_m=600 (repeatable)")
 
@@ -81,7 +84,8 @@ def build_parser() -> argparse.ArgumentParser:
                                 "a sweep problem and find the best spring per damping ratio.")
     sweep.add_argument("--problem", type=Path, metavar="FILE",
                        help="sweep problem YAML (default: problems/fig4_sweep.yaml)")
-    _model_options(sweep)
+    _model_options(sweep, "the model the problem file names, else models/leap_table1.yaml; "
+                   "the sweep sets the spring's stiffness and damping ratio itself")
     sweep.add_argument("--workers", type=_positive_int, default=None, metavar="N",
                        help=f"worker processes (default: all cores, here {default_workers()})")
     _output_options(sweep)
@@ -104,16 +108,20 @@ def _simulation_summary(result: SimulationResult) -> dict[str, Any]:
 
 def _simulate(args: argparse.Namespace) -> int:
     model = load_model(args.model, args.set)
+    run = RunFolder("simulate", args.out)  # refuses an existing --out before any work
     result = simulate(model, duration=args.duration, integrator=args.integrator)
-    with RunFolder("simulate", args.out) as run:
+    with run:
         columns: dict[str, Any] = {"time_s": result.time_s}
         columns.update({name: result.states[:, i] for i, name in enumerate(STATE_NAMES)})
         columns.update(result.signals)
         columns["mode"] = result.mode_labels()
         run.write_csv("trajectory.csv", columns)
-        run.write_csv("events.csv", {"time_s": [e.time_s for e in result.events],
-                                     "kind": [e.kind for e in result.events],
-                                     "value": [e.value for e in result.events]})
+        run.write_csv("events.csv", {
+            "time_s": [e.time_s for e in result.events],
+            "kind": [e.kind for e in result.events],
+            "voltage_V": [e.value if e.kind == "voltage_switch" else math.nan
+                          for e in result.events],
+            "foot_height_m": [e.value if e.kind == "apex" else math.nan for e in result.events]})
         if not args.no_plot:
             plot_simulation(result, run.file("simulate.png"))
         inputs = {"model_file": str(args.model or DEFAULT_MODEL), "overrides": args.set,
@@ -130,9 +138,11 @@ def _simulate(args: argparse.Namespace) -> int:
           f"N s/m, {result.duration_s:g} s, {s.name}")
     print(f"  hops {result.hops}, steady-state height {1000 * result.steady_state_height_m:.2f} "
           "mm (mean foot apex over the second half)")
+    share = (f"{abs(e.residual_J) / e.electrical_in_J:.1e} of in" if e.electrical_in_J > 1e-9
+             else "no electrical input")
     print(f"  energy in {e.electrical_in_J:.2f} J: copper {e.copper_loss_J:.2f} J, damper "
           f"{e.damper_loss_J:.2f} J, contacts {e.contact_loss_J:.2f} J; residual "
-          f"{e.residual_J:.2e} J ({abs(e.residual_J) / max(e.electrical_in_J, 1e-300):.1e} of in)")
+          f"{e.residual_J:.2e} J ({share})")
     print(f"  solver: {s.steps} steps, {s.events} events, {s.wall_time_s:.2f} s wall")
     print(f"  wrote {run.final}/ ({', '.join(run.files)})")
     return 0
@@ -140,8 +150,14 @@ def _simulate(args: argparse.Namespace) -> int:
 
 def _sweep(args: argparse.Namespace) -> int:
     problem, problem_path = load_sweep_problem(args.problem)
+    for item in args.set:
+        path = item.partition("=")[0].strip()
+        if path in SWEPT_FIELDS:
+            raise InputError("--set", path, "is what the sweep varies; change the problem "
+                             "file's stiffness_N_m or damping_ratios instead")
     model_path = args.model or resolve_model_path(problem, problem_path)
     model = load_model(model_path, args.set)
+    run = RunFolder("sweep", args.out)  # refuses an existing --out before any work
     count = len(problem.damping_ratios) * problem.stiffness_N_m.points
     with tqdm(total=count, desc="sweep", unit="point", file=sys.stderr, disable=None,
               leave=False) as bar:
@@ -149,7 +165,7 @@ def _sweep(args: argparse.Namespace) -> int:
     if result.failures == len(result.points):
         first = result.points[0].status
         raise LeapOptError(f"every sweep point failed; the first: {first}")
-    with RunFolder("sweep", args.out) as run:
+    with run:
         run.write_csv("sweep.csv", sweep_rows(result.points))
         plot_sweep(result, run.file("sweep.png"))
         inputs = {"problem_file": str(problem_path), "model_file": str(model_path or

@@ -1,20 +1,21 @@
 """Controllers that decide the coil voltage.
 
-A controller is used by the hybrid simulator (:mod:`leap_opt.simulate`) through four members:
+The hybrid simulator (:mod:`leap_opt.simulation`) uses a controller through the
+:class:`Controller` protocol: its state guards (CasADi expressions, >= 0 while its current
+*branch* holds), how a crossing changes the branch, and the voltage and guard parameters of a
+branch. The voltage is held constant between events, so a continuous law with piecewise-constant
+output (the paper's bang-bang law) is exact.
 
-* ``parameters_size`` -- how many values it adds to the integrator's parameter vector;
-* ``guards(x, p)`` -- its zero-crossing functions (CasADi SX, >= 0 while its branch holds);
-* ``initial_branch(model, x)`` and ``after_event(index, x, branch)`` -- its discrete state;
-* ``voltage(model, branch)`` and ``parameters(model, branch)`` -- what the current branch means.
-
-The voltage is held constant between events, so a continuous law with piecewise-constant output
-(the paper's bang-bang law) is exact. A sampled controller (a 1 kHz loop with zero-order hold)
-fits the same interface with time events at the sample instants instead of state guards.
+A sampled controller (a 1 kHz loop with zero-order hold) also holds its voltage between events;
+what it needs in addition is *time* events at its sample instants, which the simulator's loop
+does not have yet (it would end windows at the next sample time). That is the extension point
+for discrete-time controllers.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar, Protocol
 
 import casadi as ca
 import numpy as np
@@ -22,6 +23,32 @@ import numpy as np
 from .model import Model
 
 OFF, COMPRESS, EXTEND = 0, -1, 1
+
+
+class Controller(Protocol):
+    """What the simulator needs of a controller (see the module docstring)."""
+
+    #: Name in results and manifests.
+    name: ClassVar[str]
+    #: How many values :meth:`parameters` returns (appended to the integrator's parameters).
+    parameters_size: ClassVar[int]
+    #: One name per guard returned by :meth:`guards`.
+    guard_names: ClassVar[tuple[str, ...]]
+
+    def guards(self, x: ca.SX, p: ca.SX) -> ca.SX:
+        """Zero-crossing functions of the state ``x`` and the controller parameters ``p``."""
+
+    def initial_branch(self, model: Model, x: np.ndarray) -> int:
+        """The branch at the initial state."""
+
+    def after_event(self, index: int, x: np.ndarray, branch: int) -> int:
+        """The branch after guard ``index`` crossed at state ``x``."""
+
+    def voltage(self, model: Model, branch: int) -> float:
+        """The coil voltage [V] held while ``branch`` holds."""
+
+    def parameters(self, model: Model, branch: int) -> tuple[float, ...]:
+        """The values of ``p`` in :meth:`guards` while ``branch`` holds."""
 
 
 @dataclass(frozen=True)
@@ -33,9 +60,9 @@ class BangBang:
     Both switches are located events: the threshold crossing and the sign change of ``q2'``.
     """
 
-    name: str = "bang-bang"
-    parameters_size: int = 2
-    guard_names: tuple[str, ...] = ("flight_threshold", "stroke_reversal")
+    name: ClassVar[str] = "bang-bang"
+    parameters_size: ClassVar[int] = 2
+    guard_names: ClassVar[tuple[str, ...]] = ("flight_threshold", "stroke_reversal")
 
     def guards(self, x: ca.SX, p: ca.SX) -> ca.SX:
         """[threshold guard, stroke-rate guard]; ``p = [q2_thresh, branch]``."""

@@ -52,6 +52,9 @@ MODE_NAMES = ("ground_contact", "max_stop_contact", "min_stop_contact", "voltage
 QUAD_NAMES = ("electrical_in_J", "copper_loss_J", "damper_loss_J", "contact_loss_J",
               "emf_mismatch_J")
 
+#: Stored energies in the order of :attr:`HopperDynamics.stored_energy`.
+STORED_ENERGY_NAMES = ("kinetic", "gravity", "spring", "magnetic")
+
 #: Contact guards, in the order of :attr:`HopperDynamics.guards` (controller guards follow).
 CONTACT_NAMES = ("ground", "max_stop", "min_stop")
 

@@ -12,6 +12,7 @@ import datetime as _dt
 import json
 import os
 import platform
+import re
 import shutil
 import sys
 import tempfile
@@ -29,17 +30,35 @@ from .errors import InputError
 RESULTS_ROOT = Path("results")
 
 
+class _Loader(yaml.SafeLoader):
+    """YAML's safe loader, reading ``1e-3`` and ``5e3`` as numbers (as YAML 1.2 does; PyYAML's
+    YAML 1.1 rules would make them strings)."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    list("-+0123456789."))
+
+
+def parse_yaml(text: str) -> Any:
+    """Parse YAML text (``yaml.YAMLError`` on bad syntax)."""
+    return yaml.load(text, Loader=_Loader)
+
+
 def read_yaml(path: str | Path) -> dict[str, Any]:
     """Parse a YAML file into a mapping; ``InputError`` naming the file on any failure."""
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise InputError(str(path), "", "no such file") from None
+    except UnicodeDecodeError:
+        raise InputError(str(path), "", "is not a UTF-8 text file") from None
     except OSError as exc:
         raise InputError(str(path), "", f"cannot read: {exc.strerror}") from None
     try:
-        data = yaml.safe_load(text)
+        data = parse_yaml(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
@@ -118,8 +137,12 @@ class RunFolder:
 
     def __enter__(self) -> RunFolder:
         parent = self.out.parent if self.out is not None else RESULTS_ROOT
-        parent.mkdir(parents=True, exist_ok=True)
-        self.path = Path(tempfile.mkdtemp(prefix=f".{self.command}-", dir=parent))
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+            self.path = Path(tempfile.mkdtemp(prefix=f".{self.command}-", dir=parent))
+        except OSError as exc:
+            raise InputError(str(self.out or RESULTS_ROOT), "",
+                             f"cannot create the run folder: {exc.strerror}") from None
         return self
 
     def _target(self) -> Path:

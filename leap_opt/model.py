@@ -8,6 +8,7 @@ The symbolic equations built from these parameters live in :mod:`leap_opt.dynami
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Sequence
@@ -137,16 +138,21 @@ class Model(Config):
 
 def model_from_dict(data: dict[str, Any], source: str = "<model>",
                     overrides: Sequence[str] = ()) -> Model:
-    """Validate a model given as a dictionary, after applying ``PATH=VALUE`` overrides."""
+    """Validate a model given as a dictionary, after applying ``PATH=VALUE`` overrides.
+
+    An error in an overridden field names ``--set`` as its source; any other error, once
+    overrides are applied, names the file *with* the overrides (they may have caused it).
+    """
     data = apply_overrides(Model, data, overrides)
-    # an override is validated like the file, but its errors name --set as the source
     overridden = {item.partition("=")[0].strip() for item in overrides}
     try:
         return build(Model, data, source)
     except InputError as exc:
-        if any(exc.field == p or exc.field.startswith(p + ".") or exc.field.startswith(p + "[")
-               for p in overridden):
+        if any(exc.field == p or exc.field.startswith((p + ".", p + "[")) for p in overridden):
             raise InputError("--set", exc.field, exc.message) from None
+        if overrides:
+            raise InputError(f"{source} with --set {' '.join(overrides)}", exc.field,
+                             exc.message) from None
         raise
 
 
@@ -165,5 +171,10 @@ def load_model(path: str | Path | None = None, overrides: Sequence[str] = ()) ->
     InputError
         Naming the file (or ``--set``) and the field at fault.
     """
-    path = Path(path) if path is not None else DEFAULT_MODEL
-    return model_from_dict(read_yaml(path), str(path), overrides)
+    if path is None:  # name the shipped file as a user in the repository would
+        path = DEFAULT_MODEL
+        source = os.path.relpath(path) if path.is_relative_to(Path.cwd()) else str(path)
+    else:
+        path = Path(path)
+        source = str(path)
+    return model_from_dict(read_yaml(path), source, overrides)

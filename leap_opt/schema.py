@@ -23,6 +23,7 @@ from typing import Any, TypeVar
 import yaml
 
 from .errors import InputError
+from .io import parse_yaml
 
 T = TypeVar("T")
 
@@ -211,7 +212,7 @@ def _parse_override(item: str, source: str) -> tuple[str, Any]:
     if not sep or not path:
         raise InputError(source, item, "expected PATH=VALUE, e.g. spring.stiffness_N_m=600")
     try:
-        value = yaml.safe_load(text)
+        value = parse_yaml(text)
     except yaml.YAMLError:
         raise InputError(source, path, f"cannot parse value {text!r}") from None
     return path, value

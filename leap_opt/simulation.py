@@ -38,9 +38,9 @@ from typing import Any, Sequence
 import casadi as ca
 import numpy as np
 
-from .controllers import BangBang
-from .dynamics import (CONTACT_NAMES, STATE_NAMES, HopperDynamics, Mode,
-                       physical_parameters)
+from .controllers import BangBang, Controller
+from .dynamics import (CONTACT_NAMES, QUAD_NAMES, STATE_NAMES, STORED_ENERGY_NAMES,
+                       HopperDynamics, Mode, physical_parameters)
 from .errors import SolverError
 from .model import Model
 
@@ -66,7 +66,11 @@ class Event:
         When it happened [s] (within ``event_time_tol_s``).
     kind : str
         ``touchdown``, ``lift-off``, ``max_stop_contact``/``_release``, ``min_stop_contact``/
-        ``_release``, ``voltage_switch`` or ``apex``.
+        ``_release``, ``voltage_switch`` or ``apex``. Contact events follow the contact law of
+        eq (5): it stops pushing when the penetration ends *or* when the surface would have to
+        relax faster than ``vmax``, so a ``lift-off`` can happen with the foot still slightly
+        below the ground (it rises faster than ``vmax``), and may be followed by a touchdown
+        without an apex in between.
     value : float
         The new voltage [V] for ``voltage_switch``, the foot height [m] for ``apex``, else NaN.
     """
@@ -139,7 +143,8 @@ class SimulationResult:
     duration_s : float
         Simulated time [s].
     time_s : ndarray, shape (N,)
-        Times of the recorded points (the scan grid of each mode plus every event) [s].
+        Times of the recorded points [s]: the first integrated point in every
+        ``output_interval_s``, every event, and the end.
     states : ndarray, shape (N, 5)
         ``STATE_NAMES`` at those times (SI units).
     signals : dict of str to ndarray
@@ -186,7 +191,9 @@ class SimulationResult:
     def steady_state_height_m(self) -> float:
         """Mean foot apex height (ground clearance) over the apexes in the second half [m].
 
-        Zero when the foot never leaves the ground in the second half of the run.
+        Every flight with an apex above the ground counts, however small: with very soft
+        springs the hopper may alternate real hops with sub-millimetre ones, and the mean
+        then averages both. Zero when the foot never leaves the ground in the second half.
         """
         late = self.apex_heights_m[self.apex_times_s > self.duration_s / 2]
         return float(late.mean()) if late.size else 0.0
@@ -239,7 +246,7 @@ class _Solver:
     The integrated state ``xe`` is the hopper's state followed by its energy integrals.
     """
 
-    def __init__(self, config: SolverConfig, controller: BangBang) -> None:
+    def __init__(self, config: SolverConfig, controller: Controller) -> None:
         self.config = config
         dyn = HopperDynamics(config.n_profile, controller.parameters_size)
         self.n_state = dyn.xe.shape[0]
@@ -332,7 +339,7 @@ def _solver_reason(integrator: str, text: str) -> str:
 
 
 @lru_cache(maxsize=8)
-def solver_for(config: SolverConfig, controller: BangBang) -> _Solver:
+def solver_for(config: SolverConfig, controller: Controller) -> _Solver:
     """The integrators for ``config`` (built once per process, reused by every call)."""
     return _Solver(config, controller)
 
@@ -414,7 +421,7 @@ class _Trajectory:
 
 def simulate(
     model: Model,
-    controller: BangBang | None = None,
+    controller: Controller | None = None,
     *,
     duration: float = 10.0,
     integrator: str = "cvodes",
@@ -434,13 +441,15 @@ def simulate(
     ----------
     model : Model
         Parameters and initial state (torso height and stroke; velocities and current zero).
-    controller : BangBang, optional
-        Voltage law; the paper's bang-bang law, eq (6), by default.
+    controller : Controller, optional
+        Voltage law; the paper's bang-bang law, eq (6) (:class:`BangBang`), by default.
     duration : float
         Simulated time [s]; the paper's trials last 10 s.
     integrator : {"cvodes", "idas"}
         SUNDIALS CVODES on the ODE form or IDAS on the DAE form (see
-        :meth:`leap_opt.dynamics.HopperDynamics.dae` for which equations are algebraic).
+        :meth:`leap_opt.dynamics.HopperDynamics.dae_form`: Newton's laws (3) and (4) are the
+        algebraic equations, the kinematics, the coil circuit and the energy integrals are
+        differential).
     rtol, atol : float
         Integrator tolerances; the paper's ode15s settings by default.
     max_scan_interval_s : float
@@ -552,8 +561,9 @@ def simulate(
     signal_values = solver.signals(x_all, p_all)
     (stored,) = solver.stored_energy(x_all[:, [0, -1]], p_all[:, [0, -1]])
     change = stored[:, 1] - stored[:, 0]
-    energy = EnergyAudit(*(float(v) for v in x_all[len(STATE_NAMES):, -1]),
-                         *(float(v) for v in change[[3, 0, 1, 2]]))
+    energy = EnergyAudit(
+        **{name: float(v) for name, v in zip(QUAD_NAMES, x_all[len(STATE_NAMES):, -1])},
+        **{f"{name}_change_J": float(v) for name, v in zip(STORED_ENERGY_NAMES, change)})
     stats = SolverStats(integrator, rtol, atol, solver.steps - steps0, solver.calls - calls0,
                         len(events), time.perf_counter() - started)
     signals = {name: signal_values[i] for i, name in enumerate(solver.signal_names)}

@@ -58,6 +58,9 @@ class SweepProblem(Config):
     model: str | None = None
 
 
+#: Model fields a sweep sets at every point (an override of them would be ignored).
+SWEPT_FIELDS = ("spring.stiffness_N_m", "spring.damping_ratio", "spring.damping_N_s_m")
+
 #: The shipped default problem: the paper's Fig. 4.
 DEFAULT_PROBLEM = Path(__file__).resolve().parent.parent / "problems" / "fig4_sweep.yaml"
 

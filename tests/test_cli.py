@@ -41,7 +41,9 @@ def test_simulate_writes_a_run_folder_and_json(tmp_path):
     header = (out / "trajectory.csv").read_text().splitlines()[0].split(",")
     assert header[:6] == ["time_s", "q1_m", "q2_m", "q1_dot_m_s", "q2_dot_m_s", "current_A"]
     assert {"voltage_V", "ground_force_N", "mode"} <= set(header)
-    kinds = {line.split(",")[1] for line in (out / "events.csv").read_text().splitlines()[1:]}
+    events = (out / "events.csv").read_text().splitlines()
+    assert events[0] == "time_s,kind,voltage_V,foot_height_m"
+    kinds = {line.split(",")[1] for line in events[1:]}
     assert {"touchdown", "lift-off", "voltage_switch", "apex"} <= kinds
 
 
@@ -88,6 +90,36 @@ def test_existing_out_folder_is_refused(tmp_path):
     line = _one_line_error(run("simulate", "--duration", "0.1", "--out", str(out),
                                cwd=tmp_path), 2)
     assert "already exists; refusing to overwrite" in line
+
+
+@pytest.mark.parametrize("command", ["simulate", "sweep"])
+def test_existing_out_is_refused_before_any_work(monkeypatch, capsys, tmp_path, command):
+    def must_not_run(*args, **kwargs):
+        raise AssertionError("the work started although --out exists")
+
+    monkeypatch.setattr(cli, "simulate", must_not_run)
+    monkeypatch.setattr(cli, "run_sweep", must_not_run)
+    (tmp_path / "taken").mkdir()
+    assert cli.main([command, "--out", str(tmp_path / "taken")]) == 2
+    assert "refusing to overwrite" in capsys.readouterr().err
+
+
+def test_sweep_refuses_to_override_what_it_varies(capsys):
+    assert cli.main(["sweep", "--set", "spring.damping_N_s_m=50"]) == 2
+    assert capsys.readouterr().err.startswith("--set: spring.damping_N_s_m: is what the sweep "
+                                              "varies")
+
+
+def test_exponent_numbers_are_numbers(tmp_path):
+    proc = run("simulate", "--duration", "5e-2", "--set", "coil.inductance_H=3.2e-3",
+               "--no-plot", "--json", "--out", str(tmp_path / "run"), cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["model"]["coil"]["inductance_H"] == 3.2e-3
+
+
+def test_an_error_caused_by_an_override_names_the_override(tmp_path):
+    line = _one_line_error(run("simulate", "--set", "stroke.max_m=0.05", cwd=tmp_path), 2)
+    assert "with --set stroke.max_m=0.05: controller.flight_threshold_m: must lie inside" in line
 
 
 def test_integrator_failure_exits_1_with_its_reason(monkeypatch, capsys, tmp_path):
@@ -138,4 +170,6 @@ def test_bad_command_line_values_exit_2(tmp_path):
     proc = run("sweep", "--workers", "0", cwd=tmp_path)
     assert proc.returncode == 2 and "must be >= 1" in proc.stderr
     proc = run("simulate", "--duration", "-1", cwd=tmp_path)
-    assert proc.returncode == 2 and "must be > 0" in proc.stderr
+    assert proc.returncode == 2 and "must be a finite number > 0" in proc.stderr
+    proc = run("simulate", "--duration", "inf", cwd=tmp_path)
+    assert proc.returncode == 2 and "must be a finite number > 0" in proc.stderr

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from reference_scipy import simulate_reference
 
-from leap_opt import load_model, model_from_dict, simulate
+from leap_opt import SolverError, load_model, model_from_dict, simulate
 
 MODELS = Path(__file__).resolve().parent.parent / "models"
 MODEL_FILES = {"bell_kf": MODELS / "leap_table1.yaml",
@@ -235,3 +235,15 @@ def test_touchdowns_never_missed(stiffness):
                                atol=5e-5)
     np.testing.assert_allclose(_times(accurate, "lift-off"), ref.lift_off_times_s, rtol=0,
                                atol=5e-5)
+
+
+# --- 7. failures are reported, not hidden ----------------------------------------------------
+
+def test_integrator_failure_raises_with_the_solver_reason():
+    with pytest.raises(SolverError, match="cvodes failed: .*CV_TOO_MUCH_WORK"):
+        simulate(load_model(), duration=1.0, max_steps=3)
+
+
+def test_chattering_is_stopped_with_a_clear_error():
+    with pytest.raises(SolverError, match="more than 5 events by t = "):
+        simulate(load_model(), duration=1.0, max_events=5)

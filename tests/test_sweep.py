@@ -44,6 +44,8 @@ def test_fig4_optima_match_the_paper():
     result = run_sweep(problem, load_model())
     assert result.failures == 0
     best = {row["damping_ratio"]: row for row in result.best()}
+    for row in best.values():  # interior optima, not the edge of the grid
+        assert 400 < row["stiffness_N_m"] < 1400
     assert 500 <= best[0.10]["stiffness_N_m"] <= 750
     assert best[0.0]["stiffness_N_m"] > best[0.05]["stiffness_N_m"] > best[0.10]["stiffness_N_m"]
     assert best[0.0]["height_m"] > best[0.05]["height_m"] > best[0.10]["height_m"] > 0.03
