@@ -30,6 +30,17 @@ from .errors import InputError
 RESULTS_ROOT = Path("results")
 
 
+def shipped_file(folder: str, name: str) -> Path:
+    """A file of the repository's ``models/`` or ``problems/`` folder.
+
+    From the source tree (a clone, an editable install), else from the copy that a regular
+    install puts in ``<prefix>/share/leap-opt/``.
+    """
+    source = Path(__file__).resolve().parent.parent / folder / name
+    installed = Path(sys.prefix) / "share" / "leap-opt" / folder / name
+    return installed if not source.exists() and installed.exists() else source
+
+
 class _Loader(yaml.SafeLoader):
     """YAML's safe loader, reading ``1e-3`` and ``5e3`` as numbers (as YAML 1.2 does; PyYAML's
     YAML 1.1 rules would make them strings)."""

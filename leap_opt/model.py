@@ -14,11 +14,11 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from .errors import InputError
-from .io import read_yaml
+from .io import read_yaml, shipped_file
 from .schema import Config, apply_overrides, build, check, to_dict
 
 #: The model used when none is named: Table I of the paper with an assumed bell-shaped Kf(q2).
-DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "models" / "leap_table1.yaml"
+DEFAULT_MODEL = shipped_file("models", "leap_table1.yaml")
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,7 @@ from typing import Any, Callable, Iterable
 import numpy as np
 
 from .errors import LeapOptError
-from .io import read_yaml
+from .io import read_yaml, shipped_file
 from .model import Model
 from .schema import Config, build, check
 from .simulation import INTEGRATORS, simulate
@@ -62,7 +62,7 @@ class SweepProblem(Config):
 SWEPT_FIELDS = ("spring.stiffness_N_m", "spring.damping_ratio", "spring.damping_N_s_m")
 
 #: The shipped default problem: the paper's Fig. 4.
-DEFAULT_PROBLEM = Path(__file__).resolve().parent.parent / "problems" / "fig4_sweep.yaml"
+DEFAULT_PROBLEM = shipped_file("problems", "fig4_sweep.yaml")
 
 
 def load_sweep_problem(path: str | Path | None = None) -> tuple[SweepProblem, Path]:
