@@ -488,26 +488,108 @@ def simulate(
     solver = solver_for(config, controller)
     steps0, calls0 = solver.steps, solver.calls
     started = time.perf_counter()
-    physical = physical_parameters(model)
-    longest, shortest = window_points * max_scan_interval_s, window_points * 1e-6
-
+    settings = LoopSettings(max_scan_interval_s, interpolation_interval_s, event_time_tol_s,
+                            max_events)
     x = np.zeros(solver.n_state)  # the state, then its energy integrals (zero at the start)
     x[:2] = model.initial.torso_height_m, model.initial.stroke_m
+    run = run_hybrid(solver, model, controller, initial_state(solver, model, controller, x),
+                     duration, settings, output_interval_s)
+
+    time_s, x_all, p_all = run.trajectory.arrays()
+    signal_values = solver.signals(x_all, p_all)
+    (stored,) = solver.stored_energy(x_all[:, [0, -1]], p_all[:, [0, -1]])
+    change = stored[:, 1] - stored[:, 0]
+    energy = EnergyAudit(
+        **{name: float(v) for name, v in zip(QUAD_NAMES, x_all[len(STATE_NAMES):, -1])},
+        **{f"{name}_change_J": float(v) for name, v in zip(STORED_ENERGY_NAMES, change)})
+    stats = SolverStats(integrator, rtol, atol, solver.steps - steps0, solver.calls - calls0,
+                        len(run.events), time.perf_counter() - started)
+    signals = {name: signal_values[i] for i, name in enumerate(solver.signal_names)}
+    return SimulationResult(model, duration, time_s, x_all[:len(STATE_NAMES)].T, signals,
+                            run.events, energy, stats)
+
+
+@dataclass(frozen=True)
+class LoopSettings:
+    """How the hybrid loop scans and locates crossings (see :func:`simulate`)."""
+
+    max_scan_interval_s: float = 2e-4
+    interpolation_interval_s: float = 5e-6
+    event_time_tol_s: float = 1e-9
+    max_events: int = 100_000
+
+
+@dataclass(frozen=True)
+class HybridState:
+    """Continuous and discrete state of the hopper at one instant.
+
+    ``x`` is the integrated state (``STATE_NAMES`` then the energy integrals), ``contacts`` the
+    active contacts (``CONTACT_NAMES``), ``armed`` whether a foot apex is awaited, ``branch``
+    the controller's branch.
+    """
+
+    x: np.ndarray
+    contacts: tuple[bool, bool, bool]
+    armed: bool
+    branch: int
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One mode of a run: from ``x0`` at ``t0`` under parameters ``p`` to the crossing of the
+    guards ``fired`` (indices) at ``t1``, where the state is ``x1`` and the next mode's
+    parameters are ``p_next``. ``fired`` is empty for the last, time-limited segment."""
+
+    t0: float
+    x0: np.ndarray
+    p: np.ndarray
+    t1: float
+    x1: np.ndarray
+    fired: tuple[int, ...]
+    p_next: np.ndarray
+
+
+@dataclass
+class HybridRun:
+    """What :func:`run_hybrid` produced: the trajectory, events, modes and the final state."""
+
+    trajectory: _Trajectory
+    events: list[Event]
+    segments: list[Segment]
+    final: HybridState
+    t_end: float
+
+
+def mode_parameters(model: Model, controller: Controller, state: HybridState) -> np.ndarray:
+    """The integrator's parameter vector for ``model`` in the mode of ``state``."""
+    mode = Mode(*state.contacts, controller.voltage(model, state.branch), state.armed,
+                controller.parameters(model, state.branch))
+    return np.concatenate([physical_parameters(model), mode.values()])
+
+
+def initial_state(solver: _Solver, model: Model, controller: Controller,
+                  x: np.ndarray) -> HybridState:
+    """The discrete state at ``x``: contacts active where their law pushes, eq (6) branch."""
     branch = controller.initial_branch(model, x)
+    free = HybridState(x, (False, False, False), False, branch)
+    margins = -solver.at_points(x, x, mode_parameters(model, controller, free))[1][:3, 0]
+    return HybridState(x, tuple(bool(m > _FIRE_TOL) for m in margins), False, branch)
 
-    def pack(contacts: Sequence[bool], armed: bool) -> np.ndarray:
-        mode = Mode(*contacts, controller.voltage(model, branch), armed,
-                    controller.parameters(model, branch))
-        return np.concatenate([physical, mode.values()])
 
-    # a contact is active at the start where its law pushes
-    margins = -solver.at_points(x, x, pack((False,) * 3, False))[1][:3, 0]
-    contacts = [bool(m > _FIRE_TOL) for m in margins]
-    armed = False
-    p = pack(contacts, armed)
+def run_hybrid(solver: _Solver, model: Model, controller: Controller, state: HybridState,
+               duration: float, settings: LoopSettings, output_interval_s: float = 1e-3,
+               stop_at_apex: bool = False) -> HybridRun:
+    """Integrate from ``state`` (at time 0) for ``duration`` seconds, or to the first foot
+    apex if ``stop_at_apex``. The loop of the module docstring."""
+    n = solver.config.window_points
+    longest, shortest = n * settings.max_scan_interval_s, n * 1e-6
+    x, contacts, armed, branch = state.x, list(state.contacts), state.armed, state.branch
+    p = mode_parameters(model, controller, state)
     t = 0.0
     record = _Trajectory(x, p, output_interval_s)
     events: list[Event] = []
+    segments: list[Segment] = []
+    t_start, x_start = t, x
     span, refine = shortest, None
 
     while t < duration * (1 - 1e-15):
@@ -518,7 +600,7 @@ def simulate(
         else:  # integrate a bracketed crossing again, more finely
             span, refine = min(refine, duration - t), None
         xs, g = solver.run_window(x, p, span)
-        grid = t + span * np.arange(1, window_points + 1) / window_points
+        grid = t + span * np.arange(1, n + 1) / n
         fired = np.nonzero((g < -_FIRE_TOL).any(axis=0))[0]
         if fired.size == 0:
             record.add(grid, xs, p, always=grid[-1] >= duration)
@@ -528,13 +610,15 @@ def simulate(
         if j > 0:
             record.add(grid[:j], xs[:, :j], p)
             x, t = xs[:, j - 1], grid[j - 1]
-        if grid[j] - t > interpolation_interval_s:
+        if grid[j] - t > settings.interpolation_interval_s:
             refine = grid[j] - t
             continue
-        t, x, g_e = _locate(solver, p, t, x, grid[j], xs[:, j], event_time_tol_s)
+        t, x, g_e = _locate(solver, p, t, x, grid[j], xs[:, j], settings.event_time_tol_s)
 
         # apply every transition that fired at this instant
-        for i in np.nonzero(g_e < -_FIRE_TOL)[0]:
+        crossed = tuple(int(i) for i in np.nonzero(g_e < -_FIRE_TOL)[0])
+        apex = False
+        for i in crossed:
             name = solver.guard_names[i]
             if i < len(CONTACT_NAMES):
                 contacts[i] = not contacts[i]
@@ -542,33 +626,29 @@ def simulate(
                 if name == "ground":
                     armed = not contacts[i]
             elif name == "apex":
-                armed = False
+                armed, apex = False, True
                 events.append(Event(float(t), "apex", float(x[0] - x[1])))
             else:
                 before = controller.voltage(model, branch)
-                branch = controller.after_event(int(i) - len(CONTACT_NAMES), x, branch)
+                branch = controller.after_event(i - len(CONTACT_NAMES), x, branch)
                 if controller.voltage(model, branch) != before:
                     events.append(Event(float(t), "voltage_switch",
                                         controller.voltage(model, branch)))
-        if len(events) > max_events:
-            raise SolverError(f"more than {max_events} events by t = {t:.6g} s "
+        if len(events) > settings.max_events:
+            raise SolverError(f"more than {settings.max_events} events by t = {t:.6g} s "
                               f"(chattering between modes?)")
-        p = pack(contacts, armed)
+        p_next = mode_parameters(model, controller,
+                                 HybridState(x, tuple(contacts), armed, branch))
+        segments.append(Segment(t_start, x_start, p, float(t), x, crossed, p_next))
+        t_start, x_start, p = float(t), x, p_next
         record.add(np.array([t]), x[:, None], p, always=True)
         span = shortest
-
-    time_s, x_all, p_all = record.arrays()
-    signal_values = solver.signals(x_all, p_all)
-    (stored,) = solver.stored_energy(x_all[:, [0, -1]], p_all[:, [0, -1]])
-    change = stored[:, 1] - stored[:, 0]
-    energy = EnergyAudit(
-        **{name: float(v) for name, v in zip(QUAD_NAMES, x_all[len(STATE_NAMES):, -1])},
-        **{f"{name}_change_J": float(v) for name, v in zip(STORED_ENERGY_NAMES, change)})
-    stats = SolverStats(integrator, rtol, atol, solver.steps - steps0, solver.calls - calls0,
-                        len(events), time.perf_counter() - started)
-    signals = {name: signal_values[i] for i, name in enumerate(solver.signal_names)}
-    return SimulationResult(model, duration, time_s, x_all[:len(STATE_NAMES)].T, signals,
-                            events, energy, stats)
+        if apex and stop_at_apex:
+            break
+    else:
+        segments.append(Segment(t_start, x_start, p, float(t), x, (), p))
+    final = HybridState(x, tuple(contacts), armed, branch)
+    return HybridRun(record, events, segments, final, float(t))
 
 
 __all__ = ["Event", "EnergyAudit", "SimulationResult", "SolverStats", "simulate", "INTEGRATORS",
