@@ -32,8 +32,8 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from functools import lru_cache
-from typing import Any, Sequence
+from functools import cached_property, lru_cache
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -220,6 +220,9 @@ class _Buffered:
     """
 
     def __init__(self, fn: ca.Function, inputs: tuple[str, ...], outputs: tuple[str, ...]) -> None:
+        # a buffer holds nonzeros only: every array must be dense to be read as a matrix
+        assert all(fn.sparsity_in(fn.index_in(n)).is_dense() for n in inputs), fn
+        assert all(fn.sparsity_out(fn.index_out(n)).is_dense() for n in outputs), fn
         self.buffer, self._evaluate = fn.buffer()
         self.args = [self._bind(fn.size_in(fn.index_in(n)), self.buffer.set_arg, fn.index_in(n))
                      for n in inputs]
@@ -296,6 +299,7 @@ class _Solver:
         fractions = np.arange(1, n + 1) / n
         self.window = _Buffered(ca.integrator("window", config.integrator, scaled, 0.0,
                                               fractions, opts), inputs, ("xf",))
+        self._dynamics, self._guards, self._scaled, self._opts = dyn, guards, scaled, opts
         self.steps = 0
         self.calls = 0
 
@@ -313,6 +317,34 @@ class _Solver:
         self.steps += int(self.window.buffer.stats()["nsteps"])
         (g,) = self.window_guards(xs, p)
         return xs.copy(), g.copy()
+
+    @cached_property
+    def segment_sensitivity(self) -> _Buffered:
+        """Over one mode: ``x(span)`` from ``x0`` under ``[p, span]`` and its Jacobians with
+        respect to ``x0`` and ``[p, span]`` (CVODES forward sensitivities; the full Jacobians
+        cost less here than directional derivatives). Built on first use: only the orbit solver
+        needs it."""
+        if self.config.integrator != "cvodes":
+            raise ValueError("sensitivities are computed with cvodes")
+        segment = ca.integrator("segment", "cvodes", self._scaled, 0.0, [1.0], self._opts)
+        jac = segment.factory("segment_jac", ["x0", "p"], ["xf", "jac:xf:x0", "jac:xf:p"])
+        x0, p = ca.MX.sym("x0", jac.sparsity_in(0)), ca.MX.sym("p", jac.sparsity_in(1))
+        xf, jac_x, jac_p = jac(x0, p)
+        dense = ca.Function("segment_sensitivity", [x0, p],
+                            [xf, ca.densify(jac_x), ca.densify(jac_p)], ["x0", "p"],
+                            ["xf", "jac_x", "jac_p"])
+        return _Buffered(dense, ("x0", "p"), ("xf", "jac_x", "jac_p"))
+
+    @cached_property
+    def guard_derivatives(self) -> _Buffered:
+        """Right-hand side and the guards' Jacobians w.r.t. the state and the parameters."""
+        dyn = self._dynamics
+        rhs = ca.vertcat(dyn.ode, dyn.quad)
+        fn = ca.Function("guard_derivatives", [dyn.xe, dyn.p],
+                         [rhs, ca.densify(ca.jacobian(self._guards, dyn.xe)),
+                          ca.densify(ca.jacobian(self._guards, dyn.p))], ["x", "p"],
+                         ["rhs", "gx", "gp"])
+        return _Buffered(fn, ("x", "p"), ("rhs", "gx", "gp"))
 
     def signals(self, x: np.ndarray, p: np.ndarray) -> np.ndarray:
         """The derived signals at every column of ``x`` (with ``p`` per column)."""
@@ -537,8 +569,9 @@ class HybridState:
 @dataclass(frozen=True)
 class Segment:
     """One mode of a run: from ``x0`` at ``t0`` under parameters ``p`` to the crossing of the
-    guards ``fired`` (indices) at ``t1``, where the state is ``x1`` and the next mode's
-    parameters are ``p_next``. ``fired`` is empty for the last, time-limited segment."""
+    guards ``fired`` (indices) at ``t1``, where the state is ``x1``; ``after`` is the hybrid state
+    there and ``p_next`` the next mode's parameters. ``fired`` is empty for the last,
+    time-limited segment."""
 
     t0: float
     x0: np.ndarray
@@ -546,6 +579,7 @@ class Segment:
     t1: float
     x1: np.ndarray
     fired: tuple[int, ...]
+    after: HybridState
     p_next: np.ndarray
 
 
@@ -637,17 +671,17 @@ def run_hybrid(solver: _Solver, model: Model, controller: Controller, state: Hyb
         if len(events) > settings.max_events:
             raise SolverError(f"more than {settings.max_events} events by t = {t:.6g} s "
                               f"(chattering between modes?)")
-        p_next = mode_parameters(model, controller,
-                                 HybridState(x, tuple(contacts), armed, branch))
-        segments.append(Segment(t_start, x_start, p, float(t), x, crossed, p_next))
+        after = HybridState(x, tuple(contacts), armed, branch)
+        p_next = mode_parameters(model, controller, after)
+        segments.append(Segment(t_start, x_start, p, float(t), x, crossed, after, p_next))
         t_start, x_start, p = float(t), x, p_next
         record.add(np.array([t]), x[:, None], p, always=True)
         span = shortest
         if apex and stop_at_apex:
             break
-    else:
-        segments.append(Segment(t_start, x_start, p, float(t), x, (), p))
     final = HybridState(x, tuple(contacts), armed, branch)
+    if not segments or segments[-1].t1 < t:
+        segments.append(Segment(t_start, x_start, p, float(t), x, (), final, p))
     return HybridRun(record, events, segments, final, float(t))
 
 

@@ -1,0 +1,294 @@
+"""Steady hopping as a periodic orbit: the apex-to-apex return map and its fixed point.
+
+A hop starts at a foot apex (the foot's vertical speed is zero) and ends at the next one. On
+that Poincaré section the state is ``s = (q1, q2, q1', I)`` (``q2' = q1'`` there). The return
+map ``P(s)`` integrates one hop with the hybrid simulator (:func:`leap_opt.simulation.run_hybrid`);
+its Jacobians come from CVODES forward sensitivities over every mode of the hop, joined at each
+located event by the saltation rule (the event time moves with the perturbation,
+``dt = -(dg/dx dx + dg/dp dp) / (dg/dx f-)``, and the state picks up ``(f- - f+) dt``), and
+projected onto the section at the final apex. Newton's method on ``P(s) = s`` gives the orbit;
+the eigenvalues of ``dP/ds`` are its Floquet multipliers, and the implicit function theorem on
+the fixed point gives the apex height's gradient with respect to every model parameter.
+
+Where no stable period-1 orbit exists (period doubling, chaos, no flight), the result says so
+and carries the long-simulation average instead, so the caller still gets a number.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from .controllers import BangBang, Controller
+from .dynamics import STATE_NAMES
+from .errors import SolverError
+from .model import Model, model_from_dict
+from .schema import apply_overrides
+from .simulation import (HybridRun, HybridState, LoopSettings, SolverConfig, initial_state,
+                         mode_parameters, run_hybrid, simulate, solver_for)
+
+#: Rows of the integrated state that form the section coordinates (q1, q2, q1', I).
+SECTION = (0, 1, 2, 4)
+
+
+@dataclass(frozen=True)
+class Orbit:
+    """A steady hop (or the honest reason there is none).
+
+    Attributes
+    ----------
+    status : str
+        ``stable`` (a period-1 orbit with all Floquet multipliers inside the unit circle),
+        ``unstable`` (a period-1 orbit that a hopper would not settle on), ``not converged``
+        or ``no flight``. Only ``stable`` orbits describe the steady state.
+    apex_height_m : float
+        Foot apex height (ground clearance) on the orbit [m]; for any other status, the
+        long-simulation average (``simulate``'s steady-state height) instead.
+    period_s, stance_time_s : float
+        Hop period and time on the ground [s] (NaN without an orbit).
+    electrical_energy_per_hop_J, copper_loss_per_hop_J : float
+        Energy drawn from the supply and lost in the coil's resistance per hop [J].
+    floquet_multipliers : ndarray of complex
+        Eigenvalues of the return map's Jacobian on the section.
+    height_gradient, energy_gradient : dict of str to float
+        d(apex height)/d(field) [m per unit of the field] and d(electrical energy per
+        hop)/d(field) [J per unit] for each requested model field, by the implicit function
+        theorem on the fixed point.
+    apex_state : ndarray
+        ``STATE_NAMES`` at the apex.
+    iterations : int
+        Newton iterations.
+    wall_time_s : float
+        Time to solve [s].
+    message : str
+        What happened, for people.
+    start : HybridState or None
+        The hybrid state at the orbit's apex: pass it as ``start`` to solve a neighbouring
+        design from here.
+    """
+
+    status: str
+    apex_height_m: float
+    period_s: float
+    stance_time_s: float
+    electrical_energy_per_hop_J: float
+    copper_loss_per_hop_J: float
+    floquet_multipliers: np.ndarray
+    height_gradient: dict[str, float]
+    energy_gradient: dict[str, float]
+    apex_state: np.ndarray
+    iterations: int
+    wall_time_s: float
+    message: str
+    start: HybridState | None
+
+    @property
+    def stable(self) -> bool:
+        """True for a stable period-1 orbit."""
+        return self.status == "stable"
+
+
+@dataclass
+class _Hop:
+    """One evaluation of the return map."""
+
+    run: HybridRun
+    s_next: np.ndarray
+    jac_s: np.ndarray       # dP/ds on the section (4 x 4)
+    jac_p: np.ndarray       # dP/d(design fields) (4 x n_fields)
+    height_row: np.ndarray  # d(apex height)/d[s, design fields]
+    energy_row: np.ndarray  # d(electrical energy per hop)/d[s, design fields]
+    end: np.ndarray         # integrated state at the next apex
+
+
+def _section_state(s: np.ndarray, n_state: int) -> np.ndarray:
+    """The integrated state at an apex with section coordinates ``s`` (energies zero)."""
+    x = np.zeros(n_state)
+    x[list(SECTION)] = s
+    x[3] = s[2]  # on the section the foot is at rest: q2' = q1'
+    return x
+
+
+def _hop(solver, model: Model, controller: Controller, start: HybridState,
+         settings: LoopSettings, max_hop_s: float,
+         field_models: Sequence[tuple[Model, Model, float]]) -> _Hop:
+    """Integrate one hop from an apex and differentiate it (see the module docstring).
+
+    ``field_models`` holds, per design field, the model with the field raised and lowered and
+    the difference of the two values: the parameter vector of every mode is differentiated
+    with respect to the field by central differences of its (algebraic) packing.
+    """
+    run = run_hybrid(solver, model, controller, start, max_hop_s, settings, stop_at_apex=True)
+    last = run.segments[-1]
+    if not last.fired or solver.guard_names[last.fired[0]] != "apex":
+        raise _NoFlight(f"no foot apex within {max_hop_s:g} s of the last one")
+    n_state, n_s, n_f = solver.n_state, len(SECTION), len(field_models)
+    # perturbation of the integrated state w.r.t. [s (section coordinates), design fields]
+    dx = np.zeros((n_state, n_s + n_f))
+    for col, row in enumerate(SECTION):
+        dx[row, col] = 1.0
+    dx[3, 2] = 1.0  # q2' = q1' on the section
+    mode = start
+    for seg in run.segments:
+        dp = np.column_stack([(mode_parameters(plus, controller, mode)
+                               - mode_parameters(minus, controller, mode)) / width
+                              for plus, minus, width in field_models]) if n_f else \
+            np.zeros((seg.p.size, 0))
+        _, jac_x, jac_p = solver.segment_sensitivity(seg.x0, np.append(seg.p, seg.t1 - seg.t0))
+        dx = jac_x @ dx
+        dx[:, n_s:] += jac_p[:, :seg.p.size] @ dp
+        rhs_minus, g_x, g_p = (a.copy() for a in solver.guard_derivatives(seg.x1, seg.p))
+        guard = seg.fired[0]
+        slope = g_x[guard] @ rhs_minus[:, 0]
+        dt = -(g_x[guard] @ dx + np.concatenate([np.zeros(n_s), g_p[guard] @ dp])) / slope
+        if seg is last:  # onto the section: the next apex comes earlier or later
+            dx = dx + np.outer(rhs_minus[:, 0], dt)
+        else:
+            rhs_plus = solver.guard_derivatives(seg.x1, seg.p_next)[0][:, 0]
+            dx = dx + np.outer(rhs_minus[:, 0] - rhs_plus, dt)
+        mode = seg.after
+    rows = dx[list(SECTION)]
+    return _Hop(run, last.x1[list(SECTION)].copy(), rows[:, :n_s], rows[:, n_s:],
+                dx[0] - dx[1], dx[len(STATE_NAMES)], last.x1.copy())
+
+
+class _NoFlight(Exception):
+    pass
+
+
+def _warm_start(solver, model: Model, controller: Controller, settings: LoopSettings,
+                duration: float) -> HybridState:
+    """The hybrid state at the last foot apex of a short simulation from the initial state."""
+    x = np.zeros(solver.n_state)
+    x[:2] = model.initial.torso_height_m, model.initial.stroke_m
+    run = run_hybrid(solver, model, controller, initial_state(solver, model, controller, x),
+                     duration, settings)
+    apexes = [seg for seg in run.segments
+              if seg.fired and solver.guard_names[seg.fired[0]] == "apex"]
+    if not apexes:
+        raise _NoFlight(f"the foot never left the ground in {duration:g} s")
+    return apexes[-1].after
+
+
+def periodic_orbit(
+    model: Model,
+    controller: Controller | None = None,
+    *,
+    start: HybridState | None = None,
+    warm_start_s: float = 3.0,
+    rtol: float = 1e-7,
+    atol: float = 1e-9,
+    tol: float = 1e-7,
+    max_iter: int = 15,
+    max_hop_s: float = 3.0,
+    fallback_duration_s: float = 10.0,
+    gradient_fields: Sequence[str] = ("spring.stiffness_N_m",),
+    field_step: float = 1e-6,
+) -> Orbit:
+    """Solve for the steady hop of ``model`` under ``controller`` (bang-bang by default).
+
+    Parameters
+    ----------
+    model : Model
+        The hopper.
+    controller : Controller, optional
+        Voltage law; :class:`~leap_opt.controllers.BangBang` by default.
+    start : HybridState, optional
+        An apex state to start Newton from (e.g. a neighbouring design's orbit); by default
+        the last apex of a ``warm_start_s`` simulation from the model's initial state.
+    rtol, atol : float
+        Integrator tolerances (tight: Newton needs a smooth, accurate return map).
+    tol : float
+        Convergence: ``max |P(s) - s|`` in SI units.
+    max_iter : int
+        Newton iterations before giving up.
+    max_hop_s : float
+        Longest hop considered [s].
+    fallback_duration_s : float
+        Length of the simulation whose average height is reported when there is no stable
+        orbit [s].
+    gradient_fields : sequence of str
+        Model fields (dotted paths, as in model files) to differentiate the apex height with
+        respect to.
+    field_step : float
+        Relative step for differentiating the (algebraic) map from a field to the integrator
+        parameters; the dynamics themselves are differentiated exactly.
+
+    Returns
+    -------
+    Orbit
+    """
+    controller = controller or BangBang()
+    started = time.perf_counter()
+    solver = solver_for(SolverConfig("cvodes", rtol, atol, len(model.coil.force_constant_profile),
+                                     100, 50_000), controller)
+    settings = LoopSettings()
+    field_models = [_perturbed(model, path, field_step) for path in gradient_fields]
+    status, message, hop, iterations = "not converged", "", None, 0
+    try:
+        state = start or _warm_start(solver, model, controller, settings, warm_start_s)
+        s = state.x[list(SECTION)].copy()
+        while True:
+            iterations += 1
+            state = HybridState(_section_state(s, solver.n_state), state.contacts, False,
+                                state.branch)
+            hop = _hop(solver, model, controller, state, settings, max_hop_s, field_models)
+            residual = hop.s_next - s
+            if np.abs(residual).max() <= tol:
+                break
+            if iterations == max_iter:
+                message = f"Newton did not converge in {max_iter} iterations"
+                break
+            s = s + np.linalg.solve(hop.jac_s - np.eye(len(SECTION)), -residual)
+    except _NoFlight as exc:
+        status, message = "no flight", str(exc)
+    except (SolverError, np.linalg.LinAlgError) as exc:
+        message = f"orbit solve failed: {exc}"
+    if hop is not None and not message:
+        multipliers = np.linalg.eigvals(hop.jac_s)
+        status = "stable" if np.abs(multipliers).max() < 1 else "unstable"
+        message = (f"period-1 orbit, largest |Floquet multiplier| "
+                   f"{np.abs(multipliers).max():.3g}")
+    if status != "stable":
+        fallback = simulate(model, controller, duration=fallback_duration_s)
+        message += f"; reporting the {fallback_duration_s:g}-s simulation average instead"
+        return Orbit(status, fallback.steady_state_height_m, np.nan, np.nan, np.nan, np.nan,
+                     np.linalg.eigvals(hop.jac_s) if hop is not None else np.zeros(0),
+                     {}, {}, np.full(len(STATE_NAMES), np.nan), iterations,
+                     time.perf_counter() - started, message, None)
+    # the implicit function theorem on P(s*, p) = s*: ds*/dp = (I - dP/ds)^-1 dP/dp
+    ds_dp = np.linalg.solve(np.eye(len(SECTION)) - hop.jac_s, hop.jac_p)
+    n_s = len(SECTION)
+
+    def total(row: np.ndarray) -> dict[str, float]:
+        return dict(zip(gradient_fields, map(float, row[:n_s] @ ds_dp + row[n_s:])))
+
+    events = hop.run.events
+    touchdown = next((e.time_s for e in events if e.kind == "touchdown"), np.nan)
+    liftoff = max((e.time_s for e in events if e.kind == "lift-off"), default=np.nan)
+    apex = hop.end
+    return Orbit(
+        status, float(apex[0] - apex[1]), hop.run.t_end, float(liftoff - touchdown),
+        float(apex[len(STATE_NAMES)]), float(apex[len(STATE_NAMES) + 1]),
+        np.linalg.eigvals(hop.jac_s), total(hop.height_row), total(hop.energy_row),
+        apex[:len(STATE_NAMES)].copy(), iterations, time.perf_counter() - started, message,
+        hop.run.final)
+
+
+def _perturbed(model: Model, path: str, step: float) -> tuple[Model, Model, float]:
+    """The model with the field at ``path`` raised and lowered by a relative ``step``."""
+    value = float(_get(model.to_dict(), path))
+    h = step * max(1.0, abs(value))
+    data = model.to_dict()
+    plus = model_from_dict(apply_overrides(Model, data, [f"{path}={value + h!r}"]))
+    minus = model_from_dict(apply_overrides(Model, data, [f"{path}={value - h!r}"]))
+    return plus, minus, 2 * h
+
+
+def _get(data: dict, path: str):
+    for name in path.split("."):
+        data = data[name]
+    return data
