@@ -1,4 +1,4 @@
-"""The ``leap-opt`` command line: ``simulate`` and ``sweep``.
+"""The ``leap-opt`` command line: ``simulate``, ``sweep`` and ``codesign``.
 
 Every command prints a short human summary (or one JSON object with ``--json``) and writes a run
 folder under ``results/`` (CSV, ``manifest.json``, a plot). Bad input prints one line naming the
@@ -8,8 +8,10 @@ file and field and exits with status 2; a solver failure prints its reason and e
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import sys
+import time
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -19,8 +21,11 @@ from . import __version__
 from .errors import InputError, LeapOptError
 from .io import RunFolder, manifest, to_json
 from .model import DEFAULT_MODEL, load_model
-from .plots import plot_simulation, plot_sweep
+from .plots import plot_codesign, plot_simulation, plot_sweep
 from .simulation import INTEGRATORS, STATE_NAMES, SimulationResult, simulate
+from .codesign import (CONTROLLERS, ORBIT_TOLERANCES, check_design, load_codesign_problem,
+                       run_codesign)
+from .schema import to_dict
 from .sweep import (SWEPT_FIELDS, default_workers, load_sweep_problem, resolve_model_path,
                     run_sweep, sweep_rows)
 
@@ -90,6 +95,22 @@ def build_parser() -> argparse.ArgumentParser:
                        help=f"worker processes (default: all cores, here {default_workers()})")
     _output_options(sweep)
     sweep.set_defaults(handler=_sweep)
+
+    codesign = commands.add_parser(
+        "codesign", help="the spring (or any model fields) that maximises the steady hop",
+        description="Optimise design variables (model fields with bounds, from a co-design "
+        "problem file) for the steady hop: periodic orbits with exact gradients, a coarse "
+        "bracket then a bounded local method, per damping ratio.")
+    codesign.add_argument("--problem", type=Path, metavar="FILE",
+                          help="co-design problem YAML (default: problems/codesign.yaml)")
+    _model_options(codesign, "the model the problem file names, else models/leap_table1.yaml; "
+                   "the damping ratio comes from the problem")
+    codesign.add_argument("--controller", choices=CONTROLLERS, default=None,
+                          help="voltage law (default: the problem's, bang-bang)")
+    codesign.add_argument("--workers", type=_positive_int, default=None, metavar="N",
+                          help="worker processes, one damping ratio each (default: all cores)")
+    _output_options(codesign)
+    codesign.set_defaults(handler=_codesign)
     return parser
 
 
@@ -195,6 +216,76 @@ def _sweep(args: argparse.Namespace) -> int:
     for row in best:
         print(f"  {row['damping_ratio']:13.2f}   {row['stiffness_N_m']:12.0f}   "
               f"{1000 * row['height_m']:11.2f}")
+    print(f"  wrote {run.final}/ ({', '.join(run.files)})")
+    return 0
+
+
+def _codesign(args: argparse.Namespace) -> int:
+    problem, problem_path = load_codesign_problem(args.problem)
+    if args.controller is not None:
+        problem = dataclasses.replace(problem, controller=args.controller)
+    for item in args.set:
+        if item.partition("=")[0].strip() in SWEPT_FIELDS[1:]:
+            raise InputError("--set", item.partition("=")[0].strip(),
+                             "the damping is set by the problem's damping_ratios")
+    model_path = args.model or resolve_model_path(problem, problem_path)
+    model = load_model(model_path, args.set)
+    check_design(problem, model, str(problem_path))
+    run = RunFolder("codesign", args.out)  # refuses an existing --out before any work
+    started = time.perf_counter()
+    results = run_codesign(problem, model, workers=args.workers)
+    wall = time.perf_counter() - started
+    paths = [v.path for v in problem.design]
+    with run:
+        columns: dict[str, Any] = {"damping_ratio": [r.damping_ratio for r in results],
+                                   "controller": [r.controller for r in results]}
+        columns.update({p: [r.design[p] for r in results] for p in paths})
+        columns.update({
+            "height_m": [r.height_m for r in results],
+            "energy_per_hop_J": [r.energy_per_hop_J for r in results],
+            "status": [r.status for r in results],
+            "evaluations": [r.evaluations for r in results],
+            "wall_time_s": [r.wall_time_s for r in results]})
+        columns.update({f"dheight_d_{p}": [r.gradient.get(p, math.nan) for r in results]
+                        for p in paths})
+        columns.update({
+            "curvature": [r.curvature for r in results],
+            "left_slope": [r.slopes[0] for r in results],
+            "right_slope": [r.slopes[1] for r in results],
+            "flat_min": [r.flat_range[0] for r in results],
+            "flat_max": [r.flat_range[1] for r in results]})
+        run.write_csv("codesign.csv", columns)
+        points = [(r.damping_ratio, values, h) for r in results for values, h in r.points]
+        run.write_csv("codesign_points.csv", {
+            "damping_ratio": [z for z, _, _ in points],
+            **{p: [v[i] for _, v, _ in points] for i, p in enumerate(paths)},
+            "height_m": [h for _, _, h in points]})
+        plot_codesign(results, paths[0], problem.name, run.file("codesign.png"))
+        inputs = {"problem_file": str(problem_path),
+                  "model_file": str(model_path or DEFAULT_MODEL), "overrides": args.set,
+                  "model": model.to_dict(), "problem": to_dict(problem)}
+        solver = {"method": "periodic orbit (Newton, CVODES forward sensitivities)",
+                  **ORBIT_TOLERANCES, "evaluations": sum(r.evaluations for r in results),
+                  "wall_time_s": wall}
+        run.write_json("manifest.json", manifest("codesign", inputs, solver,
+                                                 run.files + ["manifest.json"]))
+    if args.json:
+        print(to_json({"results": [{
+            "damping_ratio": r.damping_ratio, "controller": r.controller, "design": r.design,
+            "height_m": r.height_m, "energy_per_hop_J": r.energy_per_hop_J, "status": r.status,
+            "evaluations": r.evaluations, "wall_time_s": r.wall_time_s, "gradient": r.gradient,
+            "curvature": r.curvature, "slopes": r.slopes, "flat_range": r.flat_range}
+            for r in results], "wall_time_s": wall, "output_dir": str(run.final)}))
+        return 0
+    print(f"{problem.name}: {model.name}, objective {problem.objective}, {problem.controller} "
+          f"law, {len(results)} damping ratios in {wall:.1f} s")
+    header = "  damping   " + "   ".join(f"{p:>22}" for p in paths)
+    print(header + "   height [mm]   within 5 % of best        evals  status")
+    for r in results:
+        values = "   ".join(f"{r.design[p]:22.4g}" for p in paths)
+        flat = f"{r.flat_range[0]:8.4g} .. {r.flat_range[1]:<8.4g}"
+        print(f"  {r.damping_ratio:7.2f}   {values}   {1000 * r.height_m:11.2f}   {flat:>20}"
+              f"   {r.evaluations:6d}  {r.status}")
     print(f"  wrote {run.final}/ ({', '.join(run.files)})")
     return 0
 

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from .codesign import CodesignResult
 from .simulation import SimulationResult
 from .sweep import SweepResult
 
@@ -85,3 +86,31 @@ def plot_sweep(result: SweepResult, path: Path) -> None:
     ax.grid(alpha=0.3)
     ax.legend()
     fig.savefig(path, dpi=120)
+
+
+def plot_codesign(results: list[CodesignResult], path: str, name: str, out: Path) -> None:
+    """Steady height vs the first design variable around the optimum, one curve per damping
+    ratio (the orbits the optimiser solved), the optimum and its 5 % range marked."""
+    fig = Figure(figsize=(8, 5), layout="constrained")
+    ax = fig.subplots()
+    for i, r in enumerate(results):
+        xs = np.array([values[0] for values, _ in r.points])
+        hs = np.array([h for _, h in r.points])
+        order = np.argsort(xs)
+        ax.plot(xs[order], 100 * hs[order], ".-", ms=3, lw=1, color=f"C{i}",
+                label=f"{100 * r.damping_ratio:g} % critical damping")
+        x_best = r.design[path]
+        ax.plot(x_best, 100 * r.height_m, "o", mfc="none", mew=1.5, ms=8, color=f"C{i}",
+                label="optimum" if i == 0 else None)
+        ax.annotate(f"{x_best:.0f}\n{100 * r.height_m:.2f} cm", (x_best, 100 * r.height_m),
+                    textcoords="offset points", xytext=(8, 4), fontsize=8, color=f"C{i}")
+        if np.all(np.isfinite(r.flat_range)):
+            ax.axvspan(*r.flat_range, color=f"C{i}", alpha=0.12,
+                       label="within 5 % of the optimum" if i == 0 else None)
+    ax.set_xlabel(path)
+    ax.set_ylabel("steady apex height (foot clearance) [cm]")
+    ax.set_ylim(bottom=0, top=1.15 * ax.get_ylim()[1])
+    ax.set_title(f"{name}: {results[0].controller} law, periodic orbits")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.savefig(out, dpi=120)

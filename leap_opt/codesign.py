@@ -1,0 +1,338 @@
+"""Co-design: the model parameters (the spring first of all) that give the best steady hop.
+
+A co-design problem file (``problems/codesign.yaml``) names design variables by their model path
+(``spring.stiffness_N_m``, ``controller.flight_threshold_m``, ``coil.max_voltage_V``, ...) with
+bounds, the damping ratios to design for, and the objective:
+
+* ``height``: maximise the steady apex height (ground clearance). One variable: a coarse bracket
+  over its bounds (guarding against local optima), then Brent's bounded method to
+  ``tolerance``. Several: that, for the first variable, then L-BFGS-B on all of them with the
+  exact gradient of the periodic orbit (implicit function theorem on its fixed point).
+* ``energy``: minimise the electrical energy per hop while the apex height stays at least
+  ``required_height_m`` (SLSQP, exact gradients), starting from the best bracket point that
+  reaches the height; "infeasible" if none does.
+
+Every evaluation is a periodic orbit (:func:`leap_opt.orbit.periodic_orbit`), warm-started from
+the nearest design already solved. A design whose hop is not a stable period-1 orbit is scored
+with its long-simulation average, as the orbit solver reports it.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.optimize import brentq, minimize, minimize_scalar
+
+from .errors import InputError, LeapOptError
+from .io import read_yaml, shipped_file
+from .model import Model, model_from_dict
+from .orbit import Orbit, periodic_orbit
+from .schema import Config, apply_overrides, build, check, field_type
+from .sweep import SWEPT_FIELDS, default_workers
+
+OBJECTIVES = ("height", "energy")
+CONTROLLERS = ("bang-bang",)
+
+#: Orbit accuracy for co-design: apex heights to ~1e-6 m, far finer than the optimum needs
+ORBIT_TOLERANCES = {"rtol": 1e-6, "atol": 1e-8, "tol": 1e-6}
+
+#: The shipped default problem: the spring stiffness for 0, 5 and 10 % damping.
+DEFAULT_PROBLEM = shipped_file("problems", "codesign.yaml")
+
+
+@dataclass(frozen=True)
+class DesignVariable(Config):
+    """A model field to design, by its dotted path, within ``[min, max]``; the optimum is
+    located to ``tolerance`` (same unit as the field)."""
+
+    path: str
+    min: float
+    max: float
+    tolerance: float = field(metadata=check(gt=0))
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not self.max > self.min:
+            raise ValueError(f"max: must be > min ({self.min:g}), got {self.max:g}")
+
+
+@dataclass(frozen=True)
+class CodesignProblem(Config):
+    """Design variables, damping ratios and objective of a co-design (see the module docstring).
+
+    ``model`` is a model file path relative to the problem file; ``--model`` overrides it.
+    """
+
+    name: str
+    design: tuple[DesignVariable, ...] = field(metadata=check(min_len=1))
+    damping_ratios: tuple[float, ...] = field(metadata=check(ge=0, min_len=1))
+    objective: str = field(default="height", metadata=check(choices=OBJECTIVES))
+    required_height_m: float | None = field(default=None, metadata=check(gt=0))
+    controller: str = field(default="bang-bang", metadata=check(choices=CONTROLLERS))
+    bracket_points: int = field(default=15, metadata=check(ge=3))
+    model: str | None = None
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.objective == "energy" and self.required_height_m is None:
+            raise ValueError("required_height_m: the energy objective needs a required height")
+        paths = [v.path for v in self.design]
+        if len(set(paths)) != len(paths):
+            raise ValueError("design: a path appears twice")
+
+
+def load_codesign_problem(path: str | Path | None = None) -> tuple[CodesignProblem, Path]:
+    """Read and validate a co-design problem file (the shipped one by default)."""
+    path = Path(path) if path is not None else DEFAULT_PROBLEM
+    return build(CodesignProblem, read_yaml(path), str(path)), path
+
+
+def with_design(model: Model, values: dict[str, float]) -> Model:
+    """``model`` with the design fields set (validated like a model file)."""
+    overrides = [f"{path}={value!r}" for path, value in values.items()]
+    return model_from_dict(apply_overrides(Model, model.to_dict(), overrides))
+
+
+def check_design(problem: CodesignProblem, model: Model, source: str) -> None:
+    """Every design path names a number field of the model, and both bounds give a valid
+    model; ``InputError`` naming ``source`` and the design entry otherwise."""
+    for i, variable in enumerate(problem.design):
+        where = f"design[{i}]"
+        if variable.path in SWEPT_FIELDS[1:]:
+            raise InputError(source, f"{where}.path", "the damping is set by damping_ratios")
+        try:
+            kind = field_type(Model, variable.path, source)
+        except InputError as exc:
+            raise InputError(source, f"{where}.path", f"{variable.path}: {exc.message}") from None
+        if kind is not float:
+            raise InputError(source, f"{where}.path", f"{variable.path} is not a number field")
+        for bound in ("min", "max"):
+            try:
+                with_design(model, {variable.path: getattr(variable, bound)})
+            except InputError as exc:
+                raise InputError(source, f"{where}.{bound}",
+                                 f"outside the valid range ({exc.field}: {exc.message})") from None
+
+
+@dataclass
+class _Evaluator:
+    """Orbit evaluations of one damping ratio's designs, warm-started and remembered."""
+
+    problem: CodesignProblem
+    model: Model
+    paths: tuple[str, ...]
+    seen: dict[tuple[float, ...], Orbit] = field(default_factory=dict)
+
+    def __call__(self, values: np.ndarray) -> Orbit:
+        key = tuple(float(v) for v in values)
+        if key not in self.seen:
+            near = min(self.seen, key=lambda k: np.abs(np.subtract(k, key)).sum(), default=None)
+            start = self.seen[near].start if near is not None else None
+            self.seen[key] = periodic_orbit(with_design(self.model, dict(zip(self.paths, key))),
+                                            start=start, gradient_fields=self.paths,
+                                            **ORBIT_TOLERANCES)
+        return self.seen[key]
+
+    def height(self, values: np.ndarray) -> float:
+        return self(values).apex_height_m
+
+
+@dataclass(frozen=True)
+class CodesignResult:
+    """The best design for one damping ratio, with how it was found and how flat it is.
+
+    Attributes
+    ----------
+    design : dict of str to float
+        The optimum, by model path.
+    height_m, energy_per_hop_J : float
+        Steady apex height [m] and electrical energy per hop [J] there.
+    status : str
+        ``optimal``, ``infeasible`` (energy objective: the height cannot be reached),
+        ``not a stable orbit`` (the optimum's hop is not period-1: its height is the simulation
+        average) or ``failed: ...``.
+    gradient : dict of str to float
+        d(height)/d(variable) at the optimum [m per unit].
+    curvature : float
+        Second difference of the height in the first variable at the optimum [m per unit^2];
+        with ``slopes`` (left and right difference quotients) it tells a smooth peak from a kink.
+    flat_range : tuple of float
+        The range of the first variable, others held, where the height is within 5 % of the
+        optimum's.
+    evaluations : int
+        Orbits solved.
+    points : list of (values, height)
+        Every evaluated design, for plots.
+    """
+
+    damping_ratio: float
+    controller: str
+    design: dict[str, float]
+    height_m: float
+    energy_per_hop_J: float
+    status: str
+    gradient: dict[str, float]
+    curvature: float
+    slopes: tuple[float, float]
+    flat_range: tuple[float, float]
+    evaluations: int
+    wall_time_s: float
+    points: list[tuple[tuple[float, ...], float]]
+
+
+def _bracket(evaluate: _Evaluator, variable: DesignVariable, fixed: dict[str, float],
+             points: int) -> tuple[np.ndarray, list[float]]:
+    """Heights on a coarse grid of the first variable (the others at ``fixed``)."""
+    grid = np.linspace(variable.min, variable.max, points)
+    heights = [evaluate.height(np.array([x, *fixed.values()])) for x in grid]
+    return grid, heights
+
+
+def _flat_range(f, x_best: float, h_best: float, grid: np.ndarray, heights: list[float],
+                variable: DesignVariable) -> tuple[float, float]:
+    """Where the height falls to 95 % of ``h_best`` on each side of ``x_best``."""
+    level = 0.95 * h_best
+    ends = []
+    for side in (-1, 1):
+        beyond = [x for x, h in zip(grid, heights) if side * (x - x_best) > 0 and h < level]
+        if not beyond:
+            ends.append(variable.min if side < 0 else variable.max)
+            continue
+        far = max(beyond) if side < 0 else min(beyond)
+        ends.append(brentq(lambda x: f(x) - level, far, x_best, xtol=variable.tolerance)
+                    if side < 0 else
+                    brentq(lambda x: f(x) - level, x_best, far, xtol=variable.tolerance))
+    return ends[0], ends[1]
+
+
+def design_for_ratio(problem: CodesignProblem, model: Model, ratio: float) -> CodesignResult:
+    """Solve the co-design for one damping ratio (see the module docstring)."""
+    started = time.perf_counter()
+    base = model.with_spring(model.spring.stiffness_N_m, ratio)
+    paths = tuple(v.path for v in problem.design)
+    evaluate = _Evaluator(problem, base, paths)
+    first, rest = problem.design[0], problem.design[1:]
+    fixed = {v.path: float(np.clip(_field(base, v.path), v.min, v.max)) for v in rest}
+
+    def height_1d(x: float) -> float:
+        return evaluate.height(np.array([x, *fixed.values()]))
+
+    status = "optimal"
+    try:
+        grid, heights = _bracket(evaluate, first, fixed, problem.bracket_points)
+        if problem.objective == "height":
+            i = int(np.argmax(heights))
+            lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
+            found = minimize_scalar(lambda x: -height_1d(x), bounds=(lo, hi), method="bounded",
+                                    options={"xatol": first.tolerance})
+            x = np.array([found.x, *fixed.values()])
+            if rest:  # all variables at once, from the best first-variable design
+                x = _descend(evaluate, problem, x, lambda o: -o.apex_height_m,
+                             lambda o: [-o.height_gradient[p] for p in paths])
+        else:
+            feasible = [g for g, h in zip(grid, heights) if h >= problem.required_height_m]
+            if not feasible:
+                status = "infeasible"
+                x = np.array([grid[int(np.argmax(heights))], *fixed.values()])
+            else:
+                cheapest = min(feasible, key=lambda g: evaluate(
+                    np.array([g, *fixed.values()])).electrical_energy_per_hop_J)
+                x = _constrained(evaluate, problem, np.array([cheapest, *fixed.values()]))
+    except (LeapOptError, np.linalg.LinAlgError, ValueError) as exc:
+        status = f"failed: {exc}"
+        x = np.array([first.min, *fixed.values()])
+    best = evaluate(x)
+    if status == "optimal" and not best.stable:
+        status = "not a stable orbit"
+    x_best, h_best = float(x[0]), best.apex_height_m
+    delta = 5 * first.tolerance
+    h_left = height_1d(max(x_best - delta, first.min))
+    h_right = height_1d(min(x_best + delta, first.max))
+    curvature = (h_left - 2 * h_best + h_right) / delta**2
+    flat = _flat_range(height_1d, x_best, h_best, grid, heights, first) \
+        if status != "infeasible" and not status.startswith("failed") else (np.nan, np.nan)
+    points = sorted((k, o.apex_height_m) for k, o in evaluate.seen.items())
+    return CodesignResult(
+        ratio, problem.controller, dict(zip(paths, map(float, x))), h_best,
+        best.electrical_energy_per_hop_J, status, best.height_gradient, float(curvature),
+        ((h_best - h_left) / delta, (h_right - h_best) / delta), flat, len(evaluate.seen),
+        time.perf_counter() - started, points)
+
+
+def _field(model: Model, path: str) -> float:
+    value: Any = model
+    for name in path.split("."):
+        value = getattr(value, name)
+    return float(value)
+
+
+def _scaled(problem: CodesignProblem):
+    lo = np.array([v.min for v in problem.design])
+    span = np.array([v.max - v.min for v in problem.design])
+    return lo, span
+
+
+def _descend(evaluate: _Evaluator, problem: CodesignProblem, x0: np.ndarray, cost, grad):
+    """L-BFGS-B on variables scaled to [0, 1], with the orbit's exact gradient."""
+    lo, span = _scaled(problem)
+
+    def fun(u: np.ndarray) -> tuple[float, np.ndarray]:
+        orbit = evaluate(lo + u * span)
+        return cost(orbit), np.asarray(grad(orbit)) * span
+
+    tol = min(v.tolerance / (v.max - v.min) for v in problem.design)
+    found = minimize(fun, (x0 - lo) / span, jac=True, method="L-BFGS-B",
+                     bounds=[(0.0, 1.0)] * len(span), options={"ftol": 1e-12, "gtol": 1e-10,
+                                                                "maxiter": 50, "eps": tol})
+    candidate = lo + found.x * span
+    # L-BFGS-B only accepts descent steps, but keep the start if the orbit disagrees
+    return candidate if cost(evaluate(candidate)) <= cost(evaluate(x0)) else x0
+
+
+def _constrained(evaluate: _Evaluator, problem: CodesignProblem, x0: np.ndarray) -> np.ndarray:
+    """SLSQP: least energy per hop with the apex height at least the required one."""
+    lo, span = _scaled(problem)
+    paths = [v.path for v in problem.design]
+    required = problem.required_height_m
+
+    def energy(u):
+        return evaluate(lo + u * span).electrical_energy_per_hop_J
+
+    def energy_grad(u):
+        orbit = evaluate(lo + u * span)
+        return np.array([orbit.energy_gradient[p] for p in paths]) * span
+
+    def margin(u):
+        return (evaluate(lo + u * span).apex_height_m - required) / required
+
+    def margin_grad(u):
+        orbit = evaluate(lo + u * span)
+        return np.array([orbit.height_gradient[p] for p in paths]) * span / required
+
+    found = minimize(energy, (x0 - lo) / span, jac=energy_grad, method="SLSQP",
+                     bounds=[(0.0, 1.0)] * len(span),
+                     constraints=[{"type": "ineq", "fun": margin, "jac": margin_grad}],
+                     options={"ftol": 1e-10, "maxiter": 50})
+    candidate = lo + found.x * span
+    ok = evaluate(candidate).apex_height_m >= required * (1 - 1e-6)
+    return candidate if ok else x0
+
+
+def run_codesign(problem: CodesignProblem, model: Model, *,
+                 workers: int | None = None) -> list[CodesignResult]:
+    """Solve the co-design for every damping ratio of ``problem`` (in parallel processes)."""
+    workers = min(workers or default_workers(), len(problem.damping_ratios))
+    if workers == 1:
+        return [design_for_ratio(problem, model, z) for z in problem.damping_ratios]
+    context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        futures = [pool.submit(design_for_ratio, problem, model, z)
+                   for z in problem.damping_ratios]
+        return [f.result() for f in futures]
