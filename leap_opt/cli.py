@@ -23,10 +23,9 @@ from .io import RunFolder, manifest, to_json
 from .model import DEFAULT_MODEL, load_model
 from .plots import plot_codesign, plot_simulation, plot_sweep
 from .simulation import INTEGRATORS, STATE_NAMES, SimulationResult, simulate
-from .codesign import (CONTROLLERS, ORBIT_TOLERANCES, check_design, load_codesign_problem,
-                       run_codesign)
+from .codesign import CONTROLLERS, check_design, load_codesign_problem, run_codesign
 from .schema import to_dict
-from .sweep import (SWEPT_FIELDS, default_workers, load_sweep_problem, resolve_model_path,
+from .sweep import (METHODS, SWEPT_FIELDS, default_workers, load_sweep_problem, resolve_model_path,
                     run_sweep, sweep_rows)
 
 
@@ -91,6 +90,11 @@ def build_parser() -> argparse.ArgumentParser:
                        help="sweep problem YAML (default: problems/fig4_sweep.yaml)")
     _model_options(sweep, "the model the problem file names, else models/leap_table1.yaml; "
                    "the sweep sets the spring's stiffness and damping ratio itself")
+    sweep.add_argument("--method", choices=METHODS, default=None,
+                       help="simulate: the mean apex height of a long trial, as the paper "
+                       "(the default of the shipped problem); orbit: the periodic orbit's, "
+                       "faster and more accurate, falling back to simulation where there is no "
+                       "stable period-1 orbit")
     sweep.add_argument("--workers", type=_positive_int, default=None, metavar="N",
                        help=f"worker processes (default: all cores, here {default_workers()})")
     _output_options(sweep)
@@ -171,6 +175,8 @@ def _simulate(args: argparse.Namespace) -> int:
 
 def _sweep(args: argparse.Namespace) -> int:
     problem, problem_path = load_sweep_problem(args.problem)
+    if args.method is not None:
+        problem = dataclasses.replace(problem, method=args.method)
     for item in args.set:
         path = item.partition("=")[0].strip()
         if path in SWEPT_FIELDS:
@@ -189,24 +195,20 @@ def _sweep(args: argparse.Namespace) -> int:
     with run:
         run.write_csv("sweep.csv", sweep_rows(result.points))
         plot_sweep(result, run.file("sweep.png"))
-        inputs = {"problem_file": str(problem_path), "model_file": str(model_path or
-                                                                        DEFAULT_MODEL),
-                  "overrides": args.set, "model": model.to_dict(),
-                  "problem": {"name": problem.name, "stiffness_N_m": vars(problem.stiffness_N_m),
-                              "damping_ratios": problem.damping_ratios,
-                              "duration_s": problem.duration_s,
-                              "integrator": problem.integrator}}
-        solver = {"name": problem.integrator, "points": len(result.points),
-                  "failures": result.failures, "workers": result.workers,
-                  "wall_time_s": result.wall_time_s,
-                  "steps": sum(p.steps for p in result.points)}
+        inputs = {"problem_file": str(problem_path),
+                  "model_file": str(model_path or DEFAULT_MODEL), "overrides": args.set,
+                  "model": model.to_dict(), "problem": to_dict(problem)}
+        solver = {"method": problem.method, "integrator": problem.integrator,
+                  "points": len(result.points), "failures": result.failures,
+                  "workers": result.workers, "wall_time_s": result.wall_time_s}
         run.write_json("manifest.json", manifest("sweep", inputs, solver,
                                                  run.files + ["manifest.json"]))
     best = result.best()
     if args.json:
         print(to_json({
             "points": [{"stiffness_N_m": p.stiffness_N_m, "damping_ratio": p.damping_ratio,
-                        "height_m": p.height_m, "status": p.status} for p in result.points],
+                        "height_m": p.height_m, "status": p.status, "method": p.method}
+                       for p in result.points],
             "best": best, "failures": result.failures, "workers": result.workers,
             "wall_time_s": result.wall_time_s, "output_dir": str(run.final)}))
         return 0
@@ -264,9 +266,8 @@ def _codesign(args: argparse.Namespace) -> int:
         inputs = {"problem_file": str(problem_path),
                   "model_file": str(model_path or DEFAULT_MODEL), "overrides": args.set,
                   "model": model.to_dict(), "problem": to_dict(problem)}
-        solver = {"method": "periodic orbit (Newton, CVODES forward sensitivities)",
-                  **ORBIT_TOLERANCES, "evaluations": sum(r.evaluations for r in results),
-                  "wall_time_s": wall}
+        solver = {"method": "periodic orbits (Newton, CVODES forward sensitivities)",
+                  "evaluations": sum(r.evaluations for r in results), "wall_time_s": wall}
         run.write_json("manifest.json", manifest("codesign", inputs, solver,
                                                  run.files + ["manifest.json"]))
     if args.json:

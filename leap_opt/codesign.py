@@ -40,9 +40,6 @@ from .sweep import SWEPT_FIELDS, default_workers
 OBJECTIVES = ("height", "energy")
 CONTROLLERS = ("bang-bang",)
 
-#: Orbit accuracy for co-design: apex heights to ~1e-6 m, far finer than the optimum needs
-ORBIT_TOLERANCES = {"rtol": 1e-6, "atol": 1e-8, "tol": 1e-6}
-
 #: The shipped default problem: the spring stiffness for 0, 5 and 10 % damping.
 DEFAULT_PROBLEM = shipped_file("problems", "codesign.yaml")
 
@@ -134,10 +131,11 @@ class _Evaluator:
         key = tuple(float(v) for v in values)
         if key not in self.seen:
             near = min(self.seen, key=lambda k: np.abs(np.subtract(k, key)).sum(), default=None)
-            start = self.seen[near].start if near is not None else None
-            self.seen[key] = periodic_orbit(with_design(self.model, dict(zip(self.paths, key))),
-                                            start=start, gradient_fields=self.paths,
-                                            **ORBIT_TOLERANCES)
+            orbit = self.seen.get(near)
+            self.seen[key] = periodic_orbit(
+                with_design(self.model, dict(zip(self.paths, key))), gradient_fields=self.paths,
+                start=orbit.start if orbit else None,
+                start_jacobian=orbit.return_map_jacobian if orbit else None)
         return self.seen[key]
 
     def height(self, values: np.ndarray) -> float:
@@ -195,20 +193,23 @@ def _bracket(evaluate: _Evaluator, variable: DesignVariable, fixed: dict[str, fl
     return grid, heights
 
 
-def _flat_range(f, x_best: float, h_best: float, grid: np.ndarray, heights: list[float],
+def _flat_range(f, x_best: float, h_best: float, grid: np.ndarray,
                 variable: DesignVariable) -> tuple[float, float]:
-    """Where the height falls to 95 % of ``h_best`` on each side of ``x_best``."""
+    """Where ``f`` (the height along the first variable) falls to 95 % of ``h_best`` on each
+    side of ``x_best``: the first bracket-grid point below that level, then Brent's root."""
     level = 0.95 * h_best
     ends = []
-    for side in (-1, 1):
-        beyond = [x for x, h in zip(grid, heights) if side * (x - x_best) > 0 and h < level]
-        if not beyond:
-            ends.append(variable.min if side < 0 else variable.max)
-            continue
-        far = max(beyond) if side < 0 else min(beyond)
-        ends.append(brentq(lambda x: f(x) - level, far, x_best, xtol=variable.tolerance)
-                    if side < 0 else
-                    brentq(lambda x: f(x) - level, x_best, far, xtol=variable.tolerance))
+    for side in (-1.0, 1.0):
+        near, end = x_best, variable.min if side < 0 else variable.max
+        outward = sorted((g for g in grid if side * (g - x_best) > 0),
+                         key=lambda g: abs(g - x_best))
+        for x in outward:
+            if f(x) < level:
+                end = brentq(lambda y: f(y) - level, min(near, x), max(near, x),
+                             xtol=variable.tolerance)
+                break
+            near = x
+        ends.append(float(end))
     return ends[0], ends[1]
 
 
@@ -252,11 +253,12 @@ def design_for_ratio(problem: CodesignProblem, model: Model, ratio: float) -> Co
     if status == "optimal" and not best.stable:
         status = "not a stable orbit"
     x_best, h_best = float(x[0]), best.apex_height_m
+    fixed = dict(zip(fixed, map(float, x[1:])))  # along the first variable, at the optimum
     delta = 5 * first.tolerance
     h_left = height_1d(max(x_best - delta, first.min))
     h_right = height_1d(min(x_best + delta, first.max))
     curvature = (h_left - 2 * h_best + h_right) / delta**2
-    flat = _flat_range(height_1d, x_best, h_best, grid, heights, first) \
+    flat = _flat_range(height_1d, x_best, h_best, grid, first) \
         if status != "infeasible" and not status.startswith("failed") else (np.nan, np.nan)
     points = sorted((k, o.apex_height_m) for k, o in evaluate.seen.items())
     return CodesignResult(

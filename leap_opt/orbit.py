@@ -68,6 +68,8 @@ class Orbit:
     start : HybridState or None
         The hybrid state at the orbit's apex: pass it as ``start`` to solve a neighbouring
         design from here.
+    return_map_jacobian : ndarray or None
+        ``dP/ds`` at the orbit (pass it as ``start_jacobian`` with ``start``).
     """
 
     status: str
@@ -84,6 +86,7 @@ class Orbit:
     wall_time_s: float
     message: str
     start: HybridState | None
+    return_map_jacobian: np.ndarray | None
 
     @property
     def stable(self) -> bool:
@@ -97,10 +100,11 @@ class _Hop:
 
     run: HybridRun
     s_next: np.ndarray
-    jac_s: np.ndarray       # dP/ds on the section (4 x 4)
-    jac_p: np.ndarray       # dP/d(design fields) (4 x n_fields)
-    height_row: np.ndarray  # d(apex height)/d[s, design fields]
-    energy_row: np.ndarray  # d(electrical energy per hop)/d[s, design fields]
+    # the derivatives are None for a hop integrated without them
+    jac_s: np.ndarray | None       # dP/ds on the section (4 x 4)
+    jac_p: np.ndarray | None       # dP/d(design fields) (4 x n_fields)
+    height_row: np.ndarray | None  # d(apex height)/d[s, design fields]
+    energy_row: np.ndarray | None  # d(electrical energy per hop)/d[s, design fields]
     end: np.ndarray         # integrated state at the next apex
 
 
@@ -114,8 +118,9 @@ def _section_state(s: np.ndarray, n_state: int) -> np.ndarray:
 
 def _hop(solver, model: Model, controller: Controller, start: HybridState,
          settings: LoopSettings, max_hop_s: float,
-         field_models: Sequence[tuple[Model, Model, float]]) -> _Hop:
-    """Integrate one hop from an apex and differentiate it (see the module docstring).
+         field_models: Sequence[tuple[Model, Model, float]] | None) -> _Hop:
+    """Integrate one hop from an apex and, unless ``field_models`` is None, differentiate it
+    (see the module docstring).
 
     ``field_models`` holds, per design field, the model with the field raised and lowered and
     the difference of the two values: the parameter vector of every mode is differentiated
@@ -125,6 +130,8 @@ def _hop(solver, model: Model, controller: Controller, start: HybridState,
     last = run.segments[-1]
     if not last.fired or solver.guard_names[last.fired[0]] != "apex":
         raise _NoFlight(f"no foot apex within {max_hop_s:g} s of the last one")
+    if field_models is None:
+        return _Hop(run, last.x1[list(SECTION)].copy(), None, None, None, None, last.x1.copy())
     n_state, n_s, n_f = solver.n_state, len(SECTION), len(field_models)
     # perturbation of the integrated state w.r.t. [s (section coordinates), design fields]
     dx = np.zeros((n_state, n_s + n_f))
@@ -179,14 +186,15 @@ def periodic_orbit(
     *,
     start: HybridState | None = None,
     warm_start_s: float = 3.0,
-    rtol: float = 1e-7,
-    atol: float = 1e-9,
-    tol: float = 1e-7,
+    rtol: float = 1e-6,
+    atol: float = 1e-8,
+    tol: float = 1e-6,
     max_iter: int = 15,
     max_hop_s: float = 3.0,
     fallback_duration_s: float = 10.0,
     gradient_fields: Sequence[str] = ("spring.stiffness_N_m",),
     field_step: float = 1e-6,
+    start_jacobian: np.ndarray | None = None,
 ) -> Orbit:
     """Solve for the steady hop of ``model`` under ``controller`` (bang-bang by default).
 
@@ -200,7 +208,8 @@ def periodic_orbit(
         An apex state to start Newton from (e.g. a neighbouring design's orbit); by default
         the last apex of a ``warm_start_s`` simulation from the model's initial state.
     rtol, atol : float
-        Integrator tolerances (tight: Newton needs a smooth, accurate return map).
+        Integrator tolerances (tighter than a simulation's: Newton needs a smooth, accurate
+        return map; at the defaults apex heights are good to ~1e-6 m).
     tol : float
         Convergence: ``max |P(s) - s|`` in SI units.
     max_iter : int
@@ -216,6 +225,10 @@ def periodic_orbit(
     field_step : float
         Relative step for differentiating the (algebraic) map from a field to the integrator
         parameters; the dynamics themselves are differentiated exactly.
+    start_jacobian : ndarray, optional
+        The return map's Jacobian near ``start`` (a neighbouring orbit's
+        ``return_map_jacobian``): Newton then reuses it (chord steps) until it stops helping,
+        and differentiates the hop only at the fixed point.
 
     Returns
     -------
@@ -228,25 +241,37 @@ def periodic_orbit(
     settings = LoopSettings()
     field_models = [_perturbed(model, path, field_step) for path in gradient_fields]
     status, message, hop, iterations = "not converged", "", None, 0
+    jacobian = None if start_jacobian is None else np.array(start_jacobian)
     try:
         state = start or _warm_start(solver, model, controller, settings, warm_start_s)
         s = state.x[list(SECTION)].copy()
-        while True:
+        previous = np.inf
+        while True:  # chord Newton: a Jacobian is computed only when the last one stops helping
             iterations += 1
             state = HybridState(_section_state(s, solver.n_state), state.contacts, False,
                                 state.branch)
-            hop = _hop(solver, model, controller, state, settings, max_hop_s, field_models)
-            residual = hop.s_next - s
-            if np.abs(residual).max() <= tol:
+            hop = _hop(solver, model, controller, state, settings, max_hop_s,
+                       field_models if jacobian is None else None)
+            jacobian = hop.jac_s if hop.jac_s is not None else jacobian
+            residual = np.abs(hop.s_next - s).max()
+            if residual <= tol or iterations == max_iter:
+                if residual > tol:
+                    message = f"Newton did not converge in {max_iter} iterations"
+                if hop.jac_s is None:  # the exact derivatives at the last state
+                    hop = _hop(solver, model, controller, state, settings, max_hop_s,
+                               field_models)
                 break
-            if iterations == max_iter:
-                message = f"Newton did not converge in {max_iter} iterations"
-                break
-            s = s + np.linalg.solve(hop.jac_s - np.eye(len(SECTION)), -residual)
+            if residual > 0.5 * previous and hop.jac_s is None:  # refresh and retry here
+                hop = _hop(solver, model, controller, state, settings, max_hop_s, field_models)
+                jacobian = hop.jac_s
+            previous = residual
+            s = s + np.linalg.solve(jacobian - np.eye(len(SECTION)), s - hop.s_next)
     except _NoFlight as exc:
         status, message = "no flight", str(exc)
     except (SolverError, np.linalg.LinAlgError) as exc:
         message = f"orbit solve failed: {exc}"
+    if hop is not None and hop.jac_s is None:  # a failure after a chord step
+        hop = None
     if hop is not None and not message:
         multipliers = np.linalg.eigvals(hop.jac_s)
         status = "stable" if np.abs(multipliers).max() < 1 else "unstable"
@@ -258,7 +283,7 @@ def periodic_orbit(
         return Orbit(status, fallback.steady_state_height_m, np.nan, np.nan, np.nan, np.nan,
                      np.linalg.eigvals(hop.jac_s) if hop is not None else np.zeros(0),
                      {}, {}, np.full(len(STATE_NAMES), np.nan), iterations,
-                     time.perf_counter() - started, message, None)
+                     time.perf_counter() - started, message, None, None)
     # the implicit function theorem on P(s*, p) = s*: ds*/dp = (I - dP/ds)^-1 dP/dp
     ds_dp = np.linalg.solve(np.eye(len(SECTION)) - hop.jac_s, hop.jac_p)
     n_s = len(SECTION)
@@ -275,7 +300,7 @@ def periodic_orbit(
         float(apex[len(STATE_NAMES)]), float(apex[len(STATE_NAMES) + 1]),
         np.linalg.eigvals(hop.jac_s), total(hop.height_row), total(hop.energy_row),
         apex[:len(STATE_NAMES)].copy(), iterations, time.perf_counter() - started, message,
-        hop.run.final)
+        hop.run.final, hop.jac_s)
 
 
 def _perturbed(model: Model, path: str, step: float) -> tuple[Model, Model, float]:

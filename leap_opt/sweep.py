@@ -22,7 +22,13 @@ from .errors import LeapOptError
 from .io import read_yaml, shipped_file
 from .model import Model
 from .schema import Config, build, check
+from .orbit import periodic_orbit
 from .simulation import INTEGRATORS, simulate
+
+
+#: How a point's height is found: the paper's long simulation, or the periodic orbit (faster
+#: and more accurate; where no stable period-1 orbit exists it falls back to the simulation).
+METHODS = ("simulate", "orbit")
 
 
 @dataclass(frozen=True)
@@ -47,6 +53,8 @@ class StiffnessGrid(Config):
 class SweepProblem(Config):
     """A stiffness x damping-ratio sweep of the steady-state hop height.
 
+    ``method`` is ``simulate`` (the mean apex height over the second half of a
+    ``duration_s`` trial, as the paper) or ``orbit`` (the periodic orbit's apex height).
     ``model`` is a model file path relative to the problem file; ``--model`` overrides it.
     """
 
@@ -55,6 +63,7 @@ class SweepProblem(Config):
     damping_ratios: tuple[float, ...] = field(metadata=check(ge=0, min_len=1))
     duration_s: float = field(default=10.0, metadata=check(gt=0))
     integrator: str = field(default="cvodes", metadata=check(choices=INTEGRATORS))
+    method: str = field(default="simulate", metadata=check(choices=METHODS))
     model: str | None = None
 
 
@@ -77,15 +86,14 @@ def load_sweep_problem(path: str | Path | None = None) -> tuple[SweepProblem, Pa
 
 @dataclass(frozen=True)
 class SweepPoint:
-    """One simulated point of a sweep."""
+    """One point of a sweep: its height, how it was found (``method``) and its status."""
 
     stiffness_N_m: float
     damping_ratio: float
     height_m: float
-    hops: int
     status: str
+    method: str
     wall_time_s: float
-    steps: int
 
 
 @dataclass(frozen=True)
@@ -115,22 +123,34 @@ class SweepResult:
         return sum(p.status != "ok" for p in self.points)
 
 
-def _run_point(model: Model, stiffness: float, ratio: float, duration: float,
-               integrator: str) -> SweepPoint:
-    started = time.perf_counter()
-    try:
-        result = simulate(model.with_spring(stiffness, ratio), duration=duration,
-                          integrator=integrator)
-    except (LeapOptError, RuntimeError, ValueError) as exc:  # recorded; the sweep goes on
-        return SweepPoint(stiffness, ratio, float("nan"), 0, f"failed: {exc}",
-                          time.perf_counter() - started, 0)
-    return SweepPoint(stiffness, ratio, result.steady_state_height_m, result.hops, "ok",
-                      time.perf_counter() - started, result.solver.steps)
-
-
-def _run_batch(model: Model, batch: list[tuple[float, float]], duration: float,
-               integrator: str) -> list[SweepPoint]:
-    return [_run_point(model, k, z, duration, integrator) for k, z in batch]
+def _run_batch(model: Model, batch: list[tuple[float, float]], problem: SweepProblem,
+               progress: Callable[[int], Any] | None = None) -> list[SweepPoint]:
+    """Points in order; orbits are warm-started from the previous point's."""
+    points, previous = [], None
+    for stiffness, ratio in batch:
+        started = time.perf_counter()
+        design = model.with_spring(stiffness, ratio)
+        try:
+            if problem.method == "orbit":
+                orbit = periodic_orbit(
+                    design, fallback_duration_s=problem.duration_s,
+                    start=previous.start if previous else None,
+                    start_jacobian=previous.return_map_jacobian if previous else None)
+                previous = orbit
+                height = orbit.apex_height_m
+                method = "orbit" if orbit.stable else f"simulate ({orbit.status} orbit)"
+            else:
+                height = simulate(design, duration=problem.duration_s,
+                                  integrator=problem.integrator).steady_state_height_m
+                method = "simulate"
+            status = "ok"
+        except (LeapOptError, RuntimeError, ValueError) as exc:  # recorded; the sweep goes on
+            height, status, method = float("nan"), f"failed: {exc}", problem.method
+        points.append(SweepPoint(stiffness, ratio, height, status, method,
+                                 time.perf_counter() - started))
+        if progress:
+            progress(1)
+    return points
 
 
 def default_workers() -> int:
@@ -165,25 +185,23 @@ def run_sweep(problem: SweepProblem, model: Model, *, workers: int | None = None
     grid = [(float(k), float(z)) for z in problem.damping_ratios
             for k in problem.stiffness_N_m.values()]
     started = time.perf_counter()
-    done: dict[tuple[float, float], SweepPoint] = {}
     if workers == 1:
-        for k, z in grid:
-            done[(k, z)] = _run_point(model, k, z, problem.duration_s, problem.integrator)
-            if progress:
-                progress(1)
+        points = _run_batch(model, grid, problem, progress)
     else:
-        # small batches: few messages between processes, yet a smooth progress bar
-        batches = [grid[i:i + 4] for i in range(0, len(grid), 4)]
+        # small batches (neighbouring stiffnesses: orbits warm-start each other): few messages
+        # between processes, yet a smooth progress bar
+        size = 8 if problem.method == "orbit" else 4
+        batches = [grid[i:i + size] for i in range(0, len(grid), size)]
         context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
+        done: dict[tuple[float, float], SweepPoint] = {}
         with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-            futures = [pool.submit(_run_batch, model, b, problem.duration_s, problem.integrator)
-                       for b in batches]
+            futures = [pool.submit(_run_batch, model, b, problem) for b in batches]
             for future in as_completed(futures):
                 for point in future.result():
                     done[(point.stiffness_N_m, point.damping_ratio)] = point
                 if progress:
                     progress(len(future.result()))
-    points = [done[key] for key in grid]
+        points = [done[key] for key in grid]
     return SweepResult(problem, model, points, time.perf_counter() - started, workers)
 
 
@@ -201,8 +219,7 @@ def sweep_rows(points: Iterable[SweepPoint]) -> dict[str, list[Any]]:
         "stiffness_N_m": [p.stiffness_N_m for p in points],
         "damping_ratio": [p.damping_ratio for p in points],
         "height_m": [p.height_m for p in points],
-        "hops": [p.hops for p in points],
         "status": [p.status for p in points],
-        "steps": [p.steps for p in points],
+        "method": [p.method for p in points],
         "wall_time_s": [p.wall_time_s for p in points],
     }

@@ -1,0 +1,124 @@
+"""Co-design: the paper's optimum, agreement with a fine sweep, more variables, bad input."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from leap_opt import load_model
+from leap_opt.codesign import (DesignVariable, design_for_ratio, load_codesign_problem,
+                               run_codesign)
+from leap_opt.sweep import StiffnessGrid, SweepProblem, run_sweep
+
+LEAP_OPT = Path(sys.executable).with_name("leap-opt")
+STIFFNESS = DesignVariable("spring.stiffness_N_m", 200.0, 3000.0, 1.0)
+
+
+@pytest.fixture(scope="module")
+def default_results():
+    problem, _ = load_codesign_problem()
+    return {r.damping_ratio: r for r in run_codesign(problem, load_model())}
+
+
+@pytest.mark.slow
+def test_default_codesign_finds_the_papers_optimum(default_results):
+    """Paper, Fig. 4: the 10 % damping optimum near 600 N/m, softer springs for more damping."""
+    best = default_results
+    assert all(r.status == "optimal" for r in best.values())
+    assert 500 <= best[0.10].design["spring.stiffness_N_m"] <= 750
+    assert 0.03 <= best[0.10].height_m <= 0.05
+    k = {z: r.design["spring.stiffness_N_m"] for z, r in best.items()}
+    assert k[0.0] > k[0.05] > k[0.10]
+    for r in best.values():  # the 5 % range brackets the optimum; the optimum is a peak
+        lo, hi = r.flat_range
+        assert lo < r.design["spring.stiffness_N_m"] < hi
+        assert r.slopes[0] > 0 > r.slopes[1]
+
+
+@pytest.mark.slow
+def test_codesign_optimum_is_the_best_point_of_a_fine_sweep(default_results):
+    """A 10-s simulation sweep at 4 N/m spacing around the optimum peaks at the same spring."""
+    k_star = default_results[0.10].design["spring.stiffness_N_m"]
+    spacing = 4.0
+    grid = StiffnessGrid(round(k_star) - 40, round(k_star) + 40, 21)
+    sweep = run_sweep(SweepProblem("fine", grid, (0.10,)), load_model())
+    (best,) = sweep.best()
+    assert abs(best["stiffness_N_m"] - k_star) <= spacing
+
+
+def test_two_variables_do_at_least_as_well_as_the_stiffness_alone():
+    problem, _ = load_codesign_problem()
+    problem = dataclasses.replace(problem, bracket_points=7, damping_ratios=(0.10,))
+    model = load_model()
+    alone = design_for_ratio(problem, model, 0.10)
+    both = design_for_ratio(dataclasses.replace(problem, design=(
+        STIFFNESS, DesignVariable("controller.flight_threshold_m", 0.050, 0.062, 1e-4))),
+        model, 0.10)
+    assert both.status == "optimal"
+    assert both.height_m >= alone.height_m - 1e-7
+    assert set(both.design) == {"spring.stiffness_N_m", "controller.flight_threshold_m"}
+
+
+def test_energy_objective_meets_the_height_and_reports_infeasible():
+    problem, _ = load_codesign_problem()
+    problem = dataclasses.replace(problem, bracket_points=7, objective="energy",
+                                  required_height_m=0.03)
+    result = design_for_ratio(problem, load_model(), 0.10)
+    assert result.status == "optimal"
+    assert result.height_m >= 0.03 * (1 - 1e-6)
+    feasible = [h for _, h in result.points if h >= 0.03]
+    assert feasible  # the bracket found designs that reach the height
+    too_high = design_for_ratio(dataclasses.replace(problem, required_height_m=0.2),
+                                load_model(), 0.10)
+    assert too_high.status == "infeasible"
+
+
+def _run(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([str(LEAP_OPT), *args], cwd=cwd, capture_output=True, text=True,
+                          timeout=600)
+
+
+def test_codesign_command_writes_results_and_json(tmp_path, write_yaml):
+    problem = write_yaml({"name": "small", "design": [{"path": "spring.stiffness_N_m",
+                                                       "min": 400, "max": 1200,
+                                                       "tolerance": 2.0}],
+                          "damping_ratios": [0.1], "bracket_points": 5}, "small.yaml")
+    out = tmp_path / "run"
+    proc = _run("codesign", "--problem", str(problem), "--out", str(out), "--json", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    (result,) = json.loads(proc.stdout)["results"]
+    assert {"damping_ratio", "controller", "design", "height_m", "status", "evaluations",
+            "wall_time_s"} <= set(result)
+    assert result["controller"] == "bang-bang" and result["status"] == "optimal"
+    assert 500 <= result["design"]["spring.stiffness_N_m"] <= 750
+    assert sorted(p.name for p in out.iterdir()) == ["codesign.csv", "codesign.png",
+                                                    "codesign_points.csv", "manifest.json"]
+
+
+@pytest.mark.parametrize("design, expected", [
+    ([{"path": "spring.stifness_N_m", "min": 200, "max": 900, "tolerance": 1}],
+     "design[0].path: spring.stifness_N_m: unknown field; did you mean 'stiffness_N_m'?"),
+    ([{"path": "spring.stiffness_N_m", "min": 900, "max": 200, "tolerance": 1}],
+     "design[0].max: must be > min (900), got 200"),
+    ([{"path": "spring.stiffness_N_m", "min": -5, "max": 900, "tolerance": 1}],
+     "design[0].min: outside the valid range (spring.stiffness_N_m: must be > 0, got -5)"),
+    ([{"path": "controller.flight_threshold_m", "min": 0.03, "max": 0.07, "tolerance": 1e-4}],
+     "design[0].max: outside the valid range (controller.flight_threshold_m: must lie inside"),
+    ([], "design: must have at least 1 entries, got 0"),
+    ([{"path": "spring.damping_ratio", "min": 0, "max": 0.2, "tolerance": 0.01}],
+     "design[0].path: the damping is set by damping_ratios"),
+    ([{"path": "name", "min": 0, "max": 1, "tolerance": 0.1}],
+     "design[0].path: name is not a number field"),
+])
+def test_bad_design_is_one_line_and_exit_2(tmp_path, write_yaml, design, expected):
+    path = write_yaml({"name": "bad", "design": design, "damping_ratios": [0.1]}, "bad.yaml")
+    proc = _run("codesign", "--problem", str(path), cwd=tmp_path)
+    assert proc.returncode == 2, proc.stdout
+    assert "Traceback" not in proc.stderr
+    (line,) = proc.stderr.strip().splitlines()
+    assert line.startswith(f"{path}: {expected}")
