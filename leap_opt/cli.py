@@ -109,7 +109,7 @@ def build_parser() -> argparse.ArgumentParser:
                           help="co-design problem YAML (default: problems/codesign.yaml)")
     _model_options(codesign, "the model the problem file names, else models/leap_table1.yaml; "
                    "the damping ratio comes from the problem")
-    codesign.add_argument("--controller", choices=CONTROLLERS, default=None,
+    codesign.add_argument("--controller", choices=tuple(CONTROLLERS), default=None,
                           help="voltage law (default: the problem's, bang-bang)")
     codesign.add_argument("--workers", type=_positive_int, default=None, metavar="N",
                           help="worker processes, one damping ratio each (default: all cores)")

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import brentq, minimize, minimize_scalar
 
+from .controllers import BangBang, Controller
 from .errors import InputError, LeapOptError
 from .io import read_yaml, shipped_file
 from .model import Model, model_from_dict
@@ -38,7 +39,8 @@ from .schema import Config, apply_overrides, build, check, field_type
 from .sweep import SWEPT_FIELDS, default_workers
 
 OBJECTIVES = ("height", "energy")
-CONTROLLERS = ("bang-bang",)
+#: Voltage laws a co-design can use, by name (the optimal-control issue adds ``optimal``).
+CONTROLLERS: dict[str, type[Controller]] = {"bang-bang": BangBang}
 
 #: The shipped default problem: the spring stiffness for 0, 5 and 10 % damping.
 DEFAULT_PROBLEM = shipped_file("problems", "codesign.yaml")
@@ -72,7 +74,7 @@ class CodesignProblem(Config):
     damping_ratios: tuple[float, ...] = field(metadata=check(ge=0, min_len=1))
     objective: str = field(default="height", metadata=check(choices=OBJECTIVES))
     required_height_m: float | None = field(default=None, metadata=check(gt=0))
-    controller: str = field(default="bang-bang", metadata=check(choices=CONTROLLERS))
+    controller: str = field(default="bang-bang", metadata=check(choices=tuple(CONTROLLERS)))
     bracket_points: int = field(default=15, metadata=check(ge=3))
     model: str | None = None
 
@@ -122,7 +124,7 @@ def check_design(problem: CodesignProblem, model: Model, source: str) -> None:
 class _Evaluator:
     """Orbit evaluations of one damping ratio's designs, warm-started and remembered."""
 
-    problem: CodesignProblem
+    controller: Controller
     model: Model
     paths: tuple[str, ...]
     seen: dict[tuple[float, ...], Orbit] = field(default_factory=dict)
@@ -133,7 +135,8 @@ class _Evaluator:
             near = min(self.seen, key=lambda k: np.abs(np.subtract(k, key)).sum(), default=None)
             orbit = self.seen.get(near)
             self.seen[key] = periodic_orbit(
-                with_design(self.model, dict(zip(self.paths, key))), gradient_fields=self.paths,
+                with_design(self.model, dict(zip(self.paths, key))), self.controller,
+                gradient_fields=self.paths,
                 start=orbit.start if orbit else None,
                 start_jacobian=orbit.return_map_jacobian if orbit else None)
         return self.seen[key]
@@ -218,7 +221,7 @@ def design_for_ratio(problem: CodesignProblem, model: Model, ratio: float) -> Co
     started = time.perf_counter()
     base = model.with_spring(model.spring.stiffness_N_m, ratio)
     paths = tuple(v.path for v in problem.design)
-    evaluate = _Evaluator(problem, base, paths)
+    evaluate = _Evaluator(CONTROLLERS[problem.controller](), base, paths)
     first, rest = problem.design[0], problem.design[1:]
     fixed = {v.path: float(np.clip(_field(base, v.path), v.min, v.max)) for v in rest}
 
