@@ -95,7 +95,7 @@ def load_codesign_problem(path: str | Path | None = None) -> tuple[CodesignProbl
 
 def with_design(model: Model, values: dict[str, float]) -> Model:
     """``model`` with the design fields set (validated like a model file)."""
-    overrides = [f"{path}={value!r}" for path, value in values.items()]
+    overrides = [f"{path}={float(value)!r}" for path, value in values.items()]
     return model_from_dict(apply_overrides(Model, model.to_dict(), overrides))
 
 
@@ -132,7 +132,8 @@ class _Evaluator:
     def __call__(self, values: np.ndarray) -> Orbit:
         key = tuple(float(v) for v in values)
         if key not in self.seen:
-            near = min(self.seen, key=lambda k: np.abs(np.subtract(k, key)).sum(), default=None)
+            stable = [k for k, o in self.seen.items() if o.stable]  # warm starts from these
+            near = min(stable, key=lambda k: np.abs(np.subtract(k, key)).sum(), default=None)
             orbit = self.seen.get(near)
             self.seen[key] = periodic_orbit(
                 with_design(self.model, dict(zip(self.paths, key))), self.controller,
@@ -239,7 +240,7 @@ def design_for_ratio(problem: CodesignProblem, model: Model, ratio: float) -> Co
             x = np.array([found.x, *fixed.values()])
             if rest:  # all variables at once, from the best first-variable design
                 x = _descend(evaluate, problem, x, lambda o: -o.apex_height_m,
-                             lambda o: [-o.height_gradient[p] for p in paths])
+                             lambda o: [-o.height_gradient.get(p, 0.0) for p in paths])
         else:
             feasible = [g for g, h in zip(grid, heights) if h >= problem.required_height_m]
             if not feasible:
@@ -285,7 +286,8 @@ def _scaled(problem: CodesignProblem):
 
 
 def _descend(evaluate: _Evaluator, problem: CodesignProblem, x0: np.ndarray, cost, grad):
-    """L-BFGS-B on variables scaled to [0, 1], with the orbit's exact gradient."""
+    """L-BFGS-B on variables scaled to [0, 1], with the orbit's exact gradient (zero where a
+    design has no stable orbit, so the search stops there rather than trusting it)."""
     lo, span = _scaled(problem)
 
     def fun(u: np.ndarray) -> tuple[float, np.ndarray]:
@@ -312,14 +314,14 @@ def _constrained(evaluate: _Evaluator, problem: CodesignProblem, x0: np.ndarray)
 
     def energy_grad(u):
         orbit = evaluate(lo + u * span)
-        return np.array([orbit.energy_gradient[p] for p in paths]) * span
+        return np.array([orbit.energy_gradient.get(p, 0.0) for p in paths]) * span
 
     def margin(u):
         return (evaluate(lo + u * span).apex_height_m - required) / required
 
     def margin_grad(u):
         orbit = evaluate(lo + u * span)
-        return np.array([orbit.height_gradient[p] for p in paths]) * span / required
+        return np.array([orbit.height_gradient.get(p, 0.0) for p in paths]) * span / required
 
     found = minimize(energy, (x0 - lo) / span, jac=energy_grad, method="SLSQP",
                      bounds=[(0.0, 1.0)] * len(span),

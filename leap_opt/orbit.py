@@ -43,7 +43,8 @@ class Orbit:
     status : str
         ``stable`` (a period-1 orbit with all Floquet multipliers inside the unit circle),
         ``unstable`` (a period-1 orbit that a hopper would not settle on), ``not converged``
-        or ``no flight``. Only ``stable`` orbits describe the steady state.
+        (Newton found no period-1 orbit: typically period doubling, the simulation's apexes
+        then alternate) or ``no flight``. Only ``stable`` orbits describe the steady state.
     apex_height_m : float
         Foot apex height (ground clearance) on the orbit [m]; for any other status, the
         long-simulation average (``simulate``'s steady-state height) instead.
@@ -52,7 +53,7 @@ class Orbit:
     electrical_energy_per_hop_J, copper_loss_per_hop_J : float
         Energy drawn from the supply and lost in the coil's resistance per hop [J].
     floquet_multipliers : ndarray of complex
-        Eigenvalues of the return map's Jacobian on the section.
+        Eigenvalues of the return map's Jacobian on the section (empty without an orbit).
     height_gradient, energy_gradient : dict of str to float
         d(apex height)/d(field) [m per unit of the field] and d(electrical energy per
         hop)/d(field) [J per unit] for each requested model field, by the implicit function
@@ -280,8 +281,10 @@ def periodic_orbit(
     if status != "stable":
         fallback = simulate(model, controller, duration=fallback_duration_s)
         message += f"; reporting the {fallback_duration_s:g}-s simulation average instead"
+        # multipliers only of an orbit (an unstable one), not of a Newton guess that failed
+        multipliers = np.linalg.eigvals(hop.jac_s) if status == "unstable" else np.zeros(0)
         return Orbit(status, fallback.steady_state_height_m, np.nan, np.nan, np.nan, np.nan,
-                     np.linalg.eigvals(hop.jac_s) if hop is not None else np.zeros(0),
+                     multipliers,
                      {}, {}, np.full(len(STATE_NAMES), np.nan), iterations,
                      time.perf_counter() - started, message, None, None)
     # the implicit function theorem on P(s*, p) = s*: ds*/dp = (I - dP/ds)^-1 dP/dp

@@ -14,7 +14,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterable
+from typing import Any, Callable, Iterable, Protocol
 
 import numpy as np
 
@@ -136,7 +136,7 @@ def _run_batch(model: Model, batch: list[tuple[float, float]], problem: SweepPro
                     design, fallback_duration_s=problem.duration_s,
                     start=previous.start if previous else None,
                     start_jacobian=previous.return_map_jacobian if previous else None)
-                previous = orbit
+                previous = orbit if orbit.stable else previous  # warm starts from stable ones
                 height = orbit.apex_height_m
                 method = "orbit" if orbit.stable else f"simulate ({orbit.status} orbit)"
             else:
@@ -205,7 +205,13 @@ def run_sweep(problem: SweepProblem, model: Model, *, workers: int | None = None
     return SweepResult(problem, model, points, time.perf_counter() - started, workers)
 
 
-def resolve_model_path(problem: SweepProblem, problem_path: Path) -> Path | None:
+class NamesModelFile(Protocol):
+    """A problem (sweep, co-design) that may name a model file relative to itself."""
+
+    model: str | None
+
+
+def resolve_model_path(problem: NamesModelFile, problem_path: Path) -> Path | None:
     """The model file a problem names, relative to the problem file (``None`` if none)."""
     if problem.model is None:
         return None
