@@ -147,7 +147,7 @@ for ratio, k, orbit in unstable:
 # period-1 fixed point, if one exists at all, is not what it settles on.
 
 # %%
-for ratio, k, orbit in unstable:
+for ratio, k, _ in unstable:
     trial = leap_opt.simulate(model.with_spring(k, ratio), duration=DURATION_S)
     last = ", ".join(f"{100 * h:.2f}" for h in trial.apex_heights_m[-6:])
     print(f"  ratio {ratio:g}, k = {k:.0f} N/m: last apexes [cm] {last}")
