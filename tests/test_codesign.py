@@ -51,6 +51,7 @@ def test_codesign_optimum_is_the_best_point_of_a_fine_sweep(default_results):
     assert abs(best["stiffness_N_m"] - k_star) <= spacing
 
 
+@pytest.mark.slow
 def test_two_variables_do_at_least_as_well_as_the_stiffness_alone():
     problem, _ = load_codesign_problem()
     problem = dataclasses.replace(problem, bracket_points=7, damping_ratios=(0.10,))

@@ -25,6 +25,7 @@ def _stderr_text(nb) -> str:
                    if output.get("output_type") == "stream" and output.get("name") == "stderr")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
 def test_notebook_executes(path: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("LEAP_OPT_QUICK", "1")  # the kernel inherits this process's environment
