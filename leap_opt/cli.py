@@ -257,11 +257,12 @@ def _codesign(args: argparse.Namespace) -> int:
             "flat_min": [r.flat_range[0] for r in results],
             "flat_max": [r.flat_range[1] for r in results]})
         run.write_csv("codesign.csv", columns)
-        points = [(r.damping_ratio, values, h) for r in results for values, h in r.points]
+        points = [(r.damping_ratio, *point) for r in results for point in r.points]
         run.write_csv("codesign_points.csv", {
-            "damping_ratio": [z for z, _, _ in points],
-            **{p: [v[i] for _, v, _ in points] for i, p in enumerate(paths)},
-            "height_m": [h for _, _, h in points]})
+            "damping_ratio": [z for z, _, _, _ in points],
+            **{p: [v[i] for _, v, _, _ in points] for i, p in enumerate(paths)},
+            "height_m": [h for _, _, h, _ in points],
+            "stable_orbit": [stable for _, _, _, stable in points]})
         plot_codesign(results, paths[0], problem.name, run.file("codesign.png"))
         inputs = {"problem_file": str(problem_path),
                   "model_file": str(model_path or DEFAULT_MODEL), "overrides": args.set,
@@ -277,18 +278,27 @@ def _codesign(args: argparse.Namespace) -> int:
             "evaluations": r.evaluations, "wall_time_s": r.wall_time_s, "gradient": r.gradient,
             "curvature": r.curvature, "slopes": r.slopes, "flat_range": r.flat_range}
             for r in results], "wall_time_s": wall, "output_dir": str(run.final)}))
-        return 0
+        return _codesign_status(results)
     print(f"{problem.name}: {model.name}, objective {problem.objective}, {problem.controller} "
           f"law, {len(results)} damping ratios in {wall:.1f} s")
     header = "  damping   " + "   ".join(f"{p:>22}" for p in paths)
     print(header + "   height [mm]   within 5 % of best        evals  status")
     for r in results:
-        values = "   ".join(f"{r.design[p]:22.4g}" for p in paths)
+        values = "   ".join(f"{r.design[p]:22.6g}" for p in paths)
         flat = f"{r.flat_range[0]:8.4g} .. {r.flat_range[1]:<8.4g}"
         print(f"  {r.damping_ratio:7.2f}   {values}   {1000 * r.height_m:11.2f}   {flat:>20}"
               f"   {r.evaluations:6d}  {r.status}")
     print(f"  wrote {run.final}/ ({', '.join(run.files)})")
-    return 0
+    return _codesign_status(results)
+
+
+def _codesign_status(results: Sequence[Any]) -> int:
+    """Exit status 1, with one line, when a damping ratio's design is infeasible or failed."""
+    bad = [r for r in results if r.status.startswith(("infeasible", "failed"))]
+    if bad:
+        print(f"{len(bad)} of {len(results)} damping ratios have no design: "
+              f"{bad[0].damping_ratio:g}: {bad[0].status}", file=sys.stderr)
+    return 1 if bad else 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:

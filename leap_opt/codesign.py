@@ -7,10 +7,13 @@ bounds, the damping ratios to design for, and the objective:
 * ``height``: maximise the steady apex height (ground clearance). One variable: a coarse bracket
   over its bounds (guarding against local optima), then Brent's bounded method to
   ``tolerance``. Several: that, for the first variable, then L-BFGS-B on all of them with the
-  exact gradient of the periodic orbit (implicit function theorem on its fixed point).
+  exact gradient of the periodic orbit (implicit function theorem on its fixed point), polished
+  by Brent along each variable in turn (the heights have kinks that stop gradient methods).
 * ``energy``: minimise the electrical energy per hop while the apex height stays at least
-  ``required_height_m`` (SLSQP, exact gradients), starting from the best bracket point that
-  reaches the height; "infeasible" if none does.
+  ``required_height_m``: along the first variable, the feasible intervals of the bracket (their
+  ends by root finding) and the least energy on each; with several variables, SLSQP with exact
+  gradients from there. "infeasible", with the highest reachable height, if no design reaches
+  it.
 
 Every evaluation is a periodic orbit (:func:`leap_opt.orbit.periodic_orbit`), warm-started from
 the nearest design already solved. A design whose hop is not a stable period-1 orbit is scored
@@ -19,13 +22,13 @@ with its long-simulation average, as the orbit solver reports it.
 
 from __future__ import annotations
 
+import dataclasses
 import multiprocessing
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from scipy.optimize import brentq, minimize, minimize_scalar
@@ -33,7 +36,7 @@ from scipy.optimize import brentq, minimize, minimize_scalar
 from .controllers import BangBang, Controller
 from .errors import InputError, LeapOptError
 from .io import read_yaml, shipped_file
-from .model import Model, model_from_dict
+from .model import Model, field_value, model_from_dict
 from .orbit import Orbit, periodic_orbit
 from .schema import Config, apply_overrides, build, check, field_type
 from .sweep import SWEPT_FIELDS, default_workers
@@ -83,8 +86,9 @@ class CodesignProblem(Config):
         if self.objective == "energy" and self.required_height_m is None:
             raise ValueError("required_height_m: the energy objective needs a required height")
         paths = [v.path for v in self.design]
-        if len(set(paths)) != len(paths):
-            raise ValueError("design: a path appears twice")
+        twice = sorted({p for p in paths if paths.count(p) > 1})
+        if twice:
+            raise ValueError(f"design: {', '.join(twice)} appears twice")
 
 
 def load_codesign_problem(path: str | Path | None = None) -> tuple[CodesignProblem, Path]:
@@ -127,13 +131,16 @@ class _Evaluator:
     controller: Controller
     model: Model
     paths: tuple[str, ...]
+    design: tuple[DesignVariable, ...]
     seen: dict[tuple[float, ...], Orbit] = field(default_factory=dict)
 
     def __call__(self, values: np.ndarray) -> Orbit:
         key = tuple(float(v) for v in values)
         if key not in self.seen:
             stable = [k for k, o in self.seen.items() if o.stable]  # warm starts from these
-            near = min(stable, key=lambda k: np.abs(np.subtract(k, key)).sum(), default=None)
+            spans = np.array([v.max - v.min for v in self.design])
+            near = min(stable, key=lambda k: np.abs(np.subtract(k, key) / spans).sum(),
+                       default=None)
             orbit = self.seen.get(near)
             self.seen[key] = periodic_orbit(
                 with_design(self.model, dict(zip(self.paths, key))), self.controller,
@@ -157,21 +164,24 @@ class CodesignResult:
     height_m, energy_per_hop_J : float
         Steady apex height [m] and electrical energy per hop [J] there.
     status : str
-        ``optimal``, ``infeasible`` (energy objective: the height cannot be reached),
-        ``not a stable orbit`` (the optimum's hop is not period-1: its height is the simulation
-        average) or ``failed: ...``.
+        ``optimal``; ``infeasible: ...`` (energy objective: the height cannot be reached; says
+        the highest one); ``not converged: ...`` (the optimiser's own message); ``not a stable
+        orbit`` (the optimum's hop is not period-1: its height is the simulation average); or
+        ``failed: ...``.
     gradient : dict of str to float
         d(height)/d(variable) at the optimum [m per unit].
     curvature : float
-        Second difference of the height in the first variable at the optimum [m per unit^2];
-        with ``slopes`` (left and right difference quotients) it tells a smooth peak from a kink.
+        Second difference of the height in the first variable at the optimum [m per unit^2],
+        over five tolerances; with ``slopes`` (left and right difference quotients) it tells a
+        smooth peak from a kink. NaN at a bound.
     flat_range : tuple of float
         The range of the first variable, others held, where the height is within 5 % of the
         optimum's.
     evaluations : int
         Orbits solved.
-    points : list of (values, height)
-        Every evaluated design, for plots.
+    points : list of (values, height, stable)
+        Every evaluated design: its values, height, and whether it is a stable orbit (else the
+        height is a simulation average).
     """
 
     damping_ratio: float
@@ -186,7 +196,7 @@ class CodesignResult:
     flat_range: tuple[float, float]
     evaluations: int
     wall_time_s: float
-    points: list[tuple[tuple[float, ...], float]]
+    points: list[tuple[tuple[float, ...], float, bool]]
 
 
 def _bracket(evaluate: _Evaluator, variable: DesignVariable, fixed: dict[str, float],
@@ -217,66 +227,142 @@ def _flat_range(f, x_best: float, h_best: float, grid: np.ndarray,
     return ends[0], ends[1]
 
 
+def _local_shape(f, x: float, h: float, variable: DesignVariable) -> tuple[float, tuple]:
+    """Second difference and left/right difference quotients of ``f`` at ``x`` over five
+    tolerances; NaN on a side that would leave the bounds."""
+    delta = 5 * variable.tolerance
+    left = (h - f(x - delta)) / delta if x - delta >= variable.min else np.nan
+    right = (f(x + delta) - h) / delta if x + delta <= variable.max else np.nan
+    return float((right - left) / delta), (float(left), float(right))
+
+
 def design_for_ratio(problem: CodesignProblem, model: Model, ratio: float) -> CodesignResult:
     """Solve the co-design for one damping ratio (see the module docstring)."""
     started = time.perf_counter()
     base = model.with_spring(model.spring.stiffness_N_m, ratio)
     paths = tuple(v.path for v in problem.design)
-    evaluate = _Evaluator(CONTROLLERS[problem.controller](), base, paths)
+    evaluate = _Evaluator(CONTROLLERS[problem.controller](), base, paths, problem.design)
     first, rest = problem.design[0], problem.design[1:]
-    fixed = {v.path: float(np.clip(_field(base, v.path), v.min, v.max)) for v in rest}
+    fixed = {v.path: float(np.clip(field_value(base, v.path), v.min, v.max)) for v in rest}
 
     def height_1d(x: float) -> float:
         return evaluate.height(np.array([x, *fixed.values()]))
 
-    status = "optimal"
+    x = np.array([first.min, *fixed.values()])
+    best, curvature, slopes, flat = None, np.nan, (np.nan, np.nan), (np.nan, np.nan)
     try:
         grid, heights = _bracket(evaluate, first, fixed, problem.bracket_points)
         if problem.objective == "height":
-            i = int(np.argmax(heights))
-            lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
-            found = minimize_scalar(lambda x: -height_1d(x), bounds=(lo, hi), method="bounded",
-                                    options={"xatol": first.tolerance})
-            x = np.array([found.x, *fixed.values()])
-            if rest:  # all variables at once, from the best first-variable design
-                x = _descend(evaluate, problem, x, lambda o: -o.apex_height_m,
-                             lambda o: [-o.height_gradient.get(p, 0.0) for p in paths])
+            x, status = _highest(evaluate, problem, first, fixed, grid, heights)
         else:
-            feasible = [g for g, h in zip(grid, heights) if h >= problem.required_height_m]
-            if not feasible:
-                status = "infeasible"
-                x = np.array([grid[int(np.argmax(heights))], *fixed.values()])
-            else:
-                cheapest = min(feasible, key=lambda g: evaluate(
-                    np.array([g, *fixed.values()])).electrical_energy_per_hop_J)
-                x = _constrained(evaluate, problem, np.array([cheapest, *fixed.values()]))
+            x, status = _least_energy(evaluate, problem, first, fixed, grid, heights)
+        best = evaluate(x)
+        if status == "optimal" and not best.stable:
+            status = "not a stable orbit"
+        fixed = dict(zip(fixed, map(float, x[1:])))  # along the first variable, at the optimum
+        if not status.startswith("infeasible"):
+            curvature, slopes = _local_shape(height_1d, float(x[0]), best.apex_height_m, first)
+            flat = _flat_range(height_1d, float(x[0]), best.apex_height_m, grid, first)
     except (LeapOptError, np.linalg.LinAlgError, ValueError) as exc:
         status = f"failed: {exc}"
-        x = np.array([first.min, *fixed.values()])
-    best = evaluate(x)
-    if status == "optimal" and not best.stable:
-        status = "not a stable orbit"
-    x_best, h_best = float(x[0]), best.apex_height_m
-    fixed = dict(zip(fixed, map(float, x[1:])))  # along the first variable, at the optimum
-    delta = 5 * first.tolerance
-    h_left = height_1d(max(x_best - delta, first.min))
-    h_right = height_1d(min(x_best + delta, first.max))
-    curvature = (h_left - 2 * h_best + h_right) / delta**2
-    flat = _flat_range(height_1d, x_best, h_best, grid, first) \
-        if status != "infeasible" and not status.startswith("failed") else (np.nan, np.nan)
-    points = sorted((k, o.apex_height_m) for k, o in evaluate.seen.items())
+    points = sorted((k, o.apex_height_m, o.stable) for k, o in evaluate.seen.items())
     return CodesignResult(
-        ratio, problem.controller, dict(zip(paths, map(float, x))), h_best,
-        best.electrical_energy_per_hop_J, status, best.height_gradient, float(curvature),
-        ((h_best - h_left) / delta, (h_right - h_best) / delta), flat, len(evaluate.seen),
+        ratio, problem.controller, dict(zip(paths, map(float, x))),
+        best.apex_height_m if best else np.nan,
+        best.electrical_energy_per_hop_J if best else np.nan, status,
+        best.height_gradient if best else {}, curvature, slopes, flat, len(evaluate.seen),
         time.perf_counter() - started, points)
 
 
-def _field(model: Model, path: str) -> float:
-    value: Any = model
-    for name in path.split("."):
-        value = getattr(value, name)
-    return float(value)
+def _highest(evaluate: _Evaluator, problem: CodesignProblem, first: DesignVariable,
+             fixed: dict[str, float], grid: np.ndarray,
+             heights: list[float]) -> tuple[np.ndarray, str]:
+    """Brent on the bracket around the best grid point, then (several variables) L-BFGS-B."""
+    i = int(np.argmax(heights))
+    lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
+    found = minimize_scalar(lambda x: -evaluate.height(np.array([x, *fixed.values()])),
+                            bounds=(lo, hi), method="bounded", options={"xatol": first.tolerance})
+    x = np.array([found.x, *fixed.values()])
+    status = "optimal" if found.success else f"not converged: {found.message}"
+    if problem.design[1:] and found.success:  # all variables at once, from there
+        paths = [v.path for v in problem.design]
+        x, _ = _descend(evaluate, problem, x, lambda o: -o.apex_height_m,
+                        lambda o: [-o.height_gradient.get(p, 0.0) for p in paths])
+        x, status = _polish(evaluate, problem, x)
+    return x, status
+
+
+def _polish(evaluate: _Evaluator, problem: CodesignProblem, x: np.ndarray,
+            sweeps: int = 3) -> tuple[np.ndarray, str]:
+    """Brent along each variable in turn near ``x`` until no variable moves by more than its
+    tolerance. The heights have kinks where the hop's event sequence changes, which stop a
+    gradient method short of them; a bounded scalar search per variable does not mind."""
+    x = np.array(x, dtype=float)
+    for _ in range(sweeps):
+        moved = False
+        for i, v in enumerate(problem.design):
+            window = 20 * v.tolerance
+            lo, hi = max(v.min, x[i] - window), min(v.max, x[i] + window)
+
+            def cost(value: float, i: int = i) -> float:
+                return -evaluate.height(np.concatenate([x[:i], [value], x[i + 1:]]))
+
+            found = minimize_scalar(cost, bounds=(lo, hi), method="bounded",
+                                    options={"xatol": v.tolerance})
+            if found.fun < cost(x[i]) and abs(found.x - x[i]) > v.tolerance:
+                x[i], moved = found.x, True
+        if not moved:
+            return x, "optimal"
+    return x, f"not converged: still moving after {sweeps} coordinate sweeps"
+
+
+def _least_energy(evaluate: _Evaluator, problem: CodesignProblem, first: DesignVariable,
+                  fixed: dict[str, float], grid: np.ndarray,
+                  heights: list[float]) -> tuple[np.ndarray, str]:
+    """Least energy per hop with the height at least the required one.
+
+    Along the first variable: the feasible intervals from the bracket (their ends located by
+    Brent's root finder), the least energy on each (ends and interior minimum by Brent), the
+    best of all; then, with several variables, SLSQP from there.
+    """
+    required = problem.required_height_m
+    rest = list(fixed.values())
+
+    def height(x: float) -> float:
+        return evaluate.height(np.array([x, *rest]))
+
+    def energy(x: float) -> float:
+        return evaluate(np.array([x, *rest])).electrical_energy_per_hop_J
+
+    intervals, begin = [], None
+    for j, (x, h) in enumerate(zip(grid, heights)):
+        inside = h >= required
+        if inside and begin is None:
+            begin = grid[0] if j == 0 else brentq(lambda y: height(y) - required, grid[j - 1], x,
+                                                 xtol=first.tolerance)
+        if not inside and begin is not None:
+            intervals.append((begin, brentq(lambda y: height(y) - required, grid[j - 1], x,
+                                            xtol=first.tolerance)))
+            begin = None
+    if begin is not None:
+        intervals.append((begin, grid[-1]))
+    if not intervals:
+        x, _ = _highest(evaluate, dataclasses.replace(problem, design=(first,)), first, fixed,
+                        grid, heights)
+        return x, (f"infeasible: the highest steady hop is {evaluate.height(x):.4g} m, at "
+                   f"{first.path} = {x[0]:.6g}")
+    candidates = []
+    for a, b in intervals:
+        candidates += [a, b]
+        if b - a > first.tolerance:
+            found = minimize_scalar(energy, bounds=(a, b), method="bounded",
+                                    options={"xatol": first.tolerance})
+            candidates.append(float(found.x))
+    feasible = [c for c in candidates if height(c) >= required * (1 - 1e-6)]
+    x = np.array([min(feasible, key=energy), *rest])
+    if problem.design[1:]:
+        return _constrained(evaluate, problem, x)
+    return x, "optimal"
 
 
 def _scaled(problem: CodesignProblem):
@@ -294,16 +380,18 @@ def _descend(evaluate: _Evaluator, problem: CodesignProblem, x0: np.ndarray, cos
         orbit = evaluate(lo + u * span)
         return cost(orbit), np.asarray(grad(orbit)) * span
 
-    tol = min(v.tolerance / (v.max - v.min) for v in problem.design)
     found = minimize(fun, (x0 - lo) / span, jac=True, method="L-BFGS-B",
-                     bounds=[(0.0, 1.0)] * len(span), options={"ftol": 1e-12, "gtol": 1e-10,
-                                                                "maxiter": 50, "eps": tol})
+                     bounds=[(0.0, 1.0)] * len(span),
+                     options={"ftol": 1e-12, "gtol": 1e-10, "maxiter": 50})
     candidate = lo + found.x * span
+    status = "optimal" if found.success else f"not converged: {found.message}"
     # L-BFGS-B only accepts descent steps, but keep the start if the orbit disagrees
-    return candidate if cost(evaluate(candidate)) <= cost(evaluate(x0)) else x0
+    return (candidate, status) if cost(evaluate(candidate)) <= cost(evaluate(x0)) else \
+        (x0, status)
 
 
-def _constrained(evaluate: _Evaluator, problem: CodesignProblem, x0: np.ndarray) -> np.ndarray:
+def _constrained(evaluate: _Evaluator, problem: CodesignProblem,
+                 x0: np.ndarray) -> tuple[np.ndarray, str]:
     """SLSQP: least energy per hop with the apex height at least the required one."""
     lo, span = _scaled(problem)
     paths = [v.path for v in problem.design]
@@ -328,8 +416,10 @@ def _constrained(evaluate: _Evaluator, problem: CodesignProblem, x0: np.ndarray)
                      constraints=[{"type": "ineq", "fun": margin, "jac": margin_grad}],
                      options={"ftol": 1e-10, "maxiter": 50})
     candidate = lo + found.x * span
-    ok = evaluate(candidate).apex_height_m >= required * (1 - 1e-6)
-    return candidate if ok else x0
+    status = "optimal" if found.success else f"not converged: {found.message}"
+    better = (evaluate(candidate).apex_height_m >= required * (1 - 1e-6)
+              and energy((candidate - lo) / span) <= energy((x0 - lo) / span))
+    return (candidate, status) if better else (x0, status)
 
 
 def run_codesign(problem: CodesignProblem, model: Model, *,

@@ -136,6 +136,14 @@ class Model(Config):
         return replace(self, spring=spring)
 
 
+def field_value(model: Model, path: str) -> Any:
+    """The value of the model field at a dotted ``path`` (``spring.stiffness_N_m``)."""
+    value: Any = model
+    for name in path.split("."):
+        value = getattr(value, name)
+    return value
+
+
 def model_from_dict(data: dict[str, Any], source: str = "<model>",
                     overrides: Sequence[str] = ()) -> Model:
     """Validate a model given as a dictionary, after applying ``PATH=VALUE`` overrides.

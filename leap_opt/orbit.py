@@ -25,7 +25,7 @@ import numpy as np
 from .controllers import BangBang, Controller
 from .dynamics import STATE_NAMES
 from .errors import SolverError
-from .model import Model, model_from_dict
+from .model import Model, field_value, model_from_dict
 from .schema import apply_overrides
 from .simulation import (HybridRun, HybridState, LoopSettings, SolverConfig, initial_state,
                          mode_parameters, run_hybrid, simulate, solver_for)
@@ -181,6 +181,43 @@ def _warm_start(solver, model: Model, controller: Controller, settings: LoopSett
     return apexes[-1].after
 
 
+def _newton(solver, model: Model, controller: Controller, state: HybridState,
+            settings: LoopSettings, max_hop_s: float,
+            field_models: Sequence[tuple[Model, Model, float]], tol: float, max_iter: int,
+            jacobian: np.ndarray | None) -> tuple[_Hop | None, int, bool, str]:
+    """Chord Newton on ``P(s) = s`` from ``state``: a Jacobian is computed only when the last
+    one stops helping, and at the fixed point. Returns the last differentiated hop, the
+    iterations, whether it converged, and why not."""
+    s = state.x[list(SECTION)].copy()
+    jacobian = None if jacobian is None else np.array(jacobian)
+    previous, hop = np.inf, None
+    for iteration in range(1, max_iter + 1):
+        state = HybridState(_section_state(s, solver.n_state), state.contacts, False,
+                            state.branch)
+        try:
+            hop = _hop(solver, model, controller, state, settings, max_hop_s,
+                       field_models if jacobian is None else None)
+            jacobian = hop.jac_s if hop.jac_s is not None else jacobian
+            residual = np.abs(hop.s_next - s).max()
+            if residual <= tol or iteration == max_iter:
+                if hop.jac_s is None:  # the exact derivatives at the last state
+                    hop = _hop(solver, model, controller, state, settings, max_hop_s,
+                               field_models)
+                if residual <= tol:
+                    return hop, iteration, True, ""
+                break
+            if residual > 0.5 * previous and hop.jac_s is None:  # refresh the Jacobian here
+                hop = _hop(solver, model, controller, state, settings, max_hop_s, field_models)
+                jacobian = hop.jac_s
+            previous = residual
+            s = s + np.linalg.solve(jacobian - np.eye(len(SECTION)), s - hop.s_next)
+            # the next hop starts in the discrete state this one ended in
+            state = HybridState(state.x, hop.run.final.contacts, False, hop.run.final.branch)
+        except (_NoFlight, SolverError, np.linalg.LinAlgError) as exc:
+            return None, iteration, False, f"Newton left the hopping regime: {exc}"
+    return hop, max_iter, False, f"Newton did not converge in {max_iter} iterations"
+
+
 def periodic_orbit(
     model: Model,
     controller: Controller | None = None,
@@ -238,48 +275,31 @@ def periodic_orbit(
     controller = controller or BangBang()
     started = time.perf_counter()
     solver = solver_for(SolverConfig("cvodes", rtol, atol, len(model.coil.force_constant_profile),
-                                     100, 50_000), controller)
+                                     window_points=100, max_steps=50_000), controller)
     settings = LoopSettings()
     field_models = [_perturbed(model, path, field_step) for path in gradient_fields]
-    status, message, hop, iterations = "not converged", "", None, 0
-    jacobian = None if start_jacobian is None else np.array(start_jacobian)
+    status, message, hop, iterations, converged = "not converged", "", None, 0, False
     try:
         state = start or _warm_start(solver, model, controller, settings, warm_start_s)
-        s = state.x[list(SECTION)].copy()
-        previous = np.inf
-        while True:  # chord Newton: a Jacobian is computed only when the last one stops helping
-            iterations += 1
-            state = HybridState(_section_state(s, solver.n_state), state.contacts, False,
-                                state.branch)
-            hop = _hop(solver, model, controller, state, settings, max_hop_s,
-                       field_models if jacobian is None else None)
-            jacobian = hop.jac_s if hop.jac_s is not None else jacobian
-            residual = np.abs(hop.s_next - s).max()
-            if residual <= tol or iterations == max_iter:
-                if residual > tol:
-                    message = f"Newton did not converge in {max_iter} iterations"
-                if hop.jac_s is None:  # the exact derivatives at the last state
-                    hop = _hop(solver, model, controller, state, settings, max_hop_s,
-                               field_models)
-                break
-            if residual > 0.5 * previous and hop.jac_s is None:  # refresh and retry here
-                hop = _hop(solver, model, controller, state, settings, max_hop_s, field_models)
-                jacobian = hop.jac_s
-            previous = residual
-            s = s + np.linalg.solve(jacobian - np.eye(len(SECTION)), s - hop.s_next)
+        hop, iterations, converged, message = _newton(
+            solver, model, controller, state, settings, max_hop_s, field_models, tol, max_iter,
+            start_jacobian)
+        if not converged and start is not None:  # a distant start can lead Newton astray
+            state = _warm_start(solver, model, controller, settings, warm_start_s)
+            hop, more, converged, message = _newton(
+                solver, model, controller, state, settings, max_hop_s, field_models, tol,
+                max_iter, None)
+            iterations += more
     except _NoFlight as exc:
         status, message = "no flight", str(exc)
-    except (SolverError, np.linalg.LinAlgError) as exc:
-        message = f"orbit solve failed: {exc}"
-    if hop is not None and hop.jac_s is None:  # a failure after a chord step
-        hop = None
-    if hop is not None and not message:
+    if converged:
         multipliers = np.linalg.eigvals(hop.jac_s)
         status = "stable" if np.abs(multipliers).max() < 1 else "unstable"
         message = (f"period-1 orbit, largest |Floquet multiplier| "
                    f"{np.abs(multipliers).max():.3g}")
     if status != "stable":
         fallback = simulate(model, controller, duration=fallback_duration_s)
+        message = message or "no period-1 orbit"
         message += f"; reporting the {fallback_duration_s:g}-s simulation average instead"
         # multipliers only of an orbit (an unstable one), not of a Newton guess that failed
         multipliers = np.linalg.eigvals(hop.jac_s) if status == "unstable" else np.zeros(0)
@@ -308,15 +328,9 @@ def periodic_orbit(
 
 def _perturbed(model: Model, path: str, step: float) -> tuple[Model, Model, float]:
     """The model with the field at ``path`` raised and lowered by a relative ``step``."""
-    value = float(_get(model.to_dict(), path))
+    value = float(field_value(model, path))
     h = step * max(1.0, abs(value))
     data = model.to_dict()
     plus = model_from_dict(apply_overrides(Model, data, [f"{path}={value + h!r}"]))
     minus = model_from_dict(apply_overrides(Model, data, [f"{path}={value - h!r}"]))
     return plus, minus, 2 * h
-
-
-def _get(data: dict, path: str):
-    for name in path.split("."):
-        data = data[name]
-    return data

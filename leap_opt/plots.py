@@ -81,33 +81,40 @@ def plot_sweep(result: SweepResult, path: Path) -> None:
     ax.set_ylim(bottom=0, top=1.15 * ax.get_ylim()[1])  # room for the optimum labels
     ax.set_xlabel("spring stiffness k [N/m]")
     ax.set_ylabel("steady-state hop height (foot clearance) [cm]")
-    ax.set_title(f"{result.problem.name}: {result.model.name}, "
-                 f"{result.problem.duration_s:g}-s trials ({result.problem.integrator})")
+    how = (f"{result.problem.duration_s:g}-s trials ({result.problem.integrator})"
+           if result.problem.method == "simulate" else "periodic orbits")
+    ax.set_title(f"{result.problem.name}: {result.model.name}, {how}")
     ax.grid(alpha=0.3)
     ax.legend()
     fig.savefig(path, dpi=120)
 
 
 def plot_codesign(results: list[CodesignResult], path: str, name: str, out: Path) -> None:
-    """Steady height vs the first design variable around the optimum, one curve per damping
-    ratio (the orbits the optimiser solved), the optimum and its 5 % range marked."""
+    """Steady height vs the first design variable through each optimum (the designs the
+    optimiser solved with the other variables at their optimal values), one curve per damping
+    ratio; the optimum and its 5 % range marked, designs without a stable orbit crossed."""
     fig = Figure(figsize=(8, 5), layout="constrained")
     ax = fig.subplots()
+    crossed_label = "no stable orbit (simulation average)"
     for i, r in enumerate(results):
-        xs = np.array([values[0] for values, _ in r.points])
-        hs = np.array([h for _, h in r.points])
-        order = np.argsort(xs)
-        ax.plot(xs[order], 100 * hs[order], ".-", ms=3, lw=1, color=f"C{i}",
+        others = [v for p, v in r.design.items() if p != path]
+        profile = sorted((values[0], h, stable) for values, h, stable in r.points
+                         if np.allclose(values[1:], others))
+        xs, hs, stable = (np.array(column) for column in zip(*profile))
+        ax.plot(xs, 100 * hs, ".-", ms=3, lw=1, color=f"C{i}",
                 label=f"{100 * r.damping_ratio:g} % critical damping")
+        if not stable.all():
+            ax.plot(xs[~stable], 100 * hs[~stable], "x", color=f"C{i}", label=crossed_label)
+            crossed_label = None
         x_best = r.design[path]
         ax.plot(x_best, 100 * r.height_m, "o", mfc="none", mew=1.5, ms=8, color=f"C{i}",
                 label="optimum" if i == 0 else None)
-        ax.annotate(f"{x_best:.0f}\n{100 * r.height_m:.2f} cm", (x_best, 100 * r.height_m),
+        ax.annotate(f"{x_best:.4g}\n{100 * r.height_m:.2f} cm", (x_best, 100 * r.height_m),
                     textcoords="offset points", xytext=(8, 4), fontsize=8, color=f"C{i}")
         if np.all(np.isfinite(r.flat_range)):
             ax.axvspan(*r.flat_range, color=f"C{i}", alpha=0.12,
                        label="within 5 % of the optimum" if i == 0 else None)
-    ax.set_xlabel(path)
+    ax.set_xlabel(f"{path} (design variable)")
     ax.set_ylabel("steady apex height (foot clearance) [cm]")
     ax.set_ylim(bottom=0, top=1.15 * ax.get_ylim()[1])
     ax.set_title(f"{name}: {results[0].controller} law, periodic orbits")

@@ -241,8 +241,8 @@ for row in sweep.best():
 fig, (ax_all, ax_zoom) = plt.subplots(1, 2, figsize=(12, 4.2))
 for ratio, r in designs.items():
     color = f"C{RATIOS.index(ratio)}"
-    ks = np.array([values[0] for values, _ in r.points])
-    hs = np.array([h for _, h in r.points])
+    ks = np.array([values[0] for values, _, _ in r.points])
+    hs = np.array([h for _, h, _ in r.points])
     k_best = r.design[K_PATH]
     ax_all.plot(ks, 100 * hs, ".-", ms=5, lw=0.8, color=color,
                 label=f"{100 * ratio:g} % damping: orbits evaluated")

@@ -13,6 +13,7 @@ import pytest
 from leap_opt import load_model
 from leap_opt.codesign import (DesignVariable, design_for_ratio, load_codesign_problem,
                                run_codesign)
+from leap_opt.orbit import periodic_orbit
 from leap_opt.sweep import StiffnessGrid, SweepProblem, run_sweep
 
 LEAP_OPT = Path(sys.executable).with_name("leap-opt")
@@ -52,7 +53,9 @@ def test_codesign_optimum_is_the_best_point_of_a_fine_sweep(default_results):
 
 
 @pytest.mark.slow
-def test_two_variables_do_at_least_as_well_as_the_stiffness_alone():
+def test_two_variables_do_better_than_the_stiffness_alone():
+    """Adding the flight threshold as a design variable raises the steady hop (the optimiser
+    moves it from the model's 58.5 mm; measured: to its 62 mm bound, +6 %)."""
     problem, _ = load_codesign_problem()
     problem = dataclasses.replace(problem, bracket_points=7, damping_ratios=(0.10,))
     model = load_model()
@@ -61,27 +64,58 @@ def test_two_variables_do_at_least_as_well_as_the_stiffness_alone():
         STIFFNESS, DesignVariable("controller.flight_threshold_m", 0.050, 0.062, 1e-4))),
         model, 0.10)
     assert both.status == "optimal"
-    assert both.height_m >= alone.height_m - 1e-7
-    assert set(both.design) == {"spring.stiffness_N_m", "controller.flight_threshold_m"}
+    assert both.height_m > alone.height_m + 1e-3
+    assert abs(both.design["controller.flight_threshold_m"]
+               - model.controller.flight_threshold_m) > 1e-3
 
 
-def test_energy_objective_meets_the_height_and_reports_infeasible():
+def test_energy_objective_finds_the_cheapest_design_that_reaches_the_height():
+    """Least electrical energy per hop with at least 30 mm of clearance: no evaluated design
+    that reaches the height is cheaper, the height constraint is active, and an unreachable
+    height is reported as infeasible with the highest one."""
     problem, _ = load_codesign_problem()
     problem = dataclasses.replace(problem, bracket_points=7, objective="energy",
                                   required_height_m=0.03)
-    result = design_for_ratio(problem, load_model(), 0.10)
+    model = load_model()
+    result = design_for_ratio(problem, model, 0.10)
     assert result.status == "optimal"
-    assert result.height_m >= 0.03 * (1 - 1e-6)
-    feasible = [h for _, h in result.points if h >= 0.03]
-    assert feasible  # the bracket found designs that reach the height
-    too_high = design_for_ratio(dataclasses.replace(problem, required_height_m=0.2),
-                                load_model(), 0.10)
-    assert too_high.status == "infeasible"
+    assert result.height_m == pytest.approx(0.03, rel=1e-3)  # active: more height costs more
+    k = result.design["spring.stiffness_N_m"]
+    for other in (k - 30, k + 30, 600.0, 900.0):  # every feasible neighbour costs more
+        orbit = periodic_orbit(model.with_spring(other, 0.10))
+        if orbit.apex_height_m >= 0.03:
+            assert orbit.electrical_energy_per_hop_J >= result.energy_per_hop_J - 1e-6
+    too_high = design_for_ratio(dataclasses.replace(problem, required_height_m=0.2), model,
+                                0.10)
+    assert too_high.status.startswith("infeasible: the highest steady hop is 0.041")
 
 
 def _run(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     return subprocess.run([str(LEAP_OPT), *args], cwd=cwd, capture_output=True, text=True,
                           timeout=600)
+
+
+def test_energy_objective_needs_a_required_height(tmp_path, write_yaml):
+    path = write_yaml({"name": "e", "objective": "energy", "damping_ratios": [0.1],
+                       "design": [{"path": "spring.stiffness_N_m", "min": 200, "max": 900,
+                                   "tolerance": 1}]}, "e.yaml")
+    proc = _run("codesign", "--problem", str(path), cwd=tmp_path)
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == (f"{path}: required_height_m: the energy objective needs a "
+                                   "required height")
+
+
+def test_an_infeasible_codesign_exits_1_after_writing_its_results(tmp_path, write_yaml):
+    path = write_yaml({"name": "e", "objective": "energy", "required_height_m": 0.5,
+                       "damping_ratios": [0.1], "bracket_points": 3,
+                       "design": [{"path": "spring.stiffness_N_m", "min": 600, "max": 800,
+                                   "tolerance": 5}]}, "e.yaml")
+    proc = _run("codesign", "--problem", str(path), "--out", str(tmp_path / "run"),
+                cwd=tmp_path)
+    assert proc.returncode == 1
+    (line,) = proc.stderr.strip().splitlines()
+    assert line.startswith("1 of 1 damping ratios have no design: 0.1: infeasible: the highest")
+    assert (tmp_path / "run" / "codesign.csv").exists()
 
 
 def test_codesign_command_writes_results_and_json(tmp_path, write_yaml):
@@ -115,6 +149,12 @@ def test_codesign_command_writes_results_and_json(tmp_path, write_yaml):
      "design[0].path: the damping is set by damping_ratios"),
     ([{"path": "name", "min": 0, "max": 1, "tolerance": 0.1}],
      "design[0].path: name is not a number field"),
+    ([{"path": "spring.stiffness_N_m", "min": 200, "max": 900, "tolerance": 1}] * 2,
+     "design: spring.stiffness_N_m appears twice"),
+    ([{"path": "spring.stiffness_N_m", "min": 200, "max": "high", "tolerance": 1}],
+     "design[0].max: must be a number, got 'high'"),
+    ([{"path": "spring.stiffness_N_m", "min": 200, "max": 900, "tolerence": 1}],
+     "design[0].tolerence: unknown field; did you mean 'tolerance'?"),
 ])
 def test_bad_design_is_one_line_and_exit_2(tmp_path, write_yaml, design, expected):
     path = write_yaml({"name": "bad", "design": design, "damping_ratios": [0.1]}, "bad.yaml")

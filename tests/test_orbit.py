@@ -63,7 +63,7 @@ def test_no_stable_period_one_orbit_is_reported_and_falls_back(model):
     sim = simulate(design)
     assert np.abs(np.diff(sim.apex_heights_m[-4:])).min() > 1e-3  # period 2 in the simulation
     orbit = periodic_orbit(design, max_iter=6)
-    assert not orbit.stable and "simulation average" in orbit.message
+    assert orbit.status == "not converged" and "simulation average" in orbit.message
     assert orbit.apex_height_m == sim.steady_state_height_m
     assert np.isnan(orbit.period_s) and orbit.height_gradient == {}
 
