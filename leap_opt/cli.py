@@ -173,15 +173,20 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _refuse_overrides(overrides: Sequence[str], fields: Sequence[str], why: str) -> None:
+    """``InputError`` for a ``--set`` of a field the command sets itself (it would be lost)."""
+    for item in overrides:
+        path = item.partition("=")[0].strip()
+        if path in fields:
+            raise InputError("--set", path, why)
+
+
 def _sweep(args: argparse.Namespace) -> int:
     problem, problem_path = load_sweep_problem(args.problem)
     if args.method is not None:
         problem = dataclasses.replace(problem, method=args.method)
-    for item in args.set:
-        path = item.partition("=")[0].strip()
-        if path in SWEPT_FIELDS:
-            raise InputError("--set", path, "is what the sweep varies; change the problem "
-                             "file's stiffness_N_m or damping_ratios instead")
+    _refuse_overrides(args.set, SWEPT_FIELDS, "is what the sweep varies; change the problem "
+                      "file's stiffness_N_m or damping_ratios instead")
     model_path = args.model or resolve_model_path(problem, problem_path)
     model = load_model(model_path, args.set)
     run = RunFolder("sweep", args.out)  # refuses an existing --out before any work
@@ -226,10 +231,8 @@ def _codesign(args: argparse.Namespace) -> int:
     problem, problem_path = load_codesign_problem(args.problem)
     if args.controller is not None:
         problem = dataclasses.replace(problem, controller=args.controller)
-    for item in args.set:
-        if item.partition("=")[0].strip() in SWEPT_FIELDS[1:]:
-            raise InputError("--set", item.partition("=")[0].strip(),
-                             "the damping is set by the problem's damping_ratios")
+    _refuse_overrides(args.set, SWEPT_FIELDS[1:],
+                      "the damping is set by the problem's damping_ratios")
     model_path = args.model or resolve_model_path(problem, problem_path)
     model = load_model(model_path, args.set)
     check_design(problem, model, str(problem_path))
