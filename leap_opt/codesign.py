@@ -36,9 +36,9 @@ from scipy.optimize import brentq, minimize, minimize_scalar
 from .controllers import BangBang, Controller
 from .errors import InputError, LeapOptError
 from .io import read_yaml, shipped_file
-from .model import Model, field_value, model_from_dict
+from .model import Model, field_value, with_fields
 from .orbit import Orbit, periodic_orbit
-from .schema import Config, apply_overrides, build, check, field_type
+from .schema import Config, build, check, field_type
 from .sweep import SWEPT_FIELDS, default_workers
 
 OBJECTIVES = ("height", "energy")
@@ -97,12 +97,6 @@ def load_codesign_problem(path: str | Path | None = None) -> tuple[CodesignProbl
     return build(CodesignProblem, read_yaml(path), str(path)), path
 
 
-def with_design(model: Model, values: dict[str, float]) -> Model:
-    """``model`` with the design fields set (validated like a model file)."""
-    overrides = [f"{path}={float(value)!r}" for path, value in values.items()]
-    return model_from_dict(apply_overrides(Model, model.to_dict(), overrides))
-
-
 def check_design(problem: CodesignProblem, model: Model, source: str) -> None:
     """Every design path names a number field of the model, and both bounds give a valid
     model; ``InputError`` naming ``source`` and the design entry otherwise."""
@@ -118,7 +112,7 @@ def check_design(problem: CodesignProblem, model: Model, source: str) -> None:
             raise InputError(source, f"{where}.path", f"{variable.path} is not a number field")
         for bound in ("min", "max"):
             try:
-                with_design(model, {variable.path: getattr(variable, bound)})
+                with_fields(model, {variable.path: getattr(variable, bound)})
             except InputError as exc:
                 raise InputError(source, f"{where}.{bound}",
                                  f"outside the valid range ({exc.field}: {exc.message})") from None
@@ -143,7 +137,7 @@ class _Evaluator:
                        default=None)
             orbit = self.seen.get(near)
             self.seen[key] = periodic_orbit(
-                with_design(self.model, dict(zip(self.paths, key))), self.controller,
+                with_fields(self.model, dict(zip(self.paths, key))), self.controller,
                 gradient_fields=self.paths,
                 start=orbit.start if orbit else None,
                 start_jacobian=orbit.return_map_jacobian if orbit else None)

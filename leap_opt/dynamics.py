@@ -198,9 +198,14 @@ class HopperDynamics:
         a1, a2 = self.accelerations
         return ca.vertcat(self.x[2], self.x[3], a1, a2, self.current_rate)
 
+    @cached_property
+    def ode_with_energy(self) -> ca.SX:
+        """``xe' = [f; quad]``: the right-hand side of the state with its energy integrals."""
+        return ca.vertcat(self.ode, self.quad)
+
     def ode_form(self) -> dict[str, ca.SX]:
-        """ODE form (for CVODES) of the state with its energy integrals, ``xe' = [f; quad]``."""
-        return {"x": self.xe, "p": self.p, "ode": ca.vertcat(self.ode, self.quad)}
+        """ODE form (for CVODES) of the state with its energy integrals."""
+        return {"x": self.xe, "p": self.p, "ode": self.ode_with_energy}
 
     def dae_form(self) -> dict[str, ca.SX]:
         """Semi-explicit index-1 DAE form (for IDAS) of the state with its energy integrals.

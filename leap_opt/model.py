@@ -144,6 +144,12 @@ def field_value(model: Model, path: str) -> Any:
     return value
 
 
+def with_fields(model: Model, values: dict[str, float]) -> Model:
+    """``model`` with the fields at the given dotted paths set (validated like a model file)."""
+    overrides = [f"{path}={float(value)!r}" for path, value in values.items()]
+    return model_from_dict(apply_overrides(Model, model.to_dict(), overrides))
+
+
 def model_from_dict(data: dict[str, Any], source: str = "<model>",
                     overrides: Sequence[str] = ()) -> Model:
     """Validate a model given as a dictionary, after applying ``PATH=VALUE`` overrides.

@@ -25,8 +25,7 @@ import numpy as np
 from .controllers import BangBang, Controller
 from .dynamics import STATE_NAMES
 from .errors import SolverError
-from .model import Model, field_value, model_from_dict
-from .schema import apply_overrides
+from .model import Model, field_value, with_fields
 from .simulation import (HybridRun, HybridState, LoopSettings, SolverConfig, initial_state,
                          mode_parameters, run_hybrid, simulate, solver_for)
 
@@ -330,7 +329,4 @@ def _perturbed(model: Model, path: str, step: float) -> tuple[Model, Model, floa
     """The model with the field at ``path`` raised and lowered by a relative ``step``."""
     value = float(field_value(model, path))
     h = step * max(1.0, abs(value))
-    data = model.to_dict()
-    plus = model_from_dict(apply_overrides(Model, data, [f"{path}={value + h!r}"]))
-    minus = model_from_dict(apply_overrides(Model, data, [f"{path}={value - h!r}"]))
-    return plus, minus, 2 * h
+    return with_fields(model, {path: value + h}), with_fields(model, {path: value - h}), 2 * h

@@ -256,8 +256,8 @@ class _Solver:
         self.guard_names = CONTACT_NAMES + controller.guard_names + ("apex",)
         guards = dyn.guards(controller.guards(dyn.x, dyn.controller_parameters))
         rate = ca.jtimes(guards, dyn.x, dyn.ode)
-        rhs = ca.vertcat(dyn.ode, dyn.quad)
-        point = ca.Function("point", [dyn.xe, dyn.p], [rhs, guards, rate], ["x", "p"],
+        point = ca.Function("point", [dyn.xe, dyn.p], [dyn.ode_with_energy, guards, rate],
+                            ["x", "p"],
                             ["rhs", "g", "rate"])
         values = ca.Function("guard_values", [dyn.xe, dyn.p], [guards], ["x", "p"], ["g"])
         n = config.window_points
@@ -339,9 +339,8 @@ class _Solver:
     def guard_derivatives(self) -> _Buffered:
         """Right-hand side and the guards' Jacobians w.r.t. the state and the parameters."""
         dyn = self._dynamics
-        rhs = ca.vertcat(dyn.ode, dyn.quad)
         fn = ca.Function("guard_derivatives", [dyn.xe, dyn.p],
-                         [rhs, ca.densify(ca.jacobian(self._guards, dyn.xe)),
+                         [dyn.ode_with_energy, ca.densify(ca.jacobian(self._guards, dyn.xe)),
                           ca.densify(ca.jacobian(self._guards, dyn.p))], ["x", "p"],
                          ["rhs", "gx", "gp"])
         return _Buffered(fn, ("x", "p"), ("rhs", "gx", "gp"))

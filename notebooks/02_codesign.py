@@ -48,7 +48,8 @@ import numpy as np
 
 import leap_opt
 from leap_opt.codesign import (DesignVariable, check_design, design_for_ratio,
-                               load_codesign_problem, with_design)
+                               load_codesign_problem)
+from leap_opt.model import with_fields
 from leap_opt.orbit import periodic_orbit
 from leap_opt.sweep import StiffnessGrid, SweepProblem, resolve_model_path, run_sweep
 
@@ -319,7 +320,7 @@ for path, value, steps, unit in (
         (THRESHOLD_PATH, fd_model.controller.flight_threshold_m, (5e-5, 2e-4), "m per m")):
     exact = fd_orbit.height_gradient[path]
     for step in steps:
-        up, down = (periodic_orbit(with_design(fd_model, {path: value + sign * step}),
+        up, down = (periodic_orbit(with_fields(fd_model, {path: value + sign * step}),
                                    start=fd_orbit.start).apex_height_m for sign in (1, -1))
         fd = (up - down) / (2 * step)
         print(f"  {path:<30} {step:>9.2g} {exact:>12.4e} {fd:>12.4e} "
@@ -368,12 +369,12 @@ print(f"  the second variable gains {100 * gain:+.1f} % of height")
 assert joint.height_m >= baseline.height_m - 1e-6, "a larger design space cannot do worse"
 
 # %%
-# the check: the stiffness-only optimum at fixed thresholds (plain floats: with_design writes
+# the check: the stiffness-only optimum at fixed thresholds (plain floats: with_fields writes
 # the values into a model file's text, and a numpy float's repr would not read back)
 thresholds = [] if QUICK else np.linspace(threshold.min, threshold.max, 5).tolist()
 profile = {default_threshold: baseline}
 for t in thresholds:
-    profile[t] = design_for_ratio(problem, with_design(model, {THRESHOLD_PATH: t}), ratio)
+    profile[t] = design_for_ratio(problem, with_fields(model, {THRESHOLD_PATH: t}), ratio)
 profile = dict(sorted(profile.items()))
 print(f"stiffness-only optimum per flight threshold, {100 * ratio:g} % damping:")
 print(f"  {'threshold [mm]':>14} {'k* [N/m]':>8} {'h* [cm]':>8} {'status':>8}")
