@@ -1,19 +1,25 @@
 """Controllers that decide the coil voltage.
 
 The hybrid simulator (:mod:`leap_opt.simulation`) uses a controller through the
-:class:`Controller` protocol: its state guards (CasADi expressions, >= 0 while its current
-*branch* holds), how a crossing changes the branch, and the voltage and guard parameters of a
-branch. The voltage is held constant between events, so a continuous law with piecewise-constant
-output (the paper's bang-bang law) is exact.
+:class:`Controller` protocol. A controller's discrete state is its *branch* (any hashable
+value); the voltage is held constant while a branch holds, so a law with piecewise-constant
+output is integrated exactly. A branch changes
 
-A sampled controller (a 1 kHz loop with zero-order hold) also holds its voltage between events;
-what it needs in addition is *time* events at its sample instants, which the simulator's loop
-does not have yet (it would end windows at the next sample time). That is the extension point
-for discrete-time controllers.
+* at a crossing of one of the controller's state guards (CasADi expressions, >= 0 while the
+  branch holds): the paper's bang-bang law switches on the stroke and its rate;
+* at a time the branch names (:meth:`Controller.next_time_event`): a voltage profile played
+  against the clock, or a sampled loop with zero-order hold at its sample instants;
+* at the hopper's own events (touchdown, lift-off, foot apex), which the simulator reports to
+  :meth:`Controller.after_hopper_event`.
+
+The guards may depend on the branch only through :meth:`Controller.parameters`, never on the
+controller instance, so one built integrator serves every instance of a controller class.
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Hashable, Sequence
 from dataclasses import dataclass
 from typing import ClassVar, Protocol
 
@@ -38,21 +44,47 @@ class Controller(Protocol):
     def guards(self, x: ca.SX, p: ca.SX) -> ca.SX:
         """Zero-crossing functions of the state ``x`` and the controller parameters ``p``."""
 
-    def initial_branch(self, model: Model, x: np.ndarray) -> int:
+    def initial_branch(self, model: Model, x: np.ndarray) -> Hashable:
         """The branch at the initial state."""
 
-    def after_event(self, index: int, x: np.ndarray, branch: int) -> int:
+    def after_event(self, index: int, x: np.ndarray, branch: Hashable) -> Hashable:
         """The branch after guard ``index`` crossed at state ``x``."""
 
-    def voltage(self, model: Model, branch: int) -> float:
+    def next_time_event(self, branch: Hashable) -> float:
+        """Simulation time [s] at which ``branch`` ends by the clock (``math.inf`` if never)."""
+
+    def after_time_event(self, time_s: float, x: np.ndarray, branch: Hashable) -> Hashable:
+        """The branch after the time event of ``branch``, at state ``x``."""
+
+    def after_hopper_event(self, kind: str, time_s: float, branch: Hashable) -> Hashable:
+        """The branch after a ``touchdown``, ``lift-off`` or ``apex`` at ``time_s``."""
+
+    def voltage(self, model: Model, branch: Hashable) -> float:
         """The coil voltage [V] held while ``branch`` holds."""
 
-    def parameters(self, model: Model, branch: int) -> tuple[float, ...]:
+    def parameters(self, model: Model, branch: Hashable) -> tuple[float, ...]:
         """The values of ``p`` in :meth:`guards` while ``branch`` holds."""
 
 
+class StateEventController:
+    """Defaults for a controller that switches on its state guards only (no clock, and deaf
+    to the hopper's events)."""
+
+    def next_time_event(self, branch: Hashable) -> float:
+        """Never: the branch ends by a guard crossing."""
+        return math.inf
+
+    def after_time_event(self, time_s: float, x: np.ndarray, branch: Hashable) -> Hashable:
+        """Unreachable (no time events); the branch is kept."""
+        return branch
+
+    def after_hopper_event(self, kind: str, time_s: float, branch: Hashable) -> Hashable:
+        """The branch is kept."""
+        return branch
+
+
 @dataclass(frozen=True)
-class BangBang:
+class BangBang(StateEventController):
     """The paper's bang-bang voltage law, eq (6).
 
     ``V = 0`` if ``q2 > q2_thresh`` (flight); else ``-Vmax`` while ``q2' < 0`` (compression);
@@ -93,3 +125,81 @@ class BangBang:
     def parameters(self, model: Model, branch: int) -> tuple[float, ...]:
         """The values of ``p`` in :meth:`guards`."""
         return (model.controller.flight_threshold_m, float(branch))
+
+
+#: Phases of a hop, in order, and the hopper event that starts each.
+HOP_PHASES = ("flight_down", "stance", "flight_up")
+_PHASE_STARTS = {"apex": 0, "touchdown": 1, "lift-off": 2}
+
+
+@dataclass(frozen=True)
+class VoltageProfile:
+    """Open-loop, piecewise-constant voltage per hop phase, played against the phase's clock.
+
+    Each phase of :data:`HOP_PHASES` starts at a hopper event (``apex``, ``touchdown``,
+    ``lift-off``) and plays its voltages for the given durations, holding the last one until
+    the phase ends. The branch is ``(phase, interval, phase start time [s])``.
+
+    Parameters
+    ----------
+    durations_s : tuple of tuple of float
+        Per phase, the length of each interval [s].
+    voltages_V : tuple of tuple of float
+        Per phase, the voltage of each interval [V], as many as its durations.
+    """
+
+    name: ClassVar[str] = "profile"
+    parameters_size: ClassVar[int] = 0
+    guard_names: ClassVar[tuple[str, ...]] = ()
+    durations_s: tuple[tuple[float, ...], ...]
+    voltages_V: tuple[tuple[float, ...], ...]
+
+    @classmethod
+    def from_arrays(cls, durations_s: Sequence[Sequence[float]],
+                    voltages_V: Sequence[Sequence[float]]) -> VoltageProfile:
+        """A profile from per-phase arrays (any sequences of numbers; negative durations, the
+        round-off of an optimiser's empty phase, count as zero)."""
+        return cls(tuple(tuple(max(0.0, float(x)) for x in d) for d in durations_s),
+                   tuple(tuple(map(float, v)) for v in voltages_V))
+
+    def guards(self, x: ca.SX, p: ca.SX) -> ca.SX:
+        """None: the profile switches by the clock and on the hopper's events."""
+        return ca.SX(0, 1)
+
+    def initial_branch(self, model: Model, x: np.ndarray) -> Hashable:
+        """Flight-down from time 0 (a run of a profile starts at an apex)."""
+        return (0, 0, 0.0)
+
+    def after_event(self, index: int, x: np.ndarray, branch: Hashable) -> Hashable:
+        """Unreachable (no guards)."""
+        return branch
+
+    def next_time_event(self, branch: Hashable) -> float:
+        """The end of the current interval; never during a phase's last interval."""
+        phase, interval, start = branch
+        durations = self.durations_s[phase]
+        if interval >= len(durations) - 1:
+            return math.inf
+        return start + sum(durations[:interval + 1])
+
+    def after_time_event(self, time_s: float, x: np.ndarray, branch: Hashable) -> Hashable:
+        """The next interval of the same phase."""
+        phase, interval, start = branch
+        return (phase, interval + 1, start)
+
+    def after_hopper_event(self, kind: str, time_s: float, branch: Hashable) -> Hashable:
+        """A new phase at ``apex``, ``touchdown`` and ``lift-off`` (if not already in it)."""
+        phase = _PHASE_STARTS.get(kind)
+        if phase is None or phase == branch[0]:
+            return branch
+        return (phase, 0, time_s)
+
+    def voltage(self, model: Model, branch: Hashable) -> float:
+        """The voltage [V] of the current interval."""
+        phase, interval, _ = branch
+        voltages = self.voltages_V[phase]
+        return voltages[min(interval, len(voltages) - 1)]
+
+    def parameters(self, model: Model, branch: Hashable) -> tuple[float, ...]:
+        """None."""
+        return ()

@@ -138,6 +138,8 @@ def _hop(solver, model: Model, controller: Controller, start: HybridState,
     for col, row in enumerate(SECTION):
         dx[row, col] = 1.0
     dx[3, 2] = 1.0  # q2' = q1' on the section
+    if any(not seg.fired for seg in run.segments):
+        raise ValueError("orbit sensitivities need a controller without time events")
     mode = start
     for seg in run.segments:
         dp = np.column_stack([(mode_parameters(plus, controller, mode)

@@ -16,6 +16,10 @@
 4. Apply the transition (toggle a contact, switch the controller's branch, record an apex) and
    continue from the event.
 
+A controller may also end its branch by the clock (:meth:`Controller.next_time_event`): windows
+then end exactly at that time, and the new branch starts there. The hopper's own events
+(touchdown, lift-off, apex) are reported to the controller as they happen.
+
 The integrated state is the hopper's state followed by the energy integrals of the audit.
 
 Why not CasADi's built-in integrator events (casadi 3.8)? They are detected only at output-grid
@@ -32,6 +36,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from collections.abc import Hashable
 from functools import cached_property, lru_cache
 from typing import Any
 
@@ -369,10 +374,17 @@ def _solver_reason(integrator: str, text: str) -> str:
     return f"{integrator} failed: {text.strip().splitlines()[-1]}"
 
 
-@lru_cache(maxsize=8)
 def solver_for(config: SolverConfig, controller: Controller) -> _Solver:
-    """The integrators for ``config`` (built once per process, reused by every call)."""
-    return _Solver(config, controller)
+    """The integrators for ``config`` and the controller's class (built once per process,
+    reused by every call and every instance of the class)."""
+    return _solver_for_class(config, type(controller))
+
+
+@lru_cache(maxsize=8)
+def _solver_for_class(config: SolverConfig, controller_class: type) -> _Solver:
+    # the guards depend on p only (see leap_opt.controllers), so a bare instance of the class
+    # stands for all of them; object.__new__ skips the fields the guards do not use
+    return _Solver(config, object.__new__(controller_class))
 
 
 def _hermite(t_a: float, x_a: np.ndarray, f_a: np.ndarray, t_b: float, x_b: np.ndarray,
@@ -562,15 +574,15 @@ class HybridState:
     x: np.ndarray
     contacts: tuple[bool, bool, bool]
     armed: bool
-    branch: int
+    branch: Hashable
 
 
 @dataclass(frozen=True)
 class Segment:
     """One mode of a run: from ``x0`` at ``t0`` under parameters ``p`` to the crossing of the
     guards ``fired`` (indices) at ``t1``, where the state is ``x1``; ``after`` is the hybrid state
-    there and ``p_next`` the next mode's parameters. ``fired`` is empty for the last,
-    time-limited segment."""
+    there and ``p_next`` the next mode's parameters. ``fired`` is empty for a segment ended by
+    the controller's clock and for the last, time-limited one."""
 
     t0: float
     x0: np.ndarray
@@ -625,58 +637,72 @@ def run_hybrid(solver: _Solver, model: Model, controller: Controller, state: Hyb
     t_start, x_start = t, x
     span, refine = shortest, None
 
+    switch_at = controller.next_time_event(branch)
     while t < duration * (1 - 1e-15):
+        end = min(duration, switch_at)
         if refine is None:  # a window a little longer than the predicted next crossing
             _, g_now, rate_now = solver.at_points(x, x, p)
             span = min(max(_window_span(g_now[:, 0], rate_now[:, 0], longest, shortest),
-                           2 * span), duration - t)
+                           2 * span), end - t)
         else:  # integrate a bracketed crossing again, more finely
-            span, refine = min(refine, duration - t), None
+            span, refine = min(refine, end - t), None
         xs, g = solver.run_window(x, p, span)
         grid = t + span * np.arange(1, n + 1) / n
         fired = np.nonzero((g < -_FIRE_TOL).any(axis=0))[0]
         if fired.size == 0:
-            record.add(grid, xs, p, always=grid[-1] >= duration)
+            clock = grid[-1] >= switch_at * (1 - 1e-15)
+            record.add(grid, xs, p, always=grid[-1] >= duration or clock)
             x, t = xs[:, -1], grid[-1]
-            continue
-        j = int(fired[0])
-        if j > 0:
-            record.add(grid[:j], xs[:, :j], p)
-            x, t = xs[:, j - 1], grid[j - 1]
-        if grid[j] - t > settings.interpolation_interval_s:
-            refine = grid[j] - t
-            continue
-        t, x, g_e = _locate(solver, p, t, x, grid[j], xs[:, j], settings.event_time_tol_s)
+            if not clock:
+                continue
+            t, crossed, apex = switch_at, (), False
+            before = controller.voltage(model, branch)
+            branch = controller.after_time_event(t, x, branch)
+            switch_at = controller.next_time_event(branch)
+            if controller.voltage(model, branch) != before:
+                events.append(Event(float(t), "voltage_switch", controller.voltage(model, branch)))
+        else:
+            j = int(fired[0])
+            if j > 0:
+                record.add(grid[:j], xs[:, :j], p)
+                x, t = xs[:, j - 1], grid[j - 1]
+            if grid[j] - t > settings.interpolation_interval_s:
+                refine = grid[j] - t
+                continue
+            t, x, g_e = _locate(solver, p, t, x, grid[j], xs[:, j], settings.event_time_tol_s)
 
-        # apply every transition that fired at this instant
-        crossed = tuple(int(i) for i in np.nonzero(g_e < -_FIRE_TOL)[0])
-        apex = False
-        for i in crossed:
-            name = solver.guard_names[i]
-            if i < len(CONTACT_NAMES):
-                contacts[i] = not contacts[i]
-                events.append(Event(float(t), _CONTACT_EVENTS[(name, contacts[i])]))
-                if name == "ground":
-                    armed = not contacts[i]
-            elif name == "apex":
-                armed, apex = False, True
-                events.append(Event(float(t), "apex", float(x[0] - x[1])))
-            else:
-                before = controller.voltage(model, branch)
-                branch = controller.after_event(i - len(CONTACT_NAMES), x, branch)
-                if controller.voltage(model, branch) != before:
-                    events.append(Event(float(t), "voltage_switch",
-                                        controller.voltage(model, branch)))
-        if len(events) > settings.max_events:
-            raise SolverError(f"more than {settings.max_events} events by t = {t:.6g} s "
-                              f"(chattering between modes?)")
+            # apply every transition that fired at this instant
+            crossed = tuple(int(i) for i in np.nonzero(g_e < -_FIRE_TOL)[0])
+            before = controller.voltage(model, branch)
+            apex = False
+            for i in crossed:
+                name = solver.guard_names[i]
+                if i < len(CONTACT_NAMES):
+                    contacts[i] = not contacts[i]
+                    kind = _CONTACT_EVENTS[(name, contacts[i])]
+                    events.append(Event(float(t), kind))
+                    if name == "ground":
+                        armed = not contacts[i]
+                        branch = controller.after_hopper_event(kind, float(t), branch)
+                elif name == "apex":
+                    armed, apex = False, True
+                    events.append(Event(float(t), "apex", float(x[0] - x[1])))
+                    branch = controller.after_hopper_event("apex", float(t), branch)
+                else:
+                    branch = controller.after_event(i - len(CONTACT_NAMES), x, branch)
+            switch_at = controller.next_time_event(branch)
+            if controller.voltage(model, branch) != before:
+                events.append(Event(float(t), "voltage_switch", controller.voltage(model, branch)))
+            if len(events) > settings.max_events:
+                raise SolverError(f"more than {settings.max_events} events by t = {t:.6g} s "
+                                  f"(chattering between modes?)")
         after = HybridState(x, tuple(contacts), armed, branch)
         p_next = mode_parameters(model, controller, after)
         segments.append(Segment(t_start, x_start, p, float(t), x, crossed, after, p_next))
         t_start, x_start, p = float(t), x, p_next
         record.add(np.array([t]), x[:, None], p, always=True)
         span = shortest
-        if apex and stop_at_apex:
+        if crossed and apex and stop_at_apex:
             break
     final = HybridState(x, tuple(contacts), armed, branch)
     if not segments or segments[-1].t1 < t:
