@@ -28,13 +28,16 @@ away) they keep the force physical so the integrator never sees an explosive wro
 
 from __future__ import annotations
 
+import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import cached_property
+from typing import Any
 
 import casadi as ca
 import numpy as np
 
-from .model import Model
+from .model import Model, field_value
 
 #: Continuous state: torso height, stroke, their rates, coil current.
 STATE_NAMES = ("q1_m", "q2_m", "q1_dot_m_s", "q2_dot_m_s", "current_A")
@@ -90,19 +93,49 @@ class Mode:
                 *self.controller]
 
 
-def physical_parameters(model: Model) -> np.ndarray:
-    """The physical part of the parameter vector (``PHYSICAL_NAMES`` then the Kf profile)."""
+#: The model field behind each entry of ``PHYSICAL_NAMES`` (``b`` is derived from the spring,
+#: ``kb_follows_kf`` from whether ``coil.back_emf_V_s_m`` is given).
+PHYSICAL_FIELDS = {
+    "m1": "torso_mass_kg", "m2": "foot_mass_kg", "g": "gravity_m_s2",
+    "k": "spring.stiffness_N_m", "l0": "spring.rest_length_m", "R": "coil.resistance_ohm",
+    "L": "coil.inductance_H", "Kf0": "coil.force_constant_N_A", "Kb": "coil.back_emf_V_s_m",
+    "q2_min": "stroke.min_m", "q2_max": "stroke.max_m", "kg": "ground.stiffness_N_m",
+    "vmax": "ground.max_relaxation_speed_m_s",
+}
+#: Model fields that :func:`physical_parameters` reads (and that a design may replace).
+PARAMETER_FIELDS = (*PHYSICAL_FIELDS.values(), "spring.damping_ratio", "spring.damping_N_s_m")
+
+
+def physical_parameters(model: Model, values: Mapping[str, Any] | None = None) -> Any:
+    """The physical part of the parameter vector (``PHYSICAL_NAMES`` then the Kf profile).
+
+    Parameters
+    ----------
+    model : Model
+        The hopper.
+    values : mapping of str to number or CasADi expression, optional
+        Replacements for fields of :data:`PARAMETER_FIELDS`, by dotted path: symbols make the
+        result a CasADi column (the decision variables of a design), numbers a NumPy array.
+    """
+    values = dict(values or {})
+    symbolic = any(isinstance(v, (ca.SX, ca.MX)) for v in values.values())
+
+    def get(path: str) -> Any:
+        return values[path] if path in values else field_value(model, path)
+
     c = model.coil
     kb_follows = c.back_emf_V_s_m is None
-    values = [
-        model.torso_mass_kg, model.foot_mass_kg, model.gravity_m_s2,
-        model.spring.stiffness_N_m, model.damping_N_s_m, model.spring.rest_length_m,
-        c.resistance_ohm, c.inductance_H, c.force_constant_N_A,
-        1.0 if kb_follows else 0.0, 0.0 if kb_follows else c.back_emf_V_s_m,
-        model.stroke.min_m, model.stroke.max_m,
-        model.ground.stiffness_N_m, model.ground.max_relaxation_speed_m_s,
-    ]
-    return np.array(values + list(c.force_constant_profile), dtype=float)
+    if model.spring.damping_N_s_m is not None:
+        damping = get("spring.damping_N_s_m")
+    else:
+        k_m1 = get("spring.stiffness_N_m") * get("torso_mass_kg")
+        damping = get("spring.damping_ratio") * 2.0 * (ca.sqrt(k_m1) if symbolic
+                                                      else math.sqrt(k_m1))
+    entries = {name: get(path) for name, path in PHYSICAL_FIELDS.items() if name != "Kb"}
+    entries.update(b=damping, kb_follows_kf=1.0 if kb_follows else 0.0,
+                   Kb=0.0 if kb_follows else get("coil.back_emf_V_s_m"))
+    items = [entries[name] for name in PHYSICAL_NAMES] + list(c.force_constant_profile)
+    return ca.vertcat(*items) if symbolic else np.array(items, dtype=float)
 
 
 def contact_force(kg: ca.SX, vmax: ca.SX, d: ca.SX, d_rate: ca.SX) -> ca.SX:

@@ -118,6 +118,10 @@ def _build_value(tp: Any, value: Any, meta: Mapping[str, Any], source: str, path
         if isinstance(value, bool) or not isinstance(value, int):
             raise InputError(source, path, f"must be a whole number, got {value!r}")
         return value
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise InputError(source, path, f"must be true or false, got {value!r}")
+        return value
     if tp is str:
         if not isinstance(value, str):
             raise InputError(source, path, f"must be a string, got {value!r}")
