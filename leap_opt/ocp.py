@@ -1,0 +1,608 @@
+"""Optimal voltage profiles for a steady hop: multiple shooting, solved by IPOPT.
+
+The hop runs apex to apex through a fixed sequence of phases with free durations:
+
+1. **flight down**, from the apex (foot clearance ``H``) to touchdown. Without flight actuation
+   the leg hangs on its extended stop, so the fall is ballistic and exact in closed form:
+   touchdown at ``q1 = q2 = max`` with ``q1' = -sqrt(2 g H)``. With flight actuation it is
+   integrated like the other phases (the coil may retract the leg).
+2. **stance**, from touchdown to lift-off: the compliant ground of eq (5) exactly as the
+   simulator has it (``F = kg d (1 + d'/vmax)``, positive throughout: penetration ``d >= 0`` and
+   ``vmax + d' >= 0`` at every node), ending when the ground stops pushing
+   (``vmax + d' = 0``, how the simulator's lift-offs happen).
+3. **flight up, free leg**, from lift-off until the stroke reaches its extended stop.
+4. the **stop impact**, taken as plastic (the foot takes the torso's velocity, momentum is
+   kept), then the **locked ascent**, ballistic and closed form, to the next apex.
+
+Periodicity closes the hop: the apex height at the end equals ``H``.
+
+Why this formulation: the stroke stops and the ground are stiff, nearly plastic contacts
+(``kg d / vmax`` ~ 1400 N s/m at 1 mm). Integrating them inside a shooting interval made
+IPOPT crawl or stall (their force law is only continuous, and the leg *rests* on the extended
+stop in flight, right at the kink). So the stops are state constraints (the stroke stays within
+``[min, max]`` at every node) with a plastic impact where the leg must hit the extended stop,
+and the ground is the exact compliant law in stance, where it is smooth. The answer is judged
+by the full hybrid simulator (:func:`replay`).
+
+Each phase is split into intervals with one voltage each (``|V| <= Vmax``); the stance grid is
+graded towards touchdown, where the landing transient lasts about a millisecond. Each interval
+is integrated either by a fixed-step Rosenbrock method (``rosenbrock``: ROS2, a linearly
+implicit, L-stable Runge-Kutta method, ``substeps`` steps per interval, so the whole transcription
+is one CasADi expression with exact derivatives) or by SUNDIALS CVODES (``cvodes``: adaptive,
+slower). Without flight actuation the voltage is zero off the ground, like the bang-bang law.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from .controllers import HOP_PHASES, BangBang, VoltageProfile
+from .dynamics import (MODE_NAMES, PARAMETER_FIELDS, PHYSICAL_NAMES, STATE_NAMES, HopperDynamics,
+                       physical_parameters)
+from .errors import InputError
+from .io import read_yaml, shipped_file
+from .model import Model, field_value, with_fields
+from .orbit import Orbit, periodic_orbit
+from .schema import Config, build, check, to_dict
+from .simulation import (HybridRun, HybridState, LoopSettings, SolverConfig, initial_state,
+                         run_hybrid, solver_for)
+
+OBJECTIVES = ("height", "energy", "copper_loss")
+INTEGRATORS = ("rosenbrock", "cvodes")
+HESSIANS = ("exact", "limited-memory")
+#: The shipped default problem.
+DEFAULT_PROBLEM = shipped_file("problems", "optimal_hop.yaml")
+#: Fields a joint co-design may make decision variables of the optimal-control problem.
+DESIGNABLE_FIELDS = (*PARAMETER_FIELDS, "coil.max_voltage_V")
+
+# scales of the decision variables: states [m, m, m/s, m/s, A, J, J], heights [m], times [s]
+_STATE_SCALE = np.array([0.01, 0.01, 1.0, 1.0, 1.0, 1.0, 1.0])
+_HEIGHT_SCALE, _TIME_SCALE = 0.01, 0.1
+_N_STATE = 7  # q1, q2, q1', q2', I, electrical energy in [J], copper loss [J]
+
+
+@dataclass(frozen=True)
+class Intervals(Config):
+    """Shooting intervals per phase (one voltage each). ``flight_down`` is used only with
+    flight actuation (otherwise that phase is in closed form)."""
+
+    flight_down: int = field(default=20, metadata=check(ge=1))
+    stance: int = field(default=90, metadata=check(ge=2))
+    flight_up: int = field(default=10, metadata=check(ge=1))
+
+    def scaled(self, factor: int) -> Intervals:
+        """Every phase's intervals times ``factor`` (for refinement studies)."""
+        return Intervals(self.flight_down * factor, self.stance * factor,
+                         self.flight_up * factor)
+
+
+@dataclass(frozen=True)
+class Limits(Config):
+    """Optional limits on the profile: peak current [A] (at every node), RMS current over a
+    hop [A] (a thermal limit: copper loss / (R period)), voltage slew between neighbouring
+    intervals [V/s]."""
+
+    peak_current_A: float | None = field(default=None, metadata=check(gt=0))
+    rms_current_A: float | None = field(default=None, metadata=check(gt=0))
+    slew_rate_V_s: float | None = field(default=None, metadata=check(gt=0))
+
+
+@dataclass(frozen=True)
+class OptimalHopProblem(Config):
+    """An optimal-control problem for one steady hop (``problems/optimal_hop.yaml``).
+
+    ``objective``: ``height`` maximises the apex foot clearance; ``energy`` (electrical energy
+    drawn per hop) and ``copper_loss`` minimise it at ``required_height_m`` or more (by default
+    the bang-bang orbit's height: what could the same hop cost?). ``model`` is a model file
+    relative to the problem file; ``--model`` overrides it.
+    """
+
+    name: str
+    objective: str = field(default="height", metadata=check(choices=OBJECTIVES))
+    required_height_m: float | None = field(default=None, metadata=check(gt=0))
+    intervals: Intervals = field(default_factory=Intervals)
+    flight_actuation: bool = False
+    integrator: str = field(default="rosenbrock", metadata=check(choices=INTEGRATORS))
+    substeps: int = field(default=4, metadata=check(ge=1))
+    limits: Limits = field(default_factory=Limits)
+    hessian: str = field(default="exact", metadata=check(choices=HESSIANS))
+    tolerance: float = field(default=1e-8, metadata=check(gt=0))
+    max_iterations: int = field(default=500, metadata=check(ge=1))
+    replay_hops: int = field(default=10, metadata=check(ge=1))
+    model: str | None = None
+
+
+def load_optimal_hop_problem(path: str | Path | None = None) -> tuple[OptimalHopProblem, Path]:
+    """Read and validate a problem file (the shipped one by default)."""
+    path = Path(path) if path is not None else DEFAULT_PROBLEM
+    return build(OptimalHopProblem, read_yaml(path), str(path)), path
+
+
+@dataclass(frozen=True)
+class Phase:
+    """One phase of an optimal hop: its intervals' start times [s, from the apex], lengths [s]
+    and voltages [V], and the states at its nodes (``nodes``: rows ``q1, q2, q1', q2', I``,
+    one column per interval boundary, first and last included)."""
+
+    name: str
+    start_s: float
+    durations_s: np.ndarray
+    voltages_V: np.ndarray
+    nodes: np.ndarray
+
+    @property
+    def node_times_s(self) -> np.ndarray:
+        """Times of the nodes [s from the apex]."""
+        return self.start_s + np.concatenate([[0.0], np.cumsum(self.durations_s)])
+
+
+@dataclass(frozen=True)
+class Replay:
+    """The optimal profile played open loop in the full hybrid simulator.
+
+    ``mode`` is ``open loop`` (the apex heights of ``hops`` hops from the periodic state all
+    stay within 2 % of the prediction; ``height_m`` is their mean over the second half) or
+    ``one hop`` (the open-loop orbit drifts off, as an unstable one would; ``height_m`` is the
+    apex after one hop from the periodic state, which is what the prediction is about).
+    """
+
+    mode: str
+    height_m: float
+    energy_per_hop_J: float
+    apex_heights_m: np.ndarray
+    run: HybridRun
+
+
+@dataclass(frozen=True)
+class OptimalHop:
+    """The solution of an :class:`OptimalHopProblem`.
+
+    Attributes
+    ----------
+    status : str
+        ``optimal``, ``acceptable`` (IPOPT's reduced tolerances), ``infeasible`` or
+        ``not converged: <IPOPT's status>``.
+    objective : str
+        The objective solved.
+    height_m : float
+        Apex foot clearance of the periodic hop [m].
+    energy_per_hop_J, copper_loss_per_hop_J : float
+        Electrical energy drawn and lost in the coil's resistance per hop [J].
+    period_s : float
+        Apex to apex [s].
+    phases : list of Phase
+        The integrated phases (``flight_down`` only with flight actuation).
+    durations_s : dict of str to float
+        Every phase's length, closed-form ones included (``flight_down``, ``stance``,
+        ``flight_up``, ``locked_ascent``).
+    design : dict of str to float
+        Values of the designed model fields (empty without a design).
+    solver : dict
+        IPOPT's ``return_status``, ``iterations``, ``wall_time_s`` (solve), ``build_time_s``.
+    message : str
+        For people.
+    """
+
+    status: str
+    objective: str
+    height_m: float
+    energy_per_hop_J: float
+    copper_loss_per_hop_J: float
+    period_s: float
+    phases: list[Phase]
+    durations_s: dict[str, float]
+    design: dict[str, float]
+    solver: dict[str, Any]
+    message: str
+    bang_bang: Orbit | None = None
+    replay: Replay | None = None
+
+    @property
+    def success(self) -> bool:
+        """True for ``optimal`` and ``acceptable``."""
+        return self.status in ("optimal", "acceptable")
+
+    def controller(self) -> VoltageProfile:
+        """The profile as a controller for the simulator: per phase, against the time since
+        the phase began (the locked ascent and, without flight actuation, the flights at 0 V).
+        """
+        by_name = {p.name: p for p in self.phases}
+        durations, voltages = [], []
+        for name in HOP_PHASES:
+            phase = by_name.get(name)
+            if phase is None:
+                durations.append((math.inf,))
+                voltages.append((0.0,))
+            elif name == "flight_up":  # then the locked ascent, unpowered
+                durations.append((*phase.durations_s, math.inf))
+                voltages.append((*phase.voltages_V, 0.0))
+            else:
+                durations.append(tuple(phase.durations_s))
+                voltages.append(tuple(phase.voltages_V))
+        return VoltageProfile.from_arrays(durations, voltages)
+
+
+def _rosenbrock_interval(rhs: ca.Function, substeps: int) -> ca.Function:
+    """``x(h)`` from ``x(0)`` under constant ``u`` by ``substeps`` steps of ROS2 (Verwer et al.
+    1999: L-stable, second order, gamma = 1 + 1/sqrt(2)), one linear solve per stage."""
+    x = ca.SX.sym("x", _N_STATE)
+    u, h = ca.SX.sym("u"), ca.SX.sym("h")
+    p = ca.SX.sym("p", rhs.size1_in(2))
+    jac = ca.Function("rhs_jacobian", [x, u, p], [ca.jacobian(rhs(x, u, p), x)])
+    gamma, dt, xk = 1 + 1 / math.sqrt(2), h / substeps, x
+    for _ in range(substeps):
+        w = ca.SX.eye(_N_STATE) - gamma * dt * jac(xk, u, p)
+        k1 = ca.solve(w, rhs(xk, u, p))
+        k2 = ca.solve(w, rhs(xk + dt * k1, u, p) - 2 * k1)
+        xk = xk + dt * (1.5 * k1 + 0.5 * k2)
+    return ca.Function("interval", [x, u, h, p], [xk], ["x0", "u", "h", "p"], ["xf"],
+                       {"cse": True})
+
+
+def _cvodes_interval(rhs: ca.Function) -> ca.Function:
+    """``x(h)`` from ``x(0)`` under constant ``u`` by CVODES (time scaled by ``h``)."""
+    x = ca.SX.sym("x", _N_STATE)
+    u, h = ca.SX.sym("u"), ca.SX.sym("h")
+    p = ca.SX.sym("p", rhs.size1_in(2))
+    dae = {"x": x, "p": ca.vertcat(u, h, p), "ode": h * rhs(x, u, p)}
+    integrator = ca.integrator("cvodes_interval", "cvodes", dae, 0.0, 1.0,
+                               {"abstol": 1e-9, "reltol": 1e-7})
+    xs, us, hs = ca.MX.sym("x", _N_STATE), ca.MX.sym("u"), ca.MX.sym("h")
+    ps = ca.MX.sym("p", p.shape[0])
+    xf = integrator(x0=xs, p=ca.vertcat(us, hs, ps))["xf"]
+    return ca.Function("interval", [xs, us, hs, ps], [xf], ["x0", "u", "h", "p"], ["xf"])
+
+
+@lru_cache(maxsize=16)
+def interval_function(n_profile: int, ground: bool, integrator: str,
+                      substeps: int) -> ca.Function:
+    """The map ``(x0, u [V], h [s], p) -> x(h)`` of one shooting interval, in stance
+    (``ground``) or in flight, for physical parameters ``p`` (:func:`physical_parameters`).
+
+    The state is ``q1, q2, q1', q2', I`` and the energy drawn and the copper loss [J]. The
+    stroke stops are left out (the problem keeps the stroke between them); in stance the ground
+    is the compliant law of eq (5).
+    """
+    dyn = HopperDynamics(n_profile, 0)
+    x = ca.vertcat(dyn.x, dyn.energy[:2])
+    u = ca.SX.sym("u")
+    p = ca.SX.sym("p", dyn.p.shape[0] - 5)
+    mode = ca.vertcat(1.0 if ground else 0.0, 0.0, 0.0, u, 0.0)
+    expr = ca.vertcat(dyn.ode, dyn.quad[:2])
+    expr = ca.substitute(expr, dyn.p, ca.vertcat(p, mode))
+    rhs = ca.Function("rhs", [x, u, p], [expr])
+    if integrator == "rosenbrock":
+        return _rosenbrock_interval(rhs, substeps)
+    if integrator == "cvodes":
+        return _cvodes_interval(rhs)
+    raise ValueError(f"integrator must be one of {', '.join(INTEGRATORS)}, got {integrator!r}")
+
+
+def _stance_fractions(n: int) -> np.ndarray:
+    """Interval lengths as fractions of the stance: growing by 1.5x from 1/50 of the uniform
+    length, then uniform (the landing transient is about a millisecond)."""
+    weights = np.minimum(1.0, 0.02 * 1.5 ** np.arange(n))
+    return weights / weights.sum()
+
+
+def _bang_bang_hop(model: Model) -> tuple[Orbit, HybridRun]:
+    """The bang-bang orbit and one hop of it from its apex (the initial guess)."""
+    orbit = periodic_orbit(model, gradient_fields=())
+    solver = solver_for(SolverConfig("cvodes", 1e-6, 1e-8, len(model.coil.force_constant_profile),
+                                     100, 50_000), BangBang())
+    start = orbit.start
+    if start is None:  # no stable orbit: a hop from the last apex of a short simulation
+        x = np.zeros(solver.n_state)
+        x[:2] = model.initial.torso_height_m, model.initial.stroke_m
+        run = run_hybrid(solver, model, BangBang(), initial_state(solver, model, BangBang(), x),
+                         3.0, LoopSettings())
+        apexes = [s for s in run.segments if s.fired and solver.guard_names[s.fired[0]] == "apex"]
+        if not apexes:
+            raise InputError("<model>", "model", "the bang-bang hopper never leaves the ground: "
+                             "no hop to start the optimisation from")
+        start = apexes[-1].after
+    run = run_hybrid(solver, model, BangBang(), start, 3.0, LoopSettings(),
+                     output_interval_s=1e-4, stop_at_apex=True)
+    return orbit, run
+
+
+def _event_time(run: HybridRun, kind: str, after: float = -1.0, last: bool = False) -> float:
+    times = [e.time_s for e in run.events if e.kind == kind and e.time_s > after]
+    if not times:
+        return math.nan
+    return times[-1] if last else times[0]
+
+
+class _Transcription:
+    """The multiple-shooting NLP of one problem, built with ``casadi.Opti``."""
+
+    def __init__(self, model: Model, problem: OptimalHopProblem, required_height_m: float,
+                 design: Sequence[Any] = ()) -> None:
+        self.model, self.problem = model, problem
+        self.required_height = required_height_m
+        self.opti = opti = ca.Opti()
+        self.design = {v.path: opti.variable() for v in design}
+        for v in design:
+            opti.subject_to(opti.bounded(v.min, self.design[v.path], v.max))
+        self.p = physical_parameters(model, self.design)
+        get = lambda path: self.design.get(path, field_value(model, path))  # noqa: E731
+        self.m1, self.m2, self.g = (get(f) for f in ("torso_mass_kg", "foot_mass_kg",
+                                                     "gravity_m_s2"))
+        self.q_min, self.q_max = get("stroke.min_m"), get("stroke.max_m")
+        self.v_max_ground = get("ground.max_relaxation_speed_m_s")
+        self.vmax = get("coil.max_voltage_V")
+        self.n_profile = len(model.coil.force_constant_profile)
+        self.height = _HEIGHT_SCALE * opti.variable()
+        opti.subject_to(self.height >= 0)
+        self.phases: dict[str, dict[str, Any]] = {}
+        scale = ca.DM(_STATE_SCALE)
+
+        if problem.flight_actuation:
+            apex = ca.vertcat(self.height + self.q_max, self.q_max, 0, 0, 0, 0, 0)
+            touchdown = self._phase("flight_down", apex, ground=False,
+                                    n=problem.intervals.flight_down, powered=True)
+            q1, q2 = touchdown[0], touchdown[1]
+            opti.subject_to((q1 - q2) / scale[0] == 0)  # touchdown
+            self.fall_time = self.phases["flight_down"]["duration"]
+        else:  # the leg hangs on its stop: a ballistic fall
+            self.touchdown_speed = opti.variable()
+            opti.subject_to(self.touchdown_speed >= 0)
+            opti.subject_to(self.touchdown_speed ** 2 == 2 * self.g * self.height)
+            touchdown = ca.vertcat(self.q_max, self.q_max, -self.touchdown_speed, 0, 0, 0, 0)
+            self.fall_time = self.touchdown_speed / self.g
+        liftoff = self._phase("stance", touchdown, ground=True, n=problem.intervals.stance,
+                              powered=True)
+        lock = self._phase("flight_up", liftoff, ground=False, n=problem.intervals.flight_up,
+                           powered=problem.flight_actuation)
+        q1, q2, v1, v2, current = (lock[i] for i in range(5))
+        # the plastic stop impact: the foot takes the common velocity, momentum is kept
+        self.ascent_speed = (self.m1 * v1 + self.m2 * (v1 - v2)) / (self.m1 + self.m2)
+        opti.subject_to(self.ascent_speed >= 0)
+        apex_height = q1 - q2 + self.ascent_speed ** 2 / (2 * self.g)
+        opti.subject_to((apex_height - self.height) / _HEIGHT_SCALE == 0)  # periodic
+        self.energy = lock[5]
+        # the current left at the lock decays unpowered: its magnetic energy goes to copper
+        self.copper_loss = lock[6] + 0.5 * get("coil.inductance_H") * current ** 2
+        self.period = (self.fall_time + sum(ph["duration"] for ph in self.phases.values())
+                       + self.ascent_speed / self.g)
+        self._objective()
+        self._limits()
+
+    def _phase(self, name: str, start: Any, ground: bool, n: int, powered: bool) -> Any:
+        """Shooting intervals of one phase from state ``start``; returns the end state."""
+        opti, problem = self.opti, self.problem
+        tau = opti.variable()
+        duration = _TIME_SCALE * tau
+        opti.subject_to(opti.bounded(0, tau, 20))
+        fractions = _stance_fractions(n) if name == "stance" else np.full(n, 1.0 / n)
+        z = opti.variable(_N_STATE, n)
+        scale = ca.repmat(ca.DM(_STATE_SCALE), 1, n)
+        x = scale * z
+        if powered:
+            v = opti.variable(1, n)
+            opti.subject_to(opti.bounded(-1, v, 1))
+            voltage = self.vmax * v
+        else:
+            v, voltage = None, ca.DM.zeros(1, n)
+        step = interval_function(self.n_profile, ground, problem.integrator, problem.substeps)
+        starts = ca.horzcat(start, x[:, :-1])
+        ends = step.map(n)(starts, voltage, duration * ca.DM(fractions).T,
+                           ca.repmat(self.p, 1, n))
+        opti.subject_to(ca.vec((ends - x) / scale) == 0)
+        q1, q2, v1, v2 = x[0, :], x[1, :], x[2, :], x[3, :]
+        s = _STATE_SCALE[1]
+        if ground:
+            opti.subject_to(opti.bounded(self.q_min / s, q2 / s, self.q_max / s))
+            opti.subject_to(ca.vec(q2 - q1) / s >= 0)  # the ground pushes: d >= 0 ...
+            rate = (self.v_max_ground + v2 - v1) / self.v_max_ground  # ... and vmax + d' >= 0
+            opti.subject_to(ca.vec(rate[:-1]) >= 0)
+            opti.subject_to(rate[-1] == 0)  # lift-off
+        else:
+            if name == "flight_up":
+                opti.subject_to(opti.bounded(self.q_min / s, ca.vec(q2[:-1]) / s,
+                                             self.q_max / s))
+                opti.subject_to((q2[-1] - self.q_max) / s == 0)  # the stroke reaches its stop
+            else:
+                opti.subject_to(opti.bounded(self.q_min / s, ca.vec(q2) / s, self.q_max / s))
+                opti.subject_to(ca.vec(q1[:-1] - q2[:-1]) / s >= 0)  # above the ground
+        self.phases[name] = {"z": z, "x": x, "v": v, "voltage": voltage, "tau": tau,
+                             "duration": duration, "fractions": fractions, "start": start}
+        return x[:, -1]
+
+    def _objective(self) -> None:
+        problem, opti = self.problem, self.opti
+        if problem.objective == "height":
+            opti.minimize(-self.height / _HEIGHT_SCALE)
+            return
+        opti.subject_to(self.height >= self.required_height)
+        cost = self.energy if problem.objective == "energy" else self.copper_loss
+        opti.minimize(cost)
+
+    def _limits(self) -> None:
+        limits, opti = self.problem.limits, self.opti
+        for ph in self.phases.values():
+            if limits.peak_current_A is not None:
+                current = ph["x"][4, :]
+                opti.subject_to(opti.bounded(-limits.peak_current_A, ca.vec(current),
+                                             limits.peak_current_A))
+            if limits.slew_rate_V_s is not None and ph["v"] is not None:
+                dv = ph["voltage"][1:] - ph["voltage"][:-1]
+                lengths = ph["duration"] * ca.DM(ph["fractions"][1:]).T
+                opti.subject_to(ca.vec(ca.fabs(dv) - limits.slew_rate_V_s * lengths) <= 0)
+        if limits.rms_current_A is not None:
+            resistance = self.design.get("coil.resistance_ohm", self.model.coil.resistance_ohm)
+            opti.subject_to(self.copper_loss <= resistance * limits.rms_current_A ** 2
+                            * self.period)
+
+    def guess(self, run: HybridRun) -> None:
+        """Initial values from one bang-bang hop (apex to apex): phase times from its events,
+        node states interpolated on its trajectory, each interval's voltage at its midpoint."""
+        opti = self.opti
+        times, states, params = run.trajectory.arrays()
+        states = states[:_N_STATE].copy()
+        touchdown = _event_time(run, "touchdown")
+        liftoff = _event_time(run, "lift-off", last=True)
+        lock = _event_time(run, "max_stop_contact", after=liftoff)
+        lock = liftoff if math.isnan(lock) else lock
+        apex_height = float(run.final.x[0] - run.final.x[1])
+        opti.set_initial(self.height, apex_height)
+        if not self.problem.flight_actuation:
+            opti.set_initial(self.touchdown_speed, math.sqrt(2 * self.model.gravity_m_s2
+                                                             * apex_height))
+        bounds = {"flight_down": (0.0, touchdown), "stance": (touchdown, liftoff),
+                  "flight_up": (liftoff, lock)}
+        for path, variable in self.design.items():
+            opti.set_initial(variable, float(field_value(self.model, path)))
+        v_row = len(PHYSICAL_NAMES) + self.n_profile + MODE_NAMES.index("voltage_V")
+        origin = 0.0 if self.problem.flight_actuation else touchdown  # energies count from here
+        base = np.array([np.interp(origin, times, row) for row in states[5:]])
+        for name, ph in self.phases.items():
+            t0, t1 = bounds[name]
+            opti.set_initial(ph["tau"], (t1 - t0) / _TIME_SCALE)
+            grid = t0 + (t1 - t0) * np.concatenate([[0.0], np.cumsum(ph["fractions"])])
+            nodes = np.array([np.interp(grid[1:], times, row) for row in states])
+            nodes[5:] -= base[:, None]
+            opti.set_initial(ph["z"], nodes / _STATE_SCALE[:, None])
+            if ph["v"] is not None:
+                mid = 0.5 * (grid[:-1] + grid[1:])
+                opti.set_initial(ph["v"], np.interp(mid, times, params[v_row])
+                                 / self.model.coil.max_voltage_V)
+
+    def solve(self) -> dict[str, Any]:
+        """Run IPOPT; the values of everything reported, and its statistics."""
+        problem = self.problem
+        options = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+                   "ipopt.tol": problem.tolerance, "ipopt.max_iter": problem.max_iterations,
+                   # a warm start from the bang-bang hop: keep IPOPT near it
+                   "ipopt.mu_init": 1e-4, "ipopt.warm_start_init_point": "yes",
+                   "ipopt.warm_start_bound_push": 1e-6,
+                   "ipopt.warm_start_mult_bound_push": 1e-6}
+        if problem.hessian == "limited-memory":
+            options["ipopt.hessian_approximation"] = "limited-memory"
+        self.opti.solver("ipopt", options)
+        started = time.perf_counter()
+        try:
+            solution = self.opti.solve()
+        except RuntimeError:  # not converged or infeasible: read the last iterate
+            solution = self.opti.debug
+        wall = time.perf_counter() - started
+        stats = self.opti.stats()
+        value = solution.value
+        phases = []
+        clock = 0.0 if problem.flight_actuation else float(value(self.fall_time))
+        for name, ph in self.phases.items():
+            duration = float(value(ph["duration"]))
+            nodes = np.column_stack([np.asarray(value(ph["start"])).reshape(-1, 1),
+                                     np.asarray(value(ph["x"])).reshape(_N_STATE, -1)])
+            phases.append(Phase(name, clock, duration * ph["fractions"],
+                                np.atleast_1d(np.asarray(value(ph["voltage"]), dtype=float))
+                                .ravel(), nodes[:5]))
+            clock += duration
+        durations = {"flight_down": float(value(self.fall_time)),
+                     **{name: float(value(ph["duration"])) for name, ph in self.phases.items()
+                        if name != "flight_down"},
+                     "locked_ascent": float(value(self.ascent_speed / self.g))}
+        return {"height_m": float(value(self.height)), "energy": float(value(self.energy)),
+                "copper": float(value(self.copper_loss)), "period": float(value(self.period)),
+                "phases": phases, "durations": durations,
+                "design": {path: float(value(v)) for path, v in self.design.items()},
+                "return_status": stats["return_status"], "iterations": int(stats["iter_count"]),
+                "wall_time_s": wall}
+
+
+_STATUS = {"Solve_Succeeded": "optimal", "Solved_To_Acceptable_Level": "acceptable",
+           "Infeasible_Problem_Detected": "infeasible"}
+
+
+def optimal_hop(model: Model, problem: OptimalHopProblem | None = None, *,
+                design: Sequence[Any] = (), replay_hops: int | None = None) -> OptimalHop:
+    """Solve for the optimal voltage profile of a steady hop and replay it in the simulator.
+
+    Parameters
+    ----------
+    model : Model
+        The hopper.
+    problem : OptimalHopProblem, optional
+        Objective, intervals, integrator and limits; the shipped defaults when omitted.
+    design : sequence of DesignVariable
+        Model fields to optimise together with the profile (a joint co-design), each within its
+        bounds; they must be among :data:`DESIGNABLE_FIELDS`.
+    replay_hops : int, optional
+        Hops of the open-loop replay (:func:`replay`); ``problem.replay_hops`` by default, 0 for
+        none.
+
+    Returns
+    -------
+    OptimalHop
+        With the bang-bang orbit it started from and, if the solve succeeded, the replay.
+    """
+    problem = problem or OptimalHopProblem(name="optimal hop")
+    for i, variable in enumerate(design):
+        if variable.path not in DESIGNABLE_FIELDS:
+            raise InputError("<design>", f"design[{i}].path",
+                             f"{variable.path} cannot be designed with the optimal controller "
+                             f"(choose from {', '.join(DESIGNABLE_FIELDS)})")
+    started = time.perf_counter()
+    orbit, run = _bang_bang_hop(model)
+    required = problem.required_height_m or orbit.apex_height_m
+    nlp = _Transcription(model, problem, required, design)
+    nlp.guess(run)
+    build_time = time.perf_counter() - started
+    values = nlp.solve()
+    status = _STATUS.get(values["return_status"], f"not converged: {values['return_status']}")
+    message = {"optimal": "IPOPT converged", "acceptable": "IPOPT converged to its acceptable "
+               "tolerances", "infeasible": f"no hop reaches {required:.4g} m with these limits"
+               }.get(status, f"IPOPT stopped: {values['return_status']}")
+    hop = OptimalHop(
+        status, problem.objective, values["height_m"], values["energy"], values["copper"],
+        values["period"], values["phases"], values["durations"], values["design"],
+        {"return_status": values["return_status"], "iterations": values["iterations"],
+         "wall_time_s": values["wall_time_s"], "build_time_s": build_time,
+         "integrator": problem.integrator, "substeps": problem.substeps,
+         "intervals": to_dict(problem.intervals)},
+        message, orbit)
+    hops = problem.replay_hops if replay_hops is None else replay_hops
+    if hop.success and hops > 0:
+        played = replay(with_design(model, hop.design), hop, hops)
+        hop = dataclasses.replace(hop, replay=played)
+    return hop
+
+
+def with_design(model: Model, design: dict[str, float]) -> Model:
+    """``model`` with designed field values (unchanged if there are none)."""
+    return with_fields(model, design) if design else model
+
+
+def replay(model: Model, hop: OptimalHop, hops: int = 10, rtol: float = 1e-6,
+           atol: float = 1e-8) -> Replay:
+    """Play ``hop``'s profile open loop in the full hybrid simulator from its periodic apex.
+
+    See :class:`Replay` for how drift (an unstable open-loop orbit) is told and reported.
+    """
+    controller = hop.controller()
+    solver = solver_for(SolverConfig("cvodes", rtol, atol, len(model.coil.force_constant_profile),
+                                     100, 50_000), controller)
+    x = np.zeros(solver.n_state)
+    x[:2] = hop.height_m + model.stroke.max_m, model.stroke.max_m
+    start = initial_state(solver, model, controller, x)
+    start = HybridState(start.x, start.contacts, False, controller.initial_branch(model, x))
+    run = run_hybrid(solver, model, controller, start, hops * hop.period_s * 1.5 + 0.5,
+                     LoopSettings(), output_interval_s=2e-4)
+    apexes = np.array([e.value for e in run.events if e.kind == "apex"][:hops])
+    first_apex = next((s for s in run.segments
+                       if s.fired and solver.guard_names[s.fired[0]] == "apex"), None)
+    energy = float(first_apex.x1[len(STATE_NAMES)]) if first_apex else math.nan
+    steady = apexes.size == hops and np.all(np.abs(apexes - hop.height_m) <= 0.02 * hop.height_m)
+    if steady:
+        return Replay("open loop", float(apexes[hops // 2:].mean()), energy, apexes, run)
+    return Replay("one hop", float(apexes[0]) if apexes.size else 0.0, energy, apexes, run)
