@@ -77,8 +77,19 @@ class Intervals(Config):
     flight actuation (otherwise that phase is in closed form)."""
 
     flight_down: int = field(default=20, metadata=check(ge=1))
-    stance: int = field(default=90, metadata=check(ge=2))
-    flight_up: int = field(default=10, metadata=check(ge=1))
+    stance: int = field(default=95, metadata=check(ge=2))
+    flight_up: int = field(default=5, metadata=check(ge=1))
+
+    def with_total(self, total: int, flight_actuation: bool) -> Intervals:
+        """``total`` intervals over the integrated phases, shared as these are (at least one,
+        two in stance, per phase)."""
+        names = ("flight_down", "stance", "flight_up") if flight_actuation else \
+            ("stance", "flight_up")
+        counts = np.array([getattr(self, n) for n in names], dtype=float)
+        shares = np.maximum(np.round(total * counts / counts.sum()), 1).astype(int)
+        shares[names.index("stance")] = max(2, total - (shares.sum()
+                                                        - shares[names.index("stance")]))
+        return dataclasses.replace(self, **dict(zip(names, map(int, shares))))
 
     def scaled(self, factor: int) -> Intervals:
         """Every phase's intervals times ``factor`` (for refinement studies)."""
@@ -205,7 +216,46 @@ class OptimalHop:
     solver: dict[str, Any]
     message: str
     bang_bang: Orbit | None = None
+    bang_bang_hop: HybridRun | None = None
     replay: Replay | None = None
+
+    def trajectory(self, model: Model, points: int = 40) -> dict[str, np.ndarray]:
+        """The hop apex to apex [s from the apex]: the integrated phases at their nodes, the
+        closed-form flights at ``points`` times each. Columns ``time_s``, ``phase``,
+        ``voltage_V`` (the voltage from that time on), ``STATE_NAMES`` and ``foot_height_m``.
+        """
+        design_model = with_design(model, self.design)
+        g, q_max = design_model.gravity_m_s2, design_model.stroke.max_m
+        rows: list[tuple[np.ndarray, str, np.ndarray, np.ndarray]] = []
+
+        def ballistic(t0: float, duration: float, y0: float, v0: float, name: str) -> None:
+            tau = np.linspace(0.0, duration, points)
+            states = np.zeros((5, points))
+            states[1] = q_max
+            states[0] = q_max + y0 + v0 * tau - 0.5 * g * tau ** 2
+            states[2] = v0 - g * tau  # the locked leg: q2 at its stop, q2' = 0, no current
+            rows.append((t0 + tau, name, np.zeros(points), states))
+
+        phases = {p.name: p for p in self.phases}
+        if "flight_down" not in phases:
+            ballistic(0.0, self.durations_s["flight_down"], self.height_m, 0.0, "flight_down")
+        for phase in self.phases:
+            voltages = np.append(phase.voltages_V, 0.0)
+            rows.append((phase.node_times_s, phase.name, voltages, phase.nodes))
+        lock = self.phases[-1]
+        end = lock.nodes[:, -1]
+        ascent = (design_model.torso_mass_kg * end[2] + design_model.foot_mass_kg
+                  * (end[2] - end[3])) / (design_model.torso_mass_kg + design_model.foot_mass_kg)
+        ballistic(lock.node_times_s[-1], self.durations_s["locked_ascent"], end[0] - end[1],
+                  ascent, "locked_ascent")
+        columns: dict[str, Any] = {
+            "time_s": np.concatenate([r[0] for r in rows]),
+            "phase": np.concatenate([np.full(r[0].size, r[1], dtype=object) for r in rows]),
+            "voltage_V": np.concatenate([r[2] for r in rows])}
+        states = np.column_stack([r[3] for r in rows])
+        columns.update({name: states[i] for i, name in enumerate(STATE_NAMES)})
+        columns["foot_height_m"] = states[0] - states[1]
+        return columns
 
     @property
     def success(self) -> bool:
@@ -289,9 +339,13 @@ def interval_function(n_profile: int, ground: bool, integrator: str,
 
 
 def _stance_fractions(n: int) -> np.ndarray:
-    """Interval lengths as fractions of the stance: growing by 1.5x from 1/50 of the uniform
-    length, then uniform (the landing transient is about a millisecond)."""
-    weights = np.minimum(1.0, 0.02 * 1.5 ** np.arange(n))
+    """Interval lengths as fractions of the stance, graded towards both ends by factors of 1.5:
+    from 1/50 of the uniform length at touchdown (the landing transient lasts about a
+    millisecond) and from 1/5 at lift-off (where the optimal voltage changes fastest; with a
+    uniform end the optimal height moved by 0.6 % when the intervals were doubled, graded by
+    0.05 %)."""
+    k = np.arange(n)
+    weights = np.minimum.reduce([np.ones(n), 0.02 * 1.5 ** k, 0.2 * 1.5 ** (n - 1 - k)])
     return weights / weights.sum()
 
 
@@ -436,9 +490,10 @@ class _Transcription:
                 opti.subject_to(opti.bounded(-limits.peak_current_A, ca.vec(current),
                                              limits.peak_current_A))
             if limits.slew_rate_V_s is not None and ph["v"] is not None:
-                dv = ph["voltage"][1:] - ph["voltage"][:-1]
-                lengths = ph["duration"] * ca.DM(ph["fractions"][1:]).T
-                opti.subject_to(ca.vec(ca.fabs(dv) - limits.slew_rate_V_s * lengths) <= 0)
+                dv = ca.vec(ph["voltage"][1:] - ph["voltage"][:-1])
+                most = limits.slew_rate_V_s * ca.vec(ph["duration"]
+                                                     * ca.DM(ph["fractions"][1:]).T)
+                opti.subject_to(opti.bounded(-most, dv, most))
         if limits.rms_current_A is not None:
             resistance = self.design.get("coil.resistance_ohm", self.model.coil.resistance_ohm)
             opti.subject_to(self.copper_loss <= resistance * limits.rms_current_A ** 2
@@ -501,7 +556,7 @@ class _Transcription:
         phases = []
         clock = 0.0 if problem.flight_actuation else float(value(self.fall_time))
         for name, ph in self.phases.items():
-            duration = float(value(ph["duration"]))
+            duration = max(0.0, float(value(ph["duration"])))  # an empty phase: -0 round-off
             nodes = np.column_stack([np.asarray(value(ph["start"])).reshape(-1, 1),
                                      np.asarray(value(ph["x"])).reshape(_N_STATE, -1)])
             phases.append(Phase(name, clock, duration * ph["fractions"],
@@ -509,11 +564,11 @@ class _Transcription:
                                 .ravel(), nodes[:5]))
             clock += duration
         durations = {"flight_down": float(value(self.fall_time)),
-                     **{name: float(value(ph["duration"])) for name, ph in self.phases.items()
-                        if name != "flight_down"},
+                     **{p.name: float(p.durations_s.sum()) for p in phases
+                        if p.name != "flight_down"},
                      "locked_ascent": float(value(self.ascent_speed / self.g))}
         return {"height_m": float(value(self.height)), "energy": float(value(self.energy)),
-                "copper": float(value(self.copper_loss)), "period": float(value(self.period)),
+                "copper": float(value(self.copper_loss)), "period": sum(durations.values()),
                 "phases": phases, "durations": durations,
                 "design": {path: float(value(v)) for path, v in self.design.items()},
                 "return_status": stats["return_status"], "iterations": int(stats["iter_count"]),
@@ -570,7 +625,7 @@ def optimal_hop(model: Model, problem: OptimalHopProblem | None = None, *,
          "wall_time_s": values["wall_time_s"], "build_time_s": build_time,
          "integrator": problem.integrator, "substeps": problem.substeps,
          "intervals": to_dict(problem.intervals)},
-        message, orbit)
+        message, orbit, run)
     hops = problem.replay_hops if replay_hops is None else replay_hops
     if hop.success and hops > 0:
         played = replay(with_design(model, hop.design), hop, hops)

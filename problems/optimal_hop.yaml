@@ -1,12 +1,12 @@
 # The optimal voltage profile of one steady hop (leap-opt optimize).
-# Model: the shipped Table I model at the spring the bang-bang co-design chose for 10 % damping.
+# Model: the shipped Table I model (k = 771 N/m at 10 % damping); --set changes it.
 name: optimal hop, 10 % damping
 model: ../models/leap_table1.yaml
 # height: maximise the apex foot clearance; energy / copper_loss: least energy per hop at
 # required_height_m or more (default: the bang-bang orbit's height)
 objective: height
 # shooting intervals per phase (one voltage each); flight_down counts only with flight actuation
-intervals: {flight_down: 20, stance: 90, flight_up: 10}
+intervals: {flight_down: 20, stance: 95, flight_up: 5}
 # false: voltage only while the foot is on the ground, like the bang-bang law
 flight_actuation: false
 integrator: rosenbrock   # or cvodes (adaptive, slower)

@@ -1,0 +1,171 @@
+"""The optimal hop (``leap_opt.ocp``), judged by oracles that do not share its formulation:
+the full hybrid simulator (replay), the bang-bang orbit (a feasible input), CVODES against the
+Rosenbrock intervals, and refinement."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from leap_opt.codesign import DesignVariable
+from leap_opt.controllers import VoltageProfile
+from leap_opt.dynamics import physical_parameters
+from leap_opt.model import load_model
+from leap_opt.ocp import (OptimalHopProblem, interval_function, load_optimal_hop_problem,
+                          optimal_hop)
+from leap_opt.simulation import (LoopSettings, SolverConfig, initial_state, run_hybrid,
+                                 solver_for)
+
+STIFFNESS, RATIO = 680.0, 0.1
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_model().with_spring(STIFFNESS, RATIO)
+
+
+@pytest.fixture(scope="module")
+def problem():
+    return load_optimal_hop_problem()[0]
+
+
+@pytest.fixture(scope="module")
+def highest(model, problem):
+    return optimal_hop(model, problem)
+
+
+def test_optimal_height_replays_in_the_simulator(highest):
+    assert highest.status == "optimal", highest.message
+    assert highest.replay.mode == "open loop"
+    assert highest.replay.apex_heights_m.size == 10
+    assert abs(highest.replay.height_m / highest.height_m - 1) < 0.02
+    # and, closer than the issue asks, the energy of the replayed hop
+    assert highest.replay.energy_per_hop_J == pytest.approx(highest.energy_per_hop_J, rel=0.02)
+
+
+def test_optimal_beats_the_bang_bang_orbit(highest):
+    # the bang-bang input is feasible for the problem, so the optimum is at least as high
+    assert highest.bang_bang.stable
+    assert highest.height_m >= highest.bang_bang.apex_height_m
+    assert highest.replay.height_m >= highest.bang_bang.apex_height_m
+
+
+def test_profile_respects_the_voltage_bound_and_the_stroke(highest, model):
+    vmax = model.coil.max_voltage_V
+    for phase in highest.phases:
+        assert np.all(np.abs(phase.voltages_V) <= vmax * (1 + 1e-6))
+        assert np.all(phase.nodes[1] >= model.stroke.min_m - 1e-7)
+        assert np.all(phase.nodes[1] <= model.stroke.max_m + 1e-7)
+    stance = next(p for p in highest.phases if p.name == "stance")
+    assert np.all(stance.nodes[1] - stance.nodes[0] >= -1e-7)  # the foot is in the ground
+    durations = highest.durations_s
+    assert highest.period_s == pytest.approx(sum(durations.values()), rel=1e-9)
+
+
+def test_energy_optimal_hop_at_the_bang_bang_height(model, problem, highest):
+    hop = optimal_hop(model, dataclasses.replace(problem, objective="energy"), replay_hops=3)
+    orbit = hop.bang_bang
+    assert hop.status == "optimal", hop.message
+    assert hop.height_m >= orbit.apex_height_m * (1 - 1e-6)
+    assert hop.energy_per_hop_J <= orbit.electrical_energy_per_hop_J
+    assert hop.energy_per_hop_J < highest.energy_per_hop_J  # cheaper than the highest hop
+    assert abs(hop.replay.height_m / hop.height_m - 1) < 0.02
+
+
+def test_limits_hold(model, problem):
+    limited = dataclasses.replace(problem, limits=dataclasses.replace(
+        problem.limits, peak_current_A=1.5, rms_current_A=1.0, slew_rate_V_s=20000.0))
+    hop = optimal_hop(model, limited, replay_hops=0)
+    assert hop.success, hop.message
+    rms = math.sqrt(hop.copper_loss_per_hop_J / (model.coil.resistance_ohm * hop.period_s))
+    assert rms <= 1.0 + 1e-6
+    for phase in hop.phases:
+        assert np.all(np.abs(phase.nodes[4]) <= 1.5 + 1e-6)
+        if phase.name == "stance":
+            slew = np.abs(np.diff(phase.voltages_V)) / phase.durations_s[1:]
+            assert slew.max() <= 20000.0 * (1 + 1e-6)
+
+
+def test_unreachable_height_is_infeasible(model, problem):
+    hop = optimal_hop(model, dataclasses.replace(problem, objective="energy",
+                                                 required_height_m=0.5), replay_hops=0)
+    assert hop.status == "infeasible"
+    assert not hop.success
+    assert "0.5 m" in hop.message
+
+
+@pytest.mark.parametrize("x0", [[0.0635, 0.0635, -0.9, 0.0, 0.0, 0.0, 0.0],  # landing
+                                [0.02, 0.0215, -0.5, -0.49, -1.8, 1.0, 1.0]])  # mid-stance
+def test_rosenbrock_interval_converges_to_cvodes(model, x0):
+    """One 5-ms stance interval at -Vmax: the Rosenbrock end state approaches CVODES's (tight
+    tolerances) at least at first order in the step, down to sub-micrometre stroke errors."""
+    p = physical_parameters(model)
+    n = len(model.coil.force_constant_profile)
+    reference = np.array(interval_function(n, True, "cvodes", 1)(x0, -22.2, 5e-3, p)).ravel()
+    scale = np.array([1e-3, 1e-3, 1.0, 1.0, 1.0, 1.0, 1.0])  # mm, m/s, A, J
+    errors = [np.abs((np.array(interval_function(n, True, "rosenbrock", substeps)(
+        x0, -22.2, 5e-3, p)).ravel() - reference) / scale).max() for substeps in (4, 16, 64)]
+    assert errors[0] < 0.5
+    assert errors[1] < errors[0] / 4 and errors[2] < errors[1] / 4
+    assert errors[2] < 1e-2
+
+
+def test_voltage_profile_switches_on_the_clock(model):
+    """A profile's switches land exactly at touchdown + the interval lengths."""
+    profile = VoltageProfile.from_arrays([[math.inf], [0.03, 0.05, math.inf], [math.inf]],
+                                         [[0.0], [-10.0, 10.0, 0.0], [0.0]])
+    solver = solver_for(SolverConfig("cvodes", 1e-6, 1e-8, len(model.coil.force_constant_profile),
+                                     100, 50_000), profile)
+    x = np.zeros(solver.n_state)
+    x[:2] = model.stroke.max_m + 0.03, model.stroke.max_m
+    run = run_hybrid(solver, model, profile, initial_state(solver, model, profile, x), 0.4,
+                     LoopSettings())
+    touchdown = next(e.time_s for e in run.events if e.kind == "touchdown")
+    switches = [(e.time_s, e.value) for e in run.events if e.kind == "voltage_switch"]
+    assert switches[:3] == [(touchdown, -10.0), (pytest.approx(touchdown + 0.03, abs=1e-12), 10.0),
+                            (pytest.approx(touchdown + 0.08, abs=1e-12), 0.0)]
+
+
+@pytest.mark.slow
+def test_refinement_changes_the_height_little(model, problem, highest):
+    finer = optimal_hop(model, dataclasses.replace(problem, intervals=problem.intervals.scaled(2)),
+                        replay_hops=0)
+    assert finer.success, finer.message
+    assert abs(finer.height_m / highest.height_m - 1) < 0.005
+
+
+@pytest.mark.slow
+def test_flight_actuation_adds_at_least_nothing(model, problem, highest):
+    # the stance-only optimum is feasible with flight actuation (0 V in flight)
+    hop = optimal_hop(model, dataclasses.replace(problem, flight_actuation=True), replay_hops=3)
+    assert hop.success, hop.message
+    assert hop.height_m >= highest.height_m * (1 - 1e-6)
+    assert abs(hop.replay.height_m / hop.height_m - 1) < 0.02
+
+
+@pytest.mark.slow
+def test_joint_design_is_at_least_the_fixed_design(model, problem, highest):
+    # the fixed stiffness is inside the bounds, so the joint optimum is at least as high
+    design = [DesignVariable(path="spring.stiffness_N_m", min=300.0, max=2000.0, tolerance=1.0)]
+    hop = optimal_hop(model, problem, design=design, replay_hops=3)
+    assert hop.success, hop.message
+    k = hop.design["spring.stiffness_N_m"]
+    assert 300.0 <= k <= 2000.0
+    assert hop.height_m >= highest.height_m * (1 - 1e-6)
+    assert abs(hop.replay.height_m / hop.height_m - 1) < 0.02
+
+
+def test_design_of_a_field_without_effect_is_refused(model, problem):
+    design = [DesignVariable(path="controller.flight_threshold_m", min=0.05, max=0.06,
+                             tolerance=1e-4)]
+    with pytest.raises(Exception, match="cannot be designed with the optimal controller"):
+        optimal_hop(model, problem, design=design)
+
+
+def test_problem_defaults_are_the_shipped_file():
+    shipped, _ = load_optimal_hop_problem()
+    defaults = OptimalHopProblem(name=shipped.name, model=shipped.model)
+    assert shipped == defaults
