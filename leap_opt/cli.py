@@ -1,4 +1,4 @@
-"""The ``leap-opt`` command line: ``simulate``, ``sweep`` and ``codesign``.
+"""The ``leap-opt`` command line: ``simulate``, ``sweep``, ``codesign`` and ``optimize``.
 
 Every command prints a short human summary (or one JSON object with ``--json``) and writes a run
 folder under ``results/`` (CSV, ``manifest.json``, a plot). Bad input prints one line naming the
@@ -21,7 +21,10 @@ from . import __version__
 from .errors import InputError, LeapOptError
 from .io import RunFolder, manifest, to_json
 from .model import DEFAULT_MODEL, load_model
-from .plots import plot_codesign, plot_simulation, plot_sweep
+from .ocp import INTEGRATORS as OCP_INTEGRATORS
+from .ocp import OBJECTIVES as OCP_OBJECTIVES
+from .ocp import OptimalHop, load_optimal_hop_problem, optimal_hop
+from .plots import plot_codesign, plot_optimal_hop, plot_simulation, plot_sweep
 from .simulation import INTEGRATORS, STATE_NAMES, SimulationResult, simulate
 from .codesign import CONTROLLERS, check_design, load_codesign_problem, run_codesign
 from .schema import to_dict
@@ -109,12 +112,38 @@ def build_parser() -> argparse.ArgumentParser:
                           help="co-design problem YAML (default: problems/codesign.yaml)")
     _model_options(codesign, "the model the problem file names, else models/leap_table1.yaml; "
                    "the damping ratio comes from the problem")
-    codesign.add_argument("--controller", choices=tuple(CONTROLLERS), default=None,
-                          help="voltage law (default: the problem's, bang-bang)")
+    codesign.add_argument("--controller", choices=CONTROLLERS, default=None,
+                          help="voltage law (default: the problem's, bang-bang); optimal: the "
+                          "design variables join the optimal-control problem, reported beside "
+                          "the bang-bang design")
     codesign.add_argument("--workers", type=_positive_int, default=None, metavar="N",
                           help="worker processes, one damping ratio each (default: all cores)")
     _output_options(codesign)
     codesign.set_defaults(handler=_codesign)
+
+    optimize = commands.add_parser(
+        "optimize", help="the optimal voltage profile of a steady hop (multiple shooting, IPOPT)",
+        description="Solve for the voltage profile that maximises the steady apex height (or "
+        "minimises the energy per hop at a required height), warm-started from the bang-bang "
+        "orbit, and replay it open loop in the hybrid simulator.")
+    optimize.add_argument("--problem", type=Path, metavar="FILE",
+                          help="problem YAML (default: problems/optimal_hop.yaml)")
+    _model_options(optimize, "the model the problem file names, else models/leap_table1.yaml")
+    optimize.add_argument("--objective", choices=OCP_OBJECTIVES, default=None,
+                          help="height: highest apex; energy / copper_loss: least per hop at "
+                          "the target height (default: the problem's)")
+    optimize.add_argument("--target-height", type=_positive_float, default=None, metavar="M",
+                          help="required apex height in m for energy objectives (default: the "
+                          "bang-bang orbit's)")
+    optimize.add_argument("--intervals", type=_positive_int, default=None, metavar="N",
+                          help="shooting intervals in total, shared among the phases as in the "
+                          "problem (default: the problem's, 100)")
+    optimize.add_argument("--flight-actuation", action="store_true",
+                          help="let the voltage act in flight too (default: stance only)")
+    optimize.add_argument("--integrator", choices=OCP_INTEGRATORS, default=None,
+                          help="interval integrator (default: the problem's, rosenbrock)")
+    _output_options(optimize)
+    optimize.set_defaults(handler=_optimize)
     return parser
 
 
@@ -282,15 +311,17 @@ def _codesign(args: argparse.Namespace) -> int:
             "curvature": r.curvature, "slopes": r.slopes, "flat_range": r.flat_range}
             for r in results], "wall_time_s": wall, "output_dir": str(run.final)}))
         return _codesign_status(results)
+    ratios = len({r.damping_ratio for r in results})
     print(f"{problem.name}: {model.name}, objective {problem.objective}, {problem.controller} "
-          f"law, {len(results)} damping ratios in {wall:.1f} s")
-    header = "  damping   " + "   ".join(f"{p:>22}" for p in paths)
+          f"law, {ratios} damping ratios in {wall:.1f} s")
+    header = "  damping  law        " + "   ".join(f"{p:>22}" for p in paths)
     print(header + "   height [mm]   within 5 % of best        evals  status")
     for r in results:
         values = "   ".join(f"{r.design[p]:22.6g}" for p in paths)
-        flat = f"{r.flat_range[0]:8.4g} .. {r.flat_range[1]:<8.4g}"
-        print(f"  {r.damping_ratio:7.2f}   {values}   {1000 * r.height_m:11.2f}   {flat:>20}"
-              f"   {r.evaluations:6d}  {r.status}")
+        flat = (f"{r.flat_range[0]:8.4g} .. {r.flat_range[1]:<8.4g}"
+                if all(map(math.isfinite, r.flat_range)) else "")
+        print(f"  {r.damping_ratio:7.2f}  {r.controller:9}  {values}   {1000 * r.height_m:11.2f}"
+              f"   {flat:>20}   {r.evaluations:6d}  {r.status}")
     print(f"  wrote {run.final}/ ({', '.join(run.files)})")
     return _codesign_status(results)
 
@@ -302,6 +333,91 @@ def _codesign_status(results: Sequence[Any]) -> int:
         print(f"{len(bad)} of {len(results)} damping ratios have no design: "
               f"{bad[0].damping_ratio:g}: {bad[0].status}", file=sys.stderr)
     return 1 if bad else 0
+
+
+def _optimize(args: argparse.Namespace) -> int:
+    problem, problem_path = load_optimal_hop_problem(args.problem)
+    changes: dict[str, Any] = {}
+    for name, value in (("objective", args.objective), ("required_height_m", args.target_height),
+                        ("integrator", args.integrator)):
+        if value is not None:
+            changes[name] = value
+    if args.flight_actuation:
+        changes["flight_actuation"] = True
+    problem = dataclasses.replace(problem, **changes)
+    if args.intervals is not None:
+        problem = dataclasses.replace(problem, intervals=problem.intervals.with_total(
+            args.intervals, problem.flight_actuation))
+    if problem.objective == "height" and args.target_height is not None:
+        raise InputError("--target-height", "objective",
+                         "a target height needs an energy objective (--objective energy)")
+    model_path = args.model or resolve_model_path(problem, problem_path)
+    model = load_model(model_path, args.set)
+    run = RunFolder("optimize", args.out)  # refuses an existing --out before any work
+    hop = optimal_hop(model, problem)
+    summary = _hop_summary(hop)
+    with run:
+        run.write_csv("profile.csv", hop.trajectory(model))
+        plot_optimal_hop(hop, model, run.file("optimize.png"))
+        inputs = {"problem_file": str(problem_path),
+                  "model_file": str(model_path or DEFAULT_MODEL), "overrides": args.set,
+                  "model": model.to_dict(), "problem": to_dict(problem)}
+        run.write_json("manifest.json", manifest("optimize", inputs, hop.solver,
+                                                 run.files + ["manifest.json"],
+                                                 results=summary))
+    summary["output_dir"] = str(run.final)
+    if args.json:
+        print(to_json(summary))
+    else:
+        _print_hop(hop, problem, model, run)
+    if not hop.success:
+        print(f"{hop.status}: {hop.message}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _hop_summary(hop: OptimalHop) -> dict[str, Any]:
+    """What ``optimize --json`` prints (and the manifest records)."""
+    return {
+        "status": hop.status, "objective": hop.objective, "message": hop.message,
+        "height_m": hop.height_m, "energy_per_hop_J": hop.energy_per_hop_J,
+        "copper_loss_per_hop_J": hop.copper_loss_per_hop_J, "period_s": hop.period_s,
+        "durations_s": hop.durations_s, "design": hop.design,
+        "bang_bang_height_m": hop.bang_bang.apex_height_m if hop.bang_bang else math.nan,
+        "bang_bang_energy_per_hop_J": (hop.bang_bang.electrical_energy_per_hop_J
+                                       if hop.bang_bang else math.nan),
+        "replay_height_m": hop.replay.height_m if hop.replay else math.nan,
+        "replay_mode": hop.replay.mode if hop.replay else "not replayed",
+        "replay_apex_heights_m": hop.replay.apex_heights_m if hop.replay else [],
+        "replay_energy_per_hop_J": hop.replay.energy_per_hop_J if hop.replay else math.nan,
+        "solver": hop.solver,
+    }
+
+
+def _print_hop(hop: OptimalHop, problem: Any, model: Any, run: RunFolder) -> None:
+    where = "in flight too" if problem.flight_actuation else "in stance only"
+    print(f"{problem.name}: {model.name}, k = {model.spring.stiffness_N_m:g} N/m, b = "
+          f"{model.damping_N_s_m:.3g} N s/m; objective {hop.objective}, voltage {where}")
+    s = hop.solver
+    print(f"  {hop.status}: {hop.message}; {s['iterations']} IPOPT iterations, "
+          f"{s['wall_time_s']:.2f} s (set-up {s['build_time_s']:.2f} s), {s['integrator']}")
+    bang_bang = hop.bang_bang
+    if bang_bang is not None:
+        gain = 100 * (hop.height_m / bang_bang.apex_height_m - 1)
+        print(f"  apex {1000 * hop.height_m:.2f} mm (bang-bang orbit "
+              f"{1000 * bang_bang.apex_height_m:.2f} mm, {gain:+.1f} %); energy per hop "
+              f"{hop.energy_per_hop_J:.2f} J (bang-bang "
+              f"{bang_bang.electrical_energy_per_hop_J:.2f} J), copper loss "
+              f"{hop.copper_loss_per_hop_J:.2f} J")
+    if hop.replay is not None:
+        r = hop.replay
+        error = 100 * (r.height_m / hop.height_m - 1)
+        print(f"  replayed in the simulator: {1000 * r.height_m:.2f} mm ({error:+.2f} %, "
+              f"{r.mode}, {r.apex_heights_m.size} hops)")
+    d = hop.durations_s
+    print(f"  period {hop.period_s:.4f} s: fall {d['flight_down']:.4f}, stance {d['stance']:.4f},"
+          f" free leg {d['flight_up']:.4f}, locked ascent {d['locked_ascent']:.4f} s")
+    print(f"  wrote {run.final}/ ({', '.join(run.files)})")
 
 
 def main(argv: Sequence[str] | None = None) -> int:

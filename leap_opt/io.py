@@ -111,9 +111,10 @@ def versions() -> dict[str, str]:
 
 
 def manifest(command: str, inputs: Mapping[str, Any], solver: Any,
-             outputs: Sequence[str]) -> dict[str, Any]:
-    """What a run folder's ``manifest.json`` records: inputs, versions, solver statistics."""
-    return {
+             outputs: Sequence[str], results: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """What a run folder's ``manifest.json`` records: inputs, versions, solver statistics (and
+    the headline results, if given)."""
+    record = {
         "command": command,
         "argv": sys.argv,
         "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
@@ -123,6 +124,9 @@ def manifest(command: str, inputs: Mapping[str, Any], solver: Any,
         "solver": solver,
         "outputs": list(outputs),
     }
+    if results is not None:
+        record["results"] = dict(results)
+    return record
 
 
 class RunFolder:

@@ -12,6 +12,9 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from .codesign import CodesignResult
+from .dynamics import MODE_NAMES, PHYSICAL_NAMES
+from .model import Model
+from .ocp import OptimalHop
 from .simulation import SimulationResult
 from .sweep import SweepResult
 
@@ -92,11 +95,23 @@ def plot_sweep(result: SweepResult, path: Path) -> None:
 def plot_codesign(results: list[CodesignResult], path: str, name: str, out: Path) -> None:
     """Steady height vs the first design variable through each optimum (the designs the
     optimiser solved with the other variables at their optimal values), one curve per damping
-    ratio; the optimum and its 5 % range marked, designs without a stable orbit crossed."""
+    ratio; the optimum and its 5 % range marked, designs without a stable orbit crossed. Joint
+    designs with the optimal voltage profile are stars in their damping ratio's colour."""
     fig = Figure(figsize=(8, 5), layout="constrained")
     ax = fig.subplots()
-    crossed_label = "no stable orbit (simulation average)"
-    for i, r in enumerate(results):
+    crossed_label, star_label = "no stable orbit (simulation average)", "optimal profile"
+    ratios = sorted({r.damping_ratio for r in results})
+    for r in results:
+        i = ratios.index(r.damping_ratio)
+        if r.controller == "optimal":
+            if np.isfinite(r.height_m):
+                ax.plot(r.design[path], 100 * r.height_m, "*", ms=12, color=f"C{i}",
+                        label=star_label)
+                ax.annotate(f"{r.design[path]:.4g}\n{100 * r.height_m:.2f} cm",
+                            (r.design[path], 100 * r.height_m), textcoords="offset points",
+                            xytext=(8, 6), fontsize=8, color=f"C{i}")
+                star_label = None
+            continue
         others = [v for p, v in r.design.items() if p != path]
         profile = sorted((values[0], h, stable) for values, h, stable in r.points
                          if np.allclose(values[1:], others))
@@ -110,14 +125,57 @@ def plot_codesign(results: list[CodesignResult], path: str, name: str, out: Path
         ax.plot(x_best, 100 * r.height_m, "o", mfc="none", mew=1.5, ms=8, color=f"C{i}",
                 label="optimum" if i == 0 else None)
         ax.annotate(f"{x_best:.4g}\n{100 * r.height_m:.2f} cm", (x_best, 100 * r.height_m),
-                    textcoords="offset points", xytext=(8, 4), fontsize=8, color=f"C{i}")
+                    textcoords="offset points", xytext=(8, -22), fontsize=8, color=f"C{i}")
         if np.all(np.isfinite(r.flat_range)):
             ax.axvspan(*r.flat_range, color=f"C{i}", alpha=0.12,
                        label="within 5 % of the optimum" if i == 0 else None)
     ax.set_xlabel(f"{path} (design variable)")
     ax.set_ylabel("steady apex height (foot clearance) [cm]")
     ax.set_ylim(bottom=0, top=1.15 * ax.get_ylim()[1])
-    ax.set_title(f"{name}: {results[0].controller} law, periodic orbits")
+    laws = " and ".join(dict.fromkeys(
+        "bang-bang law (periodic orbits)" if r.controller == "bang-bang"
+        else "optimal profile (IPOPT)" for r in results))
+    ax.set_title(f"{name}: {laws}", fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.savefig(out, dpi=120)
+
+
+def plot_optimal_hop(hop: OptimalHop, model: Model, path: Path) -> None:
+    """Voltage, current, stroke and heights over one hop (time from the apex): the optimal
+    profile (its nodes and closed-form flights), its open-loop replay in the simulator, and the
+    bang-bang orbit's hop."""
+    fig = Figure(figsize=(11, 7), layout="constrained")
+    axes = fig.subplots(2, 2, sharex=True).ravel()
+    optimal = hop.trajectory(model)
+    curves = [("optimal (prediction)", optimal["time_s"], optimal["voltage_V"],
+               np.vstack([optimal[k] for k in ("q1_m", "q2_m", "current_A")]), "steps-post")]
+    n_profile = len(model.coil.force_constant_profile)
+    v_row = len(PHYSICAL_NAMES) + n_profile + MODE_NAMES.index("voltage_V")
+    for label, run in (("optimal, replayed", hop.replay.run if hop.replay else None),
+                       ("bang-bang orbit", hop.bang_bang_hop)):
+        if run is None:
+            continue
+        t, x, p = run.trajectory.arrays()
+        first = t <= (hop.period_s if label.startswith("optimal") else t[-1])
+        curves.append((label, t[first], p[v_row, first], x[[0, 1, 4]][:, first], "default"))
+    for (label, t, volts, states, style), color in zip(curves, ("C0", "C1", "C2")):
+        lw = 1.6 if label.startswith("optimal (") else 1.0
+        axes[0].plot(t, volts, drawstyle=style, color=color, lw=lw, label=label)
+        axes[1].plot(t, states[2], color=color, lw=lw, label=label)
+        axes[2].plot(t, 1000 * states[1], color=color, lw=lw, label=label)
+        axes[3].plot(t, 100 * (states[0] - states[1]), color=color, lw=lw, label=label)
+    labels = ("voltage [V]", "current [A]", "stroke $q_2$ [mm]", "foot height [cm]")
+    for ax, label in zip(axes, labels):
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    for ax in axes[2:]:
+        ax.set_xlabel("time from the apex [s]")
+    axes[0].legend(fontsize=8, loc="upper right")
+    replayed = (f", replay {100 * hop.replay.height_m:.2f} cm ({hop.replay.mode})"
+                if hop.replay else "")
+    bang_bang = (f", bang-bang {100 * hop.bang_bang.apex_height_m:.2f} cm"
+                 if hop.bang_bang else "")
+    fig.suptitle(f"{hop.objective}: {hop.status}, apex {100 * hop.height_m:.2f} cm"
+                 f"{replayed}{bang_bang}; {hop.energy_per_hop_J:.2f} J per hop", fontsize=10)
+    fig.savefig(path, dpi=110)

@@ -173,3 +173,50 @@ def test_bad_command_line_values_exit_2(tmp_path):
     assert proc.returncode == 2 and "must be a finite number > 0" in proc.stderr
     proc = run("simulate", "--duration", "inf", cwd=tmp_path)
     assert proc.returncode == 2 and "must be a finite number > 0" in proc.stderr
+
+
+def test_optimize_writes_profile_manifest_plot_and_json(tmp_path):
+    out = tmp_path / "run"
+    proc = run("optimize", "--set", "spring.stiffness_N_m=680", "--out", str(out), "--json",
+               cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout)
+    for key in ("status", "objective", "height_m", "energy_per_hop_J", "period_s",
+                "bang_bang_height_m", "replay_height_m", "replay_mode", "solver"):
+        assert key in summary
+    assert summary["status"] == "optimal" and summary["objective"] == "height"
+    assert {"iterations", "wall_time_s", "return_status"} <= set(summary["solver"])
+    assert summary["height_m"] >= summary["bang_bang_height_m"]
+    assert abs(summary["replay_height_m"] / summary["height_m"] - 1) < 0.02
+    assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "optimize.png",
+                                                    "profile.csv"]
+    header = (out / "profile.csv").read_text().splitlines()[0].split(",")
+    assert header[:3] == ["time_s", "phase", "voltage_V"] and "current_A" in header
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["solver"]["iterations"] == summary["solver"]["iterations"]
+    assert manifest["results"]["height_m"] == summary["height_m"]
+
+
+def test_optimize_unreachable_height_exits_1_after_writing(tmp_path):
+    out = tmp_path / "run"
+    proc = run("optimize", "--objective", "energy", "--target-height", "0.5", "--out", str(out),
+               cwd=tmp_path)
+    line = _one_line_error(proc, 1)
+    assert line.startswith("infeasible: no hop reaches 0.5 m")
+    assert (out / "manifest.json").exists()
+
+
+@pytest.mark.parametrize("args, expected", [
+    (["--target-height", "0.03"], "--target-height: objective: a target height needs an energy "
+                                  "objective"),
+    (["--set", "coil.inductance_H=0"], "--set: coil.inductance_H: must be > 0, got 0"),
+])
+def test_optimize_bad_input_is_one_line_and_exit_2(tmp_path, args, expected):
+    line = _one_line_error(run("optimize", *args, cwd=tmp_path), 2)
+    assert line.startswith(expected)
+
+
+def test_optimize_bad_problem_file_names_file_and_field(tmp_path, write_yaml):
+    path = write_yaml({"name": "x", "intervals": {"stance": 90, "flight_upp": 5}}, "p.yaml")
+    line = _one_line_error(run("optimize", "--problem", str(path), cwd=tmp_path), 2)
+    assert line == (f"{path}: intervals.flight_upp: unknown field; did you mean 'flight_up'?")
