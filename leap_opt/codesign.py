@@ -37,13 +37,15 @@ from .controllers import BangBang, Controller
 from .errors import InputError, LeapOptError
 from .io import read_yaml, shipped_file
 from .model import Model, field_value, with_fields
+from .ocp import DESIGNABLE_FIELDS, OptimalHopProblem, optimal_hop
 from .orbit import Orbit, periodic_orbit
 from .schema import Config, build, check, field_type
 from .sweep import SWEPT_FIELDS, default_workers
 
 OBJECTIVES = ("height", "energy")
-#: Voltage laws a co-design can use, by name (the optimal-control issue adds ``optimal``).
-CONTROLLERS: dict[str, type[Controller]] = {"bang-bang": BangBang}
+#: Voltage laws a co-design can use: the paper's bang-bang law, or the optimal voltage profile
+#: (the design variables then join the optimal-control problem, :mod:`leap_opt.ocp`).
+CONTROLLERS = ("bang-bang", "optimal")
 
 #: The shipped default problem: the spring stiffness for 0, 5 and 10 % damping.
 DEFAULT_PROBLEM = shipped_file("problems", "codesign.yaml")
@@ -77,7 +79,7 @@ class CodesignProblem(Config):
     damping_ratios: tuple[float, ...] = field(metadata=check(ge=0, min_len=1))
     objective: str = field(default="height", metadata=check(choices=OBJECTIVES))
     required_height_m: float | None = field(default=None, metadata=check(gt=0))
-    controller: str = field(default="bang-bang", metadata=check(choices=tuple(CONTROLLERS)))
+    controller: str = field(default="bang-bang", metadata=check(choices=CONTROLLERS))
     bracket_points: int = field(default=15, metadata=check(ge=3))
     model: str | None = None
 
@@ -110,6 +112,9 @@ def check_design(problem: CodesignProblem, model: Model, source: str) -> None:
             raise InputError(source, f"{where}.path", f"{variable.path}: {exc.message}") from None
         if kind is not float:
             raise InputError(source, f"{where}.path", f"{variable.path} is not a number field")
+        if problem.controller == "optimal" and variable.path not in DESIGNABLE_FIELDS:
+            raise InputError(source, f"{where}.path", f"{variable.path} does not enter the "
+                             f"optimal-control problem (it designs {', '.join(DESIGNABLE_FIELDS)})")
         for bound in ("min", "max"):
             try:
                 with_fields(model, {variable.path: getattr(variable, bound)})
@@ -231,11 +236,12 @@ def _local_shape(f, x: float, h: float, variable: DesignVariable) -> tuple[float
 
 
 def design_for_ratio(problem: CodesignProblem, model: Model, ratio: float) -> CodesignResult:
-    """Solve the co-design for one damping ratio (see the module docstring)."""
+    """Solve the co-design for one damping ratio with the bang-bang law (see the module
+    docstring)."""
     started = time.perf_counter()
     base = model.with_spring(model.spring.stiffness_N_m, ratio)
     paths = tuple(v.path for v in problem.design)
-    evaluate = _Evaluator(CONTROLLERS[problem.controller](), base, paths, problem.design)
+    evaluate = _Evaluator(BangBang(), base, paths, problem.design)
     first, rest = problem.design[0], problem.design[1:]
     fixed = {v.path: float(np.clip(field_value(base, v.path), v.min, v.max)) for v in rest}
 
@@ -416,14 +422,51 @@ def _constrained(evaluate: _Evaluator, problem: CodesignProblem,
     return (candidate, status) if better else (x0, status)
 
 
+def optimal_design_for_ratio(problem: CodesignProblem, model: Model,
+                             ratio: float) -> list[CodesignResult]:
+    """The bang-bang co-design of one damping ratio, then the joint design of the model fields
+    and the optimal voltage profile (one optimal-control problem with the design variables as
+    decision variables, started from the bang-bang optimum). Returns both results."""
+    bang_bang = design_for_ratio(dataclasses.replace(problem, controller="bang-bang"), model,
+                                 ratio)
+    started = time.perf_counter()
+    base = with_fields(model.with_spring(model.spring.stiffness_N_m, ratio), bang_bang.design)
+    ocp_problem = OptimalHopProblem(name=problem.name, objective=problem.objective,
+                                    required_height_m=problem.required_height_m)
+    try:
+        hop = optimal_hop(base, ocp_problem, design=problem.design, replay_hops=3)
+        status = hop.status
+        if hop.replay is not None:
+            status += f"; replay {hop.replay.height_m:.4g} m ({hop.replay.mode})"
+        design, height, energy = hop.design, hop.height_m, hop.energy_per_hop_J
+        iterations = hop.solver["iterations"]
+    except LeapOptError as exc:
+        status, design, height, energy, iterations = f"failed: {exc}", bang_bang.design, \
+            np.nan, np.nan, 0
+    if status.startswith("infeasible"):
+        status = f"infeasible: no hop reaches {problem.required_height_m:g} m"
+    optimal = CodesignResult(ratio, "optimal", design, height, energy, status, {}, np.nan,
+                             (np.nan, np.nan), (np.nan, np.nan), iterations,
+                             time.perf_counter() - started, [])
+    return [bang_bang, optimal]
+
+
 def run_codesign(problem: CodesignProblem, model: Model, *,
                  workers: int | None = None) -> list[CodesignResult]:
-    """Solve the co-design for every damping ratio of ``problem`` (in parallel processes)."""
+    """Solve the co-design for every damping ratio of ``problem`` (in parallel processes).
+
+    With the ``optimal`` controller every damping ratio gives two results: the bang-bang
+    design and the joint design with the optimal voltage profile, for comparison.
+    """
+    solve = optimal_design_for_ratio if problem.controller == "optimal" else design_for_ratio
     workers = min(workers or default_workers(), len(problem.damping_ratios))
     if workers == 1:
-        return [design_for_ratio(problem, model, z) for z in problem.damping_ratios]
-    context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-        futures = [pool.submit(design_for_ratio, problem, model, z)
-                   for z in problem.damping_ratios]
-        return [f.result() for f in futures]
+        results = [solve(problem, model, z) for z in problem.damping_ratios]
+    else:
+        context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+            futures = [pool.submit(solve, problem, model, z) for z in problem.damping_ratios]
+            results = [f.result() for f in futures]
+    if problem.controller == "optimal":
+        return [r for pair in results for r in pair]
+    return results

@@ -163,3 +163,31 @@ def test_bad_design_is_one_line_and_exit_2(tmp_path, write_yaml, design, expecte
     assert "Traceback" not in proc.stderr
     (line,) = proc.stderr.strip().splitlines()
     assert line.startswith(f"{path}: {expected}")
+
+
+@pytest.mark.slow
+def test_codesign_with_the_optimal_controller_reports_both_laws(tmp_path, write_yaml):
+    problem = write_yaml({"name": "joint", "design": [{"path": "spring.stiffness_N_m",
+                                                       "min": 400, "max": 1200,
+                                                       "tolerance": 2.0}],
+                          "damping_ratios": [0.1], "bracket_points": 5}, "joint.yaml")
+    proc = _run("codesign", "--problem", str(problem), "--controller", "optimal", "--out",
+                str(tmp_path / "run"), "--json", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    bang_bang, optimal = json.loads(proc.stdout)["results"]
+    assert (bang_bang["controller"], optimal["controller"]) == ("bang-bang", "optimal")
+    assert optimal["status"].startswith("optimal; replay")
+    # the bang-bang optimum is where the joint design starts, and the profile can only add
+    assert optimal["height_m"] >= bang_bang["height_m"]
+    assert 400 <= optimal["design"]["spring.stiffness_N_m"] <= 1200
+
+
+def test_optimal_controller_refuses_fields_it_cannot_design(tmp_path, write_yaml):
+    path = write_yaml({"name": "x", "controller": "optimal", "damping_ratios": [0.1],
+                       "design": [{"path": "controller.flight_threshold_m", "min": 0.05,
+                                   "max": 0.06, "tolerance": 1e-4}]}, "x.yaml")
+    proc = _run("codesign", "--problem", str(path), cwd=tmp_path)
+    assert proc.returncode == 2, proc.stdout
+    (line,) = proc.stderr.strip().splitlines()
+    assert line.startswith(f"{path}: design[0].path: controller.flight_threshold_m does not "
+                           "enter the optimal-control problem")
