@@ -127,7 +127,7 @@ class OptimalHopProblem(Config):
     substeps: int = field(default=4, metadata=check(ge=1))
     limits: Limits = field(default_factory=Limits)
     hessian: str = field(default="exact", metadata=check(choices=HESSIANS))
-    tolerance: float = field(default=1e-8, metadata=check(gt=0))
+    tolerance: float = field(default=1e-6, metadata=check(gt=0))
     max_iterations: int = field(default=500, metadata=check(ge=1))
     replay_hops: int = field(default=10, metadata=check(ge=1))
     model: str | None = None
@@ -284,19 +284,32 @@ class OptimalHop:
 
 def _rosenbrock_interval(rhs: ca.Function, substeps: int) -> ca.Function:
     """``x(h)`` from ``x(0)`` under constant ``u`` by ``substeps`` steps of ROS2 (Verwer et al.
-    1999: L-stable, second order, gamma = 1 + 1/sqrt(2)), one linear solve per stage."""
+    1999: L-stable, second order, gamma = 1 + 1/sqrt(2)) on the hopper's five states, one
+    linear solve per stage; the two energy integrals, which do not feed back, by the
+    trapezoidal rule over each step."""
     x = ca.SX.sym("x", _N_STATE)
     u, h = ca.SX.sym("u"), ca.SX.sym("h")
     p = ca.SX.sym("p", rhs.size1_in(2))
-    jac = ca.Function("rhs_jacobian", [x, u, p], [ca.jacobian(rhs(x, u, p), x)])
-    gamma, dt, xk = 1 + 1 / math.sqrt(2), h / substeps, x
+    n = len(STATE_NAMES)
+
+    def f(state: ca.SX) -> ca.SX:
+        return rhs(ca.vertcat(state, 0, 0), u, p)
+
+    mech = ca.SX.sym("mech", n)
+    jac = ca.Function("rhs_jacobian", [mech, u, p], [ca.jacobian(f(mech)[:n], mech)])
+    gamma, dt = 1 + 1 / math.sqrt(2), h / substeps
+    xk, energy = x[:n], x[n:]
+    rate = f(xk)
     for _ in range(substeps):
-        w = ca.SX.eye(_N_STATE) - gamma * dt * jac(xk, u, p)
-        k1 = ca.solve(w, rhs(xk, u, p))
-        k2 = ca.solve(w, rhs(xk + dt * k1, u, p) - 2 * k1)
+        w = ca.SX.eye(n) - gamma * dt * jac(xk, u, p)
+        k1 = ca.solve(w, rate[:n])
+        k2 = ca.solve(w, f(xk + dt * k1)[:n] - 2 * k1)
         xk = xk + dt * (1.5 * k1 + 0.5 * k2)
-    return ca.Function("interval", [x, u, h, p], [xk], ["x0", "u", "h", "p"], ["xf"],
-                       {"cse": True})
+        next_rate = f(xk)
+        energy = energy + 0.5 * dt * (rate[n:] + next_rate[n:])
+        rate = next_rate
+    return ca.Function("interval", [x, u, h, p], [ca.vertcat(xk, energy)],
+                       ["x0", "u", "h", "p"], ["xf"], {"cse": True})
 
 
 def _cvodes_interval(rhs: ca.Function) -> ca.Function:
@@ -539,7 +552,7 @@ class _Transcription:
         options = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
                    "ipopt.tol": problem.tolerance, "ipopt.max_iter": problem.max_iterations,
                    # a warm start from the bang-bang hop: keep IPOPT near it
-                   "ipopt.mu_init": 1e-4, "ipopt.warm_start_init_point": "yes",
+                   "ipopt.mu_init": 1e-3, "ipopt.warm_start_init_point": "yes",
                    "ipopt.warm_start_bound_push": 1e-6,
                    "ipopt.warm_start_mult_bound_push": 1e-6}
         if problem.hessian == "limited-memory":
