@@ -218,6 +218,9 @@ class OptimalHop:
     bang_bang: Orbit | None = None
     bang_bang_hop: HybridRun | None = None
     replay: Replay | None = None
+    #: IPOPT's primal and dual values at the end, to warm-start a problem of the same shape
+    #: (``optimal_hop(..., start=hop)``)
+    warm_start: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
 
     def trajectory(self, model: Model, points: int = 40) -> dict[str, np.ndarray]:
         """The hop apex to apex [s from the apex]: the integrated phases at their nodes, the
@@ -546,13 +549,14 @@ class _Transcription:
                 opti.set_initial(ph["v"], np.interp(mid, times, params[v_row])
                                  / self.model.coil.max_voltage_V)
 
-    def solve(self) -> dict[str, Any]:
-        """Run IPOPT; the values of everything reported, and its statistics."""
+    def solve(self, mu_init: float = 1e-3) -> dict[str, Any]:
+        """Run IPOPT from barrier parameter ``mu_init`` (small: the start is near the optimum);
+        the values of everything reported, and its statistics."""
         problem = self.problem
         options = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
                    "ipopt.tol": problem.tolerance, "ipopt.max_iter": problem.max_iterations,
-                   # a warm start from the bang-bang hop: keep IPOPT near it
-                   "ipopt.mu_init": 1e-3, "ipopt.warm_start_init_point": "yes",
+                   # a warm start: keep IPOPT near the initial values
+                   "ipopt.mu_init": mu_init, "ipopt.warm_start_init_point": "yes",
                    "ipopt.warm_start_bound_push": 1e-6,
                    "ipopt.warm_start_mult_bound_push": 1e-6}
         if problem.hessian == "limited-memory":
@@ -585,7 +589,18 @@ class _Transcription:
                 "phases": phases, "durations": durations,
                 "design": {path: float(value(v)) for path, v in self.design.items()},
                 "return_status": stats["return_status"], "iterations": int(stats["iter_count"]),
-                "wall_time_s": wall}
+                "wall_time_s": wall,
+                "warm_start": (np.asarray(value(self.opti.x), dtype=float).ravel(),
+                               np.asarray(value(self.opti.lam_g), dtype=float).ravel())}
+
+    def start_from(self, warm_start: tuple[np.ndarray, np.ndarray]) -> None:
+        """Initial primal and dual values from a solved problem of the same shape."""
+        x, lam_g = warm_start
+        if x.size != self.opti.nx or lam_g.size != self.opti.ng:
+            raise ValueError("the warm start comes from a problem of another shape (intervals, "
+                             "flight actuation, objective, limits or design differ)")
+        self.opti.set_initial(self.opti.x, x)
+        self.opti.set_initial(self.opti.lam_g, lam_g)
 
 
 _STATUS = {"Solve_Succeeded": "optimal", "Solved_To_Acceptable_Level": "acceptable",
@@ -593,7 +608,8 @@ _STATUS = {"Solve_Succeeded": "optimal", "Solved_To_Acceptable_Level": "acceptab
 
 
 def optimal_hop(model: Model, problem: OptimalHopProblem | None = None, *,
-                design: Sequence[Any] = (), replay_hops: int | None = None) -> OptimalHop:
+                design: Sequence[Any] = (), replay_hops: int | None = None,
+                start: OptimalHop | None = None) -> OptimalHop:
     """Solve for the optimal voltage profile of a steady hop and replay it in the simulator.
 
     Parameters
@@ -608,6 +624,10 @@ def optimal_hop(model: Model, problem: OptimalHopProblem | None = None, *,
     replay_hops : int, optional
         Hops of the open-loop replay (:func:`replay`); ``problem.replay_hops`` by default, 0 for
         none.
+    start : OptimalHop, optional
+        A solution of a problem of the same shape (a neighbouring model, say) to start IPOPT
+        from, multipliers included; by default IPOPT starts from the bang-bang orbit's hop.
+        The bang-bang orbit is solved either way, for the comparison.
 
     Returns
     -------
@@ -625,8 +645,12 @@ def optimal_hop(model: Model, problem: OptimalHopProblem | None = None, *,
     required = problem.required_height_m or orbit.apex_height_m
     nlp = _Transcription(model, problem, required, design)
     nlp.guess(run)
+    warm = start is not None and start.warm_start is not None
+    if warm:
+        nlp.start_from(start.warm_start)
     build_time = time.perf_counter() - started
-    values = nlp.solve()
+    # from the bang-bang hop, mu = 1e-3 took 18 iterations (1e-4: 40); from a solution, less
+    values = nlp.solve(mu_init=1e-6 if warm else 1e-3)
     status = _STATUS.get(values["return_status"], f"not converged: {values['return_status']}")
     message = {"optimal": "IPOPT converged", "acceptable": "IPOPT converged to its acceptable "
                "tolerances", "infeasible": f"no hop reaches {required:.4g} m with these limits"
@@ -638,7 +662,7 @@ def optimal_hop(model: Model, problem: OptimalHopProblem | None = None, *,
          "wall_time_s": values["wall_time_s"], "build_time_s": build_time,
          "integrator": problem.integrator, "substeps": problem.substeps,
          "intervals": to_dict(problem.intervals)},
-        message, orbit, run)
+        message, orbit, run, warm_start=values["warm_start"])
     hops = problem.replay_hops if replay_hops is None else replay_hops
     if hop.success and hops > 0:
         played = replay(with_design(model, hop.design), hop, hops)

@@ -169,3 +169,15 @@ def test_problem_defaults_are_the_shipped_file():
     shipped, _ = load_optimal_hop_problem()
     defaults = OptimalHopProblem(name=shipped.name, model=shipped.model)
     assert shipped == defaults
+
+
+def test_warm_start_from_a_neighbouring_solution(model, problem, highest):
+    stiffer = model.with_spring(STIFFNESS + 10.0, RATIO)
+    warm = optimal_hop(stiffer, problem, replay_hops=0, start=highest)
+    cold = optimal_hop(stiffer, problem, replay_hops=0)
+    assert warm.status == cold.status == "optimal"
+    assert warm.height_m == pytest.approx(cold.height_m, rel=1e-5)
+    assert warm.solver["iterations"] < cold.solver["iterations"]
+    other_shape = dataclasses.replace(problem, intervals=problem.intervals.scaled(2))
+    with pytest.raises(ValueError, match="another shape"):
+        optimal_hop(model, other_shape, replay_hops=0, start=highest)
