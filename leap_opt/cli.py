@@ -60,6 +60,15 @@ def _model_options(parser: argparse.ArgumentParser,
                         help="override a model field, e.g. spring.stiffness_N_m=600 (repeatable)")
 
 
+def _problem_options(parser: argparse.ArgumentParser, kind: str, default: str,
+                     model_note: str = "") -> None:
+    """``--problem`` and the model options of a command that reads a problem file."""
+    parser.add_argument("--problem", type=Path, metavar="FILE",
+                        help=f"{kind} problem YAML (default: problems/{default})")
+    _model_options(parser, "the model the problem file names, else models/leap_table1.yaml"
+                   + model_note)
+
+
 def _output_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, metavar="DIR",
                         help="run folder to create (default: a new folder under results/)")
@@ -89,10 +98,8 @@ def build_parser() -> argparse.ArgumentParser:
     sweep = commands.add_parser("sweep", help="steady hop height over a stiffness grid (Fig. 4)",
                                 description="Simulate every stiffness x damping-ratio point of "
                                 "a sweep problem and find the best spring per damping ratio.")
-    sweep.add_argument("--problem", type=Path, metavar="FILE",
-                       help="sweep problem YAML (default: problems/fig4_sweep.yaml)")
-    _model_options(sweep, "the model the problem file names, else models/leap_table1.yaml; "
-                   "the sweep sets the spring's stiffness and damping ratio itself")
+    _problem_options(sweep, "sweep", "fig4_sweep.yaml",
+                     "; the sweep sets the spring's stiffness and damping ratio itself")
     sweep.add_argument("--method", choices=METHODS, default=None,
                        help="simulate: the mean apex height of a long trial, as the paper "
                        "(the default of the shipped problem); orbit: the periodic orbit's, "
@@ -108,10 +115,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Optimise design variables (model fields with bounds, from a co-design "
         "problem file) for the steady hop: periodic orbits with exact gradients, a coarse "
         "bracket then a bounded local method, per damping ratio.")
-    codesign.add_argument("--problem", type=Path, metavar="FILE",
-                          help="co-design problem YAML (default: problems/codesign.yaml)")
-    _model_options(codesign, "the model the problem file names, else models/leap_table1.yaml; "
-                   "the damping ratio comes from the problem")
+    _problem_options(codesign, "co-design", "codesign.yaml",
+                     "; the damping ratio comes from the problem")
     codesign.add_argument("--controller", choices=CONTROLLERS, default=None,
                           help="voltage law (default: the problem's, bang-bang); optimal: the "
                           "design variables join the optimal-control problem, reported beside "
@@ -126,9 +131,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Solve for the voltage profile that maximises the steady apex height (or "
         "minimises the energy per hop at a required height), warm-started from the bang-bang "
         "orbit, and replay it open loop in the hybrid simulator.")
-    optimize.add_argument("--problem", type=Path, metavar="FILE",
-                          help="problem YAML (default: problems/optimal_hop.yaml)")
-    _model_options(optimize, "the model the problem file names, else models/leap_table1.yaml")
+    _problem_options(optimize, "optimal-hop", "optimal_hop.yaml")
     optimize.add_argument("--objective", choices=OCP_OBJECTIVES, default=None,
                           help="height: highest apex; energy / copper_loss: least per hop at "
                           "the target height (default: the problem's)")
