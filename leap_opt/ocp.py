@@ -405,7 +405,7 @@ class _Transcription:
         for v in design:
             opti.subject_to(opti.bounded(v.min, self.design[v.path], v.max))
         self.p = physical_parameters(model, self.design)
-        get = lambda path: self.design.get(path, field_value(model, path))  # noqa: E731
+        get = self._field
         self.m1, self.m2, self.g = (get(f) for f in ("torso_mass_kg", "foot_mass_kg",
                                                      "gravity_m_s2"))
         self.q_min, self.q_max = get("stroke.min_m"), get("stroke.max_m")
@@ -447,6 +447,10 @@ class _Transcription:
                        + self.ascent_speed / self.g)
         self._objective()
         self._limits()
+
+    def _field(self, path: str) -> Any:
+        """A model field's value: its decision variable if designed, else the model's."""
+        return self.design.get(path, field_value(self.model, path))
 
     def _phase(self, name: str, start: Any, ground: bool, n: int, powered: bool) -> Any:
         """Shooting intervals of one phase from state ``start``; returns the end state."""
@@ -511,7 +515,7 @@ class _Transcription:
                                                      * ca.DM(ph["fractions"][1:]).T)
                 opti.subject_to(opti.bounded(-most, dv, most))
         if limits.rms_current_A is not None:
-            resistance = self.design.get("coil.resistance_ohm", self.model.coil.resistance_ohm)
+            resistance = self._field("coil.resistance_ohm")
             opti.subject_to(self.copper_loss <= resistance * limits.rms_current_A ** 2
                             * self.period)
 
