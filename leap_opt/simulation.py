@@ -35,8 +35,8 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
 from collections.abc import Hashable
+from dataclasses import dataclass, field
 from functools import cached_property, lru_cache
 from typing import Any
 
