@@ -315,8 +315,10 @@ def _codesign(args: argparse.Namespace) -> int:
             for r in results], "wall_time_s": wall, "output_dir": str(run.final)}))
         return _codesign_status(results)
     ratios = len({r.damping_ratio for r in results})
-    print(f"{problem.name}: {model.name}, objective {problem.objective}, {problem.controller} "
-          f"law, {ratios} damping ratios in {wall:.1f} s")
+    laws = ("bang-bang and optimal (joint) laws" if problem.controller == "optimal"
+            else f"{problem.controller} law")
+    print(f"{problem.name}: {model.name}, objective {problem.objective}, {laws}, {ratios} "
+          f"damping ratios in {wall:.1f} s")
     header = "  damping  law        " + "   ".join(f"{p:>22}" for p in paths)
     print(header + "   height [mm]   within 5 % of best        evals  status")
     for r in results:
@@ -349,11 +351,15 @@ def _optimize(args: argparse.Namespace) -> int:
         changes["flight_actuation"] = True
     problem = dataclasses.replace(problem, **changes)
     if args.intervals is not None:
-        problem = dataclasses.replace(problem, intervals=problem.intervals.with_total(
-            args.intervals, problem.flight_actuation))
+        try:
+            problem = dataclasses.replace(problem, intervals=problem.intervals.with_total(
+                args.intervals, problem.flight_actuation))
+        except ValueError as exc:
+            raise InputError("--intervals", "intervals", f"{args.intervals} leaves too few for "
+                             f"the stance ({exc})") from None
     if problem.objective == "height" and args.target_height is not None:
-        raise InputError("--target-height", "objective",
-                         "a target height needs an energy objective (--objective energy)")
+        raise InputError("--target-height", "objective", "a target height needs an energy "
+                         "objective (--objective energy or copper_loss)")
     model_path = args.model or resolve_model_path(problem, problem_path)
     model = load_model(model_path, args.set)
     run = RunFolder("optimize", args.out)  # refuses an existing --out before any work
@@ -404,6 +410,13 @@ def _print_hop(hop: OptimalHop, problem: Any, model: Any, run: RunFolder) -> Non
     s = hop.solver
     print(f"  {hop.status}: {hop.message}; {s['iterations']} IPOPT iterations, "
           f"{s['wall_time_s']:.2f} s (set-up {s['build_time_s']:.2f} s), {s['integrator']}")
+    if not hop.success:
+        print("  (the numbers below are IPOPT's last iterate, not a solution)")
+    if hop.objective != "height":
+        required = problem.required_height_m or (hop.bang_bang.apex_height_m if hop.bang_bang
+                                                 else math.nan)
+        print(f"  required apex height {1000 * required:.2f} mm"
+              + ("" if problem.required_height_m else " (the bang-bang orbit's)"))
     bang_bang = hop.bang_bang
     if bang_bang is not None:
         gain = 100 * (hop.height_m / bang_bang.apex_height_m - 1)
@@ -417,9 +430,14 @@ def _print_hop(hop: OptimalHop, problem: Any, model: Any, run: RunFolder) -> Non
         error = 100 * (r.height_m / hop.height_m - 1)
         print(f"  replayed in the simulator: {1000 * r.height_m:.2f} mm ({error:+.2f} %, "
               f"{r.mode}, {r.apex_heights_m.size} hops)")
+        if abs(error) > 2:
+            print("  the replay disagrees with the prediction by more than 2 %: too few "
+                  "intervals, or an open-loop orbit that drifts off")
     d = hop.durations_s
+    free_leg = (f"free leg {d['flight_up']:.4f}" if d["flight_up"] > 1e-6
+                else "no free leg (lift-off on the extended stop)")
     print(f"  period {hop.period_s:.4f} s: fall {d['flight_down']:.4f}, stance {d['stance']:.4f},"
-          f" free leg {d['flight_up']:.4f}, locked ascent {d['locked_ascent']:.4f} s")
+          f" {free_leg}, locked ascent {d['locked_ascent']:.4f} s")
     print(f"  wrote {run.final}/ ({', '.join(run.files)})")
 
 

@@ -437,7 +437,7 @@ def optimal_design_for_ratio(problem: CodesignProblem, model: Model,
         hop = optimal_hop(base, ocp_problem, design=problem.design, replay_hops=3)
         status = hop.status
         if hop.replay is not None:
-            status += f"; replay {hop.replay.height_m:.4g} m ({hop.replay.mode})"
+            status += f"; replay {1000 * hop.replay.height_m:.2f} mm ({hop.replay.mode})"
         design, height, energy = hop.design, hop.height_m, hop.energy_per_hop_J
         iterations = hop.solver["iterations"]
     except LeapOptError as exc:

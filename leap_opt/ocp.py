@@ -77,18 +77,17 @@ class Intervals(Config):
     flight actuation (otherwise that phase is in closed form)."""
 
     flight_down: int = field(default=20, metadata=check(ge=1))
-    stance: int = field(default=95, metadata=check(ge=2))
+    stance: int = field(default=95, metadata=check(ge=20))
     flight_up: int = field(default=5, metadata=check(ge=1))
 
     def with_total(self, total: int, flight_actuation: bool) -> Intervals:
-        """``total`` intervals over the integrated phases, shared as these are (at least one,
-        two in stance, per phase)."""
+        """``total`` intervals over the integrated phases, shared as these are (at least one
+        per phase; ``ValueError`` if that leaves stance fewer than 20)."""
         names = ("flight_down", "stance", "flight_up") if flight_actuation else \
             ("stance", "flight_up")
         counts = np.array([getattr(self, n) for n in names], dtype=float)
         shares = np.maximum(np.round(total * counts / counts.sum()), 1).astype(int)
-        shares[names.index("stance")] = max(2, total - (shares.sum()
-                                                        - shares[names.index("stance")]))
+        shares[names.index("stance")] = total - (shares.sum() - shares[names.index("stance")])
         return dataclasses.replace(self, **dict(zip(names, map(int, shares))))
 
     def scaled(self, factor: int) -> Intervals:
@@ -481,13 +480,14 @@ class _Transcription:
             rate = (self.v_max_ground + v2 - v1) / self.v_max_ground  # ... and vmax + d' >= 0
             opti.subject_to(ca.vec(rate[:-1]) >= 0)
             opti.subject_to(rate[-1] == 0)  # lift-off
-        else:
-            if name == "flight_up":
+        elif name == "flight_up":
+            if n > 1:  # (the last node is on the stop by the phase's end condition)
                 opti.subject_to(opti.bounded(self.q_min / s, ca.vec(q2[:-1]) / s,
                                              self.q_max / s))
-                opti.subject_to((q2[-1] - self.q_max) / s == 0)  # the stroke reaches its stop
-            else:
-                opti.subject_to(opti.bounded(self.q_min / s, ca.vec(q2) / s, self.q_max / s))
+            opti.subject_to((q2[-1] - self.q_max) / s == 0)  # the stroke reaches its stop
+        else:
+            opti.subject_to(opti.bounded(self.q_min / s, ca.vec(q2) / s, self.q_max / s))
+            if n > 1:
                 opti.subject_to(ca.vec(q1[:-1] - q2[:-1]) / s >= 0)  # above the ground
         self.phases[name] = {"z": z, "x": x, "v": v, "voltage": voltage, "tau": tau,
                              "duration": duration, "fractions": fractions, "start": start}
@@ -656,8 +656,10 @@ def optimal_hop(model: Model, problem: OptimalHopProblem | None = None, *,
     # from the bang-bang hop, mu = 1e-3 took 18 iterations (1e-4: 40); from a solution, less
     values = nlp.solve(mu_init=1e-6 if warm else 1e-3)
     status = _STATUS.get(values["return_status"], f"not converged: {values['return_status']}")
+    limited = any(v is not None for v in to_dict(problem.limits).values())
     message = {"optimal": "IPOPT converged", "acceptable": "IPOPT converged to its acceptable "
-               "tolerances", "infeasible": f"no hop reaches {required:.4g} m with these limits"
+               "tolerances", "infeasible": f"no hop reaches {required:.4g} m"
+               + (" with these limits" if limited else "")
                }.get(status, f"IPOPT stopped: {values['return_status']}")
     hop = OptimalHop(
         status, problem.objective, values["height_m"], values["energy"], values["copper"],

@@ -159,23 +159,26 @@ def plot_optimal_hop(hop: OptimalHop, model: Model, path: Path) -> None:
         t, x, p = run.trajectory.arrays()
         first = t <= (hop.period_s if label.startswith("optimal") else t[-1])
         curves.append((label, t[first], p[v_row, first], x[[0, 1, 4]][:, first], "default"))
-    for (label, t, volts, states, style), color in zip(curves, ("C0", "C1", "C2")):
-        lw = 1.6 if label.startswith("optimal (") else 1.0
-        axes[0].plot(t, volts, drawstyle=style, color=color, lw=lw, label=label)
-        axes[1].plot(t, states[2], color=color, lw=lw, label=label)
-        axes[2].plot(t, 1000 * states[1], color=color, lw=lw, label=label)
-        axes[3].plot(t, 100 * (states[0] - states[1]), color=color, lw=lw, label=label)
-    labels = ("voltage [V]", "current [A]", "stroke $q_2$ [mm]", "foot height [cm]")
+    looks = {"optimal (prediction)": ("C0", 2.4, "-"), "optimal, replayed": ("C1", 1.0, "--"),
+             "bang-bang orbit": ("C2", 1.0, "-")}  # the prediction broad, the replay over it
+    for label, t, volts, states, style in curves:
+        color, lw, ls = looks[label]
+        axes[0].plot(t, volts, drawstyle=style, color=color, lw=lw, ls=ls, label=label)
+        axes[1].plot(t, states[2], color=color, lw=lw, ls=ls, label=label)
+        axes[2].plot(t, 1000 * states[1], color=color, lw=lw, ls=ls, label=label)
+        axes[3].plot(t, 1000 * (states[0] - states[1]), color=color, lw=lw, ls=ls, label=label)
+    labels = ("voltage [V]", "current [A]", "stroke $q_2$ [mm]",
+              "foot height [mm] (below 0: in the compliant ground)")
     for ax, label in zip(axes, labels):
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
     for ax in axes[2:]:
         ax.set_xlabel("time from the apex [s]")
-    axes[0].legend(fontsize=8, loc="upper right")
-    replayed = (f", replay {100 * hop.replay.height_m:.2f} cm ({hop.replay.mode})"
+    axes[1].legend(fontsize=8, loc="lower left")
+    replayed = (f", replay {1000 * hop.replay.height_m:.2f} mm ({hop.replay.mode})"
                 if hop.replay else "")
-    bang_bang = (f", bang-bang {100 * hop.bang_bang.apex_height_m:.2f} cm"
+    bang_bang = (f", bang-bang orbit {1000 * hop.bang_bang.apex_height_m:.2f} mm"
                  if hop.bang_bang else "")
-    fig.suptitle(f"{hop.objective}: {hop.status}, apex {100 * hop.height_m:.2f} cm"
+    fig.suptitle(f"objective {hop.objective} ({hop.status}): apex {1000 * hop.height_m:.2f} mm"
                  f"{replayed}{bang_bang}; {hop.energy_per_hop_J:.2f} J per hop", fontsize=10)
     fig.savefig(path, dpi=110)

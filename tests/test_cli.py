@@ -202,7 +202,7 @@ def test_optimize_unreachable_height_exits_1_after_writing(tmp_path):
     proc = run("optimize", "--objective", "energy", "--target-height", "0.5", "--out", str(out),
                cwd=tmp_path)
     line = _one_line_error(proc, 1)
-    assert line.startswith("infeasible: no hop reaches 0.5 m")
+    assert line == "infeasible: no hop reaches 0.5 m"
     assert (out / "manifest.json").exists()
 
 
@@ -210,6 +210,7 @@ def test_optimize_unreachable_height_exits_1_after_writing(tmp_path):
     (["--target-height", "0.03"], "--target-height: objective: a target height needs an energy "
                                   "objective"),
     (["--set", "coil.inductance_H=0"], "--set: coil.inductance_H: must be > 0, got 0"),
+    (["--intervals", "15"], "--intervals: intervals: 15 leaves too few for the stance"),
 ])
 def test_optimize_bad_input_is_one_line_and_exit_2(tmp_path, args, expected):
     line = _one_line_error(run("optimize", *args, cwd=tmp_path), 2)

@@ -14,8 +14,8 @@ from leap_opt.codesign import DesignVariable
 from leap_opt.controllers import VoltageProfile
 from leap_opt.dynamics import physical_parameters
 from leap_opt.model import load_model
-from leap_opt.ocp import (OptimalHopProblem, interval_function, load_optimal_hop_problem,
-                          optimal_hop)
+from leap_opt.ocp import (Intervals, OptimalHopProblem, interval_function,
+                          load_optimal_hop_problem, optimal_hop)
 from leap_opt.simulation import (LoopSettings, SolverConfig, initial_state, run_hybrid,
                                  solver_for)
 
@@ -181,3 +181,10 @@ def test_warm_start_from_a_neighbouring_solution(model, problem, highest):
     other_shape = dataclasses.replace(problem, intervals=problem.intervals.scaled(2))
     with pytest.raises(ValueError, match="another shape"):
         optimal_hop(model, other_shape, replay_hops=0, start=highest)
+
+
+def test_coarse_grid_with_one_free_leg_interval(model, problem):
+    coarse = dataclasses.replace(problem, intervals=Intervals(stance=30, flight_up=1))
+    hop = optimal_hop(model, coarse, replay_hops=0)
+    assert hop.success, hop.message
+    assert [p.durations_s.size for p in hop.phases] == [30, 1]
