@@ -25,7 +25,8 @@ and the ground is the exact compliant law in stance, where it is smooth. The ans
 by the full hybrid simulator (:func:`replay`).
 
 Each phase is split into intervals with one voltage each (``|V| <= Vmax``); the stance grid is
-graded towards touchdown, where the landing transient lasts about a millisecond. Each interval
+graded towards touchdown, where the landing transient lasts about a millisecond, and towards
+lift-off, where the optimal voltage changes fastest. Each interval
 is integrated either by a fixed-step Rosenbrock method (``rosenbrock``: ROS2, a linearly
 implicit, L-stable Runge-Kutta method, ``substeps`` steps per interval, so the whole transcription
 is one CasADi expression with exact derivatives) or by SUNDIALS CVODES (``cvodes``: adaptive,
@@ -113,7 +114,9 @@ class OptimalHopProblem(Config):
 
     ``objective``: ``height`` maximises the apex foot clearance; ``energy`` (electrical energy
     drawn per hop) and ``copper_loss`` minimise it at ``required_height_m`` or more (by default
-    the bang-bang orbit's height: what could the same hop cost?). ``model`` is a model file
+    the bang-bang orbit's height: what could the same hop cost?). ``hessian`` is IPOPT's
+    (``exact`` or ``limited-memory``), ``tolerance`` its ``tol`` and ``max_iterations`` its
+    ``max_iter``; ``replay_hops`` the length of the open-loop replay. ``model`` is a model file
     relative to the problem file; ``--model`` overrides it.
     """
 
