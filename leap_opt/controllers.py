@@ -56,8 +56,10 @@ class Controller(Protocol):
     def after_time_event(self, time_s: float, x: np.ndarray, branch: Hashable) -> Hashable:
         """The branch after the time event of ``branch``, at state ``x``."""
 
-    def after_hopper_event(self, kind: str, time_s: float, branch: Hashable) -> Hashable:
-        """The branch after a ``touchdown``, ``lift-off`` or ``apex`` at ``time_s``."""
+    def after_hopper_event(self, kind: str, time_s: float, x: np.ndarray,
+                           branch: Hashable) -> Hashable:
+        """The branch after a ``touchdown``, ``lift-off`` or ``apex`` at ``time_s``, where the
+        state is ``x``."""
 
     def voltage(self, model: Model, branch: Hashable) -> float:
         """The coil voltage [V] held while ``branch`` holds."""
@@ -78,7 +80,8 @@ class StateEventController:
         """Unreachable (no time events); the branch is kept."""
         return branch
 
-    def after_hopper_event(self, kind: str, time_s: float, branch: Hashable) -> Hashable:
+    def after_hopper_event(self, kind: str, time_s: float, x: np.ndarray,
+                           branch: Hashable) -> Hashable:
         """The branch is kept."""
         return branch
 
@@ -187,7 +190,8 @@ class VoltageProfile:
         phase, interval, start = branch
         return (phase, interval + 1, start)
 
-    def after_hopper_event(self, kind: str, time_s: float, branch: Hashable) -> Hashable:
+    def after_hopper_event(self, kind: str, time_s: float, x: np.ndarray,
+                           branch: Hashable) -> Hashable:
         """A new phase at ``apex``, ``touchdown`` and ``lift-off`` (if not already in it)."""
         phase = _PHASE_STARTS.get(kind)
         if phase is None or phase == branch[0]:

@@ -70,6 +70,9 @@ class Orbit:
         design from here.
     return_map_jacobian : ndarray or None
         ``dP/ds`` at the orbit (pass it as ``start_jacobian`` with ``start``).
+    field_jacobian : ndarray or None
+        ``dP/d(field)`` at the orbit, one column per gradient field (the input matrix of the
+        linearised return map, for an apex-to-apex regulator).
     """
 
     status: str
@@ -87,6 +90,7 @@ class Orbit:
     message: str
     start: HybridState | None
     return_map_jacobian: np.ndarray | None
+    field_jacobian: np.ndarray | None = None
 
     @property
     def stable(self) -> bool:
@@ -324,7 +328,7 @@ def periodic_orbit(
         float(apex[len(STATE_NAMES)]), float(apex[len(STATE_NAMES) + 1]),
         np.linalg.eigvals(hop.jac_s), total(hop.height_row), total(hop.energy_row),
         apex[:len(STATE_NAMES)].copy(), iterations, time.perf_counter() - started, message,
-        hop.run.final, hop.jac_s)
+        hop.run.final, hop.jac_s, hop.jac_p)
 
 
 def _perturbed(model: Model, path: str, step: float) -> tuple[Model, Model, float]:

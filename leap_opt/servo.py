@@ -280,7 +280,8 @@ class SampledLoop:
         volts, state = self.servo.voltage(current_ref, measured, emf, state)
         return (sample, volts, state, q2)
 
-    def after_hopper_event(self, kind: str, time_s: float, branch: Hashable) -> Hashable:
+    def after_hopper_event(self, kind: str, time_s: float, x: np.ndarray,
+                           branch: Hashable) -> Hashable:
         """The loop does not hear the hopper's events."""
         return branch
 

@@ -683,11 +683,11 @@ def run_hybrid(solver: _Solver, model: Model, controller: Controller, state: Hyb
                     events.append(Event(float(t), kind))
                     if name == "ground":
                         armed = not contacts[i]
-                        branch = controller.after_hopper_event(kind, float(t), branch)
+                        branch = controller.after_hopper_event(kind, float(t), x, branch)
                 elif name == "apex":
                     armed, apex = False, True
                     events.append(Event(float(t), "apex", float(x[0] - x[1])))
-                    branch = controller.after_hopper_event("apex", float(t), branch)
+                    branch = controller.after_hopper_event("apex", float(t), x, branch)
                 else:
                     branch = controller.after_event(i - len(CONTACT_NAMES), x, branch)
             switch_at = controller.next_time_event(branch)
