@@ -15,9 +15,13 @@ bounds, the damping ratios to design for, and the objective:
   gradients from there. "infeasible", with the highest reachable height, if no design reaches
   it.
 
-Every evaluation is a periodic orbit (:func:`leap_opt.orbit.periodic_orbit`), warm-started from
-the nearest design already solved. A design whose hop is not a stable period-1 orbit is scored
-with its long-simulation average, as the orbit solver reports it.
+With ``controller: optimal`` the bang-bang design of each damping ratio is followed by a joint
+design: the design variables become decision variables of the optimal-control problem of
+:mod:`leap_opt.ocp`, solved from the bang-bang optimum, and both results are reported.
+
+Every bang-bang evaluation is a periodic orbit (:func:`leap_opt.orbit.periodic_orbit`),
+warm-started from the nearest design already solved. A design whose hop is not a stable
+period-1 orbit is scored with its long-simulation average, as the orbit solver reports it.
 """
 
 from __future__ import annotations
@@ -444,7 +448,7 @@ def optimal_design_for_ratio(problem: CodesignProblem, model: Model,
         status, design, height, energy, iterations = f"failed: {exc}", bang_bang.design, \
             np.nan, np.nan, 0
     if status.startswith("infeasible"):
-        status = f"infeasible: no hop reaches {problem.required_height_m:g} m"
+        status = f"infeasible: {hop.message}"
     optimal = CodesignResult(ratio, "optimal", design, height, energy, status, {}, np.nan,
                              (np.nan, np.nan), (np.nan, np.nan), iterations,
                              time.perf_counter() - started, [])
