@@ -25,20 +25,18 @@ Usage::
 
 ``--quick`` is a smoke run: one damping ratio, ``bracket_points`` 5, one repeat, 3 samples, a
 25 N/m coarse grid. This is a benchmark, not a test: it prints a table and optionally writes
-JSON. It clears leap-opt's per-process integrator cache (``simulation.solver_for``) between
+JSON. It clears leap-opt's per-process integrator cache (``simulation.forget_solvers``) between
 measurements so that every co-design run and every sample pass starts cold.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import multiprocessing
 import os
 import platform
 import statistics
-import subprocess
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -48,11 +46,13 @@ from typing import Any
 
 import numpy as np
 
+import bench_common  # benchmarks/ is the script's folder, first on sys.path
+from bench_common import timed
 import leap_opt
 from leap_opt.codesign import (CodesignProblem, CodesignResult, check_design,
                                load_codesign_problem, run_codesign)
 from leap_opt.orbit import periodic_orbit
-from leap_opt.simulation import solver_for
+from leap_opt.simulation import forget_solvers
 from leap_opt.sweep import default_workers, resolve_model_path
 
 DURATION_S = 10.0          # the paper's trial length
@@ -63,30 +63,11 @@ TARGET_CORES = 2
 STIFFNESS = "spring.stiffness_N_m"
 
 
-def timed(fn: Any, *args: Any, **kwargs: Any) -> tuple[float, Any]:
-    """(wall time [s], result) of one call."""
-    started = time.perf_counter()
-    value = fn(*args, **kwargs)
-    return time.perf_counter() - started, value
-
-
-def source_state() -> str:
-    """The commit of the measured leap-opt tree, and whether its package has local changes."""
-    root = Path(leap_opt.__file__).resolve().parent.parent
-    try:
-        head = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"],
-                              capture_output=True, text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "leap_opt"],
-                               capture_output=True, text=True, check=True).stdout.split("\n")
-    except (OSError, subprocess.CalledProcessError):
-        return "not a git checkout"
-    changed = [line[3:] for line in dirty if line.strip()]
-    return f"{head}" + (f" + uncommitted changes in {', '.join(changed)}" if changed else "")
 
 
 def cold() -> None:
     """Forget every integrator built in this process (the next use builds it again)."""
-    solver_for.cache_clear()
+    forget_solvers()
 
 
 def fork_pool(workers: int) -> ProcessPoolExecutor:
@@ -398,10 +379,7 @@ def quick_problem(problem: CodesignProblem) -> CodesignProblem:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="shrink everything (smoke run)")
-    parser.add_argument("--json", type=Path, metavar="FILE", help="also write the numbers here")
-    parser.add_argument("--repeats", type=int, help="co-design runs (3; quick 1)")
+    parser = bench_common.parser(__doc__.splitlines()[0], "co-design runs (3; quick 1)")
     parser.add_argument("--sample", type=int,
                         help="sampled simulations per damping ratio (6; quick 3)")
     parser.add_argument("--workers", type=int, help="workers (all cores by default)")
@@ -430,7 +408,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{os.cpu_count()} CPUs ({workers} usable workers), load average "
           f"{', '.join(f'{x:.2f}' for x in os.getloadavg())}"
           f"{'; QUICK smoke run' if args.quick else ''}")
-    source = source_state()
+    source = bench_common.source_state()
     print(f"source: {source}")
     print(f"co-design {problem.name} ({problem_path.name}): damping ratios "
           f"{', '.join(f'{z:g}' for z in problem.damping_ratios)}, bracket_points "

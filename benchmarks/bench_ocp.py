@@ -64,7 +64,6 @@ progress goes to stderr) and optionally writes JSON.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import importlib.util
 import json
@@ -84,6 +83,8 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import minimize
 
+import bench_common  # benchmarks/ is the script's folder, first on sys.path
+from bench_common import timed
 import leap_opt
 from leap_opt.controllers import VoltageProfile
 from leap_opt.model import Model, with_fields
@@ -124,25 +125,6 @@ print(json.dumps({{"import_s": imported - started, "call_s": done - called,
 """
 
 
-def timed(fn: Callable[..., Any], *args: Any, **kwargs: Any) -> tuple[float, Any]:
-    """(wall time [s], result) of one call."""
-    started = time.perf_counter()
-    value = fn(*args, **kwargs)
-    return time.perf_counter() - started, value
-
-
-def source_state() -> str:
-    """The commit of the measured leap-opt tree, and whether its package has local changes."""
-    root = Path(leap_opt.__file__).resolve().parent.parent
-    try:
-        head = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"],
-                              capture_output=True, text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "leap_opt"],
-                               capture_output=True, text=True, check=True).stdout.split("\n")
-    except (OSError, subprocess.CalledProcessError):
-        return "not a git checkout"
-    changed = [line[3:] for line in dirty if line.strip()]
-    return head + (f" + uncommitted changes in {', '.join(changed)}" if changed else "")
 
 
 # --- leap-opt --------------------------------------------------------------------------------
@@ -666,13 +648,10 @@ def print_report(cold: dict[str, Any], warm: dict[str, Any], variants: list[dict
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="shrink everything (smoke run)")
+    parser = bench_common.parser(__doc__.splitlines()[0], "warm calls (3; quick 1)")
     parser.add_argument("--long", action="store_true",
                         help="run the scipy optimiser at leap-opt's N (100) with a 1-hour "
                              "budget")
-    parser.add_argument("--json", type=Path, metavar="FILE", help="also write the numbers here")
-    parser.add_argument("--repeats", type=int, help="warm calls (3; quick 1)")
     parser.add_argument("--scipy-intervals", type=int,
                         help="stance intervals of the scipy optimiser (20; quick 8; long "
                              "leap-opt's N)")
@@ -688,7 +667,7 @@ def main(argv: list[str] | None = None) -> int:
     n = args.scipy_intervals or (8 if args.quick else leap_n if args.long else 20)
     budget = args.scipy_budget or (20.0 if args.quick else 3600.0 if args.long else 150.0)
     variants = () if args.quick else VARIANTS
-    source = source_state()
+    source = bench_common.source_state()
     print(f"leap-opt {leap_opt.__version__}, Python {platform.python_version()}, "
           f"{os.cpu_count()} CPUs, load average "
           f"{', '.join(f'{x:.2f}' for x in os.getloadavg())}"

@@ -20,19 +20,19 @@ This is a benchmark, not a test: it prints a table and optionally writes JSON.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
 import statistics
 import sys
-import time
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import scipy_baseline as baseline  # benchmarks/ is the script's folder, first on sys.path
 
+import bench_common  # benchmarks/ is the script's folder, first on sys.path
+from bench_common import timed
 import leap_opt
 from leap_opt.sweep import (StiffnessGrid, SweepProblem, default_workers, load_sweep_problem,
                             resolve_model_path, run_sweep)
@@ -48,12 +48,6 @@ def relative_difference(a: float, b: float) -> float:
     scale = max(abs(a), abs(b))
     return abs(a - b) / scale if scale > 0 else 0.0
 
-
-def timed(fn: Any, *args: Any, **kwargs: Any) -> tuple[float, Any]:
-    """(wall time [s], result) of one call."""
-    started = time.perf_counter()
-    value = fn(*args, **kwargs)
-    return time.perf_counter() - started, value
 
 
 def bench_simulation(model: leap_opt.Model, duration: float,
@@ -203,10 +197,8 @@ def print_report(sim: dict[str, Any], sweep: dict[str, Any]) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="shrink everything (smoke run)")
-    parser.add_argument("--json", type=Path, metavar="FILE", help="also write the numbers here")
-    parser.add_argument("--repeats", type=int, help="warm repeats of one trial (5; quick 2)")
+    parser = bench_common.parser(__doc__.splitlines()[0],
+                                 "warm repeats of one trial (5; quick 2)")
     parser.add_argument("--sample", type=int,
                         help="baseline sample points of the sweep (12; quick 4)")
     parser.add_argument("--workers", type=int, help="sweep workers (all cores by default)")

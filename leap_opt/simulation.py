@@ -380,6 +380,12 @@ def solver_for(config: SolverConfig, controller: Controller) -> _Solver:
     return _solver_for_class(config, type(controller))
 
 
+def forget_solvers() -> None:
+    """Forget every integrator :func:`solver_for` built in this process (the next call builds
+    it again; for measuring cold starts)."""
+    _solver_for_class.cache_clear()
+
+
 @lru_cache(maxsize=8)
 def _solver_for_class(config: SolverConfig, controller_class: type) -> _Solver:
     # the guards depend on p only (see leap_opt.controllers), so a bare instance of the class

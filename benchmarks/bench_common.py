@@ -1,0 +1,44 @@
+"""What every benchmark script shares: timing one call, naming the measured source tree, and
+the common command-line options."""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import leap_opt
+
+
+def timed(fn: Callable[..., Any], *args: Any, **kwargs: Any) -> tuple[float, Any]:
+    """(wall time [s], result) of one call."""
+    started = time.perf_counter()
+    value = fn(*args, **kwargs)
+    return time.perf_counter() - started, value
+
+
+def source_state() -> str:
+    """The commit of the measured leap-opt tree, and whether its package has local changes."""
+    root = Path(leap_opt.__file__).resolve().parent.parent
+    try:
+        head = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"],
+                              capture_output=True, text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "leap_opt"],
+                               capture_output=True, text=True, check=True).stdout.split("\n")
+    except (OSError, subprocess.CalledProcessError):
+        return "not a git checkout"
+    changed = [line[3:] for line in dirty if line.strip()]
+    return head + (f" + uncommitted changes in {', '.join(changed)}" if changed else "")
+
+
+def parser(description: str, repeats_help: str) -> argparse.ArgumentParser:
+    """An argument parser with the options of every benchmark: ``--quick``, ``--json FILE``
+    and ``--repeats N`` (described by ``repeats_help``)."""
+    result = argparse.ArgumentParser(description=description)
+    result.add_argument("--quick", action="store_true", help="shrink everything (smoke run)")
+    result.add_argument("--json", type=Path, metavar="FILE", help="also write the numbers here")
+    result.add_argument("--repeats", type=int, help=repeats_help)
+    return result
