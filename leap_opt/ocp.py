@@ -53,10 +53,10 @@ from .dynamics import (MODE_NAMES, PARAMETER_FIELDS, PHYSICAL_NAMES, STATE_NAMES
 from .errors import InputError
 from .io import read_yaml, shipped_file
 from .model import Model, field_value, with_fields
-from .orbit import Orbit, periodic_orbit
+from .orbit import NoFlight, Orbit, last_apex_state, periodic_orbit
 from .schema import Config, build, check, to_dict
-from .simulation import (HybridRun, HybridState, LoopSettings, SolverConfig, initial_state,
-                         run_hybrid, solver_for)
+from .simulation import (HybridRun, HybridState, LoopSettings, apex_segments, initial_state,
+                         run_hybrid, solver_for_model)
 
 OBJECTIVES = ("height", "energy", "copper_loss")
 INTEGRATORS = ("rosenbrock", "cvodes")
@@ -370,19 +370,14 @@ def _stance_fractions(n: int) -> np.ndarray:
 def _bang_bang_hop(model: Model) -> tuple[Orbit, HybridRun]:
     """The bang-bang orbit and one hop of it from its apex (the initial guess)."""
     orbit = periodic_orbit(model, gradient_fields=())
-    solver = solver_for(SolverConfig("cvodes", 1e-6, 1e-8, len(model.coil.force_constant_profile),
-                                     100, 50_000), BangBang())
+    solver = solver_for_model(model, BangBang(), 1e-6, 1e-8)
     start = orbit.start
     if start is None:  # no stable orbit: a hop from the last apex of a short simulation
-        x = np.zeros(solver.n_state)
-        x[:2] = model.initial.torso_height_m, model.initial.stroke_m
-        run = run_hybrid(solver, model, BangBang(), initial_state(solver, model, BangBang(), x),
-                         3.0, LoopSettings())
-        apexes = [s for s in run.segments if s.fired and solver.guard_names[s.fired[0]] == "apex"]
-        if not apexes:
-            raise InputError("<model>", "model", "the bang-bang hopper never leaves the ground: "
-                             "no hop to start the optimisation from")
-        start = apexes[-1].after
+        try:
+            start = last_apex_state(solver, model, BangBang(), LoopSettings(), 3.0)
+        except NoFlight as exc:
+            raise InputError("<model>", "model", f"no hop to start the optimisation from: "
+                             f"{exc}") from None
     run = run_hybrid(solver, model, BangBang(), start, 3.0, LoopSettings(),
                      output_interval_s=1e-4, stop_at_apex=True)
     return orbit, run
@@ -691,8 +686,7 @@ def replay(model: Model, hop: OptimalHop, hops: int = 10, rtol: float = 1e-6,
     See :class:`Replay` for how drift (an unstable open-loop orbit) is told and reported.
     """
     controller = hop.controller()
-    solver = solver_for(SolverConfig("cvodes", rtol, atol, len(model.coil.force_constant_profile),
-                                     100, 50_000), controller)
+    solver = solver_for_model(model, controller, rtol, atol)
     x = np.zeros(solver.n_state)
     x[:2] = hop.height_m + model.stroke.max_m, model.stroke.max_m
     start = initial_state(solver, model, controller, x)
@@ -700,8 +694,7 @@ def replay(model: Model, hop: OptimalHop, hops: int = 10, rtol: float = 1e-6,
     run = run_hybrid(solver, model, controller, start, hops * hop.period_s * 1.5 + 0.5,
                      LoopSettings(), output_interval_s=2e-4)
     apexes = np.array([e.value for e in run.events if e.kind == "apex"][:hops])
-    first_apex = next((s for s in run.segments
-                       if s.fired and solver.guard_names[s.fired[0]] == "apex"), None)
+    first_apex = next(iter(apex_segments(solver, run)), None)
     energy = float(first_apex.x1[len(STATE_NAMES)]) if first_apex else math.nan
     steady = apexes.size == hops and np.all(np.abs(apexes - hop.height_m) <= 0.02 * hop.height_m)
     if steady:

@@ -26,8 +26,8 @@ from .controllers import BangBang, Controller
 from .dynamics import STATE_NAMES
 from .errors import SolverError
 from .model import Model, field_value, with_fields
-from .simulation import (HybridRun, HybridState, LoopSettings, SolverConfig, initial_state,
-                         mode_parameters, run_hybrid, simulate, solver_for)
+from .simulation import (HybridRun, HybridState, LoopSettings, apex_segments, initial_state,
+                         mode_parameters, run_hybrid, simulate, solver_for_model)
 
 #: Rows of the integrated state that form the section coordinates (q1, q2, q1', I).
 SECTION = (0, 1, 2, 4)
@@ -133,7 +133,7 @@ def _hop(solver, model: Model, controller: Controller, start: HybridState,
     run = run_hybrid(solver, model, controller, start, max_hop_s, settings, stop_at_apex=True)
     last = run.segments[-1]
     if not last.fired or solver.guard_names[last.fired[0]] != "apex":
-        raise _NoFlight(f"no foot apex within {max_hop_s:g} s of the last one")
+        raise NoFlight(f"no foot apex within {max_hop_s:g} s of the last one")
     if field_models is None:
         return _Hop(run, last.x1[list(SECTION)].copy(), None, None, None, None, last.x1.copy())
     n_state, n_s, n_f = solver.n_state, len(SECTION), len(field_models)
@@ -168,21 +168,21 @@ def _hop(solver, model: Model, controller: Controller, start: HybridState,
                 dx[0] - dx[1], dx[len(STATE_NAMES)], last.x1.copy())
 
 
-class _NoFlight(Exception):
-    pass
+class NoFlight(Exception):
+    """The foot did not leave the ground (or no apex came) where a hop was expected."""
 
 
-def _warm_start(solver, model: Model, controller: Controller, settings: LoopSettings,
-                duration: float) -> HybridState:
-    """The hybrid state at the last foot apex of a short simulation from the initial state."""
+def last_apex_state(solver, model: Model, controller: Controller, settings: LoopSettings,
+                    duration: float) -> HybridState:
+    """The hybrid state at the last foot apex of a short simulation from the initial state
+    (``NoFlight`` if there is none)."""
     x = np.zeros(solver.n_state)
     x[:2] = model.initial.torso_height_m, model.initial.stroke_m
     run = run_hybrid(solver, model, controller, initial_state(solver, model, controller, x),
                      duration, settings)
-    apexes = [seg for seg in run.segments
-              if seg.fired and solver.guard_names[seg.fired[0]] == "apex"]
+    apexes = apex_segments(solver, run)
     if not apexes:
-        raise _NoFlight(f"the foot never left the ground in {duration:g} s")
+        raise NoFlight(f"the foot never left the ground in {duration:g} s")
     return apexes[-1].after
 
 
@@ -218,7 +218,7 @@ def _newton(solver, model: Model, controller: Controller, state: HybridState,
             s = s + np.linalg.solve(jacobian - np.eye(len(SECTION)), s - hop.s_next)
             # the next hop starts in the discrete state this one ended in
             state = HybridState(state.x, hop.run.final.contacts, False, hop.run.final.branch)
-        except (_NoFlight, SolverError, np.linalg.LinAlgError) as exc:
+        except (NoFlight, SolverError, np.linalg.LinAlgError) as exc:
             return None, iteration, False, f"Newton left the hopping regime: {exc}"
     return hop, max_iter, False, f"Newton did not converge in {max_iter} iterations"
 
@@ -279,23 +279,22 @@ def periodic_orbit(
     """
     controller = controller or BangBang()
     started = time.perf_counter()
-    solver = solver_for(SolverConfig("cvodes", rtol, atol, len(model.coil.force_constant_profile),
-                                     window_points=100, max_steps=50_000), controller)
+    solver = solver_for_model(model, controller, rtol, atol)
     settings = LoopSettings()
     field_models = [_perturbed(model, path, field_step) for path in gradient_fields]
     status, message, hop, iterations, converged = "not converged", "", None, 0, False
     try:
-        state = start or _warm_start(solver, model, controller, settings, warm_start_s)
+        state = start or last_apex_state(solver, model, controller, settings, warm_start_s)
         hop, iterations, converged, message = _newton(
             solver, model, controller, state, settings, max_hop_s, field_models, tol, max_iter,
             start_jacobian)
         if not converged and start is not None:  # a distant start can lead Newton astray
-            state = _warm_start(solver, model, controller, settings, warm_start_s)
+            state = last_apex_state(solver, model, controller, settings, warm_start_s)
             hop, more, converged, message = _newton(
                 solver, model, controller, state, settings, max_hop_s, field_models, tol,
                 max_iter, None)
             iterations += more
-    except _NoFlight as exc:
+    except NoFlight as exc:
         status, message = "no flight", str(exc)
     if converged:
         multipliers = np.linalg.eigvals(hop.jac_s)

@@ -380,6 +380,20 @@ def solver_for(config: SolverConfig, controller: Controller) -> _Solver:
     return _solver_for_class(config, type(controller))
 
 
+def solver_for_model(model: Model, controller: Controller, rtol: float, atol: float,
+                     integrator: str = "cvodes", window_points: int = 100,
+                     max_steps: int = 50_000) -> _Solver:
+    """:func:`solver_for` the configuration that ``model``'s Kf profile and these settings
+    give."""
+    return solver_for(SolverConfig(integrator, rtol, atol, len(model.coil.force_constant_profile),
+                                   window_points, max_steps), controller)
+
+
+def apex_segments(solver: _Solver, run: HybridRun) -> list[Segment]:
+    """The segments of ``run`` that ended at a foot apex, in time order."""
+    return [s for s in run.segments if s.fired and solver.guard_names[s.fired[0]] == "apex"]
+
+
 def forget_solvers() -> None:
     """Forget every integrator :func:`solver_for` built in this process (the next call builds
     it again; for measuring cold starts)."""
@@ -532,9 +546,8 @@ def simulate(
     controller = controller or BangBang()
     if integrator not in INTEGRATORS:
         raise ValueError(f"integrator must be one of {', '.join(INTEGRATORS)}, got {integrator!r}")
-    config = SolverConfig(integrator, rtol, atol, len(model.coil.force_constant_profile),
-                          window_points, max_steps)
-    solver = solver_for(config, controller)
+    solver = solver_for_model(model, controller, rtol, atol, integrator, window_points,
+                              max_steps)
     steps0, calls0 = solver.steps, solver.calls
     started = time.perf_counter()
     settings = LoopSettings(max_scan_interval_s, interpolation_interval_s, event_time_tol_s,

@@ -16,8 +16,7 @@ from leap_opt.dynamics import physical_parameters
 from leap_opt.model import load_model
 from leap_opt.ocp import (Intervals, OptimalHopProblem, interval_function,
                           load_optimal_hop_problem, optimal_hop)
-from leap_opt.simulation import (LoopSettings, SolverConfig, initial_state, run_hybrid,
-                                 solver_for)
+from leap_opt.simulation import LoopSettings, initial_state, run_hybrid, solver_for_model
 
 STIFFNESS, RATIO = 680.0, 0.1
 
@@ -117,8 +116,7 @@ def test_voltage_profile_switches_on_the_clock(model):
     """A profile's switches land exactly at touchdown + the interval lengths."""
     profile = VoltageProfile.from_arrays([[math.inf], [0.03, 0.05, math.inf], [math.inf]],
                                          [[0.0], [-10.0, 10.0, 0.0], [0.0]])
-    solver = solver_for(SolverConfig("cvodes", 1e-6, 1e-8, len(model.coil.force_constant_profile),
-                                     100, 50_000), profile)
+    solver = solver_for_model(model, profile, 1e-6, 1e-8)
     x = np.zeros(solver.n_state)
     x[:2] = model.stroke.max_m + 0.03, model.stroke.max_m
     run = run_hybrid(solver, model, profile, initial_state(solver, model, profile, x), 0.4,
