@@ -213,15 +213,16 @@ fig.suptitle(f"height-optimal profile at k = {model.spring.stiffness_N_m:g} N/m:
 fig.tight_layout()
 
 # %% [markdown]
-# The optimal profile is close to bang-bang itself. It applies `-Vmax` from touchdown (the
-# paper's law waits about 6 ms, until the stroke passes the flight threshold), apart from a
-# brief easing for a few intervals about 50 ms into the compression (the sign changes printed
-# above), and switches to `+Vmax` when the stroke reaches the lower stop. It keeps `+Vmax` until lift-off, and the leg lifts off with the stroke already on its
-# extended stop, so the free flight-up phase has zero length; the bang-bang leg switches off
-# at the threshold and lifts off before its stroke reaches the stop. The gain in height is
-# about 3 %, and the replay in the full simulator lands within a fraction of a percent of the
-# prediction. The energy per hop comes out lower too, but the height objective does not price
-# energy: among equally high hops it is whatever IPOPT stops at (section 3 asks for the least).
+# The optimal profile is close to bang-bang itself. It applies `-Vmax` from touchdown (the paper's
+# law waits about 6 ms, until the stroke passes the flight threshold), apart from a brief easing
+# for a few intervals about 50 ms into the compression (the sign changes printed above), and
+# switches to `+Vmax` when the stroke reaches the lower stop. It keeps `+Vmax` until lift-off, and
+# the leg lifts off with the stroke already on its extended stop, so the free flight-up phase has
+# zero length; the bang-bang leg switches off at the threshold and lifts off before its stroke
+# reaches the stop. The gain in height is about 3 %, and the replay in the full simulator lands
+# within a fraction of a percent of the prediction. The energy per hop comes out lower too, but
+# the height objective does not price energy: among equally high hops it is whatever IPOPT stops
+# at (section 3 asks for the least).
 #
 # ## 2. Letting the coil act in flight
 #
