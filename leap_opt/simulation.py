@@ -153,13 +153,16 @@ class SimulationResult:
     states : ndarray, shape (N, 5)
         ``STATE_NAMES`` at those times (SI units).
     signals : dict of str to ndarray
-        Derived signals (foot height, ground force, coil force, voltage, ...), SI units.
+        Derived signals (foot height, ground force, coil force, voltage, ...) and the energy
+        integrals from the start (``electrical_in_J``, ``copper_loss_J``, ...), SI units.
     events : list of Event
         Located events in time order.
     energy : EnergyAudit
         Energy books over the run.
     solver : SolverStats
         Integrator statistics.
+    branches : list of (float, Hashable)
+        The controller's branches, each with the time [s] from which it held.
     """
 
     model: Model
@@ -170,6 +173,7 @@ class SimulationResult:
     events: list[Event]
     energy: EnergyAudit
     solver: SolverStats
+    branches: list[tuple[float, Hashable]] = field(default_factory=list)
     apex_times_s: np.ndarray = field(init=False)
     apex_heights_m: np.ndarray = field(init=False)
 
@@ -454,8 +458,8 @@ def _window_span(g: np.ndarray, rate: np.ndarray, longest: float, shortest: floa
 class _Trajectory:
     """Integrated points in time order, with the parameter vector in force at each.
 
-    :meth:`arrays` keeps the first point in each ``output_interval_s`` bin and every point
-    added with ``always`` (events, the end).
+    :meth:`arrays` keeps the first point in each ``output_interval_s`` bin and the last point
+    of every batch added with ``always`` (events, clock switches, the end).
     """
 
     def __init__(self, x: np.ndarray, p: np.ndarray, output_interval_s: float) -> None:
@@ -472,7 +476,9 @@ class _Trajectory:
         self.states.append(states)
         self.params.append(p)
         self.counts.append(times.size)
-        self.always.append(np.full(times.size, always))
+        keep = np.zeros(times.size, bool)
+        keep[-1] = always
+        self.always.append(keep)
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         times = np.concatenate(self.times)
@@ -554,8 +560,8 @@ def simulate(
                             max_events)
     x = np.zeros(solver.n_state)  # the state, then its energy integrals (zero at the start)
     x[:2] = model.initial.torso_height_m, model.initial.stroke_m
-    run = run_hybrid(solver, model, controller, initial_state(solver, model, controller, x),
-                     duration, settings, output_interval_s)
+    start = initial_state(solver, model, controller, x)
+    run = run_hybrid(solver, model, controller, start, duration, settings, output_interval_s)
 
     time_s, x_all, p_all = run.trajectory.arrays()
     signal_values = solver.signals(x_all, p_all)
@@ -567,8 +573,13 @@ def simulate(
     stats = SolverStats(integrator, rtol, atol, solver.steps - steps0, solver.calls - calls0,
                         len(run.events), time.perf_counter() - started)
     signals = {name: signal_values[i] for i, name in enumerate(solver.signal_names)}
+    signals.update({name: x_all[len(STATE_NAMES) + i] for i, name in enumerate(QUAD_NAMES)})
+    branches = [(0.0, start.branch)]
+    for segment in run.segments:
+        if segment.after.branch != branches[-1][1]:
+            branches.append((segment.t1, segment.after.branch))
     return SimulationResult(model, duration, time_s, x_all[:len(STATE_NAMES)].T, signals,
-                            run.events, energy, stats)
+                            run.events, energy, stats, branches)
 
 
 @dataclass(frozen=True)
