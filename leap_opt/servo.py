@@ -53,8 +53,8 @@ class CurrentServo:
         Sample period T [s].
     resistance_ohm, inductance_H, force_constant_N_A, max_voltage_V : float
         The design model's coil.
-    plant : control.StateSpace
-        The zero-order-hold discretised plant, state I [A], inputs (V, e) [V], output F [N].
+    plant_matrices : tuple of ndarray
+        ``(A, B, C, D)`` of the zero-order-hold discretised plant (:attr:`plant`).
     gains : ndarray, shape (2,)
         ``K`` of ``V = V_ff - K [I - I_m, z]`` [V/A], ``I_m`` the reference model's current,
         ``z`` the summed error [A].
@@ -71,11 +71,17 @@ class CurrentServo:
     inductance_H: float
     force_constant_N_A: float
     max_voltage_V: float
-    plant: control.StateSpace
+    plant_matrices: tuple[np.ndarray, ...]
     gains: np.ndarray
     poles: np.ndarray
     riccati: np.ndarray
     stiction_feedforward: bool = True
+
+    @property
+    def plant(self) -> control.StateSpace:
+        """The zero-order-hold discretised plant: state I [A], inputs (V, e) [V], output F
+        [N]. (The servo keeps its matrices, so that it pickles for worker processes.)"""
+        return control.ss(*self.plant_matrices, self.sample_time_s)
 
     @property
     def augmented(self) -> tuple[np.ndarray, np.ndarray]:
@@ -122,16 +128,18 @@ class CurrentServo:
         return force_N / self.force_constant_N_A
 
     def step(self, current_ref_A: float, samples: int, resistance_ohm: float | None = None,
-             emf_V: float = 0.0) -> np.ndarray:
+             emf_V: float = 0.0, emf_error_V: float = 0.0) -> np.ndarray:
         """Force [N] after each of ``samples`` samples from rest, tracking ``current_ref_A``
         on the exact zero-order-hold plant with coil resistance ``resistance_ohm`` (the design
-        value by default: pass another for a mismatch) and a constant back-EMF."""
+        value by default: pass another for a mismatch) and a constant back-EMF ``emf_V`` as
+        measured, the coil's own being ``emf_error_V`` more (an unmeasured disturbance, from a
+        wrong Kb, say) [V]."""
         r = self.resistance_ohm if resistance_ohm is None else resistance_ohm
         a = math.exp(-r * self.sample_time_s / self.inductance_H)
         current, state, forces = 0.0, (0.0, 0.0), np.empty(samples)
         for k in range(samples):
             volts, state = self.voltage(current_ref_A, current, emf_V, state)
-            current = a * current + (1 - a) / r * (volts - emf_V)
+            current = a * current + (1 - a) / r * (volts - emf_V - emf_error_V)
             forces[k] = self.force_constant_N_A * current
         return forces
 
@@ -177,7 +185,8 @@ def design_current_servo(model: Model, sample_rate_hz: float = 1000.0,
     a_aug, b_aug = np.array([[a, 0.0], [1.0, 1.0]]), np.array([[b], [0.0]])
     gains, riccati, poles = control.dlqr(a_aug, b_aug, np.diag([current_weight, integral_weight]),
                                          [[voltage_weight]])
-    return CurrentServo(1.0 / sample_rate_hz, r, ell, kf, coil.max_voltage_V, plant,
+    matrices = tuple(np.asarray(m, dtype=float) for m in (plant.A, plant.B, plant.C, plant.D))
+    return CurrentServo(1.0 / sample_rate_hz, r, ell, kf, coil.max_voltage_V, matrices,
                         np.asarray(gains, dtype=float).ravel(), np.asarray(poles),
                         np.asarray(riccati), stiction_feedforward)
 
@@ -229,7 +238,8 @@ class SampledLoop:
     as voltages (``servo`` None) or as force commands through a :class:`CurrentServo`, with a
     zero-order hold.
 
-    The branch is ``(sample, voltage [V], servo state, measured stroke [m])``.
+    The branch is ``(sample, voltage [V], servo state, measured stroke [m], force command [N])``
+    (the command is 0 without a servo).
     """
 
     name: ClassVar[str] = "sampled"
@@ -251,7 +261,7 @@ class SampledLoop:
 
     def initial_branch(self, model: Model, x: np.ndarray) -> Hashable:
         """Sample 0 is taken at time 0 (by the first time event, at once)."""
-        return (-1, 0.0, (0.0, 0.0), self.sensors.stroke(float(x[1])))
+        return (-1, 0.0, (0.0, 0.0), self.sensors.stroke(float(x[1])), 0.0)
 
     def after_event(self, index: int, x: np.ndarray, branch: Hashable) -> Hashable:
         """Unreachable (no guards)."""
@@ -263,7 +273,7 @@ class SampledLoop:
 
     def after_time_event(self, time_s: float, x: np.ndarray, branch: Hashable) -> Hashable:
         """Sample, run the law, hold the new voltage."""
-        sample, _, state, previous = branch
+        sample, _, state, previous, _ = branch
         sample += 1
         q2 = self.sensors.stroke(float(x[1]))
         rate = float(x[3]) if self.sensors.stroke_resolution_m == 0.0 or sample == 0 else \
@@ -271,14 +281,13 @@ class SampledLoop:
         direction = _bang_bang_direction(self.model, q2, rate)
         vmax = self.model.coil.max_voltage_V
         if self.servo is None:
-            return (sample, direction * vmax, state, q2)
-        stall_force = self.servo.force_constant_N_A * vmax / self.servo.resistance_ohm
-        current_ref = (self.servo.current_reference(direction * stall_force, rate)
-                       if direction else 0.0)
+            return (sample, direction * vmax, state, q2, 0.0)
+        force = direction * self.servo.force_constant_N_A * vmax / self.servo.resistance_ohm
+        current_ref = self.servo.current_reference(force, rate) if direction else 0.0
         emf = self.servo.force_constant_N_A * rate
         measured = self.sensors.current(float(x[4]), sample)
         volts, state = self.servo.voltage(current_ref, measured, emf, state)
-        return (sample, volts, state, q2)
+        return (sample, volts, state, q2, float(force))
 
     def after_hopper_event(self, kind: str, time_s: float, x: np.ndarray,
                            branch: Hashable) -> Hashable:
@@ -288,6 +297,10 @@ class SampledLoop:
     def voltage(self, model: Model, branch: Hashable) -> float:
         """The held voltage [V]."""
         return branch[1]
+
+    def force_command(self, branch: Hashable) -> float:
+        """The force [N] the servo was asked for at the branch's sample (0 without a servo)."""
+        return branch[4]
 
     def parameters(self, model: Model, branch: Hashable) -> tuple[float, ...]:
         """None."""
