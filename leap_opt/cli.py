@@ -1,4 +1,5 @@
-"""The ``leap-opt`` command line: ``simulate``, ``sweep``, ``codesign`` and ``optimize``.
+"""The ``leap-opt`` command line: ``simulate``, ``sweep``, ``codesign``, ``optimize`` and
+``compare-controllers``.
 
 Every command prints a short human summary (or one JSON object with ``--json``) and writes a run
 folder under ``results/`` (CSV, ``manifest.json``, a plot). Bad input prints one line naming the
@@ -24,9 +25,11 @@ from .model import DEFAULT_MODEL, load_model
 from .ocp import INTEGRATORS as OCP_INTEGRATORS
 from .ocp import OBJECTIVES as OCP_OBJECTIVES
 from .ocp import OptimalHop, load_optimal_hop_problem, optimal_hop
-from .plots import plot_codesign, plot_optimal_hop, plot_simulation, plot_sweep
+from .plots import plot_codesign, plot_comparison, plot_optimal_hop, plot_simulation, plot_sweep
 from .simulation import INTEGRATORS, STATE_NAMES, SimulationResult, simulate
 from .codesign import CONTROLLERS, check_design, load_codesign_problem, run_codesign
+from .comparison import (CONTROLLER_NAMES, Comparison, apex_rows, compare_controllers,
+                         comparison_rows, load_comparison_problem)
 from .schema import to_dict
 from .sweep import (METHODS, SWEPT_FIELDS, default_workers, load_sweep_problem, resolve_model_path,
                     run_sweep, sweep_rows)
@@ -147,6 +150,27 @@ def build_parser() -> argparse.ArgumentParser:
                           help="interval integrator (default: the problem's, rosenbrock)")
     _output_options(optimize)
     optimize.set_defaults(handler=_optimize)
+
+    compare = commands.add_parser(
+        "compare-controllers", help="every controller on one hopper: height, energy, current, "
+        "robustness, recovery",
+        description="Design every controller of a comparison problem on the nominal model "
+        "(bang-bang, sampled, servo-driven, apex regulator, optimal profile open loop and with "
+        "time-varying LQR), run each on the nominal model, with m1, b and Kf mismatched, and "
+        "after a drop, and tabulate the results.")
+    _problem_options(compare, "comparison", "compare_controllers.yaml")
+    compare.add_argument("--controllers", metavar="NAME[,NAME]",
+                         help=f"controllers to compare, from {', '.join(CONTROLLER_NAMES)} "
+                         "(default: the problem's)")
+    compare.add_argument("--sample-rate", type=_positive_float, default=None, metavar="HZ",
+                         help="rate of the sampled loops in Hz (default: the problem's, 1000)")
+    compare.add_argument("--target-height", type=_positive_float, default=None, metavar="M",
+                         help="the apex regulator's height in m (default: the problem's, else "
+                         "90 %% of the bang-bang orbit's)")
+    compare.add_argument("--workers", type=_positive_int, default=None, metavar="N",
+                         help="worker processes for the simulations (default: all cores)")
+    _output_options(compare)
+    compare.set_defaults(handler=_compare)
     return parser
 
 
@@ -438,6 +462,110 @@ def _print_hop(hop: OptimalHop, problem: Any, model: Any, run: RunFolder) -> Non
                 else "no free leg (lift-off on the extended stop)")
     print(f"  period {hop.period_s:.4f} s: fall {d['flight_down']:.4f}, stance {d['stance']:.4f},"
           f" {free_leg}, locked ascent {d['locked_ascent']:.4f} s")
+    print(f"  wrote {run.final}/ ({', '.join(run.files)})")
+
+
+def _compare(args: argparse.Namespace) -> int:
+    problem, problem_path = load_comparison_problem(args.problem)
+    changes: dict[str, Any] = {}
+    if args.controllers is not None:
+        names = tuple(n.strip() for n in args.controllers.split(",") if n.strip())
+        for name in names:
+            if name not in CONTROLLER_NAMES:
+                raise InputError("--controllers", "controllers", f"unknown controller {name!r} "
+                                 f"(choose from {', '.join(CONTROLLER_NAMES)})")
+        if not names:
+            raise InputError("--controllers", "controllers", "names no controller")
+        changes["controllers"] = names
+    if args.sample_rate is not None:
+        changes["sample_rate_hz"] = args.sample_rate
+    if args.target_height is not None:
+        changes["requested_height_m"] = args.target_height
+    problem = dataclasses.replace(problem, **changes)
+    model_path = args.model or resolve_model_path(problem, problem_path)
+    model = load_model(model_path, args.set)
+    run = RunFolder("compare-controllers", args.out)  # refuses an existing --out before any work
+    with tqdm(total=8 * len(problem.controllers), desc="compare", unit="run", file=sys.stderr,
+              disable=None, leave=False) as bar:
+        comparison = compare_controllers(problem, model, problem_path=problem_path,
+                                         workers=args.workers or default_workers(),
+                                         progress=bar.update)
+    summary = _comparison_summary(comparison)
+    with run:
+        run.write_csv("comparison.csv", comparison_rows(comparison))
+        run.write_csv("apex_heights.csv", apex_rows(comparison))
+        plot_comparison(comparison, run.file("comparison.png"))
+        inputs = {"problem_file": str(problem_path),
+                  "model_file": str(model_path or DEFAULT_MODEL), "overrides": args.set,
+                  "model": model.to_dict(), "problem": to_dict(problem)}
+        solver = {"integrator": "cvodes", "rtol": problem.rtol, "atol": problem.atol,
+                  "workers": comparison.workers, "wall_time_s": comparison.wall_time_s,
+                  "designs": {r.name: r.design for r in comparison.rows}}
+        run.write_json("manifest.json", manifest("compare-controllers", inputs, solver,
+                                                 run.files + ["manifest.json"],
+                                                 results=summary))
+    summary["output_dir"] = str(run.final)
+    if args.json:
+        print(to_json(summary))
+    else:
+        _print_comparison(comparison, run)
+    bad = [r for r in comparison.rows if r.status != "ok"]
+    if bad:
+        print(f"{len(bad)} of {len(comparison.rows)} controllers have no result: {bad[0].name}: "
+              f"{bad[0].status}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _comparison_summary(comparison: Comparison) -> dict[str, Any]:
+    """What ``compare-controllers --json`` prints (and the manifest records)."""
+    controllers = []
+    for row in comparison.rows:
+        n = row.nominal
+        entry: dict[str, Any] = {"name": row.name, "status": row.status}
+        for key in ("height_m", "period_s", "energy_per_hop_J", "copper_loss_per_hop_J",
+                    "mechanical_work_per_hop_J", "efficiency", "peak_current_A",
+                    "rms_current_A", "force_tracking_error_N"):
+            entry[key] = getattr(n, key) if n is not None else math.nan
+        entry["robustness"] = {**{f"height_m_{case}": h for case, h in row.robustness.items()},
+                               "recovery_hops": row.recovery_hops}
+        entry["design"], entry["notes"] = row.design, row.notes
+        controllers.append(entry)
+    return {"controllers": controllers, "wall_time_s": comparison.wall_time_s,
+            "workers": comparison.workers}
+
+
+def _print_comparison(comparison: Comparison, run: RunFolder) -> None:
+    problem, model = comparison.problem, comparison.model
+    print(f"{problem.name}: {model.name}, k = {model.spring.stiffness_N_m:g} N/m, b = "
+          f"{model.damping_N_s_m:.3g} N s/m; {problem.duration_s:g}-s runs, sampled loops at "
+          f"{problem.sample_rate_hz:g} Hz; {comparison.wall_time_s:.1f} s on "
+          f"{comparison.workers} workers")
+    print("  controller         height  period  energy  copper  work   eff.   peak    rms  "
+          "force err  recovery")
+    print("                       [mm]     [s]  [J/hop] [J/hop] [J/hop] [%]    [A]    [A]  "
+          "[N]        [hops]")
+    for row in comparison.rows:
+        n = row.nominal
+        if n is None:
+            print(f"  {row.name:17}  {row.status}")
+            continue
+        hops = "never" if row.recovery_hops is None else str(row.recovery_hops)
+        error = f"{n.force_tracking_error_N:9.2f}" if math.isfinite(
+            n.force_tracking_error_N) else f"{'-':>9}"
+        print(f"  {row.name:17} {1000 * n.height_m:7.2f} {n.period_s:7.3f} "
+              f"{n.energy_per_hop_J:7.2f} {n.copper_loss_per_hop_J:7.2f} "
+              f"{n.mechanical_work_per_hop_J:6.2f} {100 * n.efficiency:5.1f} "
+              f"{n.peak_current_A:6.2f} {n.rms_current_A:6.2f}  {error}  {hops:>8}")
+    cases = next((list(r.robustness) for r in comparison.rows if r.robustness), [])
+    if cases:
+        print("  steady height [mm] with the model off (each controller keeps its nominal "
+              "design):")
+        print("  controller        " + "".join(f"{case:>9}" for case in cases))
+        for row in comparison.rows:
+            if row.robustness:
+                print(f"  {row.name:17} " + "".join(
+                    f"{1000 * row.robustness[case]:9.2f}" for case in cases))
     print(f"  wrote {run.final}/ ({', '.join(run.files)})")
 
 

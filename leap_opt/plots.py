@@ -12,6 +12,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from .codesign import CodesignResult
+from .comparison import Comparison
 from .dynamics import MODE_NAMES, PHYSICAL_NAMES
 from .model import Model
 from .ocp import OptimalHop
@@ -181,4 +182,56 @@ def plot_optimal_hop(hop: OptimalHop, model: Model, path: Path) -> None:
                  if hop.bang_bang else "")
     fig.suptitle(f"objective {hop.objective} ({hop.status}): apex {1000 * hop.height_m:.2f} mm"
                  f"{replayed}{bang_bang}; {hop.energy_per_hop_J:.2f} J per hop", fontsize=10)
+    fig.savefig(path, dpi=110)
+
+
+def plot_comparison(comparison: Comparison, path: Path) -> None:
+    """Apex heights over time for every controller, nominal and after the drop (top), energy
+    per hop against steady height, and the steady heights with the model mismatched
+    (bottom)."""
+    fig = Figure(figsize=(14, 9), layout="constrained")
+    (nominal_ax, drop_ax), (energy_ax, robust_ax) = fig.subplots(2, 2)
+    problem, rows = comparison.problem, comparison.rows
+    cases = next((list(r.robustness) for r in rows if r.robustness), [])
+    width = 0.8 / max(len(rows), 1)
+    for i, row in enumerate(rows):
+        colour = f"C{i}"
+        for ax, run in ((nominal_ax, row.nominal), (drop_ax, row.recovery)):
+            if run is not None and run.apex_times_s.size:
+                ax.plot(run.apex_times_s, 1000 * run.apex_heights_m, ".-", ms=4, lw=1,
+                        color=colour, label=row.name)
+        if row.nominal is not None and np.isfinite(row.nominal.energy_per_hop_J):
+            energy_ax.plot(row.nominal.energy_per_hop_J, 1000 * row.nominal.height_m, "o",
+                           ms=8, mfc="none" if i % 2 else colour, mew=2, color=colour,
+                           label=row.name)
+        if row.robustness:
+            heights = [1000 * row.robustness[case] for case in cases]
+            robust_ax.bar(np.arange(len(cases)) + (i - (len(rows) - 1) / 2) * width, heights,
+                          width, color=colour, label=row.name)
+            if row.nominal is not None:
+                robust_ax.hlines(1000 * row.nominal.height_m, -0.5, len(cases) - 0.5,
+                                 color=colour, lw=0.8, ls=":")
+        if row.recovery is not None and row.nominal is not None:
+            band = row.nominal.height_m * np.array([1 - problem.recovery_tolerance,
+                                                    1 + problem.recovery_tolerance])
+            drop_ax.axhspan(*(1000 * band), color=colour, alpha=0.08)
+    nominal_ax.set_title("nominal model, from the model's initial state", fontsize=10)
+    drop_ax.set_title(f"after a drop from {problem.drop_factor:g}x the steady height (bands: "
+                      f"+-{100 * problem.recovery_tolerance:g} % of each steady height)",
+                      fontsize=10)
+    energy_ax.set_title("steady hop, nominal model", fontsize=10)
+    robust_ax.set_title("steady height with the model off (dotted: nominal)", fontsize=10)
+    for ax in (nominal_ax, drop_ax):
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel("foot apex height [mm]")
+    energy_ax.set_xlabel("electrical energy per hop [J]")
+    energy_ax.set_ylabel("steady apex height [mm]")
+    robust_ax.set_xticks(np.arange(len(cases)), cases)
+    robust_ax.set_ylabel("steady apex height [mm]")
+    for ax in (nominal_ax, drop_ax, energy_ax, robust_ax):
+        ax.grid(alpha=0.3)
+    nominal_ax.legend(fontsize=8)
+    energy_ax.legend(fontsize=8)
+    fig.suptitle(f"{problem.name}: {comparison.model.name}, k = "
+                 f"{comparison.model.spring.stiffness_N_m:g} N/m", fontsize=11)
     fig.savefig(path, dpi=110)
