@@ -229,6 +229,14 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _problem_inputs(problem_path: Path, model_path: Path | None, overrides: Sequence[str],
+                    model: Any, problem: Any) -> dict[str, Any]:
+    """The ``inputs`` of a problem command's manifest: files, overrides, the resolved model and
+    problem."""
+    return {"problem_file": str(problem_path), "model_file": str(model_path or DEFAULT_MODEL),
+            "overrides": list(overrides), "model": model.to_dict(), "problem": to_dict(problem)}
+
+
 def _refuse_overrides(overrides: Sequence[str], fields: Sequence[str], why: str) -> None:
     """``InputError`` for a ``--set`` of a field the command sets itself (it would be lost)."""
     for item in overrides:
@@ -256,9 +264,7 @@ def _sweep(args: argparse.Namespace) -> int:
     with run:
         run.write_csv("sweep.csv", sweep_rows(result.points))
         plot_sweep(result, run.file("sweep.png"))
-        inputs = {"problem_file": str(problem_path),
-                  "model_file": str(model_path or DEFAULT_MODEL), "overrides": args.set,
-                  "model": model.to_dict(), "problem": to_dict(problem)}
+        inputs = _problem_inputs(problem_path, model_path, args.set, model, problem)
         solver = {"method": problem.method, "integrator": problem.integrator,
                   "points": len(result.points), "failures": result.failures,
                   "workers": result.workers, "wall_time_s": result.wall_time_s}
@@ -323,9 +329,7 @@ def _codesign(args: argparse.Namespace) -> int:
             "height_m": [h for _, _, h, _ in points],
             "stable_orbit": [stable for _, _, _, stable in points]})
         plot_codesign(results, paths[0], problem.name, run.file("codesign.png"))
-        inputs = {"problem_file": str(problem_path),
-                  "model_file": str(model_path or DEFAULT_MODEL), "overrides": args.set,
-                  "model": model.to_dict(), "problem": to_dict(problem)}
+        inputs = _problem_inputs(problem_path, model_path, args.set, model, problem)
         solver = {"method": "periodic orbits (Newton, CVODES forward sensitivities)",
                   "evaluations": sum(r.evaluations for r in results), "wall_time_s": wall}
         run.write_json("manifest.json", manifest("codesign", inputs, solver,
@@ -392,9 +396,7 @@ def _optimize(args: argparse.Namespace) -> int:
     with run:
         run.write_csv("profile.csv", hop.trajectory(model))
         plot_optimal_hop(hop, model, run.file("optimize.png"))
-        inputs = {"problem_file": str(problem_path),
-                  "model_file": str(model_path or DEFAULT_MODEL), "overrides": args.set,
-                  "model": model.to_dict(), "problem": to_dict(problem)}
+        inputs = _problem_inputs(problem_path, model_path, args.set, model, problem)
         run.write_json("manifest.json", manifest("optimize", inputs, hop.solver,
                                                  run.files + ["manifest.json"],
                                                  results=summary))
@@ -495,9 +497,7 @@ def _compare(args: argparse.Namespace) -> int:
         run.write_csv("comparison.csv", comparison_rows(comparison))
         run.write_csv("apex_heights.csv", apex_rows(comparison))
         plot_comparison(comparison, run.file("comparison.png"))
-        inputs = {"problem_file": str(problem_path),
-                  "model_file": str(model_path or DEFAULT_MODEL), "overrides": args.set,
-                  "model": model.to_dict(), "problem": to_dict(problem)}
+        inputs = _problem_inputs(problem_path, model_path, args.set, model, problem)
         solver = {"integrator": "cvodes", "rtol": problem.rtol, "atol": problem.atol,
                   "workers": comparison.workers, "wall_time_s": comparison.wall_time_s,
                   "designs": {r.name: r.design for r in comparison.rows}}

@@ -27,10 +27,7 @@ period-1 orbit is scored with its long-simulation average, as the orbit solver r
 from __future__ import annotations
 
 import dataclasses
-import multiprocessing
-import os
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -39,12 +36,12 @@ from scipy.optimize import brentq, minimize, minimize_scalar
 
 from .controllers import BangBang, Controller
 from .errors import InputError, LeapOptError
-from .io import read_yaml, shipped_file
+from .io import shipped_file
 from .model import Model, field_value, with_fields
 from .ocp import DESIGNABLE_FIELDS, OptimalHopProblem, optimal_hop
 from .orbit import Orbit, periodic_orbit
-from .schema import Config, build, check, field_type
-from .sweep import SWEPT_FIELDS, default_workers
+from .schema import Config, check, field_type, read_config
+from .sweep import SWEPT_FIELDS, default_workers, worker_pool
 
 OBJECTIVES = ("height", "energy")
 #: Voltage laws a co-design can use: the paper's bang-bang law, or the optimal voltage profile
@@ -99,8 +96,7 @@ class CodesignProblem(Config):
 
 def load_codesign_problem(path: str | Path | None = None) -> tuple[CodesignProblem, Path]:
     """Read and validate a co-design problem file (the shipped one by default)."""
-    path = Path(path) if path is not None else DEFAULT_PROBLEM
-    return build(CodesignProblem, read_yaml(path), str(path)), path
+    return read_config(CodesignProblem, path, DEFAULT_PROBLEM)
 
 
 def check_design(problem: CodesignProblem, model: Model, source: str) -> None:
@@ -467,8 +463,7 @@ def run_codesign(problem: CodesignProblem, model: Model, *,
     if workers == 1:
         results = [solve(problem, model, z) for z in problem.damping_ratios]
     else:
-        context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        with worker_pool(workers) as pool:
             futures = [pool.submit(solve, problem, model, z) for z in problem.damping_ratios]
             results = [f.result() for f in futures]
     if problem.controller == "optimal":

@@ -46,11 +46,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import multiprocessing
-import os
 import time
 from collections.abc import Callable, Hashable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -60,14 +57,15 @@ import numpy as np
 from .controllers import BangBang, Controller
 from .dynamics import STATE_NAMES
 from .errors import LeapOptError
-from .io import read_yaml, shipped_file
+from .io import shipped_file
 from .model import Model, with_fields
 from .ocp import load_optimal_hop_problem, optimal_hop
 from .orbit import periodic_orbit
 from .regulator import design_apex_regulator
-from .schema import Config, build, check
+from .schema import Config, check, read_config
 from .servo import STROKE_COUNTS_PER_M, SampledLoop, Sensors, design_current_servo
 from .simulation import SimulationResult, simulate
+from .sweep import worker_pool
 from .tracking import design_profile_tracker
 
 CONTROLLER_NAMES = ("bang-bang", "sampled-bang-bang", "servo-bang-bang", "apex-regulator",
@@ -126,8 +124,7 @@ class ComparisonProblem(Config):
 
 def load_comparison_problem(path: str | Path | None = None) -> tuple[ComparisonProblem, Path]:
     """Read and validate a comparison problem (the shipped default when ``path`` is None)."""
-    path = Path(path) if path is not None else DEFAULT_PROBLEM
-    return build(ComparisonProblem, read_yaml(path), str(path)), path
+    return read_config(ComparisonProblem, path, DEFAULT_PROBLEM)
 
 
 @dataclass(frozen=True)
@@ -363,8 +360,7 @@ def _pool_map(tasks: Sequence[tuple[Model, Controller]], problem: ComparisonProb
             if progress:
                 progress(1)
         return out
-    context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+    with worker_pool(workers) as pool:
         futures = [pool.submit(_simulate_case, m, c, problem) for m, c in tasks]
         out = []
         for future in futures:

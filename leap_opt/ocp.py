@@ -51,10 +51,10 @@ from .controllers import HOP_PHASES, BangBang, VoltageProfile
 from .dynamics import (MODE_NAMES, PARAMETER_FIELDS, PHYSICAL_NAMES, STATE_NAMES, HopperDynamics,
                        physical_parameters)
 from .errors import InputError
-from .io import read_yaml, shipped_file
+from .io import shipped_file
 from .model import Model, field_value, with_fields
 from .orbit import NoFlight, Orbit, last_apex_state, periodic_orbit
-from .schema import Config, build, check, to_dict
+from .schema import Config, check, read_config, to_dict
 from .simulation import (HybridRun, HybridState, LoopSettings, apex_segments, initial_state,
                          run_hybrid, solver_for_model)
 
@@ -137,8 +137,7 @@ class OptimalHopProblem(Config):
 
 def load_optimal_hop_problem(path: str | Path | None = None) -> tuple[OptimalHopProblem, Path]:
     """Read and validate a problem file (the shipped one by default)."""
-    path = Path(path) if path is not None else DEFAULT_PROBLEM
-    return build(OptimalHopProblem, read_yaml(path), str(path)), path
+    return read_config(OptimalHopProblem, path, DEFAULT_PROBLEM)
 
 
 @dataclass(frozen=True)

@@ -18,12 +18,13 @@ import math
 import types
 import typing
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any, TypeVar
 
 import yaml
 
 from .errors import InputError
-from .io import parse_yaml
+from .io import parse_yaml, read_yaml
 
 T = TypeVar("T")
 
@@ -133,6 +134,13 @@ def _build_value(tp: Any, value: Any, meta: Mapping[str, Any], source: str, path
         return tuple(_build_value(item_tp, v, meta, source, f"{path}[{i}]")
                      for i, v in enumerate(value))
     raise TypeError(f"unsupported field type {tp!r} at {path}")  # a programming error
+
+
+def read_config(cls: type[T], path: str | Path | None, default: Path) -> tuple[T, Path]:
+    """Read and validate a configuration file of class ``cls`` (``default`` when ``path`` is
+    None); returns it with the path it was read from."""
+    path = Path(path) if path is not None else default
+    return build(cls, read_yaml(path), str(path)), path
 
 
 def build(cls: type[T], data: Any, source: str, path: str = "") -> T:

@@ -19,9 +19,9 @@ from typing import Any, Callable, Iterable, Protocol
 import numpy as np
 
 from .errors import LeapOptError
-from .io import read_yaml, shipped_file
+from .io import shipped_file
 from .model import Model
-from .schema import Config, build, check
+from .schema import Config, check, read_config
 from .orbit import periodic_orbit
 from .simulation import INTEGRATORS, simulate
 
@@ -79,9 +79,7 @@ def load_sweep_problem(path: str | Path | None = None) -> tuple[SweepProblem, Pa
 
     Returns the problem and the path it was read from.
     """
-    path = Path(path) if path is not None else DEFAULT_PROBLEM
-    problem = build(SweepProblem, read_yaml(path), str(path))
-    return problem, path
+    return read_config(SweepProblem, path, DEFAULT_PROBLEM)
 
 
 @dataclass(frozen=True)
@@ -161,6 +159,13 @@ def default_workers() -> int:
         return os.cpu_count() or 1
 
 
+def worker_pool(workers: int) -> ProcessPoolExecutor:
+    """A pool of ``workers`` processes, forked where the platform can (the built integrators
+    and the imported modules come along), else spawned."""
+    context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
+    return ProcessPoolExecutor(max_workers=workers, mp_context=context)
+
+
 def run_sweep(problem: SweepProblem, model: Model, *, workers: int | None = None,
               progress: Callable[[int], Any] | None = None) -> SweepResult:
     """Simulate every (stiffness, damping ratio) point of ``problem``.
@@ -192,9 +197,8 @@ def run_sweep(problem: SweepProblem, model: Model, *, workers: int | None = None
         # between processes, yet a smooth progress bar
         size = 8 if problem.method == "orbit" else 4
         batches = [grid[i:i + size] for i in range(0, len(grid), size)]
-        context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
         done: dict[tuple[float, float], SweepPoint] = {}
-        with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        with worker_pool(workers) as pool:
             futures = [pool.submit(_run_batch, model, b, problem) for b in batches]
             for future in as_completed(futures):
                 for point in future.result():
