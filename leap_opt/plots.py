@@ -230,8 +230,9 @@ def plot_comparison(comparison: Comparison, path: Path) -> None:
     robust_ax.set_ylabel("steady apex height [mm]")
     for ax in (nominal_ax, drop_ax, energy_ax, robust_ax):
         ax.grid(alpha=0.3)
-    nominal_ax.legend(fontsize=8)
-    energy_ax.legend(fontsize=8)
+    for ax in (nominal_ax, energy_ax):
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8)
     fig.suptitle(f"{problem.name}: {comparison.model.name}, k = "
                  f"{comparison.model.spring.stiffness_N_m:g} N/m", fontsize=11)
     fig.savefig(path, dpi=110)

@@ -1,0 +1,170 @@
+"""The controller comparison (``leap_opt.comparison``, ``leap-opt compare-controllers``): the
+bang-bang row against ``simulate`` and the periodic orbit, the optimal rows against it, the
+current figures against the trajectory, failures listed while the rest run, and bad input."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+
+from leap_opt import load_model, simulate
+from leap_opt.comparison import (CONTROLLER_NAMES, compare_controllers, comparison_rows,
+                                 load_comparison_problem, mismatch_cases, recovery_hops)
+from leap_opt.orbit import periodic_orbit
+from test_cli import run
+
+DURATION = 3.0
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_model()
+
+
+@pytest.fixture(scope="module")
+def comparison(model):
+    problem, path = load_comparison_problem()
+    problem = dataclasses.replace(problem, duration_s=DURATION)
+    return compare_controllers(problem, model, problem_path=path, workers=2)
+
+
+@pytest.fixture(scope="module")
+def rows(comparison):
+    return {row.name: row for row in comparison.rows}
+
+
+@pytest.mark.slow
+def test_every_controller_runs_and_is_reported(comparison, rows):
+    assert list(rows) == list(CONTROLLER_NAMES)
+    assert all(row.status == "ok" for row in comparison.rows), [r.status for r in rows.values()]
+    cases = ["m1-20%", "m1+20%", "b-20%", "b+20%", "Kf-20%", "Kf+20%"]
+    for row in comparison.rows:
+        assert list(row.robustness) == cases and all(h > 0 for h in row.robustness.values())
+        assert row.recovery_hops is not None and row.recovery_hops >= 1
+        assert 0 < row.nominal.efficiency < 1
+    columns = comparison_rows(comparison)
+    assert columns["controller"] == list(CONTROLLER_NAMES)
+    assert {f"height_m_{case}" for case in cases} <= set(columns)
+
+
+@pytest.mark.slow
+def test_bang_bang_row_is_simulate_and_the_orbit(model, rows):
+    row = rows["bang-bang"].nominal
+    assert row.height_m == simulate(model, duration=DURATION).steady_state_height_m
+    orbit = periodic_orbit(model)  # an independent route to the steady hop
+    assert row.height_m == pytest.approx(orbit.apex_height_m, rel=5e-3)
+    assert row.energy_per_hop_J == pytest.approx(orbit.electrical_energy_per_hop_J, rel=2e-2)
+    assert row.period_s == pytest.approx(orbit.period_s, rel=5e-3)
+
+
+@pytest.mark.slow
+def test_optimal_rows_hop_at_least_as_high_as_bang_bang(rows):
+    bang_bang = rows["bang-bang"].nominal.height_m
+    for name in ("optimal-replay", "optimal-tracking"):
+        assert rows[name].nominal.height_m >= bang_bang
+    assert rows["optimal-replay"].nominal.height_m == pytest.approx(
+        rows["optimal-replay"].design["predicted_height_m"], rel=5e-3)
+
+
+@pytest.mark.slow
+def test_current_figures_agree_with_the_trajectory(model):
+    result = simulate(model, duration=DURATION, output_interval_s=1e-5)
+    from leap_opt.comparison import run_metrics
+    from leap_opt.controllers import BangBang
+    metrics = run_metrics(result, BangBang())
+    late = result.apex_times_s[result.apex_times_s > DURATION / 2]
+    shown = (result.time_s >= late[0]) & (result.time_s <= late[-1])
+    t, current = result.time_s[shown], result.states[shown, 4]
+    rms = math.sqrt(np.trapezoid(current ** 2, t) / (t[-1] - t[0]))
+    assert metrics.rms_current_A == pytest.approx(rms, rel=1e-3)
+    assert metrics.peak_current_A == pytest.approx(np.abs(current).max(), rel=1e-9)
+    power = result.signals["voltage_V"][shown] * current
+    hops = late.size - 1
+    assert metrics.energy_per_hop_J == pytest.approx(np.trapezoid(power, t) / hops, rel=2e-3)
+
+
+@pytest.mark.slow
+def test_only_the_servo_row_has_a_force_tracking_error(rows):
+    for name, row in rows.items():
+        error = row.nominal.force_tracking_error_N
+        assert math.isfinite(error) == (name == "servo-bang-bang")
+    # a bang-bang command reverses within a sample: the error is a fraction of the stall force
+    assert 0 < rows["servo-bang-bang"].nominal.force_tracking_error_N < 22.2 * 5 / 10
+    assert rows["servo-bang-bang"].design["poles"][1] < 1
+
+
+def test_a_failed_design_is_listed_and_the_others_run(model):
+    problem, path = load_comparison_problem()
+    problem = dataclasses.replace(problem, controllers=("bang-bang", "apex-regulator"),
+                                  requested_height_m=1.0, duration_s=1.0)
+    rows = compare_controllers(problem, model, problem_path=path).rows
+    assert rows[0].status == "ok" and rows[0].nominal.height_m > 0
+    assert rows[1].status.startswith("infeasible: requested height 1 m is out of reach")
+    assert rows[1].nominal is None
+
+
+def test_mismatch_cases_scale_one_field_each_and_keep_the_damper(model):
+    cases = mismatch_cases(model, 0.2)
+    heavy = cases["m1+20%"]
+    assert heavy.torso_mass_kg == pytest.approx(1.2 * model.torso_mass_kg)
+    assert heavy.damping_N_s_m == pytest.approx(model.damping_N_s_m)
+    assert cases["b-20%"].damping_N_s_m == pytest.approx(0.8 * model.damping_N_s_m)
+    assert cases["Kf+20%"].coil.force_constant_N_A == pytest.approx(6.0)
+    assert cases["Kf+20%"].torso_mass_kg == model.torso_mass_kg
+
+
+@pytest.mark.parametrize("heights, hops", [([50, 40, 37, 36.5], 3), ([36, 36], 1),
+                                           ([50, 36, 50, 36], 4), ([36, 50], None), ([], None)])
+def test_recovery_counts_the_hops_until_the_apex_stays_within_tolerance(heights, hops):
+    assert recovery_hops(np.array(heights), 36.0, 0.05) == hops
+
+
+def test_cli_writes_the_comparison(tmp_path, write_yaml):
+    problem = write_yaml({"name": "short", "model": str(load_comparison_problem()[1].parent
+                                                        / "../models/leap_table1.yaml"),
+                          "controllers": ["bang-bang", "servo-bang-bang"], "duration_s": 1.5})
+    out = tmp_path / "cmp"
+    proc = run("compare-controllers", "--problem", str(problem), "--out", str(out), "--json",
+               "--workers", "1", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout)
+    names = [c["name"] for c in summary["controllers"]]
+    assert names == ["bang-bang", "servo-bang-bang"]
+    for entry in summary["controllers"]:
+        assert {"height_m", "energy_per_hop_J", "copper_loss_per_hop_J", "peak_current_A",
+                "rms_current_A", "status", "robustness"} <= set(entry)
+        assert entry["status"] == "ok" and "recovery_hops" in entry["robustness"]
+    assert sorted(p.name for p in out.iterdir()) == ["apex_heights.csv", "comparison.csv",
+                                                    "comparison.png", "manifest.json"]
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["solver"]["designs"]["servo-bang-bang"]["bandwidth_hz"] > 0
+    assert manifest["results"]["controllers"][0]["name"] == "bang-bang"
+
+
+@pytest.mark.parametrize("args, status, message", [
+    (["--controllers", "bang-bang,pid"], 2, "--controllers: controllers: unknown controller 'pid'"),
+    (["--sample-rate", "0"], 2, "argument --sample-rate: must be a finite number > 0"),
+    (["--controllers", "apex-regulator", "--target-height", "1"], 1,
+     "apex-regulator: infeasible: requested height 1 m is out of reach"),
+])
+def test_cli_bad_input(tmp_path, args, status, message):
+    proc = run("compare-controllers", *args, "--out", str(tmp_path / "x"), cwd=tmp_path)
+    assert proc.returncode == status
+    lines = proc.stderr.strip().splitlines()
+    assert message in lines[-1] and "Traceback" not in proc.stderr
+    if not message.startswith("argument"):  # (argparse prints its usage first)
+        assert len(lines) == 1
+
+
+def test_cli_names_the_problem_file_and_field(tmp_path, write_yaml):
+    problem = write_yaml({"name": "x", "controllers": ["bang-bang", "lqr"]})
+    proc = run("compare-controllers", "--problem", str(problem), cwd=tmp_path)
+    assert proc.returncode == 2
+    assert f"{problem}: controllers[1]" in proc.stderr and "Traceback" not in proc.stderr
+    problem = write_yaml({"name": "x", "sample_rate_hz": -5}, "rate.yaml")
+    proc = run("compare-controllers", "--problem", str(problem), cwd=tmp_path)
+    assert proc.returncode == 2 and "sample_rate_hz" in proc.stderr
