@@ -199,7 +199,11 @@ class VoltageProfile:
         return (phase, 0, time_s)
 
     def voltage(self, model: Model, branch: Hashable) -> float:
-        """The voltage [V] of the current interval."""
+        """The voltage [V] of the current interval (:meth:`interval_voltage`)."""
+        return self.interval_voltage(branch)
+
+    def interval_voltage(self, branch: Hashable) -> float:
+        """The voltage [V] of the interval ``branch`` is in."""
         phase, interval, _ = branch
         voltages = self.voltages_V[phase]
         return voltages[min(interval, len(voltages) - 1)]

@@ -47,7 +47,7 @@ import numpy as np
 from .controllers import HOP_PHASES, VoltageProfile
 from .dynamics import STATE_NAMES, physical_parameters
 from .model import Model
-from .ocp import _N_STATE, OptimalHop, interval_function, with_design
+from .ocp import OptimalHop, interval_function, with_design
 
 _STANCE = HOP_PHASES.index("stance")
 _N = len(STATE_NAMES)
@@ -119,7 +119,7 @@ class ProfileTracker:
     def _with_voltage(self, branch: tuple, x: np.ndarray) -> tuple:
         """``branch`` with its voltage: the profile's, corrected at a stance node."""
         phase, interval, _ = branch
-        volts = self.profile.voltage(None, branch)  # type: ignore[arg-type]
+        volts = self.profile.interval_voltage(branch)
         if phase == _STANCE and interval < self.gains.shape[0]:
             error = np.asarray(x[:_N], dtype=float) - self.stance_nodes[:, interval]
             volts = float(np.clip(volts - self.gains[interval] @ error, -self.max_voltage_V,
@@ -134,13 +134,14 @@ def stance_linearisation(model: Model, hop: OptimalHop) -> tuple[np.ndarray, np.
     design_model = with_design(model, hop.design)
     step = interval_function(len(design_model.coil.force_constant_profile), True,
                              hop.solver["integrator"], hop.solver["substeps"])
-    x0, u, h = ca.MX.sym("x0", _N_STATE), ca.MX.sym("u"), ca.MX.sym("h")
+    n_state = step.size1_in(0)  # the hopper's state, then the interval's energy integrals
+    x0, u, h = ca.MX.sym("x0", n_state), ca.MX.sym("u"), ca.MX.sym("h")
     p = ca.MX.sym("p", step.size1_in(3))
     xf = step(x0, u, h, p)[:_N]
     jacobians = ca.Function("stance_jacobians", [x0, u, h, p],
                             [ca.jacobian(xf, x0)[:, :_N], ca.jacobian(xf, u)])
     n = stance.durations_s.size
-    starts = np.vstack([stance.nodes[:, :-1], np.zeros((_N_STATE - _N, n))])
+    starts = np.vstack([stance.nodes[:, :-1], np.zeros((n_state - _N, n))])
     a, b = jacobians.map(n)(starts, stance.voltages_V[None, :], stance.durations_s[None, :],
                             np.repeat(physical_parameters(design_model)[:, None], n, axis=1))
     a = np.asarray(a).reshape(_N, n, _N).transpose(1, 0, 2)
