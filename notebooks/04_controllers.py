@@ -76,17 +76,24 @@ axes[0].plot(poles.real, poles.imag, "x", ms=10, mew=2, label="closed loop")
 axes[0].plot([servo.model_pole], [0], "o", mfc="none", label="coil (ZOH)")
 axes[0].set_aspect("equal")
 axes[0].set_title("poles (z-plane)")
-axes[0].legend()
+axes[0].legend(loc="lower left")
 
 omega = 2 * np.pi * np.logspace(0, np.log10(499), 300)
-loop = control.ss(*servo.plant_matrices, servo.sample_time_s)[0, 0]  # V -> F
-response = loop.frequency_response(omega)
-axes[1].semilogx(omega / (2 * np.pi), 20 * np.log10(np.abs(response.complex).ravel()))
-axes[1].axvline(report["bandwidth_hz"], color="C3", ls=":", label="servo -3 dB")
-axes[1].set_xlabel("frequency [Hz]")
-axes[1].set_ylabel("|F / V| [dB N/V]")
-axes[1].set_title("the discretised plant, voltage to force")
-axes[1].legend()
+period, a = servo.sample_time_s, servo.model_pole
+responses = {
+    "plant, voltage to force": (control.ss(*servo.plant_matrices, period)[0, 0], "-"),
+    "servo, force command to force": (control.ss([[a]], [[1 - a]], [[1.0]], [[0.0]], period),
+                                      "--"),
+}
+for label, (system, style) in responses.items():
+    gain = np.abs(system.frequency_response(omega).complex).ravel()
+    axes[1].semilogx(omega / (2 * np.pi), 20 * np.log10(gain / gain[0]), style, label=label)
+axes[1].axhline(-3, color="0.5", ls=":", label="-3 dB")
+axes[1].set_ylim(-4, 0.5)
+axes[1].set_xlabel("frequency [Hz] (up to Nyquist)")
+axes[1].set_ylabel("gain relative to DC [dB]")
+axes[1].set_title("frequency response (design resistance)")
+axes[1].legend(fontsize=8, loc="lower left")
 
 samples = np.arange(1, 31)
 reference = 2.5 / servo.force_constant_N_A
@@ -103,6 +110,11 @@ axes[2].legend(fontsize=8)
 plt.show()
 
 # %% [markdown]
+# The two frequency responses coincide: at the design resistance the loop follows a force
+# command exactly as the coil follows a voltage (the feedback acts only on the difference from
+# that reference model). Neither falls 3 dB below its DC gain before the Nyquist frequency, so
+# the reported bandwidth is the Nyquist frequency, as fast as a 1-kHz loop can see.
+#
 # With the design resistance the step is within 2 % from the second sample and does not
 # overshoot (the feedback acts on the difference from a reference model of the nominal coil);
 # a 20 % resistance error or a back-EMF the loop does not know about is removed by the integral
@@ -139,9 +151,11 @@ servo_run = runs["1 kHz, encoder + noisy current, servo"]
 fig, ax = plt.subplots(figsize=(11, 3.5), layout="constrained")
 t = servo_run.time_s
 last = t >= t[-1] - 0.35
-ax.plot(t[last], servo_run.signals["coil_force_N"][last], label="coil force (servo run)")
-ax.plot(t[last], servo_run.signals["commanded_force_N"][last], lw=0.8,
-        label="Kf V / R (the voltage's stall force)")
+ax.plot(t[last], servo_run.signals["coil_force_N"][last], label="coil force")
+sampled = SampledLoop(model, servo=servo)
+commands = np.array([(time_s, sampled.force_command(branch))
+                     for time_s, branch in servo_run.branches if time_s >= t[-1] - 0.35])
+ax.step(commands[:, 0], commands[:, 1], where="post", lw=0.8, label="force command")
 ax2 = ax.twinx()
 ax2.plot(t[last], 1000 * servo_run.signals["foot_height_m"][last], color="C2", lw=0.8)
 ax2.set_ylabel("foot height [mm]", color="C2")
@@ -152,9 +166,14 @@ ax.legend(loc="upper left", fontsize=8)
 plt.show()
 
 # %% [markdown]
-# The servo-driven law hops slightly higher than the voltage law: it feeds the back-EMF
-# forward, so the coil gets its full stall current while the leg moves, and the stiction
-# feed-forward adds a little.
+# The law commands the coil's stall force, `Kf Vmax / R`, so the servo saturates for most of
+# the stance: while the leg moves, the back-EMF needs more than the supply to keep the current.
+# The force falls short of the command further where `Kf(q2)` falls off towards the stroke ends
+# (the servo converts force to current with the nominal `Kf`). The servo-driven law still hops
+# 1 to 2 % higher than the voltage law: where the law commands no force it holds the current at
+# zero by feeding the back-EMF forward, while the voltage law's 0 V lets the back-EMF drive a
+# braking current through the coil (in flight a mean of 13 mA against 5 mA with perfect
+# sensors; the stiction feed-forward, by contrast, costs 0.7 % of height).
 #
 # ## 3. Comparing the controllers
 #
@@ -204,8 +223,8 @@ plt.show()
 # * **The apex regulator** trades height for control: it holds its requested height (90 % of
 #   the bang-bang orbit's) within about 1 % against `m1`, `b` -20 % and `Kf` +20 %, and
 #   saturates, like every law here, where the supply cannot reach it.
-# * **Sampling at 1 kHz** through the paper's encoder costs nothing measurable; driving the
-#   coil through the current servo raises the hop by about 2 %.
+# * **Sampling at 1 kHz** through the paper's encoder costs nothing measurable (1 % without
+#   quadrature); driving the coil through the current servo raises the hop by 1 to 2 %.
 
 # %%
 print(f"notebook ran in {time.perf_counter() - NOTEBOOK_STARTED:.0f} s")
