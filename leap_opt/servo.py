@@ -39,8 +39,10 @@ from .model import Model
 
 #: Table II: average breakaway stiction of the bearing [N], compressing and extending.
 STICTION_N = (-0.34, 0.35)
-#: The paper's encoders before quadrature [counts/m]: stroke and rail.
-STROKE_COUNTS_PER_M, RAIL_COUNTS_PER_M = 4724.0, 788.0
+#: The paper's stroke encoder before quadrature [counts/m]. (Its rail encoder, 788 counts/m,
+#: is not modelled: the sampled loops read only the stroke and the current; the apex regulator
+#: and the profile tracker read the exact state.)
+STROKE_COUNTS_PER_M = 4724.0
 
 
 @dataclass(frozen=True)
