@@ -11,9 +11,9 @@ The public surface::
 from importlib.metadata import PackageNotFoundError, version
 
 from .controllers import BangBang
-from .errors import InputError, LeapOptError, SolverError
+from .errors import InfeasibleError, InputError, LeapOptError, SolverError
 from .model import Model, load_model, model_from_dict
-from .simulation import EnergyAudit, Event, SimulationResult, simulate
+from .simulation import EnergyAudit, Event, Lift, SimulationResult, simulate
 from .sweep import StiffnessGrid, SweepProblem, SweepResult, load_sweep_problem, run_sweep
 
 try:
@@ -22,7 +22,7 @@ except PackageNotFoundError:  # running from a source tree that is not installed
     __version__ = "0+unknown"
 
 __all__ = [
-    "BangBang", "EnergyAudit", "Event", "InputError", "LeapOptError", "Model", "SimulationResult",
-    "SolverError", "StiffnessGrid", "SweepProblem", "SweepResult", "load_model",
-    "load_sweep_problem", "model_from_dict", "run_sweep", "simulate", "__version__",
+    "BangBang", "EnergyAudit", "Event", "InfeasibleError", "InputError", "LeapOptError", "Lift",
+    "Model", "SimulationResult", "SolverError", "StiffnessGrid", "SweepProblem", "SweepResult",
+    "load_model", "load_sweep_problem", "model_from_dict", "run_sweep", "simulate", "__version__",
 ]

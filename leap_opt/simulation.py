@@ -71,13 +71,15 @@ class Event:
         When it happened [s] (within ``event_time_tol_s``).
     kind : str
         ``touchdown``, ``lift-off``, ``max_stop_contact``/``_release``, ``min_stop_contact``/
-        ``_release``, ``voltage_switch`` or ``apex``. Contact events follow the contact law of
+        ``_release``, ``voltage_switch``, ``apex`` or ``lift`` (a :class:`Lift` disturbance,
+        at the apex it follows). Contact events follow the contact law of
         eq (5): it stops pushing when the penetration ends *or* when the surface would have to
         relax faster than ``vmax``, so a ``lift-off`` can happen with the foot still slightly
         below the ground (it rises faster than ``vmax``), and may be followed by a touchdown
         without an apex in between.
     value : float
-        The new voltage [V] for ``voltage_switch``, the foot height [m] for ``apex``, else NaN.
+        The new voltage [V] for ``voltage_switch``, the foot height [m] for ``apex`` and
+        ``lift`` (after the lift), else NaN.
     """
 
     time_s: float
@@ -89,11 +91,12 @@ class Event:
 class EnergyAudit:
     """Energy books over a run [J]: what came in, where it went, and what is left unexplained.
 
-    ``residual_J = electrical_in_J + emf_mismatch_J - (copper_loss_J + damper_loss_J +
-    contact_loss_J + magnetic_change_J + kinetic_change_J + gravity_change_J + spring_change_J)``.
-    It is zero for the exact solution, so it measures integration error. ``emf_mismatch_J`` is
-    the work of ``(Kf - Kb) I q2'``, zero when Kb = Kf. ``contact_loss_J`` is the net work done on
-    the ground and the stroke stops.
+    ``residual_J = electrical_in_J + emf_mismatch_J + lift_work_J - (copper_loss_J +
+    damper_loss_J + contact_loss_J + magnetic_change_J + kinetic_change_J + gravity_change_J +
+    spring_change_J)``. It is zero for the exact solution, so it measures integration error.
+    ``emf_mismatch_J`` is the work of ``(Kf - Kb) I q2'``, zero when Kb = Kf. ``contact_loss_J``
+    is the net work done on the ground and the stroke stops. ``lift_work_J`` is the potential
+    energy a :class:`Lift` disturbance added (zero without one).
     """
 
     electrical_in_J: float
@@ -105,11 +108,12 @@ class EnergyAudit:
     kinetic_change_J: float
     gravity_change_J: float
     spring_change_J: float
+    lift_work_J: float = 0.0
 
     @property
     def residual_J(self) -> float:
         """Unexplained energy [J] (see the class docstring)."""
-        return (self.electrical_in_J + self.emf_mismatch_J
+        return (self.electrical_in_J + self.emf_mismatch_J + self.lift_work_J
                 - self.copper_loss_J - self.damper_loss_J - self.contact_loss_J
                 - self.magnetic_change_J - self.kinetic_change_J - self.gravity_change_J
                 - self.spring_change_J)
@@ -206,6 +210,21 @@ class SimulationResult:
         """
         late = self.apex_heights_m[self.apex_times_s > self.duration_s / 2]
         return float(late.mean()) if late.size else 0.0
+
+
+@dataclass(frozen=True)
+class Lift:
+    """A disturbance: at the first foot apex at or after ``after_s`` [s] the hopper is lifted,
+    its state otherwise unchanged, until the foot is ``height_m`` [m] above the ground; then it
+    falls from there (a drop from that height in the middle of a run, with the controller's
+    state as steady hopping left it). The controller hears that apex with the lifted state."""
+
+    after_s: float
+    height_m: float
+
+    def __post_init__(self) -> None:
+        if not self.height_m > 0:
+            raise ValueError(f"height_m must be > 0, got {self.height_m}")
 
 
 @dataclass(frozen=True)
@@ -503,6 +522,7 @@ def simulate(
     output_interval_s: float = 1e-3,
     max_events: int = 100_000,
     max_steps: int = 50_000,
+    lift: Lift | None = None,
 ) -> SimulationResult:
     """Simulate the hopper from the model's initial state.
 
@@ -539,6 +559,9 @@ def simulate(
         Stop with a :class:`SolverError` after this many events (chattering guard).
     max_steps : int
         Maximum internal steps of one integrator call.
+    lift : Lift, optional
+        A drop from a height in the middle of the run (its potential energy is the audit's
+        ``lift_work_J``).
 
     Returns
     -------
@@ -561,7 +584,8 @@ def simulate(
     x = np.zeros(solver.n_state)  # the state, then its energy integrals (zero at the start)
     x[:2] = model.initial.torso_height_m, model.initial.stroke_m
     start = initial_state(solver, model, controller, x)
-    run = run_hybrid(solver, model, controller, start, duration, settings, output_interval_s)
+    run = run_hybrid(solver, model, controller, start, duration, settings, output_interval_s,
+                     lift=lift)
 
     time_s, x_all, p_all = run.trajectory.arrays()
     signal_values = solver.signals(x_all, p_all)
@@ -569,7 +593,8 @@ def simulate(
     change = stored[:, 1] - stored[:, 0]
     energy = EnergyAudit(
         **{name: float(v) for name, v in zip(QUAD_NAMES, x_all[len(STATE_NAMES):, -1])},
-        **{f"{name}_change_J": float(v) for name, v in zip(STORED_ENERGY_NAMES, change)})
+        **{f"{name}_change_J": float(v) for name, v in zip(STORED_ENERGY_NAMES, change)},
+        lift_work_J=float(run.lift_work_J))
     stats = SolverStats(integrator, rtol, atol, solver.steps - steps0, solver.calls - calls0,
                         len(run.events), time.perf_counter() - started)
     signals = {name: signal_values[i] for i, name in enumerate(solver.signal_names)}
@@ -633,6 +658,7 @@ class HybridRun:
     segments: list[Segment]
     final: HybridState
     t_end: float
+    lift_work_J: float = 0.0
 
 
 def mode_parameters(model: Model, controller: Controller, state: HybridState) -> np.ndarray:
@@ -653,9 +679,9 @@ def initial_state(solver: _Solver, model: Model, controller: Controller,
 
 def run_hybrid(solver: _Solver, model: Model, controller: Controller, state: HybridState,
                duration: float, settings: LoopSettings, output_interval_s: float = 1e-3,
-               stop_at_apex: bool = False) -> HybridRun:
+               stop_at_apex: bool = False, lift: Lift | None = None) -> HybridRun:
     """Integrate from ``state`` (at time 0) for ``duration`` seconds, or to the first foot
-    apex if ``stop_at_apex``. The loop of the module docstring."""
+    apex if ``stop_at_apex``, applying ``lift`` if given. The loop of the module docstring."""
     n = solver.config.window_points
     longest, shortest = n * settings.max_scan_interval_s, n * 1e-6
     x, contacts, armed, branch = state.x, list(state.contacts), state.armed, state.branch
@@ -666,6 +692,8 @@ def run_hybrid(solver: _Solver, model: Model, controller: Controller, state: Hyb
     segments: list[Segment] = []
     t_start, x_start = t, x
     span, refine = shortest, None
+    lift_work, lifted = 0.0, lift is None
+    total_mass_kg = model.torso_mass_kg + model.foot_mass_kg
 
     switch_at = controller.next_time_event(branch)
     while t < duration * (1 - 1e-15):
@@ -717,6 +745,13 @@ def run_hybrid(solver: _Solver, model: Model, controller: Controller, state: Hyb
                 elif name == "apex":
                     armed, apex = False, True
                     events.append(Event(float(t), "apex", float(x[0] - x[1])))
+                    if not lifted and t >= lift.after_s:
+                        raised = lift.height_m - (x[0] - x[1])
+                        x = x.copy()
+                        x[0] += raised
+                        lift_work += total_mass_kg * model.gravity_m_s2 * raised
+                        lifted = True
+                        events.append(Event(float(t), "lift", lift.height_m))
                     branch = controller.after_hopper_event("apex", float(t), x, branch)
                 else:
                     branch = controller.after_event(i - len(CONTACT_NAMES), x, branch)
@@ -737,8 +772,8 @@ def run_hybrid(solver: _Solver, model: Model, controller: Controller, state: Hyb
     final = HybridState(x, tuple(contacts), armed, branch)
     if not segments or segments[-1].t1 < t:
         segments.append(Segment(t_start, x_start, p, float(t), x, (), final, p))
-    return HybridRun(record, events, segments, final, float(t))
+    return HybridRun(record, events, segments, final, float(t), lift_work)
 
 
-__all__ = ["Event", "EnergyAudit", "SimulationResult", "SolverStats", "simulate", "INTEGRATORS",
-           "STATE_NAMES"]
+__all__ = ["Event", "EnergyAudit", "Lift", "SimulationResult", "SolverStats", "simulate",
+           "INTEGRATORS", "STATE_NAMES"]

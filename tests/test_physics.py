@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from reference_scipy import simulate_reference
 
-from leap_opt import SolverError, load_model, model_from_dict, simulate
+from leap_opt import Lift, SolverError, load_model, model_from_dict, simulate
 
 MODELS = Path(__file__).resolve().parent.parent / "models"
 MODEL_FILES = {"bell_kf": MODELS / "leap_table1.yaml",
@@ -144,6 +144,29 @@ def test_energy_audit_default_tolerances(variant):
         assert e.emf_mismatch_J == 0.0
     else:
         assert abs(e.emf_mismatch_J) > 10 * abs(e.residual_J)  # the term matters here
+
+
+def test_a_lift_drops_the_hopper_and_the_audit_counts_its_work():
+    """A :class:`Lift` in the middle of a run: at an apex the foot is put at the lifted height
+    and falls from there (its touchdown comes about sqrt(2 h / g) later: the leg is not quite
+    rigid on its stop at an apex), and the audit closes with the lift's potential energy,
+    (m1 + m2) g times the rise, as an input."""
+    model = load_model()
+    r = simulate(model, duration=3.0, rtol=1e-8, atol=1e-10, lift=Lift(1.5, 0.08))
+    (lift,) = [e for e in r.events if e.kind == "lift"]
+    apexes = [e for e in r.events if e.kind == "apex"]
+    before = [e for e in apexes if e.time_s <= lift.time_s][-1]
+    assert before.time_s == lift.time_s >= 1.5 and lift.value == 0.08
+    at_lift = np.nonzero(r.time_s == lift.time_s)[0][-1]
+    assert r.signals["foot_height_m"][at_lift] == pytest.approx(0.08, abs=1e-12)
+    touchdown = next(e for e in r.events if e.kind == "touchdown" and e.time_s > lift.time_s)
+    assert touchdown.time_s - lift.time_s == pytest.approx(math.sqrt(2 * 0.08 / 9.81), rel=1e-2)
+    e = r.energy
+    mass = model.torso_mass_kg + model.foot_mass_kg
+    assert e.lift_work_J == pytest.approx(mass * 9.81 * (0.08 - before.value), rel=1e-12)
+    assert abs(e.residual_J) <= 1e-6 * e.electrical_in_J, e.to_dict()
+    with pytest.raises(ValueError, match="height_m"):
+        Lift(1.0, 0.0)
 
 
 # --- 4. two integrators ------------------------------------------------------------------------
