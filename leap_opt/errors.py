@@ -1,7 +1,8 @@
 """Errors that the command line turns into one-line messages and exit codes.
 
 ``InputError`` is a user mistake (exit status 2); ``SolverError`` means the numerics could not
-succeed (exit status 1). Both carry enough context to name the file and field at fault.
+succeed and ``InfeasibleError`` that the problem has no solution (exit status 1). They carry
+enough context to name the file and field at fault.
 """
 
 from __future__ import annotations
@@ -38,5 +39,12 @@ class InputError(LeapOptError):
 
 class SolverError(LeapOptError):
     """The integrator (or another numerical method) failed; the message gives its reason."""
+
+    exit_status = 1
+
+
+class InfeasibleError(LeapOptError, ValueError):
+    """The request has no solution: a height the supply cannot reach, say (a ``ValueError``
+    too, as a wrong argument)."""
 
     exit_status = 1

@@ -27,6 +27,7 @@ import numpy as np
 from scipy.optimize import brentq
 
 from .controllers import BangBang, StateEventController
+from .errors import InfeasibleError
 from .model import Model, with_fields
 from .orbit import SECTION, periodic_orbit
 
@@ -85,7 +86,7 @@ class ApexRegulator(StateEventController):
 
 
 def design_apex_regulator(model: Model, requested_height_m: float,
-                          height_weight: float = 1e6, integral_weight: float = 1e5,
+                          height_weight: float = 1e6, integral_weight: float = 1e6,
                           voltage_weight: float = 1.0) -> ApexRegulator:
     """Design the regulator for ``model`` to hold ``requested_height_m`` [m].
 
@@ -101,9 +102,11 @@ def design_apex_regulator(model: Model, requested_height_m: float,
 
     Raises
     ------
+    InfeasibleError
+        If the bang-bang law cannot reach the height within the supply voltage (nor hop as low
+        as it from 30 % of it).
     ValueError
-        If the bang-bang law cannot reach the height within the supply voltage, or has no
-        stable orbit there.
+        If it has no stable orbit there.
     """
     supply = model.coil.max_voltage_V
 
@@ -113,11 +116,11 @@ def design_apex_regulator(model: Model, requested_height_m: float,
 
     highest = height(supply)
     if not requested_height_m < highest:
-        raise ValueError(f"requested height {requested_height_m:g} m is out of reach: the "
+        raise InfeasibleError(f"requested height {requested_height_m:g} m is out of reach: the "
                          f"bang-bang law at {supply:g} V hops {highest:.4g} m")
     lowest = 0.3 * supply
     if height(lowest) > requested_height_m:
-        raise ValueError(f"requested height {requested_height_m:g} m is below what "
+        raise InfeasibleError(f"requested height {requested_height_m:g} m is below what "
                          f"{lowest:g} V gives ({height(lowest):.4g} m)")
     nominal = brentq(lambda v: height(v) - requested_height_m, lowest, supply, xtol=1e-6)
     orbit = periodic_orbit(with_fields(model, {_VOLTAGE_FIELD: nominal}),

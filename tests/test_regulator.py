@@ -47,7 +47,7 @@ def test_gains_stabilise_the_linearised_return_map(model, regulator):
 def _q(row: np.ndarray) -> np.ndarray:
     q = np.zeros((5, 5))
     q[:4, :4] = 1e6 * np.outer(row, row)
-    q[4, 4] = 1e5
+    q[4, 4] = 1e6
     return q
 
 
