@@ -29,7 +29,7 @@ from .plots import plot_codesign, plot_comparison, plot_optimal_hop, plot_simula
 from .simulation import INTEGRATORS, STATE_NAMES, SimulationResult, simulate
 from .codesign import CONTROLLERS, check_design, load_codesign_problem, run_codesign
 from .comparison import (CONTROLLER_NAMES, Comparison, apex_rows, compare_controllers,
-                         comparison_rows, load_comparison_problem)
+                         comparison_rows, load_comparison_problem, mismatch_cases)
 from .schema import to_dict
 from .sweep import (METHODS, SWEPT_FIELDS, default_workers, load_sweep_problem, resolve_model_path,
                     run_sweep, sweep_rows)
@@ -474,16 +474,24 @@ def _compare(args: argparse.Namespace) -> int:
         names = tuple(n.strip() for n in args.controllers.split(",") if n.strip())
         for name in names:
             if name not in CONTROLLER_NAMES:
-                raise InputError("--controllers", "controllers", f"unknown controller {name!r} "
-                                 f"(choose from {', '.join(CONTROLLER_NAMES)})")
+                raise InputError("--controllers", "", f"unknown controller {name!r} (choose "
+                                 f"from {', '.join(CONTROLLER_NAMES)})")
+            if names.count(name) > 1:
+                raise InputError("--controllers", "", f"names {name!r} twice")
         if not names:
-            raise InputError("--controllers", "controllers", "names no controller")
+            raise InputError("--controllers", "", "names no controller")
         changes["controllers"] = names
     if args.sample_rate is not None:
         changes["sample_rate_hz"] = args.sample_rate
     if args.target_height is not None:
         changes["requested_height_m"] = args.target_height
     problem = dataclasses.replace(problem, **changes)
+    for option, value, needs in (
+            ("--sample-rate", args.sample_rate, ("sampled-bang-bang", "servo-bang-bang")),
+            ("--target-height", args.target_height, ("apex-regulator",))):
+        if value is not None and not set(needs) & set(problem.controllers):
+            raise InputError(option, "", f"no controller compared uses it (it is for "
+                             f"{' and '.join(needs)})")
     model_path = args.model or resolve_model_path(problem, problem_path)
     model = load_model(model_path, args.set)
     run = RunFolder("compare-controllers", args.out)  # refuses an existing --out before any work
@@ -511,8 +519,8 @@ def _compare(args: argparse.Namespace) -> int:
         _print_comparison(comparison, run)
     bad = [r for r in comparison.rows if r.status != "ok"]
     if bad:
-        print(f"{len(bad)} of {len(comparison.rows)} controllers have no result: {bad[0].name}: "
-              f"{bad[0].status}", file=sys.stderr)
+        print(f"{len(bad)} of {len(comparison.rows)} controllers have no result: "
+              + "; ".join(f"{r.name}: {r.status}" for r in bad), file=sys.stderr)
         return 1
     return 0
 
@@ -520,6 +528,7 @@ def _compare(args: argparse.Namespace) -> int:
 def _comparison_summary(comparison: Comparison) -> dict[str, Any]:
     """What ``compare-controllers --json`` prints (and the manifest records)."""
     controllers = []
+    cases = list(mismatch_cases(comparison.model, comparison.problem.mismatch))
     for row in comparison.rows:
         n = row.nominal
         entry: dict[str, Any] = {"name": row.name, "status": row.status}
@@ -527,8 +536,9 @@ def _comparison_summary(comparison: Comparison) -> dict[str, Any]:
                     "mechanical_work_per_hop_J", "efficiency", "peak_current_A",
                     "rms_current_A", "force_tracking_error_N"):
             entry[key] = getattr(n, key) if n is not None else math.nan
-        entry["robustness"] = {**{f"height_m_{case}": h for case, h in row.robustness.items()},
-                               "recovery_hops": row.recovery_hops}
+        entry["robustness"] = {
+            "heights_m": {case: row.robustness.get(case, math.nan) for case in cases},
+            "recovery_hops": row.recovery_hops}
         entry["design"], entry["notes"] = row.design, row.notes
         controllers.append(entry)
     return {"controllers": controllers, "wall_time_s": comparison.wall_time_s,
@@ -559,13 +569,25 @@ def _print_comparison(comparison: Comparison, run: RunFolder) -> None:
               f"{n.peak_current_A:6.2f} {n.rms_current_A:6.2f}  {error}  {hops:>8}")
     cases = next((list(r.robustness) for r in comparison.rows if r.robustness), [])
     if cases:
-        print("  steady height [mm] with the model off (each controller keeps its nominal "
-              "design):")
+        print("  steady height [mm] with the model mismatched (each controller keeps its "
+              "nominal design):")
         print("  controller        " + "".join(f"{case:>9}" for case in cases))
         for row in comparison.rows:
             if row.robustness:
                 print(f"  {row.name:17} " + "".join(
                     f"{1000 * row.robustness[case]:9.2f}" for case in cases))
+    for row in comparison.rows:
+        d = row.design
+        if row.name == "apex-regulator" and d:
+            print(f"  apex regulator: asked for {1000 * d['requested_height_m']:.2f} mm, nominal "
+                  f"voltage {d['nominal_voltage_V']:.2f} V")
+        elif row.name == "servo-bang-bang" and d:
+            period_ms = 1000 / d["sample_rate_hz"]
+            steps = {k: f"{v * period_ms:g} ms" for k, v in d["step_samples_within_2pct"].items()}
+            print(f"  current servo at {d['sample_rate_hz']:g} Hz: closed-loop poles "
+                  f"{', '.join(f'{p:.3f}' for p in d['poles'])} (coil {d['coil_pole']:.3f}); a "
+                  f"2.5-N step within 2 % after {steps['nominal']} ({steps['R+20%']} with R "
+                  f"+20 %, {steps['emf_disturbance_1V']} with an unmeasured 1-V back-EMF)")
     print(f"  wrote {run.final}/ ({', '.join(run.files)})")
 
 

@@ -8,9 +8,11 @@ initial state, on
 * the model with the torso mass ``m1``, the spring damping ``b`` and the force constant ``Kf``
   each ``mismatch`` lower and higher (the controller keeps its nominal design): the steady
   height;
-* a drop from ``drop_factor`` times its own nominal steady height, at rest with the leg
-  extended: the hops until the apex height is, and stays, within ``recovery_tolerance`` of the
-  nominal steady height.
+* a drop in the middle of steady hopping: after a nominal run's length, at the next apex, the
+  hopper is lifted to ``drop_factor`` times the controller's own nominal steady height
+  (:class:`~leap_opt.simulation.Lift`; the controller keeps its state and hears that apex)
+  and falls from there: the hops until the apex height is, and stays, within
+  ``recovery_tolerance`` of the nominal steady height.
 
 Steady values are taken over the apexes in the second half of the run, like
 :attr:`~leap_opt.simulation.SimulationResult.steady_state_height_m` (the bang-bang row *is*
@@ -39,6 +41,9 @@ The controllers (:data:`CONTROLLER_NAMES`):
 ``optimal-tracking``
     that profile with time-varying LQR along its stance (:mod:`leap_opt.tracking`).
 
+The sampled loops read the stroke and the current through the sensor models; the apex regulator
+and the profile tracker read the exact state (no observer is modelled).
+
 A controller whose design fails is listed with that status and the others still run.
 """
 
@@ -56,7 +61,7 @@ import numpy as np
 
 from .controllers import BangBang, Controller
 from .dynamics import STATE_NAMES
-from .errors import LeapOptError
+from .errors import InfeasibleError, SolverError
 from .io import shipped_file
 from .model import Model, with_fields
 from .ocp import load_optimal_hop_problem, optimal_hop
@@ -64,7 +69,7 @@ from .orbit import periodic_orbit
 from .regulator import design_apex_regulator
 from .schema import Config, check, read_config
 from .servo import STROKE_COUNTS_PER_M, SampledLoop, Sensors, design_current_servo
-from .simulation import SimulationResult, simulate
+from .simulation import Lift, SimulationResult, simulate
 from .sweep import worker_pool
 from .tracking import design_profile_tracker
 
@@ -151,6 +156,17 @@ class RunMetrics:
         return self.mechanical_work_per_hop_J / self.energy_per_hop_J
 
 
+@dataclass(frozen=True)
+class DropRun:
+    """The apexes after a drop: ``times_s`` since the lift [s], ``heights_m`` [m], the height it
+    was dropped from and the hops it took to recover (None: not within the run)."""
+
+    times_s: np.ndarray
+    heights_m: np.ndarray
+    lift_height_m: float
+    recovery_hops: int | None
+
+
 def run_metrics(result: SimulationResult, controller: Controller) -> RunMetrics:
     """The metrics of a run (see the module docstring)."""
     times, heights = result.apex_times_s, result.apex_heights_m
@@ -213,8 +229,8 @@ class ControllerComparison:
     recovery_hops : int or None
         Hops after the drop until the apex is, and stays, within the tolerance of the nominal
         steady height; None if it does not within the run.
-    recovery : RunMetrics or None
-        The run after the drop.
+    recovery : DropRun or None
+        The apexes after the drop.
     design : dict
         What the design produced that a person would check (gains, poles, voltages).
     notes : dict of str to str
@@ -228,7 +244,7 @@ class ControllerComparison:
     nominal: RunMetrics | None = None
     robustness: dict[str, float] = field(default_factory=dict)
     recovery_hops: int | None = None
-    recovery: RunMetrics | None = None
+    recovery: DropRun | None = None
     design: dict[str, Any] = field(default_factory=dict)
     notes: dict[str, str] = field(default_factory=dict)
     wall_time_s: float = 0.0
@@ -269,16 +285,24 @@ def recovery_hops(heights_m: np.ndarray, target_m: float, tolerance: float) -> i
 
 class _Designer:
     """Designs the controllers of a problem on the nominal model, sharing what several need
-    (the servo, the optimal hop)."""
+    (the optimal hop). The optimal-hop problem file is read at once, so that a bad one is an
+    input error before any work."""
 
     def __init__(self, problem: ComparisonProblem, problem_path: Path | None,
                  model: Model) -> None:
-        self.problem, self.problem_path, self.model = problem, problem_path, model
+        self.problem, self.model = problem, model
         self._hop: Any = None
+        self._ocp_problem = None
+        if {"optimal-replay", "optimal-tracking"} & set(problem.controllers):
+            path = problem.optimal_problem
+            if path is not None and problem_path is not None:
+                path = str(problem_path.parent / path)
+            self._ocp_problem, _ = load_optimal_hop_problem(path)
 
     def design(self, name: str) -> tuple[Controller, dict[str, Any]]:
-        """The controller ``name`` and what its design produced; raises ``ValueError`` with
-        the reason if it cannot be designed."""
+        """The controller ``name`` and what its design produced; raises
+        :class:`~leap_opt.errors.InfeasibleError` for a request out of reach and ``ValueError``
+        or :class:`~leap_opt.errors.SolverError` if it cannot be designed."""
         problem, model = self.problem, self.model
         sensors = problem.sensors.sensors()
         if name == "bang-bang":
@@ -305,18 +329,17 @@ class _Designer:
         return tracker, {**report, "largest_gains": np.abs(tracker.gains).max(axis=0).tolist()}
 
     def optimal_hop(self) -> Any:
-        """The height-optimal hop (solved once); ``ValueError`` if IPOPT did not succeed."""
+        """The height-optimal hop (solved once); raises if IPOPT did not succeed."""
         if self._hop is None:
-            path = self.problem.optimal_problem
-            if path is not None and self.problem_path is not None:
-                path = str(self.problem_path.parent / path)
-            ocp_problem, _ = load_optimal_hop_problem(path)
-            self._hop = optimal_hop(self.model, dataclasses.replace(ocp_problem,
+            self._hop = optimal_hop(self.model, dataclasses.replace(self._ocp_problem,
                                                                     objective="height"),
                                     replay_hops=0)
-        if not self._hop.success:
-            raise ValueError(f"the optimal hop: {self._hop.status}: {self._hop.message}")
-        return self._hop
+        hop = self._hop
+        if hop.status == "infeasible":
+            raise InfeasibleError(f"the optimal hop: {hop.message}")
+        if not hop.success:
+            raise SolverError(f"the optimal hop: {hop.status}: {hop.message}")
+        return hop
 
 
 def servo_report(servo: Any) -> dict[str, Any]:
@@ -339,35 +362,49 @@ def servo_report(servo: Any) -> dict[str, Any]:
                 "emf_disturbance_1V": settle(emf_error_V=1.0)}}
 
 
-def _simulate_case(model: Model, controller: Controller, problem: ComparisonProblem
-                   ) -> RunMetrics | str:
-    """One run's metrics, or ``failed: <reason>``."""
+def _simulate_case(model: Model, controller: Controller, problem: ComparisonProblem,
+                   drop_from_m: float | None = None) -> RunMetrics | DropRun | str:
+    """One run's metrics; with ``drop_from_m`` [m], a run twice as long with the drop after the
+    first half and what followed it; ``failed: <reason>`` if the run failed."""
+    lift = None if drop_from_m is None else Lift(problem.duration_s, drop_from_m)
     try:
-        result = simulate(model, controller, duration=problem.duration_s, rtol=problem.rtol,
-                          atol=problem.atol, output_interval_s=1e-4)
+        result = simulate(model, controller, duration=problem.duration_s * (1 if lift is None
+                                                                             else 2),
+                          rtol=problem.rtol, atol=problem.atol, output_interval_s=1e-4,
+                          lift=lift)
     except Exception as exc:  # a failed run is recorded, the comparison goes on
         return f"failed: {exc}"
-    return run_metrics(result, controller)
+    if lift is None:
+        return run_metrics(result, controller)
+    lifted = next((e.time_s for e in result.events if e.kind == "lift"), None)
+    if lifted is None:
+        return "failed: no apex after the steady part of the run to drop from"
+    after = result.apex_times_s > lifted
+    heights = result.apex_heights_m[after]
+    nominal = drop_from_m / problem.drop_factor
+    return DropRun(result.apex_times_s[after] - lifted, heights, drop_from_m,
+                   recovery_hops(heights, nominal, problem.recovery_tolerance))
 
 
-def _pool_map(tasks: Sequence[tuple[Model, Controller]], problem: ComparisonProblem,
-              workers: int, progress: Callable[[int], Any] | None) -> list[RunMetrics | str]:
-    """:func:`_simulate_case` of every task, in order, on ``workers`` processes."""
+def _pool_map(tasks: Sequence[tuple[Any, ...]], problem: ComparisonProblem, workers: int,
+              progress: Callable[[int], Any] | None) -> list[RunMetrics | DropRun | str]:
+    """:func:`_simulate_case` of every task ``(model, controller[, drop_from_m])``, in order,
+    on ``workers`` processes."""
+    out: list[RunMetrics | DropRun | str] = []
     if workers == 1 or len(tasks) < 2:
-        out = []
-        for model, controller in tasks:
-            out.append(_simulate_case(model, controller, problem))
+        for task in tasks:
+            out.append(_simulate_case(task[0], task[1], problem, *task[2:]))
             if progress:
                 progress(1)
         return out
     with worker_pool(workers) as pool:
-        futures = [pool.submit(_simulate_case, m, c, problem) for m, c in tasks]
-        out = []
+        futures = [pool.submit(_simulate_case, task[0], task[1], problem, *task[2:])
+                   for task in tasks]
         for future in futures:
             out.append(future.result())
             if progress:
                 progress(1)
-        return out
+    return out
 
 
 def compare_controllers(problem: ComparisonProblem, model: Model, *,
@@ -389,6 +426,11 @@ def compare_controllers(problem: ComparisonProblem, model: Model, *,
         Called with the number of simulations just finished; there are ``8 *
         len(problem.controllers)`` (nominal, six mismatches, the drop), fewer if a design fails.
 
+    Raises
+    ------
+    InputError
+        If the optimal-hop problem file the problem names is missing or wrong.
+
     Returns
     -------
     Comparison
@@ -402,9 +444,11 @@ def compare_controllers(problem: ComparisonProblem, model: Model, *,
         began = time.perf_counter()
         try:
             controller, report = designer.design(name)
-        except (ValueError, LeapOptError) as exc:
-            kind = "infeasible" if "out of reach" in str(exc) else "failed"
-            failed[name] = f"{kind}: {exc}"
+        except InfeasibleError as exc:
+            failed[name] = f"infeasible: {exc}"
+            continue
+        except (ValueError, SolverError) as exc:
+            failed[name] = f"failed: {exc}"
             continue
         designed[name] = (controller, report, time.perf_counter() - began)
 
@@ -414,15 +458,12 @@ def compare_controllers(problem: ComparisonProblem, model: Model, *,
     results: dict[tuple[str, str], RunMetrics | str] = {}
     for i, (name, case) in enumerate((n, c) for n in designed for c in runs):
         results[(name, case)] = first[i]
-    drops: dict[str, Model] = {}
-    for name in designed:
-        nominal = results[(name, "nominal")]
-        if isinstance(nominal, RunMetrics) and nominal.height_m > 0:
-            drop = model.stroke.max_m + problem.drop_factor * nominal.height_m
-            drops[name] = with_fields(model, {"initial.torso_height_m": drop,
-                                              "initial.stroke_m": model.stroke.max_m})
-    second = _pool_map([(drops[n], designed[n][0]) for n in drops], problem, workers, progress)
-    results.update({(name, "drop"): r for name, r in zip(drops, second)})
+    drops = [(model, designed[name][0], problem.drop_factor * nominal.height_m, name)
+             for name in designed
+             if isinstance(nominal := results[(name, "nominal")], RunMetrics)
+             and nominal.height_m > 0]
+    second = _pool_map([task[:3] for task in drops], problem, workers, progress)
+    results.update({(task[3], "drop"): r for task, r in zip(drops, second)})
 
     rows = []
     for name in problem.controllers:
@@ -446,9 +487,8 @@ def _row(name: str, report: dict[str, Any], design_time: float,
     robustness = {case: (r.height_m if isinstance(r := results[(name, case)], RunMetrics)
                          else math.nan) for case in cases}
     drop = results.get((name, "drop"))
-    recovery = drop if isinstance(drop, RunMetrics) else None
-    hops = (recovery_hops(recovery.apex_heights_m, nominal.height_m,
-                          problem.recovery_tolerance) if recovery is not None else None)
+    recovery = drop if isinstance(drop, DropRun) else None
+    hops = recovery.recovery_hops if recovery is not None else None
     return ControllerComparison(name, "ok", nominal, robustness, hops, recovery, report, notes,
                                 design_time)
 
@@ -469,22 +509,27 @@ def comparison_rows(comparison: Comparison) -> dict[str, list[Any]]:
         columns["status"].append(row.status)
         for m in metrics:
             columns[m].append(getattr(row.nominal, m) if row.nominal else math.nan)
-        columns["recovery_hops"].append(row.recovery_hops)
+        columns["recovery_hops"].append(math.nan if row.recovery_hops is None
+                                        else row.recovery_hops)
         for case in cases:
             columns[f"height_m_{case}"].append(row.robustness.get(case, math.nan))
     return columns
 
 
 def apex_rows(comparison: Comparison) -> dict[str, list[Hashable]]:
-    """Columns of ``apex_heights.csv``: every apex of the nominal and drop runs."""
+    """Columns of ``apex_heights.csv``: every apex of the nominal runs (time from the start)
+    and after the drops (time from the lift)."""
     columns: dict[str, list[Hashable]] = {"controller": [], "run": [], "time_s": [],
                                           "height_m": []}
     for row in comparison.rows:
-        for run, metrics in (("nominal", row.nominal), ("drop", row.recovery)):
-            if metrics is None:
-                continue
-            columns["controller"] += [row.name] * metrics.apex_times_s.size
-            columns["run"] += [run] * metrics.apex_times_s.size
-            columns["time_s"] += metrics.apex_times_s.tolist()
-            columns["height_m"] += metrics.apex_heights_m.tolist()
+        runs = []
+        if row.nominal is not None:
+            runs.append(("nominal", row.nominal.apex_times_s, row.nominal.apex_heights_m))
+        if row.recovery is not None:
+            runs.append(("after drop", row.recovery.times_s, row.recovery.heights_m))
+        for run, times, heights in runs:
+            columns["controller"] += [row.name] * times.size
+            columns["run"] += [run] * times.size
+            columns["time_s"] += times.tolist()
+            columns["height_m"] += heights.tolist()
     return columns

@@ -194,16 +194,24 @@ def plot_comparison(comparison: Comparison, path: Path) -> None:
     problem, rows = comparison.problem, comparison.rows
     cases = next((list(r.robustness) for r in rows if r.robustness), [])
     width = 0.8 / max(len(rows), 1)
+    markers = "osD^vP"
     for i, row in enumerate(rows):
-        colour = f"C{i}"
-        for ax, run in ((nominal_ax, row.nominal), (drop_ax, row.recovery)):
-            if run is not None and run.apex_times_s.size:
-                ax.plot(run.apex_times_s, 1000 * run.apex_heights_m, ".-", ms=4, lw=1,
-                        color=colour, label=row.name)
+        colour, marker = f"C{i}", markers[i % len(markers)]
+        if row.nominal is not None:
+            nominal_ax.plot(row.nominal.apex_times_s, 1000 * row.nominal.apex_heights_m, ".-",
+                            ms=4, lw=1, color=colour, label=row.name)
+        if row.recovery is not None:
+            drop = row.recovery
+            drop_ax.plot(np.concatenate([[0.0], drop.times_s]),
+                         1000 * np.concatenate([[drop.lift_height_m], drop.heights_m]), ".-",
+                         ms=4, lw=1, color=colour, label=row.name)
+            if row.nominal is not None:
+                band = row.nominal.height_m * np.array([1 - problem.recovery_tolerance,
+                                                        1 + problem.recovery_tolerance])
+                drop_ax.axhspan(*(1000 * band), color=colour, alpha=0.08)
         if row.nominal is not None and np.isfinite(row.nominal.energy_per_hop_J):
-            energy_ax.plot(row.nominal.energy_per_hop_J, 1000 * row.nominal.height_m, "o",
-                           ms=8, mfc="none" if i % 2 else colour, mew=2, color=colour,
-                           label=row.name)
+            energy_ax.plot(row.nominal.energy_per_hop_J, 1000 * row.nominal.height_m, marker,
+                           ms=9, mfc="none", mew=2, color=colour, label=row.name)
         if row.robustness:
             heights = [1000 * row.robustness[case] for case in cases]
             robust_ax.bar(np.arange(len(cases)) + (i - (len(rows) - 1) / 2) * width, heights,
@@ -211,18 +219,16 @@ def plot_comparison(comparison: Comparison, path: Path) -> None:
             if row.nominal is not None:
                 robust_ax.hlines(1000 * row.nominal.height_m, -0.5, len(cases) - 0.5,
                                  color=colour, lw=0.8, ls=":")
-        if row.recovery is not None and row.nominal is not None:
-            band = row.nominal.height_m * np.array([1 - problem.recovery_tolerance,
-                                                    1 + problem.recovery_tolerance])
-            drop_ax.axhspan(*(1000 * band), color=colour, alpha=0.08)
     nominal_ax.set_title("nominal model, from the model's initial state", fontsize=10)
-    drop_ax.set_title(f"after a drop from {problem.drop_factor:g}x the steady height (bands: "
-                      f"+-{100 * problem.recovery_tolerance:g} % of each steady height)",
-                      fontsize=10)
+    drop_ax.set_title(f"after a drop from {problem.drop_factor:g}x the steady height in the "
+                      f"middle of steady hopping (bands: +-{100 * problem.recovery_tolerance:g} "
+                      f"%)", fontsize=10)
     energy_ax.set_title("steady hop, nominal model", fontsize=10)
-    robust_ax.set_title("steady height with the model off (dotted: nominal)", fontsize=10)
+    robust_ax.set_title("steady height with the model mismatched (dotted: nominal)",
+                        fontsize=10)
+    nominal_ax.set_xlabel("time [s]")
+    drop_ax.set_xlabel("time since the lift [s]")
     for ax in (nominal_ax, drop_ax):
-        ax.set_xlabel("time [s]")
         ax.set_ylabel("foot apex height [mm]")
     energy_ax.set_xlabel("electrical energy per hop [J]")
     energy_ax.set_ylabel("steady apex height [mm]")
@@ -233,6 +239,10 @@ def plot_comparison(comparison: Comparison, path: Path) -> None:
     for ax in (nominal_ax, energy_ax):
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=8)
+    if not any(row.nominal is not None for row in rows):
+        nominal_ax.text(0.5, 0.5, "no controller has results:\n" + "\n".join(
+            f"{row.name}: {row.status}"[:90] for row in rows), transform=nominal_ax.transAxes,
+            ha="center", va="center", fontsize=9)
     fig.suptitle(f"{problem.name}: {comparison.model.name}, k = "
                  f"{comparison.model.spring.stiffness_N_m:g} N/m", fontsize=11)
     fig.savefig(path, dpi=110)

@@ -45,6 +45,10 @@ def test_every_controller_runs_and_is_reported(comparison, rows):
     for row in comparison.rows:
         assert list(row.robustness) == cases and all(h > 0 for h in row.robustness.values())
         assert row.recovery_hops is not None and row.recovery_hops >= 1
+        assert row.recovery.lift_height_m == pytest.approx(2 * row.nominal.height_m)
+        # the drop is a disturbance: the first apex after it is out of the tolerance band
+        assert abs(row.recovery.heights_m[0] / row.nominal.height_m - 1) > 0.05
+        assert row.recovery_hops > 1
         assert 0 < row.nominal.efficiency < 1
     columns = comparison_rows(comparison)
     assert columns["controller"] == list(CONTROLLER_NAMES)
@@ -138,6 +142,8 @@ def test_cli_writes_the_comparison(tmp_path, write_yaml):
         assert {"height_m", "energy_per_hop_J", "copper_loss_per_hop_J", "peak_current_A",
                 "rms_current_A", "status", "robustness"} <= set(entry)
         assert entry["status"] == "ok" and "recovery_hops" in entry["robustness"]
+        assert set(entry["robustness"]["heights_m"]) == {"m1-20%", "m1+20%", "b-20%", "b+20%",
+                                                         "Kf-20%", "Kf+20%"}
     assert sorted(p.name for p in out.iterdir()) == ["apex_heights.csv", "comparison.csv",
                                                     "comparison.png", "manifest.json"]
     manifest = json.loads((out / "manifest.json").read_text())
@@ -146,7 +152,10 @@ def test_cli_writes_the_comparison(tmp_path, write_yaml):
 
 
 @pytest.mark.parametrize("args, status, message", [
-    (["--controllers", "bang-bang,pid"], 2, "--controllers: controllers: unknown controller 'pid'"),
+    (["--controllers", "bang-bang,pid"], 2, "--controllers: unknown controller 'pid'"),
+    (["--controllers", "bang-bang,bang-bang"], 2, "--controllers: names 'bang-bang' twice"),
+    (["--controllers", "bang-bang", "--target-height", "0.03"], 2,
+     "--target-height: no controller compared uses it"),
     (["--sample-rate", "0"], 2, "argument --sample-rate: must be a finite number > 0"),
     (["--controllers", "apex-regulator", "--target-height", "1"], 1,
      "apex-regulator: infeasible: requested height 1 m is out of reach"),
@@ -158,6 +167,15 @@ def test_cli_bad_input(tmp_path, args, status, message):
     assert message in lines[-1] and "Traceback" not in proc.stderr
     if not message.startswith("argument"):  # (argparse prints its usage first)
         assert len(lines) == 1
+
+
+def test_a_missing_optimal_problem_file_is_bad_input(tmp_path, write_yaml):
+    problem = write_yaml({"name": "x", "optimal_problem": "nothere.yaml",
+                          "controllers": ["bang-bang", "optimal-replay"]})
+    proc = run("compare-controllers", "--problem", str(problem), "--out", str(tmp_path / "x"),
+               cwd=tmp_path)
+    assert proc.returncode == 2 and "nothere.yaml" in proc.stderr
+    assert not (tmp_path / "x").exists()
 
 
 def test_cli_names_the_problem_file_and_field(tmp_path, write_yaml):
