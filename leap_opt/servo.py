@@ -149,7 +149,9 @@ class CurrentServo:
         """-3 dB bandwidth [Hz] of the unsaturated response to the current reference (the
         reference model, as the loop follows it exactly at the design resistance): the first
         frequency up to Nyquist where the gain falls to 1/sqrt(2) of its DC value, else the
-        Nyquist frequency."""
+        Nyquist frequency. With L/R well under the sample period (the paper's coil at 1 kHz)
+        it is the Nyquist frequency: the loop is as fast as its sampling; how fast it removes
+        a resistance error is the integral action's, see :meth:`step`."""
         a = self.model_pole
         response = control.ss([[a]], [[1 - a]], [[1.0]], [[0.0]], self.sample_time_s)
         nyquist = 0.5 / self.sample_time_s

@@ -11,7 +11,7 @@ with ``x = (q1, q2, q1', q2', I)``, ``x*_k`` and ``V*_k`` the optimal nodes and 
 ``t_k`` counted from touchdown as in the optimiser. The gains come from the backward Riccati
 recursion of the finite-horizon discrete LQR on the optimiser's own interval maps, linearised
 along the optimal stance (``A_k = dx_{k+1}/dx_k``, ``B_k = dx_{k+1}/dV_k``, exact CasADi
-derivatives): the loop acts at the optimiser's nodes, 95 per stance by default, 0.02 to 2 ms
+derivatives): the loop acts at the optimiser's nodes, 95 per stance by default, 0.04 to 2 ms
 apart (graded towards touchdown and lift-off), about as often as a 1 kHz loop.
 
 The costs weigh, lightly, the scaled state error at every node (``state_scale``) and the

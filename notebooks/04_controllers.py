@@ -190,7 +190,7 @@ started = time.perf_counter()
 comparison = compare_controllers(problem, model, problem_path=problem_path, workers=2)
 print(f"{len(comparison.rows)} controllers in {time.perf_counter() - started:.1f} s")
 print(f"{'controller':18} {'height':>7} {'energy':>7} {'copper':>7} {'eff.':>6} {'rms I':>6} "
-      f"{'recovery':>8}   height with the model off [mm]")
+      f"{'recovery':>8}   height with the model mismatched [mm]")
 print(f"{'':18} {'[mm]':>7} {'[J/hop]':>7} {'[J/hop]':>7} {'[%]':>6} {'[A]':>6} {'[hops]':>8}   "
       + " ".join(f"{case:>7}" for case in comparison.rows[0].robustness))
 for row in comparison.rows:
@@ -215,14 +215,16 @@ plt.show()
 # What the comparison shows on this leg (771 N/m, 10 % damping; the README quotes the numbers):
 #
 # * **The optimal profile** hops highest, about 14 % above the bang-bang law, for about 4 %
-#   more energy per hop. Open loop it is stable, but with the model off it drifts far from the
-#   nominal height (up with a stronger coil or less damping, down with a heavier torso).
+#   more energy per hop. Open loop it is stable, but with the model mismatched it drifts far
+#   from the nominal height (up with a stronger coil or less damping, down with a heavier
+#   torso).
 # * **Time-varying LQR tracking** of that profile, weighted on the apex height its lift-off
 #   state predicts, keeps most mismatched heights closer to the nominal; where the supply
 #   saturates (`Kf` -20 %) no feedback helps.
 # * **The apex regulator** trades height for control: it holds its requested height (90 % of
-#   the bang-bang orbit's) within about 1 % against `m1`, `b` -20 % and `Kf` +20 %, and
-#   saturates, like every law here, where the supply cannot reach it.
+#   the bang-bang orbit's) within 0.1 % against `m1`, `b` -20 % and `Kf` +20 %, and
+#   saturates, like every law here, where the supply cannot reach it. After the drop it
+#   undershoots: it is a linear design on the return map, made for small errors.
 # * **Sampling at 1 kHz** through the paper's encoder costs nothing measurable (1 % without
 #   quadrature); driving the coil through the current servo raises the hop by 1 to 2 %.
 
