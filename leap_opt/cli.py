@@ -20,7 +20,7 @@ from tqdm import tqdm
 
 from . import __version__
 from .errors import InputError, LeapOptError
-from .io import RunFolder, manifest, to_json
+from .io import RunFolder, to_json
 from .model import DEFAULT_MODEL, load_model
 from .ocp import INTEGRATORS as OCP_INTEGRATORS
 from .ocp import OBJECTIVES as OCP_OBJECTIVES
@@ -207,8 +207,7 @@ def _simulate(args: argparse.Namespace) -> int:
             plot_simulation(result, run.file("simulate.png"))
         inputs = {"model_file": str(args.model or DEFAULT_MODEL), "overrides": args.set,
                   "model": model.to_dict(), "duration_s": args.duration}
-        run.write_json("manifest.json", manifest("simulate", inputs, result.solver.to_dict(),
-                                                 run.files + ["manifest.json"]))
+        run.write_manifest("simulate", inputs, result.solver.to_dict())
     summary = _simulation_summary(result)
     summary["output_dir"] = str(run.final)
     if args.json:
@@ -268,8 +267,7 @@ def _sweep(args: argparse.Namespace) -> int:
         solver = {"method": problem.method, "integrator": problem.integrator,
                   "points": len(result.points), "failures": result.failures,
                   "workers": result.workers, "wall_time_s": result.wall_time_s}
-        run.write_json("manifest.json", manifest("sweep", inputs, solver,
-                                                 run.files + ["manifest.json"]))
+        run.write_manifest("sweep", inputs, solver)
     best = result.best()
     if args.json:
         print(to_json({
@@ -332,8 +330,7 @@ def _codesign(args: argparse.Namespace) -> int:
         inputs = _problem_inputs(problem_path, model_path, args.set, model, problem)
         solver = {"method": "periodic orbits (Newton, CVODES forward sensitivities)",
                   "evaluations": sum(r.evaluations for r in results), "wall_time_s": wall}
-        run.write_json("manifest.json", manifest("codesign", inputs, solver,
-                                                 run.files + ["manifest.json"]))
+        run.write_manifest("codesign", inputs, solver)
     if args.json:
         print(to_json({"results": [{
             "damping_ratio": r.damping_ratio, "controller": r.controller, "design": r.design,
@@ -397,9 +394,7 @@ def _optimize(args: argparse.Namespace) -> int:
         run.write_csv("profile.csv", hop.trajectory(model))
         plot_optimal_hop(hop, model, run.file("optimize.png"))
         inputs = _problem_inputs(problem_path, model_path, args.set, model, problem)
-        run.write_json("manifest.json", manifest("optimize", inputs, hop.solver,
-                                                 run.files + ["manifest.json"],
-                                                 results=summary))
+        run.write_manifest("optimize", inputs, hop.solver, results=summary)
     summary["output_dir"] = str(run.final)
     if args.json:
         print(to_json(summary))
@@ -509,9 +504,7 @@ def _compare(args: argparse.Namespace) -> int:
         solver = {"integrator": "cvodes", "rtol": problem.rtol, "atol": problem.atol,
                   "workers": comparison.workers, "wall_time_s": comparison.wall_time_s,
                   "designs": {r.name: r.design for r in comparison.rows}}
-        run.write_json("manifest.json", manifest("compare-controllers", inputs, solver,
-                                                 run.files + ["manifest.json"],
-                                                 results=summary))
+        run.write_manifest("compare-controllers", inputs, solver, results=summary)
     summary["output_dir"] = str(run.final)
     if args.json:
         print(to_json(summary))

@@ -205,6 +205,13 @@ class RunFolder:
         """A JSON file of plain data."""
         self.file(name).write_text(to_json(value) + "\n")
 
+    def write_manifest(self, command: str, inputs: Mapping[str, Any], solver: Any,
+                       results: Mapping[str, Any] | None = None) -> None:
+        """``manifest.json`` (:func:`manifest`), listing the files written so far and itself:
+        write it last."""
+        self.write_json("manifest.json", manifest(command, inputs, solver,
+                                                  self.files + ["manifest.json"], results))
+
 
 def _csv_cell(value: Any) -> str:
     if isinstance(value, (float, np.floating)):
