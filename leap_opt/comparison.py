@@ -455,7 +455,7 @@ def compare_controllers(problem: ComparisonProblem, model: Model, *,
     runs = {"nominal": model, **cases}
     first = _pool_map([(m, designed[n][0]) for n in designed for m in runs.values()], problem,
                       workers, progress)
-    results: dict[tuple[str, str], RunMetrics | str] = {}
+    results: dict[tuple[str, str], RunMetrics | DropRun | str] = {}
     for i, (name, case) in enumerate((n, c) for n in designed for c in runs):
         results[(name, case)] = first[i]
     drops = [(model, designed[name][0], problem.drop_factor * nominal.height_m, name)
@@ -471,13 +471,13 @@ def compare_controllers(problem: ComparisonProblem, model: Model, *,
             rows.append(ControllerComparison(name, failed[name]))
             continue
         _, report, design_time = designed[name]
-        rows.append(_row(name, report, design_time, results, list(cases), problem))
+        rows.append(_row(name, report, design_time, results, list(cases)))
     return Comparison(problem, model, rows, time.perf_counter() - started, workers)
 
 
 def _row(name: str, report: dict[str, Any], design_time: float,
-         results: dict[tuple[str, str], RunMetrics | str], cases: list[str],
-         problem: ComparisonProblem) -> ControllerComparison:
+         results: dict[tuple[str, str], RunMetrics | DropRun | str],
+         cases: list[str]) -> ControllerComparison:
     """One controller's row from its runs."""
     notes = {case: r for (n, case), r in results.items() if n == name and isinstance(r, str)}
     nominal = results[(name, "nominal")]
