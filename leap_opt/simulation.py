@@ -71,8 +71,8 @@ class Event:
         When it happened [s] (within ``event_time_tol_s``).
     kind : str
         ``touchdown``, ``lift-off``, ``max_stop_contact``/``_release``, ``min_stop_contact``/
-        ``_release``, ``voltage_switch``, ``apex`` or ``lift`` (a :class:`Lift` disturbance,
-        at the apex it follows). Contact events follow the contact law of
+        ``_release``, ``voltage_switch``, ``apex`` or ``lift`` (a :class:`Lift`, at the time
+        of the apex it follows). Contact events follow the contact law of
         eq (5): it stops pushing when the penetration ends *or* when the surface would have to
         relax faster than ``vmax``, so a ``lift-off`` can happen with the foot still slightly
         below the ground (it rises faster than ``vmax``), and may be followed by a touchdown
