@@ -170,11 +170,26 @@ plt.show()
 # the stance: while the leg moves, the back-EMF needs more than the supply to keep the current.
 # The force falls short of the command further where `Kf(q2)` falls off towards the stroke ends
 # (the servo converts force to current with the nominal `Kf`). The servo-driven law still hops
-# 1 to 2 % higher than the voltage law: where the law commands no force it holds the current at
-# zero by feeding the back-EMF forward, while the voltage law's 0 V lets the back-EMF drive a
-# braking current through the coil (in flight a mean of 13 mA against 5 mA with perfect
-# sensors; the stiction feed-forward, by contrast, costs 0.7 % of height).
-#
+# 1 to 2 % higher than the voltage law. Why? Where the law commands no force, the servo holds the
+# current at zero by feeding the back-EMF forward, while the voltage law's 0 V lets the
+# back-EMF drive a braking current through the coil. With perfect sensors, and with the
+# stiction feed-forward switched off to see what it does:
+
+# %%
+flight_runs = {
+    "voltages": SampledLoop(model, sensors=Sensors.perfect()),
+    "servo": SampledLoop(model, sensors=Sensors.perfect(), servo=servo),
+    "servo, no stiction feed-forward": SampledLoop(
+        model, sensors=Sensors.perfect(),
+        servo=design_current_servo(model, stiction_feedforward=False)),
+}
+for name, loop in flight_runs.items():
+    result = simulate(model, loop, duration=duration, output_interval_s=1e-4)
+    in_flight = result.signals["ground_contact"] < 0.5
+    print(f"{name:32} steady height {1000 * result.steady_state_height_m:6.2f} mm, mean |I| in "
+          f"flight {1000 * np.abs(result.states[in_flight, 4]).mean():5.1f} mA")
+
+# %% [markdown]
 # ## 3. Comparing the controllers
 #
 # `compare_controllers` (the `leap-opt compare-controllers` command) designs every controller
@@ -202,6 +217,14 @@ for row in comparison.rows:
           f"{n.copper_loss_per_hop_J:7.2f} {100 * n.efficiency:6.1f} {n.rms_current_A:6.2f} "
           f"{str(row.recovery_hops):>8}   "
           + " ".join(f"{1000 * h:7.2f}" for h in row.robustness.values()))
+
+# %%
+rows = {row.name: row for row in comparison.rows}
+for name in ("optimal-replay", "optimal-tracking"):
+    row = rows[name]
+    errors = [abs(h - row.nominal.height_m) for h in row.robustness.values()]
+    print(f"{name:17} mean height error over the mismatches {1000 * np.mean(errors):.1f} mm "
+          f"(largest {1000 * max(errors):.1f} mm)")
 
 # %%
 plot_comparison(comparison, "comparison.png")
