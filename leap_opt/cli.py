@@ -28,8 +28,8 @@ from .ocp import OptimalHop, load_optimal_hop_problem, optimal_hop
 from .plots import plot_codesign, plot_comparison, plot_optimal_hop, plot_simulation, plot_sweep
 from .simulation import INTEGRATORS, STATE_NAMES, SimulationResult, simulate
 from .codesign import CONTROLLERS, check_design, load_codesign_problem, run_codesign
-from .comparison import (CONTROLLER_NAMES, Comparison, apex_rows, compare_controllers,
-                         comparison_rows, load_comparison_problem, mismatch_cases)
+from .comparison import (CONTROLLER_NAMES, METRICS, Comparison, apex_rows, compare_controllers,
+                         comparison_rows, load_comparison_problem)
 from .schema import to_dict
 from .sweep import (METHODS, SWEPT_FIELDS, default_workers, load_sweep_problem, resolve_model_path,
                     run_sweep, sweep_rows)
@@ -521,16 +521,13 @@ def _compare(args: argparse.Namespace) -> int:
 def _comparison_summary(comparison: Comparison) -> dict[str, Any]:
     """What ``compare-controllers --json`` prints (and the manifest records)."""
     controllers = []
-    cases = list(mismatch_cases(comparison.model, comparison.problem.mismatch))
     for row in comparison.rows:
         n = row.nominal
         entry: dict[str, Any] = {"name": row.name, "status": row.status}
-        for key in ("height_m", "period_s", "energy_per_hop_J", "copper_loss_per_hop_J",
-                    "mechanical_work_per_hop_J", "efficiency", "peak_current_A",
-                    "rms_current_A", "force_tracking_error_N"):
+        for key in METRICS:
             entry[key] = getattr(n, key) if n is not None else math.nan
         entry["robustness"] = {
-            "heights_m": {case: row.robustness.get(case, math.nan) for case in cases},
+            "heights_m": {case: row.robustness.get(case, math.nan) for case in comparison.cases},
             "recovery_hops": row.recovery_hops}
         entry["design"], entry["notes"] = row.design, row.notes
         controllers.append(entry)
@@ -560,8 +557,8 @@ def _print_comparison(comparison: Comparison, run: RunFolder) -> None:
               f"{n.energy_per_hop_J:7.2f} {n.copper_loss_per_hop_J:7.2f} "
               f"{n.mechanical_work_per_hop_J:6.2f} {100 * n.efficiency:5.1f} "
               f"{n.peak_current_A:6.2f} {n.rms_current_A:6.2f}  {error}  {hops:>8}")
-    cases = next((list(r.robustness) for r in comparison.rows if r.robustness), [])
-    if cases:
+    cases = comparison.cases
+    if any(row.robustness for row in comparison.rows):
         print("  steady height [mm] with the model mismatched (each controller keeps its "
               "nominal design):")
         print("  controller        " + "".join(f"{case:>9}" for case in cases))

@@ -80,6 +80,10 @@ DEFAULT_PROBLEM = shipped_file("problems", "compare_controllers.yaml")
 #: Mismatched parameters: short name -> model field.
 MISMATCH_FIELDS = {"m1": "torso_mass_kg", "b": "spring.damping_N_s_m",
                    "Kf": "coil.force_constant_N_A"}
+#: What a run reports per controller (attributes of :class:`RunMetrics`, in table order).
+METRICS = ("height_m", "period_s", "energy_per_hop_J", "copper_loss_per_hop_J",
+           "mechanical_work_per_hop_J", "efficiency", "peak_current_A", "rms_current_A",
+           "force_tracking_error_N")
 #: The regulator's height when the problem names none, as a share of the bang-bang orbit's.
 REGULATOR_HEIGHT_SHARE = 0.9
 _CURRENT = STATE_NAMES.index("current_A")
@@ -252,11 +256,14 @@ class ControllerComparison:
 
 @dataclass(frozen=True)
 class Comparison:
-    """The comparison of :func:`compare_controllers`: the rows in the problem's order."""
+    """The comparison of :func:`compare_controllers`: the rows in the problem's order, and the
+    names of the mismatch cases (:func:`mismatch_cases`) in the order of every row's
+    ``robustness``."""
 
     problem: ComparisonProblem
     model: Model
     rows: list[ControllerComparison]
+    cases: list[str]
     wall_time_s: float
     workers: int
 
@@ -472,7 +479,7 @@ def compare_controllers(problem: ComparisonProblem, model: Model, *,
             continue
         _, report, design_time = designed[name]
         rows.append(_row(name, report, design_time, results, list(cases)))
-    return Comparison(problem, model, rows, time.perf_counter() - started, workers)
+    return Comparison(problem, model, rows, list(cases), time.perf_counter() - started, workers)
 
 
 def _row(name: str, report: dict[str, Any], design_time: float,
@@ -496,18 +503,15 @@ def _row(name: str, report: dict[str, Any], design_time: float,
 def comparison_rows(comparison: Comparison) -> dict[str, list[Any]]:
     """Columns of ``comparison.csv``: one row per controller, the mismatch heights as
     ``height_m_<case>`` columns."""
-    cases = list(mismatch_cases(comparison.model, comparison.problem.mismatch))
-    metrics = ("height_m", "period_s", "energy_per_hop_J", "copper_loss_per_hop_J",
-               "mechanical_work_per_hop_J", "efficiency", "peak_current_A", "rms_current_A",
-               "force_tracking_error_N")
+    cases = comparison.cases
     columns: dict[str, list[Any]] = {"controller": [], "status": []}
-    columns.update({m: [] for m in metrics})
+    columns.update({m: [] for m in METRICS})
     columns["recovery_hops"] = []
     columns.update({f"height_m_{case}": [] for case in cases})
     for row in comparison.rows:
         columns["controller"].append(row.name)
         columns["status"].append(row.status)
-        for m in metrics:
+        for m in METRICS:
             columns[m].append(getattr(row.nominal, m) if row.nominal else math.nan)
         columns["recovery_hops"].append(math.nan if row.recovery_hops is None
                                         else row.recovery_hops)

@@ -192,7 +192,7 @@ def plot_comparison(comparison: Comparison, path: Path) -> None:
     fig = Figure(figsize=(14, 9), layout="constrained")
     (nominal_ax, drop_ax), (energy_ax, robust_ax) = fig.subplots(2, 2)
     problem, rows = comparison.problem, comparison.rows
-    cases = next((list(r.robustness) for r in rows if r.robustness), [])
+    cases = comparison.cases
     width = 0.8 / max(len(rows), 1)
     markers = "osD^vP"
     for i, row in enumerate(rows):

@@ -207,7 +207,7 @@ print(f"{len(comparison.rows)} controllers in {time.perf_counter() - started:.1f
 print(f"{'controller':18} {'height':>7} {'energy':>7} {'copper':>7} {'eff.':>6} {'rms I':>6} "
       f"{'recovery':>8}   height with the model mismatched [mm]")
 print(f"{'':18} {'[mm]':>7} {'[J/hop]':>7} {'[J/hop]':>7} {'[%]':>6} {'[A]':>6} {'[hops]':>8}   "
-      + " ".join(f"{case:>7}" for case in comparison.rows[0].robustness))
+      + " ".join(f"{case:>7}" for case in comparison.cases))
 for row in comparison.rows:
     n = row.nominal
     if n is None:
