@@ -14,6 +14,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import difflib
+import functools
 import math
 import types
 import typing
@@ -96,12 +97,21 @@ class Config:
     """Base of the configuration dataclasses: field constraints hold for every object made.
 
     A subclass with cross-field checks calls ``super().__post_init__()`` first and raises
-    ``ValueError("field: message")`` itself.
+    ``ValueError("field: message")`` itself. A subclass may name one of its fields as its
+    ``shorthand`` (a class attribute): a file may then give that field's value alone where the
+    whole object is expected.
     """
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):  # type: ignore[arg-type]
             _check_constraints(getattr(self, f.name), f.metadata, f.name)
+
+
+@functools.lru_cache(maxsize=None)
+def _type_hints(cls: type) -> dict[str, Any]:
+    """The resolved field types of a configuration class (resolving them is slow: models are
+    built for every design an optimiser tries)."""
+    return typing.get_type_hints(cls)
 
 
 def _build_value(tp: Any, value: Any, meta: Mapping[str, Any], source: str, path: str) -> Any:
@@ -112,6 +122,9 @@ def _build_value(tp: Any, value: Any, meta: Mapping[str, Any], source: str, path
             return None
         return _build_value(args[0], value, meta, source, path)
     if dataclasses.is_dataclass(tp):
+        shorthand = getattr(tp, "shorthand", None)
+        if shorthand is not None and not isinstance(value, Mapping):
+            value = {shorthand: value}  # ``integrator: idas`` for ``integrator: {method: idas}``
         return build(tp, value, source, path)
     if tp is float:
         return _check_type_number(value, source, path)
@@ -169,7 +182,7 @@ def build(cls: type[T], data: Any, source: str, path: str = "") -> T:
         if key not in fields:
             raise InputError(source, _join(path, str(key)),
                              "unknown field" + _did_you_mean(str(key), fields))
-    hints = typing.get_type_hints(cls)
+    hints = _type_hints(cls)
     values = {}
     for name, f in fields.items():
         if name in data:
@@ -208,7 +221,7 @@ def field_type(cls: type, dotted: str, source: str) -> Any:
         names = [f.name for f in dataclasses.fields(tp)]
         if name not in names:
             raise InputError(source, walked, "unknown field" + _did_you_mean(name, names))
-        tp = _unwrap_optional(typing.get_type_hints(tp)[name])
+        tp = _unwrap_optional(_type_hints(tp)[name])
     return tp
 
 
@@ -249,7 +262,7 @@ def apply_overrides(cls: type, raw: Mapping[str, Any], overrides: typing.Sequenc
             if not isinstance(child, dict):
                 child = node[name] = {}
             node = child
-            owner = _unwrap_optional(typing.get_type_hints(owner)[name])
+            owner = _unwrap_optional(_type_hints(owner)[name])
         group = {f.name: f.metadata.get("one_of") for f in dataclasses.fields(owner)}
         if group.get(leaf):
             for other, g in group.items():
