@@ -5,6 +5,7 @@ The public surface::
     from leap_opt import load_model, simulate, run_sweep
     model = load_model()                     # models/leap_table1.yaml
     result = simulate(model, duration=10.0)  # hybrid CVODES simulation, bang-bang law
+    simulate(model, integration=Integration(engine="casadi", rtol=1e-6))  # how to integrate
     result.steady_state_height_m, result.energy.residual_J
 """
 
@@ -12,6 +13,7 @@ from importlib.metadata import PackageNotFoundError, version
 
 from .controllers import BangBang
 from .errors import InfeasibleError, InputError, LeapOptError, SolverError
+from .integration import Integration
 from .model import Model, load_model, model_from_dict
 from .simulation import EnergyAudit, Event, Lift, SimulationResult, simulate
 from .sweep import StiffnessGrid, SweepProblem, SweepResult, load_sweep_problem, run_sweep
@@ -22,7 +24,8 @@ except PackageNotFoundError:  # running from a source tree that is not installed
     __version__ = "0+unknown"
 
 __all__ = [
-    "BangBang", "EnergyAudit", "Event", "InfeasibleError", "InputError", "LeapOptError", "Lift",
+    "BangBang", "EnergyAudit", "Event", "InfeasibleError", "InputError", "Integration",
+    "LeapOptError", "Lift",
     "Model", "SimulationResult", "SolverError", "StiffnessGrid", "SweepProblem", "SweepResult",
     "load_model", "load_sweep_problem", "model_from_dict", "run_sweep", "simulate", "__version__",
 ]

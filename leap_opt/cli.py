@@ -25,8 +25,10 @@ from .model import DEFAULT_MODEL, load_model
 from .ocp import INTEGRATORS as OCP_INTEGRATORS
 from .ocp import OBJECTIVES as OCP_OBJECTIVES
 from .ocp import OptimalHop, load_optimal_hop_problem, optimal_hop
+from .controllers import BangBang
+from .integration import ENGINES, METHODS, PRECISE_TOLERANCES, Integration, prepared
 from .plots import plot_codesign, plot_comparison, plot_optimal_hop, plot_simulation, plot_sweep
-from .simulation import INTEGRATORS, STATE_NAMES, SimulationResult, simulate
+from .simulation import STATE_NAMES, SimulationResult, simulate
 from .codesign import CONTROLLERS, check_design, load_codesign_problem, run_codesign
 from .comparison import (CONTROLLER_NAMES, METRICS, Comparison, apex_rows, compare_controllers,
                          comparison_rows, load_comparison_problem)
@@ -72,6 +74,36 @@ def _problem_options(parser: argparse.ArgumentParser, kind: str, default: str,
                    + model_note)
 
 
+def _integration_options(parser: argparse.ArgumentParser, default: str) -> None:
+    """``--engine``, ``--rtol`` and ``--atol``: how the command integrates (over the problem
+    file's ``integrator`` block, where it has one)."""
+    parser.add_argument("--engine", choices=ENGINES, default=None,
+                        help="compiled: CVODES/IDAS root finding in C, built at first use; "
+                        "casadi: CasADi's integrators, events located in Python; auto: compiled "
+                        f"where it can be built (default: {default})")
+    parser.add_argument("--rtol", type=_positive_float, default=None, metavar="R",
+                        help="relative tolerance of the integrator")
+    parser.add_argument("--atol", type=_positive_float, default=None, metavar="A",
+                        help="absolute tolerance (SI units of each state, J for the energies)")
+
+
+def _integration(settings: Integration, args: argparse.Namespace) -> Integration:
+    """``settings`` with the command line's ``--engine``, ``--rtol``, ``--atol`` (and
+    ``--integrator`` where the command has it) applied."""
+    return settings.with_options(engine=args.engine, rtol=args.rtol, atol=args.atol,
+                                 method=getattr(args, "integrator", None))
+
+
+def _replaced(problem: Any, **changes: Any) -> Any:
+    """``problem`` with the command line's changes, validated like the file (``InputError``
+    naming the field)."""
+    try:
+        return dataclasses.replace(problem, **changes)
+    except ValueError as exc:
+        field, _, message = str(exc).partition(": ")
+        raise InputError("command line", field, message) from None
+
+
 def _output_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, metavar="DIR",
                         help="run folder to create (default: a new folder under results/)")
@@ -92,8 +124,10 @@ def build_parser() -> argparse.ArgumentParser:
     _model_options(sim)
     sim.add_argument("--duration", type=_positive_float, default=10.0, metavar="S",
                      help="simulated time in s (default: 10, as in the paper)")
-    sim.add_argument("--integrator", choices=INTEGRATORS, default="cvodes",
-                     help="SUNDIALS integrator: cvodes (ODE form) or idas (DAE form)")
+    sim.add_argument("--integrator", choices=METHODS, default=None,
+                     help="SUNDIALS integrator: cvodes (ODE form, the default) or idas (DAE "
+                     "form)")
+    _integration_options(sim, "auto; tolerances 1e-4 and 1e-5")
     _output_options(sim)
     sim.add_argument("--no-plot", action="store_true", help="do not write simulate.png")
     sim.set_defaults(handler=_simulate)
@@ -110,6 +144,7 @@ def build_parser() -> argparse.ArgumentParser:
                        "stable period-1 orbit")
     sweep.add_argument("--workers", type=_positive_int, default=None, metavar="N",
                        help=f"worker processes (default: all cores, here {default_workers()})")
+    _integration_options(sweep, "the problem's integrator block, else auto")
     _output_options(sweep)
     sweep.set_defaults(handler=_sweep)
 
@@ -126,6 +161,7 @@ def build_parser() -> argparse.ArgumentParser:
                           "the bang-bang design")
     codesign.add_argument("--workers", type=_positive_int, default=None, metavar="N",
                           help="worker processes, one damping ratio each (default: all cores)")
+    _integration_options(codesign, "the problem's integrator block, else auto")
     _output_options(codesign)
     codesign.set_defaults(handler=_codesign)
 
@@ -148,6 +184,13 @@ def build_parser() -> argparse.ArgumentParser:
                           help="let the voltage act in flight too (default: stance only)")
     optimize.add_argument("--integrator", choices=OCP_INTEGRATORS, default=None,
                           help="interval integrator (default: the problem's, rosenbrock)")
+    optimize.add_argument("--engine", choices=ENGINES, default=None,
+                          help="the hybrid simulator's engine for the bang-bang orbit and the "
+                          "replay (default: the problem's simulator block, else auto)")
+    optimize.add_argument("--rtol", type=_positive_float, default=None, metavar="R",
+                          help="the hybrid simulator's relative tolerance (default 1e-6)")
+    optimize.add_argument("--atol", type=_positive_float, default=None, metavar="A",
+                          help="the hybrid simulator's absolute tolerance (default 1e-8)")
     _output_options(optimize)
     optimize.set_defaults(handler=_optimize)
 
@@ -169,6 +212,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "90 %% of the bang-bang orbit's)")
     compare.add_argument("--workers", type=_positive_int, default=None, metavar="N",
                          help="worker processes for the simulations (default: all cores)")
+    _integration_options(compare, "the problem's integrator block, else auto")
     _output_options(compare)
     compare.set_defaults(handler=_compare)
     return parser
@@ -189,8 +233,9 @@ def _simulation_summary(result: SimulationResult) -> dict[str, Any]:
 
 def _simulate(args: argparse.Namespace) -> int:
     model = load_model(args.model, args.set)
+    integration = _integration(Integration(), args)
     run = RunFolder("simulate", args.out)  # refuses an existing --out before any work
-    result = simulate(model, duration=args.duration, integrator=args.integrator)
+    result = simulate(model, duration=args.duration, integration=integration)
     with run:
         columns: dict[str, Any] = {"time_s": result.time_s}
         columns.update({name: result.states[:, i] for i, name in enumerate(STATE_NAMES)})
@@ -215,7 +260,7 @@ def _simulate(args: argparse.Namespace) -> int:
         return 0
     e, s = result.energy, result.solver
     print(f"{model.name}: k = {model.spring.stiffness_N_m:g} N/m, b = {model.damping_N_s_m:.3g} "
-          f"N s/m, {result.duration_s:g} s, {s.name}")
+          f"N s/m, {result.duration_s:g} s, {s.method} ({s.engine} engine)")
     print(f"  hops {result.hops}, steady-state height {1000 * result.steady_state_height_m:.2f} "
           "mm (mean foot apex over the second half)")
     share = (f"{abs(e.residual_J) / e.electrical_in_J:.1e} of in" if e.electrical_in_J > 1e-9
@@ -246,8 +291,8 @@ def _refuse_overrides(overrides: Sequence[str], fields: Sequence[str], why: str)
 
 def _sweep(args: argparse.Namespace) -> int:
     problem, problem_path = load_sweep_problem(args.problem)
-    if args.method is not None:
-        problem = dataclasses.replace(problem, method=args.method)
+    problem = _replaced(problem, method=args.method or problem.method,
+                        integrator=_integration(problem.integrator, args))
     _refuse_overrides(args.set, SWEPT_FIELDS, "is what the sweep varies; change the problem "
                       "file's stiffness_N_m or damping_ratios instead")
     model_path = args.model or resolve_model_path(problem, problem_path)
@@ -264,7 +309,7 @@ def _sweep(args: argparse.Namespace) -> int:
         run.write_csv("sweep.csv", sweep_rows(result.points))
         plot_sweep(result, run.file("sweep.png"))
         inputs = _problem_inputs(problem_path, model_path, args.set, model, problem)
-        solver = {"method": problem.method, "integrator": problem.integrator,
+        solver = {"method": problem.method, **to_dict(result.integration),
                   "points": len(result.points), "failures": result.failures,
                   "workers": result.workers, "wall_time_s": result.wall_time_s}
         run.write_manifest("sweep", inputs, solver)
@@ -291,6 +336,7 @@ def _codesign(args: argparse.Namespace) -> int:
     problem, problem_path = load_codesign_problem(args.problem)
     if args.controller is not None:
         problem = dataclasses.replace(problem, controller=args.controller)
+    problem = _replaced(problem, integrator=_integration(problem.integrator, args))
     _refuse_overrides(args.set, SWEPT_FIELDS[1:],
                       "the damping is set by the problem's damping_ratios")
     model_path = args.model or resolve_model_path(problem, problem_path)
@@ -328,8 +374,11 @@ def _codesign(args: argparse.Namespace) -> int:
             "stable_orbit": [stable for _, _, _, stable in points]})
         plot_codesign(results, paths[0], problem.name, run.file("codesign.png"))
         inputs = _problem_inputs(problem_path, model_path, args.set, model, problem)
+        integration = prepared(problem.integrator, PRECISE_TOLERANCES,
+                               len(model.coil.force_constant_profile), BangBang)
         solver = {"method": "periodic orbits (Newton, CVODES forward sensitivities)",
-                  "evaluations": sum(r.evaluations for r in results), "wall_time_s": wall}
+                  **to_dict(integration), "evaluations": sum(r.evaluations for r in results),
+                  "wall_time_s": wall}
         run.write_manifest("codesign", inputs, solver)
     if args.json:
         print(to_json({"results": [{
@@ -374,6 +423,7 @@ def _optimize(args: argparse.Namespace) -> int:
             changes[name] = value
     if args.flight_actuation:
         changes["flight_actuation"] = True
+    changes["simulator"] = _integration(problem.simulator, args)
     problem = dataclasses.replace(problem, **changes)
     if args.intervals is not None:
         try:
@@ -480,7 +530,8 @@ def _compare(args: argparse.Namespace) -> int:
         changes["sample_rate_hz"] = args.sample_rate
     if args.target_height is not None:
         changes["requested_height_m"] = args.target_height
-    problem = dataclasses.replace(problem, **changes)
+    changes["integrator"] = _integration(problem.integrator, args)
+    problem = _replaced(problem, **changes)
     for option, value, needs in (
             ("--sample-rate", args.sample_rate, ("sampled-bang-bang", "servo-bang-bang")),
             ("--target-height", args.target_height, ("apex-regulator",))):
@@ -501,8 +552,8 @@ def _compare(args: argparse.Namespace) -> int:
         run.write_csv("apex_heights.csv", apex_rows(comparison))
         plot_comparison(comparison, run.file("comparison.png"))
         inputs = _problem_inputs(problem_path, model_path, args.set, model, problem)
-        solver = {"integrator": "cvodes", "rtol": problem.rtol, "atol": problem.atol,
-                  "workers": comparison.workers, "wall_time_s": comparison.wall_time_s,
+        solver = {**to_dict(comparison.integration), "workers": comparison.workers,
+                  "wall_time_s": comparison.wall_time_s,
                   "designs": {r.name: r.design for r in comparison.rows}}
         run.write_manifest("compare-controllers", inputs, solver, results=summary)
     summary["output_dir"] = str(run.final)

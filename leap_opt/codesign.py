@@ -36,6 +36,7 @@ from scipy.optimize import brentq, minimize, minimize_scalar
 
 from .controllers import BangBang, Controller
 from .errors import InputError, LeapOptError
+from .integration import PRECISE_TOLERANCES, Integration, prepared
 from .io import shipped_file
 from .model import Model, field_value, with_fields
 from .ocp import DESIGNABLE_FIELDS, OptimalHopProblem, optimal_hop
@@ -72,7 +73,9 @@ class DesignVariable(Config):
 class CodesignProblem(Config):
     """Design variables, damping ratios and objective of a co-design (see the module docstring).
 
-    ``model`` is a model file path relative to the problem file; ``--model`` overrides it.
+    ``integrator`` says how the orbits integrate (unset tolerances:
+    :data:`~leap_opt.integration.PRECISE_TOLERANCES`). ``model`` is a model file path relative
+    to the problem file; ``--model`` overrides it.
     """
 
     name: str
@@ -82,12 +85,16 @@ class CodesignProblem(Config):
     required_height_m: float | None = field(default=None, metadata=check(gt=0))
     controller: str = field(default="bang-bang", metadata=check(choices=CONTROLLERS))
     bracket_points: int = field(default=15, metadata=check(ge=3))
+    integrator: Integration = field(default_factory=Integration)
     model: str | None = None
 
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.objective == "energy" and self.required_height_m is None:
             raise ValueError("required_height_m: the energy objective needs a required height")
+        if self.integrator.method != "cvodes":
+            raise ValueError("integrator.method: periodic orbits integrate with cvodes (forward "
+                             f"sensitivities), not {self.integrator.method}")
         paths = [v.path for v in self.design]
         twice = sorted({p for p in paths if paths.count(p) > 1})
         if twice:
@@ -131,6 +138,7 @@ class _Evaluator:
     model: Model
     paths: tuple[str, ...]
     design: tuple[DesignVariable, ...]
+    integration: Integration
     seen: dict[tuple[float, ...], Orbit] = field(default_factory=dict)
 
     def __call__(self, values: np.ndarray) -> Orbit:
@@ -143,7 +151,7 @@ class _Evaluator:
             orbit = self.seen.get(near)
             self.seen[key] = periodic_orbit(
                 with_fields(self.model, dict(zip(self.paths, key))), self.controller,
-                gradient_fields=self.paths,
+                gradient_fields=self.paths, integration=self.integration,
                 start=orbit.start if orbit else None,
                 start_jacobian=orbit.return_map_jacobian if orbit else None)
         return self.seen[key]
@@ -241,7 +249,7 @@ def design_for_ratio(problem: CodesignProblem, model: Model, ratio: float) -> Co
     started = time.perf_counter()
     base = model.with_spring(model.spring.stiffness_N_m, ratio)
     paths = tuple(v.path for v in problem.design)
-    evaluate = _Evaluator(BangBang(), base, paths, problem.design)
+    evaluate = _Evaluator(BangBang(), base, paths, problem.design, problem.integrator)
     first, rest = problem.design[0], problem.design[1:]
     fixed = {v.path: float(np.clip(field_value(base, v.path), v.min, v.max)) for v in rest}
 
@@ -432,7 +440,8 @@ def optimal_design_for_ratio(problem: CodesignProblem, model: Model,
     started = time.perf_counter()
     base = with_fields(model.with_spring(model.spring.stiffness_N_m, ratio), bang_bang.design)
     ocp_problem = OptimalHopProblem(name=problem.name, objective=problem.objective,
-                                    required_height_m=problem.required_height_m)
+                                    required_height_m=problem.required_height_m,
+                                    simulator=problem.integrator)
     try:
         hop = optimal_hop(base, ocp_problem, design=problem.design, replay_hops=3)
         status = hop.status
@@ -460,6 +469,9 @@ def run_codesign(problem: CodesignProblem, model: Model, *,
     """
     solve = optimal_design_for_ratio if problem.controller == "optimal" else design_for_ratio
     workers = min(workers or default_workers(), len(problem.damping_ratios))
+    # built here, once, rather than in every worker
+    prepared(problem.integrator, PRECISE_TOLERANCES, len(model.coil.force_constant_profile),
+             BangBang)
     if workers == 1:
         results = [solve(problem, model, z) for z in problem.damping_ratios]
     else:

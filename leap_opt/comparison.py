@@ -62,6 +62,7 @@ import numpy as np
 from .controllers import BangBang, Controller
 from .dynamics import STATE_NAMES
 from .errors import InfeasibleError, SolverError
+from .integration import SIMULATION_TOLERANCES, Integration, prepared
 from .io import shipped_file
 from .model import Model, with_fields
 from .ocp import load_optimal_hop_problem, optimal_hop
@@ -112,8 +113,9 @@ class ComparisonProblem(Config):
     """A controller comparison (``problems/compare_controllers.yaml``; see the module
     docstring). ``requested_height_m`` is the apex regulator's height (by default
     :data:`REGULATOR_HEIGHT_SHARE` of the bang-bang orbit's); ``optimal_problem`` an
-    optimal-hop problem file relative to this one (the shipped one when null); ``model`` a
-    model file relative to this one (``--model`` overrides it)."""
+    optimal-hop problem file relative to this one (the shipped one when null); ``integrator``
+    how the runs integrate (the designs' orbits use its engine with their own tolerances);
+    ``model`` a model file relative to this one (``--model`` overrides it)."""
 
     name: str
     controllers: tuple[str, ...] = field(default=CONTROLLER_NAMES,
@@ -126,8 +128,7 @@ class ComparisonProblem(Config):
     mismatch: float = field(default=0.2, metadata=check(gt=0, lt=1))
     drop_factor: float = field(default=2.0, metadata=check(gt=1))
     recovery_tolerance: float = field(default=0.05, metadata=check(gt=0, lt=1))
-    rtol: float = field(default=1e-4, metadata=check(gt=0))
-    atol: float = field(default=1e-5, metadata=check(gt=0))
+    integrator: Integration = field(default_factory=Integration)
     model: str | None = None
 
 
@@ -256,9 +257,9 @@ class ControllerComparison:
 
 @dataclass(frozen=True)
 class Comparison:
-    """The comparison of :func:`compare_controllers`: the rows in the problem's order, and the
+    """The comparison of :func:`compare_controllers`: the rows in the problem's order, the
     names of the mismatch cases (:func:`mismatch_cases`) in the order of every row's
-    ``robustness``."""
+    ``robustness``, and how the runs integrated (engine and tolerances resolved)."""
 
     problem: ComparisonProblem
     model: Model
@@ -266,6 +267,7 @@ class Comparison:
     cases: list[str]
     wall_time_s: float
     workers: int
+    integration: Integration
 
 
 def mismatch_cases(model: Model, share: float) -> dict[str, Model]:
@@ -298,6 +300,8 @@ class _Designer:
     def __init__(self, problem: ComparisonProblem, problem_path: Path | None,
                  model: Model) -> None:
         self.problem, self.model = problem, model
+        #: the designs' orbits: the runs' engine, the orbits' own tolerances
+        self.design_integration = Integration(engine=problem.integrator.engine)
         self._hop: Any = None
         self._ocp_problem = None
         if {"optimal-replay", "optimal-tracking"} & set(problem.controllers):
@@ -322,8 +326,10 @@ class _Designer:
         if name == "apex-regulator":
             height = problem.requested_height_m
             if height is None:
-                height = REGULATOR_HEIGHT_SHARE * periodic_orbit(model).apex_height_m
-            regulator = design_apex_regulator(model, height)
+                height = REGULATOR_HEIGHT_SHARE * periodic_orbit(
+                    model, integration=self.design_integration).apex_height_m
+            regulator = design_apex_regulator(model, height,
+                                              integration=self.design_integration)
             return regulator, {"requested_height_m": height,
                                "nominal_voltage_V": regulator.nominal_voltage_V,
                                "gains": list(regulator.gains)}
@@ -338,9 +344,10 @@ class _Designer:
     def optimal_hop(self) -> Any:
         """The height-optimal hop (solved once); raises if IPOPT did not succeed."""
         if self._hop is None:
-            self._hop = optimal_hop(self.model, dataclasses.replace(self._ocp_problem,
-                                                                    objective="height"),
-                                    replay_hops=0)
+            simulator = dataclasses.replace(self._ocp_problem.simulator,
+                                            engine=self.design_integration.engine)
+            self._hop = optimal_hop(self.model, dataclasses.replace(
+                self._ocp_problem, objective="height", simulator=simulator), replay_hops=0)
         hop = self._hop
         if hop.status == "infeasible":
             raise InfeasibleError(f"the optimal hop: {hop.message}")
@@ -377,8 +384,7 @@ def _simulate_case(model: Model, controller: Controller, problem: ComparisonProb
     try:
         result = simulate(model, controller, duration=problem.duration_s * (1 if lift is None
                                                                              else 2),
-                          rtol=problem.rtol, atol=problem.atol, output_interval_s=1e-4,
-                          lift=lift)
+                          integration=problem.integrator, output_interval_s=1e-4, lift=lift)
     except Exception as exc:  # a failed run is recorded, the comparison goes on
         return f"failed: {exc}"
     if lift is None:
@@ -459,6 +465,10 @@ def compare_controllers(problem: ComparisonProblem, model: Model, *,
             continue
         designed[name] = (controller, report, time.perf_counter() - began)
 
+    n_profile = len(model.coil.force_constant_profile)
+    integration = prepared(problem.integrator, SIMULATION_TOLERANCES, n_profile, BangBang)
+    for controller, _, _ in designed.values():  # built here rather than in every worker
+        prepared(problem.integrator, SIMULATION_TOLERANCES, n_profile, type(controller))
     runs = {"nominal": model, **cases}
     first = _pool_map([(m, designed[n][0]) for n in designed for m in runs.values()], problem,
                       workers, progress)
@@ -479,7 +489,8 @@ def compare_controllers(problem: ComparisonProblem, model: Model, *,
             continue
         _, report, design_time = designed[name]
         rows.append(_row(name, report, design_time, results, list(cases)))
-    return Comparison(problem, model, rows, list(cases), time.perf_counter() - started, workers)
+    return Comparison(problem, model, rows, list(cases), time.perf_counter() - started, workers,
+                      integration)
 
 
 def _row(name: str, report: dict[str, Any], design_time: float,

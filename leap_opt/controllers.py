@@ -14,6 +14,12 @@ output is integrated exactly. A branch changes
 
 The guards may depend on the branch only through :meth:`Controller.parameters`, never on the
 controller instance, so one built integrator serves every instance of a controller class.
+
+Two optional class attributes let the compiled engine (:mod:`leap_opt.engines.compiled`) stay
+in C: ``hopper_events``, the hopper events a controller hears (a ``frozenset`` of
+``touchdown``, ``lift-off`` and ``apex``; all of them when it does not say), and
+``compiled_law = "bang-bang"``, which says that the controller *is* eq (6) (its guards, its
+branch switches and ``voltage = branch * Vmax``), so the driver applies it itself.
 """
 
 from __future__ import annotations
@@ -98,6 +104,8 @@ class BangBang(StateEventController):
     name: ClassVar[str] = "bang-bang"
     parameters_size: ClassVar[int] = 2
     guard_names: ClassVar[tuple[str, ...]] = ("flight_threshold", "stroke_reversal")
+    #: the compiled engine applies this law in C (see the module docstring)
+    compiled_law: ClassVar[str] = "bang-bang"
 
     def guards(self, x: ca.SX, p: ca.SX) -> ca.SX:
         """[threshold guard, stroke-rate guard]; ``p = [q2_thresh, branch]``."""

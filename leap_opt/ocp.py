@@ -53,10 +53,11 @@ from .dynamics import (MODE_NAMES, PARAMETER_FIELDS, PHYSICAL_NAMES, STATE_NAMES
 from .errors import InputError
 from .io import shipped_file
 from .model import Model, field_value, with_fields
+from .hybrid import HybridRun, apex_segments
+from .integration import PRECISE_TOLERANCES, SHOOTING_TOLERANCES, Integration
 from .orbit import NoFlight, Orbit, last_apex_state, periodic_orbit
 from .schema import Config, check, read_config, to_dict
-from .simulation import (HybridRun, HybridState, LoopSettings, apex_segments, initial_state,
-                         run_hybrid, solver_for_model)
+from .simulation import solver_for_model, start_state
 
 OBJECTIVES = ("height", "energy", "copper_loss")
 INTEGRATORS = ("rosenbrock", "cvodes")
@@ -116,8 +117,11 @@ class OptimalHopProblem(Config):
     drawn per hop) and ``copper_loss`` minimise it at ``required_height_m`` or more (by default
     the bang-bang orbit's height: what could the same hop cost?). ``hessian`` is IPOPT's
     (``exact`` or ``limited-memory``), ``tolerance`` its ``tol`` and ``max_iterations`` its
-    ``max_iter``; ``replay_hops`` the length of the open-loop replay. ``model`` is a model file
-    relative to the problem file; ``--model`` overrides it.
+    ``max_iter``; ``replay_hops`` the length of the open-loop replay; ``simulator`` the engine
+    and tolerances of the hybrid simulator for the bang-bang orbit the solve starts from and for
+    the replay (unset tolerances: :data:`~leap_opt.integration.PRECISE_TOLERANCES`; the
+    ``integrator`` above is the shooting intervals' own). ``model`` is a model file relative to
+    the problem file; ``--model`` overrides it.
     """
 
     name: str
@@ -132,6 +136,7 @@ class OptimalHopProblem(Config):
     tolerance: float = field(default=1e-6, metadata=check(gt=0))
     max_iterations: int = field(default=500, metadata=check(ge=1))
     replay_hops: int = field(default=10, metadata=check(ge=1))
+    simulator: Integration = field(default_factory=Integration)
     model: str | None = None
 
 
@@ -322,8 +327,9 @@ def _cvodes_interval(rhs: ca.Function) -> ca.Function:
     u, h = ca.SX.sym("u"), ca.SX.sym("h")
     p = ca.SX.sym("p", rhs.size1_in(2))
     dae = {"x": x, "p": ca.vertcat(u, h, p), "ode": h * rhs(x, u, p)}
+    rtol, atol = SHOOTING_TOLERANCES
     integrator = ca.integrator("cvodes_interval", "cvodes", dae, 0.0, 1.0,
-                               {"abstol": 1e-9, "reltol": 1e-7})
+                               {"abstol": atol, "reltol": rtol})
     xs, us, hs = ca.MX.sym("x", _N_STATE), ca.MX.sym("u"), ca.MX.sym("h")
     ps = ca.MX.sym("p", p.shape[0])
     xf = integrator(x0=xs, p=ca.vertcat(us, hs, ps))["xf"]
@@ -366,19 +372,18 @@ def _stance_fractions(n: int) -> np.ndarray:
     return weights / weights.sum()
 
 
-def _bang_bang_hop(model: Model) -> tuple[Orbit, HybridRun]:
+def _bang_bang_hop(model: Model, integration: Integration) -> tuple[Orbit, HybridRun]:
     """The bang-bang orbit and one hop of it from its apex (the initial guess)."""
-    orbit = periodic_orbit(model, gradient_fields=())
-    solver = solver_for_model(model, BangBang(), 1e-6, 1e-8)
+    orbit = periodic_orbit(model, gradient_fields=(), integration=integration)
+    solver = solver_for_model(model, BangBang(), integration.with_tolerances(PRECISE_TOLERANCES))
     start = orbit.start
     if start is None:  # no stable orbit: a hop from the last apex of a short simulation
         try:
-            start = last_apex_state(solver, model, BangBang(), LoopSettings(), 3.0)
+            start = last_apex_state(solver, model, BangBang(), 3.0)
         except NoFlight as exc:
             raise InputError("<model>", "model", f"no hop to start the optimisation from: "
                              f"{exc}") from None
-    run = run_hybrid(solver, model, BangBang(), start, 3.0, LoopSettings(),
-                     output_interval_s=1e-4, stop_at_apex=True)
+    run = solver.run(model, BangBang(), start, 3.0, output_interval_s=1e-4, stop_at_apex=True)
     return orbit, run
 
 
@@ -520,7 +525,7 @@ class _Transcription:
         """Initial values from one bang-bang hop (apex to apex): phase times from its events,
         node states interpolated on its trajectory, each interval's voltage at its midpoint."""
         opti = self.opti
-        times, states, params = run.trajectory.arrays()
+        times, states, params = run.time_s, run.states, run.params
         states = states[:_N_STATE].copy()
         touchdown = _event_time(run, "touchdown")
         liftoff = _event_time(run, "lift-off", last=True)
@@ -642,7 +647,7 @@ def optimal_hop(model: Model, problem: OptimalHopProblem | None = None, *,
                              f"{variable.path} cannot be designed with the optimal controller "
                              f"(choose from {', '.join(DESIGNABLE_FIELDS)})")
     started = time.perf_counter()
-    orbit, run = _bang_bang_hop(model)
+    orbit, run = _bang_bang_hop(model, problem.simulator)
     required = problem.required_height_m or orbit.apex_height_m
     nlp = _Transcription(model, problem, required, design)
     nlp.guess(run)
@@ -668,7 +673,7 @@ def optimal_hop(model: Model, problem: OptimalHopProblem | None = None, *,
         message, orbit, run, warm_start=values["warm_start"])
     hops = problem.replay_hops if replay_hops is None else replay_hops
     if hop.success and hops > 0:
-        played = replay(with_design(model, hop.design), hop, hops)
+        played = replay(with_design(model, hop.design), hop, hops, problem.simulator)
         hop = dataclasses.replace(hop, replay=played)
     return hop
 
@@ -678,20 +683,21 @@ def with_design(model: Model, design: dict[str, float]) -> Model:
     return with_fields(model, design) if design else model
 
 
-def replay(model: Model, hop: OptimalHop, hops: int = 10, rtol: float = 1e-6,
-           atol: float = 1e-8) -> Replay:
-    """Play ``hop``'s profile open loop in the full hybrid simulator from its periodic apex.
+def replay(model: Model, hop: OptimalHop, hops: int = 10,
+           integration: Integration | None = None) -> Replay:
+    """Play ``hop``'s profile open loop in the full hybrid simulator from its periodic apex
+    (``integration``'s unset tolerances: :data:`~leap_opt.integration.PRECISE_TOLERANCES`).
 
     See :class:`Replay` for how drift (an unstable open-loop orbit) is told and reported.
     """
     controller = hop.controller()
-    solver = solver_for_model(model, controller, rtol, atol)
-    x = np.zeros(solver.n_state)
+    settings = (integration or Integration()).with_tolerances(PRECISE_TOLERANCES)
+    solver = solver_for_model(model, controller, settings)
+    x = start_state(model)
     x[:2] = hop.height_m + model.stroke.max_m, model.stroke.max_m
-    start = initial_state(solver, model, controller, x)
-    start = HybridState(start.x, start.contacts, False, controller.initial_branch(model, x))
-    run = run_hybrid(solver, model, controller, start, hops * hop.period_s * 1.5 + 0.5,
-                     LoopSettings(), output_interval_s=2e-4)
+    start = solver.initial_state(model, controller, x)
+    run = solver.run(model, controller, start, hops * hop.period_s * 1.5 + 0.5,
+                     output_interval_s=2e-4)
     apexes = np.array([e.value for e in run.events if e.kind == "apex"][:hops])
     first_apex = next(iter(apex_segments(solver, run)), None)
     energy = float(first_apex.x1[len(STATE_NAMES)]) if first_apex else math.nan

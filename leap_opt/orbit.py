@@ -2,8 +2,8 @@
 
 A hop starts at a foot apex (the foot's vertical speed is zero) and ends at the next one. On
 that Poincaré section the state is ``s = (q1, q2, q1', I)`` (``q2' = q1'`` there). The return
-map ``P(s)`` integrates one hop with the hybrid simulator (:func:`leap_opt.simulation.run_hybrid`);
-its Jacobians come from CVODES forward sensitivities over every mode of the hop, joined at each
+map ``P(s)`` integrates one hop with the hybrid simulator (the engine's
+:meth:`~leap_opt.hybrid.HybridSolver.run`); its Jacobians come from CVODES forward sensitivities over every mode of the hop, joined at each
 located event by the saltation rule (the event time moves with the perturbation,
 ``dt = -(dg/dx dx + dg/dp dp) / (dg/dx f-)``, and the state picks up ``(f- - f+) dt``), and
 projected onto the section at the final apex. Newton's method on ``P(s) = s`` gives the orbit;
@@ -25,9 +25,10 @@ import numpy as np
 from .controllers import BangBang, Controller
 from .dynamics import STATE_NAMES
 from .errors import SolverError
+from .hybrid import HybridRun, HybridSolver, HybridState, apex_segments, mode_parameters
+from .integration import PRECISE_TOLERANCES, Integration
 from .model import Model, field_value, with_fields
-from .simulation import (HybridRun, HybridState, LoopSettings, apex_segments, initial_state,
-                         mode_parameters, run_hybrid, simulate, solver_for_model)
+from .simulation import simulate, solver_for_model, start_state
 
 #: Rows of the integrated state that form the section coordinates (q1, q2, q1', I).
 SECTION = (0, 1, 2, 4)
@@ -120,9 +121,8 @@ def _section_state(s: np.ndarray, n_state: int) -> np.ndarray:
     return x
 
 
-def _hop(solver, model: Model, controller: Controller, start: HybridState,
-         settings: LoopSettings, max_hop_s: float,
-         field_models: Sequence[tuple[Model, Model, float]] | None) -> _Hop:
+def _hop(solver: HybridSolver, model: Model, controller: Controller, start: HybridState,
+         max_hop_s: float, field_models: Sequence[tuple[Model, Model, float]] | None) -> _Hop:
     """Integrate one hop from an apex and, unless ``field_models`` is None, differentiate it
     (see the module docstring).
 
@@ -130,7 +130,7 @@ def _hop(solver, model: Model, controller: Controller, start: HybridState,
     the difference of the two values: the parameter vector of every mode is differentiated
     with respect to the field by central differences of its (algebraic) packing.
     """
-    run = run_hybrid(solver, model, controller, start, max_hop_s, settings, stop_at_apex=True)
+    run = solver.run(model, controller, start, max_hop_s, stop_at_apex=True)
     last = run.segments[-1]
     if not last.fired or solver.guard_names[last.fired[0]] != "apex":
         raise NoFlight(f"no foot apex within {max_hop_s:g} s of the last one")
@@ -146,17 +146,15 @@ def _hop(solver, model: Model, controller: Controller, start: HybridState,
         raise ValueError("orbit sensitivities need a controller without time events")
     mode = start
     for seg in run.segments:
-        dp = np.column_stack([(mode_parameters(plus, controller, mode)
-                               - mode_parameters(minus, controller, mode)) / width
-                              for plus, minus, width in field_models]) if n_f else \
-            np.zeros((seg.p.size, 0))
-        _, jac_x, jac_p = solver.segment_sensitivity(seg.x0, np.append(seg.p, seg.t1 - seg.t0))
-        dx = jac_x @ dx
-        dx[:, n_s:] += jac_p[:, :seg.p.size] @ dp
+        dp = np.zeros((seg.p.size, n_s + n_f))  # the section coordinates leave p alone
+        for col, (plus, minus, width) in enumerate(field_models, start=n_s):
+            dp[:, col] = (mode_parameters(plus, controller, mode)
+                          - mode_parameters(minus, controller, mode)) / width
+        _, dx = solver.propagate(seg.x0, seg.p, seg.t1 - seg.t0, dx, dp)
         rhs_minus, g_x, g_p = (a.copy() for a in solver.guard_derivatives(seg.x1, seg.p))
         guard = seg.fired[0]
         slope = g_x[guard] @ rhs_minus[:, 0]
-        dt = -(g_x[guard] @ dx + np.concatenate([np.zeros(n_s), g_p[guard] @ dp])) / slope
+        dt = -(g_x[guard] @ dx + g_p[guard] @ dp) / slope
         if seg is last:  # onto the section: the next apex comes earlier or later
             dx = dx + np.outer(rhs_minus[:, 0], dt)
         else:
@@ -172,48 +170,53 @@ class NoFlight(Exception):
     """The foot did not leave the ground (or no apex came) where a hop was expected."""
 
 
-def last_apex_state(solver, model: Model, controller: Controller, settings: LoopSettings,
+def last_apex_state(solver: HybridSolver, model: Model, controller: Controller,
                     duration: float) -> HybridState:
     """The hybrid state at the last foot apex of a short simulation from the initial state
     (``NoFlight`` if there is none)."""
-    x = np.zeros(solver.n_state)
-    x[:2] = model.initial.torso_height_m, model.initial.stroke_m
-    run = run_hybrid(solver, model, controller, initial_state(solver, model, controller, x),
-                     duration, settings)
+    start = solver.initial_state(model, controller, start_state(model))
+    run = solver.run(model, controller, start, duration)
     apexes = apex_segments(solver, run)
     if not apexes:
         raise NoFlight(f"the foot never left the ground in {duration:g} s")
     return apexes[-1].after
 
 
-def _newton(solver, model: Model, controller: Controller, state: HybridState,
-            settings: LoopSettings, max_hop_s: float,
+def _newton(solver: HybridSolver, model: Model, controller: Controller, state: HybridState,
+            max_hop_s: float,
             field_models: Sequence[tuple[Model, Model, float]], tol: float, max_iter: int,
             jacobian: np.ndarray | None) -> tuple[_Hop | None, int, bool, str]:
     """Chord Newton on ``P(s) = s`` from ``state``: a Jacobian is computed only when the last
-    one stops helping, and at the fixed point. Returns the last differentiated hop, the
-    iterations, whether it converged, and why not."""
+    one stops helping, and at the fixed point. Two steps in a row taken with a fresh Jacobian
+    that do not shrink the residual end the search (the hops then alternate between two
+    event sequences: there is no period-1 orbit near here). Returns the last differentiated
+    hop, the iterations, whether it converged, and why not."""
     s = state.x[list(SECTION)].copy()
     jacobian = None if jacobian is None else np.array(jacobian)
-    previous, hop = np.inf, None
+    previous, hop, fresh, stalls = np.inf, None, False, 0
     for iteration in range(1, max_iter + 1):
         state = HybridState(_section_state(s, solver.n_state), state.contacts, False,
                             state.branch)
         try:
-            hop = _hop(solver, model, controller, state, settings, max_hop_s,
+            hop = _hop(solver, model, controller, state, max_hop_s,
                        field_models if jacobian is None else None)
             jacobian = hop.jac_s if hop.jac_s is not None else jacobian
             residual = np.abs(hop.s_next - s).max()
-            if residual <= tol or iteration == max_iter:
+            stalls = stalls + 1 if fresh and residual > 0.9 * previous else 0
+            if residual <= tol or iteration == max_iter or stalls == 2:
                 if hop.jac_s is None:  # the exact derivatives at the last state
-                    hop = _hop(solver, model, controller, state, settings, max_hop_s,
-                               field_models)
+                    hop = _hop(solver, model, controller, state, max_hop_s, field_models)
                 if residual <= tol:
                     return hop, iteration, True, ""
+                if stalls == 2:
+                    return hop, iteration, False, (f"Newton stalled at a residual of "
+                                                   f"{residual:.3g} after {iteration} "
+                                                   f"iterations")
                 break
             if residual > 0.5 * previous and hop.jac_s is None:  # refresh the Jacobian here
-                hop = _hop(solver, model, controller, state, settings, max_hop_s, field_models)
+                hop = _hop(solver, model, controller, state, max_hop_s, field_models)
                 jacobian = hop.jac_s
+            fresh = hop.jac_s is not None
             previous = residual
             s = s + np.linalg.solve(jacobian - np.eye(len(SECTION)), s - hop.s_next)
             # the next hop starts in the discrete state this one ended in
@@ -229,8 +232,7 @@ def periodic_orbit(
     *,
     start: HybridState | None = None,
     warm_start_s: float = 3.0,
-    rtol: float = 1e-6,
-    atol: float = 1e-8,
+    integration: Integration | None = None,
     tol: float = 1e-6,
     max_iter: int = 15,
     max_hop_s: float = 3.0,
@@ -250,9 +252,11 @@ def periodic_orbit(
     start : HybridState, optional
         An apex state to start Newton from (e.g. a neighbouring design's orbit); by default
         the last apex of a ``warm_start_s`` simulation from the model's initial state.
-    rtol, atol : float
-        Integrator tolerances (tighter than a simulation's: Newton needs a smooth, accurate
-        return map; at the defaults apex heights are good to ~1e-6 m).
+    integration : Integration, optional
+        Engine and tolerances (for the hops and the fallback simulation alike); unset
+        tolerances are :data:`~leap_opt.integration.PRECISE_TOLERANCES`, tighter than a
+        simulation's: Newton needs a smooth, accurate return map, and at rtol 1e-6 apex
+        heights are good to ~1e-6 m. The method must be ``cvodes`` (forward sensitivities).
     tol : float
         Convergence: ``max |P(s) - s|`` in SI units.
     max_iter : int
@@ -279,20 +283,22 @@ def periodic_orbit(
     """
     controller = controller or BangBang()
     started = time.perf_counter()
-    solver = solver_for_model(model, controller, rtol, atol)
-    settings = LoopSettings()
+    settings = (integration or Integration()).with_tolerances(PRECISE_TOLERANCES)
+    if settings.method != "cvodes":
+        raise ValueError("periodic orbits integrate with cvodes (forward sensitivities), "
+                         f"not {settings.method}")
+    solver = solver_for_model(model, controller, settings)
     field_models = [_perturbed(model, path, field_step) for path in gradient_fields]
     status, message, hop, iterations, converged = "not converged", "", None, 0, False
     try:
-        state = start or last_apex_state(solver, model, controller, settings, warm_start_s)
+        state = start or last_apex_state(solver, model, controller, warm_start_s)
         hop, iterations, converged, message = _newton(
-            solver, model, controller, state, settings, max_hop_s, field_models, tol, max_iter,
+            solver, model, controller, state, max_hop_s, field_models, tol, max_iter,
             start_jacobian)
         if not converged and start is not None:  # a distant start can lead Newton astray
-            state = last_apex_state(solver, model, controller, settings, warm_start_s)
+            state = last_apex_state(solver, model, controller, warm_start_s)
             hop, more, converged, message = _newton(
-                solver, model, controller, state, settings, max_hop_s, field_models, tol,
-                max_iter, None)
+                solver, model, controller, state, max_hop_s, field_models, tol, max_iter, None)
             iterations += more
     except NoFlight as exc:
         status, message = "no flight", str(exc)
@@ -302,7 +308,8 @@ def periodic_orbit(
         message = (f"period-1 orbit, largest |Floquet multiplier| "
                    f"{np.abs(multipliers).max():.3g}")
     if status != "stable":
-        fallback = simulate(model, controller, duration=fallback_duration_s)
+        fallback = simulate(model, controller, duration=fallback_duration_s,
+                            integration=settings)
         message = message or "no period-1 orbit"
         message += f"; reporting the {fallback_duration_s:g}-s simulation average instead"
         # multipliers only of an orbit (an unstable one), not of a Newton guess that failed

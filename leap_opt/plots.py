@@ -7,17 +7,20 @@ touches the backend of an interactive session or a notebook.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from matplotlib.figure import Figure
 
-from .codesign import CodesignResult
-from .comparison import Comparison
 from .dynamics import MODE_NAMES, PHYSICAL_NAMES
-from .model import Model
-from .ocp import OptimalHop
-from .simulation import SimulationResult
-from .sweep import SweepResult
+
+if TYPE_CHECKING:  # the results' modules are the commands' to import, not the figures'
+    from .codesign import CodesignResult
+    from .comparison import Comparison
+    from .model import Model
+    from .ocp import OptimalHop
+    from .simulation import SimulationResult
+    from .sweep import SweepResult
 
 
 def plot_simulation(result: SimulationResult, path: Path, zoom_s: float = 1.0) -> None:
@@ -54,8 +57,10 @@ def plot_simulation(result: SimulationResult, path: Path, zoom_s: float = 1.0) -
     axes[1, 0].legend(loc="upper right", fontsize=8)
     axes[0, 1].set_title(f"last {zoom_s:g} s", fontsize=10)
     m = result.model
+    solver = result.solver
     axes[0, 0].set_title(f"{m.name}: k = {m.spring.stiffness_N_m:g} N/m, "
-                         f"b = {m.damping_N_s_m:.3g} N s/m, {result.solver.name}", fontsize=10)
+                         f"b = {m.damping_N_s_m:.3g} N s/m, {solver.method} ({solver.engine} "
+                         "engine)", fontsize=10)
     fig.savefig(path, dpi=110)
 
 
@@ -157,7 +162,7 @@ def plot_optimal_hop(hop: OptimalHop, model: Model, path: Path) -> None:
                        ("bang-bang orbit", hop.bang_bang_hop)):
         if run is None:
             continue
-        t, x, p = run.trajectory.arrays()
+        t, x, p = run.time_s, run.states, run.params
         first = t <= (hop.period_s if label.startswith("optimal") else t[-1])
         curves.append((label, t[first], p[v_row, first], x[[0, 1, 4]][:, first], "default"))
     looks = {"optimal (prediction)": ("C0", 2.4, "-"), "optimal, replayed": ("C1", 1.0, "--"),

@@ -22,13 +22,13 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 import casadi as ca
-import control
 import numpy as np
 from scipy.optimize import brentq
 
 from .controllers import BangBang, StateEventController
 from .errors import InfeasibleError
 from .model import Model, with_fields
+from .integration import Integration
 from .orbit import SECTION, periodic_orbit
 
 _VOLTAGE_FIELD = "coil.max_voltage_V"
@@ -44,6 +44,7 @@ class ApexRegulator(StateEventController):
     name: ClassVar[str] = "apex-regulator"
     parameters_size: ClassVar[int] = BangBang.parameters_size
     guard_names: ClassVar[tuple[str, ...]] = BangBang.guard_names
+    hopper_events: ClassVar[frozenset[str]] = frozenset({"apex"})
     requested_height_m: float
     nominal_voltage_V: float
     max_voltage_V: float
@@ -87,7 +88,8 @@ class ApexRegulator(StateEventController):
 
 def design_apex_regulator(model: Model, requested_height_m: float,
                           height_weight: float = 1e6, integral_weight: float = 1e6,
-                          voltage_weight: float = 1.0) -> ApexRegulator:
+                          voltage_weight: float = 1.0,
+                          integration: Integration | None = None) -> ApexRegulator:
     """Design the regulator for ``model`` to hold ``requested_height_m`` [m].
 
     Parameters
@@ -99,6 +101,8 @@ def design_apex_regulator(model: Model, requested_height_m: float,
     height_weight, integral_weight, voltage_weight : float
         LQR weights per hop on the height error [1/m^2], its running sum [1/m^2] and the
         voltage change [1/V^2].
+    integration : Integration, optional
+        How the design's periodic orbits integrate.
 
     Raises
     ------
@@ -111,7 +115,8 @@ def design_apex_regulator(model: Model, requested_height_m: float,
     supply = model.coil.max_voltage_V
 
     def height(volts: float) -> float:
-        orbit = periodic_orbit(with_fields(model, {_VOLTAGE_FIELD: volts}), gradient_fields=())
+        orbit = periodic_orbit(with_fields(model, {_VOLTAGE_FIELD: volts}), gradient_fields=(),
+                               integration=integration)
         return orbit.apex_height_m
 
     highest = height(supply)
@@ -124,7 +129,7 @@ def design_apex_regulator(model: Model, requested_height_m: float,
                          f"{lowest:g} V gives ({height(lowest):.4g} m)")
     nominal = brentq(lambda v: height(v) - requested_height_m, lowest, supply, xtol=1e-6)
     orbit = periodic_orbit(with_fields(model, {_VOLTAGE_FIELD: nominal}),
-                           gradient_fields=(_VOLTAGE_FIELD,))
+                           gradient_fields=(_VOLTAGE_FIELD,), integration=integration)
     if not orbit.stable:
         raise ValueError(f"no stable bang-bang orbit at {nominal:.4g} V: {orbit.message}")
     a, b = orbit.return_map_jacobian, orbit.field_jacobian
@@ -133,6 +138,7 @@ def design_apex_regulator(model: Model, requested_height_m: float,
     q = np.zeros((5, 5))
     q[:4, :4] = height_weight * np.outer(_HEIGHT_ROW, _HEIGHT_ROW)
     q[4, 4] = integral_weight
+    import control  # here, not at start-up: see leap_opt.servo
     gains, _, _ = control.dlqr(a_aug, b_aug, q, [[voltage_weight]])
     apex = orbit.apex_state
     section = tuple(float(apex[i]) for i in SECTION)

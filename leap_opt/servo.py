@@ -29,13 +29,18 @@ from __future__ import annotations
 import math
 from collections.abc import Hashable
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import casadi as ca
-import control
 import numpy as np
 
 from .model import Model
+
+if TYPE_CHECKING:
+    import control
+
+# python-control (and the scipy.signal it loads) takes about half a second to import: it is
+# imported where a design or a frequency response needs it, not by every command at start-up.
 
 #: Table II: average breakaway stiction of the bearing [N], compressing and extending.
 STICTION_N = (-0.34, 0.35)
@@ -83,6 +88,7 @@ class CurrentServo:
     def plant(self) -> control.StateSpace:
         """The zero-order-hold discretised plant: state I [A], inputs (V, e) [V], output F
         [N]. (The servo keeps its matrices, so that it pickles for worker processes.)"""
+        import control
         return control.ss(*self.plant_matrices, self.sample_time_s)
 
     @property
@@ -94,6 +100,7 @@ class CurrentServo:
     @property
     def closed_loop(self) -> control.StateSpace:
         """The error dynamics under the feedback (its poles are :attr:`poles`)."""
+        import control
         a_aug, b_aug = self.augmented
         return control.ss(a_aug - b_aug @ self.gains[None, :], b_aug, np.eye(2),
                           np.zeros((2, 1)), self.sample_time_s)
@@ -152,6 +159,7 @@ class CurrentServo:
         Nyquist frequency. With L/R well under the sample period (the paper's coil at 1 kHz)
         it is the Nyquist frequency: the loop is as fast as its sampling; how fast it removes
         a resistance error is the integral action's, see :meth:`step`."""
+        import control
         a = self.model_pole
         response = control.ss([[a]], [[1 - a]], [[1.0]], [[0.0]], self.sample_time_s)
         nyquist = 0.5 / self.sample_time_s
@@ -181,6 +189,7 @@ def design_current_servo(model: Model, sample_rate_hz: float = 1000.0,
     """
     if not sample_rate_hz > 0:
         raise ValueError(f"sample_rate_hz must be > 0, got {sample_rate_hz}")
+    import control
     coil = model.coil
     r, ell, kf = coil.resistance_ohm, coil.inductance_H, coil.force_constant_N_A
     plant = control.c2d(control.ss([[-r / ell]], [[1 / ell, -1 / ell]], [[kf]], [[0.0, 0.0]]),
@@ -249,6 +258,7 @@ class SampledLoop:
     name: ClassVar[str] = "sampled"
     parameters_size: ClassVar[int] = 0
     guard_names: ClassVar[tuple[str, ...]] = ()
+    hopper_events: ClassVar[frozenset[str]] = frozenset()
     model: Model
     sample_rate_hz: float = 1000.0
     sensors: Sensors = Sensors()

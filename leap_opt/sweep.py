@@ -19,11 +19,13 @@ from typing import Any, Callable, Iterable, Protocol
 import numpy as np
 
 from .errors import LeapOptError
+from .controllers import BangBang
+from .integration import PRECISE_TOLERANCES, SIMULATION_TOLERANCES, Integration, prepared
 from .io import shipped_file
 from .model import Model
-from .schema import Config, check, read_config
 from .orbit import periodic_orbit
-from .simulation import INTEGRATORS, simulate
+from .schema import Config, check, read_config
+from .simulation import simulate
 
 
 #: How a point's height is found: the paper's long simulation, or the periodic orbit (faster
@@ -55,16 +57,24 @@ class SweepProblem(Config):
 
     ``method`` is ``simulate`` (the mean apex height over the second half of a
     ``duration_s`` trial, as the paper) or ``orbit`` (the periodic orbit's apex height).
-    ``model`` is a model file path relative to the problem file; ``--model`` overrides it.
+    ``integrator`` says how every point integrates (unset tolerances: the simulation's, or the
+    orbit's for ``method: orbit``). ``model`` is a model file path relative to the problem
+    file; ``--model`` overrides it.
     """
 
     name: str
     stiffness_N_m: StiffnessGrid
     damping_ratios: tuple[float, ...] = field(metadata=check(ge=0, min_len=1))
     duration_s: float = field(default=10.0, metadata=check(gt=0))
-    integrator: str = field(default="cvodes", metadata=check(choices=INTEGRATORS))
+    integrator: Integration = field(default_factory=Integration)
     method: str = field(default="simulate", metadata=check(choices=METHODS))
     model: str | None = None
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.method == "orbit" and self.integrator.method != "cvodes":
+            raise ValueError("integrator.method: periodic orbits integrate with cvodes (forward "
+                             f"sensitivities), not {self.integrator.method}")
 
 
 #: Model fields a sweep sets at every point (an override of them would be ignored).
@@ -96,13 +106,15 @@ class SweepPoint:
 
 @dataclass(frozen=True)
 class SweepResult:
-    """All points of a sweep, in grid order, and the best stiffness per damping ratio."""
+    """All points of a sweep, in grid order, and the best stiffness per damping ratio;
+    ``integration`` is how they were integrated (engine and tolerances resolved)."""
 
     problem: SweepProblem
     model: Model
     points: list[SweepPoint]
     wall_time_s: float
     workers: int
+    integration: Integration
 
     def best(self) -> list[dict[str, float]]:
         """Per damping ratio, the grid point of greatest height among those that succeeded."""
@@ -132,6 +144,7 @@ def _run_batch(model: Model, batch: list[tuple[float, float]], problem: SweepPro
             if problem.method == "orbit":
                 orbit = periodic_orbit(
                     design, fallback_duration_s=problem.duration_s,
+                    integration=problem.integrator, gradient_fields=(),
                     start=previous.start if previous else None,
                     start_jacobian=previous.return_map_jacobian if previous else None)
                 previous = orbit if orbit.stable else previous  # warm starts from stable ones
@@ -139,7 +152,7 @@ def _run_batch(model: Model, batch: list[tuple[float, float]], problem: SweepPro
                 method = "orbit" if orbit.stable else f"simulate ({orbit.status} orbit)"
             else:
                 height = simulate(design, duration=problem.duration_s,
-                                  integrator=problem.integrator).steady_state_height_m
+                                  integration=problem.integrator).steady_state_height_m
                 method = "simulate"
             status = "ok"
         except (LeapOptError, RuntimeError, ValueError) as exc:  # recorded; the sweep goes on
@@ -190,6 +203,9 @@ def run_sweep(problem: SweepProblem, model: Model, *, workers: int | None = None
     grid = [(float(k), float(z)) for z in problem.damping_ratios
             for k in problem.stiffness_N_m.values()]
     started = time.perf_counter()
+    tolerances = PRECISE_TOLERANCES if problem.method == "orbit" else SIMULATION_TOLERANCES
+    integration = prepared(problem.integrator, tolerances,
+                           len(model.coil.force_constant_profile), BangBang)
     if workers == 1:
         points = _run_batch(model, grid, problem, progress)
     else:
@@ -206,7 +222,8 @@ def run_sweep(problem: SweepProblem, model: Model, *, workers: int | None = None
                 if progress:
                     progress(len(future.result()))
         points = [done[key] for key in grid]
-    return SweepResult(problem, model, points, time.perf_counter() - started, workers)
+    return SweepResult(problem, model, points, time.perf_counter() - started, workers,
+                       integration)
 
 
 class NamesModelFile(Protocol):

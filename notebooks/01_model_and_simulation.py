@@ -152,7 +152,8 @@ result = leap_opt.simulate(model, duration=DURATION_S)
 stats = result.solver
 print(f"{result.hops} hops in {result.duration_s:g} s; steady-state foot clearance "
       f"{100 * result.steady_state_height_m:.2f} cm (mean apex over the second half)")
-print(f"{stats.name}: rtol {stats.rtol:g}, atol {stats.atol:g}, {stats.steps} steps, "
+print(f"{stats.method} on the {stats.engine} engine: rtol {stats.rtol:g}, atol {stats.atol:g}, "
+      f"{stats.steps} steps, "
       f"{stats.integrator_calls} integrator calls, {stats.events} events, "
       f"{stats.wall_time_s:.2f} s wall time")
 print(f"{result.time_s.size} recorded points; states: {', '.join(STATE_NAMES)}")
@@ -286,7 +287,8 @@ exact = math.sqrt(2 * drop / g)
 print(f"  exact touchdown time {1000 * exact:.6f} ms")
 print(f"  {'rtol':>8} {'atol':>8} {'error [s]':>11}")
 for rtol, atol in [(1e-4, 1e-5), (1e-6, 1e-8), (1e-9, 1e-11)]:
-    fall = leap_opt.simulate(model, duration=1.05 * exact, rtol=rtol, atol=atol)
+    fall = leap_opt.simulate(model, duration=1.05 * exact,
+                             integration=leap_opt.Integration(rtol=rtol, atol=atol))
     first = next(e for e in fall.events if e.kind == "touchdown")
     print(f"  {rtol:>8g} {atol:>8g} {first.time_s - exact:>11.2e}")
 

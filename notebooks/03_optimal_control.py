@@ -146,7 +146,7 @@ print(f"  nodes at the lower stop (within 1 um): {at_stop.sum()}; stroke at lift
       f"{1000 * stance.nodes[1, -1]:.3f} mm (stop at {1000 * q_max:g} mm); current at lift-off "
       f"{stance.nodes[4, -1]:.2f} A")
 bb_run = hop.bang_bang_hop
-bb_t, bb_x, _ = bb_run.trajectory.arrays()
+bb_t, bb_x = bb_run.time_s, bb_run.states
 bb_touchdown = next(e.time_s for e in bb_run.events if e.kind == "touchdown")
 print("bang-bang hop, ms after its touchdown:")
 for e in bb_run.events:
@@ -159,7 +159,7 @@ for e in bb_run.events:
 # %% [markdown]
 # The plot shows the hop three ways, time from the apex: the optimal profile as the NLP
 # predicts it (`hop.trajectory(model)`: the phases at their nodes, the ballistic flights in
-# closed form), its replay in the simulator (`hop.replay.run.trajectory.arrays()`, first hop)
+# closed form), its replay in the simulator (`hop.replay.run`, first hop)
 # and one hop of the bang-bang orbit (`hop.bang_bang_hop`, the initial guess). The simulator's
 # recorded parameters hold the applied voltage. Voltage, current and stroke are shown over
 # the stance, where the coil acts.
@@ -170,7 +170,7 @@ V_ROW = len(PHYSICAL_NAMES) + len(model.coil.force_constant_profile) + MODE_NAME
 
 def simulated(run, until_s):
     """Times, voltage, q1, q2, current of a simulator run up to ``until_s``."""
-    t, x, p = run.trajectory.arrays()
+    t, x, p = run.time_s, run.states, run.params
     keep = t <= until_s
     return t[keep], p[V_ROW, keep], x[0, keep], x[1, keep], x[4, keep]
 

@@ -14,5 +14,5 @@ optimal_problem: optimal_hop.yaml   # relative to this file; its objective is se
 mismatch: 0.2              # m1, b and Kf each -20 % and +20 %
 drop_factor: 2.0           # the disturbance: a drop from twice the steady height
 recovery_tolerance: 0.05   # recovered: every later apex within 5 % of the steady height
-rtol: 1.0e-4               # integrator tolerances (leap-opt simulate's)
-atol: 1.0e-5
+# how every run integrates (the designs' orbits take its engine, with their own tolerances)
+integrator: {engine: auto, method: cvodes, rtol: 1.0e-4, atol: 1.0e-5}

@@ -1,15 +1,56 @@
-"""Shared fixtures: paths of the shipped files and a helper to write small YAML files."""
+"""Shared fixtures: paths of the shipped files, a helper to write small YAML files, and the
+engines to test.
+
+The CasADi engine runs everywhere. The compiled engine runs where SUNDIALS and a C compiler are
+found; elsewhere its tests are skipped, except under ``CI=true`` on Python >= 3.12, where pip
+installs SUNDIALS with leap-opt (``sundials4py``): there a missing compiled engine is a failure.
+"""
 
 from __future__ import annotations
 
+import os
+import sys
 from pathlib import Path
 
 import pytest
 import yaml
 
+from leap_opt.integration import compiled_engine_problem
+
 ROOT = Path(__file__).resolve().parent.parent
 MODELS = ROOT / "models"
 PROBLEMS = ROOT / "problems"
+#: The compiled engine must be there (see the module docstring).
+COMPILED_REQUIRED = os.environ.get("CI") == "true" and sys.version_info >= (3, 12)
+
+
+#: How the line begins that the automatic engine prints once per process where it falls back to
+#: the CasADi engine.
+ENGINE_NOTICE = "leap-opt: using the CasADi engine"
+
+
+def error_lines(stderr: str) -> list[str]:
+    """The lines a command printed on stderr, less the automatic engine's notice (printed
+    before any work, so before any error)."""
+    return [line for line in stderr.strip().splitlines() if not line.startswith(ENGINE_NOTICE)]
+
+
+def require_compiled_engine() -> None:
+    """Skip the calling test where the compiled engine cannot run (fail where it must)."""
+    problem = compiled_engine_problem()
+    if problem is None:
+        return
+    if COMPILED_REQUIRED:
+        pytest.fail(f"the compiled engine must run here (CI on Python >= 3.12): {problem}")
+    pytest.skip(f"the compiled engine is not available: {problem}")
+
+
+@pytest.fixture(params=["compiled", "casadi"])
+def engine(request) -> str:
+    """Each engine by name (the compiled one only where it runs)."""
+    if request.param == "compiled":
+        require_compiled_engine()
+    return request.param
 
 
 @pytest.fixture

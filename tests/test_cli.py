@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from leap_opt import SolverError, cli
-from conftest import MODELS
+from conftest import MODELS, error_lines
 
 LEAP_OPT = Path(sys.executable).with_name("leap-opt")
 
@@ -31,7 +31,7 @@ def test_simulate_writes_a_run_folder_and_json(tmp_path):
         assert key in summary
     assert summary["model"]["spring"]["stiffness_N_m"] == 600
     assert {"residual_J", "electrical_in_J"} <= set(summary["energy"])
-    assert {"name", "rtol", "atol", "steps", "wall_time_s"} <= set(summary["solver"])
+    assert {"engine", "method", "rtol", "atol", "steps", "wall_time_s"} <= set(summary["solver"])
     assert summary["hops"] == len(summary["apex_heights_m"]) > 0
     assert sorted(p.name for p in out.iterdir()) == ["events.csv", "manifest.json",
                                                     "simulate.png", "trajectory.csv"]
@@ -60,7 +60,7 @@ def test_simulate_summary_and_default_folders_are_never_overwritten(tmp_path):
 def _one_line_error(proc: subprocess.CompletedProcess, status: int) -> str:
     assert proc.returncode == status, (proc.stdout, proc.stderr)
     assert "Traceback" not in proc.stderr
-    lines = proc.stderr.strip().splitlines()
+    lines = error_lines(proc.stderr)
     assert len(lines) == 1, proc.stderr
     return lines[0]
 
@@ -155,7 +155,7 @@ def test_sweep_command_json_and_files(tmp_path, write_yaml):
     ({"damping_ratios": []}, "damping_ratios: must have at least 1 entries, got 0"),
     ({"stiffness_N_m": {"start": 900, "stop": 500, "points": 3}},
      "stiffness_N_m.stop: must be >= start (900), got 500"),
-    ({"integrator": "lsoda"}, "integrator: must be one of cvodes, idas, got 'lsoda'"),
+    ({"integrator": "lsoda"}, "integrator.method: must be one of cvodes, idas, got 'lsoda'"),
     ({"duraton_s": 1}, "duraton_s: unknown field; did you mean 'duration_s'?"),
 ])
 def test_sweep_bad_problem_is_one_line_and_exit_2(tmp_path, write_yaml, edit, expected):

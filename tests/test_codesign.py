@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import error_lines
 
 from leap_opt import load_model
 from leap_opt.codesign import (DesignVariable, design_for_ratio, load_codesign_problem,
@@ -101,8 +102,8 @@ def test_energy_objective_needs_a_required_height(tmp_path, write_yaml):
                                    "tolerance": 1}]}, "e.yaml")
     proc = _run("codesign", "--problem", str(path), cwd=tmp_path)
     assert proc.returncode == 2
-    assert proc.stderr.strip() == (f"{path}: required_height_m: the energy objective needs a "
-                                   "required height")
+    assert error_lines(proc.stderr) == [f"{path}: required_height_m: the energy objective needs "
+                                        "a required height"]
 
 
 def test_an_infeasible_codesign_exits_1_after_writing_its_results(tmp_path, write_yaml):
@@ -113,7 +114,7 @@ def test_an_infeasible_codesign_exits_1_after_writing_its_results(tmp_path, writ
     proc = _run("codesign", "--problem", str(path), "--out", str(tmp_path / "run"),
                 cwd=tmp_path)
     assert proc.returncode == 1
-    (line,) = proc.stderr.strip().splitlines()
+    (line,) = error_lines(proc.stderr)
     assert line.startswith("1 of 1 damping ratios have no design: 0.1: infeasible: the highest")
     assert (tmp_path / "run" / "codesign.csv").exists()
 
@@ -161,7 +162,7 @@ def test_bad_design_is_one_line_and_exit_2(tmp_path, write_yaml, design, expecte
     proc = _run("codesign", "--problem", str(path), cwd=tmp_path)
     assert proc.returncode == 2, proc.stdout
     assert "Traceback" not in proc.stderr
-    (line,) = proc.stderr.strip().splitlines()
+    (line,) = error_lines(proc.stderr)
     assert line.startswith(f"{path}: {expected}")
 
 
@@ -188,6 +189,6 @@ def test_optimal_controller_refuses_fields_it_cannot_design(tmp_path, write_yaml
                                    "max": 0.06, "tolerance": 1e-4}]}, "x.yaml")
     proc = _run("codesign", "--problem", str(path), cwd=tmp_path)
     assert proc.returncode == 2, proc.stdout
-    (line,) = proc.stderr.strip().splitlines()
+    (line,) = error_lines(proc.stderr)
     assert line.startswith(f"{path}: design[0].path: controller.flight_threshold_m does not "
                            "enter the optimal-control problem")

@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 import pytest
+from conftest import error_lines
 
 from leap_opt import load_model, simulate
 from leap_opt.comparison import (CONTROLLER_NAMES, compare_controllers, comparison_rows,
@@ -163,7 +164,7 @@ def test_cli_writes_the_comparison(tmp_path, write_yaml):
 def test_cli_bad_input(tmp_path, args, status, message):
     proc = run("compare-controllers", *args, "--out", str(tmp_path / "x"), cwd=tmp_path)
     assert proc.returncode == status
-    lines = proc.stderr.strip().splitlines()
+    lines = error_lines(proc.stderr)
     assert message in lines[-1] and "Traceback" not in proc.stderr
     if not message.startswith("argument"):  # (argparse prints its usage first)
         assert len(lines) == 1

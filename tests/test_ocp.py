@@ -16,7 +16,8 @@ from leap_opt.dynamics import physical_parameters
 from leap_opt.model import load_model
 from leap_opt.ocp import (Intervals, OptimalHopProblem, interval_function,
                           load_optimal_hop_problem, optimal_hop)
-from leap_opt.simulation import LoopSettings, initial_state, run_hybrid, solver_for_model
+from leap_opt.integration import Integration
+from leap_opt.simulation import solver_for_model, start_state
 
 STIFFNESS, RATIO = 680.0, 0.1
 
@@ -116,11 +117,10 @@ def test_voltage_profile_switches_on_the_clock(model):
     """A profile's switches land exactly at touchdown + the interval lengths."""
     profile = VoltageProfile.from_arrays([[math.inf], [0.03, 0.05, math.inf], [math.inf]],
                                          [[0.0], [-10.0, 10.0, 0.0], [0.0]])
-    solver = solver_for_model(model, profile, 1e-6, 1e-8)
-    x = np.zeros(solver.n_state)
+    solver = solver_for_model(model, profile, Integration(rtol=1e-6, atol=1e-8))
+    x = start_state(model)
     x[:2] = model.stroke.max_m + 0.03, model.stroke.max_m
-    run = run_hybrid(solver, model, profile, initial_state(solver, model, profile, x), 0.4,
-                     LoopSettings())
+    run = solver.run(model, profile, solver.initial_state(model, profile, x), 0.4)
     touchdown = next(e.time_s for e in run.events if e.kind == "touchdown")
     switches = [(e.time_s, e.value) for e in run.events if e.kind == "voltage_switch"]
     assert switches[:3] == [(touchdown, -10.0), (pytest.approx(touchdown + 0.03, abs=1e-12), 10.0),

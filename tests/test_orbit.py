@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from leap_opt import load_model, simulate
+from leap_opt import Integration, load_model, simulate
 from leap_opt.orbit import periodic_orbit
 from leap_opt.sweep import StiffnessGrid, SweepProblem, run_sweep
 
@@ -40,7 +40,7 @@ def test_stable_orbits_match_long_simulations(model, ratio):
 def test_height_gradient_matches_central_differences(model, k, ratio):
     """Exact sensitivities through every event vs central differences of converged orbits
     (tight tolerances so that the differences resolve; measured agreement 1e-5 to 3e-4)."""
-    tight = dict(rtol=1e-8, atol=1e-10, tol=1e-9)
+    tight = dict(integration=Integration(rtol=1e-8, atol=1e-10), tol=1e-9)
     fields = ("spring.stiffness_N_m", "controller.flight_threshold_m")
     orbit = periodic_orbit(model.with_spring(k, ratio), gradient_fields=fields, **tight)
     for path, step in (("spring.stiffness_N_m", 1.0), ("controller.flight_threshold_m", 1e-5)):
@@ -58,9 +58,10 @@ def test_height_gradient_matches_central_differences(model, k, ratio):
 
 def test_no_stable_period_one_orbit_is_reported_and_falls_back(model):
     """A soft undamped spring alternates two hop heights (period 2): the orbit solver says so
-    and reports the long-simulation average."""
+    and reports the long-simulation average, simulated at the orbit's own tolerances."""
     design = model.with_spring(300.0, 0.0)
-    sim = simulate(design)
+    precise = Integration(rtol=1e-6, atol=1e-8)  # the orbit's: its fallback simulation's too
+    sim = simulate(design, integration=precise)
     assert np.abs(np.diff(sim.apex_heights_m[-4:])).min() > 1e-3  # period 2 in the simulation
     orbit = periodic_orbit(design, max_iter=6)
     assert orbit.status == "not converged" and "simulation average" in orbit.message

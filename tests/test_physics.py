@@ -16,11 +16,18 @@ import pytest
 from reference_scipy import simulate_reference
 
 from leap_opt import Lift, SolverError, load_model, model_from_dict, simulate
+from leap_opt.integration import Integration
 
 MODELS = Path(__file__).resolve().parent.parent / "models"
 MODEL_FILES = {"bell_kf": MODELS / "leap_table1.yaml",
                "constant_kf": MODELS / "leap_table1_constant_kf.yaml"}
 TIGHT = dict(rtol=1e-7, atol=1e-9)  # the tightest CVODES setting that currently runs everywhere
+
+
+def sim(model, engine: str, duration: float = 10.0, lift=None, **settings):
+    """``simulate`` with the given engine and integration settings."""
+    return simulate(model, duration=duration, lift=lift,
+                    integration=Integration(engine=engine, **settings))
 
 
 def _times(result, kind: str) -> np.ndarray:
@@ -51,7 +58,7 @@ def reference():
 
 # --- 1. static equilibrium ---------------------------------------------------------------------
 
-def test_static_equilibrium():
+def test_static_equilibrium(engine):
     """Coil off, standing on the ground at the spring's static compression: nothing moves.
 
     The model cannot start below the ground, so the foot starts at y = 0 and sinks into the
@@ -65,7 +72,7 @@ def test_static_equilibrium():
     data = base.to_dict()
     data["coil"]["max_voltage_V"] = 0.0
     data["initial"] = {"torso_height_m": q2_eq, "stroke_m": q2_eq}  # foot at y = 0
-    r = simulate(model_from_dict(data), duration=5.0)
+    r = sim(model_from_dict(data), engine, duration=5.0)
 
     kinds = [e.kind for e in r.events]
     assert kinds.count("touchdown") == 1 and "lift-off" not in kinds and r.hops == 0
@@ -79,7 +86,7 @@ def test_static_equilibrium():
 
 # --- 2. free fall ------------------------------------------------------------------------------
 
-def test_free_fall_touchdown_time():
+def test_free_fall_touchdown_time(engine):
     """From rest with the leg at its rest length, both masses fall together: the first
     touchdown is at sqrt(2 h / g), h = 0.1 m, with the stroke and current exactly untouched."""
     m = load_model()
@@ -87,7 +94,7 @@ def test_free_fall_touchdown_time():
     g = m.gravity_m_s2
     exact = math.sqrt(2 * h / g)
 
-    r = simulate(m, duration=0.16, rtol=1e-8, atol=1e-10)
+    r = sim(m, engine, duration=0.16, rtol=1e-8, atol=1e-10)
     (t_td,) = _times(r, "touchdown")
     assert abs(t_td - exact) < 1e-6  # measured 1.3e-8 s (integration error; events to 1e-9 s)
     before = r.time_s < t_td
@@ -98,7 +105,7 @@ def test_free_fall_touchdown_time():
 
     # At the default rtol 1e-4 the free-fall position error is ~4e-5 m (a few rtol x q1, with
     # CVODES restarting at order 1 in every scan window), i.e. ~3e-5 s on the touchdown time.
-    r = simulate(m, duration=0.16)
+    r = sim(m, engine, duration=0.16)
     (t_td,) = _times(r, "touchdown")
     assert abs(t_td - exact) < 1e-4  # measured 3.9e-5 s
 
@@ -117,26 +124,26 @@ def _kb_constant_model():
 
 
 @pytest.mark.parametrize("rtol, atol", [(1e-7, 1e-9), (1e-8, 1e-10)])
-def test_energy_audit_tight(rtol, atol):
+def test_energy_audit_tight(engine, rtol, atol):
     """Electrical energy in = copper + damper + contact losses + stored-energy change.
 
     Measured: relative residual 6e-8 at rtol 1e-7 and 8e-9 at rtol 1e-8 (it falls with the
     tolerance, as integration error should).
     """
-    r = simulate(load_model(), duration=10.0, rtol=rtol, atol=atol)
+    r = sim(load_model(), engine, rtol=rtol, atol=atol)
     e = r.energy
     assert e.electrical_in_J > 100  # ~177 J over 10 s
     assert abs(r.energy.residual_J) <= 1e-4 * e.electrical_in_J, e.to_dict()
 
 
 @pytest.mark.parametrize("variant", ["kb_follows_kf", "kb_constant"])
-def test_energy_audit_default_tolerances(variant):
+def test_energy_audit_default_tolerances(engine, variant):
     """At the default rtol 1e-4, atol 1e-5 the residual is integration error: measured 1.2e-4
     of the electrical input (0.02 J of 177 J). The bound 1e-3 is loose against that but still
     far below every term of the books (contact loss ~5 %, damper ~10 %, copper ~85 % of the
     input), so a missing or mis-signed term, or a wrong emf-mismatch account, would fail it."""
     model = load_model() if variant == "kb_follows_kf" else _kb_constant_model()
-    e = simulate(model, duration=10.0).energy
+    e = sim(model, engine).energy
     terms = e.to_dict()
     assert abs(e.residual_J) <= 1e-3 * e.electrical_in_J, terms
     assert e.copper_loss_J > 0 and e.damper_loss_J > 0 and e.contact_loss_J > 0
@@ -146,13 +153,13 @@ def test_energy_audit_default_tolerances(variant):
         assert abs(e.emf_mismatch_J) > 10 * abs(e.residual_J)  # the term matters here
 
 
-def test_a_lift_drops_the_hopper_and_the_audit_counts_its_work():
+def test_a_lift_drops_the_hopper_and_the_audit_counts_its_work(engine):
     """A :class:`Lift` in the middle of a run: at an apex the foot is put at the lifted height
     and falls from there (its touchdown comes about sqrt(2 h / g) later: the leg is not quite
     rigid on its stop at an apex), and the audit closes with the lift's potential energy,
     (m1 + m2) g times the rise, as an input."""
     model = load_model()
-    r = simulate(model, duration=3.0, rtol=1e-8, atol=1e-10, lift=Lift(1.5, 0.08))
+    r = sim(model, engine, duration=3.0, rtol=1e-8, atol=1e-10, lift=Lift(1.5, 0.08))
     (lift,) = [e for e in r.events if e.kind == "lift"]
     apexes = [e for e in r.events if e.kind == "apex"]
     before = [e for e in apexes if e.time_s <= lift.time_s][-1]
@@ -171,7 +178,7 @@ def test_a_lift_drops_the_hopper_and_the_audit_counts_its_work():
 
 # --- 4. two integrators ------------------------------------------------------------------------
 
-def test_cvodes_and_idas_agree():
+def test_cvodes_and_idas_agree(engine):
     """Steady-state height from CVODES (ODE form) and IDAS (DAE form) within 1e-3 relative.
 
     At the default tolerances they differ by ~2e-3 (each ~1e-3 to 2e-3 from the scipy
@@ -180,8 +187,8 @@ def test_cvodes_and_idas_agree():
     (``suppress_algebraic``) to run at tight tolerances.
     """
     tol = dict(rtol=1e-6, atol=1e-8)
-    cvodes = simulate(load_model(), duration=10.0, integrator="cvodes", **tol)
-    idas = simulate(load_model(), duration=10.0, integrator="idas", **tol)
+    cvodes = sim(load_model(), engine, method="cvodes", **tol)
+    idas = sim(load_model(), engine, method="idas", **tol)
     h_c, h_i = cvodes.steady_state_height_m, idas.steady_state_height_m
     assert h_c > 0.02
     assert abs(h_i - h_c) <= 1e-3 * h_c
@@ -191,14 +198,14 @@ def test_cvodes_and_idas_agree():
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", list(MODEL_FILES))
-def test_reference_steady_state_height(name, reference):
+def test_reference_steady_state_height(engine, name, reference):
     """leap-opt at its defaults vs the scipy oracle over 10 s: within 1 %.
 
     Measured (bell Kf): 0.037091 vs 0.037134 m, 1.2e-3 relative; the oracle agrees with
     leap-opt at rtol 1e-7 to 5e-8.
     """
     ref = reference(name)
-    r = simulate(load_model(MODEL_FILES[name]), duration=10.0)
+    r = sim(load_model(MODEL_FILES[name]), engine)
     assert ref.steady_state_height_m > 0.02
     assert abs(r.steady_state_height_m - ref.steady_state_height_m) <= 0.01 * \
         ref.steady_state_height_m
@@ -206,7 +213,7 @@ def test_reference_steady_state_height(name, reference):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", list(MODEL_FILES))
-def test_reference_event_times(name, reference):
+def test_reference_event_times(engine, name, reference):
     """Touchdowns, lift-offs and apexes of the first five hops, located, not stepped over.
 
     At rtol 1e-7 leap-opt's touchdown times match the oracle to <= 5e-7 s (bell Kf); an event
@@ -215,7 +222,7 @@ def test_reference_event_times(name, reference):
     """
     ref = reference(name)
     model = load_model(MODEL_FILES[name])
-    r = simulate(model, duration=10.0, **TIGHT)
+    r = sim(model, engine, **TIGHT)
     assert _alternates(_ground_sequence(e.kind for e in r.events))
     assert _alternates(_ground_sequence(ref.kinds()))
     n = 5
@@ -226,7 +233,7 @@ def test_reference_event_times(name, reference):
     np.testing.assert_allclose(r.apex_times_s[:n], ref.apex_times_s[:n], rtol=0, atol=1e-5)
     np.testing.assert_allclose(r.apex_heights_m[:n], ref.apex_heights_m[:n], rtol=0, atol=1e-6)
 
-    coarse = simulate(model, duration=10.0)
+    coarse = sim(model, engine)
     np.testing.assert_allclose(_times(coarse, "touchdown")[:3], ref.touchdown_times_s[:3],
                                rtol=0, atol=1e-3)
 
@@ -234,7 +241,7 @@ def test_reference_event_times(name, reference):
 # --- 6. touchdowns never missed ----------------------------------------------------------------
 
 @pytest.mark.parametrize("stiffness", [100.0, 10000.0])
-def test_touchdowns_never_missed(stiffness):
+def test_touchdowns_never_missed(engine, stiffness):
     """Very soft (bottoms out on the min stop every stance, small hops) and very stiff (the hops
     die out after three) springs, 3 s: ground events alternate and match the oracle one for one.
 
@@ -247,12 +254,14 @@ def test_touchdowns_never_missed(stiffness):
     ref_ground = _ground_sequence(ref.kinds())
     assert _alternates(ref_ground) and len(ref_ground) >= 7
 
-    default = simulate(model, duration=duration)
-    fine_scan = simulate(model, duration=duration, max_scan_interval_s=1e-5)
-    for r in (default, fine_scan):
+    default = sim(model, engine, duration=duration)
+    runs = [default]
+    if engine == "casadi":  # its guards are scanned on a grid: a finer one finds the same
+        runs.append(sim(model, engine, duration=duration, max_scan_interval_s=1e-5))
+    for r in runs:
         assert _ground_sequence(e.kind for e in r.events) == ref_ground
 
-    accurate = simulate(model, duration=duration, rtol=1e-6, atol=1e-8)
+    accurate = sim(model, engine, duration=duration, rtol=1e-6, atol=1e-8)
     assert _ground_sequence(e.kind for e in accurate.events) == ref_ground
     np.testing.assert_allclose(_times(accurate, "touchdown"), ref.touchdown_times_s, rtol=0,
                                atol=5e-5)
@@ -262,11 +271,11 @@ def test_touchdowns_never_missed(stiffness):
 
 # --- 7. failures are reported, not hidden ----------------------------------------------------
 
-def test_integrator_failure_raises_with_the_solver_reason():
+def test_integrator_failure_raises_with_the_solver_reason(engine):
     with pytest.raises(SolverError, match="cvodes failed: .*CV_TOO_MUCH_WORK"):
-        simulate(load_model(), duration=1.0, max_steps=3)
+        sim(load_model(), engine, duration=1.0, max_steps=10)
 
 
-def test_chattering_is_stopped_with_a_clear_error():
-    with pytest.raises(SolverError, match="more than 5 events by t = "):
-        simulate(load_model(), duration=1.0, max_events=5)
+def test_chattering_is_stopped_with_a_clear_error(engine):
+    with pytest.raises(SolverError, match="more than 10 events by t = "):
+        sim(load_model(), engine, duration=1.0, max_events=10)

@@ -10,7 +10,7 @@ import control
 import numpy as np
 import pytest
 
-from leap_opt import load_model, simulate
+from leap_opt import Integration, load_model, simulate
 from leap_opt.servo import SampledLoop, Sensors, design_current_servo
 
 
@@ -82,9 +82,10 @@ def test_current_noise_is_seeded():
 
 def test_sampled_bang_bang_matches_the_continuous_law(model):
     """Perfect sensors at 2 kHz: the same hops as the located-event law within 1 %."""
-    continuous = simulate(model, duration=2.0, rtol=1e-6, atol=1e-8)
+    precise = Integration(rtol=1e-6, atol=1e-8)
+    continuous = simulate(model, duration=2.0, integration=precise)
     sampled = simulate(model, SampledLoop(model, 2000.0, Sensors.perfect()), duration=2.0,
-                       rtol=1e-6, atol=1e-8)
+                       integration=precise)
     assert sampled.hops == continuous.hops
     np.testing.assert_allclose(sampled.apex_heights_m, continuous.apex_heights_m, rtol=0.01)
     switches = [e.time_s for e in sampled.events if e.kind == "voltage_switch"]

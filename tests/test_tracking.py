@@ -8,7 +8,7 @@ import control
 import numpy as np
 import pytest
 
-from leap_opt import load_model, simulate
+from leap_opt import Integration, load_model, simulate
 from leap_opt.dynamics import physical_parameters
 from leap_opt.model import with_fields
 from leap_opt.ocp import interval_function, optimal_hop
@@ -72,8 +72,9 @@ def test_riccati_recursion_converges_to_dlqr():
 def test_on_its_own_model_the_tracker_plays_the_profile(model, hop):
     tracker = design_profile_tracker(model, hop)
     start = from_apex(model, hop)
-    tracked = simulate(start, tracker, duration=3.0, rtol=1e-6, atol=1e-8)
-    replayed = simulate(start, hop.controller(), duration=3.0, rtol=1e-6, atol=1e-8)
+    precise = Integration(rtol=1e-6, atol=1e-8)
+    tracked = simulate(start, tracker, duration=3.0, integration=precise)
+    replayed = simulate(start, hop.controller(), duration=3.0, integration=precise)
     assert tracked.hops >= 8
     np.testing.assert_allclose(tracked.apex_heights_m, replayed.apex_heights_m[:tracked.hops],
                                rtol=2e-3)

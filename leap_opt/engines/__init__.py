@@ -1,0 +1,12 @@
+"""The engines that integrate the hopper, each a :class:`~leap_opt.hybrid.HybridSolver`:
+:mod:`~leap_opt.engines.compiled` (CVODES / IDAS root finding in C) and
+:mod:`~leap_opt.engines.casadi_engine` (CasADi's integrators, events located in Python).
+:mod:`leap_opt.integration` chooses between them; a third engine is one more class here."""
+
+from .casadi_engine import CasadiSolver
+from .compiled import CompiledSolver
+
+#: Engine name -> solver class.
+ENGINE_CLASSES = {"compiled": CompiledSolver, "casadi": CasadiSolver}
+
+__all__ = ["ENGINE_CLASSES", "CasadiSolver", "CompiledSolver"]

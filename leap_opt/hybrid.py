@@ -1,0 +1,381 @@
+"""The hopper as a hybrid system, apart from any engine that integrates it.
+
+The discrete state (:class:`HybridState`) is which contacts push, whether a foot apex is
+awaited, and the controller's branch; with the model it gives the parameter vector of the
+mode (:func:`mode_parameters`), in which the right-hand side is smooth. A mode ends where one of
+its guards (:attr:`HybridSolver.guard_names`: the three contacts, the controller's guards, the
+apex) crosses from >= 0 to < 0, or where the controller's clock says
+(:meth:`~leap_opt.controllers.Controller.next_time_event`). :meth:`HybridSolver.apply_crossings`
+is what happens there, in Python; the compiled engine applies the same rules in C for the
+contacts, the apex and the bang-bang law, and calls back here for everything else.
+
+:class:`HybridSolver` is the interface of an engine (:mod:`leap_opt.engines`): ``run``
+integrates from a hybrid state, ``propagate`` integrates one mode with the sensitivities the
+periodic-orbit solver needs. The CasADi functions every engine shares (signals, stored
+energies, the guards and their derivatives) are built here.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Hashable
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any, Callable
+
+import casadi as ca
+import numpy as np
+
+from .controllers import Controller
+from .dynamics import CONTACT_NAMES, HopperDynamics, Mode, physical_parameters
+from .model import Model
+
+#: The kind of event when a contact starts or stops pushing.
+CONTACT_EVENTS = {
+    ("ground", True): "touchdown", ("ground", False): "lift-off",
+    ("max_stop", True): "max_stop_contact", ("max_stop", False): "max_stop_release",
+    ("min_stop", True): "min_stop_contact", ("min_stop", False): "min_stop_release",
+}
+#: A guard fires below ``-FIRE_TOL``: round-off on an idle guard is not a crossing.
+FIRE_TOL = 1e-12
+_CHUNK = 512  # columns per call when evaluating signals along a trajectory
+
+
+@dataclass(frozen=True)
+class Event:
+    """One located event.
+
+    Attributes
+    ----------
+    time_s : float
+        When it happened [s].
+    kind : str
+        ``touchdown``, ``lift-off``, ``max_stop_contact``/``_release``, ``min_stop_contact``/
+        ``_release``, ``voltage_switch``, ``apex`` or ``lift`` (a :class:`Lift`, at the time
+        of the apex it follows). Contact events follow the contact law of
+        eq (5): it stops pushing when the penetration ends *or* when the surface would have to
+        relax faster than ``vmax``, so a ``lift-off`` can happen with the foot still slightly
+        below the ground (it rises faster than ``vmax``), and may be followed by a touchdown
+        without an apex in between.
+    value : float
+        The new voltage [V] for ``voltage_switch``, the foot height [m] for ``apex`` and
+        ``lift`` (after the lift), else NaN.
+    """
+
+    time_s: float
+    kind: str
+    value: float = math.nan
+
+
+@dataclass(frozen=True)
+class Lift:
+    """A disturbance: at the first foot apex at or after ``after_s`` [s] the hopper is lifted,
+    its state otherwise unchanged, until the foot is ``height_m`` [m] above the ground; then it
+    falls from there (a drop from that height in the middle of a run, with the controller's
+    state as steady hopping left it). The controller hears that apex with the lifted state."""
+
+    after_s: float
+    height_m: float
+
+    def __post_init__(self) -> None:
+        if not self.height_m > 0:
+            raise ValueError(f"height_m must be > 0, got {self.height_m}")
+
+
+@dataclass(frozen=True)
+class HybridState:
+    """Continuous and discrete state of the hopper at one instant.
+
+    ``x`` is the integrated state (``STATE_NAMES`` then the energy integrals), ``contacts`` the
+    active contacts (``CONTACT_NAMES``), ``armed`` whether a foot apex is awaited, ``branch``
+    the controller's branch.
+    """
+
+    x: np.ndarray
+    contacts: tuple[bool, bool, bool]
+    armed: bool
+    branch: Hashable
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One mode of a run: from ``x0`` at ``t0`` under parameters ``p`` to the crossing of the
+    guards ``fired`` (indices) at ``t1``, where the state is ``x1``; ``after`` is the hybrid state
+    there and ``p_next`` the next mode's parameters. ``fired`` is empty for a segment ended by
+    the controller's clock and for the last, time-limited one."""
+
+    t0: float
+    x0: np.ndarray
+    p: np.ndarray
+    t1: float
+    x1: np.ndarray
+    fired: tuple[int, ...]
+    after: HybridState
+    p_next: np.ndarray
+
+
+@dataclass
+class HybridRun:
+    """What :meth:`HybridSolver.run` produced.
+
+    Attributes
+    ----------
+    time_s : ndarray, shape (N,)
+        Recorded times [s]: at least one point per output interval, every event, the end.
+    states : ndarray, shape (n_state, N)
+        The integrated state at those times.
+    param_table : ndarray, shape (n_p, K)
+        The parameter vectors of the run's modes.
+    param_index : ndarray of int, shape (N,)
+        Which of them was in force at each recorded time (:attr:`params` spells it out).
+    events : list of Event
+    final : HybridState
+        Where the run ended.
+    t_end : float
+        When it ended [s].
+    lift_work_J : float
+        The potential energy a :class:`Lift` added [J].
+    branches : list of (float, Hashable)
+        The controller's branches, each with the time [s] from which it held.
+    make_segments : callable
+        Builds the run's segments on first use (:attr:`segments`).
+    """
+
+    time_s: np.ndarray
+    states: np.ndarray
+    param_table: np.ndarray
+    param_index: np.ndarray
+    events: list[Event]
+    final: HybridState
+    t_end: float
+    lift_work_J: float
+    branches: list[tuple[float, Hashable]]
+    make_segments: Callable[[], list[Segment]] = field(repr=False)
+
+    @cached_property
+    def params(self) -> np.ndarray:
+        """The parameter vector in force at every recorded time, shape (n_p, N)."""
+        return self.param_table[:, self.param_index]
+
+    @cached_property
+    def segments(self) -> list[Segment]:
+        """The run's modes in time order (built on first use: the orbit solver needs them)."""
+        return self.make_segments()
+
+
+def mode_parameters(model: Model, controller: Controller, state: HybridState,
+                    physical: np.ndarray | None = None) -> np.ndarray:
+    """The integrator's parameter vector for ``model`` in the mode of ``state``
+    (``physical``: ``physical_parameters(model)``, if already at hand)."""
+    mode = Mode(*state.contacts, controller.voltage(model, state.branch), state.armed,
+                controller.parameters(model, state.branch))
+    if physical is None:
+        physical = physical_parameters(model)
+    return np.concatenate([physical, mode.values()])
+
+
+class _Buffered:
+    """Evaluate a CasADi Function in place on preallocated NumPy arrays.
+
+    Converting between ``casadi.DM`` and NumPy costs more than integrating a short window, so
+    every hot function is evaluated through ``Function.buffer()``. The returned arrays are views
+    that the next call overwrites: copy what you keep.
+    """
+
+    def __init__(self, fn: ca.Function, inputs: tuple[str, ...], outputs: tuple[str, ...]) -> None:
+        # a buffer holds nonzeros only: every array must be dense to be read as a matrix
+        assert all(fn.sparsity_in(fn.index_in(n)).is_dense() for n in inputs), fn
+        assert all(fn.sparsity_out(fn.index_out(n)).is_dense() for n in outputs), fn
+        self.buffer, self._evaluate = fn.buffer()
+        self.args = [self._bind(fn.size_in(fn.index_in(n)), self.buffer.set_arg, fn.index_in(n))
+                     for n in inputs]
+        self.results = [self._bind(fn.size_out(fn.index_out(n)), self.buffer.set_res,
+                                   fn.index_out(n)) for n in outputs]
+
+    @staticmethod
+    def _bind(shape: tuple[int, int], setter: Any, index: int) -> np.ndarray:
+        storage = np.zeros(shape[::-1])  # CasADi is column-major: store the transpose
+        setter(index, memoryview(storage))
+        return storage.T
+
+    def __call__(self, *values: Any) -> list[np.ndarray]:
+        for target, value in zip(self.args, values):
+            target[...] = value if np.shape(value) == target.shape else \
+                np.reshape(value, target.shape)
+        self._evaluate()
+        return self.results
+
+
+class _PendingLift:
+    """A :class:`Lift` not yet applied, and the work it did once it was."""
+
+    def __init__(self, model: Model, lift: Lift | None) -> None:
+        self.lift = lift
+        self.weight_N = (model.torso_mass_kg + model.foot_mass_kg) * model.gravity_m_s2
+        self.work_J = 0.0
+
+    def due(self, t: float) -> bool:
+        """Whether an apex at ``t`` is the one to lift at."""
+        return self.lift is not None and t >= self.lift.after_s
+
+    def apply(self, t: float, x: np.ndarray, events: list[Event]) -> np.ndarray:
+        """The state lifted at the apex ``t`` (a copy), with its event recorded."""
+        raised = self.lift.height_m - (x[0] - x[1])
+        x = x.copy()
+        x[0] += raised
+        self.work_J += self.weight_N * raised
+        events.append(Event(float(t), "lift", self.lift.height_m))
+        self.lift = None
+        return x
+
+
+class HybridSolver:
+    """An engine's solver for one :class:`~leap_opt.integration.Integration`, Kf profile size
+    and controller class (the guards depend on the branch only through the controller's
+    parameters, so one solver serves every instance of the class).
+
+    Subclasses implement :meth:`run` and :meth:`propagate`, and count their work in
+    :attr:`steps` (internal integrator steps) and :attr:`calls` (integrator calls).
+    """
+
+    #: The engine's name in results and manifests.
+    engine: str = ""
+
+    def __init__(self, settings: Any, n_profile: int, controller_class: type) -> None:
+        self.settings = settings
+        # object.__new__ skips the fields the guards do not use (see leap_opt.controllers)
+        self.controller_class = controller_class
+        controller = object.__new__(controller_class)
+        self.dynamics = dyn = HopperDynamics(n_profile, controller.parameters_size)
+        self.n_state = dyn.xe.shape[0]
+        self.guard_names = CONTACT_NAMES + controller.guard_names + ("apex",)
+        self.guards = dyn.guards(controller.guards(dyn.x, dyn.controller_parameters))
+        self.guard_rates = ca.jtimes(self.guards, dyn.x, dyn.ode)
+        point = ca.Function("point", [dyn.xe, dyn.p],
+                            [dyn.ode_with_energy, self.guards, self.guard_rates], ["x", "p"],
+                            ["rhs", "g", "rate"])
+        self.points = _Buffered(point.map("pair", "serial", 2, [1], []), ("x", "p"),
+                                ("rhs", "g", "rate"))
+        energy = ca.Function("stored_energy", [dyn.xe, dyn.p], [dyn.stored_energy], ["x", "p"],
+                             ["e"])
+        self.stored_energy = _Buffered(energy.map(2), ("x", "p"), ("e",))
+        signals = dyn.outputs()
+        self.signal_names = tuple(signals)
+        signal_fn = ca.Function("signals", [dyn.xe, dyn.p], [ca.vertcat(*signals.values())],
+                                ["x", "p"], ["s"])
+        self.signal_chunk = _Buffered(signal_fn.map(_CHUNK), ("x", "p"), ("s",))
+        self.calls = 0
+
+    # --- what every engine shares --------------------------------------------------------
+
+    def at_points(self, a: np.ndarray, b: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Right-hand side, guards and guard rates at two states (columns; copies)."""
+        rhs, g, rate = self.points(np.column_stack([a, b]), p)
+        return rhs.copy(), g.copy(), rate.copy()
+
+    def initial_state(self, model: Model, controller: Controller,
+                      x: np.ndarray) -> HybridState:
+        """The discrete state at ``x``: contacts active where their law pushes, the
+        controller's initial branch, no apex awaited."""
+        branch = controller.initial_branch(model, x)
+        free = HybridState(x, (False, False, False), False, branch)
+        margins = -self.at_points(x, x, mode_parameters(model, controller, free))[1][:3, 0]
+        return HybridState(x, tuple(bool(m > FIRE_TOL) for m in margins), False, branch)
+
+    @cached_property
+    def guard_derivatives(self) -> _Buffered:
+        """Right-hand side and the guards' Jacobians w.r.t. the state and the parameters."""
+        dyn = self.dynamics
+        fn = ca.Function("guard_derivatives", [dyn.xe, dyn.p],
+                         [dyn.ode_with_energy, ca.densify(ca.jacobian(self.guards, dyn.xe)),
+                          ca.densify(ca.jacobian(self.guards, dyn.p))], ["x", "p"],
+                         ["rhs", "gx", "gp"])
+        return _Buffered(fn, ("x", "p"), ("rhs", "gx", "gp"))
+
+    def signals(self, run: HybridRun) -> np.ndarray:
+        """The derived signals at every recorded point of ``run``, shape (n_signals, N)."""
+        x, p = run.states, run.params
+        out = np.empty((len(self.signal_names), x.shape[1]))
+        for start in range(0, x.shape[1], _CHUNK):
+            stop = min(start + _CHUNK, x.shape[1])
+            pad = _CHUNK - (stop - start)  # repeat the last column to fill the chunk
+            cols = np.concatenate([np.arange(start, stop), np.full(pad, stop - 1)])
+            (values,) = self.signal_chunk(x[:, cols], p[:, cols])
+            out[:, start:stop] = values[:, :stop - start]
+        return out
+
+    def apply_crossings(self, model: Model, controller: Controller, t: float, x: np.ndarray,
+                        crossed: tuple[int, ...], state: HybridState, events: list[Event],
+                        lift: _PendingLift) -> tuple[HybridState, bool]:
+        """The hybrid state after the guards ``crossed`` fired at ``t`` (state ``x``), in guard
+        order: contacts toggle (the ground also arms or disarms the apex, and the controller
+        hears touchdown and lift-off), an apex is recorded (a due lift applied, then the
+        controller hears it), a controller guard switches the branch; then a changed voltage
+        is recorded. Returns the new state and whether an apex was among them."""
+        contacts, armed, branch = list(state.contacts), state.armed, state.branch
+        before = controller.voltage(model, branch)
+        apex = False
+        n_contacts = len(CONTACT_NAMES)
+        for i in crossed:
+            name = self.guard_names[i]
+            if i < n_contacts:
+                contacts[i] = not contacts[i]
+                kind = CONTACT_EVENTS[(name, contacts[i])]
+                events.append(Event(float(t), kind))
+                if name == "ground":
+                    armed = not contacts[i]
+                    branch = controller.after_hopper_event(kind, float(t), x, branch)
+            elif name == "apex":
+                armed, apex = False, True
+                events.append(Event(float(t), "apex", float(x[0] - x[1])))
+                if lift.due(t):
+                    x = lift.apply(t, x, events)
+                branch = controller.after_hopper_event("apex", float(t), x, branch)
+            else:
+                branch = controller.after_event(i - n_contacts, x, branch)
+        after = controller.voltage(model, branch)
+        if after != before:
+            events.append(Event(float(t), "voltage_switch", after))
+        return HybridState(x, tuple(contacts), armed, branch), apex
+
+    def apply_clock(self, model: Model, controller: Controller, t: float, state: HybridState,
+                    events: list[Event]) -> HybridState:
+        """The hybrid state after the controller's time event at ``t``."""
+        before = controller.voltage(model, state.branch)
+        branch = controller.after_time_event(t, state.x, state.branch)
+        after = controller.voltage(model, branch)
+        if after != before:
+            events.append(Event(float(t), "voltage_switch", after))
+        return HybridState(state.x, state.contacts, state.armed, branch)
+
+    # --- what each engine implements -----------------------------------------------------
+
+    def run(self, model: Model, controller: Controller, start: HybridState, duration: float,
+            *, output_interval_s: float = 1e-3, stop_at_apex: bool = False,
+            lift: Lift | None = None) -> HybridRun:
+        """Integrate from ``start`` (at time 0) for ``duration`` seconds, or to the first foot
+        apex if ``stop_at_apex``, applying ``lift`` if given.
+
+        Raises
+        ------
+        SolverError
+            If the integrator fails or the run chatters; the message says why.
+        """
+        raise NotImplementedError
+
+    def propagate(self, x0: np.ndarray, p: np.ndarray, span_s: float, dx: np.ndarray,
+                  dp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Over one mode of ``span_s`` seconds from ``x0`` under ``p``: the end state, and how
+        the perturbations ``dx`` (columns, of the start state) and ``dp`` (columns, of the
+        parameters) move it: ``(dx(span)/dx0) dx + (dx(span)/dp) dp`` (CVODES forward
+        sensitivities)."""
+        raise NotImplementedError
+
+
+def apex_segments(solver: HybridSolver, run: HybridRun) -> list[Segment]:
+    """The segments of ``run`` that ended at a foot apex, in time order."""
+    return [s for s in run.segments if s.fired and solver.guard_names[s.fired[0]] == "apex"]
+
+
+__all__ = ["CONTACT_EVENTS", "Event", "HybridRun", "HybridSolver", "HybridState", "Lift",
+           "Segment", "apex_segments", "mode_parameters"]
