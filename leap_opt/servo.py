@@ -29,6 +29,7 @@ from __future__ import annotations
 import math
 from collections.abc import Hashable
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import TYPE_CHECKING, ClassVar
 
 import casadi as ca
@@ -94,7 +95,7 @@ class CurrentServo:
     @property
     def augmented(self) -> tuple[np.ndarray, np.ndarray]:
         """``(A, B)`` of the error dynamics ``[I - I_m, z]`` under the voltage input."""
-        a, b = float(self.plant.A[0, 0]), float(self.plant.B[0, 0])
+        a, b = float(self.plant_matrices[0][0, 0]), float(self.plant_matrices[1][0, 0])
         return np.array([[a, 0.0], [1.0, 1.0]]), np.array([[b], [0.0]])
 
     @property
@@ -109,7 +110,7 @@ class CurrentServo:
     def model_pole(self) -> float:
         """The reference model's pole, ``exp(-R T / L)``: how much of a current step is still
         missing after one sample."""
-        return float(self.plant.A[0, 0])
+        return float(self.plant_matrices[0][0, 0])
 
     def voltage(self, current_ref_A: float, current_A: float, emf_V: float,
                 state: tuple[float, float]) -> tuple[float, tuple[float, float]]:
@@ -210,7 +211,7 @@ class Sensors:
 
     ``stroke_counts_per_m`` None means an exact stroke; the stroke rate is then exact too, else
     the difference of two quantised samples over the period. The current noise is Gaussian,
-    seeded per sample (``seed``, sample index), so a run is repeatable.
+    a function of ``seed`` and the sample index, so a run is repeatable.
     """
 
     stroke_counts_per_m: float | None = STROKE_COUNTS_PER_M
@@ -240,9 +241,20 @@ class Sensors:
         """The current as the sensor reads it at sample ``sample`` [A]."""
         noise = 0.0
         if self.current_noise_A > 0:
-            noise = float(np.random.default_rng([self.seed, sample]).normal(0.0,
-                                                                            self.current_noise_A))
+            block, index = divmod(sample, _NOISE_BLOCK)
+            noise = self.current_noise_A * float(_unit_noise(self.seed, block)[index])
         return current_A + self.current_bias_A + noise
+
+
+_NOISE_BLOCK = 1024
+
+
+@lru_cache(maxsize=64)
+def _unit_noise(seed: int, block: int) -> np.ndarray:
+    """Standard normal draws for the samples ``block * _NOISE_BLOCK`` onwards: a function of
+    the seed and the sample alone (a run is repeatable, whatever else was drawn before), drawn
+    a block at a time (a generator per sample cost 30 us, more than a sample's integration)."""
+    return np.random.default_rng([seed, block]).standard_normal(_NOISE_BLOCK)
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,7 @@ The recorded trajectory holds the points of the output grid (multiples of
 
 from __future__ import annotations
 
+import bisect
 import ctypes
 import math
 import tempfile
@@ -38,9 +39,9 @@ from ..hybrid import (FIRE_TOL, Event, HybridRun, HybridSolver, HybridState, Lif
 from ..model import Model
 from .build import Built, EngineUnavailable, build_library
 
-#: Event kinds in the order of the driver's codes.
+#: Event kinds in the order of the driver's codes (``lift`` is Python's alone).
 EVENT_KINDS = ("touchdown", "lift-off", "max_stop_contact", "max_stop_release",
-               "min_stop_contact", "min_stop_release", "voltage_switch", "apex")
+               "min_stop_contact", "min_stop_release", "voltage_switch", "apex", "lift")
 #: What the driver's ``leap_run`` returns.
 _END, _PYTHON, _APEX, _FULL, _ERROR, _CHATTER = 0, 1, 2, 3, -1, -2
 _LAW_PYTHON, _LAW_BANG_BANG = 0, 1
@@ -107,6 +108,11 @@ class _Run(ctypes.Structure):
     ]
 
 
+def _chattering(max_events: int, t: float) -> SolverError:
+    return SolverError(f"more than {max_events} events by t = {t:.6g} s (chattering between "
+                       "modes?)")
+
+
 def _pointer(array: np.ndarray) -> Any:
     return array.ctypes.data_as(ctypes.POINTER(np.ctypeslib.as_ctypes_type(array.dtype)))
 
@@ -159,65 +165,92 @@ def load_library(n_profile: int, controller_class: type) -> tuple[ctypes.CDLL, B
                                     f"{again} (first attempt: {exc})") from None
 
 
-class _Buffers:
-    """Output arrays the driver fills, kept between calls and grown when a run needs more."""
+class _Record:
+    """The arrays one run is recorded into: the driver appends to them (points, events,
+    segments with their parameter vectors), and so does the run for what Python decides.
+    They grow when a run needs more; the driver returns before it would overflow them."""
 
     def __init__(self, n_p: int) -> None:
         self.n_p = n_p
-        self.out_cap = 0
-        self.x = np.zeros(_NE)
-        self.p = np.zeros(n_p)
-        self.ev_t, self.ev_value = np.zeros(_EVENTS), np.zeros(_EVENTS)
-        self.ev_kind = np.zeros(_EVENTS, np.intc)
-        self.seg_t0, self.seg_t1 = np.zeros(_SEGMENTS), np.zeros(_SEGMENTS)
-        self.seg_x0, self.seg_x1 = np.zeros((_SEGMENTS, _NE)), np.zeros((_SEGMENTS, _NE))
-        self.seg_p = np.zeros((_SEGMENTS, n_p))
-        self.seg_fired = np.zeros(_SEGMENTS, np.longlong)
         self.run = _Run()
+        self.x, self.p = np.zeros(_NE), np.zeros(n_p)
+        self.run.x, self.run.p = _pointer(self.x), _pointer(self.p)
+        self.points = self.events = self.segments = 0
+        self._grow(4096, _EVENTS, _SEGMENTS)
+
+    def start(self) -> None:
+        """Empty, for a new run."""
         r = self.run
-        r.x, r.p = _pointer(self.x), _pointer(self.p)
-        r.ev_t, r.ev_value, r.ev_kind = (_pointer(a) for a in (self.ev_t, self.ev_value,
-                                                                self.ev_kind))
-        r.seg_t0, r.seg_t1, r.seg_x0, r.seg_x1, r.seg_p, r.seg_fired = (
-            _pointer(a) for a in (self.seg_t0, self.seg_t1, self.seg_x0, self.seg_x1,
-                                  self.seg_p, self.seg_fired))
-        r.ev_cap, r.seg_cap = _EVENTS, _SEGMENTS
-        self.reserve(1024)
+        r.n_out = r.n_ev = r.n_seg = 0
+
+    def _grow(self, points: int, events: int, segments: int) -> None:
+        r = self.run
+        used = (r.n_out, r.n_ev, r.n_seg)
+
+        def grown(old: np.ndarray | None, rows: int, used_rows: int, shape: tuple = (),
+                  dtype: Any = float) -> np.ndarray:
+            new = np.zeros((rows, *shape), dtype)
+            if old is not None:
+                new[:used_rows] = old[:used_rows]
+            return new
+
+        if points > self.points:
+            self.points = max(points, 2 * self.points)
+            self.out_t = grown(getattr(self, "out_t", None), self.points, used[0])
+            self.out_x = grown(getattr(self, "out_x", None), self.points, used[0], (_NE,))
+            self.out_seg = grown(getattr(self, "out_seg", None), self.points, used[0],
+                                 dtype=np.intc)
+            r.out_t, r.out_x, r.out_seg = (_pointer(a) for a in (self.out_t, self.out_x,
+                                                                  self.out_seg))
+            r.out_cap = self.points
+        if events > self.events:
+            self.events = max(events, 2 * self.events)
+            self.ev_t = grown(getattr(self, "ev_t", None), self.events, used[1])
+            self.ev_value = grown(getattr(self, "ev_value", None), self.events, used[1])
+            self.ev_kind = grown(getattr(self, "ev_kind", None), self.events, used[1],
+                                 dtype=np.intc)
+            r.ev_t, r.ev_value, r.ev_kind = (_pointer(a) for a in (self.ev_t, self.ev_value,
+                                                                    self.ev_kind))
+            r.ev_cap = self.events
+        if segments > self.segments:
+            self.segments = max(segments, 2 * self.segments)
+            names = ("seg_t0", "seg_t1", "seg_x0", "seg_x1", "seg_p", "seg_fired")
+            shapes = ((), (), (_NE,), (_NE,), (self.n_p,), ())
+            for name, shape in zip(names, shapes):
+                dtype = np.longlong if name == "seg_fired" else float
+                setattr(self, name, grown(getattr(self, name, None), self.segments, used[2],
+                                          shape, dtype))
+                setattr(r, name, _pointer(getattr(self, name)))
+            r.seg_cap = self.segments
 
     def reserve(self, points: int) -> None:
-        """Room for at least ``points`` recorded points."""
-        if points <= self.out_cap:
-            return
-        self.out_cap = max(points, 2 * self.out_cap)
-        self.out_t = np.zeros(self.out_cap)
-        self.out_x = np.zeros((self.out_cap, _NE))
-        self.out_seg = np.zeros(self.out_cap, np.intc)
+        """Room for ``points`` more points, and for a call's events and segments."""
         r = self.run
-        r.out_t, r.out_x, r.out_seg = (_pointer(a) for a in (self.out_t, self.out_x,
-                                                              self.out_seg))
-        r.out_cap = self.out_cap
+        self._grow(r.n_out + points + 2 * _SEGMENTS, r.n_ev + _EVENTS, r.n_seg + _SEGMENTS)
 
+    def add_point(self, t: float, x: np.ndarray, row: int) -> None:
+        """A point Python recorded, with the parameter vector ``row`` (see :meth:`table`)."""
+        r = self.run
+        self._grow(r.n_out + 1, 0, 0)
+        self.out_t[r.n_out], self.out_x[r.n_out], self.out_seg[r.n_out] = t, x, row
+        r.n_out += 1
 
-class _Chunk:
-    """What one driver call produced (copies)."""
+    def add_events(self, events: list[Event]) -> None:
+        """Events Python decided on, after the driver's so far."""
+        r = self.run
+        self._grow(0, r.n_ev + len(events), 0)
+        for e in events:
+            self.ev_t[r.n_ev] = e.time_s
+            self.ev_kind[r.n_ev] = EVENT_KINDS.index(e.kind)
+            self.ev_value[r.n_ev] = e.value
+            r.n_ev += 1
 
-    def __init__(self, b: _Buffers, branch: Any) -> None:
-        r = b.run
-        n, e, s = r.n_out, r.n_ev, r.n_seg
-        self.out_t, self.out_x, self.out_seg = (b.out_t[:n].copy(), b.out_x[:n].copy(),
-                                                b.out_seg[:n].copy())
-        self.seg_t0, self.seg_t1 = b.seg_t0[:s].copy(), b.seg_t1[:s].copy()
-        self.seg_x0, self.seg_x1 = b.seg_x0[:s].copy(), b.seg_x1[:s].copy()
-        self.seg_p, self.seg_fired = b.seg_p[:s].copy(), b.seg_fired[:s].copy()
-        self.p_after = b.p.copy()  # the mode in force at the call's end
-        self.events = [Event(float(b.ev_t[i]), EVENT_KINDS[b.ev_kind[i]], float(b.ev_value[i]))
-                       for i in range(e)]
-        self.branch = branch  # the Python controller's branch during the call
-
-    def param_rows(self) -> np.ndarray:
-        """The call's parameter vectors (rows): its segments', then the one in force at its
-        end; ``out_seg`` indexes them."""
-        return np.vstack([self.seg_p, self.p_after[None, :]])
+    def event_list(self) -> list[Event]:
+        """Every event, in order."""
+        n = self.run.n_ev
+        kinds = [EVENT_KINDS[k] for k in self.ev_kind[:n].tolist()]
+        return [Event(t, kind, v) for t, kind, v in zip(self.ev_t[:n].tolist(), kinds,
+                                                        self.ev_value[:n].tolist())]
 
 
 class CompiledSolver(HybridSolver):
@@ -238,7 +271,7 @@ class CompiledSolver(HybridSolver):
         if not self.session:
             raise EngineUnavailable(error.value.decode(errors="replace"))
         weakref.finalize(self, self.library.leap_session_free, self.session)
-        self.buffers = _Buffers(self.n_p)
+        self.record = _Record(self.n_p)
         self.sundials_version = self.library.leap_sundials_version()
 
     @property
@@ -266,102 +299,94 @@ class CompiledSolver(HybridSolver):
         law = _LAW_BANG_BANG if getattr(controller, "compiled_law", None) == "bang-bang" \
             else _LAW_PYTHON
         heard = getattr(controller, "hopper_events", frozenset(_HEAR))
-        hear = sum({_HEAR[k] for k in heard})
         physical = physical_parameters(model)
-        b = self.buffers
-        r = b.run
-        r.out_dt, r.law, r.hear = output_interval_s, law, hear
+        record = self.record
+        record.start()
+        r = record.run
+        r.out_dt, r.law, r.hear = output_interval_s, law, sum({_HEAR[k] for k in heard})
         r.law_voltage = model.coil.max_voltage_V
+        r.max_events = self.settings.max_events
         state = start
         x, p = start.x.astype(float), mode_parameters(model, controller, start, physical)
         pending = _PendingLift(model, lift)
         t = 0.0
-        times, states, tables, indexes = [np.zeros(1)], [x[None, :]], [p[None, :]], [[0]]
-        rows = 1  # parameter vectors so far
-        events: list[Event] = []
-        chunks: list[_Chunk] = []
+        extra = [p]  # the parameter vectors of the points Python records (rows -1, -2, ...)
+        record.add_point(t, x, -1)
+        branches = [(0, state.branch)]  # the Python controller's branch from each segment on
         switch_at = controller.next_time_event(state.branch)
         while t < duration * (1 - 1e-15):
             t_stop = min(duration, switch_at)
+            decided: list[Event] = []
             if t_stop - t <= 1e-12 * max(1.0, t):  # a clock event now: nothing to integrate
-                state = self.apply_clock(model, controller, t_stop, state, events)
-                t, x = t_stop, state.x
-                p = mode_parameters(model, controller, state, physical)
-                switch_at = controller.next_time_event(state.branch)
-                continue
-            b.reserve(int((t_stop - t) / output_interval_s) + 3 * _SEGMENTS + 16)
-            b.x[:] = x
-            b.p[:] = p
-            r.t0, r.t_stop = t, t_stop
-            r.apex_return_after = 0.0 if stop_at_apex else (
-                pending.lift.after_s if pending.lift is not None else math.inf)
-            r.max_events = self.settings.max_events - len(events)
-            status = self.library.leap_run(self.session, ctypes.byref(r))
-            self.calls += 1
-            if status == _ERROR:
-                raise SolverError(f"{self.settings.method} failed: {self._message()}")
-            if status == _CHATTER:
-                raise SolverError(f"more than {self.settings.max_events} events by t = "
-                                  f"{r.t:.6g} s (chattering between modes?)")
-            chunk = _Chunk(b, state.branch)
-            chunks.append(chunk)
-            events += chunk.events
-            times.append(chunk.out_t)
-            states.append(chunk.out_x)
-            tables.append(chunk.param_rows())
-            indexes.append(rows + chunk.out_seg)
-            rows += tables[-1].shape[0]
-            t, x, p = float(r.t), b.x.copy(), b.p.copy()
-            state = self._state(p, state.branch, x, law)
-            apex, changed = status == _APEX, True
+                t, status = t_stop, _END
+            else:
+                record.reserve(int((t_stop - t) / output_interval_s) + 2)
+                record.x[:] = x
+                record.p[:] = p
+                r.t0, r.t_stop = t, t_stop
+                r.apex_return_after = 0.0 if stop_at_apex else (
+                    pending.lift.after_s if pending.lift is not None else math.inf)
+                status = self.library.leap_run(self.session, ctypes.byref(r))
+                self.calls += 1
+                if status == _ERROR:
+                    raise SolverError(f"{self.settings.method} failed: {self._message()}")
+                if status == _CHATTER:
+                    raise _chattering(self.settings.max_events, r.t)
+                t, x, p = float(r.t), record.x.copy(), record.p.copy()
+                state = self._state(p, state.branch, x, law)
+            apex = status == _APEX
             if status == _PYTHON:
                 crossed = tuple(i for i in range(len(self.guard_names)) if r.fired >> i & 1)
                 state, apex = self.apply_crossings(model, controller, t, x, crossed, state,
-                                                   events, pending)
-                if len(events) > self.settings.max_events:
-                    raise SolverError(f"more than {self.settings.max_events} events by t = "
-                                      f"{t:.6g} s (chattering between modes?)")
+                                                   decided, pending)
             elif status == _APEX and pending.due(t):
-                state = HybridState(pending.apply(t, x, events), state.contacts, state.armed,
+                state = HybridState(pending.apply(t, x, decided), state.contacts, state.armed,
                                     state.branch)
             elif status == _END and t >= switch_at * (1 - 1e-15):
-                state = self.apply_clock(model, controller, t, state, events)
+                state = self.apply_clock(model, controller, t, state, decided)
             else:  # the end, full buffers, or an apex with nothing to do: the driver recorded it
-                changed = False
-            if changed:
-                x = state.x
-                p = mode_parameters(model, controller, state, physical)
-                times.append(np.array([t]))
-                states.append(x[None, :])
-                tables.append(p[None, :])
-                indexes.append([rows])
-                rows += 1
+                if apex and stop_at_apex:
+                    break
+                continue
+            record.add_events(decided)
+            if r.n_ev > self.settings.max_events:
+                raise _chattering(self.settings.max_events, t)
+            x = state.x
+            p = mode_parameters(model, controller, state, physical)
+            extra.append(p)
+            record.add_point(t, x, -len(extra))
+            if state.branch != branches[-1][1]:
+                branches.append((r.n_seg, state.branch))
             if apex and stop_at_apex:
                 break
             switch_at = controller.next_time_event(state.branch)
-        final = state
-        segments = lambda: _segments(chunks, final, law, self)  # noqa: E731
-        return HybridRun(np.concatenate(times), np.vstack(states).T, np.vstack(tables).T,
-                         np.concatenate(indexes).astype(np.intc), events, final, t,
-                         pending.work_J, self._branches(chunks, start, law), segments)
+        return self._result(record, p, extra, state, t, pending.work_J, branches, law)
 
-    def _branches(self, chunks: list[_Chunk], start: HybridState,
-                  law: int) -> list[tuple[float, Any]]:
-        """The controller's branches with their start times: from the branch parameter of
-        every segment for the C law, from the calls for a Python controller (whose branch
-        changes only between calls)."""
+    def _result(self, record: _Record, p: np.ndarray, extra: list[np.ndarray],
+                final: HybridState, t: float, lift_work_J: float,
+                branches: list[tuple[int, Any]], law: int) -> HybridRun:
+        """The run from its record: points, the parameter table (the segments', then ``p``, the
+        one in force at the end, then Python's), events, branches; segments built on
+        demand."""
+        r = record.run
+        n, segments = r.n_out, r.n_seg
+        index = record.out_seg[:n].copy()
+        index[index < 0] = segments - index[index < 0]  # -1 -> segments + 1, ...
+        table = np.vstack([record.seg_p[:segments], p, *extra]).T
+        seg = {name: getattr(record, name)[:segments].copy()
+               for name in ("seg_t0", "seg_t1", "seg_x0", "seg_x1", "seg_p", "seg_fired")}
         if law == _LAW_BANG_BANG:
-            starts = np.concatenate([c.seg_t0 for c in chunks])
-            values = np.concatenate([c.seg_p[:, self.mode0 + len(MODE_NAMES) + 1]
-                                     for c in chunks])
+            values = seg["seg_p"][:, self.mode0 + len(MODE_NAMES) + 1]
             changed = np.nonzero(np.diff(values, prepend=values[:1]))[0]
-            return [(0.0, start.branch)] + [(float(starts[i]), int(round(values[i])))
-                                            for i in changed]
-        branches = [(0.0, start.branch)]
-        for c in chunks:
-            if c.seg_t0.size and c.branch != branches[-1][1]:
-                branches.append((float(c.seg_t0[0]), c.branch))
-        return branches
+            history = [(0.0, branches[0][1])] + [(float(seg["seg_t0"][i]), int(round(values[i])))
+                                                 for i in changed]
+        else:  # a Python controller's branch changes between segments
+            history = [(float(seg["seg_t0"][first]) if first < segments else t, branch)
+                       for first, branch in branches]
+            history[0] = (0.0, history[0][1])
+        return HybridRun(record.out_t[:n].copy(), record.out_x[:n].copy().T, table, index,
+                         record.event_list(), final, t, lift_work_J, history,
+                         lambda: _segments(seg, branches, final, law, self))
 
     def signals(self, run: HybridRun) -> np.ndarray:
         """The derived signals at every recorded point of ``run``, evaluated in C."""
@@ -393,20 +418,21 @@ class CompiledSolver(HybridSolver):
         return xf, dxf.T
 
 
-def _segments(chunks: list[_Chunk], final: HybridState, law: int,
-              solver: CompiledSolver) -> list[Segment]:
+def _segments(seg: dict[str, np.ndarray], branches: list[tuple[int, Any]], final: HybridState,
+              law: int, solver: CompiledSolver) -> list[Segment]:
     """The run's segments from the driver's records: each ends in the state the next one starts
     in (the run's final state for the last)."""
-    rows = [(c, k) for c in chunks for k in range(c.seg_t0.size)]
+    count = seg["seg_t0"].size
+    firsts = [first for first, _ in branches]
     segments = []
-    for i, (c, k) in enumerate(rows):
-        if i + 1 < len(rows):
-            nc, nk = rows[i + 1]
-            p_next = nc.seg_p[nk]
-            after = solver._state(p_next, nc.branch, nc.seg_x0[nk], law)
+    for k in range(count):
+        fired = tuple(j for j in range(len(solver.guard_names)) if int(seg["seg_fired"][k]) >> j & 1)
+        if k + 1 < count:
+            p_next = seg["seg_p"][k + 1]
+            branch = branches[bisect.bisect_right(firsts, k + 1) - 1][1]
+            after = solver._state(p_next, branch, seg["seg_x0"][k + 1], law)
         else:
-            p_next, after = c.p_after, final
-        fired = tuple(j for j in range(len(solver.guard_names)) if int(c.seg_fired[k]) >> j & 1)
-        segments.append(Segment(float(c.seg_t0[k]), c.seg_x0[k], c.seg_p[k], float(c.seg_t1[k]),
-                                c.seg_x1[k], fired, after, p_next))
+            p_next, after = seg["seg_p"][k], final
+        segments.append(Segment(float(seg["seg_t0"][k]), seg["seg_x0"][k], seg["seg_p"][k],
+                                float(seg["seg_t1"][k]), seg["seg_x1"][k], fired, after, p_next))
     return segments

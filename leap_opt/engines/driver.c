@@ -132,8 +132,9 @@ typedef struct {
   double* seg_x1;
   double* seg_p; /* seg_cap x np */
   long long* seg_fired;
-  /* out */
+  /* in and out: what the buffers hold (the driver appends; segments are numbered in them) */
   int n_out, n_ev, n_seg;
+  /* out */
   double t;
   long long fired;
 } Run;
@@ -709,7 +710,6 @@ int leap_run(Session* s, Run* r)
   double t = r->t0;
   memcpy(xe, r->x, sizeof xe);
   memcpy(s->p, r->p, s->np * sizeof(double));
-  r->n_out = r->n_ev = r->n_seg = 0;
   r->fired = 0;
   s->message[0] = '\0';
   const long long apex_bit = 1LL << (s->ng - 1);
