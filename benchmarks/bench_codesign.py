@@ -25,7 +25,7 @@ Usage::
 
 ``--quick`` is a smoke run: one damping ratio, ``bracket_points`` 5, one repeat, 3 samples, a
 25 N/m coarse grid. This is a benchmark, not a test: it prints a table and optionally writes
-JSON. It clears leap-opt's per-process integrator cache (``simulation.forget_solvers``) between
+JSON. It clears leap-opt's per-process integrator cache (``integration.forget_solvers``) between
 measurements so that every co-design run and every sample pass starts cold.
 """
 
@@ -52,7 +52,7 @@ import leap_opt
 from leap_opt.codesign import (CodesignProblem, CodesignResult, check_design,
                                load_codesign_problem, run_codesign)
 from leap_opt.orbit import periodic_orbit
-from leap_opt.simulation import forget_solvers
+from leap_opt.integration import forget_solvers
 from leap_opt.sweep import default_workers, resolve_model_path
 
 DURATION_S = 10.0          # the paper's trial length

@@ -103,7 +103,7 @@ FD_STEP = 1e-3                 # forward-difference step, in units of the maximu
 HEIGHT_SCALE = 0.01            # the objective in cm
 NEAR_LEAP_OPT = 0.01           # "within 1 %" of leap-opt's height
 NEAR_OWN = 0.001               # "within 0.1 %" of the scipy optimiser's own final height
-LEAP_OPT_SIMULATOR_TOL = {"rtol": 1e-7, "atol": 1e-9}
+LEAP_OPT_SIMULATOR = leap_opt.Integration(rtol=1e-7, atol=1e-9)
 
 # the first call in a fresh interpreter: the parent reads the JSON line it prints
 COLD_CALL = """
@@ -415,7 +415,7 @@ def leap_opt_play(model: Model, orbit: Orbit, durations_s: np.ndarray, voltages_
     start = with_fields(model, {"initial.torso_height_m": float(orbit.apex_state[0]),
                                 "initial.stroke_m": float(orbit.apex_state[1])})
     result = leap_opt.simulate(start, profile, duration=(hops + 1) * orbit.period_s,
-                               output_interval_s=1e-4, **LEAP_OPT_SIMULATOR_TOL)
+                               output_interval_s=1e-4, integration=LEAP_OPT_SIMULATOR)
     stroke = result.states[:, 1]
     return result.apex_heights_m[:hops], (float(stroke.min()), float(stroke.max()))
 

@@ -122,15 +122,19 @@ def _section_state(s: np.ndarray, n_state: int) -> np.ndarray:
 
 
 def _hop(solver: HybridSolver, model: Model, controller: Controller, start: HybridState,
-         max_hop_s: float, field_models: Sequence[tuple[Model, Model, float]] | None) -> _Hop:
-    """Integrate one hop from an apex and, unless ``field_models`` is None, differentiate it
-    (see the module docstring).
+         max_hop_s: float, field_models: Sequence[tuple[Model, Model, float]] | None,
+         run: HybridRun | None = None) -> _Hop:
+    """Integrate one hop from an apex (unless its ``run`` is given: one integrated from
+    ``start`` before) and, unless ``field_models`` is None, differentiate it (see the module
+    docstring).
 
     ``field_models`` holds, per design field, the model with the field raised and lowered and
     the difference of the two values: the parameter vector of every mode is differentiated
     with respect to the field by central differences of its (algebraic) packing.
     """
-    run = solver.run(model, controller, start, max_hop_s, stop_at_apex=True)
+    if run is None:  # the events and segments are what a hop is for: no output grid
+        run = solver.run(model, controller, start, max_hop_s, output_interval_s=max_hop_s,
+                         stop_at_apex=True)
     last = run.segments[-1]
     if not last.fired or solver.guard_names[last.fired[0]] != "apex":
         raise NoFlight(f"no foot apex within {max_hop_s:g} s of the last one")
@@ -175,7 +179,7 @@ def last_apex_state(solver: HybridSolver, model: Model, controller: Controller,
     """The hybrid state at the last foot apex of a short simulation from the initial state
     (``NoFlight`` if there is none)."""
     start = solver.initial_state(model, controller, start_state(model))
-    run = solver.run(model, controller, start, duration)
+    run = solver.run(model, controller, start, duration, output_interval_s=duration)
     apexes = apex_segments(solver, run)
     if not apexes:
         raise NoFlight(f"the foot never left the ground in {duration:g} s")
@@ -205,7 +209,8 @@ def _newton(solver: HybridSolver, model: Model, controller: Controller, state: H
             stalls = stalls + 1 if fresh and residual > 0.9 * previous else 0
             if residual <= tol or iteration == max_iter or stalls == 2:
                 if hop.jac_s is None:  # the exact derivatives at the last state
-                    hop = _hop(solver, model, controller, state, max_hop_s, field_models)
+                    hop = _hop(solver, model, controller, state, max_hop_s, field_models,
+                               hop.run)
                 if residual <= tol:
                     return hop, iteration, True, ""
                 if stalls == 2:
@@ -214,7 +219,7 @@ def _newton(solver: HybridSolver, model: Model, controller: Controller, state: H
                                                    f"iterations")
                 break
             if residual > 0.5 * previous and hop.jac_s is None:  # refresh the Jacobian here
-                hop = _hop(solver, model, controller, state, max_hop_s, field_models)
+                hop = _hop(solver, model, controller, state, max_hop_s, field_models, hop.run)
                 jacobian = hop.jac_s
             fresh = hop.jac_s is not None
             previous = residual
@@ -253,10 +258,11 @@ def periodic_orbit(
         An apex state to start Newton from (e.g. a neighbouring design's orbit); by default
         the last apex of a ``warm_start_s`` simulation from the model's initial state.
     integration : Integration, optional
-        Engine and tolerances (for the hops and the fallback simulation alike); unset
-        tolerances are :data:`~leap_opt.integration.PRECISE_TOLERANCES`, tighter than a
-        simulation's: Newton needs a smooth, accurate return map, and at rtol 1e-6 apex
-        heights are good to ~1e-6 m. The method must be ``cvodes`` (forward sensitivities).
+        Engine and tolerances, for the hops and the fallback simulation alike. Unset
+        tolerances are :data:`~leap_opt.integration.PRECISE_TOLERANCES` for the hops
+        (tighter than a simulation's: Newton needs a smooth, accurate return map, and at rtol
+        1e-6 apex heights are good to ~1e-6 m) and the simulation's own for the fallback.
+        The method must be ``cvodes`` (forward sensitivities).
     tol : float
         Convergence: ``max |P(s) - s|`` in SI units.
     max_iter : int
@@ -308,8 +314,9 @@ def periodic_orbit(
         message = (f"period-1 orbit, largest |Floquet multiplier| "
                    f"{np.abs(multipliers).max():.3g}")
     if status != "stable":
+        # a simulation: the tolerances set are the orbit's, unset ones the simulation's own
         fallback = simulate(model, controller, duration=fallback_duration_s,
-                            integration=settings)
+                            integration=integration, output_interval_s=fallback_duration_s)
         message = message or "no period-1 orbit"
         message += f"; reporting the {fallback_duration_s:g}-s simulation average instead"
         # multipliers only of an orbit (an unstable one), not of a Newton guess that failed

@@ -20,6 +20,7 @@ import numpy as np
 
 from .errors import LeapOptError
 from .controllers import BangBang
+from .hybrid import HybridState
 from .integration import PRECISE_TOLERANCES, SIMULATION_TOLERANCES, Integration, prepared
 from .io import shipped_file
 from .model import Model
@@ -135,24 +136,29 @@ class SweepResult:
 
 def _run_batch(model: Model, batch: list[tuple[float, float]], problem: SweepProblem,
                progress: Callable[[int], Any] | None = None) -> list[SweepPoint]:
-    """Points in order; orbits are warm-started from the previous point's."""
-    points, previous = [], None
+    """Points in order; orbits are continued along the stiffness: each starts from the
+    previous stable orbit's apex, or the line through the two before it (secant predictor)."""
+    points, solved = [], []  # the stable orbits so far, with (stiffness, damping ratio)
     for stiffness, ratio in batch:
         started = time.perf_counter()
         design = model.with_spring(stiffness, ratio)
         try:
             if problem.method == "orbit":
+                previous = solved[-1][1] if solved else None
                 orbit = periodic_orbit(
                     design, fallback_duration_s=problem.duration_s,
                     integration=problem.integrator, gradient_fields=(),
-                    start=previous.start if previous else None,
+                    start=_predicted_start(solved, (stiffness, ratio)),
                     start_jacobian=previous.return_map_jacobian if previous else None)
-                previous = orbit if orbit.stable else previous  # warm starts from stable ones
+                if orbit.stable:  # warm starts from stable ones only
+                    solved.append(((stiffness, ratio), orbit))
                 height = orbit.apex_height_m
                 method = "orbit" if orbit.stable else f"simulate ({orbit.status} orbit)"
             else:
+                # the apexes are events: no output grid is needed for the height
                 height = simulate(design, duration=problem.duration_s,
-                                  integration=problem.integrator).steady_state_height_m
+                                  integration=problem.integrator,
+                                  output_interval_s=problem.duration_s).steady_state_height_m
                 method = "simulate"
             status = "ok"
         except (LeapOptError, RuntimeError, ValueError) as exc:  # recorded; the sweep goes on
@@ -162,6 +168,24 @@ def _run_batch(model: Model, batch: list[tuple[float, float]], problem: SweepPro
         if progress:
             progress(1)
     return points
+
+
+def _predicted_start(solved: list[tuple[tuple[float, float], Any]],
+                     point: tuple[float, float]) -> HybridState | None:
+    """An apex state to start ``point``'s orbit from: the last stable orbit's apex, moved
+    along the line through the two before (same damping ratio and discrete state)."""
+    if not solved:
+        return None
+    (key_b, b) = solved[-1]
+    if len(solved) < 2 or solved[-2][0][1] != point[1] or key_b[1] != point[1]:
+        return b.start
+    (key_a, a) = solved[-2]
+    same = (a.start.contacts, a.start.branch) == (b.start.contacts, b.start.branch)
+    if not same or key_b[0] == key_a[0]:
+        return b.start
+    step = (point[0] - key_b[0]) / (key_b[0] - key_a[0])
+    x = b.start.x + step * (b.start.x - a.start.x)
+    return HybridState(x, b.start.contacts, b.start.armed, b.start.branch)
 
 
 def default_workers() -> int:
@@ -209,9 +233,10 @@ def run_sweep(problem: SweepProblem, model: Model, *, workers: int | None = None
     if workers == 1:
         points = _run_batch(model, grid, problem, progress)
     else:
-        # small batches (neighbouring stiffnesses: orbits warm-start each other): few messages
-        # between processes, yet a smooth progress bar
-        size = 8 if problem.method == "orbit" else 4
+        # small batches: few messages between processes, yet a smooth progress bar; longer
+        # ones for orbits, which are continued along the stiffness within a batch (each batch
+        # begins with a simulation to find its first orbit)
+        size = 25 if problem.method == "orbit" else 4
         batches = [grid[i:i + size] for i in range(0, len(grid), size)]
         done: dict[tuple[float, float], SweepPoint] = {}
         with worker_pool(workers) as pool:

@@ -58,10 +58,9 @@ def test_height_gradient_matches_central_differences(model, k, ratio):
 
 def test_no_stable_period_one_orbit_is_reported_and_falls_back(model):
     """A soft undamped spring alternates two hop heights (period 2): the orbit solver says so
-    and reports the long-simulation average, simulated at the orbit's own tolerances."""
+    and reports the long-simulation average."""
     design = model.with_spring(300.0, 0.0)
-    precise = Integration(rtol=1e-6, atol=1e-8)  # the orbit's: its fallback simulation's too
-    sim = simulate(design, integration=precise)
+    sim = simulate(design)  # the orbit's tolerances were not set: the fallback's are its own
     assert np.abs(np.diff(sim.apex_heights_m[-4:])).min() > 1e-3  # period 2 in the simulation
     orbit = periodic_orbit(design, max_iter=6)
     assert orbit.status == "not converged" and "simulation average" in orbit.message

@@ -855,9 +855,17 @@ static int sensitivity_solver(Session* s, int ns)
   if (!flag) flag = CVodeSensInit(s->smem, ns, CV_SIMULTANEOUS, sens_directions, s->syS);
   /* The sensitivities are in the error test: in the stroke's stiff stop contacts they have
    * transients the state does not (measured without: return-map derivatives off by up to 60 %
-   * over such a mode while the state agreed). The simultaneous corrector cost 20-60 % less
-   * than the staggered one. */
-  if (!flag) flag = CVodeSensEEtolerances(s->smem);
+   * over such a mode while the state agreed). Their tolerances are ten times the state's:
+   * measured, the height gradients stayed within 2e-4 of the reference at rtol 1e-6 (the
+   * state's own error) with a quarter fewer steps. The simultaneous corrector cost 20-60 %
+   * less than the staggered one. */
+  if (!flag) {
+    double* tolerance = (double*)malloc(ns * sizeof(double));
+    if (!tolerance) { set_message(s, "out of memory"); return -1; }
+    for (int j = 0; j < ns; j++) tolerance[j] = 10.0 * f * s->atol;
+    flag = CVodeSensSStolerances(s->smem, 10.0 * f * s->rtol, tolerance);
+    free(tolerance);
+  }
   if (!flag) flag = CVodeSetSensErrCon(s->smem, SUNTRUE);
   return flag;
 }
