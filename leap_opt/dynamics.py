@@ -62,6 +62,8 @@ STORED_ENERGY_NAMES = ("kinetic", "gravity", "spring", "magnetic")
 CONTACT_NAMES = ("ground", "max_stop", "min_stop")
 
 
+
+
 @dataclass(frozen=True)
 class Mode:
     """Discrete state of the hybrid system.
@@ -161,7 +163,9 @@ class HopperDynamics:
 
     Notes
     -----
-    ``p = [PHYSICAL_NAMES, profile (n_profile), MODE_NAMES, controller (n_controller)]``.
+    ``p = [PHYSICAL_NAMES, profile (n_profile), MODE_NAMES, controller (n_controller),
+    release_speed]``: the last entry is a property of the integration, not of the model (see
+    :meth:`guards`).
     """
 
     def __init__(self, n_profile: int, n_controller: int) -> None:
@@ -173,10 +177,11 @@ class HopperDynamics:
         #: the integrated state: ``x`` then ``energy`` (CVODES integrates states much faster
         #: than quadratures)
         self.xe = ca.vertcat(self.x, self.energy)
-        self.p = ca.SX.sym("p", len(PHYSICAL_NAMES) + n_profile + len(MODE_NAMES) + n_controller)
         names = PHYSICAL_NAMES + tuple(f"kf{i}" for i in range(n_profile)) + MODE_NAMES
+        self.p = ca.SX.sym("p", len(names) + n_controller + 1)
         self._sym = {name: self.p[i] for i, name in enumerate(names)}
-        self.controller_parameters = self.p[len(names):]
+        self._sym["release_speed"] = self.p[-1]
+        self.controller_parameters = self.p[len(names):len(names) + n_controller]
 
     def __getitem__(self, name: str) -> ca.SX:
         return self._sym[name]
@@ -280,24 +285,36 @@ class HopperDynamics:
         magnetic = 0.5 * s["L"] * current**2
         return ca.vertcat(kinetic, gravity, spring, magnetic)
 
-    def contact_margins(self) -> ca.SX:
-        """Margins of the three contact laws, positive where each law pushes."""
+    def contact_margins(self, release: bool = False) -> ca.SX:
+        """Margins of the three contact laws, positive where each law pushes (``release``:
+        also where it pushes nothing because the surface is outrun by less than the release
+        speed, see :meth:`guards`)."""
         s = self
         q1, q2, v1, v2 = (self.x[i] for i in range(4))
-        return ca.vertcat(contact_margin(s["vmax"], q2 - q1, v2 - v1),
-                          contact_margin(s["vmax"], q2 - s["q2_max"], v2),
-                          contact_margin(s["vmax"], s["q2_min"] - q2, -v2))
+        vmax = s["vmax"] + s["release_speed"] if release else s["vmax"]
+        return ca.vertcat(contact_margin(vmax, q2 - q1, v2 - v1),
+                          contact_margin(vmax, q2 - s["q2_max"], v2),
+                          contact_margin(vmax, s["q2_min"] - q2, -v2))
 
     def guards(self, controller_guards: ca.SX) -> ca.SX:
         """All zero-crossing functions: >= 0 while the mode holds, crossing to < 0 ends it.
 
         Order: the three contacts (``CONTACT_NAMES``), then ``controller_guards``, then the apex
         guard (the foot's rate, while the apex is armed and the foot is off the ground).
+
+        A contact begins where its law starts to push and ends a little past where it stops:
+        the surface must be outrun by the parameter ``release_speed`` [m/s] (the force is zero
+        over that margin either way). Without it a foot that rides out of the ground at just
+        ``vmax`` (the leg's push balancing its weight, so that neither mode's flow leaves the
+        switching surface) chattered between contact and flight every 1e-10 s on integration
+        noise; the engines set it from the tolerances
+        (:meth:`leap_opt.hybrid.HybridSolver.mode_parameters`).
         """
         s = self
         flags = [s["ground_contact"], s["max_stop_contact"], s["min_stop_contact"]]
-        margins = self.contact_margins()
-        contact = [ca.if_else(flag > 0.5, margins[i], -margins[i]) for i, flag in enumerate(flags)]
+        margins, releases = self.contact_margins(), self.contact_margins(release=True)
+        contact = [ca.if_else(flag > 0.5, releases[i], -margins[i])
+                   for i, flag in enumerate(flags)]
         armed = ca.logic_and(s["apex_armed"] > 0.5, s["ground_contact"] < 0.5)
         apex = ca.if_else(armed, self.x[2] - self.x[3], 1.0)
         return ca.vertcat(*contact, controller_guards, apex)

@@ -164,14 +164,14 @@ class HybridRun:
 
 
 def mode_parameters(model: Model, controller: Controller, state: HybridState,
-                    physical: np.ndarray | None = None) -> np.ndarray:
+                    release_speed: float, physical: np.ndarray | None = None) -> np.ndarray:
     """The integrator's parameter vector for ``model`` in the mode of ``state``
     (``physical``: ``physical_parameters(model)``, if already at hand)."""
     mode = Mode(*state.contacts, controller.voltage(model, state.branch), state.armed,
                 controller.parameters(model, state.branch))
     if physical is None:
         physical = physical_parameters(model)
-    return np.concatenate([physical, mode.values()])
+    return np.concatenate([physical, mode.values(), [release_speed]])
 
 
 class _Buffered:
@@ -264,9 +264,19 @@ class HybridSolver:
         signal_fn = ca.Function("signals", [dyn.xe, dyn.p], [ca.vertcat(*signals.values())],
                                 ["x", "p"], ["s"])
         self.signal_chunk = _Buffered(signal_fn.map(_CHUNK), ("x", "p"), ("s",))
+        #: how much faster than ``vmax`` a contact's surface must be outrun before the contact
+        #: ends [m/s] (see :meth:`leap_opt.dynamics.HopperDynamics.guards`): twice the
+        #: integrator's error bound on a speed of 1 m/s, above its noise and far below vmax
+        self.release_speed = 2 * (settings.rtol * 1.0 + settings.atol)
         self.calls = 0
 
     # --- what every engine shares --------------------------------------------------------
+
+    def mode_parameters(self, model: Model, controller: Controller, state: HybridState,
+                        physical: np.ndarray | None = None) -> np.ndarray:
+        """The parameter vector of ``state``'s mode (:func:`mode_parameters`) for this
+        solver's release speed."""
+        return mode_parameters(model, controller, state, self.release_speed, physical)
 
     def at_points(self, a: np.ndarray, b: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, ...]:
         """Right-hand side, guards and guard rates at two states (columns; copies)."""
@@ -279,7 +289,7 @@ class HybridSolver:
         controller's initial branch, no apex awaited."""
         branch = controller.initial_branch(model, x)
         free = HybridState(x, (False, False, False), False, branch)
-        margins = -self.at_points(x, x, mode_parameters(model, controller, free))[1][:3, 0]
+        margins = -self.at_points(x, x, self.mode_parameters(model, controller, free))[1][:3, 0]
         return HybridState(x, tuple(bool(m > FIRE_TOL) for m in margins), False, branch)
 
     @cached_property

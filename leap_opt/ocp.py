@@ -349,8 +349,8 @@ def interval_function(n_profile: int, ground: bool, integrator: str,
     dyn = HopperDynamics(n_profile, 0)
     x = ca.vertcat(dyn.x, dyn.energy[:2])
     u = ca.SX.sym("u")
-    p = ca.SX.sym("p", dyn.p.shape[0] - 5)
-    mode = ca.vertcat(1.0 if ground else 0.0, 0.0, 0.0, u, 0.0)
+    p = ca.SX.sym("p", dyn.p.shape[0] - len(MODE_NAMES) - 1)
+    mode = ca.vertcat(1.0 if ground else 0.0, 0.0, 0.0, u, 0.0, 0.0)  # no guards: no release
     expr = ca.vertcat(dyn.ode, dyn.quad[:2])
     expr = ca.substitute(expr, dyn.p, ca.vertcat(p, mode))
     rhs = ca.Function("rhs", [x, u, p], [expr])

@@ -25,7 +25,7 @@ import numpy as np
 from .controllers import BangBang, Controller
 from .dynamics import STATE_NAMES
 from .errors import SolverError
-from .hybrid import HybridRun, HybridSolver, HybridState, apex_segments, mode_parameters
+from .hybrid import HybridRun, HybridSolver, HybridState, apex_segments
 from .integration import PRECISE_TOLERANCES, Integration
 from .model import Model, field_value, with_fields
 from .simulation import simulate, solver_for_model, start_state
@@ -152,8 +152,8 @@ def _hop(solver: HybridSolver, model: Model, controller: Controller, start: Hybr
     for seg in run.segments:
         dp = np.zeros((seg.p.size, n_s + n_f))  # the section coordinates leave p alone
         for col, (plus, minus, width) in enumerate(field_models, start=n_s):
-            dp[:, col] = (mode_parameters(plus, controller, mode)
-                          - mode_parameters(minus, controller, mode)) / width
+            dp[:, col] = (solver.mode_parameters(plus, controller, mode)
+                          - solver.mode_parameters(minus, controller, mode)) / width
         _, dx = solver.propagate(seg.x0, seg.p, seg.t1 - seg.t0, dx, dp)
         rhs_minus, g_x, g_p = (a.copy() for a in solver.guard_derivatives(seg.x1, seg.p))
         guard = seg.fired[0]

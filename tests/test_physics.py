@@ -17,6 +17,7 @@ from reference_scipy import simulate_reference
 
 from leap_opt import Lift, SolverError, load_model, model_from_dict, simulate
 from leap_opt.integration import Integration
+from leap_opt.orbit import periodic_orbit
 
 MODELS = Path(__file__).resolve().parent.parent / "models"
 MODEL_FILES = {"bell_kf": MODELS / "leap_table1.yaml",
@@ -267,6 +268,20 @@ def test_touchdowns_never_missed(engine, stiffness):
                                atol=5e-5)
     np.testing.assert_allclose(_times(accurate, "lift-off"), ref.lift_off_times_s, rtol=0,
                                atol=5e-5)
+
+
+def test_a_foot_riding_out_at_the_relaxation_speed_does_not_chatter(engine):
+    """At 2600 N/m the foot can leave the ground at just vmax with the leg's push balancing
+    its weight, so that neither contact mode's flow leaves the switching surface. Without the
+    release speed (a contact ends only once its surface is outrun by a little more than vmax)
+    the compiled engine chattered between touchdown and lift-off every 1e-10 s at this
+    tolerance: more than 5,000 events by t = 2.3 s. Measured with it: 617 events in 10 s."""
+    model = load_model().with_spring(2600.0, 0.1)
+    r = sim(model, engine, rtol=1.2e-4, atol=1.2e-5, max_events=5000)
+    assert len(r.events) < 800
+    assert _alternates(_ground_sequence(e.kind for e in r.events))
+    orbit = periodic_orbit(model, integration=Integration(engine=engine))  # the steady hop
+    assert r.steady_state_height_m == pytest.approx(orbit.apex_height_m, rel=0.01)
 
 
 # --- 7. failures are reported, not hidden ----------------------------------------------------

@@ -37,7 +37,7 @@ import numpy as np
 from ..controllers import Controller
 from ..errors import SolverError
 from ..hybrid import (FIRE_TOL, HybridRun, HybridSolver, HybridState, Lift, Segment, _Buffered,
-                      _PendingLift, mode_parameters)
+                      _PendingLift)
 from ..model import Model
 
 _SCAN_POINTS = 64  # points per scan of the interpolant when locating a crossing
@@ -130,7 +130,7 @@ class CasadiSolver(HybridSolver):
         longest, shortest = n * settings.max_scan_interval_s, n * 1e-6
         state = start
         x = state.x
-        p = mode_parameters(model, controller, state)
+        p = self.mode_parameters(model, controller, state)
         t = 0.0
         record = _Trajectory(x, p, output_interval_s)
         events: list = []
@@ -179,7 +179,7 @@ class CasadiSolver(HybridSolver):
                     raise SolverError(f"more than {settings.max_events} events by t = {t:.6g} s "
                                       f"(chattering between modes?)")
             switch_at = controller.next_time_event(state.branch)
-            p_next = mode_parameters(model, controller, state)
+            p_next = self.mode_parameters(model, controller, state)
             segments.append(Segment(t_start, x_start, p, float(t), x, crossed, state, p_next))
             t_start, x_start, p = float(t), x, p_next
             record.add(np.array([t]), x[:, None], p, always=True)

@@ -35,7 +35,7 @@ from ..dynamics import (MODE_NAMES, PHYSICAL_NAMES, STATE_NAMES, HopperDynamics,
                         physical_parameters)
 from ..errors import SolverError
 from ..hybrid import (FIRE_TOL, Event, HybridRun, HybridSolver, HybridState, Lift, Segment,
-                      _PendingLift, mode_parameters)
+                      _PendingLift)
 from ..model import Model
 from .build import Built, EngineUnavailable, build_library
 
@@ -307,7 +307,7 @@ class CompiledSolver(HybridSolver):
         r.law_voltage = model.coil.max_voltage_V
         r.max_events = self.settings.max_events
         state = start
-        x, p = start.x.astype(float), mode_parameters(model, controller, start, physical)
+        x, p = start.x.astype(float), self.mode_parameters(model, controller, start, physical)
         pending = _PendingLift(model, lift)
         t = 0.0
         extra = [p]  # the parameter vectors of the points Python records (rows -1, -2, ...)
@@ -352,7 +352,7 @@ class CompiledSolver(HybridSolver):
             if r.n_ev > self.settings.max_events:
                 raise _chattering(self.settings.max_events, t)
             x = state.x
-            p = mode_parameters(model, controller, state, physical)
+            p = self.mode_parameters(model, controller, state, physical)
             extra.append(p)
             record.add_point(t, x, -len(extra))
             if state.branch != branches[-1][1]:
