@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import math
+import signal
 import sys
 import time
 from pathlib import Path
@@ -19,9 +21,9 @@ from typing import Any, Sequence
 from tqdm import tqdm
 
 from . import __version__
-from .errors import InputError, LeapOptError
-from .io import RunFolder, to_json
-from .model import DEFAULT_MODEL, load_model
+from .errors import InputError, Interrupted, LeapOptError
+from .io import RunFolder, StudyFolder, to_json
+from .model import DAMPING_FIELDS, DEFAULT_MODEL, load_model
 from .ocp import INTEGRATORS as OCP_INTEGRATORS
 from .ocp import OBJECTIVES as OCP_OBJECTIVES
 from .ocp import OptimalHop, load_optimal_hop_problem, optimal_hop
@@ -33,8 +35,10 @@ from .codesign import CONTROLLERS, check_design, load_codesign_problem, run_code
 from .comparison import (CONTROLLER_NAMES, METRICS, Comparison, apex_rows, compare_controllers,
                          comparison_rows, load_comparison_problem)
 from .schema import to_dict
-from .sweep import (METHODS, SWEPT_FIELDS, default_workers, load_sweep_problem, resolve_model_path,
-                    run_sweep, sweep_rows)
+from .pool import default_workers
+from .sweep import (METHODS, RESULT_COLUMNS, check_fields, load_sweep_problem, points_from_rows,
+                    resolve_model_path, run_sweep, study_model, sweep_integration,
+                    sweep_rows)
 
 
 def _positive_float(text: str) -> float:
@@ -132,11 +136,14 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--no-plot", action="store_true", help="do not write simulate.png")
     sim.set_defaults(handler=_simulate)
 
-    sweep = commands.add_parser("sweep", help="steady hop height over a stiffness grid (Fig. 4)",
-                                description="Simulate every stiffness x damping-ratio point of "
-                                "a sweep problem and find the best spring per damping ratio.")
+    sweep = commands.add_parser(
+        "sweep", help="steady hop height over a grid of model fields (Fig. 4) or random samples",
+        description="Find the steady hop at every point of a sweep problem: a grid over any "
+        "model fields (the paper's Fig. 4: stiffness x damping ratio) or Monte Carlo samples of "
+        "uncertain ones. The table grows as points finish; a stopped run is continued with "
+        "--resume.")
     _problem_options(sweep, "sweep", "fig4_sweep.yaml",
-                     "; the sweep sets the spring's stiffness and damping ratio itself")
+                     "; the sweep sets the fields it varies itself")
     sweep.add_argument("--method", choices=METHODS, default=None,
                        help="simulate: the mean apex height of a long trial, as the paper "
                        "(the default of the shipped problem); orbit: the periodic orbit's, "
@@ -144,6 +151,14 @@ def build_parser() -> argparse.ArgumentParser:
                        "stable period-1 orbit")
     sweep.add_argument("--workers", type=_positive_int, default=None, metavar="N",
                        help=f"worker processes (default: all cores, here {default_workers()})")
+    sweep.add_argument("--scheduler", metavar="ADDRESS",
+                       help="run the points on the Dask cluster whose scheduler is at ADDRESS "
+                       "(tcp://host:8786), or on a local one for this run (local); needs "
+                       "pip install 'leap-opt[dask]' (default: the problem's, else this "
+                       "machine's cores)")
+    sweep.add_argument("--resume", type=Path, metavar="DIR",
+                       help="continue the stopped or killed run in DIR (the same problem and "
+                       "model) instead of starting a new one")
     _integration_options(sweep, "the problem's integrator block, else auto")
     _output_options(sweep)
     sweep.set_defaults(handler=_sweep)
@@ -292,44 +307,126 @@ def _refuse_overrides(overrides: Sequence[str], fields: Sequence[str], why: str)
 def _sweep(args: argparse.Namespace) -> int:
     problem, problem_path = load_sweep_problem(args.problem)
     problem = _replaced(problem, method=args.method or problem.method,
-                        integrator=_integration(problem.integrator, args))
-    _refuse_overrides(args.set, SWEPT_FIELDS, "is what the sweep varies; change the problem "
-                      "file's stiffness_N_m or damping_ratios instead")
+                        integrator=_integration(problem.integrator, args),
+                        scheduler=args.scheduler or problem.scheduler)
+    check_fields(problem, str(problem_path))
+    varied = set(problem.fields)
+    if varied & set(DAMPING_FIELDS):
+        varied |= set(DAMPING_FIELDS)
+    _refuse_overrides(args.set, sorted(varied), "is what the sweep varies; change the problem "
+                      "file's axes or samples instead")
     model_path = args.model or resolve_model_path(problem, problem_path)
-    model = load_model(model_path, args.set)
-    run = RunFolder("sweep", args.out)  # refuses an existing --out before any work
-    count = len(problem.damping_ratios) * problem.stiffness_N_m.points
-    with tqdm(total=count, desc="sweep", unit="point", file=sys.stderr, disable=None,
-              leave=False) as bar:
-        result = run_sweep(problem, model, workers=args.workers, progress=bar.update)
-    if result.failures == len(result.points):
-        first = result.points[0].status
-        raise LeapOptError(f"every sweep point failed; the first: {first}")
-    with run:
-        run.write_csv("sweep.csv", sweep_rows(result.points))
-        plot_sweep(result, run.file("sweep.png"))
-        inputs = _problem_inputs(problem_path, model_path, args.set, model, problem)
-        solver = {"method": problem.method, **to_dict(result.integration),
-                  "points": len(result.points), "failures": result.failures,
-                  "workers": result.workers, "wall_time_s": result.wall_time_s}
-        run.write_manifest("sweep", inputs, solver)
-    best = result.best()
+    model = study_model(problem, load_model(model_path, args.set))
+    inputs = _problem_inputs(problem_path, model_path, args.set, model, problem)
+    integration = to_dict(sweep_integration(problem, model))
+    done: list[Any] = []
+    if args.resume is not None:
+        if args.out is not None:
+            raise InputError("--out", "", "--resume continues its folder: give one of them")
+        folder, record = StudyFolder.reopen(args.resume)
+        _same_study(record, inputs, integration, args.resume)
+        done = points_from_rows(problem, folder.read_csv("sweep.csv"))
+    else:
+        folder = StudyFolder.create("sweep", args.out)
+    total = len(problem.points(model))
+    solver = {"method": problem.method, **integration, "points": total,
+              "scheduler": problem.scheduler}
+    folder.write_manifest("sweep", inputs, solver, status="running")
+    with tqdm(total=total, initial=len(done), desc="sweep", unit="point", file=sys.stderr,
+              disable=None, leave=False) as bar:
+        def record(points: list[Any]) -> None:
+            folder.append_csv("sweep.csv", sweep_rows(problem, points))
+            bar.update(len(points))
+
+        try:
+            result = run_sweep(problem, model, workers=args.workers, done=done,
+                               on_points=record)
+        except Interrupted:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C changes nothing now
+            kept = len(folder.read_csv("sweep.csv"))
+            folder.write_manifest("sweep", inputs, solver, status="incomplete")
+            raise Interrupted(f"interrupted: kept {kept} of {total} points in {folder.path}; "
+                              f"the same command with --resume {folder.path} goes on") from None
+        except BaseException:  # it could not start (no Dask, no scheduler): no empty folder
+            folder.abandon()
+            raise
+    folder.write_csv("sweep.csv", sweep_rows(problem, result.points))  # in study order
+    plot_sweep(result, folder.file("sweep.png"))
+    summary = _sweep_summary(result)
+    solver.update(failures=result.failures, workers=result.workers,
+                  wall_time_s=result.wall_time_s)
+    folder.write_manifest("sweep", inputs, solver, results=summary, status="complete")
     if args.json:
-        print(to_json({
-            "points": [{"stiffness_N_m": p.stiffness_N_m, "damping_ratio": p.damping_ratio,
-                        "height_m": p.height_m, "status": p.status, "method": p.method}
-                       for p in result.points],
-            "best": best, "failures": result.failures, "workers": result.workers,
-            "wall_time_s": result.wall_time_s, "output_dir": str(run.final)}))
-        return 0
+        print(to_json({**summary, "points": [
+            {"point": p.index, **dict(zip(problem.fields, p.values)),
+             **{name: getattr(p, name) for name in RESULT_COLUMNS}} for p in result.points],
+            "output_dir": str(folder.path)}))
+    else:
+        _print_sweep(result, folder)
+    if result.failures == len(result.points):
+        print(f"every sweep point failed; the first: {result.points[0].status}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _same_study(record: dict[str, Any], inputs: dict[str, Any], integration: dict[str, Any],
+                folder: Path) -> None:
+    """``InputError`` unless the run in ``folder`` was of the same problem and model,
+    integrated the same way (where it runs may differ)."""
+    before = record.get("inputs", {})
+    now = json.loads(to_json(inputs))  # as the manifest has it
+    for key in ("model", "problem"):
+        old, new = dict(before.get(key) or {}), dict(now[key])
+        if key == "problem":
+            old.pop("scheduler", None)
+            new.pop("scheduler", None)
+        if old != new:
+            changed = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+            raise InputError("--resume", str(folder), f"ran another {key} ({', '.join(changed)} "
+                             f"differ{'s' if len(changed) == 1 else ''}): resume it with "
+                             f"the same problem, model and --set")
+    solver = record.get("solver", {})
+    for key in ("engine", "method", "rtol", "atol"):
+        if solver.get(key) != integration.get(key):
+            raise InputError("--resume", str(folder), f"ran with {key} {solver.get(key)}, not "
+                             f"{integration.get(key)}: its points would not be comparable")
+
+
+def _sweep_summary(result: Any) -> dict[str, Any]:
+    """What the sweep's JSON and manifest report besides the points."""
+    summary: dict[str, Any] = {"failures": result.failures, "workers": result.workers,
+                               "wall_time_s": result.wall_time_s}
+    if result.problem.samples is not None:
+        summary["distribution"] = result.distribution()
+    else:
+        summary["best"] = result.best()
+    return summary
+
+
+def _print_sweep(result: Any, folder: StudyFolder) -> None:
+    problem, model = result.problem, result.model
     print(f"{problem.name}: {model.name}, {len(result.points)} points on {result.workers} "
           f"workers in {result.wall_time_s:.1f} s ({result.failures} failed)")
-    print("  damping ratio   best k [N/m]   height [mm]")
-    for row in best:
-        print(f"  {row['damping_ratio']:13.2f}   {row['stiffness_N_m']:12.0f}   "
-              f"{1000 * row['height_m']:11.2f}")
-    print(f"  wrote {run.final}/ ({', '.join(run.files)})")
-    return 0
+    if problem.samples is not None:
+        d = result.distribution()
+        if d["ok"]:
+            q = d["quantiles_m"]
+            print(f"  steady hop over {d['ok']} samples: mean {1000 * d['mean_m']:.2f} mm, "
+                  f"std {1000 * d['std_m']:.2f} mm; 5 / 50 / 95 %: {1000 * q['0.05']:.2f} / "
+                  f"{1000 * q['0.5']:.2f} / {1000 * q['0.95']:.2f} mm")
+        if "probability" in d:
+            low, high = d["probability_95"]
+            print(f"  P(height >= {1000 * d['required_height_m']:.2f} mm) = "
+                  f"{d['probability']:.3f} (95 %: {low:.3f} .. {high:.3f})")
+    else:
+        fields = problem.fields
+        print("  best along " + fields[0] + (" per " + ", ".join(fields[1:]) if fields[1:]
+                                              else "") + ":")
+        for row in result.best():
+            where = ", ".join(f"{path} = {row[path]:g}" for path in fields[1:])
+            print(f"    {where + ': ' if where else ''}{fields[0]} = {row[fields[0]]:g}, "
+                  f"height {1000 * row['height_m']:.2f} mm")
+    print(f"  wrote {folder.path}/ ({', '.join(folder.files)})")
 
 
 def _codesign(args: argparse.Namespace) -> int:
@@ -337,7 +434,7 @@ def _codesign(args: argparse.Namespace) -> int:
     if args.controller is not None:
         problem = dataclasses.replace(problem, controller=args.controller)
     problem = _replaced(problem, integrator=_integration(problem.integrator, args))
-    _refuse_overrides(args.set, SWEPT_FIELDS[1:],
+    _refuse_overrides(args.set, DAMPING_FIELDS,
                       "the damping is set by the problem's damping_ratios")
     model_path = args.model or resolve_model_path(problem, problem_path)
     model = load_model(model_path, args.set)
@@ -633,13 +730,16 @@ def _print_comparison(comparison: Comparison, run: RunFolder) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run ``leap-opt``; returns the exit status."""
+    """Run ``leap-opt``; returns the exit status (130 after Ctrl-C)."""
     args = build_parser().parse_args(argv)
     try:
         return args.handler(args)
     except LeapOptError as exc:
         print(str(exc), file=sys.stderr)
         return exc.exit_status
+    except KeyboardInterrupt:  # outside the pools, which say what they kept
+        print("interrupted", file=sys.stderr)
+        return Interrupted.exit_status
 
 
 if __name__ == "__main__":

@@ -38,11 +38,11 @@ from .controllers import BangBang, Controller
 from .errors import InputError, LeapOptError
 from .integration import PRECISE_TOLERANCES, Integration, prepared
 from .io import shipped_file
-from .model import Model, field_value, with_fields
+from .model import DAMPING_FIELDS, Model, field_value, with_fields
 from .ocp import DESIGNABLE_FIELDS, OptimalHopProblem, optimal_hop
 from .orbit import Orbit, periodic_orbit
 from .schema import Config, check, field_type, read_config
-from .sweep import SWEPT_FIELDS, default_workers, worker_pool
+from .pool import default_workers, run_tasks
 
 OBJECTIVES = ("height", "energy")
 #: Voltage laws a co-design can use: the paper's bang-bang law, or the optimal voltage profile
@@ -111,7 +111,7 @@ def check_design(problem: CodesignProblem, model: Model, source: str) -> None:
     model; ``InputError`` naming ``source`` and the design entry otherwise."""
     for i, variable in enumerate(problem.design):
         where = f"design[{i}]"
-        if variable.path in SWEPT_FIELDS[1:]:
+        if variable.path in DAMPING_FIELDS:
             raise InputError(source, f"{where}.path", "the damping is set by damping_ratios")
         try:
             kind = field_type(Model, variable.path, source)
@@ -462,7 +462,8 @@ def optimal_design_for_ratio(problem: CodesignProblem, model: Model,
 
 def run_codesign(problem: CodesignProblem, model: Model, *,
                  workers: int | None = None) -> list[CodesignResult]:
-    """Solve the co-design for every damping ratio of ``problem`` (in parallel processes).
+    """Solve the co-design for every damping ratio of ``problem`` (in parallel processes,
+    :mod:`leap_opt.pool`: Ctrl-C raises :class:`~leap_opt.errors.Interrupted`).
 
     With the ``optimal`` controller every damping ratio gives two results: the bang-bang
     design and the joint design with the optimal voltage profile, for comparison.
@@ -472,12 +473,8 @@ def run_codesign(problem: CodesignProblem, model: Model, *,
     # built here, once, rather than in every worker
     prepared(problem.integrator, PRECISE_TOLERANCES, len(model.coil.force_constant_profile),
              BangBang)
-    if workers == 1:
-        results = [solve(problem, model, z) for z in problem.damping_ratios]
-    else:
-        with worker_pool(workers) as pool:
-            futures = [pool.submit(solve, problem, model, z) for z in problem.damping_ratios]
-            results = [f.result() for f in futures]
+    results = run_tasks(solve, [(problem, model, z) for z in problem.damping_ratios],
+                        workers=workers)
     if problem.controller == "optimal":
         return [r for pair in results for r in pair]
     return results

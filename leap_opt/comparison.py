@@ -71,7 +71,7 @@ from .regulator import design_apex_regulator
 from .schema import Config, check, read_config
 from .servo import STROKE_COUNTS_PER_M, SampledLoop, Sensors, design_current_servo
 from .simulation import Lift, SimulationResult, simulate
-from .sweep import worker_pool
+from .pool import run_tasks
 from .tracking import design_profile_tracker
 
 CONTROLLER_NAMES = ("bang-bang", "sampled-bang-bang", "servo-bang-bang", "apex-regulator",
@@ -402,22 +402,11 @@ def _simulate_case(model: Model, controller: Controller, problem: ComparisonProb
 def _pool_map(tasks: Sequence[tuple[Any, ...]], problem: ComparisonProblem, workers: int,
               progress: Callable[[int], Any] | None) -> list[RunMetrics | DropRun | str]:
     """:func:`_simulate_case` of every task ``(model, controller[, drop_from_m])``, in order,
-    on ``workers`` processes."""
-    out: list[RunMetrics | DropRun | str] = []
-    if workers == 1 or len(tasks) < 2:
-        for task in tasks:
-            out.append(_simulate_case(task[0], task[1], problem, *task[2:]))
-            if progress:
-                progress(1)
-        return out
-    with worker_pool(workers) as pool:
-        futures = [pool.submit(_simulate_case, task[0], task[1], problem, *task[2:])
-                   for task in tasks]
-        for future in futures:
-            out.append(future.result())
-            if progress:
-                progress(1)
-    return out
+    on ``workers`` processes (:mod:`leap_opt.pool`: Ctrl-C raises
+    :class:`~leap_opt.errors.Interrupted`)."""
+    calls = [(task[0], task[1], problem, *task[2:]) for task in tasks]
+    return run_tasks(_simulate_case, calls, workers=workers,
+                     on_result=(lambda _, __: progress(1)) if progress else None)
 
 
 def compare_controllers(problem: ComparisonProblem, model: Model, *,

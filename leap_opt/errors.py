@@ -2,10 +2,12 @@
 
 ``InputError`` is a user mistake (exit status 2); ``SolverError`` means the numerics could not
 succeed and ``InfeasibleError`` that the problem has no solution (exit status 1). They carry
-enough context to name the file and field at fault.
+enough context to name the file and field at fault. ``Interrupted`` is Ctrl-C once the work is
+stopped (exit status 130).
 """
 
 from __future__ import annotations
+
 
 
 class LeapOptError(Exception):
@@ -48,3 +50,9 @@ class InfeasibleError(LeapOptError, ValueError):
     too, as a wrong argument)."""
 
     exit_status = 1
+
+
+class Interrupted(LeapOptError):
+    """The user pressed Ctrl-C; the work done so far is kept (exit status 130)."""
+
+    exit_status = 130

@@ -1,13 +1,17 @@
 """Input and output at the edges: YAML files in, run folders (CSV, JSON, PNG) out.
 
-Every command writes into a *run folder*. It is filled under a temporary name next to its final
-place and renamed when complete, so a folder either holds a whole result or does not exist; an
-existing folder is never overwritten (a default name gets a ``-2``, ``-3`` ... suffix instead,
-and an explicit ``--out`` that exists is refused).
+Every command writes into a *run folder*, and never into an existing one (a default name gets a
+``-2``, ``-3`` ... suffix instead, and an explicit ``--out`` that exists is refused). A
+:class:`RunFolder` is filled under a temporary name next to its final place and renamed when
+complete, so it either holds a whole result or does not exist. A study's :class:`StudyFolder`
+has its name from the start and grows as the study runs, so that a stopped run keeps what it
+finished (its manifest says whether it is complete). Every file is written under a temporary
+name and renamed, except a study's growing table, which is only appended to.
 """
 
 from __future__ import annotations
 
+import csv
 import datetime as _dt
 import json
 import os
@@ -129,7 +133,45 @@ def manifest(command: str, inputs: Mapping[str, Any], solver: Any,
     return record
 
 
-class RunFolder:
+class _Folder:
+    """What every run folder offers: files named in its manifest, tidy CSV, JSON."""
+
+    path: Path | None
+    files: list[str]
+
+    def file(self, name: str) -> Path:
+        """Path of a new file ``name`` inside the folder (recorded in the manifest)."""
+        assert self.path is not None, "use the folder as a context manager"
+        if name not in self.files:
+            self.files.append(name)
+        return self.path / name
+
+    def write_csv(self, name: str, columns: Mapping[str, Sequence[Any]]) -> None:
+        """A tidy CSV: one column per entry of ``columns`` (names carry units), written to a
+        temporary file and renamed (a reader never sees half of it)."""
+        target = self.file(name)
+        partial = target.with_name(f".{name}.partial")
+        with partial.open("w") as f:
+            _write_rows(f, columns, header=True)
+        os.replace(partial, target)
+
+    def write_json(self, name: str, value: Any) -> None:
+        """A JSON file of plain data, written to a temporary file and renamed."""
+        target = self.file(name)
+        partial = target.with_name(f".{name}.partial")
+        partial.write_text(to_json(value) + "\n")
+        os.replace(partial, target)
+
+    def write_manifest(self, command: str, inputs: Mapping[str, Any], solver: Any,
+                       results: Mapping[str, Any] | None = None, **extra: Any) -> None:
+        """``manifest.json`` (:func:`manifest`, with ``extra`` entries), listing the files
+        written so far and itself: write it last."""
+        self.file("manifest.json")
+        record = manifest(command, inputs, solver, self.files, results)
+        self.write_json("manifest.json", {**record, **extra})
+
+
+class RunFolder(_Folder):
     """A results folder written atomically; use as a context manager.
 
     Parameters
@@ -160,57 +202,129 @@ class RunFolder:
                              f"cannot create the run folder: {exc.strerror}") from None
         return self
 
-    def _target(self) -> Path:
-        if self.out is not None:
-            return self.out
-        stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%d-%H%M%S")
-        base = RESULTS_ROOT / f"{self.command}-{stamp}"
-        candidate, n = base, 1
-        while candidate.exists():
-            n += 1
-            candidate = base.with_name(f"{base.name}-{n}")
-        return candidate
-
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
         assert self.path is not None
         if exc_type is not None:
             shutil.rmtree(self.path, ignore_errors=True)
             return
-        target = self._target()
+        target = _default_target(self.command) if self.out is None else self.out
         if target.exists():
             shutil.rmtree(self.path, ignore_errors=True)
             raise InputError(str(target), "", "appeared while the run was writing; "
                              "refusing to overwrite it")
         os.rename(self.path, target)
+        target.chmod(_folder_mode())  # mkdtemp made it its owner's alone
         self.final = target
 
-    def file(self, name: str) -> Path:
-        """Path of a new file ``name`` inside the folder (recorded in the manifest)."""
-        assert self.path is not None, "use RunFolder as a context manager"
-        self.files.append(name)
-        return self.path / name
 
-    def write_csv(self, name: str, columns: Mapping[str, Sequence[Any]]) -> None:
-        """A tidy CSV: one column per entry of ``columns`` (names carry units)."""
-        names = list(columns)
-        data = [np.asarray(columns[n]) for n in names]
-        rows = zip(*data)
-        with self.file(name).open("w") as f:
-            f.write(",".join(names) + "\n")
-            for row in rows:
-                f.write(",".join(_csv_cell(v) for v in row) + "\n")
+class StudyFolder(_Folder):
+    """The run folder of a study, filled while it runs, so that a stopped or killed run keeps
+    what it finished and can be resumed.
 
-    def write_json(self, name: str, value: Any) -> None:
-        """A JSON file of plain data."""
-        self.file(name).write_text(to_json(value) + "\n")
+    The folder gets its final name at once. ``manifest.json`` says ``"status": "running"`` from
+    the start, ``incomplete`` once the run is stopped, ``complete`` at the end; the table grows
+    a batch of rows at a time, each flushed to the operating system as it finishes (a process
+    killed with ``kill -9`` loses only the points in flight). At the end the table is rewritten
+    in study order.
+    """
 
-    def write_manifest(self, command: str, inputs: Mapping[str, Any], solver: Any,
-                       results: Mapping[str, Any] | None = None) -> None:
-        """``manifest.json`` (:func:`manifest`), listing the files written so far and itself:
-        write it last."""
-        self.write_json("manifest.json", manifest(command, inputs, solver,
-                                                  self.files + ["manifest.json"], results))
+    def __init__(self, path: Path, created: bool = False) -> None:
+        self.path = path
+        self.final = path
+        self.files = []
+        self.created = created
+
+    @classmethod
+    def create(cls, command: str, out: str | Path | None = None) -> StudyFolder:
+        """A new, empty folder (``results/<command>-<UTC time>`` by default); ``InputError``
+        if ``out`` exists."""
+        target = Path(out) if out is not None else _default_target(command)
+        try:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            target.mkdir()
+        except FileExistsError:
+            raise InputError(str(target), "", "already exists; refusing to overwrite it "
+                             "(choose another --out, or continue it with --resume)") from None
+        except OSError as exc:
+            raise InputError(str(target), "", f"cannot create the run folder: "
+                             f"{exc.strerror}") from None
+        return cls(target, created=True)
+
+    @classmethod
+    def reopen(cls, path: str | Path) -> tuple[StudyFolder, dict[str, Any]]:
+        """A folder an earlier run of a study left, with its manifest; ``InputError`` if it
+        is none or is complete."""
+        folder = Path(path)
+        record_path = folder / "manifest.json"
+        try:
+            record = json.loads(record_path.read_text())
+        except FileNotFoundError:
+            raise InputError(str(folder), "", "is not a run folder (no manifest.json)") from None
+        except (OSError, ValueError) as exc:
+            raise InputError(str(record_path), "", f"cannot be read: {exc}") from None
+        status = record.get("status")
+        if status == "complete":
+            raise InputError(str(folder), "", "is complete: there is nothing to resume")
+        if status not in ("running", "incomplete"):
+            raise InputError(str(record_path), "status", "is not a study's manifest")
+        study = cls(folder)
+        study.files = [f for f in record.get("outputs", []) if (folder / f).exists()]
+        return study, record
+
+    def append_csv(self, name: str, columns: Mapping[str, Sequence[Any]]) -> None:
+        """Rows for the table ``name`` (its header first, if the file is new), flushed."""
+        target = self.file(name)
+        new = not target.exists() or target.stat().st_size == 0
+        with target.open("a") as f:
+            _write_rows(f, columns, header=new)
+            f.flush()
+
+    def abandon(self) -> None:
+        """Remove the folder if this run created it and finished nothing in it (a study that
+        could not start leaves no folder behind)."""
+        assert self.path is not None
+        if self.created and not any(self.read_csv(name) for name in self.files
+                                    if name.endswith(".csv")):
+            shutil.rmtree(self.path, ignore_errors=True)
+
+    def read_csv(self, name: str) -> list[dict[str, str]]:
+        """The complete rows of the table ``name`` (a last line cut short by a kill is left
+        out)."""
+        target = self.path / name
+        if not target.exists():
+            return []
+        lines = target.read_text().split("\n")
+        complete = lines[:-1]  # after the last newline: nothing, or a partial row
+        rows = list(csv.DictReader(complete))
+        width = len(complete[0].split(",")) if complete else 0
+        return [row for row in rows if None not in row and len(row) == width]
+
+
+def _folder_mode() -> int:
+    """The mode a new folder gets from this process's umask (as ``mkdir`` would give it)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o777 & ~mask
+
+
+def _default_target(command: str) -> Path:
+    """``results/<command>-<UTC time>``, with ``-2``, ``-3`` ... if that exists."""
+    stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%d-%H%M%S")
+    base = RESULTS_ROOT / f"{command}-{stamp}"
+    candidate, n = base, 1
+    while candidate.exists():
+        n += 1
+        candidate = base.with_name(f"{base.name}-{n}")
+    return candidate
+
+
+def _write_rows(handle: Any, columns: Mapping[str, Sequence[Any]], header: bool) -> None:
+    names = list(columns)
+    if header:
+        handle.write(",".join(names) + "\n")
+    for row in zip(*(np.asarray(columns[n]) for n in names)):
+        handle.write(",".join(_csv_cell(v) for v in row) + "\n")
 
 
 def _csv_cell(value: Any) -> str:

@@ -19,6 +19,8 @@ from .schema import Config, apply_overrides, build, check, to_dict
 
 #: The model used when none is named: Table I of the paper with an assumed bell-shaped Kf(q2).
 DEFAULT_MODEL = shipped_file("models", "leap_table1.yaml")
+#: The two ways to give the spring's damping (setting one removes the other).
+DAMPING_FIELDS = ("spring.damping_ratio", "spring.damping_N_s_m")
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ touches the backend of an interactive session or a notebook.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -64,38 +64,156 @@ def plot_simulation(result: SimulationResult, path: Path, zoom_s: float = 1.0) -
     fig.savefig(path, dpi=110)
 
 
+#: Units of the model fields, by the suffix of their names (longest first).
+_UNITS = (("_N_s_m", "N s/m"), ("_V_s_m", "V s/m"), ("_m_s2", "m/s$^2$"), ("_N_m", "N/m"),
+          ("_N_A", "N/A"), ("_m_s", "m/s"), ("_ohm", "$\\Omega$"), ("_kg", "kg"), ("_V", "V"),
+          ("_H", "H"), ("_m", "m"))
+
+
+def _name_and_unit(path: str) -> tuple[str, str]:
+    *groups, name = path.split(".")
+    unit = "-"
+    for suffix, symbol in _UNITS:
+        if name.endswith(suffix):
+            name, unit = name[:-len(suffix)], symbol
+            break
+    return " ".join([*groups, name.replace("_", " ")]), unit
+
+
+def field_label(path: str) -> str:
+    """A model field's axis label with its unit: ``spring.stiffness_N_m`` -> ``spring
+    stiffness [N/m]``."""
+    name, unit = _name_and_unit(path)
+    return f"{name} [{unit}]"
+
+
+def field_value_text(path: str, value: float) -> str:
+    """A model field's value with its unit: ``681 N/m``."""
+    unit = _name_and_unit(path)[1]
+    return f"{value:.4g}" + ("" if unit == "-" else f" {unit}")
+
+
+def _value_label(path: str, value: float) -> str:
+    if path == "spring.damping_ratio":
+        return f"{100 * value:g} % critical damping"
+    return f"{_name_and_unit(path)[0]} {field_value_text(path, value)}"
+
+
 def plot_sweep(result: SweepResult, path: Path) -> None:
-    """Fig. 4-like: steady hop height vs stiffness, one curve per damping ratio, optima marked."""
+    """A study's steady hops: along one axis, curves (one per combination of the other axes'
+    values, Fig. 4's one per damping ratio) with each curve's best point; over two axes with
+    many values each, a heat map with the best of every row (the optimum ridge); for samples,
+    a histogram with its quantiles and the required height. Heights in mm; failed points
+    crossed."""
     fig = Figure(figsize=(8, 5), layout="constrained")
     ax = fig.subplots()
-    best = {row["damping_ratio"]: row for row in result.best()}
-    failed_label = "failed points"
-    for i, ratio in enumerate(result.problem.damping_ratios):
-        pts = [p for p in result.points if p.damping_ratio == ratio]
-        k = np.array([p.stiffness_N_m for p in pts])
-        h = np.array([p.height_m for p in pts])
-        ax.plot(k, 100 * h, ".-", ms=3, color=f"C{i}",
-                label=f"{100 * ratio:g} % critical damping")
-        failed = [p.stiffness_N_m for p in pts if p.status != "ok"]
-        if failed:
-            ax.plot(failed, np.zeros(len(failed)), "x", color=f"C{i}", label=failed_label)
-            failed_label = None
-        if ratio in best:
-            row = best[ratio]
-            ax.plot(row["stiffness_N_m"], 100 * row["height_m"], "o", color=f"C{i}", ms=7,
-                    mfc="none", mew=1.5, label="best spring" if i == 0 else None)
-            ax.annotate(f"{row['stiffness_N_m']:.0f} N/m\n{100 * row['height_m']:.2f} cm",
-                        (row["stiffness_N_m"], 100 * row["height_m"]),
-                        textcoords="offset points", xytext=(8, 4), fontsize=8, color=f"C{i}")
-    ax.set_ylim(bottom=0, top=1.15 * ax.get_ylim()[1])  # room for the optimum labels
-    ax.set_xlabel("spring stiffness k [N/m]")
-    ax.set_ylabel("steady-state hop height (foot clearance) [cm]")
-    how = (f"{result.problem.duration_s:g}-s trials ({result.problem.integrator})"
-           if result.problem.method == "simulate" else "periodic orbits")
-    ax.set_title(f"{result.problem.name}: {result.model.name}, {how}")
-    ax.grid(alpha=0.3)
-    ax.legend()
+    problem = result.problem
+    if problem.samples is not None:
+        _plot_samples(result, fig, ax)
+    else:
+        others = {p.values[1:] for p in result.points}
+        if len(problem.fields) == 2 and len(others) > 8:
+            _plot_map(result, fig, ax)
+        else:
+            _plot_curves(result, ax)
+    how = (f"{problem.duration_s:g}-s trials" if problem.method == "simulate"
+           else "periodic orbits")
+    ax.set_title(f"{problem.name}: {result.model.name}, {how} ({result.integration.engine} "
+                 "engine)", fontsize=10)
     fig.savefig(path, dpi=120)
+
+
+def _plot_curves(result: SweepResult, ax) -> None:
+    fields = result.problem.fields
+    failed_label, best_label = "failed points", "best of each curve"
+    curves: dict[tuple[float, ...], list] = {}
+    for p in result.points:
+        curves.setdefault(p.values[1:], []).append(p)
+    for i, (key, points) in enumerate(curves.items()):
+        color = f"C{i % 10}"
+        x = np.array([p.values[0] for p in points])
+        h = np.array([p.height_m for p in points])
+        label = ", ".join(_value_label(f, v) for f, v in zip(fields[1:], key)) or None
+        ax.plot(x, 1000 * h, ".-", ms=3, color=color, label=label)
+        failed = [p.values[0] for p in points if p.status != "ok"]
+        if failed:
+            ax.plot(failed, np.zeros(len(failed)), "x", color=color, label=failed_label)
+            failed_label = None
+        ok = [p for p in points if p.status == "ok"]
+        if ok:
+            top = max(ok, key=lambda p: p.height_m)
+            ax.plot(top.values[0], 1000 * top.height_m, "o", color=color, ms=7, mfc="none",
+                    mew=1.5, label=best_label)
+            best_label = None
+            ax.annotate(f"{field_value_text(fields[0], top.values[0])}\n"
+                        f"{1000 * top.height_m:.1f} mm",
+                        (top.values[0], 1000 * top.height_m), textcoords="offset points",
+                        xytext=(8, 4), fontsize=8, color=color)
+    ax.set_ylim(bottom=0, top=1.15 * ax.get_ylim()[1])  # room for the labels
+    ax.set_xlabel(field_label(fields[0]))
+    ax.set_ylabel("steady hop height (foot clearance) [mm]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+
+
+def _plot_map(result: SweepResult, fig: Figure, ax) -> None:
+    fields = result.problem.fields
+    xs = np.unique([p.values[0] for p in result.points])
+    ys = np.unique([p.values[1] for p in result.points])
+    heights = np.full((ys.size, xs.size), np.nan)
+    for p in result.points:
+        heights[np.searchsorted(ys, p.values[1]), np.searchsorted(xs, p.values[0])] = \
+            1000 * p.height_m if p.status == "ok" else np.nan
+    mesh = ax.pcolormesh(xs, ys, heights, shading="nearest", cmap="viridis")
+    fig.colorbar(mesh, ax=ax, label="steady hop height (foot clearance) [mm]")
+    best = result.best()
+    ax.plot([row[fields[0]] for row in best], [row[fields[1]] for row in best], "w.-", ms=5,
+            lw=1, label="best along each row (the optimum ridge)")
+    failed = [p for p in result.points if p.status != "ok"]
+    if failed:
+        ax.plot([p.values[0] for p in failed], [p.values[1] for p in failed], "rx", ms=5,
+                label="failed points")
+    ax.set_xlabel(field_label(fields[0]))
+    ax.set_ylabel(field_label(fields[1]))
+    ax.legend(fontsize=8, loc="upper right")
+
+
+def _plot_samples(result: SweepResult, fig: Figure, ax) -> None:
+    d = result.distribution()
+    heights = 1000 * np.array([p.height_m for p in result.points if p.status == "ok"])
+    ax.hist(heights, bins=max(10, min(60, int(np.sqrt(max(heights.size, 1))))), color="C0",
+            alpha=0.7, label=f"{heights.size} samples ({result.failures} failed)")
+    if heights.size:
+        q = {k: 1000 * v for k, v in d["quantiles_m"].items()}
+        for key, style in (("0.05", "--"), ("0.5", "-"), ("0.95", "--")):
+            ax.axvline(q[key], color="k", lw=1, ls=style,
+                       label=(f"5 / 50 / 95 % quantiles: {q['0.05']:.1f} / {q['0.5']:.1f} / "
+                              f"{q['0.95']:.1f} mm") if key == "0.5" else None)
+    if "probability" in d:
+        low, high = d["probability_95"]
+        ax.axvline(1000 * d["required_height_m"], color="C3", lw=2,
+                   label=f"required {1000 * d['required_height_m']:.1f} mm: reached by "
+                         f"{100 * d['probability']:.1f} % ({100 * low:.1f} .. {100 * high:.1f} "
+                         "%, 95 %)")
+    ax.set_xlabel("steady hop height (foot clearance) [mm]")
+    ax.set_ylabel("samples")
+    ax.set_ylim(top=1.25 * ax.get_ylim()[1])  # room for the legend
+    ax.legend(fontsize=8, loc="upper left")
+    ax.text(0.99, 0.98, "uncertain:\n" + "\n".join(_uncertain_text(f)
+                                                    for f in result.problem.samples.fields),
+            transform=ax.transAxes, ha="right", va="top", fontsize=8,
+            bbox={"boxstyle": "round", "fc": "white", "alpha": 0.8})
+
+
+def _uncertain_text(field: Any) -> str:
+    name = _name_and_unit(field.path)[0]
+    if field.distribution == "uniform":
+        return f"{name}: uniform {field.low:g} .. {field.high:g}"
+    if field.distribution == "normal":
+        spread = (f"{100 * field.relative_std:g} %" if field.relative_std is not None
+                  else f"sd {field.std:g}")
+        return f"{name}: normal, {spread}"
+    return f"{name}: lognormal, sigma {field.sigma:g}"
 
 
 def plot_codesign(results: list[CodesignResult], path: str, name: str, out: Path) -> None:

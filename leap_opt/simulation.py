@@ -9,6 +9,7 @@ on the integrator's own solution.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Hashable
 from dataclasses import dataclass, field
@@ -136,6 +137,27 @@ class SimulationResult:
     def hops(self) -> int:
         """Number of flight phases with a recorded foot apex."""
         return int(self.apex_heights_m.size)
+
+    def _steady_apexes(self) -> np.ndarray:
+        """Indices (into :attr:`apex_times_s`) of the apexes in the second half."""
+        return np.nonzero(self.apex_times_s > self.duration_s / 2)[0]
+
+    @property
+    def steady_period_s(self) -> float:
+        """Mean time between the apexes in the second half [s] (NaN with fewer than two)."""
+        late = self.apex_times_s[self._steady_apexes()]
+        return float((late[-1] - late[0]) / (late.size - 1)) if late.size > 1 else math.nan
+
+    @property
+    def steady_energy_per_hop_J(self) -> float:
+        """Electrical energy drawn per hop between the first and last apex of the second half
+        [J] (NaN with fewer than two)."""
+        late = self.apex_times_s[self._steady_apexes()]
+        if late.size < 2:
+            return math.nan
+        at = np.searchsorted(self.time_s, late[[0, -1]])  # every apex is a recorded point
+        energy = self.signals["electrical_in_J"][at]
+        return float((energy[1] - energy[0]) / (late.size - 1))
 
     @property
     def steady_state_height_m(self) -> float:

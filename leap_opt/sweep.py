@@ -1,42 +1,63 @@
-"""Parameter sweeps: the paper's Fig. 4 (steady hop height vs spring stiffness and damping).
+"""Parameter studies: sweeps over any model fields (the paper's Fig. 4 among them) and Monte
+Carlo samples of uncertain ones.
 
-A sweep problem file (``problems/*.yaml``) names the stiffness grid, the damping ratios and the
-trial length. Points run in parallel worker processes; each worker builds its integrators once
-and reuses them for all its points. A point that fails is recorded with its status and the sweep
-carries on.
+A sweep problem file (``problems/*.yaml``) names either **axes**, model fields each with its
+values (a list, or ``start``/``stop``/``points`` spaced linearly or logarithmically), swept as
+a grid, the first axis fastest; or **samples**: ``count`` draws of uncertain fields (uniform,
+normal or lognormal, each seeded), at random or as a Latin hypercube. The paper's Fig. 4 form,
+``stiffness_N_m: {start, stop, points}`` with ``damping_ratios: [...]``, is two axes.
+
+Every point is a model with those fields set; its steady hop is found by a ``duration_s``
+simulation (the mean apex over its second half, as the paper) or as the periodic orbit
+(``method: orbit``; the simulation where there is no stable period-1 orbit), with the energy
+per hop and the period, and for orbits the largest Floquet multiplier. A point that fails
+(an invalid sample, a solver failure) is recorded with its status and the study carries on.
+
+Points run in batches on worker processes or a Dask cluster (:mod:`leap_opt.pool`); a batch is
+the same whatever runs it, and so are its results, bit for bit. Orbits are continued along
+the first axis within a batch. Results reach the caller batch by batch as they finish, so a
+study that is stopped keeps them and can be resumed (``leap-opt sweep --resume``).
 """
 
 from __future__ import annotations
 
-import multiprocessing
-import os
+import itertools
+import math
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass, field
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Callable, Iterable, Protocol
+from typing import Any, ClassVar, Protocol
 
 import numpy as np
 
-from .errors import LeapOptError
 from .controllers import BangBang
+from .errors import InputError, LeapOptError
 from .hybrid import HybridState
 from .integration import PRECISE_TOLERANCES, SIMULATION_TOLERANCES, Integration, prepared
 from .io import shipped_file
-from .model import Model
-from .orbit import periodic_orbit
-from .schema import Config, check, read_config
+from .model import Model, field_value, model_from_dict, with_fields
+from .orbit import Orbit, periodic_orbit
+from .pool import default_workers, run_tasks
+from .schema import Config, check, field_type, read_config
 from .simulation import simulate
 
-
-#: How a point's height is found: the paper's long simulation, or the periodic orbit (faster
-#: and more accurate; where no stable period-1 orbit exists it falls back to the simulation).
+#: How a point's height is found: the paper's long simulation, or the periodic orbit (more
+#: accurate; where no stable period-1 orbit exists it falls back to the simulation).
 METHODS = ("simulate", "orbit")
+SPACINGS = ("linear", "log")
+DISTRIBUTIONS = ("uniform", "normal", "lognormal")
+#: How samples fill the unit cube before each field's inverse distribution: independently
+#: at random, or as a Latin hypercube (every field's range cut into ``count`` equal-probability
+#: strata, one sample in each).
+DESIGNS = ("random", "latin-hypercube")
+#: Quantiles reported of a sampled study's heights.
+QUANTILES = (0.05, 0.25, 0.5, 0.75, 0.95)
 
 
 @dataclass(frozen=True)
 class StiffnessGrid(Config):
-    """Equally spaced spring stiffnesses [N/m]."""
+    """Equally spaced spring stiffnesses [N/m] (the Fig. 4 form of a stiffness axis)."""
 
     start: float = field(metadata=check(gt=0))
     stop: float = field(metadata=check(gt=0))
@@ -53,33 +74,200 @@ class StiffnessGrid(Config):
 
 
 @dataclass(frozen=True)
-class SweepProblem(Config):
-    """A stiffness x damping-ratio sweep of the steady-state hop height.
+class Axis(Config):
+    """A model field swept over ``values``, or over ``points`` values from ``start`` to
+    ``stop`` (both included), spaced ``linear``-ly or ``log``-arithmically."""
 
-    ``method`` is ``simulate`` (the mean apex height over the second half of a
-    ``duration_s`` trial, as the paper) or ``orbit`` (the periodic orbit's apex height).
-    ``integrator`` says how every point integrates (unset tolerances: the simulation's, or the
-    orbit's for ``method: orbit``). ``model`` is a model file path relative to the problem
-    file; ``--model`` overrides it.
+    path: str
+    values: tuple[float, ...] | None = field(default=None, metadata=check(min_len=1))
+    start: float | None = None
+    stop: float | None = None
+    points: int | None = field(default=None, metadata=check(ge=1))
+    spacing: str = field(default="linear", metadata=check(choices=SPACINGS))
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        ranged = (self.start, self.stop, self.points)
+        if self.values is None and None in ranged:
+            raise ValueError("values: give values, or start, stop and points")
+        if self.values is not None and any(v is not None for v in ranged):
+            raise ValueError("values: give values or start, stop and points, not both")
+        if self.spacing == "log" and self.values is None and min(self.start, self.stop) <= 0:
+            raise ValueError("start: a log spacing needs start and stop > 0")
+
+    def grid(self) -> np.ndarray:
+        """The axis's values."""
+        if self.values is not None:
+            return np.array(self.values, dtype=float)
+        if self.spacing == "log":
+            return np.geomspace(self.start, self.stop, self.points)
+        return np.linspace(self.start, self.stop, self.points)
+
+
+@dataclass(frozen=True)
+class Uncertain(Config):
+    """A model field drawn at random: ``uniform`` on [``low``, ``high``]; ``normal`` with
+    ``mean`` (the model's value if not given) and ``std``, or ``relative_std`` (a share of the
+    mean); ``lognormal`` with ``median`` (the model's value if not given) and ``sigma``, the
+    standard deviation of its logarithm."""
+
+    path: str
+    distribution: str = field(metadata=check(choices=DISTRIBUTIONS))
+    low: float | None = None
+    high: float | None = None
+    mean: float | None = None
+    std: float | None = field(default=None, metadata=check(ge=0))
+    relative_std: float | None = field(default=None, metadata=check(ge=0))
+    median: float | None = field(default=None, metadata=check(gt=0))
+    sigma: float | None = field(default=None, metadata=check(ge=0))
+
+    #: the parameters each distribution takes: (required, optional)
+    PARAMETERS: ClassVar[dict[str, tuple[tuple[str, ...], tuple[str, ...]]]] = {
+                  "uniform": (("low", "high"), ()),
+                  "normal": ((), ("mean", "std", "relative_std")),
+                  "lognormal": (("sigma",), ("median",))}
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        required, optional = self.PARAMETERS[self.distribution]
+        for name in required:
+            if getattr(self, name) is None:
+                raise ValueError(f"{name}: a {self.distribution} distribution needs it")
+        for name in ("low", "high", "mean", "std", "relative_std", "median", "sigma"):
+            if name not in required + optional and getattr(self, name) is not None:
+                raise ValueError(f"{name}: not a parameter of a {self.distribution} "
+                                 f"distribution ({', '.join(required + optional)})")
+        if self.distribution == "uniform" and not self.high > self.low:
+            raise ValueError(f"high: must be > low ({self.low:g}), got {self.high:g}")
+        if self.distribution == "normal" and (self.std is None) == (self.relative_std is None):
+            raise ValueError("std: give exactly one of std and relative_std")
+
+    def draw(self, unit: np.ndarray, nominal: float) -> np.ndarray:
+        """Values with this distribution at the probabilities ``unit`` (in (0, 1)), the
+        model's value being ``nominal``."""
+        from scipy.special import ndtri  # the standard normal's inverse CDF
+        if self.distribution == "uniform":
+            return self.low + unit * (self.high - self.low)
+        if self.distribution == "normal":
+            mean = nominal if self.mean is None else self.mean
+            std = self.std if self.std is not None else self.relative_std * abs(mean)
+            return mean + std * ndtri(unit)
+        median = nominal if self.median is None else self.median
+        return median * np.exp(self.sigma * ndtri(unit))
+
+
+@dataclass(frozen=True)
+class Samples(Config):
+    """``count`` draws of the ``fields``, seeded by ``seed``, filling the unit cube by the
+    ``design`` (:data:`DESIGNS`)."""
+
+    count: int = field(metadata=check(ge=1))
+    fields: tuple[Uncertain, ...] = field(metadata=check(min_len=1))
+    seed: int = 0
+    design: str = field(default="random", metadata=check(choices=DESIGNS))
+
+    def table(self, model: Model) -> np.ndarray:
+        """The samples, one row each, one column per field."""
+        d = len(self.fields)
+        if self.design == "latin-hypercube":
+            from scipy.stats import qmc
+            unit = qmc.LatinHypercube(d=d, seed=np.random.default_rng(self.seed)).random(
+                self.count)
+        else:
+            unit = np.random.default_rng(self.seed).random((self.count, d))
+        unit = np.clip(unit, 1e-12, 1 - 1e-12)  # the inverse CDFs are infinite at 0 and 1
+        return np.column_stack([f.draw(unit[:, j], float(field_value(model, f.path)))
+                                for j, f in enumerate(self.fields)])
+
+
+@dataclass(frozen=True)
+class SweepProblem(Config):
+    """A study of the steady hop over model fields (see the module docstring).
+
+    Attributes
+    ----------
+    axes : tuple of Axis
+        The fields swept as a grid (the first varies fastest).
+    samples : Samples, optional
+        Instead of axes: random draws of uncertain fields.
+    stiffness_N_m, damping_ratios
+        The Fig. 4 form: axes ``spring.stiffness_N_m`` and ``spring.damping_ratio`` (before
+        any other axes).
+    duration_s : float
+        Trial length [s] (``method: simulate``, and orbits' fallback simulations).
+    integrator : Integration
+        How every point integrates (unset tolerances: the simulation's, or the orbit's for
+        ``method: orbit``).
+    method : {"simulate", "orbit"}
+        How a point's steady hop is found.
+    required_height_m : float, optional
+        A height to reach: a sampled study reports the probability of reaching it.
+    scheduler : str, optional
+        A Dask scheduler's address, or ``local``, to run the points on (``--scheduler``).
+    model_overrides : tuple of str
+        ``PATH=VALUE`` settings of the model for the whole study (like ``--set``; the
+        co-designed spring of a Monte Carlo study, say).
+    model : str, optional
+        A model file relative to the problem file (``--model`` overrides it).
     """
 
     name: str
-    stiffness_N_m: StiffnessGrid
-    damping_ratios: tuple[float, ...] = field(metadata=check(ge=0, min_len=1))
+    axes: tuple[Axis, ...] = ()
+    samples: Samples | None = None
+    stiffness_N_m: StiffnessGrid | None = None
+    damping_ratios: tuple[float, ...] | None = field(default=None,
+                                                     metadata=check(ge=0, min_len=1))
     duration_s: float = field(default=10.0, metadata=check(gt=0))
     integrator: Integration = field(default_factory=Integration)
     method: str = field(default="simulate", metadata=check(choices=METHODS))
+    required_height_m: float | None = field(default=None, metadata=check(gt=0))
+    scheduler: str | None = None
+    model_overrides: tuple[str, ...] = ()
     model: str | None = None
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        if (self.stiffness_N_m is None) != (self.damping_ratios is None):
+            raise ValueError("damping_ratios: the Fig. 4 form gives stiffness_N_m and "
+                             "damping_ratios together")
+        if self.samples is not None and self.all_axes:
+            raise ValueError("samples: give samples or axes, not both")
+        if self.samples is None and not self.all_axes:
+            raise ValueError("axes: give axes (or stiffness_N_m with damping_ratios) or samples")
+        paths = self.fields
+        twice = sorted({p for p in paths if paths.count(p) > 1})
+        if twice:
+            raise ValueError(f"axes: {', '.join(twice)} appears twice")
         if self.method == "orbit" and self.integrator.method != "cvodes":
             raise ValueError("integrator.method: periodic orbits integrate with cvodes (forward "
                              f"sensitivities), not {self.integrator.method}")
 
+    @property
+    def all_axes(self) -> tuple[Axis, ...]:
+        """The axes, the Fig. 4 form's first."""
+        fig4: tuple[Axis, ...] = ()
+        if self.stiffness_N_m is not None:
+            grid = self.stiffness_N_m
+            fig4 = (Axis("spring.stiffness_N_m", start=grid.start, stop=grid.stop,
+                         points=grid.points),
+                    Axis("spring.damping_ratio", values=self.damping_ratios))
+        return fig4 + self.axes
 
-#: Model fields a sweep sets at every point (an override of them would be ignored).
-SWEPT_FIELDS = ("spring.stiffness_N_m", "spring.damping_ratio", "spring.damping_N_s_m")
+    @property
+    def fields(self) -> list[str]:
+        """The model fields a point sets, in column order."""
+        if self.samples is not None:
+            return [f.path for f in self.samples.fields]
+        return [axis.path for axis in self.all_axes]
+
+    def points(self, model: Model) -> np.ndarray:
+        """Every point's field values, one row each, in study order."""
+        if self.samples is not None:
+            return self.samples.table(model)
+        grids = [axis.grid() for axis in self.all_axes]
+        rows = itertools.product(*reversed(grids))  # the first axis fastest
+        return np.array([row[::-1] for row in rows], dtype=float)
+
 
 #: The shipped default problem: the paper's Fig. 4.
 DEFAULT_PROBLEM = shipped_file("problems", "fig4_sweep.yaml")
@@ -93,13 +281,64 @@ def load_sweep_problem(path: str | Path | None = None) -> tuple[SweepProblem, Pa
     return read_config(SweepProblem, path, DEFAULT_PROBLEM)
 
 
+def study_model(problem: SweepProblem, model: Model) -> Model:
+    """``model`` with the problem's ``model_overrides`` applied (what every point starts
+    from)."""
+    if not problem.model_overrides:
+        return model
+    return model_from_dict(model.to_dict(), "<model>", problem.model_overrides)
+
+
+def check_fields(problem: SweepProblem, source: str) -> None:
+    """Every field the problem sets is a number field of the model, and none is also among its
+    ``model_overrides`` (``InputError`` naming ``source`` and the entry otherwise)."""
+    fixed = {item.partition("=")[0].strip() for item in problem.model_overrides}
+    for path in problem.fields:
+        if path in fixed:
+            raise InputError(source, "model_overrides", f"{path} is what the study varies")
+    where = "samples.fields" if problem.samples is not None else "axes"
+    offset = 0 if problem.samples is not None or problem.stiffness_N_m is None else 2
+    for i, path in enumerate(problem.fields):
+        entry = f"{where}[{i - offset}].path"
+        try:
+            kind = field_type(Model, path, source)
+        except InputError as exc:
+            raise InputError(source, entry, f"{path}: {exc.message}") from None
+        if kind is not float:
+            raise InputError(source, entry, f"{path} is not a number field")
+
+
 @dataclass(frozen=True)
 class SweepPoint:
-    """One point of a sweep: its height, how it was found (``method``) and its status."""
+    """One point of a study: its field values (in the problem's ``fields`` order), steady hop
+    and how it was found.
 
-    stiffness_N_m: float
-    damping_ratio: float
+    Attributes
+    ----------
+    index : int
+        Its place in the study.
+    values : tuple of float
+        The fields it sets.
+    height_m : float
+        Steady apex height (ground clearance) [m]; NaN if it failed.
+    energy_per_hop_J, period_s : float
+        Electrical energy per hop [J] and the hop period [s] (NaN where unknown).
+    floquet_multiplier : float
+        The largest modulus of the orbit's Floquet multipliers (NaN for a simulation).
+    status : str
+        ``ok``, or ``failed: <reason>``.
+    method : str
+        ``simulate``, ``orbit``, or ``simulate (<status> orbit)`` for an orbit's fallback.
+    wall_time_s : float
+        Time to compute it [s].
+    """
+
+    index: int
+    values: tuple[float, ...]
     height_m: float
+    energy_per_hop_J: float
+    period_s: float
+    floquet_multiplier: float
     status: str
     method: str
     wall_time_s: float
@@ -107,8 +346,9 @@ class SweepPoint:
 
 @dataclass(frozen=True)
 class SweepResult:
-    """All points of a sweep, in grid order, and the best stiffness per damping ratio;
-    ``integration`` is how they were integrated (engine and tolerances resolved)."""
+    """Every point of a study in study order, how they were integrated (engine and
+    tolerances resolved), and the best of each slice (:meth:`best`) or the distribution
+    (:meth:`distribution`)."""
 
     problem: SweepProblem
     model: Model
@@ -118,136 +358,199 @@ class SweepResult:
     integration: Integration
 
     def best(self) -> list[dict[str, float]]:
-        """Per damping ratio, the grid point of greatest height among those that succeeded."""
+        """Along the first axis, the highest successful point of every combination of the
+        other axes' values (per damping ratio for Fig. 4); none for samples."""
+        if self.problem.samples is not None:
+            return []
+        fields = self.problem.fields
         rows = []
-        for ratio in self.problem.damping_ratios:
-            ok = [p for p in self.points if p.damping_ratio == ratio and p.status == "ok"]
+        for key, group in itertools.groupby(self.points, key=lambda p: p.values[1:]):
+            ok = [p for p in group if p.status == "ok"]
             if ok:
                 top = max(ok, key=lambda p: p.height_m)
-                rows.append({"damping_ratio": ratio, "stiffness_N_m": top.stiffness_N_m,
+                rows.append({**dict(zip(fields[1:], key)), fields[0]: top.values[0],
                              "height_m": top.height_m})
         return rows
+
+    def distribution(self) -> dict[str, Any]:
+        """A sampled study's heights: how many succeeded, their mean, standard deviation and
+        :data:`QUANTILES`, and the probability of reaching ``required_height_m`` (with a 95 %
+        Wilson interval) if the problem names one."""
+        heights = np.array([p.height_m for p in self.points if p.status == "ok"])
+        summary: dict[str, Any] = {"points": len(self.points), "ok": int(heights.size)}
+        if heights.size:
+            summary.update(mean_m=float(heights.mean()), std_m=float(heights.std(ddof=1))
+                           if heights.size > 1 else math.nan,
+                           quantiles_m={f"{q:g}": float(np.quantile(heights, q))
+                                        for q in QUANTILES})
+        required = self.problem.required_height_m
+        if required is not None and heights.size:
+            n, k = heights.size, int((heights >= required).sum())
+            summary["required_height_m"] = required
+            summary["probability"] = k / n
+            from scipy.stats import binomtest
+            interval = binomtest(k, n).proportion_ci(0.95, method="wilson")
+            summary["probability_95"] = (interval.low, interval.high)
+        return summary
 
     @property
     def failures(self) -> int:
         """Number of points that did not succeed."""
         return sum(p.status != "ok" for p in self.points)
 
+    def column(self, name: str) -> np.ndarray:
+        """One column of the table, in study order: a field by its path (``spring.damping_ratio``)
+        or a result (``height_m``, ``status``, ... :data:`RESULT_COLUMNS`)."""
+        if name in self.problem.fields:
+            j = self.problem.fields.index(name)
+            return np.array([p.values[j] for p in self.points])
+        return np.array([getattr(p, name) for p in self.points])
 
-def _run_batch(model: Model, batch: list[tuple[float, float]], problem: SweepProblem,
-               progress: Callable[[int], Any] | None = None) -> list[SweepPoint]:
-    """Points in order; orbits are continued along the stiffness: each starts from the
-    previous stable orbit's apex, or the line through the two before it (secant predictor)."""
-    points, solved = [], []  # the stable orbits so far, with (stiffness, damping ratio)
-    for stiffness, ratio in batch:
+
+def _predicted_start(solved: list[tuple[tuple[float, ...], Orbit]],
+                     values: tuple[float, ...]) -> HybridState | None:
+    """An apex state to start a point's orbit from: the last stable orbit's apex, moved along
+    the line through the two before it when the three differ in the first field alone
+    (in the same discrete state)."""
+    if not solved:
+        return None
+    key_b, b = solved[-1]
+    if len(solved) < 2 or solved[-2][0][1:] != values[1:] or key_b[1:] != values[1:]:
+        return b.start
+    key_a, a = solved[-2]
+    same = (a.start.contacts, a.start.branch) == (b.start.contacts, b.start.branch)
+    if not same or key_b[0] == key_a[0]:
+        return b.start
+    step = (values[0] - key_b[0]) / (key_b[0] - key_a[0])
+    x = b.start.x + step * (b.start.x - a.start.x)
+    return HybridState(x, b.start.contacts, b.start.armed, b.start.branch)
+
+
+def run_batch(model: Model, problem: SweepProblem,
+              batch: Sequence[tuple[int, tuple[float, ...]]]) -> list[SweepPoint]:
+    """The points of ``batch`` (``(index, values)`` each), in order: the unit of work a worker
+    is given. Orbits are continued from the batch's earlier stable ones."""
+    points, solved = [], []
+    fields = problem.fields
+    for index, values in batch:
         started = time.perf_counter()
-        design = model.with_spring(stiffness, ratio)
+        nan = math.nan
+        energy = period = multiplier = nan
         try:
+            design = with_fields(model, dict(zip(fields, values)))
             if problem.method == "orbit":
                 previous = solved[-1][1] if solved else None
                 orbit = periodic_orbit(
                     design, fallback_duration_s=problem.duration_s,
                     integration=problem.integrator, gradient_fields=(),
-                    start=_predicted_start(solved, (stiffness, ratio)),
+                    start=_predicted_start(solved, values),
                     start_jacobian=previous.return_map_jacobian if previous else None)
                 if orbit.stable:  # warm starts from stable ones only
-                    solved.append(((stiffness, ratio), orbit))
+                    solved.append((values, orbit))
+                    multiplier = float(np.abs(orbit.floquet_multipliers).max())
                 height = orbit.apex_height_m
+                energy, period = orbit.electrical_energy_per_hop_J, orbit.period_s
                 method = "orbit" if orbit.stable else f"simulate ({orbit.status} orbit)"
             else:
-                # the apexes are events: no output grid is needed for the height
-                height = simulate(design, duration=problem.duration_s,
-                                  integration=problem.integrator,
-                                  output_interval_s=problem.duration_s).steady_state_height_m
+                # the apexes are events: no output grid is needed for the steady values
+                run = simulate(design, duration=problem.duration_s,
+                               integration=problem.integrator,
+                               output_interval_s=problem.duration_s)
+                height, energy, period = (run.steady_state_height_m, run.steady_energy_per_hop_J,
+                                          run.steady_period_s)
                 method = "simulate"
             status = "ok"
-        except (LeapOptError, RuntimeError, ValueError) as exc:  # recorded; the sweep goes on
-            height, status, method = float("nan"), f"failed: {exc}", problem.method
-        points.append(SweepPoint(stiffness, ratio, height, status, method,
-                                 time.perf_counter() - started))
-        if progress:
-            progress(1)
+        except InputError as exc:  # an invalid point (a sample outside a field's range)
+            height, status, method = nan, f"failed: invalid point: {exc.field}: {exc.message}", \
+                problem.method
+        except (LeapOptError, RuntimeError, ValueError) as exc:  # recorded; the study goes on
+            height, status, method = nan, f"failed: {exc}", problem.method
+        points.append(SweepPoint(index, tuple(float(v) for v in values), height, energy, period,
+                                 multiplier, status, method, time.perf_counter() - started))
     return points
 
 
-def _predicted_start(solved: list[tuple[tuple[float, float], Any]],
-                     point: tuple[float, float]) -> HybridState | None:
-    """An apex state to start ``point``'s orbit from: the last stable orbit's apex, moved
-    along the line through the two before (same damping ratio and discrete state)."""
-    if not solved:
-        return None
-    (key_b, b) = solved[-1]
-    if len(solved) < 2 or solved[-2][0][1] != point[1] or key_b[1] != point[1]:
-        return b.start
-    (key_a, a) = solved[-2]
-    same = (a.start.contacts, a.start.branch) == (b.start.contacts, b.start.branch)
-    if not same or key_b[0] == key_a[0]:
-        return b.start
-    step = (point[0] - key_b[0]) / (key_b[0] - key_a[0])
-    x = b.start.x + step * (b.start.x - a.start.x)
-    return HybridState(x, b.start.contacts, b.start.armed, b.start.branch)
+def batches(problem: SweepProblem, values: np.ndarray,
+            todo: Iterable[int]) -> list[list[tuple[int, tuple[float, ...]]]]:
+    """The points ``todo`` (indices into ``values``) in batches: a few simulations each (few
+    messages between processes, yet a smooth progress bar), or up to 25 orbits along the first
+    axis (continued one from another; each batch begins with a simulation to find its first
+    orbit). The partition depends on the problem and ``todo`` alone."""
+    along = problem.method == "orbit" and problem.samples is None
+    size = 25 if along else 4
+    out: list[list[tuple[int, tuple[float, ...]]]] = []
+    for i in sorted(todo):
+        row = (i, tuple(float(v) for v in values[i]))
+        last = out[-1] if out else None
+        if last is None or len(last) >= size or last[-1][0] != i - 1 \
+                or (along and last[-1][1][1:] != row[1][1:]):
+            out.append([row])
+        else:
+            last.append(row)
+    return out
 
 
-def default_workers() -> int:
-    """Cores this process may use."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
-
-
-def worker_pool(workers: int) -> ProcessPoolExecutor:
-    """A pool of ``workers`` processes, forked where the platform can (the built integrators
-    and the imported modules come along), else spawned."""
-    context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
-    return ProcessPoolExecutor(max_workers=workers, mp_context=context)
+def sweep_integration(problem: SweepProblem, model: Model) -> Integration:
+    """How ``problem``'s points integrate, engine and tolerances resolved (the solver is
+    built here, before any worker starts)."""
+    tolerances = PRECISE_TOLERANCES if problem.method == "orbit" else SIMULATION_TOLERANCES
+    return prepared(problem.integrator, tolerances, len(model.coil.force_constant_profile),
+                    BangBang)
 
 
 def run_sweep(problem: SweepProblem, model: Model, *, workers: int | None = None,
-              progress: Callable[[int], Any] | None = None) -> SweepResult:
-    """Simulate every (stiffness, damping ratio) point of ``problem``.
+              scheduler: str | None = None, done: Sequence[SweepPoint] = (),
+              on_points: Callable[[list[SweepPoint]], Any] | None = None) -> SweepResult:
+    """Every point of ``problem`` that is not ``done`` yet.
 
     Parameters
     ----------
     problem : SweepProblem
-        Grid, damping ratios, trial length and integrator.
+        Axes or samples, the trial length, the method and the integrator.
     model : Model
-        The model whose spring is varied.
+        The model whose fields are varied (the problem's ``model_overrides`` applied to it).
     workers : int, optional
         Worker processes; all available cores by default. 1 runs in this process.
-    progress : callable, optional
-        Called with the number of points just finished (for a progress bar).
+    scheduler : str, optional
+        A Dask scheduler's address, or ``local``, to run on instead (``problem.scheduler`` by
+        default).
+    done : sequence of SweepPoint
+        Points of an earlier run of the same problem to keep (a resumed study).
+    on_points : callable, optional
+        Called with each batch of new points as it finishes (to record them, or for a progress
+        bar).
 
     Returns
     -------
     SweepResult
-        Points in grid order (damping ratio major), failures included with their status.
+        Every point in study order, failures included with their status.
+
+    Raises
+    ------
+    Interrupted
+        On Ctrl-C, once the workers are stopped; the points finished before reached
+        ``on_points``.
     """
     workers = workers or default_workers()
-    grid = [(float(k), float(z)) for z in problem.damping_ratios
-            for k in problem.stiffness_N_m.values()]
+    scheduler = scheduler or problem.scheduler
     started = time.perf_counter()
-    tolerances = PRECISE_TOLERANCES if problem.method == "orbit" else SIMULATION_TOLERANCES
-    integration = prepared(problem.integrator, tolerances,
-                           len(model.coil.force_constant_profile), BangBang)
-    if workers == 1:
-        points = _run_batch(model, grid, problem, progress)
-    else:
-        # small batches: few messages between processes, yet a smooth progress bar; longer
-        # ones for orbits, which are continued along the stiffness within a batch (each batch
-        # begins with a simulation to find its first orbit)
-        size = 25 if problem.method == "orbit" else 4
-        batches = [grid[i:i + size] for i in range(0, len(grid), size)]
-        done: dict[tuple[float, float], SweepPoint] = {}
-        with worker_pool(workers) as pool:
-            futures = [pool.submit(_run_batch, model, b, problem) for b in batches]
-            for future in as_completed(futures):
-                for point in future.result():
-                    done[(point.stiffness_N_m, point.damping_ratio)] = point
-                if progress:
-                    progress(len(future.result()))
-        points = [done[key] for key in grid]
-    return SweepResult(problem, model, points, time.perf_counter() - started, workers,
+    model = study_model(problem, model)
+    values = problem.points(model)
+    kept = {p.index: p for p in done}
+    integration = sweep_integration(problem, model)
+    todo = batches(problem, values, (i for i in range(len(values)) if i not in kept))
+
+    def finished(_: int, points: list[SweepPoint]) -> None:
+        kept.update((p.index, p) for p in points)
+        if on_points is not None:
+            on_points(points)
+
+    ran_on = [workers]
+    resolved = replace(problem, integrator=integration)  # the same on every worker
+    run_tasks(run_batch, [(model, resolved, batch) for batch in todo], workers=workers,
+              scheduler=scheduler, on_result=finished, on_start=ran_on.append)
+    points = [kept[i] for i in range(len(values))]
+    return SweepResult(problem, model, points, time.perf_counter() - started, ran_on[-1],
                        integration)
 
 
@@ -264,14 +567,33 @@ def resolve_model_path(problem: NamesModelFile, problem_path: Path) -> Path | No
     return (problem_path.parent / problem.model).resolve()
 
 
-def sweep_rows(points: Iterable[SweepPoint]) -> dict[str, list[Any]]:
-    """Columns of ``sweep.csv``."""
+#: Columns of ``sweep.csv`` after the fields (attributes of :class:`SweepPoint`).
+RESULT_COLUMNS = ("height_m", "energy_per_hop_J", "period_s", "floquet_multiplier", "status",
+                  "method", "wall_time_s")
+
+
+def sweep_rows(problem: SweepProblem, points: Iterable[SweepPoint]) -> dict[str, list[Any]]:
+    """Columns of ``sweep.csv``: ``point`` (the index), the fields by path, then
+    :data:`RESULT_COLUMNS`."""
     points = list(points)
-    return {
-        "stiffness_N_m": [p.stiffness_N_m for p in points],
-        "damping_ratio": [p.damping_ratio for p in points],
-        "height_m": [p.height_m for p in points],
-        "status": [p.status for p in points],
-        "method": [p.method for p in points],
-        "wall_time_s": [p.wall_time_s for p in points],
-    }
+    columns: dict[str, list[Any]] = {"point": [p.index for p in points]}
+    for j, path in enumerate(problem.fields):
+        columns[path] = [p.values[j] for p in points]
+    for name in RESULT_COLUMNS:
+        columns[name] = [getattr(p, name) for p in points]
+    return columns
+
+
+def points_from_rows(problem: SweepProblem, rows: Iterable[dict[str, str]]) -> list[SweepPoint]:
+    """The points a ``sweep.csv`` holds (the inverse of :func:`sweep_rows`, for resuming)."""
+
+    def number(text: str) -> float:
+        return float(text) if text != "" else math.nan
+
+    points = []
+    for row in rows:
+        values = tuple(number(row[path]) for path in problem.fields)
+        points.append(SweepPoint(int(row["point"]), values, *(number(row[name]) for name in
+                                                               RESULT_COLUMNS[:4]),
+                                 row["status"], row["method"], number(row["wall_time_s"])))
+    return points

@@ -313,19 +313,19 @@ print(f"{len(sweep.points)} points in {sweep.wall_time_s:.1f} s on {sweep.worker
       f"{sweep.failures} failed")
 print(f"  {'damping ratio':>13}  {'best k [N/m]':>12}  {'height [cm]':>11}")
 for row in sweep.best():
-    print(f"  {row['damping_ratio']:>13g}  {row['stiffness_N_m']:>12.0f}  "
+    print(f"  {row['spring.damping_ratio']:>13g}  {row['spring.stiffness_N_m']:>12.0f}  "
           f"{100 * row['height_m']:>11.2f}")
 
 # %%
 fig, ax = plt.subplots(figsize=(7, 4))
 for i, ratio in enumerate(problem.damping_ratios):
-    points = [p for p in sweep.points if p.damping_ratio == ratio]
-    ks = np.array([p.stiffness_N_m for p in points])
-    heights = np.array([p.height_m for p in points])
+    on_curve = sweep.column("spring.damping_ratio") == ratio
+    ks = sweep.column("spring.stiffness_N_m")[on_curve]
+    heights = sweep.column("height_m")[on_curve]
     ax.plot(ks, 100 * heights, "o-", ms=4, color=f"C{i}",
             label=f"{100 * ratio:g} % critical damping")
 for i, row in enumerate(sweep.best()):
-    ax.plot(row["stiffness_N_m"], 100 * row["height_m"], "*", ms=12, color=f"C{i}")
+    ax.plot(row["spring.stiffness_N_m"], 100 * row["height_m"], "*", ms=12, color=f"C{i}")
 ax.axvline(600, color="0.5", ls=":", lw=1, label="paper's optimum (10 %), ~600 N/m")
 ax.set_xlabel("spring stiffness k [N/m]")
 ax.set_ylabel("steady-state foot clearance [cm]")

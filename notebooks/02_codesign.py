@@ -99,9 +99,11 @@ print(f"{len(sweep.points)} points in {sweep.wall_time_s:.1f} s on {sweep.worker
       f"{sweep.failures} failed")
 print(f"  {'damping ratio':>13}  {'best grid k [N/m]':>17}  {'height [cm]':>11}")
 for row in sweep.best():
-    print(f"  {row['damping_ratio']:>13g}  {row['stiffness_N_m']:>17.0f}  "
+    print(f"  {row['spring.damping_ratio']:>13g}  {row['spring.stiffness_N_m']:>17.0f}  "
           f"{100 * row['height_m']:>11.2f}")
-simulated = {(p.damping_ratio, p.stiffness_N_m): p.height_m for p in sweep.points}
+simulated = {(z, k): h for k, z, h in zip(sweep.column("spring.stiffness_N_m"),
+                                          sweep.column("spring.damping_ratio"),
+                                          sweep.column("height_m"))}
 
 # %% [markdown]
 # ## 2. Periodic orbits along the stiffness
@@ -219,10 +221,10 @@ for ratio, r in designs.items():
 print("  slopes and dh/dk in um of height per N/m of stiffness (the slopes are difference "
       "quotients over 5 N/m),\n  curvature in um per (N/m)^2")
 for row in sweep.best():
-    r = designs.get(row["damping_ratio"])
+    r = designs.get(row["spring.damping_ratio"])
     if r is not None:
-        print(f"  ratio {row['damping_ratio']:g}: the sweep's best grid point "
-              f"{row['stiffness_N_m']:.0f} N/m, {100 * row['height_m']:.2f} cm; the optimum "
+        print(f"  ratio {row['spring.damping_ratio']:g}: the sweep's best grid point "
+              f"{row['spring.stiffness_N_m']:.0f} N/m, {100 * row['height_m']:.2f} cm; the optimum "
               f"{r.design[K_PATH]:.1f} N/m, {100 * r.height_m:.3f} cm")
 
 # %% [markdown]

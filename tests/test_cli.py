@@ -143,10 +143,10 @@ def test_sweep_command_json_and_files(tmp_path, write_yaml):
                "--json", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     result = json.loads(proc.stdout)
-    assert [p["stiffness_N_m"] for p in result["points"]] == [500, 700, 900]
+    assert [p["spring.stiffness_N_m"] for p in result["points"]] == [500, 700, 900]
     assert all(p["status"] == "ok" and p["height_m"] > 0 for p in result["points"])
     best = result["best"][0]
-    assert best["damping_ratio"] == 0.1
+    assert best["spring.damping_ratio"] == 0.1
     assert best["height_m"] == max(p["height_m"] for p in result["points"])
     assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "sweep.csv", "sweep.png"]
 

@@ -48,9 +48,10 @@ def test_codesign_optimum_is_the_best_point_of_a_fine_sweep(default_results):
     k_star = default_results[0.10].design["spring.stiffness_N_m"]
     spacing = 4.0
     grid = StiffnessGrid(round(k_star) - 40, round(k_star) + 40, 21)
-    sweep = run_sweep(SweepProblem("fine", grid, (0.10,)), load_model())
+    sweep = run_sweep(SweepProblem("fine", stiffness_N_m=grid, damping_ratios=(0.10,)),
+                      load_model())
     (best,) = sweep.best()
-    assert abs(best["stiffness_N_m"] - k_star) <= spacing
+    assert abs(best["spring.stiffness_N_m"] - k_star) <= spacing
 
 
 @pytest.mark.slow

@@ -70,8 +70,10 @@ def test_no_stable_period_one_orbit_is_reported_and_falls_back(model):
 
 def test_orbit_sweep_agrees_with_simulation_sweep(model):
     grid = StiffnessGrid(600, 1000, 3)
-    orbit = run_sweep(SweepProblem("o", grid, (0.1,), method="orbit"), model, workers=1)
-    sim = run_sweep(SweepProblem("s", grid, (0.1,)), model, workers=1)
+    orbit = run_sweep(SweepProblem("o", stiffness_N_m=grid, damping_ratios=(0.1,),
+                                   method="orbit"), model, workers=1)
+    sim = run_sweep(SweepProblem("s", stiffness_N_m=grid, damping_ratios=(0.1,)), model,
+                    workers=1)
     assert [p.method for p in orbit.points] == ["orbit"] * 3
     for a, b in zip(orbit.points, sim.points):
         assert a.height_m == pytest.approx(b.height_m, rel=5e-3)

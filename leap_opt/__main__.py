@@ -1,0 +1,7 @@
+"""``python -m leap_opt``: the ``leap-opt`` command."""
+
+import sys
+
+from .cli import main
+
+sys.exit(main())
