@@ -211,3 +211,26 @@ def test_processes_building_at_once_build_one_library(fresh_engine_state):
     assert len(entries) == 1
     names = sorted(p.name for p in entries[0].iterdir())
     assert names == ["build.lock", "libleap_engine.sha256", "libleap_engine.so"]
+
+
+def test_an_engine_gives_the_same_bits_whatever_it_ran_before(engine):
+    """A study's points must not depend on which worker ran them after what (the local pool
+    and a Dask cluster agree bit for bit): one mode's propagation with sensitivities, and a
+    hop, repeated after other calls, give the same bits. (CasADi's sensitivity integrator
+    started from its previous call's last step, and differed at 1e-13.)"""
+    model = load_model()
+    settings = Integration(engine=engine).with_tolerances(integration.PRECISE_TOLERANCES)
+    solver = integration.solver_for(settings, len(model.coil.force_constant_profile), BangBang)
+    state = solver.initial_state(model, BangBang(), start_state(model))
+    p = solver.mode_parameters(model, BangBang(), state)
+    dx, dp = np.eye(state.x.size)[:, :2], np.zeros((p.size, 2))
+
+    def once() -> list[bytes]:
+        xf, sens = solver.propagate(state.x, p, 0.05, dx, dp)
+        run = solver.run(model, BangBang(), state, 0.6, output_interval_s=0.6)
+        return [xf.tobytes(), sens.tobytes(), run.final.x.tobytes()]
+
+    first = once()
+    solver.propagate(1.1 * state.x, p, 0.2, dx, dp)  # something else in between
+    solver.run(model.with_spring(500.0, 0.0), BangBang(), state, 0.3, output_interval_s=0.3)
+    assert once() == first

@@ -41,6 +41,7 @@ from ..hybrid import (FIRE_TOL, HybridRun, HybridSolver, HybridState, Lift, Segm
 from ..model import Model
 
 _SCAN_POINTS = 64  # points per scan of the interpolant when locating a crossing
+_FIRST_STEP = 1e-4  # of a segment's span: the sensitivity integrator's first step
 
 
 class CasadiSolver(HybridSolver):
@@ -103,7 +104,11 @@ class CasadiSolver(HybridSolver):
         cost less here than directional derivatives). Built on first use."""
         if self.settings.method != "cvodes":
             raise ValueError("sensitivities are computed with cvodes")
-        segment = ca.integrator("segment", "cvodes", self._scaled, 0.0, [1.0], self._opts)
+        # a fixed first step: left to CVODES, it starts from the previous call's last step,
+        # and a sensitivity then depends on what this process integrated before (at 1e-13,
+        # enough to move a Floquet multiplier at 1e-3 through Newton's iterations)
+        opts = dict(self._opts, step0=_FIRST_STEP)
+        segment = ca.integrator("segment", "cvodes", self._scaled, 0.0, [1.0], opts)
         jac = segment.factory("segment_jac", ["x0", "p"], ["xf", "jac:xf:x0", "jac:xf:p"])
         x0, p = ca.MX.sym("x0", jac.sparsity_in(0)), ca.MX.sym("p", jac.sparsity_in(1))
         xf, jac_x, jac_p = jac(x0, p)
