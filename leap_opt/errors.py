@@ -1,13 +1,20 @@
-"""Errors that the command line turns into one-line messages and exit codes.
+"""Errors that the command line turns into one-line messages and exit codes, and Ctrl-C.
 
 ``InputError`` is a user mistake (exit status 2); ``SolverError`` means the numerics could not
 succeed and ``InfeasibleError`` that the problem has no solution (exit status 1). They carry
 enough context to name the file and field at fault. ``Interrupted`` is Ctrl-C once the work is
-stopped (exit status 130).
+stopped (exit status 130); :func:`interruptible` keeps a Ctrl-C that a compiled solver would
+otherwise swallow.
 """
 
 from __future__ import annotations
 
+import io
+import signal
+import sys
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 
 class LeapOptError(Exception):
@@ -56,3 +63,42 @@ class Interrupted(LeapOptError):
     """The user pressed Ctrl-C; the work done so far is kept (exit status 130)."""
 
     exit_status = 130
+
+
+@contextmanager
+def interruptible() -> Iterator[None]:
+    """A block whose Ctrl-C is never lost: CasADi's solvers (IPOPT, its integrators) turn a
+    ``KeyboardInterrupt`` raised inside them into a failed solve and return. Within the block a
+    Ctrl-C is noted as well as raised, and ``KeyboardInterrupt`` is raised again when the
+    block ends, returning or raising, so that the interrupt is never reported as a solver
+    failure (what the solver writes to ``sys.stderr`` while it unwinds is dropped).
+
+    Only in the main thread, and only where SIGINT is handled (a worker that ignores it is left
+    alone). Also a decorator (``@interruptible()``)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.getsignal(signal.SIGINT)
+    if not callable(previous):  # ignored, or not Python's to handle
+        yield
+        return
+    noted: list[bool] = []
+    stderr = sys.stderr
+
+    def note(signum: int, frame: object) -> None:
+        noted.append(True)
+        sys.stderr = io.StringIO()  # the solver's warnings as it unwinds: not for the user
+        previous(signum, frame)
+
+    signal.signal(signal.SIGINT, note)
+    try:
+        yield
+    except Exception:
+        if noted:  # the failure the swallowed interrupt caused
+            raise KeyboardInterrupt from None
+        raise
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        sys.stderr = stderr
+    if noted:
+        raise KeyboardInterrupt

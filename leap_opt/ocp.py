@@ -50,7 +50,7 @@ import numpy as np
 from .controllers import HOP_PHASES, BangBang, VoltageProfile
 from .dynamics import (MODE_NAMES, PARAMETER_FIELDS, PHYSICAL_NAMES, STATE_NAMES, HopperDynamics,
                        physical_parameters)
-from .errors import InputError
+from .errors import InputError, interruptible
 from .io import shipped_file
 from .model import Model, field_value, with_fields
 from .hybrid import HybridRun, apex_segments
@@ -555,6 +555,7 @@ class _Transcription:
                 opti.set_initial(ph["v"], np.interp(mid, times, params[v_row])
                                  / self.model.coil.max_voltage_V)
 
+    @interruptible()  # IPOPT turns Ctrl-C into a failed solve
     def solve(self, mu_init: float = 1e-3) -> dict[str, Any]:
         """Run IPOPT from barrier parameter ``mu_init`` (small: the start is near the optimum);
         the values of everything reported, and its statistics."""

@@ -35,7 +35,7 @@ import casadi as ca
 import numpy as np
 
 from ..controllers import Controller
-from ..errors import SolverError
+from ..errors import SolverError, interruptible
 from ..hybrid import (FIRE_TOL, HybridRun, HybridSolver, HybridState, Lift, Segment, _Buffered,
                       _PendingLift)
 from ..model import Model
@@ -117,6 +117,7 @@ class CasadiSolver(HybridSolver):
                             ["xf", "jac_x", "jac_p"])
         return _Buffered(dense, ("x0", "p"), ("xf", "jac_x", "jac_p"))
 
+    @interruptible()
     def propagate(self, x0: np.ndarray, p: np.ndarray, span_s: float, dx: np.ndarray,
                   dp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """See :meth:`HybridSolver.propagate`."""
@@ -126,6 +127,7 @@ class CasadiSolver(HybridSolver):
             raise SolverError(_solver_reason("cvodes", str(exc))) from None
         return xf.copy(), jac_x @ dx + jac_p[:, :p.size] @ dp
 
+    @interruptible()
     def run(self, model: Model, controller: Controller, start: HybridState, duration: float,
             *, output_interval_s: float = 1e-3, stop_at_apex: bool = False,
             lift: Lift | None = None) -> HybridRun:
