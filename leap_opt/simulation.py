@@ -12,7 +12,8 @@ from __future__ import annotations
 import time
 from collections.abc import Hashable
 from dataclasses import dataclass, field
-from typing import Any
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -21,6 +22,9 @@ from .dynamics import QUAD_NAMES, STATE_NAMES, STORED_ENERGY_NAMES
 from .hybrid import Event, HybridSolver, Lift
 from .integration import SIMULATION_TOLERANCES, Integration, solver_for
 from .model import Model
+
+if TYPE_CHECKING:  # matplotlib is the animation's to import, not the simulation's
+    from .animation import HopAnimation
 
 
 @dataclass(frozen=True)
@@ -147,6 +151,14 @@ class SimulationResult:
         """
         late = self.apex_heights_m[self.apex_times_s > self.duration_s / 2]
         return float(late.mean()) if late.size else 0.0
+
+    def animate(self, path: str | Path | None = None, **options: Any) -> HopAnimation:
+        """The hopper's side view as an animated GIF (by default the run's last second at a
+        quarter of real speed), written to ``path`` if given; shows inline in Jupyter.
+        Options: :func:`leap_opt.animation.animate`'s."""
+        from .animation import animate
+
+        return animate(self, path, **options)
 
 
 def solver_for_model(model: Model, controller: Controller,
