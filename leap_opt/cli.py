@@ -130,6 +130,10 @@ def build_parser() -> argparse.ArgumentParser:
     _integration_options(sim, "auto; tolerances 1e-4 and 1e-5")
     _output_options(sim)
     sim.add_argument("--no-plot", action="store_true", help="do not write simulate.png")
+    sim.add_argument("--animate", action="store_true",
+                     help="also write hop.gif: the leg hopping over the last second of the "
+                     "run at a quarter of real speed, the coil coloured by its current (takes "
+                     "a few seconds)")
     sim.set_defaults(handler=_simulate)
 
     sweep = commands.add_parser("sweep", help="steady hop height over a stiffness grid (Fig. 4)",
@@ -250,6 +254,8 @@ def _simulate(args: argparse.Namespace) -> int:
             "foot_height_m": [e.value if e.kind == "apex" else math.nan for e in result.events]})
         if not args.no_plot:
             plot_simulation(result, run.file("simulate.png"))
+        if args.animate:
+            result.animate(run.file("hop.gif"))
         inputs = {"model_file": str(args.model or DEFAULT_MODEL), "overrides": args.set,
                   "model": model.to_dict(), "duration_s": args.duration}
         run.write_manifest("simulate", inputs, result.solver.to_dict())

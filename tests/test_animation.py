@@ -1,9 +1,10 @@
 """The animation: a real animated GIF, evenly sampled frames, a hopper that moves, a coil whose
-colour follows the current, an inline repr."""
+colour follows the current, an inline repr, and ``simulate --animate``."""
 
 from __future__ import annotations
 
 import base64
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -14,6 +15,8 @@ from PIL import Image, ImageSequence
 
 from leap_opt import load_model, simulate
 from leap_opt.animation import animate, current_colour, frame_times
+
+LEAP_OPT = Path(sys.executable).with_name("leap-opt")
 
 
 @pytest.fixture(scope="module")
@@ -100,3 +103,14 @@ def test_simulating_imports_no_matplotlib():
                           timeout=120, check=True)
     assert proc.stdout.strip() == "[]"
 
+
+def test_simulate_animate_writes_hop_gif_into_the_run_folder(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.run([str(LEAP_OPT), "simulate", "--animate", "--duration", "1", "--out",
+                           str(out)], cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert "hop.gif" in proc.stdout
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert "hop.gif" in manifest["outputs"]
+    with Image.open(out / "hop.gif") as gif:
+        assert gif.n_frames == 80  # the last second at a quarter of real speed, 20 fps
