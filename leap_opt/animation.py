@@ -253,7 +253,7 @@ def animate(result: SimulationResult, path: str | Path | None = None, *, fps: fl
     current_A = np.interp(times, t, result.states[:, 4])
     in_stance = result.signals["ground_contact"][np.searchsorted(t, times, "right") - 1] > 0.5
     shown = (t >= times[0]) & (t <= times[-1])
-    limit_A = float(np.abs(result.states[shown, 4]).max()) or 1.0
+    limit_A = float(np.abs(result.states[shown, 4]).max(initial=np.abs(current_A).max())) or 1.0
 
     m = result.model
     size = 1000.0 * (m.stroke.max_m - m.stroke.min_m)  # the parts' sizes scale with the stroke

@@ -86,6 +86,16 @@ def test_the_coil_colour_follows_the_current(result, tmp_path):
     assert blues > 100 and reds == 0
 
 
+def test_one_frame_between_recorded_points(result, tmp_path):
+    start = 0.4504  # the frame's time; the run records every millisecond
+    assert not np.isin(start, result.time_s)
+    animation = animate(result, tmp_path / "one.gif", fps=10, speed=1.0, start_s=start,
+                        stop_s=start + 0.04)
+    assert animation.frames == 1 and animation.times_s[0] == pytest.approx(start)
+    with Image.open(animation.path) as gif:
+        assert gif.n_frames == 1
+
+
 def test_result_animate_shows_inline(result):
     animation = result.animate(fps=10, speed=1.0, seconds=0.2)
     assert animation.path is None and animation.frames == 2
