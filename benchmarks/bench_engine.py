@@ -16,7 +16,8 @@ Usage::
     ``--repeats``: ``leap-opt sweep`` (the default Fig. 4 sweep, 303 trials), ``sweep --method
     orbit``, ``codesign`` and ``compare-controllers``, with the time of their work as they
     report it. The Fig. 4 sweep's baseline is the scipy trial on a stratified sample of the
-    grid, serially, EXTRAPOLATED to the whole grid.
+    grid, serially, EXTRAPOLATED to the whole grid. ``sweep --rtol 1e-6 --atol 1e-8`` is the
+    simulated sweep at the orbit sweep's tolerances, for the cost of equal accuracy.
 
 ``--with-casadi`` also runs (a) and (c) on the CasADi engine (about three minutes more).
 ``--quick`` is a smoke run. This is a benchmark, not a test: it prints a table (targets from
@@ -119,6 +120,8 @@ def command(args: list[str], folder: Path, engine: str) -> tuple[float, dict[str
 def bench_commands(repeats: int, engines: list[str], quick: bool) -> dict[str, Any]:
     """(c): the commands, whole, and the work each reports."""
     runs = {"sweep": ["sweep"], "sweep --method orbit": ["sweep", "--method", "orbit"],
+            # the simulated sweep at the orbit's tolerances: the same accuracy
+            "sweep --rtol 1e-6 --atol 1e-8": ["sweep", "--rtol", "1e-6", "--atol", "1e-8"],
             "codesign": ["codesign"], "compare-controllers": ["compare-controllers"]}
     if quick:
         runs = {"sweep": ["sweep"], "codesign": ["codesign"]}
@@ -206,11 +209,12 @@ def main(argv: list[str] | None = None) -> int:
           f"from {sweep_baseline['sampled_points']}):")
     for key, row in commands.items():
         name = key.split(" [")[0]
-        kind, _ = TARGETS[name]
+        kind, _ = TARGETS.get(name, ("", 0.0))
         value = row["work_s"] if kind == "work seconds" else row["whole_s"]
         ratio = sweep_baseline["extrapolated_s"] / row["whole_s"] if name == "sweep" else None
-        print(f"    {key:34} whole {row['whole_s']:6.2f} s, work {row['work_s']:6.2f} s: "
-              + (target_line(name, value, ratio) if key.endswith("[compiled]") else ""))
+        judged = key.endswith("[compiled]") and name in TARGETS
+        print(f"    {key:44} whole {row['whole_s']:6.2f} s, work {row['work_s']:6.2f} s"
+              + (": " + target_line(name, value, ratio) if judged else ""))
     if args.json:
         payload = {"quick": args.quick, "python": platform.python_version(),
                    "cpus": os.cpu_count(), "tree": bench_common.source_state(),
