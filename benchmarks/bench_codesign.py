@@ -53,7 +53,7 @@ from leap_opt.codesign import (CodesignProblem, CodesignResult, check_design,
                                load_codesign_problem, run_codesign)
 from leap_opt.orbit import periodic_orbit
 from leap_opt.integration import forget_solvers
-from leap_opt.sweep import default_workers, resolve_model_path
+from leap_opt.sweep import default_workers
 
 DURATION_S = 10.0          # the paper's trial length
 HALF_RANGE_N_M = 100.0     # the paper-approach bracket: k* +- this
@@ -398,8 +398,7 @@ def main(argv: list[str] | None = None) -> int:
     if len(problem.design) != 1 or problem.design[0].path != STIFFNESS \
             or problem.objective != "height":
         parser.error("this benchmark needs a height co-design of the spring stiffness alone")
-    model_path = resolve_model_path(problem, problem_path)  # a sweep's rule: the same field
-    model = leap_opt.load_model(model_path)
+    model = leap_opt.load_problem_model(problem, problem_path)
     check_design(problem, model, str(problem_path))
     if args.quick:
         problem = quick_problem(problem)

@@ -7,6 +7,7 @@ The public surface::
     result = simulate(model, duration=10.0)  # hybrid CVODES simulation, bang-bang law
     simulate(model, integration=Integration(engine="casadi", rtol=1e-6))  # how to integrate
     result.steady_state_height_m, result.energy.residual_J
+    result.to_pandas()                       # the trajectory as a DataFrame
 """
 
 from importlib.metadata import PackageNotFoundError, version
@@ -14,8 +15,9 @@ from importlib.metadata import PackageNotFoundError, version
 from .controllers import BangBang
 from .errors import InfeasibleError, InputError, LeapOptError, SolverError
 from .integration import Integration
-from .model import Model, load_model, model_from_dict
+from .model import Model, load_model, load_problem_model, model_from_dict
 from .simulation import EnergyAudit, Event, Lift, SimulationResult, simulate
+from .status import Status
 from .sweep import StiffnessGrid, SweepProblem, SweepResult, load_sweep_problem, run_sweep
 
 try:
@@ -26,6 +28,7 @@ except PackageNotFoundError:  # running from a source tree that is not installed
 __all__ = [
     "BangBang", "EnergyAudit", "Event", "InfeasibleError", "InputError", "Integration",
     "LeapOptError", "Lift",
-    "Model", "SimulationResult", "SolverError", "StiffnessGrid", "SweepProblem", "SweepResult",
-    "load_model", "load_sweep_problem", "model_from_dict", "run_sweep", "simulate", "__version__",
+    "Model", "SimulationResult", "SolverError", "Status", "StiffnessGrid", "SweepProblem",
+    "SweepResult", "load_model", "load_problem_model", "load_sweep_problem", "model_from_dict",
+    "run_sweep", "simulate", "__version__",
 ]

@@ -263,7 +263,7 @@ def animate(result: SimulationResult, path: str | Path | None = None, *, fps: fl
                                     (bottom, top), dpi)
     ax.set_ylabel("height above the ground [mm]")
     ax.grid(axis="y", alpha=0.3)
-    fig.suptitle(f"{m.name}: k = {m.spring.stiffness_N_m:g} N/m, played at {speed:g}x real "
+    fig.suptitle(f"{m.label}: k = {m.spring.stiffness_N_m:g} N/m, played at {speed:g}x real "
                  "speed", fontsize=8)
     readout = ax.set_title("", loc="left", fontsize=8, family="monospace")
     hopper = _Hopper(ax, size, bottom)

@@ -10,35 +10,31 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import math
-import signal
 import sys
-import time
 from pathlib import Path
 from typing import Any, Sequence
 
 from tqdm import tqdm
 
 from . import __version__
+from .codesign import CONTROLLERS as CODESIGN_CONTROLLERS
+from .codesign import check_design, load_codesign_problem, run_codesign
+from .comparison import compare_controllers, load_comparison_problem
 from .errors import InputError, Interrupted, LeapOptError
-from .io import RunFolder, StudyFolder, to_json
-from .model import DAMPING_FIELDS, DEFAULT_MODEL, load_model
+from .integration import ENGINES, METHODS, Integration
+from .io import RunFolder, run_inputs, to_json
+from .model import DAMPING_FIELDS, load_model, load_problem_model
 from .ocp import INTEGRATORS as OCP_INTEGRATORS
 from .ocp import OBJECTIVES as OCP_OBJECTIVES
-from .ocp import OptimalHop, load_optimal_hop_problem, optimal_hop
-from .controllers import BangBang
-from .integration import ENGINES, METHODS, PRECISE_TOLERANCES, Integration, prepared
-from .plots import plot_codesign, plot_comparison, plot_optimal_hop, plot_simulation, plot_sweep
-from .simulation import STATE_NAMES, SimulationResult, simulate
-from .codesign import CONTROLLERS, check_design, load_codesign_problem, run_codesign
-from .comparison import (CONTROLLER_NAMES, METRICS, Comparison, apex_rows, compare_controllers,
-                         comparison_rows, load_comparison_problem)
-from .schema import to_dict
+from .ocp import load_optimal_hop_problem, optimal_hop
 from .pool import default_workers
-from .sweep import (METHODS, RESULT_COLUMNS, check_fields, load_sweep_problem, points_from_rows,
-                    resolve_model_path, run_sweep, study_model, sweep_integration,
-                    sweep_rows)
+from .registry import CONTROLLER_NAMES, CONTROLLERS, controller_entry, controllers_help
+from .schema import to_dict
+from .simulation import simulate
+from .status import status_text
+from .sweep import METHODS as SWEEP_METHODS
+from .sweep import check_fields, load_sweep_problem, run_study, study_model
 
 
 def _positive_float(text: str) -> float:
@@ -148,7 +144,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--resume.")
     _problem_options(sweep, "sweep", "fig4_sweep.yaml",
                      "; the sweep sets the fields it varies itself")
-    sweep.add_argument("--method", choices=METHODS, default=None,
+    sweep.add_argument("--method", choices=SWEEP_METHODS, default=None,
                        help="simulate: the mean apex height of a long trial, as the paper "
                        "(the default of the shipped problem); orbit: the periodic orbit's, "
                        "faster and more accurate, falling back to simulation where there is no "
@@ -174,7 +170,7 @@ def build_parser() -> argparse.ArgumentParser:
         "bracket then a bounded local method, per damping ratio.")
     _problem_options(codesign, "co-design", "codesign.yaml",
                      "; the damping ratio comes from the problem")
-    codesign.add_argument("--controller", choices=CONTROLLERS, default=None,
+    codesign.add_argument("--controller", choices=CODESIGN_CONTROLLERS, default=None,
                           help="voltage law (default: the problem's, bang-bang); optimal: the "
                           "design variables join the optimal-control problem, reported beside "
                           "the bang-bang design")
@@ -203,6 +199,8 @@ def build_parser() -> argparse.ArgumentParser:
                           help="let the voltage act in flight too (default: stance only)")
     optimize.add_argument("--integrator", choices=OCP_INTEGRATORS, default=None,
                           help="interval integrator (default: the problem's, rosenbrock)")
+    optimize.add_argument("--max-iterations", type=_positive_int, default=None, metavar="N",
+                          help="IPOPT's iteration limit (default: the problem's, 500)")
     optimize.add_argument("--engine", choices=ENGINES, default=None,
                           help="the hybrid simulator's engine for the bang-bang orbit and the "
                           "replay (default: the problem's simulator block, else auto)")
@@ -222,8 +220,8 @@ def build_parser() -> argparse.ArgumentParser:
         "after a drop, and tabulate the results.")
     _problem_options(compare, "comparison", "compare_controllers.yaml")
     compare.add_argument("--controllers", metavar="NAME[,NAME]",
-                         help=f"controllers to compare, from {', '.join(CONTROLLER_NAMES)} "
-                         "(default: the problem's)")
+                         help="controllers to compare, comma-separated (default: the "
+                         f"problem's), from: {controllers_help()}")
     compare.add_argument("--sample-rate", type=_positive_float, default=None, metavar="HZ",
                          help="rate of the sampled loops in Hz (default: the problem's, 1000)")
     compare.add_argument("--target-height", type=_positive_float, default=None, metavar="M",
@@ -237,69 +235,22 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _simulation_summary(result: SimulationResult) -> dict[str, Any]:
-    return {
-        "steady_state_height_m": result.steady_state_height_m,
-        "apex_heights_m": result.apex_heights_m,
-        "apex_times_s": result.apex_times_s,
-        "hops": result.hops,
-        "duration_s": result.duration_s,
-        "energy": result.energy.to_dict(),
-        "solver": result.solver.to_dict(),
-        "model": result.model.to_dict(),
-    }
-
-
 def _simulate(args: argparse.Namespace) -> int:
     model = load_model(args.model, args.set)
     integration = _integration(Integration(), args)
     run = RunFolder("simulate", args.out)  # refuses an existing --out before any work
     result = simulate(model, duration=args.duration, integration=integration)
     with run:
-        columns: dict[str, Any] = {"time_s": result.time_s}
-        columns.update({name: result.states[:, i] for i, name in enumerate(STATE_NAMES)})
-        columns.update(result.signals)
-        columns["mode"] = result.mode_labels()
-        run.write_csv("trajectory.csv", columns)
-        run.write_csv("events.csv", {
-            "time_s": [e.time_s for e in result.events],
-            "kind": [e.kind for e in result.events],
-            "voltage_V": [e.value if e.kind == "voltage_switch" else math.nan
-                          for e in result.events],
-            "foot_height_m": [e.value if e.kind == "apex" else math.nan for e in result.events]})
-        if not args.no_plot:
-            plot_simulation(result, run.file("simulate.png"))
-        if args.animate:
-            result.animate(run.file("hop.gif"))
-        inputs = {"model_file": str(args.model or DEFAULT_MODEL), "overrides": args.set,
+        result.write(run, plot=not args.no_plot, animate=args.animate)
+        inputs = {"model_file": model.source, "overrides": args.set,
                   "model": model.to_dict(), "duration_s": args.duration}
         run.write_manifest("simulate", inputs, result.solver.to_dict())
-    summary = _simulation_summary(result)
-    summary["output_dir"] = str(run.final)
     if args.json:
-        print(to_json(summary))
-        return 0
-    e, s = result.energy, result.solver
-    print(f"{model.name}: k = {model.spring.stiffness_N_m:g} N/m, b = {model.damping_N_s_m:.3g} "
-          f"N s/m, {result.duration_s:g} s, {s.method} ({s.engine} engine)")
-    print(f"  hops {result.hops}, steady-state height {1000 * result.steady_state_height_m:.2f} "
-          "mm (mean foot apex over the second half)")
-    share = (f"{abs(e.residual_J) / e.electrical_in_J:.1e} of in" if e.electrical_in_J > 1e-9
-             else "no electrical input")
-    print(f"  energy in {e.electrical_in_J:.2f} J: copper {e.copper_loss_J:.2f} J, damper "
-          f"{e.damper_loss_J:.2f} J, contacts {e.contact_loss_J:.2f} J; residual "
-          f"{e.residual_J:.2e} J ({share})")
-    print(f"  solver: {s.steps} steps, {s.events} events, {s.wall_time_s:.2f} s wall")
-    print(f"  wrote {run.final}/ ({', '.join(run.files)})")
+        print(to_json({**result.summary(), "output_dir": str(run.final)}))
+    else:
+        print(result.report())
+        print(f"  wrote {run.final}/ ({', '.join(run.files)})")
     return 0
-
-
-def _problem_inputs(problem_path: Path, model_path: Path | None, overrides: Sequence[str],
-                    model: Any, problem: Any) -> dict[str, Any]:
-    """The ``inputs`` of a problem command's manifest: files, overrides, the resolved model and
-    problem."""
-    return {"problem_file": str(problem_path), "model_file": str(model_path or DEFAULT_MODEL),
-            "overrides": list(overrides), "model": model.to_dict(), "problem": to_dict(problem)}
 
 
 def _refuse_overrides(overrides: Sequence[str], fields: Sequence[str], why: str) -> None:
@@ -321,118 +272,23 @@ def _sweep(args: argparse.Namespace) -> int:
         varied |= set(DAMPING_FIELDS)
     _refuse_overrides(args.set, sorted(varied), "is what the sweep varies; change the problem "
                       "file's axes or samples instead")
-    model_path = args.model or resolve_model_path(problem, problem_path)
-    model = study_model(problem, load_model(model_path, args.set))
-    inputs = _problem_inputs(problem_path, model_path, args.set, model, problem)
-    integration = to_dict(sweep_integration(problem, model))
-    done: list[Any] = []
-    if args.resume is not None:
-        if args.out is not None:
-            raise InputError("--out", "", "--resume continues its folder: give one of them")
-        folder, record = StudyFolder.reopen(args.resume)
-        _same_study(record, inputs, integration, args.resume)
-        done = points_from_rows(problem, folder.read_csv("sweep.csv"))
-    else:
-        folder = StudyFolder.create("sweep", args.out)
-    total = len(problem.points(model))
-    solver = {"method": problem.method, **integration, "points": total,
-              "scheduler": problem.scheduler}
-    folder.write_manifest("sweep", inputs, solver, status="running")
-    with tqdm(total=total, initial=len(done), desc="sweep", unit="point", file=sys.stderr,
-              disable=None, leave=False) as bar:
-        def record(points: list[Any]) -> None:
-            folder.append_csv("sweep.csv", sweep_rows(problem, points))
-            bar.update(len(points))
-
-        try:
-            result = run_sweep(problem, model, workers=args.workers, done=done,
-                               on_points=record)
-        except Interrupted:
-            signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C changes nothing now
-            kept = len(folder.read_csv("sweep.csv"))
-            folder.write_manifest("sweep", inputs, solver, status="incomplete")
-            raise Interrupted(f"interrupted: kept {kept} of {total} points in {folder.path}; "
-                              f"the same command with --resume {folder.path} goes on") from None
-        except BaseException:  # it could not start (no Dask, no scheduler): no empty folder
-            folder.abandon()
-            raise
-    folder.write_csv("sweep.csv", sweep_rows(problem, result.points))  # in study order
-    plot_sweep(result, folder.file("sweep.png"))
-    summary = _sweep_summary(result)
-    solver.update(failures=result.failures, workers=result.workers,
-                  wall_time_s=result.wall_time_s)
-    folder.write_manifest("sweep", inputs, solver, results=summary, status="complete")
+    model = load_problem_model(problem, problem_path, args.model, args.set)
+    inputs = run_inputs(problem_path, model, args.set, problem)
+    with tqdm(total=len(problem.points(study_model(problem, model))), desc="sweep",
+              unit="point", file=sys.stderr, disable=None, leave=False) as bar:
+        result, folder = run_study(problem, model, inputs, out=args.out, resume=args.resume,
+                                   workers=args.workers, progress=bar.update)
     if args.json:
-        print(to_json({**summary, "points": [
-            {"point": p.index, **dict(zip(problem.fields, p.values)),
-             **{name: getattr(p, name) for name in RESULT_COLUMNS}} for p in result.points],
-            "output_dir": str(folder.path)}))
+        print(to_json({**result.to_dict(), "output_dir": str(folder.path)}))
     else:
-        _print_sweep(result, folder)
+        print(result.report())
+        print(f"  wrote {folder.path}/ ({', '.join(folder.files)})")
     if result.failures == len(result.points):
-        print(f"every sweep point failed; the first: {result.points[0].status}", file=sys.stderr)
+        first = result.points[0]
+        print(f"every sweep point failed; the first: {status_text(first.status, first.message)}",
+              file=sys.stderr)
         return 1
     return 0
-
-
-def _same_study(record: dict[str, Any], inputs: dict[str, Any], integration: dict[str, Any],
-                folder: Path) -> None:
-    """``InputError`` unless the run in ``folder`` was of the same problem and model,
-    integrated the same way (where it runs may differ)."""
-    before = record.get("inputs", {})
-    now = json.loads(to_json(inputs))  # as the manifest has it
-    for key in ("model", "problem"):
-        old, new = dict(before.get(key) or {}), dict(now[key])
-        if key == "problem":
-            old.pop("scheduler", None)
-            new.pop("scheduler", None)
-        if old != new:
-            changed = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
-            raise InputError("--resume", str(folder), f"ran another {key} ({', '.join(changed)} "
-                             f"differ{'s' if len(changed) == 1 else ''}): resume it with "
-                             f"the same problem, model and --set")
-    solver = record.get("solver", {})
-    for key in ("engine", "method", "rtol", "atol"):
-        if solver.get(key) != integration.get(key):
-            raise InputError("--resume", str(folder), f"ran with {key} {solver.get(key)}, not "
-                             f"{integration.get(key)}: its points would not be comparable")
-
-
-def _sweep_summary(result: Any) -> dict[str, Any]:
-    """What the sweep's JSON and manifest report besides the points."""
-    summary: dict[str, Any] = {"failures": result.failures, "workers": result.workers,
-                               "wall_time_s": result.wall_time_s}
-    if result.problem.samples is not None:
-        summary["distribution"] = result.distribution()
-    else:
-        summary["best"] = result.best()
-    return summary
-
-
-def _print_sweep(result: Any, folder: StudyFolder) -> None:
-    problem, model = result.problem, result.model
-    print(f"{problem.name}: {model.name}, {len(result.points)} points on {result.workers} "
-          f"workers in {result.wall_time_s:.1f} s ({result.failures} failed)")
-    if problem.samples is not None:
-        d = result.distribution()
-        if d["ok"]:
-            q = d["quantiles_m"]
-            print(f"  steady hop over {d['ok']} samples: mean {1000 * d['mean_m']:.2f} mm, "
-                  f"std {1000 * d['std_m']:.2f} mm; 5 / 50 / 95 %: {1000 * q['0.05']:.2f} / "
-                  f"{1000 * q['0.5']:.2f} / {1000 * q['0.95']:.2f} mm")
-        if "probability" in d:
-            low, high = d["probability_95"]
-            print(f"  P(height >= {1000 * d['required_height_m']:.2f} mm) = "
-                  f"{d['probability']:.3f} (95 %: {low:.3f} .. {high:.3f})")
-    else:
-        fields = problem.fields
-        print("  best along " + fields[0] + (" per " + ", ".join(fields[1:]) if fields[1:]
-                                              else "") + ":")
-        for row in result.best():
-            where = ", ".join(f"{path} = {row[path]:g}" for path in fields[1:])
-            print(f"    {where + ': ' if where else ''}{fields[0]} = {row[fields[0]]:g}, "
-                  f"height {1000 * row['height_m']:.2f} mm")
-    print(f"  wrote {folder.path}/ ({', '.join(folder.files)})")
 
 
 def _codesign(args: argparse.Namespace) -> int:
@@ -442,86 +298,39 @@ def _codesign(args: argparse.Namespace) -> int:
     problem = _replaced(problem, integrator=_integration(problem.integrator, args))
     _refuse_overrides(args.set, DAMPING_FIELDS,
                       "the damping is set by the problem's damping_ratios")
-    model_path = args.model or resolve_model_path(problem, problem_path)
-    model = load_model(model_path, args.set)
+    _refuse_overrides(args.set, [v.path for v in problem.design], "is a design variable: the "
+                      "co-design chooses it within the problem's bounds (change them there)")
+    model = load_problem_model(problem, problem_path, args.model, args.set)
     check_design(problem, model, str(problem_path))
     run = RunFolder("codesign", args.out)  # refuses an existing --out before any work
-    started = time.perf_counter()
-    results = run_codesign(problem, model, workers=args.workers)
-    wall = time.perf_counter() - started
-    paths = [v.path for v in problem.design]
+    codesign = run_codesign(problem, model, workers=args.workers)
     with run:
-        columns: dict[str, Any] = {"damping_ratio": [r.damping_ratio for r in results],
-                                   "controller": [r.controller for r in results]}
-        columns.update({p: [r.design[p] for r in results] for p in paths})
-        columns.update({
-            "height_m": [r.height_m for r in results],
-            "energy_per_hop_J": [r.energy_per_hop_J for r in results],
-            "status": [r.status for r in results],
-            "evaluations": [r.evaluations for r in results],
-            "wall_time_s": [r.wall_time_s for r in results]})
-        columns.update({f"dheight_d_{p}": [r.gradient.get(p, math.nan) for r in results]
-                        for p in paths})
-        columns.update({
-            "curvature": [r.curvature for r in results],
-            "left_slope": [r.slopes[0] for r in results],
-            "right_slope": [r.slopes[1] for r in results],
-            "flat_min": [r.flat_range[0] for r in results],
-            "flat_max": [r.flat_range[1] for r in results]})
-        run.write_csv("codesign.csv", columns)
-        points = [(r.damping_ratio, *point) for r in results for point in r.points]
-        run.write_csv("codesign_points.csv", {
-            "damping_ratio": [z for z, _, _, _ in points],
-            **{p: [v[i] for _, v, _, _ in points] for i, p in enumerate(paths)},
-            "height_m": [h for _, _, h, _ in points],
-            "stable_orbit": [stable for _, _, _, stable in points]})
-        plot_codesign(results, paths[0], problem.name, run.file("codesign.png"))
-        inputs = _problem_inputs(problem_path, model_path, args.set, model, problem)
-        integration = prepared(problem.integrator, PRECISE_TOLERANCES,
-                               len(model.coil.force_constant_profile), BangBang)
+        codesign.write(run)
         solver = {"method": "periodic orbits (Newton, CVODES forward sensitivities)",
-                  **to_dict(integration), "evaluations": sum(r.evaluations for r in results),
-                  "wall_time_s": wall}
-        run.write_manifest("codesign", inputs, solver)
+                  **to_dict(codesign.integration),
+                  "evaluations": sum(r.evaluations for r in codesign),
+                  "wall_time_s": codesign.wall_time_s}
+        run.write_manifest("codesign", run_inputs(problem_path, model, args.set, problem),
+                           solver)
     if args.json:
-        print(to_json({"results": [{
-            "damping_ratio": r.damping_ratio, "controller": r.controller, "design": r.design,
-            "height_m": r.height_m, "energy_per_hop_J": r.energy_per_hop_J, "status": r.status,
-            "evaluations": r.evaluations, "wall_time_s": r.wall_time_s, "gradient": r.gradient,
-            "curvature": r.curvature, "slopes": r.slopes, "flat_range": r.flat_range}
-            for r in results], "wall_time_s": wall, "output_dir": str(run.final)}))
-        return _codesign_status(results)
-    ratios = len({r.damping_ratio for r in results})
-    laws = ("bang-bang and optimal (joint) laws" if problem.controller == "optimal"
-            else f"{problem.controller} law")
-    print(f"{problem.name}: {model.name}, objective {problem.objective}, {laws}, {ratios} "
-          f"damping ratios in {wall:.1f} s")
-    header = "  damping  law        " + "   ".join(f"{p:>22}" for p in paths)
-    print(header + "   height [mm]   within 5 % of best        evals  status")
-    for r in results:
-        values = "   ".join(f"{r.design[p]:22.6g}" for p in paths)
-        flat = (f"{r.flat_range[0]:8.4g} .. {r.flat_range[1]:<8.4g}"
-                if all(map(math.isfinite, r.flat_range)) else "")
-        print(f"  {r.damping_ratio:7.2f}  {r.controller:9}  {values}   {1000 * r.height_m:11.2f}"
-              f"   {flat:>20}   {r.evaluations:6d}  {r.status}")
-    print(f"  wrote {run.final}/ ({', '.join(run.files)})")
-    return _codesign_status(results)
-
-
-def _codesign_status(results: Sequence[Any]) -> int:
-    """Exit status 1, with one line, when a damping ratio's design is infeasible or failed."""
-    bad = [r for r in results if r.status.startswith(("infeasible", "failed"))]
-    if bad:
-        print(f"{len(bad)} of {len(results)} damping ratios have no design: "
-              f"{bad[0].damping_ratio:g}: {bad[0].status}", file=sys.stderr)
-    return 1 if bad else 0
+        print(to_json({**codesign.summary(), "output_dir": str(run.final)}))
+    else:
+        print(codesign.report())
+        print(f"  wrote {run.final}/ ({', '.join(run.files)})")
+    if codesign.failures:
+        first = codesign.failures[0]
+        print(f"{len(codesign.failures)} of {len(codesign)} damping ratios have no design: "
+              f"{first.damping_ratio:g}: {status_text(first.status, first.message)}",
+              file=sys.stderr)
+        return 1
+    return 0
 
 
 def _optimize(args: argparse.Namespace) -> int:
     problem, problem_path = load_optimal_hop_problem(args.problem)
     changes: dict[str, Any] = {}
     for name, value in (("objective", args.objective), ("required_height_m", args.target_height),
-                        ("integrator", args.integrator)):
+                        ("integrator", args.integrator), ("max_iterations", args.max_iterations)):
         if value is not None:
             changes[name] = value
     if args.flight_actuation:
@@ -538,81 +347,23 @@ def _optimize(args: argparse.Namespace) -> int:
     if problem.objective == "height" and args.target_height is not None:
         raise InputError("--target-height", "objective", "a target height needs an energy "
                          "objective (--objective energy or copper_loss)")
-    model_path = args.model or resolve_model_path(problem, problem_path)
-    model = load_model(model_path, args.set)
+    model = load_problem_model(problem, problem_path, args.model, args.set)
     run = RunFolder("optimize", args.out)  # refuses an existing --out before any work
     hop = optimal_hop(model, problem)
-    summary = _hop_summary(hop)
+    summary = hop.summary()
     with run:
-        run.write_csv("profile.csv", hop.trajectory(model))
-        plot_optimal_hop(hop, model, run.file("optimize.png"))
-        inputs = _problem_inputs(problem_path, model_path, args.set, model, problem)
-        run.write_manifest("optimize", inputs, hop.solver, results=summary)
-    summary["output_dir"] = str(run.final)
+        hop.write(run)
+        run.write_manifest("optimize", run_inputs(problem_path, model, args.set, problem),
+                           hop.solver, results=summary)
     if args.json:
-        print(to_json(summary))
+        print(to_json({**summary, "output_dir": str(run.final)}))
     else:
-        _print_hop(hop, problem, model, run)
+        print(hop.report())
+        print(f"  wrote {run.final}/ ({', '.join(run.files)})")
     if not hop.success:
-        print(f"{hop.status}: {hop.message}", file=sys.stderr)
+        print(status_text(hop.status, hop.message), file=sys.stderr)
         return 1
     return 0
-
-
-def _hop_summary(hop: OptimalHop) -> dict[str, Any]:
-    """What ``optimize --json`` prints (and the manifest records)."""
-    return {
-        "status": hop.status, "objective": hop.objective, "message": hop.message,
-        "height_m": hop.height_m, "energy_per_hop_J": hop.energy_per_hop_J,
-        "copper_loss_per_hop_J": hop.copper_loss_per_hop_J, "period_s": hop.period_s,
-        "durations_s": hop.durations_s, "design": hop.design,
-        "bang_bang_height_m": hop.bang_bang.apex_height_m if hop.bang_bang else math.nan,
-        "bang_bang_energy_per_hop_J": (hop.bang_bang.electrical_energy_per_hop_J
-                                       if hop.bang_bang else math.nan),
-        "replay_height_m": hop.replay.height_m if hop.replay else math.nan,
-        "replay_mode": hop.replay.mode if hop.replay else "not replayed",
-        "replay_apex_heights_m": hop.replay.apex_heights_m if hop.replay else [],
-        "replay_energy_per_hop_J": hop.replay.energy_per_hop_J if hop.replay else math.nan,
-        "solver": hop.solver,
-    }
-
-
-def _print_hop(hop: OptimalHop, problem: Any, model: Any, run: RunFolder) -> None:
-    where = "in flight too" if problem.flight_actuation else "in stance only"
-    print(f"{problem.name}: {model.name}, k = {model.spring.stiffness_N_m:g} N/m, b = "
-          f"{model.damping_N_s_m:.3g} N s/m; objective {hop.objective}, voltage {where}")
-    s = hop.solver
-    print(f"  {hop.status}: {hop.message}; {s['iterations']} IPOPT iterations, "
-          f"{s['wall_time_s']:.2f} s (set-up {s['build_time_s']:.2f} s), {s['integrator']}")
-    if not hop.success:
-        print("  (the numbers below are IPOPT's last iterate, not a solution)")
-    if hop.objective != "height":
-        required = problem.required_height_m or (hop.bang_bang.apex_height_m if hop.bang_bang
-                                                 else math.nan)
-        print(f"  required apex height {1000 * required:.2f} mm"
-              + ("" if problem.required_height_m else " (the bang-bang orbit's)"))
-    bang_bang = hop.bang_bang
-    if bang_bang is not None:
-        gain = 100 * (hop.height_m / bang_bang.apex_height_m - 1)
-        print(f"  apex {1000 * hop.height_m:.2f} mm (bang-bang orbit "
-              f"{1000 * bang_bang.apex_height_m:.2f} mm, {gain:+.1f} %); energy per hop "
-              f"{hop.energy_per_hop_J:.2f} J (bang-bang "
-              f"{bang_bang.electrical_energy_per_hop_J:.2f} J), copper loss "
-              f"{hop.copper_loss_per_hop_J:.2f} J")
-    if hop.replay is not None:
-        r = hop.replay
-        error = 100 * (r.height_m / hop.height_m - 1)
-        print(f"  replayed in the simulator: {1000 * r.height_m:.2f} mm ({error:+.2f} %, "
-              f"{r.mode}, {r.apex_heights_m.size} hops)")
-        if abs(error) > 2:
-            print("  the replay disagrees with the prediction by more than 2 %: too few "
-                  "intervals, or an open-loop orbit that drifts off")
-    d = hop.durations_s
-    free_leg = (f"free leg {d['flight_up']:.4f}" if d["flight_up"] > 1e-6
-                else "no free leg (lift-off on the extended stop)")
-    print(f"  period {hop.period_s:.4f} s: fall {d['flight_down']:.4f}, stance {d['stance']:.4f},"
-          f" {free_leg}, locked ascent {d['locked_ascent']:.4f} s")
-    print(f"  wrote {run.final}/ ({', '.join(run.files)})")
 
 
 def _compare(args: argparse.Namespace) -> int:
@@ -621,9 +372,7 @@ def _compare(args: argparse.Namespace) -> int:
     if args.controllers is not None:
         names = tuple(n.strip() for n in args.controllers.split(",") if n.strip())
         for name in names:
-            if name not in CONTROLLER_NAMES:
-                raise InputError("--controllers", "", f"unknown controller {name!r} (choose "
-                                 f"from {', '.join(CONTROLLER_NAMES)})")
+            controller_entry(name)
             if names.count(name) > 1:
                 raise InputError("--controllers", "", f"names {name!r} twice")
         if not names:
@@ -635,104 +384,39 @@ def _compare(args: argparse.Namespace) -> int:
         changes["requested_height_m"] = args.target_height
     changes["integrator"] = _integration(problem.integrator, args)
     problem = _replaced(problem, **changes)
-    for option, value, needs in (
-            ("--sample-rate", args.sample_rate, ("sampled-bang-bang", "servo-bang-bang")),
-            ("--target-height", args.target_height, ("apex-regulator",))):
+    for option, value, field in (("--sample-rate", args.sample_rate, "sample_rate_hz"),
+                                 ("--target-height", args.target_height, "requested_height_m")):
+        needs = [name for name in CONTROLLER_NAMES if field in CONTROLLERS[name].options]
         if value is not None and not set(needs) & set(problem.controllers):
             raise InputError(option, "", f"no controller compared uses it (it is for "
                              f"{' and '.join(needs)})")
-    model_path = args.model or resolve_model_path(problem, problem_path)
-    model = load_model(model_path, args.set)
+    model = load_problem_model(problem, problem_path, args.model, args.set)
     run = RunFolder("compare-controllers", args.out)  # refuses an existing --out before any work
     with tqdm(total=8 * len(problem.controllers), desc="compare", unit="run", file=sys.stderr,
               disable=None, leave=False) as bar:
         comparison = compare_controllers(problem, model, problem_path=problem_path,
                                          workers=args.workers or default_workers(),
                                          progress=bar.update)
-    summary = _comparison_summary(comparison)
+    summary = comparison.summary()
     with run:
-        run.write_csv("comparison.csv", comparison_rows(comparison))
-        run.write_csv("apex_heights.csv", apex_rows(comparison))
-        plot_comparison(comparison, run.file("comparison.png"))
-        inputs = _problem_inputs(problem_path, model_path, args.set, model, problem)
+        comparison.write(run)
         solver = {**to_dict(comparison.integration), "workers": comparison.workers,
                   "wall_time_s": comparison.wall_time_s,
                   "designs": {r.name: r.design for r in comparison.rows}}
-        run.write_manifest("compare-controllers", inputs, solver, results=summary)
-    summary["output_dir"] = str(run.final)
+        run.write_manifest("compare-controllers",
+                           run_inputs(problem_path, model, args.set, problem), solver,
+                           results=summary)
     if args.json:
-        print(to_json(summary))
+        print(to_json({**summary, "output_dir": str(run.final)}))
     else:
-        _print_comparison(comparison, run)
-    bad = [r for r in comparison.rows if r.status != "ok"]
-    if bad:
-        print(f"{len(bad)} of {len(comparison.rows)} controllers have no result: "
-              + "; ".join(f"{r.name}: {r.status}" for r in bad), file=sys.stderr)
+        print(comparison.report())
+        print(f"  wrote {run.final}/ ({', '.join(run.files)})")
+    if comparison.failures:
+        print(f"{len(comparison.failures)} of {len(comparison.rows)} controllers have no "
+              "result: " + "; ".join(f"{r.name}: {status_text(r.status, r.message)}"
+                                     for r in comparison.failures), file=sys.stderr)
         return 1
     return 0
-
-
-def _comparison_summary(comparison: Comparison) -> dict[str, Any]:
-    """What ``compare-controllers --json`` prints (and the manifest records)."""
-    controllers = []
-    for row in comparison.rows:
-        n = row.nominal
-        entry: dict[str, Any] = {"name": row.name, "status": row.status}
-        for key in METRICS:
-            entry[key] = getattr(n, key) if n is not None else math.nan
-        entry["robustness"] = {
-            "heights_m": {case: row.robustness.get(case, math.nan) for case in comparison.cases},
-            "recovery_hops": row.recovery_hops}
-        entry["design"], entry["notes"] = row.design, row.notes
-        controllers.append(entry)
-    return {"controllers": controllers, "wall_time_s": comparison.wall_time_s,
-            "workers": comparison.workers}
-
-
-def _print_comparison(comparison: Comparison, run: RunFolder) -> None:
-    problem, model = comparison.problem, comparison.model
-    print(f"{problem.name}: {model.name}, k = {model.spring.stiffness_N_m:g} N/m, b = "
-          f"{model.damping_N_s_m:.3g} N s/m; {problem.duration_s:g}-s runs, sampled loops at "
-          f"{problem.sample_rate_hz:g} Hz; {comparison.wall_time_s:.1f} s on "
-          f"{comparison.workers} workers")
-    print("  controller         height  period  energy  copper  work   eff.   peak    rms  "
-          "force err  recovery")
-    print("                       [mm]     [s]  [J/hop] [J/hop] [J/hop] [%]    [A]    [A]  "
-          "[N]        [hops]")
-    for row in comparison.rows:
-        n = row.nominal
-        if n is None:
-            print(f"  {row.name:17}  {row.status}")
-            continue
-        hops = "never" if row.recovery_hops is None else str(row.recovery_hops)
-        error = f"{n.force_tracking_error_N:9.2f}" if math.isfinite(
-            n.force_tracking_error_N) else f"{'-':>9}"
-        print(f"  {row.name:17} {1000 * n.height_m:7.2f} {n.period_s:7.3f} "
-              f"{n.energy_per_hop_J:7.2f} {n.copper_loss_per_hop_J:7.2f} "
-              f"{n.mechanical_work_per_hop_J:6.2f} {100 * n.efficiency:5.1f} "
-              f"{n.peak_current_A:6.2f} {n.rms_current_A:6.2f}  {error}  {hops:>8}")
-    cases = comparison.cases
-    if any(row.robustness for row in comparison.rows):
-        print("  steady height [mm] with the model mismatched (each controller keeps its "
-              "nominal design):")
-        print("  controller        " + "".join(f"{case:>9}" for case in cases))
-        for row in comparison.rows:
-            if row.robustness:
-                print(f"  {row.name:17} " + "".join(
-                    f"{1000 * row.robustness[case]:9.2f}" for case in cases))
-    for row in comparison.rows:
-        d = row.design
-        if row.name == "apex-regulator" and d:
-            print(f"  apex regulator: asked for {1000 * d['requested_height_m']:.2f} mm, nominal "
-                  f"voltage {d['nominal_voltage_V']:.2f} V")
-        elif row.name == "servo-bang-bang" and d:
-            period_ms = 1000 / d["sample_rate_hz"]
-            steps = {k: f"{v * period_ms:g} ms" for k, v in d["step_samples_within_2pct"].items()}
-            print(f"  current servo at {d['sample_rate_hz']:g} Hz: closed-loop poles "
-                  f"{', '.join(f'{p:.3f}' for p in d['poles'])} (coil {d['coil_pole']:.3f}); a "
-                  f"2.5-N step within 2 % after {steps['nominal']} ({steps['R+20%']} with R "
-                  f"+20 %, {steps['emf_disturbance_1V']} with an unmeasured 1-V back-EMF)")
-    print(f"  wrote {run.final}/ ({', '.join(run.files)})")
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -27,9 +27,12 @@ period-1 orbit is scored with its long-simulation average, as the orbit solver r
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, overload
 
 import numpy as np
 from scipy.optimize import brentq, minimize, minimize_scalar
@@ -37,17 +40,23 @@ from scipy.optimize import brentq, minimize, minimize_scalar
 from .controllers import BangBang, Controller
 from .errors import InputError, LeapOptError
 from .integration import PRECISE_TOLERANCES, Integration, prepared
-from .io import shipped_file
+from .io import RunFolder, data_frame, shipped_file
 from .model import DAMPING_FIELDS, Model, field_value, with_fields
 from .ocp import DESIGNABLE_FIELDS, OptimalHopProblem, optimal_hop
 from .orbit import Orbit, periodic_orbit
 from .schema import Config, check, field_type, read_config
 from .pool import default_workers, run_tasks
+from .registry import CODESIGN_LAWS
+from .status import Status, status_text
+
+if TYPE_CHECKING:  # pandas is imported where it is used
+    import pandas as pd
 
 OBJECTIVES = ("height", "energy")
-#: Voltage laws a co-design can use: the paper's bang-bang law, or the optimal voltage profile
-#: (the design variables then join the optimal-control problem, :mod:`leap_opt.ocp`).
-CONTROLLERS = ("bang-bang", "optimal")
+#: Voltage laws a co-design can use (:data:`~leap_opt.registry.CODESIGN_LAWS`): the paper's
+#: bang-bang law, or the optimal voltage profile (the design variables then join the
+#: optimal-control problem, :mod:`leap_opt.ocp`).
+CONTROLLERS = tuple(CODESIGN_LAWS)
 
 #: The shipped default problem: the spring stiffness for 0, 5 and 10 % damping.
 DEFAULT_PROBLEM = shipped_file("problems", "codesign.yaml")
@@ -170,11 +179,13 @@ class CodesignResult:
         The optimum, by model path.
     height_m, energy_per_hop_J : float
         Steady apex height [m] and electrical energy per hop [J] there.
-    status : str
-        ``optimal``; ``infeasible: ...`` (energy objective: the height cannot be reached; says
-        the highest one); ``not converged: ...`` (the optimiser's own message); ``not a stable
-        orbit`` (the optimum's hop is not period-1: its height is the simulation average); or
-        ``failed: ...``.
+    status : Status
+        ``optimal``; ``infeasible`` (energy objective: the height cannot be reached; the
+        message says the highest one); ``not converged`` (the message is the optimiser's);
+        ``not a stable orbit`` (the optimum's hop is not period-1: its height is the
+        simulation average); or ``failed`` (the message says why).
+    message : str
+        For people: what the status means here (for the joint design also its replay).
     gradient : dict of str to float
         d(height)/d(variable) at the optimum [m per unit].
     curvature : float
@@ -196,7 +207,8 @@ class CodesignResult:
     design: dict[str, float]
     height_m: float
     energy_per_hop_J: float
-    status: str
+    status: Status
+    message: str
     gradient: dict[str, float]
     curvature: float
     slopes: tuple[float, float]
@@ -204,6 +216,12 @@ class CodesignResult:
     evaluations: int
     wall_time_s: float
     points: list[tuple[tuple[float, ...], float, bool]]
+
+    def __repr__(self) -> str:
+        design = ", ".join(f"{path}={value:.6g}" for path, value in self.design.items())
+        return (f"CodesignResult(damping_ratio={self.damping_ratio:g}, {self.controller}, "
+                f"{design}, height {1000 * self.height_m:.2f} mm, {self.status}, "
+                f"{self.evaluations} evaluations)")
 
 
 def _bracket(evaluate: _Evaluator, variable: DesignVariable, fixed: dict[str, float],
@@ -261,47 +279,56 @@ def design_for_ratio(problem: CodesignProblem, model: Model, ratio: float) -> Co
     try:
         grid, heights = _bracket(evaluate, first, fixed, problem.bracket_points)
         if problem.objective == "height":
-            x, status = _highest(evaluate, problem, first, fixed, grid, heights)
+            x, status, message = _highest(evaluate, problem, first, fixed, grid, heights)
         else:
-            x, status = _least_energy(evaluate, problem, first, fixed, grid, heights)
+            x, status, message = _least_energy(evaluate, problem, first, fixed, grid, heights)
         best = evaluate(x)
-        if status == "optimal" and not best.stable:
-            status = "not a stable orbit"
+        if status == Status.OPTIMAL and not best.stable:
+            status, message = Status.NOT_STABLE, best.message
         fixed = dict(zip(fixed, map(float, x[1:])))  # along the first variable, at the optimum
-        if not status.startswith("infeasible"):
+        if status != Status.INFEASIBLE:
             curvature, slopes = _local_shape(height_1d, float(x[0]), best.apex_height_m, first)
             flat = _flat_range(height_1d, float(x[0]), best.apex_height_m, grid, first)
     except (LeapOptError, np.linalg.LinAlgError, ValueError) as exc:
-        status = f"failed: {exc}"
+        status, message = Status.FAILED, str(exc)
     points = sorted((k, o.apex_height_m, o.stable) for k, o in evaluate.seen.items())
     return CodesignResult(
-        ratio, problem.controller, dict(zip(paths, map(float, x))),
-        best.apex_height_m if best else np.nan,
-        best.electrical_energy_per_hop_J if best else np.nan, status,
-        best.height_gradient if best else {}, curvature, slopes, flat, len(evaluate.seen),
-        time.perf_counter() - started, points)
+        damping_ratio=ratio, controller=problem.controller,
+        design=dict(zip(paths, map(float, x))),
+        height_m=best.apex_height_m if best else np.nan,
+        energy_per_hop_J=best.electrical_energy_per_hop_J if best else np.nan,
+        status=status, message=message, gradient=best.height_gradient if best else {},
+        curvature=curvature, slopes=slopes, flat_range=flat, evaluations=len(evaluate.seen),
+        wall_time_s=time.perf_counter() - started, points=points)
 
 
 def _highest(evaluate: _Evaluator, problem: CodesignProblem, first: DesignVariable,
              fixed: dict[str, float], grid: np.ndarray,
-             heights: list[float]) -> tuple[np.ndarray, str]:
+             heights: list[float]) -> tuple[np.ndarray, Status, str]:
     """Brent on the bracket around the best grid point, then (several variables) L-BFGS-B."""
     i = int(np.argmax(heights))
     lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
     found = minimize_scalar(lambda x: -evaluate.height(np.array([x, *fixed.values()])),
                             bounds=(lo, hi), method="bounded", options={"xatol": first.tolerance})
     x = np.array([found.x, *fixed.values()])
-    status = "optimal" if found.success else f"not converged: {found.message}"
+    status, message = _outcome(found)
     if problem.design[1:] and found.success:  # all variables at once, from there
         paths = [v.path for v in problem.design]
-        x, _ = _descend(evaluate, problem, x, lambda o: -o.apex_height_m,
-                        lambda o: [-o.height_gradient.get(p, 0.0) for p in paths])
-        x, status = _polish(evaluate, problem, x)
-    return x, status
+        x, _, _ = _descend(evaluate, problem, x, lambda o: -o.apex_height_m,
+                           lambda o: [-o.height_gradient.get(p, 0.0) for p in paths])
+        x, status, message = _polish(evaluate, problem, x)
+    return x, status, message
+
+
+def _outcome(found: Any) -> tuple[Status, str]:
+    """The status and message of a scipy optimiser's result."""
+    if found.success:
+        return Status.OPTIMAL, "converged"
+    return Status.NOT_CONVERGED, str(found.message)
 
 
 def _polish(evaluate: _Evaluator, problem: CodesignProblem, x: np.ndarray,
-            sweeps: int = 3) -> tuple[np.ndarray, str]:
+            sweeps: int = 3) -> tuple[np.ndarray, Status, str]:
     """Brent along each variable in turn near ``x`` until no variable moves by more than its
     tolerance. The heights have kinks where the hop's event sequence changes, which stop a
     gradient method short of them; a bounded scalar search per variable does not mind."""
@@ -320,13 +347,13 @@ def _polish(evaluate: _Evaluator, problem: CodesignProblem, x: np.ndarray,
             if found.fun < cost(x[i]) and abs(found.x - x[i]) > v.tolerance:
                 x[i], moved = found.x, True
         if not moved:
-            return x, "optimal"
-    return x, f"not converged: still moving after {sweeps} coordinate sweeps"
+            return x, Status.OPTIMAL, "converged"
+    return x, Status.NOT_CONVERGED, f"still moving after {sweeps} coordinate sweeps"
 
 
 def _least_energy(evaluate: _Evaluator, problem: CodesignProblem, first: DesignVariable,
                   fixed: dict[str, float], grid: np.ndarray,
-                  heights: list[float]) -> tuple[np.ndarray, str]:
+                  heights: list[float]) -> tuple[np.ndarray, Status, str]:
     """Least energy per hop with the height at least the required one.
 
     Along the first variable: the feasible intervals from the bracket (their ends located by
@@ -355,10 +382,10 @@ def _least_energy(evaluate: _Evaluator, problem: CodesignProblem, first: DesignV
     if begin is not None:
         intervals.append((begin, grid[-1]))
     if not intervals:
-        x, _ = _highest(evaluate, dataclasses.replace(problem, design=(first,)), first, fixed,
-                        grid, heights)
-        return x, (f"infeasible: the highest steady hop is {evaluate.height(x):.4g} m, at "
-                   f"{first.path} = {x[0]:.6g}")
+        x, _, _ = _highest(evaluate, dataclasses.replace(problem, design=(first,)), first,
+                           fixed, grid, heights)
+        return x, Status.INFEASIBLE, (f"the highest steady hop is {evaluate.height(x):.4g} m, "
+                                      f"at {first.path} = {x[0]:.6g}")
     candidates = []
     for a, b in intervals:
         candidates += [a, b]
@@ -370,7 +397,7 @@ def _least_energy(evaluate: _Evaluator, problem: CodesignProblem, first: DesignV
     x = np.array([min(feasible, key=energy), *rest])
     if problem.design[1:]:
         return _constrained(evaluate, problem, x)
-    return x, "optimal"
+    return x, Status.OPTIMAL, "converged"
 
 
 def _scaled(problem: CodesignProblem):
@@ -392,14 +419,13 @@ def _descend(evaluate: _Evaluator, problem: CodesignProblem, x0: np.ndarray, cos
                      bounds=[(0.0, 1.0)] * len(span),
                      options={"ftol": 1e-12, "gtol": 1e-10, "maxiter": 50})
     candidate = lo + found.x * span
-    status = "optimal" if found.success else f"not converged: {found.message}"
     # L-BFGS-B only accepts descent steps, but keep the start if the orbit disagrees
-    return (candidate, status) if cost(evaluate(candidate)) <= cost(evaluate(x0)) else \
-        (x0, status)
+    better = cost(evaluate(candidate)) <= cost(evaluate(x0))
+    return (candidate if better else x0, *_outcome(found))
 
 
 def _constrained(evaluate: _Evaluator, problem: CodesignProblem,
-                 x0: np.ndarray) -> tuple[np.ndarray, str]:
+                 x0: np.ndarray) -> tuple[np.ndarray, Status, str]:
     """SLSQP: least energy per hop with the apex height at least the required one."""
     lo, span = _scaled(problem)
     paths = [v.path for v in problem.design]
@@ -424,10 +450,9 @@ def _constrained(evaluate: _Evaluator, problem: CodesignProblem,
                      constraints=[{"type": "ineq", "fun": margin, "jac": margin_grad}],
                      options={"ftol": 1e-10, "maxiter": 50})
     candidate = lo + found.x * span
-    status = "optimal" if found.success else f"not converged: {found.message}"
     better = (evaluate(candidate).apex_height_m >= required * (1 - 1e-6)
               and energy((candidate - lo) / span) <= energy((x0 - lo) / span))
-    return (candidate, status) if better else (x0, status)
+    return (candidate if better else x0, *_outcome(found))
 
 
 def optimal_design_for_ratio(problem: CodesignProblem, model: Model,
@@ -444,37 +469,177 @@ def optimal_design_for_ratio(problem: CodesignProblem, model: Model,
                                     simulator=problem.integrator)
     try:
         hop = optimal_hop(base, ocp_problem, design=problem.design, replay_hops=3)
-        status = hop.status
+        status, message = hop.status, hop.message
         if hop.replay is not None:
-            status += f"; replay {1000 * hop.replay.height_m:.2f} mm ({hop.replay.mode})"
+            message += f"; replay {1000 * hop.replay.height_m:.2f} mm ({hop.replay.mode})"
         design, height, energy = hop.design, hop.height_m, hop.energy_per_hop_J
         iterations = hop.solver["iterations"]
     except LeapOptError as exc:
-        status, design, height, energy, iterations = f"failed: {exc}", bang_bang.design, \
-            np.nan, np.nan, 0
-    if status.startswith("infeasible"):
-        status = f"infeasible: {hop.message}"
-    optimal = CodesignResult(ratio, "optimal", design, height, energy, status, {}, np.nan,
-                             (np.nan, np.nan), (np.nan, np.nan), iterations,
-                             time.perf_counter() - started, [])
+        status, message = Status.FAILED, str(exc)
+        design, height, energy, iterations = bang_bang.design, np.nan, np.nan, 0
+    optimal = CodesignResult(
+        damping_ratio=ratio, controller="optimal", design=design, height_m=height,
+        energy_per_hop_J=energy, status=status, message=message, gradient={},
+        curvature=np.nan, slopes=(np.nan, np.nan), flat_range=(np.nan, np.nan),
+        evaluations=iterations, wall_time_s=time.perf_counter() - started, points=[])
     return [bang_bang, optimal]
 
 
+@dataclass(frozen=True, repr=False)
+class Codesign(Sequence[CodesignResult]):
+    """A co-design's results, one :class:`CodesignResult` per damping ratio (two with the
+    ``optimal`` controller: the bang-bang design, then the joint one); a sequence of them,
+    with the tables, summaries and files of ``leap-opt codesign``.
+
+    Attributes
+    ----------
+    problem : CodesignProblem
+        What was designed.
+    model : Model
+        The model designed on (its damping set by each result's ratio).
+    results : list of CodesignResult
+        In the order of the problem's damping ratios.
+    integration : Integration
+        How the orbits integrated (engine and tolerances resolved).
+    wall_time_s : float
+        Wall time of the whole co-design [s].
+    """
+
+    problem: CodesignProblem
+    model: Model
+    results: list[CodesignResult]
+    integration: Integration
+    wall_time_s: float
+
+    @overload
+    def __getitem__(self, index: int) -> CodesignResult: ...
+    @overload
+    def __getitem__(self, index: slice) -> list[CodesignResult]: ...
+    def __getitem__(self, index: int | slice) -> CodesignResult | list[CodesignResult]:
+        return self.results[index]
+
+    def __len__(self) -> int:
+        return len(self.results)
+
+    @property
+    def paths(self) -> list[str]:
+        """The design variables' model paths."""
+        return [v.path for v in self.problem.design]
+
+    @property
+    def failures(self) -> list[CodesignResult]:
+        """The results without a design (``infeasible`` or ``failed``)."""
+        return [r for r in self.results if not r.status.has_result]
+
+    def rows(self) -> dict[str, list[Any]]:
+        """Columns of ``codesign.csv``, one row per result: damping ratio, law, the design by
+        path, height [m], energy per hop [J], status and message, work, the height's gradient
+        by path, curvature, one-sided slopes and the range within 5 % of the optimum."""
+        results, paths = self.results, self.paths
+        columns: dict[str, list[Any]] = {"damping_ratio": [r.damping_ratio for r in results],
+                                         "controller": [r.controller for r in results]}
+        columns.update({p: [r.design[p] for r in results] for p in paths})
+        for name in ("height_m", "energy_per_hop_J", "status", "message", "evaluations",
+                     "wall_time_s"):
+            columns[name] = [getattr(r, name) for r in results]
+        columns.update({f"dheight_d_{p}": [r.gradient.get(p, math.nan) for r in results]
+                        for p in paths})
+        columns.update({
+            "curvature": [r.curvature for r in results],
+            "left_slope": [r.slopes[0] for r in results],
+            "right_slope": [r.slopes[1] for r in results],
+            "flat_min": [r.flat_range[0] for r in results],
+            "flat_max": [r.flat_range[1] for r in results]})
+        return columns
+
+    def point_rows(self) -> dict[str, list[Any]]:
+        """Columns of ``codesign_points.csv``, one row per evaluated design: damping ratio,
+        the design by path, height [m] and whether it was a stable orbit."""
+        points = [(r.damping_ratio, *point) for r in self.results for point in r.points]
+        return {"damping_ratio": [z for z, _, _, _ in points],
+                **{p: [v[i] for _, v, _, _ in points] for i, p in enumerate(self.paths)},
+                "height_m": [h for _, _, h, _ in points],
+                "stable_orbit": [stable for _, _, _, stable in points]}
+
+    def to_pandas(self, table: str = "results") -> pd.DataFrame:
+        """A table as a DataFrame: ``results`` (:meth:`rows`) or ``points``
+        (:meth:`point_rows`, every design evaluated)."""
+        tables = {"results": self.rows, "points": self.point_rows}
+        if table not in tables:
+            raise ValueError(f"table: must be one of {', '.join(tables)}, got {table!r}")
+        return data_frame(tables[table]())
+
+    def summary(self) -> dict[str, Any]:
+        """What ``codesign --json`` prints: every result and the wall time."""
+        return {"results": [{
+            "damping_ratio": r.damping_ratio, "controller": r.controller, "design": r.design,
+            "height_m": r.height_m, "energy_per_hop_J": r.energy_per_hop_J, "status": r.status,
+            "message": r.message, "evaluations": r.evaluations, "wall_time_s": r.wall_time_s,
+            "gradient": r.gradient, "curvature": r.curvature, "slopes": r.slopes,
+            "flat_range": r.flat_range} for r in self.results],
+            "wall_time_s": self.wall_time_s}
+
+    def report(self) -> str:
+        """The human summary ``codesign`` prints: one line per result, each design variable
+        to its tolerance, heights in mm."""
+        from .plots import field_value_text
+        problem, paths = self.problem, self.paths
+        laws = ("bang-bang and optimal (joint) laws" if problem.controller == "optimal"
+                else f"{problem.controller} law")
+        tolerance = {v.path: v.tolerance for v in problem.design}
+
+        def text(path: str, value: float) -> str:
+            return field_value_text(path, value, tolerance=tolerance[path], plain=True)
+
+        width = max(16, *(len(p) for p in paths))
+        lines = [f"{problem.name}: {self.model.label}, objective {problem.objective}, {laws}, "
+                 f"{len(problem.damping_ratios)} damping ratios in {self.wall_time_s:.1f} s",
+                 "  damping  law        " + "  ".join(f"{p:>{width}}" for p in paths)
+                 + "  height [mm]      within 5 % of best   evals  status"]
+        for r in self.results:
+            values = "  ".join(f"{text(p, r.design[p]):>{width}}" for p in paths)
+            flat = (f"{text(paths[0], r.flat_range[0])} .. {text(paths[0], r.flat_range[1])}"
+                    if all(map(math.isfinite, r.flat_range)) else "")
+            lines.append(f"  {r.damping_ratio:7.2f}  {r.controller:9}  {values}  "
+                         f"{1000 * r.height_m:11.2f}  {flat:>22}  {r.evaluations:6d}  "
+                         f"{status_text(r.status, r.message)}")
+        return "\n".join(lines)
+
+    def write(self, folder: RunFolder) -> None:
+        """``codesign.csv``, ``codesign_points.csv`` and ``codesign.png`` into a run
+        folder."""
+        from .plots import plot_codesign
+        folder.write_csv("codesign.csv", self.rows())
+        folder.write_csv("codesign_points.csv", self.point_rows())
+        plot_codesign(self, folder.file("codesign.png"))
+
+    def __repr__(self) -> str:
+        return (f"Codesign({self.problem.name!r}, {len(self)} results, "
+                f"{len(self.failures)} without a design, {self.wall_time_s:.1f} s)")
+
+
 def run_codesign(problem: CodesignProblem, model: Model, *,
-                 workers: int | None = None) -> list[CodesignResult]:
+                 workers: int | None = None) -> Codesign:
     """Solve the co-design for every damping ratio of ``problem`` (in parallel processes,
     :mod:`leap_opt.pool`: Ctrl-C raises :class:`~leap_opt.errors.Interrupted`).
 
     With the ``optimal`` controller every damping ratio gives two results: the bang-bang
     design and the joint design with the optimal voltage profile, for comparison.
+
+    Returns
+    -------
+    Codesign
+        The results, a sequence of :class:`CodesignResult` in the problem's order.
     """
+    started = time.perf_counter()
     solve = optimal_design_for_ratio if problem.controller == "optimal" else design_for_ratio
     workers = min(workers or default_workers(), len(problem.damping_ratios))
     # built here, once, rather than in every worker
-    prepared(problem.integrator, PRECISE_TOLERANCES, len(model.coil.force_constant_profile),
-             BangBang)
+    integration = prepared(problem.integrator, PRECISE_TOLERANCES,
+                           len(model.coil.force_constant_profile), BangBang)
     results = run_tasks(solve, [(problem, model, z) for z in problem.damping_ratios],
                         workers=workers)
     if problem.controller == "optimal":
-        return [r for pair in results for r in pair]
-    return results
+        results = [r for pair in results for r in pair]
+    return Codesign(problem=problem, model=model, results=results, integration=integration,
+                    wall_time_s=time.perf_counter() - started)

@@ -24,22 +24,7 @@ energy; the RMS current is ``sqrt(copper loss / (R T))``; the force-tracking err
 over the samples where a force is commanded, of the coil force one sample later less the
 command.
 
-The controllers (:data:`CONTROLLER_NAMES`):
-
-``bang-bang``
-    the paper's law, eq (6), continuous (:class:`~leap_opt.controllers.BangBang`);
-``sampled-bang-bang``
-    the same law sampled at ``sample_rate_hz`` on the sensors' measurements, voltages held
-    (:class:`~leap_opt.servo.SampledLoop`);
-``servo-bang-bang``
-    the law as force commands through the current servo (:mod:`leap_opt.servo`);
-``apex-regulator``
-    the bang-bang switching with the voltage set per hop to hold ``requested_height_m``
-    (:mod:`leap_opt.regulator`);
-``optimal-replay``
-    the height-optimal profile of ``optimal_problem`` played open loop (:mod:`leap_opt.ocp`);
-``optimal-tracking``
-    that profile with time-varying LQR along its stance (:mod:`leap_opt.tracking`).
+The controllers are those of the registry (:mod:`leap_opt.registry`), designed there.
 
 The sampled loops read the stroke and the current through the sensor models; the apex regulator
 and the profile tracker read the exact state (no observer is modelled).
@@ -55,27 +40,26 @@ import time
 from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .controllers import BangBang, Controller
-from .dynamics import STATE_NAMES
+from .dynamics import State
 from .errors import InfeasibleError, SolverError
 from .integration import SIMULATION_TOLERANCES, Integration, prepared
-from .io import shipped_file
-from .model import Model, with_fields
-from .ocp import load_optimal_hop_problem, optimal_hop
-from .orbit import periodic_orbit
-from .regulator import design_apex_regulator
-from .schema import Config, check, read_config
-from .servo import STROKE_COUNTS_PER_M, SampledLoop, Sensors, design_current_servo
-from .simulation import Lift, SimulationResult, simulate
+from .io import RunFolder, data_frame, shipped_file
+from .model import Model, field_value, with_fields
 from .pool import run_tasks
-from .tracking import design_profile_tracker
+from .registry import CONTROLLER_NAMES, CONTROLLERS, DesignContext
+from .schema import Config, check, read_config
+from .servo import STROKE_COUNTS_PER_M, SampledLoop, Sensors
+from .simulation import Lift, SimulationResult, simulate
+from .status import Status, status_text
 
-CONTROLLER_NAMES = ("bang-bang", "sampled-bang-bang", "servo-bang-bang", "apex-regulator",
-                    "optimal-replay", "optimal-tracking")
+if TYPE_CHECKING:  # pandas is imported where it is used
+    import pandas as pd
+
 #: The shipped default problem.
 DEFAULT_PROBLEM = shipped_file("problems", "compare_controllers.yaml")
 #: Mismatched parameters: short name -> model field.
@@ -85,9 +69,6 @@ MISMATCH_FIELDS = {"m1": "torso_mass_kg", "b": "spring.damping_N_s_m",
 METRICS = ("height_m", "period_s", "energy_per_hop_J", "copper_loss_per_hop_J",
            "mechanical_work_per_hop_J", "efficiency", "peak_current_A", "rms_current_A",
            "force_tracking_error_N")
-#: The regulator's height when the problem names none, as a share of the bang-bang orbit's.
-REGULATOR_HEIGHT_SHARE = 0.9
-_CURRENT = STATE_NAMES.index("current_A")
 
 
 @dataclass(frozen=True)
@@ -179,8 +160,11 @@ def run_metrics(result: SimulationResult, controller: Controller) -> RunMetrics:
     nan = math.nan
     tracking = _force_tracking_error(result, controller, result.duration_s / 2)
     if late.size < 2:
-        return RunMetrics(result.steady_state_height_m, nan, nan, nan, nan, nan, nan, tracking,
-                          times, heights)
+        return RunMetrics(height_m=result.steady_state_height_m, period_s=nan,
+                          energy_per_hop_J=nan, copper_loss_per_hop_J=nan,
+                          mechanical_work_per_hop_J=nan, peak_current_A=nan, rms_current_A=nan,
+                          force_tracking_error_N=tracking, apex_times_s=times,
+                          apex_heights_m=heights)
     t0, t1 = times[late[0]], times[late[-1]]
     i0, i1 = (int(np.searchsorted(result.time_s, t)) for t in (t0, t1))
     hops = late.size - 1
@@ -189,13 +173,16 @@ def run_metrics(result: SimulationResult, controller: Controller) -> RunMetrics:
     def per_hop(name: str) -> float:
         return float(signals[name][i1] - signals[name][i0]) / hops
 
-    current = result.states[:, _CURRENT]
+    current = result.states[:, State.CURRENT]
     magnetic = 0.5 * model.coil.inductance_H * (current[i1] ** 2 - current[i0] ** 2) / hops
     energy, copper = per_hop("electrical_in_J"), per_hop("copper_loss_J")
     work = energy + per_hop("emf_mismatch_J") - copper - magnetic
     rms = math.sqrt(max(copper * hops, 0.0) / (model.coil.resistance_ohm * (t1 - t0)))
-    return RunMetrics(result.steady_state_height_m, (t1 - t0) / hops, energy, copper, work,
-                      float(np.abs(current[i0:i1 + 1]).max()), rms, tracking, times, heights)
+    return RunMetrics(height_m=result.steady_state_height_m, period_s=(t1 - t0) / hops,
+                      energy_per_hop_J=energy, copper_loss_per_hop_J=copper,
+                      mechanical_work_per_hop_J=work,
+                      peak_current_A=float(np.abs(current[i0:i1 + 1]).max()), rms_current_A=rms,
+                      force_tracking_error_N=tracking, apex_times_s=times, apex_heights_m=heights)
 
 
 def _force_tracking_error(result: SimulationResult, controller: Controller,
@@ -221,11 +208,12 @@ class ControllerComparison:
     Attributes
     ----------
     name : str
-        One of :data:`CONTROLLER_NAMES`.
-    status : str
-        ``ok``, or why there are no (or only some) numbers: ``failed: <reason>`` for a design
-        or a nominal run that failed, ``infeasible: <reason>`` for a requested height out of
-        reach.
+        A controller of the registry (:data:`~leap_opt.registry.CONTROLLERS`).
+    status : Status
+        ``ok``; ``failed`` for a design or a nominal run that failed, ``infeasible`` for a
+        requested height out of reach (then there are no numbers).
+    message : str
+        Why, for a status other than ``ok``.
     nominal : RunMetrics or None
         The nominal run.
     robustness : dict of str to float
@@ -239,13 +227,14 @@ class ControllerComparison:
     design : dict
         What the design produced that a person would check (gains, poles, voltages).
     notes : dict of str to str
-        Runs that failed, by case name, with their reason.
+        Runs that failed, by case name, with the reason.
     wall_time_s : float
         Design and simulations, summed over processes [s].
     """
 
     name: str
-    status: str
+    status: Status
+    message: str = ""
     nominal: RunMetrics | None = None
     robustness: dict[str, float] = field(default_factory=dict)
     recovery_hops: int | None = None
@@ -269,18 +258,171 @@ class Comparison:
     workers: int
     integration: Integration
 
+    @property
+    def failures(self) -> list[ControllerComparison]:
+        """The controllers without a result (``infeasible`` or ``failed``)."""
+        return [row for row in self.rows if not row.status.has_result]
 
-def mismatch_cases(model: Model, share: float) -> dict[str, Model]:
-    """The mismatched models by case name (``m1-20%``, ...): each field of
-    :data:`MISMATCH_FIELDS` scaled by ``1 -+ share``, the damping held at its nominal value in
-    N s/m (a heavier torso does not change the spring's damper)."""
-    base = dataclasses.replace(model, spring=dataclasses.replace(
-        model.spring, damping_ratio=None, damping_N_s_m=model.damping_N_s_m))
-    values = {"torso_mass_kg": base.torso_mass_kg, "spring.damping_N_s_m": base.damping_N_s_m,
-              "coil.force_constant_N_A": base.coil.force_constant_N_A}
-    return {f"{short}{sign}{100 * share:g}%": with_fields(base, {path: values[path] * factor})
+    def controller_columns(self) -> dict[str, list[Any]]:
+        """Columns of ``comparison.csv``: one row per controller, its status and message, the
+        nominal run's :data:`METRICS`, the hops to recover after the drop, and the steady
+        height with each mismatch as ``height_m_<case>`` columns."""
+        columns: dict[str, list[Any]] = {"controller": [], "status": [], "message": []}
+        columns.update({m: [] for m in METRICS})
+        columns["recovery_hops"] = []
+        columns.update({f"height_m_{case}": [] for case in self.cases})
+        for row in self.rows:
+            columns["controller"].append(row.name)
+            columns["status"].append(row.status)
+            columns["message"].append(row.message)
+            for m in METRICS:
+                columns[m].append(getattr(row.nominal, m) if row.nominal else math.nan)
+            columns["recovery_hops"].append(math.nan if row.recovery_hops is None
+                                            else row.recovery_hops)
+            for case in self.cases:
+                columns[f"height_m_{case}"].append(row.robustness.get(case, math.nan))
+        return columns
+
+    def robustness_columns(self) -> dict[str, list[Any]]:
+        """The mismatch runs in long form: ``controller``, ``case`` (``nominal`` and
+        :attr:`cases`), the changed field and its factor, and the steady ``height_m``."""
+        columns: dict[str, list[Any]] = {"controller": [], "case": [], "field": [],
+                                         "factor": [], "height_m": []}
+        changes = {"nominal": ("", 1.0), **mismatch_changes(self.problem.mismatch)}
+        for row in self.rows:
+            heights = {"nominal": row.nominal.height_m if row.nominal else math.nan,
+                       **row.robustness}
+            for case in ("nominal", *self.cases):
+                path, factor = changes[case]
+                columns["controller"].append(row.name)
+                columns["case"].append(case)
+                columns["field"].append(path)
+                columns["factor"].append(factor)
+                columns["height_m"].append(heights.get(case, math.nan))
+        return columns
+
+    def apex_columns(self) -> dict[str, list[Hashable]]:
+        """Columns of ``apex_heights.csv``: every apex of the nominal runs (time from the
+        start) and after the drops (time from the lift), one row each."""
+        columns: dict[str, list[Hashable]] = {"controller": [], "run": [], "time_s": [],
+                                              "height_m": []}
+        for row in self.rows:
+            runs = []
+            if row.nominal is not None:
+                runs.append(("nominal", row.nominal.apex_times_s, row.nominal.apex_heights_m))
+            if row.recovery is not None:
+                runs.append(("after drop", row.recovery.times_s, row.recovery.heights_m))
+            for run, times, heights in runs:
+                columns["controller"] += [row.name] * times.size
+                columns["run"] += [run] * times.size
+                columns["time_s"] += times.tolist()
+                columns["height_m"] += heights.tolist()
+        return columns
+
+    def to_pandas(self, table: str = "controllers") -> pd.DataFrame:
+        """A table as a DataFrame: ``controllers`` (:meth:`controller_columns`),
+        ``robustness`` (:meth:`robustness_columns`, long) or ``apexes``
+        (:meth:`apex_columns`)."""
+        tables = {"controllers": self.controller_columns,
+                  "robustness": self.robustness_columns, "apexes": self.apex_columns}
+        if table not in tables:
+            raise ValueError(f"table: must be one of {', '.join(tables)}, got {table!r}")
+        return data_frame(tables[table]())
+
+    def summary(self) -> dict[str, Any]:
+        """What ``compare-controllers --json`` prints (and the manifest records)."""
+        controllers = []
+        for row in self.rows:
+            n = row.nominal
+            entry: dict[str, Any] = {"name": row.name, "status": row.status,
+                                     "message": row.message}
+            for key in METRICS:
+                entry[key] = getattr(n, key) if n is not None else math.nan
+            entry["robustness"] = {
+                "heights_m": {case: row.robustness.get(case, math.nan) for case in self.cases},
+                "recovery_hops": row.recovery_hops}
+            entry["design"], entry["notes"] = row.design, row.notes
+            controllers.append(entry)
+        return {"controllers": controllers, "wall_time_s": self.wall_time_s,
+                "workers": self.workers}
+
+    def report(self) -> str:
+        """The human summary ``compare-controllers`` prints: the nominal table, the heights
+        with the model mismatched, and the apex regulator's and servo's design figures."""
+        problem, model = self.problem, self.model
+        lines = [f"{problem.name}: {model.label}; k = {model.spring.stiffness_N_m:g} N/m, b = "
+                 f"{model.damping_N_s_m:.3g} N s/m; {problem.duration_s:g}-s runs, sampled "
+                 f"loops at {problem.sample_rate_hz:g} Hz; {self.wall_time_s:.1f} s on "
+                 f"{self.workers} workers",
+                 "  controller         height  period  energy  copper  work   eff.   peak    "
+                 "rms  force err  recovery",
+                 "                       [mm]     [s]  [J/hop] [J/hop] [J/hop] [%]    [A]    "
+                 "[A]  [N]        [hops]"]
+        for row in self.rows:
+            n = row.nominal
+            if n is None:
+                lines.append(f"  {row.name:17}  {status_text(row.status, row.message)}")
+                continue
+            hops = "never" if row.recovery_hops is None else str(row.recovery_hops)
+            error = (f"{n.force_tracking_error_N:9.2f}" if math.isfinite(
+                n.force_tracking_error_N) else f"{'-':>9}")
+            lines.append(f"  {row.name:17} {1000 * n.height_m:7.2f} {n.period_s:7.3f} "
+                         f"{n.energy_per_hop_J:7.2f} {n.copper_loss_per_hop_J:7.2f} "
+                         f"{n.mechanical_work_per_hop_J:6.2f} {100 * n.efficiency:5.1f} "
+                         f"{n.peak_current_A:6.2f} {n.rms_current_A:6.2f}  {error}  {hops:>8}")
+        if any(row.robustness for row in self.rows):
+            lines.append("  steady height [mm] with the model mismatched (each controller keeps "
+                         "its nominal design):")
+            lines.append("  controller        " + "".join(f"{case:>9}" for case in self.cases))
+            lines += [f"  {row.name:17} " + "".join(f"{1000 * row.robustness[case]:9.2f}"
+                                                    for case in self.cases)
+                      for row in self.rows if row.robustness]
+        for row in self.rows:
+            d = row.design
+            if row.name == "apex-regulator" and d:
+                lines.append(f"  apex regulator: asked for {1000 * d['requested_height_m']:.2f} "
+                             f"mm, nominal voltage {d['nominal_voltage_V']:.2f} V")
+            elif row.name == "servo-bang-bang" and d:
+                period_ms = 1000 / d["sample_rate_hz"]
+                steps = {k: f"{v * period_ms:g} ms"
+                         for k, v in d["step_samples_within_2pct"].items()}
+                lines.append(
+                    f"  current servo at {d['sample_rate_hz']:g} Hz: closed-loop poles "
+                    f"{', '.join(f'{p:.3f}' for p in d['poles'])} (coil {d['coil_pole']:.3f}); "
+                    f"a 2.5-N force step within 2 % after {steps['nominal']} ({steps['R+20%']} "
+                    f"with R +20 %, {steps['emf_disturbance_1V']} with an unmeasured 1-V "
+                    "back-EMF)")
+        return "\n".join(lines)
+
+    def write(self, folder: RunFolder) -> None:
+        """``comparison.csv``, ``robustness.csv``, ``apex_heights.csv`` and ``comparison.png``
+        into a run folder."""
+        from .plots import plot_comparison
+        folder.write_csv("comparison.csv", self.controller_columns())
+        folder.write_csv("robustness.csv", self.robustness_columns())
+        folder.write_csv("apex_heights.csv", self.apex_columns())
+        plot_comparison(self, folder.file("comparison.png"))
+
+    def __repr__(self) -> str:
+        return (f"Comparison({self.problem.name!r}, {len(self.rows)} controllers, "
+                f"{len(self.failures)} without a result, {self.wall_time_s:.1f} s)")
+
+
+def mismatch_changes(share: float) -> dict[str, tuple[str, float]]:
+    """The mismatch cases by name (``m1-20%``, ...): the field of :data:`MISMATCH_FIELDS` each
+    changes and its factor, ``1 -+ share``."""
+    return {f"{short}{sign}{100 * share:g}%": (path, factor)
             for short, path in MISMATCH_FIELDS.items()
             for sign, factor in (("-", 1 - share), ("+", 1 + share))}
+
+
+def mismatch_cases(model: Model, share: float) -> dict[str, Model]:
+    """The mismatched models by case name (:func:`mismatch_changes`), the damping held at its
+    nominal value in N s/m (a heavier torso does not change the spring's damper)."""
+    base = dataclasses.replace(model, spring=dataclasses.replace(
+        model.spring, damping_ratio=None, damping_N_s_m=model.damping_N_s_m))
+    return {case: with_fields(base, {path: field_value(base, path) * factor})
+            for case, (path, factor) in mismatch_changes(share).items()}
 
 
 def recovery_hops(heights_m: np.ndarray, target_m: float, tolerance: float) -> int | None:
@@ -292,111 +434,28 @@ def recovery_hops(heights_m: np.ndarray, target_m: float, tolerance: float) -> i
     return int(outside[-1]) + 2 if outside.size else 1
 
 
-class _Designer:
-    """Designs the controllers of a problem on the nominal model, sharing what several need
-    (the optimal hop). The optimal-hop problem file is read at once, so that a bad one is an
-    input error before any work."""
-
-    def __init__(self, problem: ComparisonProblem, problem_path: Path | None,
-                 model: Model) -> None:
-        self.problem, self.model = problem, model
-        #: the designs' orbits: the runs' engine, the orbits' own tolerances
-        self.design_integration = Integration(engine=problem.integrator.engine)
-        self._hop: Any = None
-        self._ocp_problem = None
-        if {"optimal-replay", "optimal-tracking"} & set(problem.controllers):
-            path = problem.optimal_problem
-            if path is not None and problem_path is not None:
-                path = str(problem_path.parent / path)
-            self._ocp_problem, _ = load_optimal_hop_problem(path)
-
-    def design(self, name: str) -> tuple[Controller, dict[str, Any]]:
-        """The controller ``name`` and what its design produced; raises
-        :class:`~leap_opt.errors.InfeasibleError` for a request out of reach and ``ValueError``
-        or :class:`~leap_opt.errors.SolverError` if it cannot be designed."""
-        problem, model = self.problem, self.model
-        sensors = problem.sensors.sensors()
-        if name == "bang-bang":
-            return BangBang(), {}
-        if name == "sampled-bang-bang":
-            return SampledLoop(model, problem.sample_rate_hz, sensors), {}
-        if name == "servo-bang-bang":
-            servo = design_current_servo(model, problem.sample_rate_hz)
-            return SampledLoop(model, problem.sample_rate_hz, sensors, servo), servo_report(servo)
-        if name == "apex-regulator":
-            height = problem.requested_height_m
-            if height is None:
-                height = REGULATOR_HEIGHT_SHARE * periodic_orbit(
-                    model, integration=self.design_integration).apex_height_m
-            regulator = design_apex_regulator(model, height,
-                                              integration=self.design_integration)
-            return regulator, {"requested_height_m": height,
-                               "nominal_voltage_V": regulator.nominal_voltage_V,
-                               "gains": list(regulator.gains)}
-        hop = self.optimal_hop()
-        report = {"predicted_height_m": hop.height_m, "status": hop.status,
-                  "iterations": hop.solver["iterations"]}
-        if name == "optimal-replay":
-            return hop.controller(), report
-        tracker = design_profile_tracker(model, hop)
-        return tracker, {**report, "largest_gains": np.abs(tracker.gains).max(axis=0).tolist()}
-
-    def optimal_hop(self) -> Any:
-        """The height-optimal hop (solved once); raises if IPOPT did not succeed."""
-        if self._hop is None:
-            simulator = dataclasses.replace(self._ocp_problem.simulator,
-                                            engine=self.design_integration.engine)
-            self._hop = optimal_hop(self.model, dataclasses.replace(
-                self._ocp_problem, objective="height", simulator=simulator), replay_hops=0)
-        hop = self._hop
-        if hop.status == "infeasible":
-            raise InfeasibleError(f"the optimal hop: {hop.message}")
-        if not hop.success:
-            raise SolverError(f"the optimal hop: {hop.status}: {hop.message}")
-        return hop
-
-
-def servo_report(servo: Any) -> dict[str, Any]:
-    """The current servo's design figures: gains, closed-loop poles, bandwidth, and the samples
-    a 2.5-N step takes to stay within 2 % at the design resistance, at +-20 % and with a
-    1-V back-EMF the loop is not told of (the disturbance)."""
-    reference = 2.5 / servo.force_constant_N_A
-
-    def settle(**plant: float) -> int:
-        forces = servo.step(reference, 300, **plant)
-        outside = np.nonzero(np.abs(forces - 2.5) > 0.02 * 2.5)[0]
-        return int(outside[-1]) + 2 if outside.size else 1
-
-    return {"sample_rate_hz": 1.0 / servo.sample_time_s, "gains": servo.gains.tolist(),
-            "poles": np.abs(servo.poles).tolist(), "coil_pole": servo.model_pole,
-            "bandwidth_hz": servo.bandwidth_hz(),
-            "step_samples_within_2pct": {
-                "nominal": settle(), "R+20%": settle(resistance_ohm=1.2 * servo.resistance_ohm),
-                "R-20%": settle(resistance_ohm=0.8 * servo.resistance_ohm),
-                "emf_disturbance_1V": settle(emf_error_V=1.0)}}
-
-
 def _simulate_case(model: Model, controller: Controller, problem: ComparisonProblem,
                    drop_from_m: float | None = None) -> RunMetrics | DropRun | str:
     """One run's metrics; with ``drop_from_m`` [m], a run twice as long with the drop after the
-    first half and what followed it; ``failed: <reason>`` if the run failed."""
+    first half and what followed it; the reason (a string) if the run failed."""
     lift = None if drop_from_m is None else Lift(problem.duration_s, drop_from_m)
     try:
         result = simulate(model, controller, duration=problem.duration_s * (1 if lift is None
                                                                              else 2),
                           integration=problem.integrator, output_interval_s=1e-4, lift=lift)
     except Exception as exc:  # a failed run is recorded, the comparison goes on
-        return f"failed: {exc}"
+        return str(exc)
     if lift is None:
         return run_metrics(result, controller)
     lifted = next((e.time_s for e in result.events if e.kind == "lift"), None)
     if lifted is None:
-        return "failed: no apex after the steady part of the run to drop from"
+        return "no apex after the steady part of the run to drop from"
     after = result.apex_times_s > lifted
     heights = result.apex_heights_m[after]
     nominal = drop_from_m / problem.drop_factor
-    return DropRun(result.apex_times_s[after] - lifted, heights, drop_from_m,
-                   recovery_hops(heights, nominal, problem.recovery_tolerance))
+    recovered = recovery_hops(heights, nominal, problem.recovery_tolerance)
+    return DropRun(times_s=result.apex_times_s[after] - lifted, heights_m=heights,
+                   lift_height_m=drop_from_m, recovery_hops=recovered)
 
 
 def _pool_map(tasks: Sequence[tuple[Any, ...]], problem: ComparisonProblem, workers: int,
@@ -438,19 +497,19 @@ def compare_controllers(problem: ComparisonProblem, model: Model, *,
     Comparison
     """
     started = time.perf_counter()
-    designer = _Designer(problem, problem_path, model)
+    context = DesignContext(problem, problem_path, model)
     cases = mismatch_cases(model, problem.mismatch)
     designed: dict[str, tuple[Controller, dict[str, Any], float]] = {}
-    failed: dict[str, str] = {}
+    failed: dict[str, tuple[Status, str]] = {}
     for name in problem.controllers:
         began = time.perf_counter()
         try:
-            controller, report = designer.design(name)
+            controller, report = CONTROLLERS[name].design(context)
         except InfeasibleError as exc:
-            failed[name] = f"infeasible: {exc}"
+            failed[name] = (Status.INFEASIBLE, str(exc))
             continue
         except (ValueError, SolverError) as exc:
-            failed[name] = f"failed: {exc}"
+            failed[name] = (Status.FAILED, str(exc))
             continue
         designed[name] = (controller, report, time.perf_counter() - began)
 
@@ -474,12 +533,14 @@ def compare_controllers(problem: ComparisonProblem, model: Model, *,
     rows = []
     for name in problem.controllers:
         if name in failed:
-            rows.append(ControllerComparison(name, failed[name]))
+            status, message = failed[name]
+            rows.append(ControllerComparison(name=name, status=status, message=message))
             continue
         _, report, design_time = designed[name]
         rows.append(_row(name, report, design_time, results, list(cases)))
-    return Comparison(problem, model, rows, list(cases), time.perf_counter() - started, workers,
-                      integration)
+    return Comparison(problem=problem, model=model, rows=rows, cases=list(cases),
+                      wall_time_s=time.perf_counter() - started, workers=workers,
+                      integration=integration)
 
 
 def _row(name: str, report: dict[str, Any], design_time: float,
@@ -489,51 +550,14 @@ def _row(name: str, report: dict[str, Any], design_time: float,
     notes = {case: r for (n, case), r in results.items() if n == name and isinstance(r, str)}
     nominal = results[(name, "nominal")]
     if not isinstance(nominal, RunMetrics):
-        return ControllerComparison(name, f"failed: nominal run {nominal}", design=report,
+        return ControllerComparison(name=name, status=Status.FAILED,
+                                    message=f"the nominal run: {nominal}", design=report,
                                     notes=notes, wall_time_s=design_time)
     robustness = {case: (r.height_m if isinstance(r := results[(name, case)], RunMetrics)
                          else math.nan) for case in cases}
     drop = results.get((name, "drop"))
     recovery = drop if isinstance(drop, DropRun) else None
     hops = recovery.recovery_hops if recovery is not None else None
-    return ControllerComparison(name, "ok", nominal, robustness, hops, recovery, report, notes,
-                                design_time)
-
-
-def comparison_rows(comparison: Comparison) -> dict[str, list[Any]]:
-    """Columns of ``comparison.csv``: one row per controller, the mismatch heights as
-    ``height_m_<case>`` columns."""
-    cases = comparison.cases
-    columns: dict[str, list[Any]] = {"controller": [], "status": []}
-    columns.update({m: [] for m in METRICS})
-    columns["recovery_hops"] = []
-    columns.update({f"height_m_{case}": [] for case in cases})
-    for row in comparison.rows:
-        columns["controller"].append(row.name)
-        columns["status"].append(row.status)
-        for m in METRICS:
-            columns[m].append(getattr(row.nominal, m) if row.nominal else math.nan)
-        columns["recovery_hops"].append(math.nan if row.recovery_hops is None
-                                        else row.recovery_hops)
-        for case in cases:
-            columns[f"height_m_{case}"].append(row.robustness.get(case, math.nan))
-    return columns
-
-
-def apex_rows(comparison: Comparison) -> dict[str, list[Hashable]]:
-    """Columns of ``apex_heights.csv``: every apex of the nominal runs (time from the start)
-    and after the drops (time from the lift)."""
-    columns: dict[str, list[Hashable]] = {"controller": [], "run": [], "time_s": [],
-                                          "height_m": []}
-    for row in comparison.rows:
-        runs = []
-        if row.nominal is not None:
-            runs.append(("nominal", row.nominal.apex_times_s, row.nominal.apex_heights_m))
-        if row.recovery is not None:
-            runs.append(("after drop", row.recovery.times_s, row.recovery.heights_m))
-        for run, times, heights in runs:
-            columns["controller"] += [row.name] * times.size
-            columns["run"] += [run] * times.size
-            columns["time_s"] += times.tolist()
-            columns["height_m"] += heights.tolist()
-    return columns
+    return ControllerComparison(name=name, status=Status.OK, nominal=nominal,
+                                robustness=robustness, recovery_hops=hops, recovery=recovery,
+                                design=report, notes=notes, wall_time_s=design_time)

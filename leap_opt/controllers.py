@@ -32,6 +32,7 @@ from typing import ClassVar, Protocol
 import casadi as ca
 import numpy as np
 
+from .dynamics import State
 from .model import Model
 
 OFF, COMPRESS, EXTEND = 0, -1, 1
@@ -92,6 +93,15 @@ class StateEventController:
         return branch
 
 
+def bang_bang_branch(model: Model, q2_m: float, rate_m_s: float) -> int:
+    """Eq (6): the paper's law at a stroke ``q2_m`` [m] moving at ``rate_m_s`` [m/s]: off
+    (``OFF``) above the flight threshold, else ``COMPRESS`` while the stroke shortens, else
+    ``EXTEND``. The voltage is the branch times ``Vmax``."""
+    if q2_m > model.controller.flight_threshold_m:
+        return OFF
+    return COMPRESS if rate_m_s < 0 else EXTEND
+
+
 @dataclass(frozen=True)
 class BangBang(StateEventController):
     """The paper's bang-bang voltage law, eq (6).
@@ -109,7 +119,7 @@ class BangBang(StateEventController):
 
     def guards(self, x: ca.SX, p: ca.SX) -> ca.SX:
         """[threshold guard, stroke-rate guard]; ``p = [q2_thresh, branch]``."""
-        q2, v2 = x[1], x[3]
+        q2, v2 = x[State.Q2], x[State.Q2_DOT]
         threshold, branch = p[0], p[1]
         off = ca.fabs(branch) < 0.5
         return ca.vertcat(ca.if_else(off, q2 - threshold, threshold - q2),
@@ -117,15 +127,13 @@ class BangBang(StateEventController):
 
     def initial_branch(self, model: Model, x: np.ndarray) -> int:
         """Eq (6) evaluated at the state ``x``."""
-        if x[1] > model.controller.flight_threshold_m:
-            return OFF
-        return COMPRESS if x[3] < 0 else EXTEND
+        return bang_bang_branch(model, float(x[State.Q2]), float(x[State.Q2_DOT]))
 
     def after_event(self, index: int, x: np.ndarray, branch: int) -> int:
         """The branch after guard ``index`` (0 threshold, 1 stroke reversal) crossed at ``x``."""
         if index == 0:
             if branch == OFF:
-                return COMPRESS if x[3] < 0 else EXTEND
+                return COMPRESS if x[State.Q2_DOT] < 0 else EXTEND
             return OFF
         return -branch
 

@@ -31,6 +31,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from enum import IntEnum
 from functools import cached_property
 from typing import Any
 
@@ -39,7 +40,20 @@ import numpy as np
 
 from .model import Model, field_value
 
-#: Continuous state: torso height, stroke, their rates, coil current.
+
+
+class State(IntEnum):
+    """Rows of the continuous state: torso height ``q1`` [m], stroke ``q2`` [m], their rates
+    [m/s] and the coil current ``I`` [A] (index arrays with them: ``x[State.Q2]``)."""
+
+    Q1 = 0
+    Q2 = 1
+    Q1_DOT = 2
+    Q2_DOT = 3
+    CURRENT = 4
+
+
+#: Names of the continuous state's rows, in :class:`State` order (with units).
 STATE_NAMES = ("q1_m", "q2_m", "q1_dot_m_s", "q2_dot_m_s", "current_A")
 
 #: Physical parameters in the order of the parameter vector (the Kf profile follows them).
@@ -54,6 +68,9 @@ MODE_NAMES = ("ground_contact", "max_stop_contact", "min_stop_contact", "voltage
 #: Quadratures integrated with the state [J]: the energy audit's path integrals.
 QUAD_NAMES = ("electrical_in_J", "copper_loss_J", "damper_loss_J", "contact_loss_J",
               "emf_mismatch_J")
+
+#: The row of each energy integral in the integrated state (the state, then the integrals).
+ENERGY_ROW = {name: len(STATE_NAMES) + i for i, name in enumerate(QUAD_NAMES)}
 
 #: Stored energies in the order of :attr:`HopperDynamics.stored_energy`.
 STORED_ENERGY_NAMES = ("kinetic", "gravity", "spring", "magnetic")
@@ -190,7 +207,7 @@ class HopperDynamics:
     def force_constant(self) -> ca.SX:
         """Kf(q2) [N/A]: piecewise linear over equally spaced nodes, clamped outside the stroke."""
         s = self
-        q2 = self.x[1]
+        q2 = self.x[State.Q2]
         span = s["q2_max"] - s["q2_min"]
         pos = ca.fmin(ca.fmax((q2 - s["q2_min"]) / span, 0), 1) * (self.n_profile - 1)
         shape = sum(s[f"kf{i}"] * ca.fmax(0, 1 - ca.fabs(pos - i)) for i in range(self.n_profile))
@@ -206,7 +223,7 @@ class HopperDynamics:
     def forces(self) -> dict[str, ca.SX]:
         """Forces [N]: ground (up on the foot), stops, coil, and the internal leg force."""
         s = self
-        q1, q2, v1, v2, current = (self.x[i] for i in range(5))
+        q1, q2, v1, v2, current = (self.x[i] for i in State)
         y, y_rate = q1 - q2, v1 - v2
         ground = s["ground_contact"] * contact_force(s["kg"], s["vmax"], -y, -y_rate)
         max_stop = s["max_stop_contact"] * contact_force(s["kg"], s["vmax"], q2 - s["q2_max"], v2)
@@ -228,13 +245,16 @@ class HopperDynamics:
     def current_rate(self) -> ca.SX:
         """dI/dt [A/s] from the coil circuit, eq (2): ``V - I R - L I' - Kb q2' = 0``."""
         s = self
-        return (s["voltage_V"] - s["R"] * self.x[4] - self.back_emf_constant * self.x[3]) / s["L"]
+        x = self.x
+        return (s["voltage_V"] - s["R"] * x[State.CURRENT]
+                - self.back_emf_constant * x[State.Q2_DOT]) / s["L"]
 
     @cached_property
     def ode(self) -> ca.SX:
         """The explicit right-hand side x' = f(x, p)."""
         a1, a2 = self.accelerations
-        return ca.vertcat(self.x[2], self.x[3], a1, a2, self.current_rate)
+        x = self.x
+        return ca.vertcat(x[State.Q1_DOT], x[State.Q2_DOT], a1, a2, self.current_rate)
 
     @cached_property
     def ode_with_energy(self) -> ca.SX:
@@ -257,14 +277,15 @@ class HopperDynamics:
         z = ca.SX.sym("z", 2)
         alg = ca.vertcat(s["m1"] * z[0] - (f["leg"] - s["m1"] * s["g"]),
                          s["m2"] * (z[0] - z[1]) - (-f["leg"] - s["m2"] * s["g"] + f["ground"]))
-        ode = ca.vertcat(self.x[2], self.x[3], z[0], z[1], self.current_rate, self.quad)
+        ode = ca.vertcat(self.x[State.Q1_DOT], self.x[State.Q2_DOT], z[0], z[1], self.current_rate,
+                        self.quad)
         return {"x": self.xe, "z": z, "p": self.p, "ode": ode, "alg": alg}
 
     @cached_property
     def quad(self) -> ca.SX:
         """Integrands of ``QUAD_NAMES`` [W]."""
         s, f = self, self.forces
-        v1, v2, current = self.x[2], self.x[3], self.x[4]
+        v1, v2, current = (self.x[i] for i in (State.Q1_DOT, State.Q2_DOT, State.CURRENT))
         contact_power = f["ground"] * (v1 - v2) + (f["min_stop"] - f["max_stop"]) * v2
         return ca.vertcat(
             s["voltage_V"] * current,
@@ -278,7 +299,7 @@ class HopperDynamics:
     def stored_energy(self) -> ca.SX:
         """[kinetic, gravity, spring, magnetic] energy [J] (gravity zero at q1 = y = 0)."""
         s = self
-        q1, q2, v1, v2, current = (self.x[i] for i in range(5))
+        q1, q2, v1, v2, current = (self.x[i] for i in State)
         kinetic = 0.5 * s["m1"] * v1**2 + 0.5 * s["m2"] * (v1 - v2) ** 2
         gravity = s["g"] * (s["m1"] * q1 + s["m2"] * (q1 - q2))
         spring = 0.5 * s["k"] * (s["l0"] - q2) ** 2
@@ -290,7 +311,7 @@ class HopperDynamics:
         also where it pushes nothing because the surface is outrun by less than the release
         speed, see :meth:`guards`)."""
         s = self
-        q1, q2, v1, v2 = (self.x[i] for i in range(4))
+        q1, q2, v1, v2 = (self.x[i] for i in (State.Q1, State.Q2, State.Q1_DOT, State.Q2_DOT))
         vmax = s["vmax"] + s["release_speed"] if release else s["vmax"]
         return ca.vertcat(contact_margin(vmax, q2 - q1, v2 - v1),
                           contact_margin(vmax, q2 - s["q2_max"], v2),
@@ -316,20 +337,20 @@ class HopperDynamics:
         contact = [ca.if_else(flag > 0.5, releases[i], -margins[i])
                    for i, flag in enumerate(flags)]
         armed = ca.logic_and(s["apex_armed"] > 0.5, s["ground_contact"] < 0.5)
-        apex = ca.if_else(armed, self.x[2] - self.x[3], 1.0)
+        apex = ca.if_else(armed, self.x[State.Q1_DOT] - self.x[State.Q2_DOT], 1.0)
         return ca.vertcat(*contact, controller_guards, apex)
 
     def outputs(self) -> dict[str, ca.SX]:
         """Derived signals recorded along a trajectory (SI units)."""
         f = self.forces
         return {
-            "foot_height_m": self.x[0] - self.x[1],
+            "foot_height_m": self.x[State.Q1] - self.x[State.Q2],
             "ground_force_N": f["ground"],
             "stop_force_N": f["min_stop"] - f["max_stop"],
             "coil_force_N": f["coil"],
             "commanded_force_N": self.force_constant * self["voltage_V"] / self["R"],
-            "voltage_V": self["voltage_V"] + 0 * self.x[0],
-            "ground_contact": self["ground_contact"] + 0 * self.x[0],
-            "max_stop_contact": self["max_stop_contact"] + 0 * self.x[0],
-            "min_stop_contact": self["min_stop_contact"] + 0 * self.x[0],
+            "voltage_V": self["voltage_V"] + 0 * self.x[State.Q1],
+            "ground_contact": self["ground_contact"] + 0 * self.x[State.Q1],
+            "max_stop_contact": self["max_stop_contact"] + 0 * self.x[State.Q1],
+            "min_stop_contact": self["min_stop_contact"] + 0 * self.x[State.Q1],
         }

@@ -27,7 +27,7 @@ import casadi as ca
 import numpy as np
 
 from .controllers import Controller
-from .dynamics import CONTACT_NAMES, HopperDynamics, Mode, physical_parameters
+from .dynamics import CONTACT_NAMES, HopperDynamics, Mode, State, physical_parameters
 from .model import Model
 
 #: The kind of event when a contact starts or stops pushing.
@@ -220,9 +220,9 @@ class _PendingLift:
 
     def apply(self, t: float, x: np.ndarray, events: list[Event]) -> np.ndarray:
         """The state lifted at the apex ``t`` (a copy), with its event recorded."""
-        raised = self.lift.height_m - (x[0] - x[1])
+        raised = self.lift.height_m - (x[State.Q1] - x[State.Q2])
         x = x.copy()
-        x[0] += raised
+        x[State.Q1] += raised
         self.work_J += self.weight_N * raised
         events.append(Event(float(t), "lift", self.lift.height_m))
         self.lift = None
@@ -337,7 +337,7 @@ class HybridSolver:
                     branch = controller.after_hopper_event(kind, float(t), x, branch)
             elif name == "apex":
                 armed, apex = False, True
-                events.append(Event(float(t), "apex", float(x[0] - x[1])))
+                events.append(Event(float(t), "apex", float(x[State.Q1] - x[State.Q2])))
                 if lift.due(t):
                     x = lift.apply(t, x, events)
                 branch = controller.after_hopper_event("apex", float(t), x, branch)

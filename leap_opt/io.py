@@ -103,10 +103,27 @@ def to_json(value: Any) -> str:
     return json.dumps(_jsonable(value), indent=2, allow_nan=False)
 
 
+def data_frame(columns: Mapping[str, Any]) -> Any:
+    """A pandas DataFrame of ``columns`` (name -> values; names carry units): the tidy table
+    behind every result's ``to_pandas()``. pandas is imported here, on first use."""
+    import pandas as pd
+    return pd.DataFrame(dict(columns))
+
+
+def run_inputs(problem_path: str | Path, model: Any, overrides: Sequence[str],
+               problem: Any) -> dict[str, Any]:
+    """The ``inputs`` of a problem command's manifest: the files, the ``--set`` overrides,
+    the resolved model and problem (a :class:`~leap_opt.model.Model` and a problem
+    :class:`~leap_opt.schema.Config`)."""
+    from .schema import to_dict
+    return {"problem_file": str(problem_path), "model_file": model.source,
+            "overrides": list(overrides), "model": model.to_dict(), "problem": to_dict(problem)}
+
+
 def versions() -> dict[str, str]:
     """Versions of Python, leap-opt and the libraries that shape the numbers."""
     found = {"python": platform.python_version()}
-    for name in ("leap-opt", "casadi", "numpy", "matplotlib", "pyyaml", "tqdm"):
+    for name in ("leap-opt", "casadi", "numpy", "scipy", "control", "sundials4py"):
         try:
             found[name] = version(name)
         except PackageNotFoundError:
@@ -321,10 +338,11 @@ def _default_target(command: str) -> Path:
 
 def _write_rows(handle: Any, columns: Mapping[str, Sequence[Any]], header: bool) -> None:
     names = list(columns)
+    writer = csv.writer(handle, lineterminator="\n")  # quotes a text with a comma
     if header:
-        handle.write(",".join(names) + "\n")
+        writer.writerow(names)
     for row in zip(*(np.asarray(columns[n]) for n in names)):
-        handle.write(",".join(_csv_cell(v) for v in row) + "\n")
+        writer.writerow([_csv_cell(v) for v in row])
 
 
 def _csv_cell(value: Any) -> str:
@@ -332,4 +350,4 @@ def _csv_cell(value: Any) -> str:
         return "" if not np.isfinite(value) else f"{value:.10g}"
     if isinstance(value, (bool, np.bool_)):
         return "1" if value else "0"
-    return str(value)
+    return " ".join(str(value).split("\n"))  # one row per line, whatever a message holds

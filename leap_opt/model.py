@@ -10,12 +10,13 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Protocol, Sequence
 
 from .errors import InputError
 from .io import read_yaml, shipped_file
-from .schema import Config, apply_overrides, build, check, to_dict
+from .schema import INTERNAL, Config, apply_overrides, build, check, to_dict
 
 #: The model used when none is named: Table I of the paper with an assumed bell-shaped Kf(q2).
 DEFAULT_MODEL = shipped_file("models", "leap_table1.yaml")
@@ -104,6 +105,8 @@ class Model(Config):
     ground: Ground
     controller: ControllerSettings
     initial: InitialState
+    #: The file it was read from, for people (:attr:`label`); not a model value.
+    source: str = field(default="", compare=False, repr=False, metadata=INTERNAL)
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -131,6 +134,21 @@ class Model(Config):
         """The model in the file schema (what ``load_model`` reads)."""
         return to_dict(self)
 
+    @property
+    def label(self) -> str:
+        """Its name, the file it came from and what differs from the shipped model of that
+        name, for summaries and plot titles: an edited copy of Table I does not pass for it
+        (:func:`model_differences`)."""
+        differences = model_differences(self)
+        shown = [f"{path} {_value_text(value)} (shipped {_value_text(shipped)})"
+                 for path, value, shipped in differences[:3]]
+        if len(differences) > 3:
+            shown.append(f"{len(differences) - 3} more")
+        details = [self.source] if self.source else []
+        if shown:
+            details.append("differs in " + ", ".join(shown))
+        return f"{self.name} ({'; '.join(details)})" if details else self.name
+
     def with_spring(self, stiffness_N_m: float, damping_ratio: float) -> Model:
         """A copy with another spring stiffness [N/m] and damping ratio [-]."""
         spring = replace(self.spring, stiffness_N_m=stiffness_N_m, damping_ratio=damping_ratio,
@@ -149,7 +167,46 @@ def field_value(model: Model, path: str) -> Any:
 def with_fields(model: Model, values: dict[str, float]) -> Model:
     """``model`` with the fields at the given dotted paths set (validated like a model file)."""
     overrides = [f"{path}={float(value)!r}" for path, value in values.items()]
-    return model_from_dict(apply_overrides(Model, model.to_dict(), overrides))
+    changed = model_from_dict(apply_overrides(Model, model.to_dict(), overrides))
+    return replace(changed, source=model.source)
+
+
+@lru_cache(maxsize=1)
+def shipped_models() -> dict[str, Model]:
+    """The shipped model files (``models/*.yaml``) by their ``name``."""
+    models = (load_model(path) for path in sorted(DEFAULT_MODEL.parent.glob("*.yaml")))
+    return {model.name: model for model in models}
+
+
+def model_differences(model: Model) -> list[tuple[str, Any, Any]]:
+    """``(path, value, shipped value)`` of every field where ``model`` differs from the
+    shipped model of the same name (none if no shipped model has its name)."""
+    shipped = shipped_models().get(model.name)
+    if shipped is None:
+        return []
+    mine, theirs = _flat(model.to_dict()), _flat(shipped.to_dict())
+    return [(path, mine.get(path), theirs.get(path)) for path in dict.fromkeys([*mine, *theirs])
+            if mine.get(path) != theirs.get(path)]
+
+
+def _flat(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """A nested mapping as ``{dotted path: value}`` (lists kept whole)."""
+    flat: dict[str, Any] = {}
+    for key, value in data.items():
+        path = f"{prefix}{key}"
+        if isinstance(value, dict):
+            flat.update(_flat(value, path + "."))
+        else:
+            flat[path] = value
+    return flat
+
+
+def _value_text(value: Any) -> str:
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    if isinstance(value, list):
+        return "[" + ", ".join(f"{v:.3g}" for v in value) + "]"
+    return "none" if value is None else str(value)
 
 
 def model_from_dict(data: dict[str, Any], source: str = "<model>",
@@ -187,10 +244,27 @@ def load_model(path: str | Path | None = None, overrides: Sequence[str] = ()) ->
     InputError
         Naming the file (or ``--set``) and the field at fault.
     """
-    if path is None:  # name the shipped file as a user in the repository would
-        path = DEFAULT_MODEL
-        source = os.path.relpath(path) if path.is_relative_to(Path.cwd()) else str(path)
-    else:
-        path = Path(path)
-        source = str(path)
-    return model_from_dict(read_yaml(path), source, overrides)
+    given = path is not None
+    path = Path(path) if given else DEFAULT_MODEL
+    # name a file as a user in the repository would
+    source = os.path.relpath(path) if path.resolve().is_relative_to(Path.cwd()) else str(path)
+    model = model_from_dict(read_yaml(path), str(path) if given else source, overrides)
+    return replace(model, source=source)
+
+
+class NamesModelFile(Protocol):
+    """A problem (sweep, co-design, optimal hop, comparison) that may name a model file
+    relative to itself."""
+
+    model: str | None
+
+
+def load_problem_model(problem: NamesModelFile, problem_path: str | Path | None,
+                       path: str | Path | None = None, overrides: Sequence[str] = ()) -> Model:
+    """The model a problem runs on: ``path`` if given, else the file the problem's ``model:``
+    names (relative to the problem file), else the shipped default; with ``overrides``
+    (:func:`load_model`)."""
+    if path is None and problem.model is not None:
+        folder = Path(problem_path).parent if problem_path is not None else Path.cwd()
+        path = folder / problem.model
+    return load_model(path, overrides)

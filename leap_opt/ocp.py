@@ -42,22 +42,26 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
 
 from .controllers import HOP_PHASES, BangBang, VoltageProfile
-from .dynamics import (MODE_NAMES, PARAMETER_FIELDS, PHYSICAL_NAMES, STATE_NAMES, HopperDynamics,
-                       physical_parameters)
+from .dynamics import (ENERGY_ROW, MODE_NAMES, PARAMETER_FIELDS, PHYSICAL_NAMES, STATE_NAMES,
+                       HopperDynamics, State, physical_parameters)
 from .errors import InputError, interruptible
-from .io import shipped_file
+from .io import RunFolder, data_frame, shipped_file
 from .model import Model, field_value, with_fields
 from .hybrid import HybridRun, apex_segments
 from .integration import PRECISE_TOLERANCES, SHOOTING_TOLERANCES, Integration
 from .orbit import NoFlight, Orbit, last_apex_state, periodic_orbit
 from .schema import Config, check, read_config, to_dict
 from .simulation import solver_for_model, start_state
+from .status import Status
+
+if TYPE_CHECKING:  # pandas is imported where it is used
+    import pandas as pd
 
 OBJECTIVES = ("height", "energy", "copper_loss")
 INTEGRATORS = ("rosenbrock", "cvodes")
@@ -70,7 +74,11 @@ DESIGNABLE_FIELDS = (*PARAMETER_FIELDS, "coil.max_voltage_V")
 # scales of the decision variables: states [m, m, m/s, m/s, A, J, J], heights [m], times [s]
 _STATE_SCALE = np.array([0.01, 0.01, 1.0, 1.0, 1.0, 1.0, 1.0])
 _HEIGHT_SCALE, _TIME_SCALE = 0.01, 0.1
-_N_STATE = 7  # q1, q2, q1', q2', I, electrical energy in [J], copper loss [J]
+#: The shooting state: ``STATE_NAMES``, then the electrical energy in and the copper loss [J]
+#: (rows ``_ELECTRICAL`` and ``_COPPER``, as in the simulator's integrated state).
+_N_STATE = len(STATE_NAMES) + 2
+_ELECTRICAL, _COPPER = ENERGY_ROW["electrical_in_J"], ENERGY_ROW["copper_loss_J"]
+assert (_ELECTRICAL, _COPPER) == (len(STATE_NAMES), len(STATE_NAMES) + 1)
 
 
 @dataclass(frozen=True)
@@ -186,9 +194,9 @@ class OptimalHop:
 
     Attributes
     ----------
-    status : str
+    status : Status
         ``optimal``, ``acceptable`` (IPOPT's reduced tolerances), ``infeasible`` or
-        ``not converged: <IPOPT's status>``.
+        ``not converged`` (the message gives IPOPT's status).
     objective : str
         The objective solved.
     height_m : float
@@ -210,7 +218,7 @@ class OptimalHop:
         For people.
     """
 
-    status: str
+    status: Status
     objective: str
     height_m: float
     energy_per_hop_J: float
@@ -227,22 +235,27 @@ class OptimalHop:
     #: IPOPT's primal and dual values at the end, to warm-start a problem of the same shape
     #: (``optimal_hop(..., start=hop)``)
     warm_start: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
+    #: What was solved: the problem and the model (before the design)
+    problem: OptimalHopProblem | None = field(default=None, repr=False)
+    model: Model | None = field(default=None, repr=False)
 
-    def trajectory(self, model: Model, points: int = 40) -> dict[str, np.ndarray]:
+    def trajectory(self, model: Model | None = None, points: int = 40) -> dict[str, np.ndarray]:
         """The hop apex to apex [s from the apex]: the integrated phases at their nodes, the
         closed-form flights at ``points`` times each. Columns ``time_s``, ``phase``,
         ``voltage_V`` (the voltage from that time on), ``STATE_NAMES`` and ``foot_height_m``.
+        ``model`` is the one solved (by default :attr:`model`).
         """
-        design_model = with_design(model, self.design)
+        design_model = with_design(model or self.model, self.design)
         g, q_max = design_model.gravity_m_s2, design_model.stroke.max_m
         rows: list[tuple[np.ndarray, str, np.ndarray, np.ndarray]] = []
 
         def ballistic(t0: float, duration: float, y0: float, v0: float, name: str) -> None:
             tau = np.linspace(0.0, duration, points)
-            states = np.zeros((5, points))
-            states[1] = q_max
-            states[0] = q_max + y0 + v0 * tau - 0.5 * g * tau ** 2
-            states[2] = v0 - g * tau  # the locked leg: q2 at its stop, q2' = 0, no current
+            states = np.zeros((len(STATE_NAMES), points))
+            states[State.Q2] = q_max
+            states[State.Q1] = q_max + y0 + v0 * tau - 0.5 * g * tau ** 2
+            # the locked leg: q2 at its stop, q2' = 0, no current
+            states[State.Q1_DOT] = v0 - g * tau
             rows.append((t0 + tau, name, np.zeros(points), states))
 
         phases = {p.name: p for p in self.phases}
@@ -252,10 +265,10 @@ class OptimalHop:
             voltages = np.append(phase.voltages_V, 0.0)
             rows.append((phase.node_times_s, phase.name, voltages, phase.nodes))
         lock = self.phases[-1]
-        end = lock.nodes[:, -1]
-        ascent = (design_model.torso_mass_kg * end[2] + design_model.foot_mass_kg
-                  * (end[2] - end[3])) / (design_model.torso_mass_kg + design_model.foot_mass_kg)
-        ballistic(lock.node_times_s[-1], self.durations_s["locked_ascent"], end[0] - end[1],
+        q1, q2, v1, v2, _ = lock.nodes[:, -1]
+        m1, m2 = design_model.torso_mass_kg, design_model.foot_mass_kg
+        ascent = (m1 * v1 + m2 * (v1 - v2)) / (m1 + m2)
+        ballistic(lock.node_times_s[-1], self.durations_s["locked_ascent"], q1 - q2,
                   ascent, "locked_ascent")
         columns: dict[str, Any] = {
             "time_s": np.concatenate([r[0] for r in rows]),
@@ -263,13 +276,13 @@ class OptimalHop:
             "voltage_V": np.concatenate([r[2] for r in rows])}
         states = np.column_stack([r[3] for r in rows])
         columns.update({name: states[i] for i, name in enumerate(STATE_NAMES)})
-        columns["foot_height_m"] = states[0] - states[1]
+        columns["foot_height_m"] = states[State.Q1] - states[State.Q2]
         return columns
 
     @property
     def success(self) -> bool:
         """True for ``optimal`` and ``acceptable``."""
-        return self.status in ("optimal", "acceptable")
+        return self.status in (Status.OPTIMAL, Status.ACCEPTABLE)
 
     def controller(self) -> VoltageProfile:
         """The profile as a controller for the simulator: per phase, against the time since
@@ -289,6 +302,82 @@ class OptimalHop:
                 durations.append(tuple(phase.durations_s))
                 voltages.append(tuple(phase.voltages_V))
         return VoltageProfile.from_arrays(durations, voltages)
+
+    def to_pandas(self) -> pd.DataFrame:
+        """:meth:`trajectory` as a DataFrame (the table of ``profile.csv``)."""
+        return data_frame(self.trajectory())
+
+    def summary(self) -> dict[str, Any]:
+        """What ``optimize --json`` prints (and its manifest records)."""
+        orbit, played = self.bang_bang, self.replay
+        return {
+            "status": self.status, "objective": self.objective, "message": self.message,
+            "height_m": self.height_m, "energy_per_hop_J": self.energy_per_hop_J,
+            "copper_loss_per_hop_J": self.copper_loss_per_hop_J, "period_s": self.period_s,
+            "durations_s": self.durations_s, "design": self.design,
+            "bang_bang_height_m": orbit.apex_height_m if orbit else math.nan,
+            "bang_bang_energy_per_hop_J": orbit.electrical_energy_per_hop_J if orbit
+            else math.nan,
+            "replay_height_m": played.height_m if played else math.nan,
+            "replay_mode": played.mode if played else "not replayed",
+            "replay_apex_heights_m": played.apex_heights_m if played else [],
+            "replay_energy_per_hop_J": played.energy_per_hop_J if played else math.nan,
+            "solver": self.solver}
+
+    def report(self) -> str:
+        """The human summary ``optimize`` prints: the hopper, IPOPT's work, the apex and
+        energies against the bang-bang orbit's, the replay and the phases (heights in mm).
+        A failure's reason is not repeated here: ``message`` has it."""
+        problem, model = self.problem, with_design(self.model, self.design)
+        where = "in flight too" if problem.flight_actuation else "in stance only"
+        s = self.solver
+        lines = [f"{problem.name}: {model.label}; k = {model.spring.stiffness_N_m:g} N/m, "
+                 f"{100 * model.spring.damping_ratio:g} % critical damping (b = "
+                 f"{model.damping_N_s_m:.3g} N s/m); objective {self.objective}, voltage "
+                 f"{where}",
+                 f"  {self.status if self.success else 'IPOPT'}: {s['iterations']} iterations "
+                 f"(limit {problem.max_iterations}), {s['wall_time_s']:.2f} s (set-up "
+                 f"{s['build_time_s']:.2f} s), {s['integrator']} intervals"]
+        if not self.success:
+            lines.append("  (the numbers below are IPOPT's last iterate, not a solution)")
+        orbit = self.bang_bang
+        if self.objective != "height":
+            required = problem.required_height_m or (orbit.apex_height_m if orbit
+                                                     else math.nan)
+            lines.append(f"  required apex height {1000 * required:.2f} mm"
+                         + ("" if problem.required_height_m else " (the bang-bang orbit's)"))
+        if orbit is not None:
+            gain = 100 * (self.height_m / orbit.apex_height_m - 1)
+            lines.append(f"  apex {1000 * self.height_m:.2f} mm (bang-bang orbit "
+                         f"{1000 * orbit.apex_height_m:.2f} mm, {gain:+.1f} %); energy per hop "
+                         f"{self.energy_per_hop_J:.2f} J (bang-bang "
+                         f"{orbit.electrical_energy_per_hop_J:.2f} J), copper loss "
+                         f"{self.copper_loss_per_hop_J:.2f} J")
+        if self.replay is not None:
+            r = self.replay
+            error = 100 * (r.height_m / self.height_m - 1)
+            lines.append(f"  replayed in the simulator: {1000 * r.height_m:.2f} mm "
+                         f"({error:+.2f} %, {r.mode}, {r.apex_heights_m.size} hops)")
+            if abs(error) > 2:
+                lines.append("  the replay disagrees with the prediction by more than 2 %: too "
+                             "few intervals, or an open-loop orbit that drifts off")
+        d = self.durations_s
+        free_leg = (f"free leg {d['flight_up']:.4f}" if d["flight_up"] > 1e-6
+                    else "no free leg (lift-off on the extended stop)")
+        lines.append(f"  period {self.period_s:.4f} s: fall {d['flight_down']:.4f}, stance "
+                     f"{d['stance']:.4f}, {free_leg}, locked ascent {d['locked_ascent']:.4f} s")
+        return "\n".join(lines)
+
+    def write(self, folder: RunFolder) -> None:
+        """``profile.csv`` (:meth:`trajectory`) and ``optimize.png`` into a run folder."""
+        from .plots import plot_optimal_hop
+        folder.write_csv("profile.csv", self.trajectory())
+        plot_optimal_hop(self, self.model, folder.file("optimize.png"))
+
+    def __repr__(self) -> str:
+        return (f"OptimalHop({self.status}, objective {self.objective}, height "
+                f"{1000 * self.height_m:.2f} mm, {self.energy_per_hop_J:.2f} J per hop, "
+                f"{sum(p.durations_s.size for p in self.phases)} intervals)")
 
 
 def _rosenbrock_interval(rhs: ca.Function, substeps: int) -> ca.Function:
@@ -435,15 +524,15 @@ class _Transcription:
                               powered=True)
         lock = self._phase("flight_up", liftoff, ground=False, n=problem.intervals.flight_up,
                            powered=problem.flight_actuation)
-        q1, q2, v1, v2, current = (lock[i] for i in range(5))
+        q1, q2, v1, v2, current = (lock[i] for i in State)
         # the plastic stop impact: the foot takes the common velocity, momentum is kept
         self.ascent_speed = (self.m1 * v1 + self.m2 * (v1 - v2)) / (self.m1 + self.m2)
         opti.subject_to(self.ascent_speed >= 0)
         apex_height = q1 - q2 + self.ascent_speed ** 2 / (2 * self.g)
         opti.subject_to((apex_height - self.height) / _HEIGHT_SCALE == 0)  # periodic
-        self.energy = lock[5]
+        self.energy = lock[_ELECTRICAL]
         # the current left at the lock decays unpowered: its magnetic energy goes to copper
-        self.copper_loss = lock[6] + 0.5 * get("coil.inductance_H") * current ** 2
+        self.copper_loss = lock[_COPPER] + 0.5 * get("coil.inductance_H") * current ** 2
         self.period = (self.fall_time + sum(ph["duration"] for ph in self.phases.values())
                        + self.ascent_speed / self.g)
         self._objective()
@@ -531,7 +620,7 @@ class _Transcription:
         liftoff = _event_time(run, "lift-off", last=True)
         lock = _event_time(run, "max_stop_contact", after=liftoff)
         lock = liftoff if math.isnan(lock) else lock
-        apex_height = float(run.final.x[0] - run.final.x[1])
+        apex_height = float(run.final.x[State.Q1] - run.final.x[State.Q2])
         opti.set_initial(self.height, apex_height)
         if not self.problem.flight_actuation:
             opti.set_initial(self.touchdown_speed, math.sqrt(2 * self.model.gravity_m_s2
@@ -542,13 +631,14 @@ class _Transcription:
             opti.set_initial(variable, float(field_value(self.model, path)))
         v_row = len(PHYSICAL_NAMES) + self.n_profile + MODE_NAMES.index("voltage_V")
         origin = 0.0 if self.problem.flight_actuation else touchdown  # energies count from here
-        base = np.array([np.interp(origin, times, row) for row in states[5:]])
+        base = np.array([np.interp(origin, times, row)
+                         for row in states[len(STATE_NAMES):]])
         for name, ph in self.phases.items():
             t0, t1 = bounds[name]
             opti.set_initial(ph["tau"], (t1 - t0) / _TIME_SCALE)
             grid = t0 + (t1 - t0) * np.concatenate([[0.0], np.cumsum(ph["fractions"])])
             nodes = np.array([np.interp(grid[1:], times, row) for row in states])
-            nodes[5:] -= base[:, None]
+            nodes[len(STATE_NAMES):] -= base[:, None]
             opti.set_initial(ph["z"], nodes / _STATE_SCALE[:, None])
             if ph["v"] is not None:
                 mid = 0.5 * (grid[:-1] + grid[1:])
@@ -583,9 +673,9 @@ class _Transcription:
             duration = max(0.0, float(value(ph["duration"])))  # an empty phase: -0 round-off
             nodes = np.column_stack([np.asarray(value(ph["start"])).reshape(-1, 1),
                                      np.asarray(value(ph["x"])).reshape(_N_STATE, -1)])
-            phases.append(Phase(name, clock, duration * ph["fractions"],
-                                np.atleast_1d(np.asarray(value(ph["voltage"]), dtype=float))
-                                .ravel(), nodes[:5]))
+            volts = np.atleast_1d(np.asarray(value(ph["voltage"]), dtype=float)).ravel()
+            phases.append(Phase(name=name, start_s=clock, durations_s=duration * ph["fractions"],
+                                voltages_V=volts, nodes=nodes[:len(STATE_NAMES)]))
             clock += duration
         durations = {"flight_down": float(value(self.fall_time)),
                      **{p.name: float(p.durations_s.sum()) for p in phases
@@ -610,8 +700,9 @@ class _Transcription:
         self.opti.set_initial(self.opti.lam_g, lam_g)
 
 
-_STATUS = {"Solve_Succeeded": "optimal", "Solved_To_Acceptable_Level": "acceptable",
-           "Infeasible_Problem_Detected": "infeasible"}
+#: IPOPT's return statuses with a status of their own (any other: not converged).
+_STATUS = {"Solve_Succeeded": Status.OPTIMAL, "Solved_To_Acceptable_Level": Status.ACCEPTABLE,
+           "Infeasible_Problem_Detected": Status.INFEASIBLE}
 
 
 def optimal_hop(model: Model, problem: OptimalHopProblem | None = None, *,
@@ -658,20 +749,27 @@ def optimal_hop(model: Model, problem: OptimalHopProblem | None = None, *,
     build_time = time.perf_counter() - started
     # from the bang-bang hop, mu = 1e-3 took 18 iterations (1e-4: 40); from a solution, less
     values = nlp.solve(mu_init=1e-6 if warm else 1e-3)
-    status = _STATUS.get(values["return_status"], f"not converged: {values['return_status']}")
+    status = _STATUS.get(values["return_status"], Status.NOT_CONVERGED)
     limited = any(v is not None for v in to_dict(problem.limits).values())
-    message = {"optimal": "IPOPT converged", "acceptable": "IPOPT converged to its acceptable "
-               "tolerances", "infeasible": f"no hop reaches {required:.4g} m"
+    message = {Status.OPTIMAL: "IPOPT converged",
+               Status.ACCEPTABLE: "IPOPT converged to its acceptable tolerances",
+               Status.INFEASIBLE: f"no hop reaches {required:.4g} m"
                + (" with these limits" if limited else "")
                }.get(status, f"IPOPT stopped: {values['return_status']}")
+    if values["return_status"] == "Maximum_Iterations_Exceeded":
+        message = (f"IPOPT stopped at its limit of {problem.max_iterations} iterations: raise it "
+                   "(--max-iterations, or max_iterations in the problem file)")
     hop = OptimalHop(
-        status, problem.objective, values["height_m"], values["energy"], values["copper"],
-        values["period"], values["phases"], values["durations"], values["design"],
-        {"return_status": values["return_status"], "iterations": values["iterations"],
-         "wall_time_s": values["wall_time_s"], "build_time_s": build_time,
-         "integrator": problem.integrator, "substeps": problem.substeps,
-         "intervals": to_dict(problem.intervals)},
-        message, orbit, run, warm_start=values["warm_start"])
+        status=status, objective=problem.objective, height_m=values["height_m"],
+        energy_per_hop_J=values["energy"], copper_loss_per_hop_J=values["copper"],
+        period_s=values["period"], phases=values["phases"], durations_s=values["durations"],
+        design=values["design"],
+        solver={"return_status": values["return_status"], "iterations": values["iterations"],
+                "wall_time_s": values["wall_time_s"], "build_time_s": build_time,
+                "integrator": problem.integrator, "substeps": problem.substeps,
+                "intervals": to_dict(problem.intervals)},
+        message=message, bang_bang=orbit, bang_bang_hop=run, warm_start=values["warm_start"],
+        problem=problem, model=model)
     hops = problem.replay_hops if replay_hops is None else replay_hops
     if hop.success and hops > 0:
         played = replay(with_design(model, hop.design), hop, hops, problem.simulator)
@@ -704,5 +802,7 @@ def replay(model: Model, hop: OptimalHop, hops: int = 10,
     energy = float(first_apex.x1[len(STATE_NAMES)]) if first_apex else math.nan
     steady = apexes.size == hops and np.all(np.abs(apexes - hop.height_m) <= 0.02 * hop.height_m)
     if steady:
-        return Replay("open loop", float(apexes[hops // 2:].mean()), energy, apexes, run)
-    return Replay("one hop", float(apexes[0]) if apexes.size else 0.0, energy, apexes, run)
+        return Replay(mode="open loop", height_m=float(apexes[hops // 2:].mean()),
+                      energy_per_hop_J=energy, apex_heights_m=apexes, run=run)
+    return Replay(mode="one hop", height_m=float(apexes[0]) if apexes.size else 0.0,
+                  energy_per_hop_J=energy, apex_heights_m=apexes, run=run)

@@ -23,15 +23,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from .controllers import BangBang, Controller
-from .dynamics import STATE_NAMES
+from .dynamics import ENERGY_ROW, STATE_NAMES, State
 from .errors import SolverError
 from .hybrid import HybridRun, HybridSolver, HybridState, apex_segments
 from .integration import PRECISE_TOLERANCES, Integration
 from .model import Model, field_value, with_fields
 from .simulation import simulate, solver_for_model, start_state
+from .status import Status
 
-#: Rows of the integrated state that form the section coordinates (q1, q2, q1', I).
-SECTION = (0, 1, 2, 4)
+#: Rows of the integrated state that form the section coordinates (q1, q2, q1', I); on the
+#: section the foot is at rest, so q2' = q1'.
+SECTION = (State.Q1, State.Q2, State.Q1_DOT, State.CURRENT)
+_S_Q1_DOT = SECTION.index(State.Q1_DOT)
+_ELECTRICAL, _COPPER = ENERGY_ROW["electrical_in_J"], ENERGY_ROW["copper_loss_J"]
 
 
 @dataclass(frozen=True)
@@ -40,7 +44,7 @@ class Orbit:
 
     Attributes
     ----------
-    status : str
+    status : Status
         ``stable`` (a period-1 orbit with all Floquet multipliers inside the unit circle),
         ``unstable`` (a period-1 orbit that a hopper would not settle on), ``not converged``
         (Newton found no period-1 orbit: typically period doubling, the simulation's apexes
@@ -76,7 +80,7 @@ class Orbit:
         linearised return map, for an apex-to-apex regulator).
     """
 
-    status: str
+    status: Status
     apex_height_m: float
     period_s: float
     stance_time_s: float
@@ -96,7 +100,7 @@ class Orbit:
     @property
     def stable(self) -> bool:
         """True for a stable period-1 orbit."""
-        return self.status == "stable"
+        return self.status == Status.STABLE
 
 
 @dataclass
@@ -117,7 +121,7 @@ def _section_state(s: np.ndarray, n_state: int) -> np.ndarray:
     """The integrated state at an apex with section coordinates ``s`` (energies zero)."""
     x = np.zeros(n_state)
     x[list(SECTION)] = s
-    x[3] = s[2]  # on the section the foot is at rest: q2' = q1'
+    x[State.Q2_DOT] = s[_S_Q1_DOT]  # on the section the foot is at rest
     return x
 
 
@@ -145,7 +149,7 @@ def _hop(solver: HybridSolver, model: Model, controller: Controller, start: Hybr
     dx = np.zeros((n_state, n_s + n_f))
     for col, row in enumerate(SECTION):
         dx[row, col] = 1.0
-    dx[3, 2] = 1.0  # q2' = q1' on the section
+    dx[State.Q2_DOT, _S_Q1_DOT] = 1.0  # q2' = q1' on the section
     if any(not seg.fired for seg in run.segments):
         raise ValueError("orbit sensitivities need a controller without time events")
     mode = start
@@ -167,7 +171,7 @@ def _hop(solver: HybridSolver, model: Model, controller: Controller, start: Hybr
         mode = seg.after
     rows = dx[list(SECTION)]
     return _Hop(run, last.x1[list(SECTION)].copy(), rows[:, :n_s], rows[:, n_s:],
-                dx[0] - dx[1], dx[len(STATE_NAMES)], last.x1.copy())
+                dx[State.Q1] - dx[State.Q2], dx[_ELECTRICAL], last.x1.copy())
 
 
 class NoFlight(Exception):
@@ -295,7 +299,7 @@ def periodic_orbit(
                          f"not {settings.method}")
     solver = solver_for_model(model, controller, settings)
     field_models = [_perturbed(model, path, field_step) for path in gradient_fields]
-    status, message, hop, iterations, converged = "not converged", "", None, 0, False
+    status, message, hop, iterations, converged = Status.NOT_CONVERGED, "", None, 0, False
     try:
         state = start or last_apex_state(solver, model, controller, warm_start_s)
         hop, iterations, converged, message = _newton(
@@ -307,24 +311,28 @@ def periodic_orbit(
                 solver, model, controller, state, max_hop_s, field_models, tol, max_iter, None)
             iterations += more
     except NoFlight as exc:
-        status, message = "no flight", str(exc)
+        status, message = Status.NO_FLIGHT, str(exc)
     if converged:
         multipliers = np.linalg.eigvals(hop.jac_s)
-        status = "stable" if np.abs(multipliers).max() < 1 else "unstable"
+        status = Status.STABLE if np.abs(multipliers).max() < 1 else Status.UNSTABLE
         message = (f"period-1 orbit, largest |Floquet multiplier| "
                    f"{np.abs(multipliers).max():.3g}")
-    if status != "stable":
+    if status != Status.STABLE:
         # a simulation: the tolerances set are the orbit's, unset ones the simulation's own
         fallback = simulate(model, controller, duration=fallback_duration_s,
                             integration=integration, output_interval_s=fallback_duration_s)
         message = message or "no period-1 orbit"
         message += f"; reporting the {fallback_duration_s:g}-s simulation average instead"
         # multipliers only of an orbit (an unstable one), not of a Newton guess that failed
-        multipliers = np.linalg.eigvals(hop.jac_s) if status == "unstable" else np.zeros(0)
-        return Orbit(status, fallback.steady_state_height_m, np.nan, np.nan, np.nan, np.nan,
-                     multipliers,
-                     {}, {}, np.full(len(STATE_NAMES), np.nan), iterations,
-                     time.perf_counter() - started, message, None, None)
+        unstable = status == Status.UNSTABLE
+        return Orbit(status=status, apex_height_m=fallback.steady_state_height_m,
+                     period_s=np.nan, stance_time_s=np.nan, electrical_energy_per_hop_J=np.nan,
+                     copper_loss_per_hop_J=np.nan,
+                     floquet_multipliers=np.linalg.eigvals(hop.jac_s) if unstable
+                     else np.zeros(0), height_gradient={}, energy_gradient={},
+                     apex_state=np.full(len(STATE_NAMES), np.nan), iterations=iterations,
+                     wall_time_s=time.perf_counter() - started, message=message, start=None,
+                     return_map_jacobian=None)
     # the implicit function theorem on P(s*, p) = s*: ds*/dp = (I - dP/ds)^-1 dP/dp
     ds_dp = np.linalg.solve(np.eye(len(SECTION)) - hop.jac_s, hop.jac_p)
     n_s = len(SECTION)
@@ -337,11 +345,15 @@ def periodic_orbit(
     liftoff = max((e.time_s for e in events if e.kind == "lift-off"), default=np.nan)
     apex = hop.end
     return Orbit(
-        status, float(apex[0] - apex[1]), hop.run.t_end, float(liftoff - touchdown),
-        float(apex[len(STATE_NAMES)]), float(apex[len(STATE_NAMES) + 1]),
-        np.linalg.eigvals(hop.jac_s), total(hop.height_row), total(hop.energy_row),
-        apex[:len(STATE_NAMES)].copy(), iterations, time.perf_counter() - started, message,
-        hop.run.final, hop.jac_s, hop.jac_p)
+        status=status, apex_height_m=float(apex[State.Q1] - apex[State.Q2]),
+        period_s=hop.run.t_end, stance_time_s=float(liftoff - touchdown),
+        electrical_energy_per_hop_J=float(apex[_ELECTRICAL]),
+        copper_loss_per_hop_J=float(apex[_COPPER]),
+        floquet_multipliers=np.linalg.eigvals(hop.jac_s),
+        height_gradient=total(hop.height_row), energy_gradient=total(hop.energy_row),
+        apex_state=apex[:len(STATE_NAMES)].copy(), iterations=iterations,
+        wall_time_s=time.perf_counter() - started, message=message, start=hop.run.final,
+        return_map_jacobian=hop.jac_s, field_jacobian=hop.jac_p)
 
 
 def _perturbed(model: Model, path: str, step: float) -> tuple[Model, Model, float]:

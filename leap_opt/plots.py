@@ -6,16 +6,22 @@ touches the backend of an interactive session or a notebook.
 
 from __future__ import annotations
 
+import math
+import textwrap
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from matplotlib.axes import Axes
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
 
 from .dynamics import MODE_NAMES, PHYSICAL_NAMES
+from .status import Status, status_text
 
 if TYPE_CHECKING:  # the results' modules are the commands' to import, not the figures'
-    from .codesign import CodesignResult
+    from .codesign import Codesign
     from .comparison import Comparison
     from .model import Model
     from .ocp import OptimalHop
@@ -26,24 +32,26 @@ if TYPE_CHECKING:  # the results' modules are the commands' to import, not the f
 def plot_simulation(result: SimulationResult, path: Path, zoom_s: float = 1.0) -> None:
     """Fig. 7-like: torso and foot height (top), commanded and actual coil force (bottom).
 
-    The left column shows the whole run, the right one its last ``zoom_s`` seconds [s].
+    The left column shows the whole run, the right one its last ``zoom_s`` seconds [s]; the
+    legends stand to the right of the rows, off the curves. Heights in mm.
     """
     t = result.time_s
-    fig = Figure(figsize=(12, 6), layout="constrained")
+    fig = Figure(figsize=(13.5, 6), layout="constrained")
     axes = fig.subplots(2, 2, sharex="col", width_ratios=[2, 1])
     start = max(0.0, t[-1] - zoom_s)
+    steady_mm = 1000 * result.steady_state_height_m
     for col, (lo, hi) in enumerate([(t[0], t[-1]), (start, t[-1])]):
         top, bottom = axes[0, col], axes[1, col]
         shown = (t >= lo) & (t <= hi)
-        top.plot(t[shown], 100 * result.states[shown, 0], label="torso height $q_1$")
-        top.plot(t[shown], 100 * result.signals["foot_height_m"][shown],
+        top.plot(t[shown], 1000 * result.states[shown, 0], label="torso height $q_1$")
+        top.plot(t[shown], 1000 * result.signals["foot_height_m"][shown],
                  label="foot height $q_1 - q_2$")
         apex = (result.apex_times_s >= lo) & (result.apex_times_s <= hi)
         if apex.any():
-            top.plot(result.apex_times_s[apex], 100 * result.apex_heights_m[apex], "v", ms=4,
+            top.plot(result.apex_times_s[apex], 1000 * result.apex_heights_m[apex], "v", ms=4,
                      color="C3", label="foot apexes")
-        top.axhline(100 * result.steady_state_height_m, color="C3", lw=0.8, ls="--",
-                    label=f"steady state {100 * result.steady_state_height_m:.2f} cm")
+        top.axhline(steady_mm, color="C3", lw=0.8, ls="--",
+                    label=f"steady state {steady_mm:.2f} mm")
         bottom.plot(t[shown], result.signals["commanded_force_N"][shown],
                     label="commanded $K_f V / R$", lw=0.9)
         bottom.plot(t[shown], result.signals["coil_force_N"][shown], label="actual $K_f I$",
@@ -51,14 +59,15 @@ def plot_simulation(result: SimulationResult, path: Path, zoom_s: float = 1.0) -
         bottom.set_xlabel("time [s]")
         for ax in (top, bottom):
             ax.grid(alpha=0.3)
-    axes[0, 0].set_ylabel("height [cm]")
+    axes[0, 0].set_ylabel("height [mm]")
     axes[1, 0].set_ylabel("coil force [N]")
-    axes[0, 0].legend(loc="upper right", fontsize=8)
-    axes[1, 0].legend(loc="upper right", fontsize=8)
+    for row in axes:  # the whole run's entries (the zoom may have no apex)
+        row[1].legend(*row[0].get_legend_handles_labels(), loc="upper left",
+                      bbox_to_anchor=(1.02, 1), fontsize=8)
     axes[0, 1].set_title(f"last {zoom_s:g} s", fontsize=10)
     m = result.model
     solver = result.solver
-    axes[0, 0].set_title(f"{m.name}: k = {m.spring.stiffness_N_m:g} N/m, "
+    axes[0, 0].set_title(f"{m.label}: k = {m.spring.stiffness_N_m:g} N/m, "
                          f"b = {m.damping_N_s_m:.3g} N s/m, {solver.method} ({solver.engine} "
                          "engine)", fontsize=10)
     fig.savefig(path, dpi=110)
@@ -87,16 +96,53 @@ def field_label(path: str) -> str:
     return f"{name} [{unit}]"
 
 
-def field_value_text(path: str, value: float) -> str:
-    """A model field's value with its unit: ``681 N/m``."""
+def field_value_text(path: str, value: float, *, tolerance: float | None = None,
+                     plain: bool = False) -> str:
+    """A model field's value with its unit: ``681 N/m``.
+
+    Parameters
+    ----------
+    path : str
+        The field's dotted model path (its name's suffix gives the unit).
+    value : float
+        Its value, in that unit.
+    tolerance : float, optional
+        How well the value is known (a design variable's ``tolerance``): as many decimals as
+        it has (1 N/m: ``681 N/m``; 1e-4 m: ``0.0562 m``). None: four significant digits.
+    plain : bool
+        Units as plain text (``ohm``) rather than matplotlib's mathtext, for a console.
+    """
     unit = _name_and_unit(path)[1]
-    return f"{value:.4g}" + ("" if unit == "-" else f" {unit}")
+    if plain:
+        unit = unit.replace("$\\Omega$", "ohm").replace("$^2$", "^2")
+    if tolerance is None:
+        digits = f"{value:.4g}"
+    else:
+        digits = f"{value:.{max(0, -math.floor(math.log10(tolerance)))}f}"
+    return digits + ("" if unit == "-" else f" {unit}")
 
 
-def _value_label(path: str, value: float) -> str:
+def _short(status: str) -> str:
+    """A status, cut at a word to fit one line of a note."""
+    return textwrap.shorten(status, width=80, placeholder=" ...")
+
+
+def _best_marker(ax: Axes, x: float, height_m: float, colour: str) -> Line2D:
+    """The open circle that marks a curve's best point."""
+    return ax.plot(x, 1000 * height_m, "o", mfc="none", mew=1.5, ms=8, color=colour)[0]
+
+
+def _outside_legend(fig: Figure, entries: list[tuple[Any, str]]) -> None:
+    """One legend right of the axes, so that no entry covers a curve; an entry's handle may be
+    a tuple (a curve with its best point), drawn on top of each other."""
+    handles, labels = zip(*entries)
+    fig.legend(handles, labels, loc="outside right upper", fontsize=8, labelspacing=0.8)
+
+
+def _value_label(path: str, value: float, tolerance: float | None = None) -> str:
     if path == "spring.damping_ratio":
         return f"{100 * value:g} % critical damping"
-    return f"{_name_and_unit(path)[0]} {field_value_text(path, value)}"
+    return f"{_name_and_unit(path)[0]} {field_value_text(path, value, tolerance=tolerance)}"
 
 
 def plot_sweep(result: SweepResult, path: Path) -> None:
@@ -105,7 +151,7 @@ def plot_sweep(result: SweepResult, path: Path) -> None:
     many values each, a heat map with the best of every row (the optimum ridge); for samples,
     a histogram with its quantiles and the required height. Heights in mm; failed points
     crossed."""
-    fig = Figure(figsize=(8, 5), layout="constrained")
+    fig = Figure(figsize=(10, 5), layout="constrained")
     ax = fig.subplots()
     problem = result.problem
     if problem.samples is not None:
@@ -115,45 +161,46 @@ def plot_sweep(result: SweepResult, path: Path) -> None:
         if len(problem.fields) == 2 and len(others) > 8:
             _plot_map(result, fig, ax)
         else:
-            _plot_curves(result, ax)
+            _plot_curves(result, fig, ax)
     how = (f"{problem.duration_s:g}-s trials" if problem.method == "simulate"
            else "periodic orbits")
-    ax.set_title(f"{problem.name}: {result.model.name}, {how} ({result.integration.engine} "
+    ax.set_title(f"{problem.name}: {result.model.label}, {how} ({result.integration.engine} "
                  "engine)", fontsize=10)
     fig.savefig(path, dpi=120)
 
 
-def _plot_curves(result: SweepResult, ax) -> None:
+def _plot_curves(result: SweepResult, fig: Figure, ax: Axes) -> None:
     fields = result.problem.fields
-    failed_label, best_label = "failed points", "best of each curve"
+    entries: list[tuple[Any, str]] = []
     curves: dict[tuple[float, ...], list] = {}
     for p in result.points:
         curves.setdefault(p.values[1:], []).append(p)
     for i, (key, points) in enumerate(curves.items()):
-        color = f"C{i % 10}"
+        colour = f"C{i % 10}"
         x = np.array([p.values[0] for p in points])
         h = np.array([p.height_m for p in points])
-        label = ", ".join(_value_label(f, v) for f, v in zip(fields[1:], key)) or None
-        ax.plot(x, 1000 * h, ".-", ms=3, color=color, label=label)
+        line = ax.plot(x, 1000 * h, ".-", ms=3, color=colour)[0]
+        label = ", ".join(_value_label(f, v) for f, v in zip(fields[1:], key))
         failed = [p.values[0] for p in points if p.status != "ok"]
-        if failed:
-            ax.plot(failed, np.zeros(len(failed)), "x", color=color, label=failed_label)
-            failed_label = None
+        if failed:  # on the axis, unclipped
+            ax.plot(failed, np.zeros(len(failed)), "x", color=colour, clip_on=False)
         ok = [p for p in points if p.status == "ok"]
         if ok:
             top = max(ok, key=lambda p: p.height_m)
-            ax.plot(top.values[0], 1000 * top.height_m, "o", color=color, ms=7, mfc="none",
-                    mew=1.5, label=best_label)
-            best_label = None
-            ax.annotate(f"{field_value_text(fields[0], top.values[0])}\n"
-                        f"{1000 * top.height_m:.1f} mm",
-                        (top.values[0], 1000 * top.height_m), textcoords="offset points",
-                        xytext=(8, 4), fontsize=8, color=color)
-    ax.set_ylim(bottom=0, top=1.15 * ax.get_ylim()[1])  # room for the labels
+            best = (f"best {field_value_text(fields[0], top.values[0])}, "
+                    f"{1000 * top.height_m:.1f} mm")
+            entries.append(((line, _best_marker(ax, top.values[0], top.height_m, colour)),
+                            f"{label}\n{best}" if label else best))
+        else:
+            entries.append((line, f"{label}\nno point succeeded" if label
+                            else "no point succeeded"))
+    if any(p.status != "ok" for p in result.points):
+        entries.append((Line2D([], [], ls="none", marker="x", color="0.3"), "failed points"))
+    ax.set_ylim(bottom=0)
     ax.set_xlabel(field_label(fields[0]))
     ax.set_ylabel("steady hop height (foot clearance) [mm]")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    _outside_legend(fig, entries)
 
 
 def _plot_map(result: SweepResult, fig: Figure, ax) -> None:
@@ -175,7 +222,7 @@ def _plot_map(result: SweepResult, fig: Figure, ax) -> None:
                 label="failed points")
     ax.set_xlabel(field_label(fields[0]))
     ax.set_ylabel(field_label(fields[1]))
-    ax.legend(fontsize=8, loc="upper right")
+    fig.legend(loc="outside lower center", ncols=2, fontsize=8)  # off the map
 
 
 def _plot_samples(result: SweepResult, fig: Figure, ax) -> None:
@@ -216,52 +263,61 @@ def _uncertain_text(field: Any) -> str:
     return f"{name}: lognormal, sigma {field.sigma:g}"
 
 
-def plot_codesign(results: list[CodesignResult], path: str, name: str, out: Path) -> None:
+def plot_codesign(codesign: Codesign, out: Path) -> None:
     """Steady height vs the first design variable through each optimum (the designs the
     optimiser solved with the other variables at their optimal values), one curve per damping
     ratio; the optimum and its 5 % range marked, designs without a stable orbit crossed. Joint
-    designs with the optimal voltage profile are stars in their damping ratio's colour."""
-    fig = Figure(figsize=(8, 5), layout="constrained")
+    designs with the optimal voltage profile are stars in their damping ratio's colour. The
+    legend, right of the axes, gives every optimum's design (to its variable's tolerance) and
+    height [mm]."""
+    results, path = codesign.results, codesign.paths[0]
+    tolerances = {v.path: v.tolerance for v in codesign.problem.design}
+    fig = Figure(figsize=(10, 5), layout="constrained")
     ax = fig.subplots()
-    crossed_label, star_label = "no stable orbit (simulation average)", "optimal profile"
     ratios = sorted({r.damping_ratio for r in results})
+    curves: list[tuple[Any, str]] = []
+    stars: list[tuple[Any, str]] = []
+    unstable = spans = False
     for r in results:
-        i = ratios.index(r.damping_ratio)
+        colour = f"C{ratios.index(r.damping_ratio)}"
+        damping = f"{100 * r.damping_ratio:g} % critical damping"
+        optimum = (f"{field_value_text(path, r.design[path], tolerance=tolerances.get(path))}, "
+                   f"{1000 * r.height_m:.1f} mm")
+        if r.status != Status.OPTIMAL:
+            optimum += f" ({_short(status_text(r.status, r.message))})"
+        optimum += "".join(f"\nat {_value_label(p, v, tolerances.get(p))}"
+                           for p, v in r.design.items() if p != path)
         if r.controller == "optimal":
-            if np.isfinite(r.height_m):
-                ax.plot(r.design[path], 100 * r.height_m, "*", ms=12, color=f"C{i}",
-                        label=star_label)
-                ax.annotate(f"{r.design[path]:.4g}\n{100 * r.height_m:.2f} cm",
-                            (r.design[path], 100 * r.height_m), textcoords="offset points",
-                            xytext=(8, 6), fontsize=8, color=f"C{i}")
-                star_label = None
+            star = ax.plot(r.design[path], 1000 * r.height_m, "*", ms=12, color=colour)[0]
+            stars.append((star, f"optimal profile, {damping}\n{optimum}"))
             continue
+        handles = [_best_marker(ax, r.design[path], r.height_m, colour)]
         others = [v for p, v in r.design.items() if p != path]
         profile = sorted((values[0], h, stable) for values, h, stable in r.points
                          if np.allclose(values[1:], others))
-        xs, hs, stable = (np.array(column) for column in zip(*profile))
-        ax.plot(xs, 100 * hs, ".-", ms=3, lw=1, color=f"C{i}",
-                label=f"{100 * r.damping_ratio:g} % critical damping")
-        if not stable.all():
-            ax.plot(xs[~stable], 100 * hs[~stable], "x", color=f"C{i}", label=crossed_label)
-            crossed_label = None
-        x_best = r.design[path]
-        ax.plot(x_best, 100 * r.height_m, "o", mfc="none", mew=1.5, ms=8, color=f"C{i}",
-                label="optimum" if i == 0 else None)
-        ax.annotate(f"{x_best:.4g}\n{100 * r.height_m:.2f} cm", (x_best, 100 * r.height_m),
-                    textcoords="offset points", xytext=(8, -22), fontsize=8, color=f"C{i}")
+        if profile:
+            xs, hs, stable = (np.array(column) for column in zip(*profile))
+            handles.insert(0, ax.plot(xs, 1000 * hs, ".-", ms=3, lw=1, color=colour)[0])
+            ax.plot(xs[~stable], 1000 * hs[~stable], "x", color=colour)
+            unstable |= not stable.all()
+        curves.append((tuple(handles), f"{damping}\noptimum {optimum}"))
         if np.all(np.isfinite(r.flat_range)):
-            ax.axvspan(*r.flat_range, color=f"C{i}", alpha=0.12,
-                       label="within 5 % of the optimum" if i == 0 else None)
-    ax.set_xlabel(f"{path} (design variable)")
-    ax.set_ylabel("steady apex height (foot clearance) [cm]")
-    ax.set_ylim(bottom=0, top=1.15 * ax.get_ylim()[1])
+            ax.axvspan(*r.flat_range, color=colour, alpha=0.12)
+            spans = True
+    if unstable:
+        curves.append((Line2D([], [], ls="none", marker="x", color="0.3"),
+                       "no stable orbit (simulation average)"))
+    if spans:
+        curves.append((Patch(color="0.5", alpha=0.25), "within 5 % of the optimum"))
+    ax.set_xlabel(field_label(path))
+    ax.set_ylabel("steady apex height (foot clearance) [mm]")
+    ax.set_ylim(bottom=0)
     laws = " and ".join(dict.fromkeys(
         "bang-bang law (periodic orbits)" if r.controller == "bang-bang"
         else "optimal profile (IPOPT)" for r in results))
-    ax.set_title(f"{name}: {laws}", fontsize=10)
+    ax.set_title(f"{codesign.problem.name}: {codesign.model.label}, {laws}", fontsize=10)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    _outside_legend(fig, curves + stars)
     fig.savefig(out, dpi=120)
 
 
@@ -366,6 +422,6 @@ def plot_comparison(comparison: Comparison, path: Path) -> None:
         nominal_ax.text(0.5, 0.5, "no controller has results:\n" + "\n".join(
             f"{row.name}: {row.status}"[:90] for row in rows), transform=nominal_ax.transAxes,
             ha="center", va="center", fontsize=9)
-    fig.suptitle(f"{problem.name}: {comparison.model.name}, k = "
+    fig.suptitle(f"{problem.name}: {comparison.model.label}, k = "
                  f"{comparison.model.spring.stiffness_N_m:g} N/m", fontsize=11)
     fig.savefig(path, dpi=110)

@@ -50,6 +50,16 @@ def check(
             "one_of": one_of}
 
 
+#: Field metadata of a field that is not part of the file schema (where an object came from,
+#: say): files cannot set it and :func:`to_dict` leaves it out.
+INTERNAL: dict[str, Any] = {"internal": True}
+
+
+def schema_fields(cls: Any) -> list[dataclasses.Field]:
+    """The fields of a configuration class (or object) that files have, in order."""
+    return [f for f in dataclasses.fields(cls) if not f.metadata.get("internal")]
+
+
 def _did_you_mean(name: str, options: typing.Iterable[str]) -> str:
     close = difflib.get_close_matches(name, list(options), n=1, cutoff=0.6)
     return f"; did you mean '{close[0]}'?" if close else ""
@@ -177,7 +187,7 @@ def build(cls: type[T], data: Any, source: str, path: str = "") -> T:
     """
     if not isinstance(data, Mapping):
         raise InputError(source, path, f"must be a mapping of fields, got {data!r}")
-    fields = {f.name: f for f in dataclasses.fields(cls)}
+    fields = {f.name: f for f in schema_fields(cls)}
     for key in data:
         if key not in fields:
             raise InputError(source, _join(path, str(key)),
@@ -204,7 +214,7 @@ def build(cls: type[T], data: Any, source: str, path: str = "") -> T:
 def to_dict(obj: Any) -> Any:
     """The plain-data form of a configuration object (the inverse of :func:`build`)."""
     if dataclasses.is_dataclass(obj):
-        return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+        return {f.name: to_dict(getattr(obj, f.name)) for f in schema_fields(obj)}
     if isinstance(obj, tuple):
         return [to_dict(v) for v in obj]
     return obj
@@ -218,7 +228,7 @@ def field_type(cls: type, dotted: str, source: str) -> Any:
         walked = _join(walked, name)
         if not (isinstance(tp, type) and dataclasses.is_dataclass(tp)):
             raise InputError(source, walked, "is not a field (its parent is a value)")
-        names = [f.name for f in dataclasses.fields(tp)]
+        names = [f.name for f in schema_fields(tp)]
         if name not in names:
             raise InputError(source, walked, "unknown field" + _did_you_mean(name, names))
         tp = _unwrap_optional(_type_hints(tp)[name])

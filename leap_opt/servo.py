@@ -30,11 +30,13 @@ import math
 from collections.abc import Hashable
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import TYPE_CHECKING, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import casadi as ca
 import numpy as np
 
+from .controllers import bang_bang_branch
+from .dynamics import State
 from .model import Model
 
 if TYPE_CHECKING:
@@ -152,6 +154,26 @@ class CurrentServo:
             current = a * current + (1 - a) / r * (volts - emf_V - emf_error_V)
             forces[k] = self.force_constant_N_A * current
         return forces
+
+    def report(self) -> dict[str, Any]:
+        """The design figures a person checks: gains, closed-loop poles (magnitudes), the
+        reference model's pole, the bandwidth [Hz], and the samples a 2.5-N force step takes
+        to stay within 2 % at the design resistance, at +-20 % and with a 1-V back-EMF the loop
+        is not told of (a disturbance)."""
+        reference = 2.5 / self.force_constant_N_A
+
+        def settle(**plant: float) -> int:
+            forces = self.step(reference, 300, **plant)
+            outside = np.nonzero(np.abs(forces - 2.5) > 0.02 * 2.5)[0]
+            return int(outside[-1]) + 2 if outside.size else 1
+
+        return {"sample_rate_hz": 1.0 / self.sample_time_s, "gains": self.gains.tolist(),
+                "poles": np.abs(self.poles).tolist(), "coil_pole": self.model_pole,
+                "bandwidth_hz": self.bandwidth_hz(),
+                "step_samples_within_2pct": {
+                    "nominal": settle(), "R+20%": settle(resistance_ohm=1.2 * self.resistance_ohm),
+                    "R-20%": settle(resistance_ohm=0.8 * self.resistance_ohm),
+                    "emf_disturbance_1V": settle(emf_error_V=1.0)}}
 
     def bandwidth_hz(self, points: int = 2000) -> float:
         """-3 dB bandwidth [Hz] of the unsaturated response to the current reference (the
@@ -287,7 +309,7 @@ class SampledLoop:
 
     def initial_branch(self, model: Model, x: np.ndarray) -> Hashable:
         """Sample 0 is taken at time 0 (by the first time event, at once)."""
-        return (-1, 0.0, (0.0, 0.0), self.sensors.stroke(float(x[1])), 0.0)
+        return (-1, 0.0, (0.0, 0.0), self.sensors.stroke(float(x[State.Q2])), 0.0)
 
     def after_event(self, index: int, x: np.ndarray, branch: Hashable) -> Hashable:
         """Unreachable (no guards)."""
@@ -301,17 +323,17 @@ class SampledLoop:
         """Sample, run the law, hold the new voltage."""
         sample, _, state, previous, _ = branch
         sample += 1
-        q2 = self.sensors.stroke(float(x[1]))
-        rate = float(x[3]) if self.sensors.stroke_resolution_m == 0.0 or sample == 0 else \
+        q2 = self.sensors.stroke(float(x[State.Q2]))
+        rate = float(x[State.Q2_DOT]) if self.sensors.stroke_resolution_m == 0.0 or sample == 0 else \
             (q2 - previous) / self.period_s
-        direction = _bang_bang_direction(self.model, q2, rate)
+        direction = bang_bang_branch(self.model, q2, rate)
         vmax = self.model.coil.max_voltage_V
         if self.servo is None:
             return (sample, direction * vmax, state, q2, 0.0)
         force = direction * self.servo.force_constant_N_A * vmax / self.servo.resistance_ohm
         current_ref = self.servo.current_reference(force, rate) if direction else 0.0
         emf = self.servo.force_constant_N_A * rate
-        measured = self.sensors.current(float(x[4]), sample)
+        measured = self.sensors.current(float(x[State.CURRENT]), sample)
         volts, state = self.servo.voltage(current_ref, measured, emf, state)
         return (sample, volts, state, q2, float(force))
 
@@ -331,10 +353,3 @@ class SampledLoop:
     def parameters(self, model: Model, branch: Hashable) -> tuple[float, ...]:
         """None."""
         return ()
-
-
-def _bang_bang_direction(model: Model, q2_m: float, rate_m_s: float) -> int:
-    """Eq (6) as a direction: 0 above the flight threshold, -1 compressing, +1 extending."""
-    if q2_m > model.controller.flight_threshold_m:
-        return 0
-    return -1 if rate_m_s < 0 else 1

@@ -22,9 +22,12 @@ from .controllers import BangBang, Controller
 from .dynamics import QUAD_NAMES, STATE_NAMES, STORED_ENERGY_NAMES
 from .hybrid import Event, HybridSolver, Lift
 from .integration import SIMULATION_TOLERANCES, Integration, solver_for
+from .io import RunFolder, data_frame
 from .model import Model
 
-if TYPE_CHECKING:  # matplotlib is the animation's to import, not the simulation's
+if TYPE_CHECKING:  # matplotlib and pandas are imported where they are used
+    import pandas as pd
+
     from .animation import HopAnimation
 
 
@@ -63,6 +66,24 @@ class EnergyAudit:
         """All terms and the residual, in J."""
         terms = {name: getattr(self, name) for name in self.__dataclass_fields__}
         return {**terms, "residual_J": self.residual_J}
+
+    def report(self) -> str:
+        """The books in one line, every term shown so that they add up: what came in, then
+        the losses, the change of the stored energies and the residual [J]."""
+        sources = [f"electrical {self.electrical_in_J:.2f} J"]
+        if self.emf_mismatch_J:
+            sources.append(f"Kf - Kb mismatch {self.emf_mismatch_J:+.2f} J")
+        if self.lift_work_J:
+            sources.append(f"lift {self.lift_work_J:.2f} J")
+        stored = (self.kinetic_change_J + self.gravity_change_J + self.spring_change_J
+                  + self.magnetic_change_J)
+        drawn = self.electrical_in_J
+        share = f"{abs(self.residual_J) / drawn:.1e} of in" if drawn > 1e-9 else "no input"
+        return (f"energy in: {' + '.join(sources)} = losses: copper {self.copper_loss_J:.2f}, "
+                f"damper {self.damper_loss_J:.2f}, contacts {self.contact_loss_J:.2f} J; "
+                f"stored change {stored:+.2f} J (kinetic {self.kinetic_change_J:+.2f}, gravity "
+                f"{self.gravity_change_J:+.2f}, spring {self.spring_change_J:+.2f}, magnetic "
+                f"{self.magnetic_change_J:+.2f}); residual {self.residual_J:.2e} J ({share})")
 
 
 @dataclass(frozen=True)
@@ -173,6 +194,69 @@ class SimulationResult:
         """
         late = self.apex_heights_m[self.apex_times_s > self.duration_s / 2]
         return float(late.mean()) if late.size else 0.0
+
+    def trajectory_columns(self) -> dict[str, Any]:
+        """Columns of ``trajectory.csv``, one row per recorded time: ``time_s``, the states,
+        the signals (forces, voltage, contact flags, the energy integrals from the start) and
+        ``mode`` (:meth:`mode_labels`)."""
+        columns: dict[str, Any] = {"time_s": self.time_s}
+        columns.update({name: self.states[:, i] for i, name in enumerate(STATE_NAMES)})
+        columns.update(self.signals)
+        columns["mode"] = self.mode_labels()
+        return columns
+
+    def event_columns(self) -> dict[str, Any]:
+        """Columns of ``events.csv``, one row per located event: ``time_s``, ``kind``, the
+        voltage switched to [V] and the apex's foot height [m] (NaN for other kinds)."""
+        events = self.events
+        return {"time_s": [e.time_s for e in events], "kind": [e.kind for e in events],
+                "voltage_V": [e.value if e.kind == "voltage_switch" else math.nan
+                              for e in events],
+                "foot_height_m": [e.value if e.kind == "apex" else math.nan for e in events]}
+
+    def to_pandas(self, table: str = "trajectory") -> pd.DataFrame:
+        """The run as a DataFrame: ``trajectory`` (:meth:`trajectory_columns`) or ``events``
+        (:meth:`event_columns`); unit-suffixed column names."""
+        tables = {"trajectory": self.trajectory_columns, "events": self.event_columns}
+        if table not in tables:
+            raise ValueError(f"table: must be one of {', '.join(tables)}, got {table!r}")
+        return data_frame(tables[table]())
+
+    def summary(self) -> dict[str, Any]:
+        """What ``simulate --json`` prints: the steady height, the apexes, the energy books,
+        the solver's work and the model."""
+        return {"steady_state_height_m": self.steady_state_height_m,
+                "apex_heights_m": self.apex_heights_m, "apex_times_s": self.apex_times_s,
+                "hops": self.hops, "duration_s": self.duration_s,
+                "energy": self.energy.to_dict(), "solver": self.solver.to_dict(),
+                "model": self.model.to_dict()}
+
+    def report(self) -> str:
+        """The human summary ``simulate`` prints (heights in mm)."""
+        m, e, s = self.model, self.energy, self.solver
+        return "\n".join([
+            f"{m.label}: k = {m.spring.stiffness_N_m:g} N/m, b = {m.damping_N_s_m:.3g} N s/m, "
+            f"{self.duration_s:g} s, {s.method} ({s.engine} engine)",
+            f"  hops {self.hops}, steady-state height {1000 * self.steady_state_height_m:.2f} "
+            "mm (mean foot apex over the second half)",
+            f"  {e.report()}",
+            f"  solver: {s.steps} steps, {s.events} events, {s.wall_time_s:.2f} s wall"])
+
+    def write(self, folder: RunFolder, *, plot: bool = True, animate: bool = False) -> None:
+        """``trajectory.csv``, ``events.csv`` and (``plot``) ``simulate.png`` (Fig. 7-like)
+        and (``animate``) ``hop.gif`` into a run folder."""
+        folder.write_csv("trajectory.csv", self.trajectory_columns())
+        folder.write_csv("events.csv", self.event_columns())
+        if plot:
+            from .plots import plot_simulation
+            plot_simulation(self, folder.file("simulate.png"))
+        if animate:
+            self.animate(folder.file("hop.gif"))
+
+    def __repr__(self) -> str:
+        return (f"SimulationResult({self.model.name!r}, {self.duration_s:g} s, {self.hops} "
+                f"hops, steady height {1000 * self.steady_state_height_m:.2f} mm, "
+                f"{self.time_s.size} points, {len(self.events)} events)")
 
     def animate(self, path: str | Path | None = None, **options: Any) -> HopAnimation:
         """The hopper's side view as an animated GIF (by default the run's last second at a

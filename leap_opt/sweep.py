@@ -22,25 +22,31 @@ study that is stopped keeps them and can be resumed (``leap-opt sweep --resume``
 from __future__ import annotations
 
 import itertools
+import json
 import math
+import signal
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, ClassVar, Protocol
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
 from .controllers import BangBang
-from .errors import InputError, LeapOptError
+from .errors import InputError, Interrupted, LeapOptError
 from .hybrid import HybridState
 from .integration import PRECISE_TOLERANCES, SIMULATION_TOLERANCES, Integration, prepared
-from .io import shipped_file
+from .io import StudyFolder, data_frame, shipped_file, to_json
 from .model import Model, field_value, model_from_dict, with_fields
 from .orbit import Orbit, periodic_orbit
 from .pool import default_workers, run_tasks
-from .schema import Config, check, field_type, read_config
+from .schema import Config, check, field_type, read_config, to_dict
 from .simulation import simulate
+from .status import Status
+
+if TYPE_CHECKING:  # pandas is imported where it is used
+    import pandas as pd
 
 #: How a point's height is found: the paper's long simulation, or the periodic orbit (more
 #: accurate; where no stable period-1 orbit exists it falls back to the simulation).
@@ -286,7 +292,8 @@ def study_model(problem: SweepProblem, model: Model) -> Model:
     from)."""
     if not problem.model_overrides:
         return model
-    return model_from_dict(model.to_dict(), "<model>", problem.model_overrides)
+    overridden = model_from_dict(model.to_dict(), "<model>", problem.model_overrides)
+    return replace(overridden, source=model.source)
 
 
 def check_fields(problem: SweepProblem, source: str) -> None:
@@ -325,8 +332,10 @@ class SweepPoint:
         Electrical energy per hop [J] and the hop period [s] (NaN where unknown).
     floquet_multiplier : float
         The largest modulus of the orbit's Floquet multipliers (NaN for a simulation).
-    status : str
-        ``ok``, or ``failed: <reason>``.
+    status : Status
+        ``ok`` or ``failed``.
+    message : str
+        Why it failed (empty for ``ok``).
     method : str
         ``simulate``, ``orbit``, or ``simulate (<status> orbit)`` for an orbit's fallback.
     wall_time_s : float
@@ -339,7 +348,8 @@ class SweepPoint:
     energy_per_hop_J: float
     period_s: float
     floquet_multiplier: float
-    status: str
+    status: Status
+    message: str
     method: str
     wall_time_s: float
 
@@ -365,7 +375,7 @@ class SweepResult:
         fields = self.problem.fields
         rows = []
         for key, group in itertools.groupby(self.points, key=lambda p: p.values[1:]):
-            ok = [p for p in group if p.status == "ok"]
+            ok = [p for p in group if p.status == Status.OK]
             if ok:
                 top = max(ok, key=lambda p: p.height_m)
                 rows.append({**dict(zip(fields[1:], key)), fields[0]: top.values[0],
@@ -376,7 +386,7 @@ class SweepResult:
         """A sampled study's heights: how many succeeded, their mean, standard deviation and
         :data:`QUANTILES`, and the probability of reaching ``required_height_m`` (with a 95 %
         Wilson interval) if the problem names one."""
-        heights = np.array([p.height_m for p in self.points if p.status == "ok"])
+        heights = np.array([p.height_m for p in self.points if p.status == Status.OK])
         summary: dict[str, Any] = {"points": len(self.points), "ok": int(heights.size)}
         if heights.size:
             summary.update(mean_m=float(heights.mean()), std_m=float(heights.std(ddof=1))
@@ -396,7 +406,60 @@ class SweepResult:
     @property
     def failures(self) -> int:
         """Number of points that did not succeed."""
-        return sum(p.status != "ok" for p in self.points)
+        return sum(p.status != Status.OK for p in self.points)
+
+    def summary(self) -> dict[str, Any]:
+        """What the manifest reports besides the points: failures, workers, wall time, and
+        :meth:`best` for a grid or :meth:`distribution` for samples."""
+        summary: dict[str, Any] = {"failures": self.failures, "workers": self.workers,
+                                   "wall_time_s": self.wall_time_s}
+        if self.problem.samples is not None:
+            summary["distribution"] = self.distribution()
+        else:
+            summary["best"] = self.best()
+        return summary
+
+    def to_dict(self) -> dict[str, Any]:
+        """What ``sweep --json`` prints: :meth:`summary` and every point (``point``, the
+        fields by path, :data:`RESULT_COLUMNS`)."""
+        table = sweep_rows(self.problem, self.points)
+        points = [dict(zip(table, row)) for row in zip(*table.values())]
+        return {**self.summary(), "points": points}
+
+    def to_pandas(self) -> pd.DataFrame:
+        """The table of ``sweep.csv`` as a DataFrame: one row per point."""
+        return data_frame(sweep_rows(self.problem, self.points))
+
+    def report(self) -> str:
+        """The human summary ``sweep`` prints: the best of each slice, or the distribution
+        (heights in mm)."""
+        problem = self.problem
+        lines = [f"{problem.name}: {self.model.label}, {len(self.points)} points on "
+                 f"{self.workers} workers in {self.wall_time_s:.1f} s ({self.failures} failed)"]
+        if problem.samples is not None:
+            d = self.distribution()
+            if d["ok"]:
+                q = d["quantiles_m"]
+                lines.append(f"  steady hop over {d['ok']} samples: mean {1000 * d['mean_m']:.2f}"
+                             f" mm, std {1000 * d['std_m']:.2f} mm; 5 / 50 / 95 %: "
+                             f"{1000 * q['0.05']:.2f} / {1000 * q['0.5']:.2f} / "
+                             f"{1000 * q['0.95']:.2f} mm")
+            if "probability" in d:
+                low, high = d["probability_95"]
+                lines.append(f"  P(height >= {1000 * d['required_height_m']:.2f} mm) = "
+                             f"{d['probability']:.3f} (95 %: {low:.3f} .. {high:.3f})")
+            return "\n".join(lines)
+        first, rest = problem.fields[0], problem.fields[1:]
+        lines.append(f"  best along {first}" + (f" per {', '.join(rest)}" if rest else "") + ":")
+        for row in self.best():
+            where = ", ".join(f"{path} = {row[path]:g}" for path in rest)
+            lines.append(f"    {where + ': ' if where else ''}{first} = {row[first]:g}, "
+                         f"height {1000 * row['height_m']:.2f} mm")
+        return "\n".join(lines)
+
+    def __repr__(self) -> str:
+        return (f"SweepResult({self.problem.name!r}, {len(self.points)} points, "
+                f"{self.failures} failed, {self.wall_time_s:.1f} s)")
 
     def column(self, name: str) -> np.ndarray:
         """One column of the table, in study order: a field by its path (``spring.damping_ratio``)
@@ -459,14 +522,18 @@ def run_batch(model: Model, problem: SweepProblem,
                 height, energy, period = (run.steady_state_height_m, run.steady_energy_per_hop_J,
                                           run.steady_period_s)
                 method = "simulate"
-            status = "ok"
+            status, message = Status.OK, ""
         except InputError as exc:  # an invalid point (a sample outside a field's range)
-            height, status, method = nan, f"failed: invalid point: {exc.field}: {exc.message}", \
-                problem.method
+            height, method = nan, problem.method
+            status, message = Status.FAILED, f"invalid point: {exc.field}: {exc.message}"
         except (LeapOptError, RuntimeError, ValueError) as exc:  # recorded; the study goes on
-            height, status, method = nan, f"failed: {exc}", problem.method
-        points.append(SweepPoint(index, tuple(float(v) for v in values), height, energy, period,
-                                 multiplier, status, method, time.perf_counter() - started))
+            height, method = nan, problem.method
+            status, message = Status.FAILED, str(exc)
+        points.append(SweepPoint(
+            index=index, values=tuple(float(v) for v in values), height_m=height,
+            energy_per_hop_J=energy, period_s=period, floquet_multiplier=multiplier,
+            status=status, message=message, method=method,
+            wall_time_s=time.perf_counter() - started))
     return points
 
 
@@ -554,22 +621,112 @@ def run_sweep(problem: SweepProblem, model: Model, *, workers: int | None = None
                        integration)
 
 
-class NamesModelFile(Protocol):
-    """A problem (sweep, co-design) that may name a model file relative to itself."""
+def run_study(problem: SweepProblem, model: Model, inputs: dict[str, Any], *,
+              out: str | Path | None = None, resume: str | Path | None = None,
+              workers: int | None = None,
+              progress: Callable[[int], Any] | None = None) -> tuple[SweepResult, StudyFolder]:
+    """:func:`run_sweep` into a study folder that survives being stopped: ``sweep.csv``
+    grows batch by batch, the manifest says whether the study is complete, and a stopped
+    or killed study is continued with ``resume``. At the end the folder holds the table in
+    study order, ``sweep.png`` and the manifest with :meth:`SweepResult.summary`.
 
-    model: str | None
+    Parameters
+    ----------
+    problem, model : SweepProblem, Model
+        What to run (the model before :func:`study_model`).
+    inputs : dict
+        The manifest's ``inputs`` (files, overrides, the resolved model and problem).
+    out : str or Path, optional
+        The folder to create (default: a new one under ``results/``).
+    resume : str or Path, optional
+        A stopped study's folder to continue instead; it must have run the same problem and
+        model with the same integrator settings.
+    workers : int, optional
+        Worker processes (:func:`run_sweep`).
+    progress : callable, optional
+        Called with the number of points each finished batch adds.
+
+    Returns
+    -------
+    SweepResult, StudyFolder
+        The whole study and its folder.
+
+    Raises
+    ------
+    InputError
+        ``out`` and ``resume`` together, or a ``resume`` folder of another study.
+    Interrupted
+        On Ctrl-C, after the manifest is marked incomplete; the message says how to resume.
+    """
+    model = study_model(problem, model)
+    integration = to_dict(sweep_integration(problem, model))
+    done: list[SweepPoint] = []
+    if resume is not None:
+        if out is not None:
+            raise InputError("--out", "", "--resume continues its folder: give one of them")
+        folder, record = StudyFolder.reopen(resume)
+        _same_study(record, inputs, integration, Path(resume))
+        done = points_from_rows(problem, folder.read_csv("sweep.csv"))
+        if progress is not None:
+            progress(len(done))
+    else:
+        folder = StudyFolder.create("sweep", out)
+    total = len(problem.points(model))
+    solver = {"method": problem.method, **integration, "points": total,
+              "scheduler": problem.scheduler}
+    folder.write_manifest("sweep", inputs, solver, status="running")
+
+    def keep(points: list[SweepPoint]) -> None:
+        folder.append_csv("sweep.csv", sweep_rows(problem, points))
+        if progress is not None:
+            progress(len(points))
+
+    try:
+        result = run_sweep(problem, model, workers=workers, done=done, on_points=keep)
+    except Interrupted:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C changes nothing now
+        kept = len(folder.read_csv("sweep.csv"))
+        folder.write_manifest("sweep", inputs, solver, status="incomplete")
+        raise Interrupted(f"interrupted: kept {kept} of {total} points in {folder.path}; "
+                          f"the same command with --resume {folder.path} goes on") from None
+    except BaseException:  # it could not start (no Dask, no scheduler): no empty folder
+        folder.abandon()
+        raise
+    folder.write_csv("sweep.csv", sweep_rows(problem, result.points))  # in study order
+    from .plots import plot_sweep
+    plot_sweep(result, folder.file("sweep.png"))
+    solver.update(failures=result.failures, workers=result.workers,
+                  wall_time_s=result.wall_time_s)
+    folder.write_manifest("sweep", inputs, solver, results=result.summary(), status="complete")
+    return result, folder
 
 
-def resolve_model_path(problem: NamesModelFile, problem_path: Path) -> Path | None:
-    """The model file a problem names, relative to the problem file (``None`` if none)."""
-    if problem.model is None:
-        return None
-    return (problem_path.parent / problem.model).resolve()
+def _same_study(record: dict[str, Any], inputs: dict[str, Any], integration: dict[str, Any],
+                folder: Path) -> None:
+    """``InputError`` unless the run in ``folder`` was of the same problem and model,
+    integrated the same way (where it runs may differ)."""
+    before = record.get("inputs", {})
+    now = json.loads(to_json(inputs))  # as the manifest has it
+    for key in ("model", "problem"):
+        old, new = dict(before.get(key) or {}), dict(now[key])
+        if key == "problem":
+            old.pop("scheduler", None)
+            new.pop("scheduler", None)
+        if old != new:
+            changed = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+            raise InputError("--resume", str(folder), f"ran another {key} ({', '.join(changed)} "
+                             f"differ{'s' if len(changed) == 1 else ''}): resume it with "
+                             f"the same problem, model and --set")
+    solver = record.get("solver", {})
+    for key in ("engine", "method", "rtol", "atol"):
+        if solver.get(key) != integration.get(key):
+            raise InputError("--resume", str(folder), f"ran with {key} {solver.get(key)}, not "
+                             f"{integration.get(key)}: its points would not be comparable")
 
 
 #: Columns of ``sweep.csv`` after the fields (attributes of :class:`SweepPoint`).
 RESULT_COLUMNS = ("height_m", "energy_per_hop_J", "period_s", "floquet_multiplier", "status",
-                  "method", "wall_time_s")
+                  "message", "method", "wall_time_s")
 
 
 def sweep_rows(problem: SweepProblem, points: Iterable[SweepPoint]) -> dict[str, list[Any]]:
@@ -593,7 +750,10 @@ def points_from_rows(problem: SweepProblem, rows: Iterable[dict[str, str]]) -> l
     points = []
     for row in rows:
         values = tuple(number(row[path]) for path in problem.fields)
-        points.append(SweepPoint(int(row["point"]), values, *(number(row[name]) for name in
-                                                               RESULT_COLUMNS[:4]),
-                                 row["status"], row["method"], number(row["wall_time_s"])))
+        points.append(SweepPoint(
+            index=int(row["point"]), values=values, height_m=number(row["height_m"]),
+            energy_per_hop_J=number(row["energy_per_hop_J"]), period_s=number(row["period_s"]),
+            floquet_multiplier=number(row["floquet_multiplier"]), status=Status(row["status"]),
+            message=row["message"], method=row["method"],
+            wall_time_s=number(row["wall_time_s"])))
     return points

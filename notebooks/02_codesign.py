@@ -51,7 +51,7 @@ from leap_opt.codesign import (DesignVariable, check_design, design_for_ratio,
                                load_codesign_problem)
 from leap_opt.model import with_fields
 from leap_opt.orbit import periodic_orbit
-from leap_opt.sweep import StiffnessGrid, SweepProblem, resolve_model_path, run_sweep
+from leap_opt.sweep import StiffnessGrid, SweepProblem, run_sweep
 
 QUICK = os.environ.get("LEAP_OPT_QUICK", "") == "1"
 DURATION_S = 3.0 if QUICK else 10.0  # the paper's trials last 10 s
@@ -72,8 +72,7 @@ print(f"leap-opt {leap_opt.__version__}; quick mode: {QUICK}; trial length {DURA
 
 # %%
 problem, problem_path = load_codesign_problem()
-model_path = resolve_model_path(problem, problem_path)
-model = leap_opt.load_model(model_path)
+model = leap_opt.load_problem_model(problem, problem_path)
 if QUICK:
     problem = dataclasses.replace(problem, bracket_points=5, damping_ratios=RATIOS)
 print(f"{problem.name!r} from {problem_path.name}, model {model.name!r}")

@@ -39,7 +39,7 @@ import numpy as np
 
 import leap_opt
 from leap_opt import load_model, simulate
-from leap_opt.comparison import compare_controllers, load_comparison_problem, servo_report
+from leap_opt.comparison import compare_controllers, load_comparison_problem
 from leap_opt.plots import plot_comparison
 from leap_opt.servo import SampledLoop, Sensors, design_current_servo
 
@@ -60,7 +60,7 @@ print(f"leap-opt {leap_opt.__version__}; quick mode: {QUICK}; {model.name}, "
 
 # %%
 servo = design_current_servo(model, sample_rate_hz=1000.0)
-report = servo_report(servo)
+report = servo.report()
 print(f"gains K = {np.round(servo.gains, 3)} (on [current error, its sum])")
 print(f"closed-loop poles |z| = {np.round(report['poles'], 4)}; coil pole "
       f"{report['coil_pole']:.4f}; bandwidth {report['bandwidth_hz']:.0f} Hz "

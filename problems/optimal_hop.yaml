@@ -1,6 +1,6 @@
 # The optimal voltage profile of one steady hop (leap-opt optimize).
 # Model: the shipped Table I model (k = 771 N/m at 10 % damping); --set changes it.
-name: optimal hop, 10 % damping
+name: optimal steady hop
 model: ../models/leap_table1.yaml
 # height: maximise the apex foot clearance; energy / copper_loss: least energy per hop at
 # required_height_m or more (default: the bang-bang orbit's height)

@@ -15,6 +15,7 @@ from leap_opt import load_model
 from leap_opt.codesign import (DesignVariable, design_for_ratio, load_codesign_problem,
                                run_codesign)
 from leap_opt.orbit import periodic_orbit
+from leap_opt.status import Status
 from leap_opt.sweep import StiffnessGrid, SweepProblem, run_sweep
 
 LEAP_OPT = Path(sys.executable).with_name("leap-opt")
@@ -89,7 +90,8 @@ def test_energy_objective_finds_the_cheapest_design_that_reaches_the_height():
             assert orbit.electrical_energy_per_hop_J >= result.energy_per_hop_J - 1e-6
     too_high = design_for_ratio(dataclasses.replace(problem, required_height_m=0.2), model,
                                 0.10)
-    assert too_high.status.startswith("infeasible: the highest steady hop is 0.041")
+    assert too_high.status == Status.INFEASIBLE
+    assert too_high.message.startswith("the highest steady hop is 0.041")
 
 
 def _run(*args: str, cwd: Path) -> subprocess.CompletedProcess:
@@ -178,7 +180,8 @@ def test_codesign_with_the_optimal_controller_reports_both_laws(tmp_path, write_
     assert proc.returncode == 0, proc.stderr
     bang_bang, optimal = json.loads(proc.stdout)["results"]
     assert (bang_bang["controller"], optimal["controller"]) == ("bang-bang", "optimal")
-    assert optimal["status"].startswith("optimal; replay")
+    assert optimal["status"] == "optimal" and optimal["message"].startswith("IPOPT converged; "
+                                                                           "replay")
     # the bang-bang optimum is where the joint design starts, and the profile can only add
     assert optimal["height_m"] >= bang_bang["height_m"]
     assert 400 <= optimal["design"]["spring.stiffness_N_m"] <= 1200

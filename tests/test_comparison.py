@@ -13,8 +13,10 @@ import pytest
 from conftest import error_lines
 
 from leap_opt import load_model, simulate
-from leap_opt.comparison import (CONTROLLER_NAMES, compare_controllers, comparison_rows,
-                                 load_comparison_problem, mismatch_cases, recovery_hops)
+from leap_opt.comparison import (compare_controllers, load_comparison_problem, mismatch_cases,
+                                 recovery_hops)
+from leap_opt.registry import CONTROLLER_NAMES
+from leap_opt.status import Status
 from leap_opt.orbit import periodic_orbit
 from test_cli import run
 
@@ -51,9 +53,14 @@ def test_every_controller_runs_and_is_reported(comparison, rows):
         assert abs(row.recovery.heights_m[0] / row.nominal.height_m - 1) > 0.05
         assert row.recovery_hops > 1
         assert 0 < row.nominal.efficiency < 1
-    columns = comparison_rows(comparison)
+    columns = comparison.controller_columns()
     assert columns["controller"] == list(CONTROLLER_NAMES)
     assert {f"height_m_{case}" for case in cases} <= set(columns)
+    table = comparison.to_pandas("robustness")  # long: a row per controller and case
+    assert len(table) == len(CONTROLLER_NAMES) * (1 + len(cases))
+    m1 = table[(table.controller == "bang-bang") & (table.case == "m1+20%")]
+    assert m1.field.item() == "torso_mass_kg" and m1.factor.item() == pytest.approx(1.2)
+    assert m1.height_m.item() == rows["bang-bang"].robustness["m1+20%"]
 
 
 @pytest.mark.slow
@@ -108,7 +115,8 @@ def test_a_failed_design_is_listed_and_the_others_run(model):
                                   requested_height_m=1.0, duration_s=1.0)
     rows = compare_controllers(problem, model, problem_path=path).rows
     assert rows[0].status == "ok" and rows[0].nominal.height_m > 0
-    assert rows[1].status.startswith("infeasible: requested height 1 m is out of reach")
+    assert rows[1].status == Status.INFEASIBLE
+    assert rows[1].message.startswith("requested height 1 m is out of reach")
     assert rows[1].nominal is None
 
 
@@ -146,7 +154,8 @@ def test_cli_writes_the_comparison(tmp_path, write_yaml):
         assert set(entry["robustness"]["heights_m"]) == {"m1-20%", "m1+20%", "b-20%", "b+20%",
                                                          "Kf-20%", "Kf+20%"}
     assert sorted(p.name for p in out.iterdir()) == ["apex_heights.csv", "comparison.csv",
-                                                    "comparison.png", "manifest.json"]
+                                                    "comparison.png", "manifest.json",
+                                                    "robustness.csv"]
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["solver"]["designs"]["servo-bang-bang"]["bandwidth_hz"] > 0
     assert manifest["results"]["controllers"][0]["name"] == "bang-bang"

@@ -23,6 +23,7 @@ from leap_opt.model import with_fields
 from leap_opt.orbit import periodic_orbit
 from leap_opt.errors import Interrupted
 from leap_opt.schema import build
+from leap_opt.status import Status
 from leap_opt.sweep import (Axis, Samples, StiffnessGrid, SweepProblem, Uncertain,
                             load_sweep_problem, run_sweep)
 
@@ -117,8 +118,8 @@ def test_a_failing_point_is_recorded_and_the_sweep_goes_on(monkeypatch):
     problem = fig4(StiffnessGrid(600, 800, 3), (0.1,), duration_s=1.0)
     result = run_sweep(problem, load_model(), workers=1)
     assert result.column("spring.stiffness_N_m").tolist() == [600, 700, 800]
-    assert result.column("status").tolist() == ["ok", 'failed: cvodes failed: "CV_CONV_FAILURE"',
-                                                "ok"]
+    assert result.column("status").tolist() == ["ok", "failed", "ok"]
+    assert result.points[1].message == 'cvodes failed: "CV_CONV_FAILURE"'
     assert np.isnan(result.points[1].height_m) and result.failures == 1
     assert result.best()[0]["spring.stiffness_N_m"] in (600, 800)
 
@@ -130,11 +131,12 @@ def test_an_invalid_sample_is_a_failed_point():
                            duration_s=1.0)
     result = run_sweep(problem, load_model(), workers=1)
     masses = result.column("torso_mass_kg")
-    for mass, status in zip(masses, result.column("status")):
+    for mass, point in zip(masses, result.points):
         if mass <= 0:
-            assert status.startswith("failed: invalid point: torso_mass_kg: must be > 0")
+            assert point.status == Status.FAILED
+            assert point.message.startswith("invalid point: torso_mass_kg: must be > 0")
         else:
-            assert status == "ok"
+            assert point.status == Status.OK
     assert (masses <= 0).any() and (masses > 0).any()
 
 

@@ -12,6 +12,7 @@ from leap_opt import Integration, load_model, simulate
 from leap_opt.dynamics import physical_parameters
 from leap_opt.model import with_fields
 from leap_opt.ocp import interval_function, optimal_hop
+from leap_opt.status import Status
 from leap_opt.tracking import (design_profile_tracker, finite_horizon_lqr,
                                stance_linearisation)
 
@@ -96,4 +97,4 @@ def test_tracker_holds_the_height_nearer_than_the_open_loop_with_a_stronger_coil
 def test_a_failed_hop_cannot_be_tracked(model, hop):
     import dataclasses
     with pytest.raises(ValueError, match="nothing to track"):
-        design_profile_tracker(model, dataclasses.replace(hop, status="infeasible"))
+        design_profile_tracker(model, dataclasses.replace(hop, status=Status.INFEASIBLE))
