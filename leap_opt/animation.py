@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import base64
 import tempfile
+import textwrap
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -45,6 +46,8 @@ _HEADROOM = 0.15  # above the torso's highest top
 
 # The frame's layout [in]: fixed, so that no frame moves anything (and none is laid out anew).
 _AXES_WIDTH_IN, _LEFT_IN, _BOTTOM_IN, _TOP_IN = 2.6, 0.75, 0.15, 1.0
+#: Height of one more line of the title (7 points and its spacing) [in]
+_TITLE_LINE_IN = 0.12
 _BAR_GAP_IN, _BAR_WIDTH_IN, _RIGHT_IN = 0.15, 0.15, 0.8
 
 
@@ -189,13 +192,14 @@ def _readout(time_s: float, in_stance: bool, foot_mm: float, torso_mm: float,
             f"coil I       = {round(current_A, 2) + 0.0:+5.2f} A")
 
 
-def _frame_figure(x_mm: tuple[float, float], y_mm: tuple[float, float],
-                  dpi: float) -> tuple[Figure, Axes, Axes]:
+def _frame_figure(x_mm: tuple[float, float], y_mm: tuple[float, float], dpi: float,
+                  title_lines: int = 1) -> tuple[Figure, Axes, Axes]:
     """A figure whose drawing axes show ``x_mm`` by ``y_mm`` [mm] at equal scale, with a
-    colour bar's axes beside it; whole pixels at ``dpi``."""
+    colour bar's axes beside it, and room above for a title of ``title_lines`` lines; whole
+    pixels at ``dpi``."""
     axes_height_in = _AXES_WIDTH_IN * (y_mm[1] - y_mm[0]) / (x_mm[1] - x_mm[0])
     width_in = _LEFT_IN + _AXES_WIDTH_IN + _BAR_GAP_IN + _BAR_WIDTH_IN + _RIGHT_IN
-    height_in = _BOTTOM_IN + axes_height_in + _TOP_IN
+    height_in = _BOTTOM_IN + axes_height_in + _TOP_IN + _TITLE_LINE_IN * (title_lines - 1)
     width_in, height_in = (round(v * dpi) / dpi for v in (width_in, height_in))
     fig = Figure(figsize=(width_in, height_in), dpi=dpi)
     ax = fig.add_axes((_LEFT_IN / width_in, _BOTTOM_IN / height_in,
@@ -259,12 +263,14 @@ def animate(result: SimulationResult, path: str | Path | None = None, *, fps: fl
     size = 1000.0 * (m.stroke.max_m - m.stroke.min_m)  # the parts' sizes scale with the stroke
     bottom = min(float(foot_mm.min()), 0.0) - _GROUND_DEPTH * size
     top = float(torso_mm.max()) + (_TORSO_HEIGHT + _HEADROOM) * size
+    title = textwrap.fill(f"{m.label}: k = {m.spring.stiffness_N_m:g} N/m, played at "
+                          f"{speed:g}x real speed", 64)
     fig, ax, bar_ax = _frame_figure((-_GROUND_HALF_WIDTH * size, _GROUND_HALF_WIDTH * size),
-                                    (bottom, top), dpi)
+                                    (bottom, top), dpi, title.count("\n") + 1)
     ax.set_ylabel("height above the ground [mm]")
     ax.grid(axis="y", alpha=0.3)
-    fig.suptitle(f"{m.label}: k = {m.spring.stiffness_N_m:g} N/m, played at {speed:g}x real "
-                 "speed", fontsize=8)
+    fig.suptitle(title, fontsize=7, va="top", y=1 - 0.06 / fig.get_figheight())
+
     readout = ax.set_title("", loc="left", fontsize=8, family="monospace")
     hopper = _Hopper(ax, size, bottom)
     fig.colorbar(ScalarMappable(Normalize(-limit_A, limit_A), CURRENT_COLORMAP), cax=bar_ax,

@@ -323,7 +323,7 @@ def _highest(evaluate: _Evaluator, problem: CodesignProblem, first: DesignVariab
 def _outcome(found: Any) -> tuple[Status, str]:
     """The status and message of a scipy optimiser's result."""
     if found.success:
-        return Status.OPTIMAL, "converged"
+        return Status.OPTIMAL, ""
     return Status.NOT_CONVERGED, str(found.message)
 
 
@@ -347,7 +347,7 @@ def _polish(evaluate: _Evaluator, problem: CodesignProblem, x: np.ndarray,
             if found.fun < cost(x[i]) and abs(found.x - x[i]) > v.tolerance:
                 x[i], moved = found.x, True
         if not moved:
-            return x, Status.OPTIMAL, "converged"
+            return x, Status.OPTIMAL, ""
     return x, Status.NOT_CONVERGED, f"still moving after {sweeps} coordinate sweeps"
 
 
@@ -397,7 +397,7 @@ def _least_energy(evaluate: _Evaluator, problem: CodesignProblem, first: DesignV
     x = np.array([min(feasible, key=energy), *rest])
     if problem.design[1:]:
         return _constrained(evaluate, problem, x)
-    return x, Status.OPTIMAL, "converged"
+    return x, Status.OPTIMAL, ""
 
 
 def _scaled(problem: CodesignProblem):

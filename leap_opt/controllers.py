@@ -173,8 +173,15 @@ class VoltageProfile:
     durations_s: tuple[tuple[float, ...], ...]
     voltages_V: tuple[tuple[float, ...], ...]
 
+    def __repr__(self) -> str:
+        intervals = [len(d) for d in self.durations_s]
+        volts = [v for phase in self.voltages_V for v in phase]
+        return (f"VoltageProfile({' + '.join(map(str, intervals))} intervals over "
+                f"{', '.join(HOP_PHASES)}; {min(volts):.3g} .. {max(volts):.3g} V)")
+
     @classmethod
     def from_arrays(cls, durations_s: Sequence[Sequence[float]],
+
                     voltages_V: Sequence[Sequence[float]]) -> VoltageProfile:
         """A profile from per-phase arrays (any sequences of numbers; negative durations, the
         round-off of an optimiser's empty phase, count as zero)."""

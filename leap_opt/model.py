@@ -266,5 +266,6 @@ def load_problem_model(problem: NamesModelFile, problem_path: str | Path | None,
     (:func:`load_model`)."""
     if path is None and problem.model is not None:
         folder = Path(problem_path).parent if problem_path is not None else Path.cwd()
-        path = folder / problem.model
+        path = os.path.normpath(folder / problem.model)
+
     return load_model(path, overrides)

@@ -127,7 +127,14 @@ def _short(status: str) -> str:
     return textwrap.shorten(status, width=80, placeholder=" ...")
 
 
-def _best_marker(ax: Axes, x: float, height_m: float, colour: str) -> Line2D:
+def _title(ax: Axes, what: str, model: Model) -> None:
+    """A title over ``ax`` alone (the legend beside it keeps clear): what it shows, then the
+    model's :attr:`~leap_opt.model.Model.label`, wrapped to the axes' width."""
+    ax.set_title(what + "\n" + textwrap.fill(model.label, 110), fontsize=9)
+
+
+def _best_marker(
+ax: Axes, x: float, height_m: float, colour: str) -> Line2D:
     """The open circle that marks a curve's best point."""
     return ax.plot(x, 1000 * height_m, "o", mfc="none", mew=1.5, ms=8, color=colour)[0]
 
@@ -164,8 +171,7 @@ def plot_sweep(result: SweepResult, path: Path) -> None:
             _plot_curves(result, fig, ax)
     how = (f"{problem.duration_s:g}-s trials" if problem.method == "simulate"
            else "periodic orbits")
-    ax.set_title(f"{problem.name}: {result.model.label}, {how} ({result.integration.engine} "
-                 "engine)", fontsize=10)
+    _title(ax, f"{problem.name}: {how} ({result.integration.engine} engine)", result.model)
     fig.savefig(path, dpi=120)
 
 
@@ -315,7 +321,7 @@ def plot_codesign(codesign: Codesign, out: Path) -> None:
     laws = " and ".join(dict.fromkeys(
         "bang-bang law (periodic orbits)" if r.controller == "bang-bang"
         else "optimal profile (IPOPT)" for r in results))
-    ax.set_title(f"{codesign.problem.name}: {codesign.model.label}, {laws}", fontsize=10)
+    _title(ax, f"{codesign.problem.name}: {laws}", codesign.model)
     ax.grid(alpha=0.3)
     _outside_legend(fig, curves + stars)
     fig.savefig(out, dpi=120)
@@ -367,44 +373,48 @@ def plot_optimal_hop(hop: OptimalHop, model: Model, path: Path) -> None:
 def plot_comparison(comparison: Comparison, path: Path) -> None:
     """Apex heights over time for every controller, nominal and after the drop (top), energy
     per hop against steady height, and the steady heights with the model mismatched
-    (bottom)."""
-    fig = Figure(figsize=(14, 9), layout="constrained")
+    (bottom). One legend names the controllers; a controller without a result is listed
+    under the figure with its status."""
+    fig = Figure(figsize=(14, 9.5), layout="constrained")
     (nominal_ax, drop_ax), (energy_ax, robust_ax) = fig.subplots(2, 2)
     problem, rows = comparison.problem, comparison.rows
     cases = comparison.cases
     width = 0.8 / max(len(rows), 1)
     markers = "osD^vP"
+    entries: list[tuple[Any, str]] = []
     for i, row in enumerate(rows):
         colour, marker = f"C{i}", markers[i % len(markers)]
-        if row.nominal is not None:
-            nominal_ax.plot(row.nominal.apex_times_s, 1000 * row.nominal.apex_heights_m, ".-",
-                            ms=4, lw=1, color=colour, label=row.name)
+        if row.nominal is None:
+            continue
+        nominal_ax.plot(row.nominal.apex_times_s, 1000 * row.nominal.apex_heights_m, ".-",
+                        ms=4, lw=1, color=colour)
         if row.recovery is not None:
             drop = row.recovery
             drop_ax.plot(np.concatenate([[0.0], drop.times_s]),
                          1000 * np.concatenate([[drop.lift_height_m], drop.heights_m]), ".-",
-                         ms=4, lw=1, color=colour, label=row.name)
-            if row.nominal is not None:
-                band = row.nominal.height_m * np.array([1 - problem.recovery_tolerance,
-                                                        1 + problem.recovery_tolerance])
-                drop_ax.axhspan(*(1000 * band), color=colour, alpha=0.08)
-        if row.nominal is not None and np.isfinite(row.nominal.energy_per_hop_J):
-            energy_ax.plot(row.nominal.energy_per_hop_J, 1000 * row.nominal.height_m, marker,
-                           ms=9, mfc="none", mew=2, color=colour, label=row.name)
+                         ms=4, lw=1, color=colour)
+            band = row.nominal.height_m * np.array([1 - problem.recovery_tolerance,
+                                                    1 + problem.recovery_tolerance])
+            drop_ax.axhspan(*(1000 * band), color=colour, alpha=0.08)
+        # later markers smaller and on top, so that controllers at one point all show
+        energy_ax.plot(row.nominal.energy_per_hop_J, 1000 * row.nominal.height_m, marker,
+                       ms=16 - 1.6 * i, mfc="none", mew=2, color=colour, zorder=3 + i,
+                       clip_on=False)
+        entries.append((Line2D([], [], color=colour, marker=marker, mfc="none", mew=2, lw=1),
+                        row.name))
         if row.robustness:
             heights = [1000 * row.robustness[case] for case in cases]
             robust_ax.bar(np.arange(len(cases)) + (i - (len(rows) - 1) / 2) * width, heights,
-                          width, color=colour, label=row.name)
-            if row.nominal is not None:
-                robust_ax.hlines(1000 * row.nominal.height_m, -0.5, len(cases) - 0.5,
-                                 color=colour, lw=0.8, ls=":")
+                          width, color=colour)
+            robust_ax.hlines(1000 * row.nominal.height_m, -0.5, len(cases) - 0.5,
+                             color=colour, lw=0.8, ls=":")
+    energy_ax.margins(0.15)  # no marker on the axes' edges
     nominal_ax.set_title("nominal model, from the model's initial state", fontsize=10)
-    drop_ax.set_title(f"after a drop from {problem.drop_factor:g}x the steady height in the "
-                      f"middle of steady hopping (bands: +-{100 * problem.recovery_tolerance:g} "
-                      f"%)", fontsize=10)
+    drop_ax.set_title(f"after a drop from {problem.drop_factor:g}x the steady height (bands: "
+                      f"+-{100 * problem.recovery_tolerance:g} % of it)", fontsize=10)
     energy_ax.set_title("steady hop, nominal model", fontsize=10)
-    robust_ax.set_title("steady height with the model mismatched (dotted: nominal)",
-                        fontsize=10)
+    robust_ax.set_title("steady height with the model mismatched: bars, one per controller "
+                        "(dotted: its nominal height)", fontsize=10)
     nominal_ax.set_xlabel("time [s]")
     drop_ax.set_xlabel("time since the lift [s]")
     for ax in (nominal_ax, drop_ax):
@@ -415,13 +425,13 @@ def plot_comparison(comparison: Comparison, path: Path) -> None:
     robust_ax.set_ylabel("steady apex height [mm]")
     for ax in (nominal_ax, drop_ax, energy_ax, robust_ax):
         ax.grid(alpha=0.3)
-    for ax in (nominal_ax, energy_ax):
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=8)
-    if not any(row.nominal is not None for row in rows):
-        nominal_ax.text(0.5, 0.5, "no controller has results:\n" + "\n".join(
-            f"{row.name}: {row.status}"[:90] for row in rows), transform=nominal_ax.transAxes,
-            ha="center", va="center", fontsize=9)
+    entries.append((Line2D([], [], color="0.3", lw=0.8, ls=":"), "nominal height (bars)"))
+    for row in rows:
+        if row.nominal is None:  # listed, so that it does not vanish without a word
+            note = textwrap.fill(status_text(row.status, row.message), 40)
+            entries.append((Line2D([], [], ls="none", marker="x", color="C3"),
+                            f"{row.name}: no result\n{note}"))
+    _outside_legend(fig, entries)
     fig.suptitle(f"{problem.name}: {comparison.model.label}, k = "
                  f"{comparison.model.spring.stiffness_N_m:g} N/m", fontsize=11)
     fig.savefig(path, dpi=110)

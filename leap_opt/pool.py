@@ -200,7 +200,11 @@ class DaskPool:
         good, their nannies start no others), then :meth:`close`."""
         if self._futures:
             self._client.cancel(self._futures)
+        quiet = logging.getLogger("distributed")
+        level = quiet.level
         if self._cluster is not None:
+            # its scheduler, in this process, would log the connections the kills break
+            quiet.setLevel(logging.CRITICAL)
             for nanny in self._cluster.workers.values():
                 nanny.close_gracefully()
         for pid in self._local_pids:
@@ -208,7 +212,10 @@ class DaskPool:
                 os.kill(pid, signal.SIGKILL)
             except ProcessLookupError:
                 pass
-        self.close()
+        try:
+            self.close()
+        finally:
+            quiet.setLevel(level)
 
 
 def executor(workers: int, scheduler: str | None = None) -> LocalPool | DaskPool:

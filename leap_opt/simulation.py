@@ -68,22 +68,23 @@ class EnergyAudit:
         return {**terms, "residual_J": self.residual_J}
 
     def report(self) -> str:
-        """The books in one line, every term shown so that they add up: what came in, then
-        the losses, the change of the stored energies and the residual [J]."""
-        sources = [f"electrical {self.electrical_in_J:.2f} J"]
+        """The books as one equation [J], every term shown so that it adds up: the energy
+        that came in (electrical, and any Kf - Kb mismatch or lift) equals the losses plus the
+        change of the stored energies plus the residual."""
+        sources = [f"electrical {self.electrical_in_J:.3f}"]
         if self.emf_mismatch_J:
-            sources.append(f"Kf - Kb mismatch {self.emf_mismatch_J:+.2f} J")
+            sources.append(f"Kf - Kb mismatch {self.emf_mismatch_J:.3f}")
         if self.lift_work_J:
-            sources.append(f"lift {self.lift_work_J:.2f} J")
+            sources.append(f"lift {self.lift_work_J:.3f}")
         stored = (self.kinetic_change_J + self.gravity_change_J + self.spring_change_J
                   + self.magnetic_change_J)
         drawn = self.electrical_in_J
-        share = f"{abs(self.residual_J) / drawn:.1e} of in" if drawn > 1e-9 else "no input"
-        return (f"energy in: {' + '.join(sources)} = losses: copper {self.copper_loss_J:.2f}, "
-                f"damper {self.damper_loss_J:.2f}, contacts {self.contact_loss_J:.2f} J; "
-                f"stored change {stored:+.2f} J (kinetic {self.kinetic_change_J:+.2f}, gravity "
-                f"{self.gravity_change_J:+.2f}, spring {self.spring_change_J:+.2f}, magnetic "
-                f"{self.magnetic_change_J:+.2f}); residual {self.residual_J:.2e} J ({share})")
+        share = f"{abs(self.residual_J) / drawn:.1e} of the input" if drawn > 1e-9 else "no input"
+        return (f"energy [J]: {' + '.join(sources)} = copper {self.copper_loss_J:.3f} + damper "
+                f"{self.damper_loss_J:.3f} + contacts {self.contact_loss_J:.3f} + stored "
+                f"change {stored:.3f} (kinetic {self.kinetic_change_J:.3f}, gravity "
+                f"{self.gravity_change_J:.3f}, spring {self.spring_change_J:.3f}, magnetic "
+                f"{self.magnetic_change_J:.3f}) + residual {self.residual_J:.1e} ({share})")
 
 
 @dataclass(frozen=True)

@@ -33,6 +33,7 @@
 import math
 import os
 
+# %matplotlib inline
 import matplotlib.pyplot as plt
 import numpy as np
 

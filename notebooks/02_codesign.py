@@ -43,6 +43,7 @@ import dataclasses
 import os
 import time
 
+# %matplotlib inline
 import matplotlib.pyplot as plt
 import numpy as np
 
@@ -189,7 +190,8 @@ fig.tight_layout()
 # %% [markdown]
 # Just above the period-doubling region the largest multiplier is tiny: the hop forgets a
 # perturbation within one bounce. At some stiffness it jumps to about 0.4-0.7 and then grows
-# slowly, and more damping keeps it smaller, so the hop settles faster. As section 3 shows, the
+# slowly; in the full run, with three damping ratios, more damping keeps it smaller, so the hop
+# settles faster (quick mode has 10 % damping and five stiffnesses only). As section 3 shows, the
 # jump lies at the co-design optimum. With softer springs the leg bottoms out every hop on its
 # nearly plastic lower stop, which wipes out most of a perturbation. Every multiplier stays well
 # inside the unit circle over the rest of the range.
@@ -219,8 +221,15 @@ for ratio, r in designs.items():
           f"{r.wall_time_s:>8.1f}")
 print("  slopes and dh/dk in um of height per N/m of stiffness (the slopes are difference "
       "quotients over 5 N/m),\n  curvature in um per (N/m)^2")
+if len(designs) > 1:
+    by_damping = sorted(designs.items())  # least damping first
+    stiffer = all(a.design[K_PATH] > b.design[K_PATH] for (_, a), (_, b)
+                  in zip(by_damping, by_damping[1:]))
+    higher = all(a.height_m > b.height_m for (_, a), (_, b) in zip(by_damping, by_damping[1:]))
+    print(f"  less damping, stiffer optimum: {stiffer}; less damping, higher hop: {higher}")
 for row in sweep.best():
     r = designs.get(row["spring.damping_ratio"])
+
     if r is not None:
         print(f"  ratio {row['spring.damping_ratio']:g}: the sweep's best grid point "
               f"{row['spring.stiffness_N_m']:.0f} N/m, {100 * row['height_m']:.2f} cm; the optimum "
@@ -228,9 +237,10 @@ for row in sweep.best():
 
 # %% [markdown]
 # The 10 % curve peaks close to the ~600 N/m the paper reports for simulation and hardware
-# (the grid sweep cannot tell 600 from 800 N/m here; the optimum lies between them). Less
-# damping moves the optimum to stiffer springs and raises it. A spring within roughly ±5 % of
-# the optimal stiffness loses less than 5 % of the height.
+# (the grid sweep cannot tell 600 from 800 N/m here; the optimum lies between them). In the
+# full run, less damping moves the optimum to stiffer springs and raises it (the cell above
+# prints the comparison when it has more than one damping ratio). A spring within roughly
+# ±5 % of the optimal stiffness loses less than 5 % of the height.
 #
 # The difference quotients either side of the optimum are large and of opposite sign, tens of
 # micrometres of height per N/m, while the exact gradient at the optimum is small. Together
@@ -411,8 +421,9 @@ fig.tight_layout()
 # %% [markdown]
 # The later the coil switches off, the higher the hop, and the optimum sits on the upper
 # bound of the threshold. The gradient with respect to the threshold is still positive there,
-# while the one with respect to the stiffness is about zero. The best stiffness moves up a
-# little with the threshold, by about 80 N/m over the 12 mm of thresholds. Here the bound, not
+# while the one with respect to the stiffness is about zero. In the full run the profile shows
+# the best stiffness moving up a little with the threshold, by about 80 N/m over the 12 mm of
+# thresholds (quick mode skips the profile). Here the bound, not
 # the model, ends the search. A threshold at the full 63.5-mm stroke would never switch the
 # coil off.
 

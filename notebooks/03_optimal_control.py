@@ -40,6 +40,7 @@ import dataclasses
 import os
 import time
 
+# %matplotlib inline
 import matplotlib.pyplot as plt
 import numpy as np
 

@@ -34,6 +34,7 @@ import os
 import time
 
 import control
+# %matplotlib inline
 import matplotlib.pyplot as plt
 import numpy as np
 

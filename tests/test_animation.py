@@ -77,8 +77,12 @@ def test_the_coil_colour_follows_the_current(result, tmp_path):
     drawing = slice(0, int(frames[0].shape[1] * 3.35 / 4.45))  # left of the colour bar
 
     def reds_and_blues(frame: np.ndarray) -> tuple[int, int]:
-        r, b = frame[:, drawing, 0], frame[:, drawing, 2]
-        return int((r - b > 50).sum()), int((b - r > 50).sum())
+        # a hue is red (blue) when its channel leads both others: the spring's green blended
+        # with the grey parts in the GIF's palette gives teal, which is neither
+        r, g, b = (frame[:, drawing, i] for i in range(3))
+        return (int(((r - b > 50) & (r - g > 30)).sum()),
+                int(((b - r > 50) & (b - g > 30)).sum()))
+
 
     reds, blues = reds_and_blues(frames[int(current.argmax())])
     assert reds > 100 and blues == 0

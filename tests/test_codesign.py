@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from conftest import error_lines
 
@@ -23,9 +24,33 @@ STIFFNESS = DesignVariable("spring.stiffness_N_m", 200.0, 3000.0, 1.0)
 
 
 @pytest.fixture(scope="module")
-def default_results():
+def default_codesign():
     problem, _ = load_codesign_problem()
-    return {r.damping_ratio: r for r in run_codesign(problem, load_model())}
+    return run_codesign(problem, load_model())
+
+
+@pytest.fixture(scope="module")
+def default_results(default_codesign):
+    return {r.damping_ratio: r for r in default_codesign}
+
+
+@pytest.mark.slow
+def test_a_codesign_as_tables_and_a_report(default_codesign):
+    results = default_codesign.to_pandas()
+    assert list(results["damping_ratio"]) == [0.0, 0.05, 0.1]
+    assert list(results["status"]) == ["optimal"] * 3
+    np.testing.assert_array_equal(results["spring.stiffness_N_m"],
+                                  [r.design["spring.stiffness_N_m"] for r in default_codesign])
+    points = default_codesign.to_pandas("points")
+    assert len(points) == sum(len(r.points) for r in default_codesign)
+    assert points.groupby("damping_ratio")["height_m"].max().to_numpy() == pytest.approx(
+        results["height_m"].to_numpy(), rel=1e-3)  # no evaluated design beats an optimum
+    # to the 1-N/m tolerance, with the unit: "681 N/m", not "681.525547"
+    row = default_codesign.report().splitlines()[-1]
+    k = default_codesign[-1].design["spring.stiffness_N_m"]
+    assert f"{k:.0f} N/m" in row and f"{k:.2f}" not in row
+    assert len(repr(default_codesign[-1])) < 200 and len(repr(default_codesign)) < 120
+
 
 
 @pytest.mark.slow

@@ -29,6 +29,9 @@ def _stderr_text(nb) -> str:
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
 def test_notebook_executes(path: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("LEAP_OPT_QUICK", "1")  # the kernel inherits this process's environment
+    # a headless machine's usual setting: the notebooks choose the inline backend themselves
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+
     nb = jupytext.read(path)
     client = nbclient.NotebookClient(nb, timeout=300, kernel_name="python3",
                                      resources={"metadata": {"path": str(tmp_path)}})

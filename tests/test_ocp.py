@@ -46,7 +46,23 @@ def test_optimal_height_replays_in_the_simulator(highest):
     assert highest.replay.energy_per_hop_J == pytest.approx(highest.energy_per_hop_J, rel=0.02)
 
 
+def test_the_hop_as_a_table_runs_apex_to_apex(highest):
+    table = highest.to_pandas()
+    # (a phase starts where the previous one's intervals end, to round-off)
+    assert table["time_s"].iloc[0] == 0 and np.diff(table["time_s"]).min() > -1e-12
+
+    assert table["time_s"].iloc[-1] == pytest.approx(highest.period_s)
+    # a periodic hop: it starts and ends at the apex height, at rest
+    assert table["foot_height_m"].iloc[[0, -1]].to_numpy() == pytest.approx(
+        [highest.height_m] * 2, rel=1e-6)
+    assert list(dict.fromkeys(table["phase"])) == ["flight_down", "stance", "flight_up",
+                                                   "locked_ascent"]
+    assert "OptimalHop(optimal, objective height" in repr(highest)
+    assert len(repr(highest)) < 150 and len(repr(highest.controller())) < 150
+
+
 def test_optimal_beats_the_bang_bang_orbit(highest):
+
     # the bang-bang input is feasible for the problem, so the optimum is at least as high
     assert highest.bang_bang.stable
     assert highest.height_m >= highest.bang_bang.apex_height_m
