@@ -23,7 +23,7 @@ from .codesign import check_design, load_codesign_problem, run_codesign
 from .comparison import compare_controllers, load_comparison_problem
 from .errors import InputError, Interrupted, LeapOptError
 from .integration import ENGINES, METHODS, Integration
-from .io import RunFolder, run_inputs, to_json
+from .io import RunFolder, StudyFolder, run_inputs, to_json
 from .model import DAMPING_FIELDS, load_model, load_problem_model
 from .ocp import INTEGRATORS as OCP_INTEGRATORS
 from .ocp import OBJECTIVES as OCP_OBJECTIVES
@@ -245,12 +245,20 @@ def _simulate(args: argparse.Namespace) -> int:
         inputs = {"model_file": model.source, "overrides": args.set,
                   "model": model.to_dict(), "duration_s": args.duration}
         run.write_manifest("simulate", inputs, result.solver.to_dict())
-    if args.json:
-        print(to_json({**result.summary(), "output_dir": str(run.final)}))
-    else:
-        print(result.report())
-        print(f"  wrote {run.final}/ ({', '.join(run.files)})")
+    _show(args, result.summary(), result.report(), run)
     return 0
+
+
+def _show(args: argparse.Namespace, summary: dict[str, Any], report: str,
+          folder: RunFolder | StudyFolder) -> None:
+    """Print the result: one JSON object (``summary`` and the folder) with ``--json``, else
+    the human ``report`` and what was written where."""
+    where = folder.final if isinstance(folder, RunFolder) else folder.path
+    if args.json:
+        print(to_json({**summary, "output_dir": str(where)}))
+    else:
+        print(report)
+        print(f"  wrote {where}/ ({', '.join(folder.files)})")
 
 
 def _refuse_overrides(overrides: Sequence[str], fields: Sequence[str], why: str) -> None:
@@ -278,11 +286,7 @@ def _sweep(args: argparse.Namespace) -> int:
               unit="point", file=sys.stderr, disable=None, leave=False) as bar:
         result, folder = run_study(problem, model, inputs, out=args.out, resume=args.resume,
                                    workers=args.workers, progress=bar.update)
-    if args.json:
-        print(to_json({**result.to_dict(), "output_dir": str(folder.path)}))
-    else:
-        print(result.report())
-        print(f"  wrote {folder.path}/ ({', '.join(folder.files)})")
+    _show(args, result.to_dict(), result.report(), folder)
     if result.failures == len(result.points):
         first = result.points[0]
         print(f"every sweep point failed; the first: {status_text(first.status, first.message)}",
@@ -312,11 +316,7 @@ def _codesign(args: argparse.Namespace) -> int:
                   "wall_time_s": codesign.wall_time_s}
         run.write_manifest("codesign", run_inputs(problem_path, model, args.set, problem),
                            solver)
-    if args.json:
-        print(to_json({**codesign.summary(), "output_dir": str(run.final)}))
-    else:
-        print(codesign.report())
-        print(f"  wrote {run.final}/ ({', '.join(run.files)})")
+    _show(args, codesign.summary(), codesign.report(), run)
     if codesign.failures:
         first = codesign.failures[0]
         print(f"{len(codesign.failures)} of {len(codesign)} damping ratios have no design: "
@@ -355,11 +355,7 @@ def _optimize(args: argparse.Namespace) -> int:
         hop.write(run)
         run.write_manifest("optimize", run_inputs(problem_path, model, args.set, problem),
                            hop.solver, results=summary)
-    if args.json:
-        print(to_json({**summary, "output_dir": str(run.final)}))
-    else:
-        print(hop.report())
-        print(f"  wrote {run.final}/ ({', '.join(run.files)})")
+    _show(args, summary, hop.report(), run)
     if not hop.success:
         print(status_text(hop.status, hop.message), file=sys.stderr)
         return 1
@@ -406,11 +402,7 @@ def _compare(args: argparse.Namespace) -> int:
         run.write_manifest("compare-controllers",
                            run_inputs(problem_path, model, args.set, problem), solver,
                            results=summary)
-    if args.json:
-        print(to_json({**summary, "output_dir": str(run.final)}))
-    else:
-        print(comparison.report())
-        print(f"  wrote {run.final}/ ({', '.join(run.files)})")
+    _show(args, summary, comparison.report(), run)
     if comparison.failures:
         print(f"{len(comparison.failures)} of {len(comparison.rows)} controllers have no "
               "result: " + "; ".join(f"{r.name}: {status_text(r.status, r.message)}"
