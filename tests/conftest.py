@@ -9,6 +9,7 @@ installs SUNDIALS with leap-opt (``sundials4py``): there a missing compiled engi
 from __future__ import annotations
 
 import os
+import signal
 import sys
 from pathlib import Path
 
@@ -22,6 +23,12 @@ MODELS = ROOT / "models"
 PROBLEMS = ROOT / "problems"
 #: The compiled engine must be there (see the module docstring).
 COMPILED_REQUIRED = os.environ.get("CI") == "true" and sys.version_info >= (3, 12)
+
+# Ctrl-C as a terminal delivers it, whatever the caller left: a shell without job control
+# starts its background jobs with SIGINT ignored, and the commands these tests interrupt would
+# inherit that.
+signal.signal(signal.SIGINT, signal.default_int_handler)
+
 
 
 #: How the line begins that the automatic engine prints once per process where it falls back to
