@@ -324,8 +324,9 @@ class SampledLoop:
         sample, _, state, previous, _ = branch
         sample += 1
         q2 = self.sensors.stroke(float(x[State.Q2]))
-        rate = float(x[State.Q2_DOT]) if self.sensors.stroke_resolution_m == 0.0 or sample == 0 else \
-            (q2 - previous) / self.period_s
+        exact_rate = self.sensors.stroke_resolution_m == 0.0 or sample == 0
+        rate = float(x[State.Q2_DOT]) if exact_rate else (q2 - previous) / self.period_s
+
         direction = bang_bang_branch(self.model, q2, rate)
         vmax = self.model.coil.max_voltage_V
         if self.servo is None:
