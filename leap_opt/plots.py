@@ -365,8 +365,11 @@ def plot_optimal_hop(hop: OptimalHop, model: Model, path: Path) -> None:
                 if hop.replay else "")
     bang_bang = (f", bang-bang orbit {1000 * hop.bang_bang.apex_height_m:.2f} mm"
                  if hop.bang_bang else "")
-    fig.suptitle(f"objective {hop.objective} ({hop.status}): apex {1000 * hop.height_m:.2f} mm"
-                 f"{replayed}{bang_bang}; {hop.energy_per_hop_J:.2f} J per hop", fontsize=10)
+    name = hop.problem.name if hop.problem is not None else "optimal hop"
+    fig.suptitle(f"{name}: {textwrap.fill(model.label, 110)}\nobjective {hop.objective} "
+                 f"({hop.status}): apex {1000 * hop.height_m:.2f} mm{replayed}{bang_bang}; "
+                 f"{hop.energy_per_hop_J:.2f} J per hop", fontsize=10)
+
     fig.savefig(path, dpi=110)
 
 
