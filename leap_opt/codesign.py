@@ -40,7 +40,7 @@ from scipy.optimize import brentq, minimize, minimize_scalar
 from .controllers import BangBang, Controller
 from .errors import InputError, LeapOptError
 from .integration import PRECISE_TOLERANCES, Integration, prepared
-from .io import RunFolder, data_frame, shipped_file
+from .io import RunFolder, chosen_frame, shipped_file
 from .model import DAMPING_FIELDS, Model, field_value, with_fields
 from .ocp import DESIGNABLE_FIELDS, OptimalHopProblem, optimal_hop
 from .orbit import Orbit, periodic_orbit
@@ -565,9 +565,7 @@ class Codesign(Sequence[CodesignResult]):
         """A table as a DataFrame: ``results`` (:meth:`rows`) or ``points``
         (:meth:`point_rows`, every design evaluated)."""
         tables = {"results": self.rows, "points": self.point_rows}
-        if table not in tables:
-            raise ValueError(f"table: must be one of {', '.join(tables)}, got {table!r}")
-        return data_frame(tables[table]())
+        return chosen_frame(tables, table)
 
     def summary(self) -> dict[str, Any]:
         """What ``codesign --json`` prints: every result and the wall time."""

@@ -48,7 +48,7 @@ from .controllers import BangBang, Controller
 from .dynamics import State
 from .errors import InfeasibleError, SolverError
 from .integration import SIMULATION_TOLERANCES, Integration, prepared
-from .io import RunFolder, data_frame, shipped_file
+from .io import RunFolder, chosen_frame, shipped_file
 from .model import Model, field_value, with_fields
 from .pool import run_tasks
 from .registry import CONTROLLER_NAMES, CONTROLLERS, DesignContext
@@ -325,9 +325,7 @@ class Comparison:
         (:meth:`apex_columns`)."""
         tables = {"controllers": self.controller_columns,
                   "robustness": self.robustness_columns, "apexes": self.apex_columns}
-        if table not in tables:
-            raise ValueError(f"table: must be one of {', '.join(tables)}, got {table!r}")
-        return data_frame(tables[table]())
+        return chosen_frame(tables, table)
 
     def summary(self) -> dict[str, Any]:
         """What ``compare-controllers --json`` prints (and the manifest records)."""

@@ -23,7 +23,7 @@ import tempfile
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from types import TracebackType
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 import yaml
@@ -108,6 +108,15 @@ def data_frame(columns: Mapping[str, Any]) -> Any:
     behind every result's ``to_pandas()``. pandas is imported here, on first use."""
     import pandas as pd
     return pd.DataFrame(dict(columns))
+
+
+def chosen_frame(tables: Mapping[str, Callable[[], Mapping[str, Any]]], table: str) -> Any:
+    """The DataFrame of ``tables[table]()`` (a result's tables by name, each a function
+    giving its columns); ``ValueError`` naming the choices for an unknown ``table``."""
+    if table not in tables:
+        raise ValueError(f"table: must be one of {', '.join(tables)}, got {table!r}")
+    return data_frame(tables[table]())
+
 
 
 def run_inputs(problem_path: str | Path, model: Any, overrides: Sequence[str],

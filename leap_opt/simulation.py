@@ -22,7 +22,7 @@ from .controllers import BangBang, Controller
 from .dynamics import QUAD_NAMES, STATE_NAMES, STORED_ENERGY_NAMES
 from .hybrid import Event, HybridSolver, Lift
 from .integration import SIMULATION_TOLERANCES, Integration, solver_for
-from .io import RunFolder, data_frame
+from .io import RunFolder, chosen_frame
 from .model import Model
 
 if TYPE_CHECKING:  # matplotlib and pandas are imported where they are used
@@ -219,9 +219,7 @@ class SimulationResult:
         """The run as a DataFrame: ``trajectory`` (:meth:`trajectory_columns`) or ``events``
         (:meth:`event_columns`); unit-suffixed column names."""
         tables = {"trajectory": self.trajectory_columns, "events": self.event_columns}
-        if table not in tables:
-            raise ValueError(f"table: must be one of {', '.join(tables)}, got {table!r}")
-        return data_frame(tables[table]())
+        return chosen_frame(tables, table)
 
     def summary(self) -> dict[str, Any]:
         """What ``simulate --json`` prints: the steady height, the apexes, the energy books,
