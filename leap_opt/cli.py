@@ -34,7 +34,7 @@ from .schema import to_dict
 from .simulation import simulate
 from .status import status_text
 from .sweep import METHODS as SWEEP_METHODS
-from .sweep import check_fields, load_sweep_problem, run_study, study_model
+from .sweep import check_fields, load_sweep_problem, run_study
 
 
 def _positive_float(text: str) -> float:
@@ -282,10 +282,14 @@ def _sweep(args: argparse.Namespace) -> int:
                       "file's axes or samples instead")
     model = load_problem_model(problem, problem_path, args.model, args.set)
     inputs = run_inputs(problem_path, model, args.set, problem)
-    with tqdm(total=len(problem.points(study_model(problem, model))), desc="sweep",
-              unit="point", file=sys.stderr, disable=None, leave=False) as bar:
+    with tqdm(desc="sweep", unit="point", file=sys.stderr, disable=None, leave=False) as bar:
+        def progress(points: int, total: int) -> None:
+            bar.total = total
+            bar.update(points)
+
         result, folder = run_study(problem, model, inputs, out=args.out, resume=args.resume,
-                                   workers=args.workers, progress=bar.update)
+                                   workers=args.workers, progress=progress)
+
     _show(args, result.to_dict(), result.report(), folder)
     if result.failures == len(result.points):
         first = result.points[0]

@@ -624,7 +624,8 @@ def run_sweep(problem: SweepProblem, model: Model, *, workers: int | None = None
 def run_study(problem: SweepProblem, model: Model, inputs: dict[str, Any], *,
               out: str | Path | None = None, resume: str | Path | None = None,
               workers: int | None = None,
-              progress: Callable[[int], Any] | None = None) -> tuple[SweepResult, StudyFolder]:
+              progress: Callable[[int, int], Any] | None = None
+              ) -> tuple[SweepResult, StudyFolder]:
     """:func:`run_sweep` into a study folder that survives being stopped: ``sweep.csv``
     grows batch by batch, the manifest says whether the study is complete, and a stopped
     or killed study is continued with ``resume``. At the end the folder holds the table in
@@ -644,7 +645,9 @@ def run_study(problem: SweepProblem, model: Model, inputs: dict[str, Any], *,
     workers : int, optional
         Worker processes (:func:`run_sweep`).
     progress : callable, optional
-        Called with the number of points each finished batch adds.
+        ``progress(points, total)``: at the start with the points already done (a resumed
+        study's, else 0), then with the number of points each finished batch adds; ``total``
+        is the study's size.
 
     Returns
     -------
@@ -667,11 +670,11 @@ def run_study(problem: SweepProblem, model: Model, inputs: dict[str, Any], *,
         folder, record = StudyFolder.reopen(resume)
         _same_study(record, inputs, integration, Path(resume))
         done = points_from_rows(problem, folder.read_csv("sweep.csv"))
-        if progress is not None:
-            progress(len(done))
     else:
         folder = StudyFolder.create("sweep", out)
     total = len(problem.points(model))
+    if progress is not None:
+        progress(len(done), total)
     solver = {"method": problem.method, **integration, "points": total,
               "scheduler": problem.scheduler}
     folder.write_manifest("sweep", inputs, solver, status="running")
@@ -679,7 +682,8 @@ def run_study(problem: SweepProblem, model: Model, inputs: dict[str, Any], *,
     def keep(points: list[SweepPoint]) -> None:
         folder.append_csv("sweep.csv", sweep_rows(problem, points))
         if progress is not None:
-            progress(len(points))
+            progress(len(points), total)
+
 
     try:
         result = run_sweep(problem, model, workers=workers, done=done, on_points=keep)
