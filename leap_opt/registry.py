@@ -41,6 +41,8 @@ from .controllers import BangBang, Controller
 from .errors import InfeasibleError, InputError, SolverError
 from .integration import Integration
 from .model import Model
+from .status import Status
+
 
 if TYPE_CHECKING:
     from .comparison import ComparisonProblem
@@ -85,7 +87,6 @@ class DesignContext:
         :class:`~leap_opt.errors.InfeasibleError` or :class:`~leap_opt.errors.SolverError` if
         IPOPT did not succeed."""
         from .ocp import optimal_hop
-        from .status import Status
         if self._hop is None:
             simulator = dataclasses.replace(self._ocp_problem.simulator,
                                             engine=self.integration.engine)
