@@ -16,6 +16,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
+from matplotlib.patheffects import withStroke
 
 from .dynamics import MODE_NAMES, PHYSICAL_NAMES
 from .status import Status, status_text
@@ -220,8 +221,11 @@ def _plot_map(result: SweepResult, fig: Figure, ax) -> None:
     mesh = ax.pcolormesh(xs, ys, heights, shading="nearest", cmap="viridis")
     fig.colorbar(mesh, ax=ax, label="steady hop height (foot clearance) [mm]")
     best = result.best()
+    # white, outlined in black: seen on the map's bright end and in the legend's white box
     ax.plot([row[fields[0]] for row in best], [row[fields[1]] for row in best], "w.-", ms=5,
-            lw=1, label="best along each row (the optimum ridge)")
+            lw=1, mec="k", mew=0.6, path_effects=[withStroke(linewidth=2.2, foreground="k")],
+            label="best along each row (the optimum ridge)")
+
     failed = [p for p in result.points if p.status != "ok"]
     if failed:
         ax.plot([p.values[0] for p in failed], [p.values[1] for p in failed], "rx", ms=5,
