@@ -110,7 +110,18 @@ def test_sweep_refuses_to_override_what_it_varies(capsys):
                                               "varies")
 
 
+def test_codesign_refuses_to_override_a_design_variable(capsys, tmp_path):
+    """The design variable would win silently: refused before any work, one line."""
+    out = tmp_path / "run"
+    assert cli.main(["codesign", "--set", "spring.stiffness_N_m=600", "--out", str(out)]) == 2
+    assert capsys.readouterr().err == ("--set: spring.stiffness_N_m: is a design variable: the "
+                                       "co-design chooses it within the problem's bounds "
+                                       "(change them there)\n")
+    assert not out.exists()
+
+
 def test_exponent_numbers_are_numbers(tmp_path):
+
     proc = run("simulate", "--duration", "5e-2", "--set", "coil.inductance_H=3.2e-3",
                "--no-plot", "--json", "--out", str(tmp_path / "run"), cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
