@@ -24,6 +24,17 @@ Ground and both stroke stops use eq (5) in terms of a penetration ``d`` and its 
 ``d = -y``). In a contact mode the force is written ``kg max(d, 0) max(1 + d'/vmax, 0)``; inside the
 mode the ``max`` are inactive, and past a guard (the part of a step that the event loop throws
 away) they keep the force physical so the integrator never sees an explosive wrong-sign law.
+
+Friction
+--------
+The stroke's bearings add ``F_s(q2')`` to the leg force and the rail adds ``F_r(q1')`` on the
+torso alone (model section ``friction``, all zero by default):
+``F_s = -(Fc + (Fs - Fc) exp(-(q2'/vs)^2)) tanh(q2'/eps)`` with breakaway ``Fs``, sliding ``Fc``
+and Stribeck speed ``vs``; ``F_r = -Fr tanh(q1'/eps) - cr q1'``. Dry friction is regularised
+over the slip speed ``eps`` rather than given stick and slip modes: the right-hand side stays
+smooth, no guard is added, and the heights converge as ``eps`` falls (docs/design.md gives the
+measurements). A stroke held by less than its breakaway force creeps at about
+``eps atanh(F/Fs)``. The power ``-F_s q2' - F_r q1' >= 0`` is the audit's ``friction_loss_J``.
 """
 
 from __future__ import annotations
@@ -60,6 +71,8 @@ STATE_NAMES = ("q1_m", "q2_m", "q1_dot_m_s", "q2_dot_m_s", "current_A")
 PHYSICAL_NAMES = (
     "m1", "m2", "g", "k", "b", "l0", "R", "L", "Kf0", "kb_follows_kf", "Kb",
     "q2_min", "q2_max", "kg", "vmax",
+    "stroke_breakaway", "stroke_sliding", "rail_sliding", "rail_viscous", "stribeck_speed",
+    "slip_speed",
 )
 
 #: Mode entries of the parameter vector, after the profile.
@@ -67,7 +80,7 @@ MODE_NAMES = ("ground_contact", "max_stop_contact", "min_stop_contact", "voltage
 
 #: Quadratures integrated with the state [J]: the energy audit's path integrals.
 QUAD_NAMES = ("electrical_in_J", "copper_loss_J", "damper_loss_J", "contact_loss_J",
-              "emf_mismatch_J")
+              "emf_mismatch_J", "friction_loss_J")
 
 #: The row of each energy integral in the integrated state (the state, then the integrals).
 ENERGY_ROW = {name: len(STATE_NAMES) + i for i, name in enumerate(QUAD_NAMES)}
@@ -120,6 +133,9 @@ PHYSICAL_FIELDS = {
     "L": "coil.inductance_H", "Kf0": "coil.force_constant_N_A", "Kb": "coil.back_emf_V_s_m",
     "q2_min": "stroke.min_m", "q2_max": "stroke.max_m", "kg": "ground.stiffness_N_m",
     "vmax": "ground.max_relaxation_speed_m_s",
+    "stroke_breakaway": "friction.stroke_breakaway_N", "stroke_sliding": "friction.stroke_sliding_N",
+    "rail_sliding": "friction.rail_sliding_N", "rail_viscous": "friction.rail_viscous_N_s_m",
+    "stribeck_speed": "friction.stribeck_speed_m_s", "slip_speed": "friction.slip_speed_m_s",
 }
 #: Model fields that :func:`physical_parameters` reads (and that a design may replace).
 PARAMETER_FIELDS = (*PHYSICAL_FIELDS.values(), "spring.damping_ratio", "spring.damping_N_s_m")
@@ -161,6 +177,16 @@ def contact_force(kg: ca.SX, vmax: ca.SX, d: ca.SX, d_rate: ca.SX) -> ca.SX:
     """Eq (5) in penetration form [N]: ``kg d (1 + d'/vmax)`` for ``d > 0``, ``d' > -vmax``,
     else 0."""
     return kg * ca.fmax(d, 0) * ca.fmax(1 + d_rate / vmax, 0)
+
+
+def dry_friction(breakaway: ca.SX, sliding: ca.SX, stribeck_speed: ca.SX, slip_speed: ca.SX,
+                 speed: ca.SX) -> ca.SX:
+    """Regularised dry friction [N] opposing a sliding ``speed`` [m/s]: the breakaway force
+    near rest, falling to the sliding force beyond the Stribeck speed, times
+    ``tanh(speed / slip_speed)``. A breakaway below the sliding force counts as equal to it."""
+    peak = ca.fmax(breakaway, sliding)
+    magnitude = sliding + (peak - sliding) * ca.exp(-(speed / stribeck_speed) ** 2)
+    return -magnitude * ca.tanh(speed / slip_speed)
 
 
 def contact_margin(vmax: ca.SX, d: ca.SX, d_rate: ca.SX) -> ca.SX:
@@ -229,15 +255,20 @@ class HopperDynamics:
         max_stop = s["max_stop_contact"] * contact_force(s["kg"], s["vmax"], q2 - s["q2_max"], v2)
         min_stop = s["min_stop_contact"] * contact_force(s["kg"], s["vmax"], s["q2_min"] - q2, -v2)
         coil = self.force_constant * current
-        leg = s["k"] * (s["l0"] - q2) - s["b"] * v2 + coil + min_stop - max_stop
+        stroke_friction = dry_friction(s["stroke_breakaway"], s["stroke_sliding"],
+                                       s["stribeck_speed"], s["slip_speed"], v2)
+        rail_friction = (dry_friction(s["rail_sliding"], s["rail_sliding"], s["stribeck_speed"],
+                                      s["slip_speed"], v1) - s["rail_viscous"] * v1)
+        leg = (s["k"] * (s["l0"] - q2) - s["b"] * v2 + coil + min_stop - max_stop
+               + stroke_friction)
         return {"ground": ground, "max_stop": max_stop, "min_stop": min_stop, "coil": coil,
-                "leg": leg}
+                "stroke_friction": stroke_friction, "rail_friction": rail_friction, "leg": leg}
 
     @cached_property
     def accelerations(self) -> tuple[ca.SX, ca.SX]:
         """(q1'', q2'') [m/s^2] from eqs (3) and (4) (with the corrected ground-force sign)."""
         s, f = self, self.forces
-        torso = (f["leg"] - s["m1"] * s["g"]) / s["m1"]
+        torso = (f["leg"] - s["m1"] * s["g"] + f["rail_friction"]) / s["m1"]
         foot = (-f["leg"] - s["m2"] * s["g"] + f["ground"]) / s["m2"]
         return torso, torso - foot
 
@@ -270,12 +301,12 @@ class HopperDynamics:
 
         Algebraic variables ``z = [q1'', q2'']``. The kinematics (q' = v, v' = z), the coil
         circuit (2) and the energy integrals are differential; Newton's laws for torso (3) and
-        foot (4) are algebraic: ``0 = m1 z1 - (F_leg - m1 g)`` and
+        foot (4) are algebraic: ``0 = m1 z1 - (F_leg - m1 g + F_rail)`` and
         ``0 = m2 (z1 - z2) - (-F_leg - m2 g + F_y)``.
         """
         s, f = self, self.forces
         z = ca.SX.sym("z", 2)
-        alg = ca.vertcat(s["m1"] * z[0] - (f["leg"] - s["m1"] * s["g"]),
+        alg = ca.vertcat(s["m1"] * z[0] - (f["leg"] - s["m1"] * s["g"] + f["rail_friction"]),
                          s["m2"] * (z[0] - z[1]) - (-f["leg"] - s["m2"] * s["g"] + f["ground"]))
         ode = ca.vertcat(self.x[State.Q1_DOT], self.x[State.Q2_DOT], z[0], z[1], self.current_rate,
                         self.quad)
@@ -293,6 +324,7 @@ class HopperDynamics:
             s["b"] * v2**2,
             -contact_power,
             (self.force_constant - self.back_emf_constant) * current * v2,
+            -f["stroke_friction"] * v2 - f["rail_friction"] * v1,
         )
 
     @cached_property
@@ -348,6 +380,8 @@ class HopperDynamics:
             "ground_force_N": f["ground"],
             "stop_force_N": f["min_stop"] - f["max_stop"],
             "coil_force_N": f["coil"],
+            "stroke_friction_N": f["stroke_friction"],
+            "rail_friction_N": f["rail_friction"],
             "commanded_force_N": self.force_constant * self["voltage_V"] / self["R"],
             "voltage_V": self["voltage_V"] + 0 * self.x[State.Q1],
             "ground_contact": self["ground_contact"] + 0 * self.x[State.Q1],

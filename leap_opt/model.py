@@ -77,6 +77,36 @@ class Ground(Config):
 
 
 @dataclass(frozen=True)
+class Friction(Config):
+    """Dry and viscous friction in the stroke's linear bearings and on the torso's rail.
+
+    The stroke's friction force opposes the stroke rate q2': the breakaway (static) force where
+    the stroke starts to slip, falling to the sliding (Coulomb) force as it slips faster than
+    ``stribeck_speed_m_s``. The rail's force on the torso opposes q1': sliding plus viscous.
+    Dry friction is regularised over ``slip_speed_m_s`` (a relative speed well below any
+    hop's; see :mod:`leap_opt.dynamics` and docs/design.md). All forces default to 0 (no
+    friction); a breakaway of 0 means "equal to the sliding force".
+    """
+
+    stroke_breakaway_N: float = field(default=0.0, metadata=check(ge=0))
+    stroke_sliding_N: float = field(default=0.0, metadata=check(ge=0))
+    rail_sliding_N: float = field(default=0.0, metadata=check(ge=0))
+    rail_viscous_N_s_m: float = field(default=0.0, metadata=check(ge=0))
+    stribeck_speed_m_s: float = field(default=1e-3, metadata=check(gt=0))
+    slip_speed_m_s: float = field(default=1e-5, metadata=check(gt=0))
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if 0 < self.stroke_breakaway_N < self.stroke_sliding_N:
+            raise ValueError(f"stroke_breakaway_N: must be 0 (equal to the sliding force) or "
+                             f">= stroke_sliding_N ({self.stroke_sliding_N:g}), got "
+                             f"{self.stroke_breakaway_N:g}")
+        if self.slip_speed_m_s >= self.stribeck_speed_m_s:
+            raise ValueError(f"slip_speed_m_s: must be < stribeck_speed_m_s "
+                             f"({self.stribeck_speed_m_s:g}), got {self.slip_speed_m_s:g}")
+
+
+@dataclass(frozen=True)
 class ControllerSettings(Config):
     """Settings of the bang-bang law, eq (6)."""
 
@@ -105,6 +135,7 @@ class Model(Config):
     ground: Ground
     controller: ControllerSettings
     initial: InitialState
+    friction: Friction = field(default_factory=Friction)
     #: The file it was read from, for people (:attr:`label`); not a model value.
     source: str = field(default="", compare=False, repr=False, metadata=INTERNAL)
 

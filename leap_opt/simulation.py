@@ -36,10 +36,11 @@ class EnergyAudit:
     """Energy books over a run [J]: what came in, where it went, and what is left unexplained.
 
     ``residual_J = electrical_in_J + emf_mismatch_J + lift_work_J - (copper_loss_J +
-    damper_loss_J + contact_loss_J + magnetic_change_J + kinetic_change_J + gravity_change_J +
-    spring_change_J)``. It is zero for the exact solution, so it measures integration error.
+    damper_loss_J + contact_loss_J + friction_loss_J + magnetic_change_J + kinetic_change_J +
+    gravity_change_J + spring_change_J)``. It is zero for the exact solution, so it measures integration error.
     ``emf_mismatch_J`` is the work of ``(Kf - Kb) I q2'``, zero when Kb = Kf. ``contact_loss_J``
-    is the net work done on the ground and the stroke stops. ``lift_work_J`` is the potential
+    is the net work done on the ground and the stroke stops, ``friction_loss_J`` the work of
+    the stroke's and the rail's friction. ``lift_work_J`` is the potential
     energy a :class:`Lift` disturbance added (zero without one).
     """
 
@@ -48,6 +49,7 @@ class EnergyAudit:
     damper_loss_J: float
     contact_loss_J: float
     emf_mismatch_J: float
+    friction_loss_J: float
     magnetic_change_J: float
     kinetic_change_J: float
     gravity_change_J: float
@@ -59,6 +61,7 @@ class EnergyAudit:
         """Unexplained energy [J] (see the class docstring)."""
         return (self.electrical_in_J + self.emf_mismatch_J + self.lift_work_J
                 - self.copper_loss_J - self.damper_loss_J - self.contact_loss_J
+                - self.friction_loss_J
                 - self.magnetic_change_J - self.kinetic_change_J - self.gravity_change_J
                 - self.spring_change_J)
 
@@ -81,7 +84,9 @@ class EnergyAudit:
         drawn = self.electrical_in_J
         share = f"{abs(self.residual_J) / drawn:.1e} of the input" if drawn > 1e-9 else "no input"
         return (f"energy [J]: {' + '.join(sources)} = copper {self.copper_loss_J:.3f} + damper "
-                f"{self.damper_loss_J:.3f} + contacts {self.contact_loss_J:.3f} + stored "
+                f"{self.damper_loss_J:.3f} + contacts {self.contact_loss_J:.3f}"
+                + (f" + friction {self.friction_loss_J:.3f}" if self.friction_loss_J else "")
+                + " + stored "
                 f"change {stored:.3f} (kinetic {self.kinetic_change_J:.3f}, gravity "
                 f"{self.gravity_change_J:.3f}, spring {self.spring_change_J:.3f}, magnetic "
                 f"{self.magnetic_change_J:.3f}) + residual {self.residual_J:.1e} ({share})")

@@ -31,7 +31,7 @@ import casadi as ca
 import numpy as np
 
 from ..controllers import Controller
-from ..dynamics import (MODE_NAMES, PHYSICAL_NAMES, STATE_NAMES, HopperDynamics,
+from ..dynamics import (MODE_NAMES, PHYSICAL_NAMES, QUAD_NAMES, STATE_NAMES, HopperDynamics,
                         physical_parameters)
 from ..errors import SolverError
 from ..hybrid import (FIRE_TOL, Event, HybridRun, HybridSolver, HybridState, Lift, Segment,
@@ -46,8 +46,8 @@ EVENT_KINDS = ("touchdown", "lift-off", "max_stop_contact", "max_stop_release",
 _END, _PYTHON, _APEX, _FULL, _ERROR, _CHATTER = 0, 1, 2, 3, -1, -2
 _LAW_PYTHON, _LAW_BANG_BANG = 0, 1
 _HEAR = {"touchdown": 1, "lift-off": 1, "apex": 2}
-_ABI = 1
-_NE = 10  # the state and its energy integrals
+_ABI = 2
+_NE = len(STATE_NAMES) + len(QUAD_NAMES)  # the state and its energy integrals (the driver's NE)
 _SEGMENTS, _EVENTS = 2048, 4096  # buffer sizes per call (a full buffer returns and resumes)
 
 

@@ -41,7 +41,7 @@
 
 #include "leap_model.h"
 
-#define LEAP_ABI 1
+#define LEAP_ABI 2
 
 #if SUNDIALS_VERSION_MAJOR >= 7
 #define LEAP_COMM SUN_COMM_NULL
@@ -63,7 +63,7 @@ LEAP_NO_OP_HOOK(SUNStepperFunctionTable_Destroy)
 LEAP_NO_OP_HOOK(cvode_user_supplied_fn_table_destroy)
 LEAP_NO_OP_HOOK(idas_user_supplied_fn_table_destroy)
 
-enum { NS = 5, NE = 10, NY_IDAS = NE + 2 }; /* the hopper's state; with its energies */
+enum { NS = 5, NE = 11, NY_IDAS = NE + 2 }; /* the hopper's state; with its energies */
 enum { Q1, Q2, V1, V2, CURRENT };
 enum { METHOD_CVODES = 0, METHOD_IDAS = 1 };
 enum { LAW_PYTHON = 0, LAW_BANG_BANG = 1 };
