@@ -11,7 +11,13 @@ Foot height ``y = q1 - q2``.
     foot   m2 (q1'' - q2'') = -F_leg - m2 g + F_ground      (+F_ground: the ground pushes the
                                                              foot UP; the paper prints -F_y)
     coil   L I'             =  V - R I - Kb(q2) q2'
-    F_leg = k (l0 - q2) - b q2' + Kf(q2) I + F_min_stop - F_max_stop
+    F_leg = k (l0 - q2) - b q2' + Kf(q2) I + F_min_stop - F_max_stop + F_stroke_friction
+
+Friction (the model's ``friction`` section): the stroke's bearings resist q2' with a dry force
+whose size falls from the breakaway force Fs at rest to the sliding force Fc (Stribeck speed vs,
+a Gaussian fall-off), signed by a smooth sign ``tanh(v / eps)`` of slip speed eps; the rail
+resists the torso's q1' with a sliding force Fr (same smooth sign) plus a viscous c_r q1', and
+acts on the torso alone (added to its equation, not to F_leg).
 
 Contact law (eq (5)) for a penetration d and its rate d':
 ``F = kg d (1 + d'/vmax)`` if ``d > 0`` and ``d' > -vmax``, else 0.
@@ -101,7 +107,19 @@ def _parameters(model: Model) -> dict:
         q2_min=model.stroke.min_m, q2_max=model.stroke.max_m,
         kg=model.ground.stiffness_N_m, vmax=model.ground.max_relaxation_speed_m_s,
         thresh=model.controller.flight_threshold_m,
+        friction=model.friction,
     )
+
+
+def _friction(P: dict, v1: float, v2: float) -> tuple[float, float]:
+    """(stroke, rail) friction forces [N] at stroke rate v2 and torso rate v1."""
+    f = P["friction"]
+    eps, vs = f.slip_speed_m_s, f.stribeck_speed_m_s
+    sliding = f.stroke_sliding_N
+    static = max(f.stroke_breakaway_N, sliding)
+    stroke = -(sliding + (static - sliding) * math.exp(-(v2 / vs) ** 2)) * math.tanh(v2 / eps)
+    rail = -f.rail_sliding_N * math.tanh(v1 / eps) - f.rail_viscous_N_s_m * v1
+    return stroke, rail
 
 
 def _penetrations(P: dict, x) -> dict:
@@ -122,9 +140,10 @@ def _rhs(P: dict, active: dict, volts: float):
                  for c in CONTACTS}
         kf = np.interp(q2, P["kf_nodes"], P["kf_values"])  # clamped outside the nodes
         kb = kf if P["Kb_const"] is None else P["Kb_const"]
+        stroke_friction, rail_friction = _friction(P, v1, v2)
         leg = (P["k"] * (P["l0"] - q2) - P["b"] * v2 + kf * current
-               + force["min_stop"] - force["max_stop"])
-        a_torso = (leg - P["m1"] * P["g"]) / P["m1"]
+               + force["min_stop"] - force["max_stop"] + stroke_friction)
+        a_torso = (leg - P["m1"] * P["g"] + rail_friction) / P["m1"]
         a_foot = (-leg - P["m2"] * P["g"] + force["ground"]) / P["m2"]  # +F_ground (erratum)
         di = (volts - P["R"] * current - kb * v2) / P["L"]
         return [v1, v2, a_torso, a_torso - a_foot, di]
