@@ -12,6 +12,7 @@ The public surface::
 
 from importlib.metadata import PackageNotFoundError, version
 
+from .calibration import Calibration, calibrate, load_calibration_problem
 from .controllers import BangBang
 from .errors import InfeasibleError, InputError, LeapOptError, SolverError
 from .integration import Integration
@@ -26,9 +27,9 @@ except PackageNotFoundError:  # running from a source tree that is not installed
     __version__ = "0+unknown"
 
 __all__ = [
-    "BangBang", "EnergyAudit", "Event", "InfeasibleError", "InputError", "Integration",
+    "BangBang", "Calibration", "EnergyAudit", "Event", "InfeasibleError", "InputError", "Integration",
     "LeapOptError", "Lift",
     "Model", "SimulationResult", "SolverError", "Status", "StiffnessGrid", "SweepProblem",
-    "SweepResult", "load_model", "load_problem_model", "load_sweep_problem", "model_from_dict",
+    "SweepResult", "calibrate", "load_calibration_problem", "load_model", "load_problem_model", "load_sweep_problem", "model_from_dict",
     "run_sweep", "simulate", "__version__",
 ]

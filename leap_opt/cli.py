@@ -1,5 +1,5 @@
-"""The ``leap-opt`` command line: ``simulate``, ``sweep``, ``codesign``, ``optimize`` and
-``compare-controllers``.
+"""The ``leap-opt`` command line: ``simulate``, ``sweep``, ``codesign``, ``optimize``,
+``compare-controllers`` and ``calibrate``.
 
 Every command prints a short human summary (or one JSON object with ``--json``) and writes a run
 folder under ``results/`` (CSV, ``manifest.json``, a plot). Bad input prints one line naming the
@@ -18,6 +18,7 @@ from typing import Any, Sequence
 from tqdm import tqdm
 
 from . import __version__
+from .calibration import calibrate, load_calibration_problem
 from .codesign import CONTROLLERS as CODESIGN_CONTROLLERS
 from .codesign import check_design, load_codesign_problem, run_codesign
 from .comparison import compare_controllers, load_comparison_problem
@@ -232,6 +233,19 @@ def build_parser() -> argparse.ArgumentParser:
     _integration_options(compare, "the problem's integrator block, else auto")
     _output_options(compare)
     compare.set_defaults(handler=_compare)
+
+    fit = commands.add_parser(
+        "calibrate", help="fit model fields to measurements (hop heights, a trajectory, the "
+        "force sensor)",
+        description="Fit chosen model fields (bounds, a start, optionally a prior) to the "
+        "datasets of a calibration problem by weighted least squares, with exact orbit "
+        "gradients where they exist; report estimates, standard errors, 95 % intervals and "
+        "correlations, and write the fitted model as a model file.")
+    _problem_options(fit, "calibration", "calibrate_hardware.yaml",
+                     "; the problem's fixed fields are applied to it")
+    _integration_options(fit, "the problem's integrator block, else auto")
+    _output_options(fit)
+    fit.set_defaults(handler=_calibrate)
     return parser
 
 
@@ -411,6 +425,31 @@ def _compare(args: argparse.Namespace) -> int:
         print(f"{len(comparison.failures)} of {len(comparison.rows)} controllers have no "
               "result: " + "; ".join(f"{r.name}: {status_text(r.status, r.message)}"
                                      for r in comparison.failures), file=sys.stderr)
+        return 1
+    return 0
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    problem, problem_path = load_calibration_problem(args.problem)
+    problem = _replaced(problem, integrator=_integration(problem.integrator, args))
+    _refuse_overrides(args.set, [f.path for f in problem.fields], "is fitted: the calibration "
+                      "chooses it within the problem's bounds (change them there)")
+    model = load_problem_model(problem, problem_path, args.model, args.set)
+    run = RunFolder("calibrate", args.out)  # refuses an existing --out before any work
+    with tqdm(desc="calibrate", unit="evaluation", file=sys.stderr, disable=None,
+              leave=False) as bar:
+        result = calibrate(problem, model, problem_path=problem_path, progress=bar.update)
+    summary = result.summary()
+    with run:
+        result.write(run)
+        solver = {"method": "least squares (trust region reflective), orbit gradients",
+                  **to_dict(result.integration), "evaluations": result.evaluations,
+                  "wall_time_s": result.wall_time_s}
+        run.write_manifest("calibrate", run_inputs(problem_path, model, args.set, problem),
+                           solver, results=summary)
+    _show(args, summary, result.report(), run)
+    if result.status != "ok":
+        print(status_text(result.status, result.message), file=sys.stderr)
         return 1
     return 0
 

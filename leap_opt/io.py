@@ -183,9 +183,13 @@ class _Folder:
 
     def write_json(self, name: str, value: Any) -> None:
         """A JSON file of plain data, written to a temporary file and renamed."""
+        self.write_text(name, to_json(value) + "\n")
+
+    def write_text(self, name: str, text: str) -> None:
+        """A text file, written to a temporary file and renamed."""
         target = self.file(name)
         partial = target.with_name(f".{name}.partial")
-        partial.write_text(to_json(value) + "\n")
+        partial.write_text(text)
         os.replace(partial, target)
 
     def write_manifest(self, command: str, inputs: Mapping[str, Any], solver: Any,

@@ -24,7 +24,7 @@ import numpy as np
 
 from .controllers import BangBang, Controller
 from .dynamics import ENERGY_ROW, STATE_NAMES, State
-from .errors import SolverError
+from .errors import InputError, SolverError
 from .hybrid import HybridRun, HybridSolver, HybridState, apex_segments
 from .integration import PRECISE_TOLERANCES, Integration
 from .model import Model, field_value, with_fields
@@ -357,7 +357,13 @@ def periodic_orbit(
 
 
 def _perturbed(model: Model, path: str, step: float) -> tuple[Model, Model, float]:
-    """The model with the field at ``path`` raised and lowered by a relative ``step``."""
+    """The model with the field at ``path`` raised and lowered by a relative ``step`` (and
+    the difference between the two values); one-sided where lowering it leaves the field's
+    valid range (a friction force of 0, say)."""
     value = float(field_value(model, path))
     h = step * max(1.0, abs(value))
-    return with_fields(model, {path: value + h}), with_fields(model, {path: value - h}), 2 * h
+    raised = with_fields(model, {path: value + h})
+    try:
+        return raised, with_fields(model, {path: value - h}), 2 * h
+    except InputError:
+        return raised, model, h

@@ -1,0 +1,263 @@
+"""Calibration: recovery of known models from synthetic measurements (the honest oracle), the
+paper's Table II, bad data, and the hardware model's co-design.
+
+Each recovery test generates data with the simulator from a model with known values, adds
+noise of known size (seeded), fits the values back from a different start, and checks that
+the truth lies within the reported 95 % intervals and that the intervals shrink as points are
+added.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import require_compiled_engine
+
+from leap_opt import load_model, simulate
+from leap_opt.calibration import (CalibrationProblem, Dataset, FittedField, Noise, calibrate,
+                                  load_calibration_problem, parabolic_profile, with_values)
+from leap_opt.cli import main
+from leap_opt.codesign import load_codesign_problem, run_codesign
+from leap_opt.integration import Integration
+from leap_opt.model import with_fields
+from leap_opt.orbit import periodic_orbit
+
+ROOT = Path(__file__).resolve().parent.parent
+GAIN_A_V = 1 / 0.185  # a 185 mV/A Hall sensor
+
+
+def write_csv(path: Path, columns: dict[str, np.ndarray]) -> Path:
+    names = list(columns)
+    rows = np.column_stack([columns[n] for n in names])
+    path.write_text(",".join(names) + "\n" + "\n".join(",".join(f"{v:.10g}" for v in row)
+                                                      for row in rows) + "\n")
+    return path
+
+
+def covers(fit, truth: dict[str, float]) -> None:
+    for e in fit.estimates:
+        assert e.low <= truth[e.path] <= e.high, (e, truth[e.path])
+
+
+def widths(fit) -> np.ndarray:
+    return np.array([e.high - e.low for e in fit.estimates])
+
+
+def test_table2_statistics():
+    """Table II's printed averages, -0.34 N and 0.35 N, from its twenty trials; the hardware
+    problem fixes the stroke's breakaway at their mean magnitude."""
+    lines = [line for line in (ROOT / "problems/data/leap_table2_breakaway.csv")
+             .read_text().splitlines() if not line.startswith("#")]
+    assert lines[0] == "negative_N,positive_N"
+    data = np.loadtxt(lines[1:], delimiter=",")
+    assert data.shape == (10, 2)
+    assert round(data[:, 0].mean(), 2) == -0.34 and round(data[:, 1].mean(), 2) == 0.35
+    problem, _ = load_calibration_problem(ROOT / "problems/calibrate_hardware.yaml")
+    fixed = {f.path: f.value for f in problem.fixed}
+    assert fixed["friction.stroke_breakaway_N"] == round(np.abs(data).mean(), 3)
+
+
+FIELD_RANGE = {"coil.force_constant_N_A": (1.0, 10.0, 5.0), "friction.rail_sliding_N": (0.0, 2.0)}
+
+
+def force_problem(path: Path, n: int, fields=("coil.force_constant_N_A",), **extra):
+    rng = np.random.default_rng(1)
+    volts = np.linspace(0.05, 0.4, n)
+    force = 5.2 * GAIN_A_V * volts + 0.16 + rng.normal(0, 0.05, n)
+    write_csv(path, {"sensor_voltage_V": volts, "force_N": force})
+    return CalibrationProblem(
+        name="force sensor", fields=tuple(FittedField(p, *FIELD_RANGE[p]) for p in fields),
+        data=(Dataset("force_sensor", path.name, Noise(force_N=0.05), GAIN_A_V),), **extra)
+
+
+def test_force_sensor_recovery(tmp_path):
+    """Fig. 5's experiment: Kf through the sensor's gain, and the line fit's numbers."""
+    fits = [calibrate(force_problem(tmp_path / f"f{n}.csv", n), load_model(),
+                      problem_path=tmp_path / "p.yaml", curves=False) for n in (8, 32)]
+    for fit in fits:
+        covers(fit, {"coil.force_constant_N_A": 5.2})
+        line = fit.line_fits[0]
+        assert line.force_constant_N_A == pytest.approx(fit.estimates[0].value, rel=1e-9)
+        assert line.bias_N == pytest.approx(0.16, abs=0.1) and line.r_squared > 0.99
+    assert (widths(fits[1]) < 0.7 * widths(fits[0])).all()
+
+
+def test_unidentifiable_fit_says_so_and_exits_1(tmp_path, capsys):
+    """A field the data do not see (the rail, from bench data): not identifiable, exit 1,
+    after writing what it has."""
+    problem = force_problem(tmp_path / "f.csv", 8,
+                            fields=("coil.force_constant_N_A", "friction.rail_sliding_N"))
+    fit = calibrate(problem, load_model(), problem_path=tmp_path / "p.yaml", curves=False)
+    assert fit.status == "failed" and "not identifiable" in fit.message
+    assert "friction.rail_sliding_N" in fit.message
+    (tmp_path / "p.yaml").write_text(
+        "name: bench\nfields:\n  - {path: coil.force_constant_N_A, min: 1, max: 9}\n"
+        "  - {path: friction.rail_sliding_N, min: 0, max: 2}\n"
+        "data:\n  - {kind: force_sensor, file: f.csv, sd: {force_N: 0.05}, "
+        f"sensor_gain_A_V: {GAIN_A_V}}}\n")
+    out = tmp_path / "run"
+    assert main(["calibrate", "--problem", str(tmp_path / "p.yaml"), "--out", str(out)]) == 1
+    assert "not identifiable" in capsys.readouterr().err
+    assert {"calibration.csv", "residuals.csv", "model.yaml", "manifest.json",
+            "calibration.png"} <= {p.name for p in out.iterdir()}
+
+
+def test_not_converged_exits_1_after_writing(tmp_path, capsys):
+    write_csv(tmp_path / "f.csv", {"sensor_voltage_V": np.linspace(0.05, 0.4, 6),
+                                   "force_N": np.linspace(1.5, 11.4, 6)})
+    (tmp_path / "p.yaml").write_text(
+        "name: bench\nmax_evaluations: 1\nfields:\n"
+        "  - {path: coil.force_constant_N_A, min: 1, max: 9, start: 2}\n"
+        "data:\n  - {kind: force_sensor, file: f.csv, sd: {force_N: 0.05}, "
+        f"sensor_gain_A_V: {GAIN_A_V}}}\n")
+    out = tmp_path / "run"
+    assert main(["calibrate", "--problem", str(tmp_path / "p.yaml"), "--out", str(out),
+                 "--json"]) == 1
+    captured = capsys.readouterr()
+    assert json.loads(captured.out)["status"] == "not converged"
+    assert "not converged" in captured.err and (out / "model.yaml").exists()
+
+
+TRUTH = {"friction.stroke_sliding_N": 0.3, "friction.rail_sliding_N": 0.8}
+
+
+def test_trajectory_recovery(engine, tmp_path):
+    """A recorded second of hopping (torso height and stroke, noise 0.5 mm) gives back the
+    stroke's and the rail's sliding friction; 4 times the samples, narrower intervals."""
+    truth = with_fields(load_model(), TRUTH)
+    run = simulate(truth, duration=1.0, integration=Integration(engine=engine, rtol=1e-8,
+                                                                atol=1e-10))
+    rng = np.random.default_rng(0)
+    fits = []
+    for step in (0.02, 0.005):
+        t = np.arange(0.01, 1.0, step)
+        columns = {"time_s": t,
+                   "torso_height_m": np.interp(t, run.time_s, run.states[:, 0]),
+                   "stroke_m": np.interp(t, run.time_s, run.states[:, 1])}
+        for name in ("torso_height_m", "stroke_m"):
+            columns[name] = columns[name] + rng.normal(0, 5e-4, t.size)
+        write_csv(tmp_path / f"log{step}.csv", columns)
+        problem = CalibrationProblem(
+            name="trajectory", fields=tuple(FittedField(p, 0.0, 2.0, start=0.5) for p in TRUTH),
+            data=(Dataset("trajectory", f"log{step}.csv",
+                          Noise(torso_height_m=5e-4, stroke_m=5e-4)),),
+            integrator=Integration(engine=engine))
+        fits.append(calibrate(problem, load_model(), problem_path=tmp_path / "p.yaml",
+                              curves=False))
+    for fit in fits:
+        assert fit.status == "ok", fit.message
+        covers(fit, TRUTH)
+    assert (widths(fits[1]) < 0.7 * widths(fits[0])).all()
+
+
+@pytest.mark.slow
+def test_heights_recovery(tmp_path):
+    """Fig. 8's experiment on a model with known rail friction and force-stroke fall-off:
+    steady heights over the spring (noise 0.3 mm) give both back, with the orbit's exact
+    gradient for the friction; 13 springs instead of 7 narrow the intervals."""
+    require_compiled_engine()  # some 400 orbits: a minute on the CasADi engine
+    truth = {"friction.rail_sliding_N": 0.6, "coil.force_constant_profile": 0.6}
+    model = with_values(load_model(), truth)
+    rng = np.random.default_rng(2)
+    fits = []
+    for points in (7, 13):
+        k = np.linspace(400, 1000, points)
+        h = np.array([periodic_orbit(with_fields(model, {"spring.stiffness_N_m": v}))
+                      .apex_height_m for v in k])
+        write_csv(tmp_path / f"h{points}.csv",
+                  {"stiffness_N_m": k, "height_m": h + rng.normal(0, 3e-4, points)})
+        problem = CalibrationProblem(
+            name="heights", fields=(FittedField("friction.rail_sliding_N", 0.0, 3.0, start=1.0),
+                                    FittedField("coil.force_constant_profile", 0.2, 1.0,
+                                                start=0.9)),
+            data=(Dataset("heights", f"h{points}.csv", Noise(height_m=3e-4)),))
+        fits.append(calibrate(problem, load_model(), problem_path=tmp_path / "p.yaml",
+                              curves=False))
+    for fit in fits:
+        assert fit.status == "ok", fit.message
+        covers(fit, truth)
+    assert (widths(fits[1]) < widths(fits[0])).all()
+
+
+def test_parabolic_profile():
+    assert parabolic_profile(0.5, 3) == (0.5, 1.0, 0.5)
+    ends = parabolic_profile(0.7, 10)
+    assert ends[0] == ends[-1] == pytest.approx(0.7) and max(ends) < 1
+
+
+BAD_DATA = [
+    ("stiffness_N_m,height\n600,0.03\n", "height: unknown column"),
+    ("stiffness_N_m\n600\n", "height_m: missing column"),
+    ("stiffness_N_m,height_m\n600,nan\n", "row 2: height_m: must be finite"),
+    ("stiffness_N_m,height_m\n600,0.03\n700,-0.01\n", "row 3: height_m: must be >= 0"),
+    ("stiffness_N_m,height_m\n600,x\n", "row 2: height_m: not a number"),
+    ("stiffness_N_m,height_m\n", "no data rows"),
+]
+
+
+@pytest.mark.parametrize("text, expected", BAD_DATA)
+def test_bad_data_exits_2_naming_file_row_and_column(tmp_path, capsys, text, expected):
+    (tmp_path / "d.csv").write_text(text)
+    (tmp_path / "p.yaml").write_text(
+        "name: bad\nfields:\n  - {path: friction.rail_sliding_N, min: 0, max: 2}\n"
+        "data:\n  - {kind: heights, file: d.csv}\n")
+    assert main(["calibrate", "--problem", str(tmp_path / "p.yaml"),
+                 "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "d.csv" in err and expected in err, err
+    assert not (tmp_path / "run").exists()
+
+
+BAD_PROBLEMS = [
+    ("fields:\n  - {path: spring.stiffnes_N_m, min: 1, max: 2}\ndata:\n"
+     "  - {kind: heights, file: d.csv}\n", "fields[0].path: spring.stiffnes_N_m: unknown field"),
+    ("fields:\n  - {path: name, min: 1, max: 2}\ndata:\n  - {kind: heights, file: d.csv}\n",
+     "fields[0].path: name is not a number field"),
+    ("fields:\n  - {path: friction.rail_sliding_N, min: 0, max: 2}\n"
+     "  - {path: coil.force_constant_N_A, min: 1, max: 9}\ndata:\n"
+     "  - {kind: heights, file: one.csv}\n", "1 data residuals and 0 priors cannot determine 2"),
+    ("fields:\n  - {path: friction.rail_sliding_N, min: 0, max: 2}\ndata:\n"
+     "  - {kind: heights, file: missing.csv}\n", "missing.csv: no such file"),
+    ("fields:\n  - {path: friction.rail_sliding_N, min: 0, max: 2}\ndata:\n"
+     "  - {kind: trajectory, file: log.csv}\n", "row 4: time_s: duplicate time 0.1 s"),
+    ("fields:\n  - {path: friction.rail_sliding_N, min: 0, max: 2}\ndata:\n"
+     "  - {kind: trajectory, file: log2.csv}\n", "give each its sd (missing: stroke_m, torso"),
+    ("fields:\n  - {path: friction.rail_sliding_N, min: 0, max: 2}\ndata:\n"
+     "  - {kind: height, file: d.csv}\n", "data[0].kind: must be one of"),
+]
+
+
+@pytest.mark.parametrize("text, expected", BAD_PROBLEMS)
+def test_bad_problem_exits_2(tmp_path, capsys, text, expected):
+    (tmp_path / "d.csv").write_text("stiffness_N_m,height_m\n600,0.03\n700,0.03\n")
+    (tmp_path / "one.csv").write_text("stiffness_N_m,height_m\n600,0.03\n")
+    (tmp_path / "log.csv").write_text("time_s,stroke_m\n0.0,0.06\n0.1,0.06\n0.1,0.05\n")
+    (tmp_path / "log2.csv").write_text("time_s,stroke_m,torso_height_m\n0.0,0.06,0.16\n")
+    (tmp_path / "p.yaml").write_text("name: bad\n" + text)
+    assert main(["calibrate", "--problem", str(tmp_path / "p.yaml"),
+                 "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and expected in err, err
+
+
+def test_set_of_a_fitted_field_is_refused(capsys):
+    assert main(["calibrate", "--set", "friction.rail_sliding_N=1"]) == 2
+    assert "is fitted" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_hardware_model_codesign_near_the_papers_peak():
+    """The co-design at 10 % damping on the calibrated hardware model: the optimum within
+    600 +- 25 N/m, the steady hop within 3.5 +- 0.2 cm, the paper's two hardware numbers (the
+    calibration's closest member reaches both, near the edges: 623 N/m, 33.7 mm)."""
+    problem, _ = load_codesign_problem(ROOT / "problems/codesign.yaml")
+    problem = replace(problem, damping_ratios=(0.10,))
+    model = load_model(ROOT / "models/leap_hardware.yaml")
+    assert model.spring.damping_ratio == 0.10
+    (result,) = run_codesign(problem, model, workers=1)
+    assert result.design["spring.stiffness_N_m"] == pytest.approx(600, abs=25)
+    assert result.height_m == pytest.approx(0.035, abs=0.002)
