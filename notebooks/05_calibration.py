@@ -36,7 +36,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import leap_opt
-from leap_opt import calibrate, load_model, simulate
+from leap_opt import Integration, calibrate, load_model, simulate
 from leap_opt.calibration import CalibrationProblem, Dataset, FittedField, Noise
 from leap_opt.model import with_fields
 from leap_opt.orbit import periodic_orbit
@@ -55,7 +55,8 @@ print(f"leap-opt {leap_opt.__version__}; quick mode: {QUICK}")
 # %%
 truth = with_fields(load_model(), {"friction.stroke_sliding_N": 0.3,
                                    "friction.rail_sliding_N": 0.8})
-run = simulate(truth, duration=1.0)
+# tight tolerances: the record must not carry the integrator's own error into the fit
+run = simulate(truth, duration=1.0, integration=Integration(rtol=1e-8, atol=1e-10))
 rng = np.random.default_rng(0)
 t = np.arange(0.01, 1.0, 0.02 if QUICK else 0.01)
 log = {"time_s": t,
@@ -118,7 +119,7 @@ print("  default (assumed):", default.coil.force_constant_profile)
 # Steady heights over the spring at 10 % damping, from periodic orbits:
 
 # %%
-springs = np.linspace(450, 900, 7 if QUICK else 19)
+springs = np.linspace(450, 900, 10 if QUICK else 37)
 
 
 def heights(model):
@@ -164,6 +165,6 @@ for label, model in (("with friction", with_friction), ("without", frictionless)
           f"({100 * e.friction_loss_J / e.electrical_in_J:.1f} %)")
 
 # %% [markdown]
-# The bearings' 0.35 N costs a few millimetres of hop for a few per cent of the energy: little
-# against the coil's copper loss, which takes most of what is drawn. Design on the fitted
+# The bearings' 0.35 N costs a millimetre or two of hop and about 1 % of the energy drawn:
+# little against the coil's copper loss, which takes most of it. Design on the fitted
 # model with `leap-opt codesign --model models/leap_hardware.yaml`.
