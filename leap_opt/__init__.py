@@ -27,9 +27,9 @@ except PackageNotFoundError:  # running from a source tree that is not installed
     __version__ = "0+unknown"
 
 __all__ = [
-    "BangBang", "Calibration", "EnergyAudit", "Event", "InfeasibleError", "InputError", "Integration",
-    "LeapOptError", "Lift",
-    "Model", "SimulationResult", "SolverError", "Status", "StiffnessGrid", "SweepProblem",
-    "SweepResult", "calibrate", "load_calibration_problem", "load_model", "load_problem_model", "load_sweep_problem", "model_from_dict",
-    "run_sweep", "simulate", "__version__",
+    "BangBang", "Calibration", "EnergyAudit", "Event", "InfeasibleError", "InputError",
+    "Integration", "LeapOptError", "Lift", "Model", "SimulationResult", "SolverError",
+    "Status", "StiffnessGrid", "SweepProblem", "SweepResult", "calibrate",
+    "load_calibration_problem", "load_model", "load_problem_model", "load_sweep_problem",
+    "model_from_dict", "run_sweep", "simulate", "__version__",
 ]

@@ -133,7 +133,8 @@ PHYSICAL_FIELDS = {
     "L": "coil.inductance_H", "Kf0": "coil.force_constant_N_A", "Kb": "coil.back_emf_V_s_m",
     "q2_min": "stroke.min_m", "q2_max": "stroke.max_m", "kg": "ground.stiffness_N_m",
     "vmax": "ground.max_relaxation_speed_m_s",
-    "stroke_breakaway": "friction.stroke_breakaway_N", "stroke_sliding": "friction.stroke_sliding_N",
+    "stroke_breakaway": "friction.stroke_breakaway_N",
+    "stroke_sliding": "friction.stroke_sliding_N",
     "rail_sliding": "friction.rail_sliding_N", "rail_viscous": "friction.rail_viscous_N_s_m",
     "stribeck_speed": "friction.stribeck_speed_m_s", "slip_speed": "friction.slip_speed_m_s",
 }

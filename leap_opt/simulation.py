@@ -37,7 +37,8 @@ class EnergyAudit:
 
     ``residual_J = electrical_in_J + emf_mismatch_J + lift_work_J - (copper_loss_J +
     damper_loss_J + contact_loss_J + friction_loss_J + magnetic_change_J + kinetic_change_J +
-    gravity_change_J + spring_change_J)``. It is zero for the exact solution, so it measures integration error.
+    gravity_change_J + spring_change_J)``. It is zero for the exact solution, so it measures
+    integration error.
     ``emf_mismatch_J`` is the work of ``(Kf - Kb) I q2'``, zero when Kb = Kf. ``contact_loss_J``
     is the net work done on the ground and the stroke stops, ``friction_loss_J`` the work of
     the stroke's and the rail's friction. ``lift_work_J`` is the potential
