@@ -590,7 +590,7 @@ class Calibration:
         if len(self.estimates) > 1:
             pairs = [(abs(self.correlation[i, j]), i, j) for i in range(len(self.estimates))
                      for j in range(i)]
-            c, i, j = max(pairs)
+            _, i, j = max(pairs)
             lines.append(f"  strongest correlation {self.correlation[i, j]:+.2f}: "
                          f"{self.estimates[i].path} with {self.estimates[j].path}")
         normalised = np.asarray(self.residuals["normalised"])
@@ -800,7 +800,8 @@ def calibrate(problem: CalibrationProblem, model: Model, *, problem_path: str | 
         status, message = Status.NOT_CONVERGED, (f"least squares stopped after {fit.nfev} "
                                                  f"evaluations: {fit.message}")
     else:
-        status, message = Status.OK, fit.message.rstrip(".").lower()
+        status, message = Status.OK, f"converged ({_STOPS[fit.status]}) after {fit.nfev} " \
+            "evaluations"
     fitted = replace(with_values(start_model, dict(zip(paths, map(float, fit.x)))),
                      name=problem.fitted_name or f"{model.name}, calibrated", source="")
     profile = [] if problem.profile is None else _profile(problem, model, problem_path,
@@ -855,6 +856,11 @@ def _height_curves(block: Block, model: Model, points: int = 31) -> list[dict[st
                        "damping_ratio": model.spring.damping_ratio if ratio is None else ratio,
                        "stiffness_N_m": stiffness, "height_m": np.array(heights)})
     return curves
+
+
+#: Why ``least_squares`` stopped, by its status.
+_STOPS = {1: "gradient below gtol", 2: "cost change below ftol", 3: "step below xtol",
+          4: "cost change and step below ftol and xtol"}
 
 
 def _current(model: Model, path: str) -> float:
