@@ -1,7 +1,7 @@
 # Fitted by leap-opt calibrate (hardware calibration) on 2026-12-16, from models/leap_table1.yaml
 # with leap_paper_hardware.csv: friction.rail_sliding_N = 0.0026585 +- 1,
 #   coil.force_constant_profile = 0.514018 +- 0.69
-# status: ok: `xtol` termination condition is satisfied
+# status: ok: converged (step below xtol) after 19 evaluations
 # fixed before the fit: friction.stroke_breakaway_N = 0.349 (Table II: mean breakaway force of the
 #   20 trials, both directions), friction.stroke_sliding_N = 0.349 (Table II measures no sliding
 #   force: taken equal to the breakaway (Coulomb))

@@ -151,7 +151,7 @@ for label, h in curves.items():
 # The hardware model with and without its friction, at the spring it hops best on:
 
 # %%
-spring = {"spring.stiffness_N_m": 623.0}
+spring = {"spring.stiffness_N_m": 624.0}
 with_friction = with_fields(hardware, spring)
 frictionless = with_fields(hardware, {**spring, "friction.stroke_breakaway_N": 0.0,
                                       "friction.stroke_sliding_N": 0.0,

@@ -253,7 +253,7 @@ def test_set_of_a_fitted_field_is_refused(capsys):
 def test_hardware_model_codesign_near_the_papers_peak():
     """The co-design at 10 % damping on the calibrated hardware model: the optimum within
     600 +- 25 N/m, the steady hop within 3.5 +- 0.2 cm, the paper's two hardware numbers (the
-    calibration's closest member reaches both, near the edges: 623 N/m, 33.7 mm)."""
+    calibration's closest member reaches both, near the edges: 624 N/m, 33.9 mm)."""
     problem, _ = load_codesign_problem(ROOT / "problems/codesign.yaml")
     problem = replace(problem, damping_ratios=(0.10,))
     model = load_model(ROOT / "models/leap_hardware.yaml")
