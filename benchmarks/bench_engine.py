@@ -92,9 +92,10 @@ def bench_build() -> dict[str, Any]:
     """(b): generating and building the library into an empty cache, in a fresh process."""
     script = ("import time\nt = time.perf_counter()\n"
               "from leap_opt.controllers import BangBang\n"
+              "from leap_opt.dynamics import ModelShape\n"
               "from leap_opt.engines.compiled import generate_model\n"
               "from leap_opt.engines.build import build_library\n"
-              "source, header = generate_model(10, BangBang)\n"
+              "source, header = generate_model(ModelShape(10, friction=False), BangBang)\n"
               "generated = time.perf_counter() - t\n"
               "built = build_library(source, header)\n"
               "print(generated, built.build_time_s, built.built)")

@@ -52,6 +52,7 @@ from .controllers import BangBang
 from .errors import InputError
 from .integration import PRECISE_TOLERANCES, Integration, prepared
 from .io import RunFolder, chosen_frame, shipped_file
+from .dynamics import model_shape
 from .model import DAMPING_FIELDS, Model, field_value, with_fields
 from .orbit import periodic_orbit
 from .schema import Config, check, field_type, read_config
@@ -714,7 +715,7 @@ def calibrate(problem: CalibrationProblem, model: Model, *, problem_path: str | 
                 raise InputError(source, f"fields[{i}]", f"the bound {bound:g} is not a valid "
                                  f"model ({exc.field}: {exc.message})") from None
     integration = prepared(problem.integrator, PRECISE_TOLERANCES,
-                           len(model.coil.force_constant_profile), BangBang)
+                           model_shape(start_model, paths), BangBang)
     data = [read_measurements(d, folder, source, f"data[{i}]") for i, d in
             enumerate(problem.data)]
     for i, m in enumerate(data):

@@ -41,6 +41,7 @@ from .controllers import BangBang, Controller
 from .errors import InputError, LeapOptError
 from .integration import PRECISE_TOLERANCES, Integration, prepared
 from .io import RunFolder, chosen_frame, shipped_file
+from .dynamics import model_shape
 from .model import DAMPING_FIELDS, Model, field_value, with_fields
 from .ocp import DESIGNABLE_FIELDS, OptimalHopProblem, optimal_hop
 from .orbit import Orbit, periodic_orbit
@@ -634,7 +635,7 @@ def run_codesign(problem: CodesignProblem, model: Model, *,
     workers = min(workers or default_workers(), len(problem.damping_ratios))
     # built here, once, rather than in every worker
     integration = prepared(problem.integrator, PRECISE_TOLERANCES,
-                           len(model.coil.force_constant_profile), BangBang)
+                           model_shape(model, [v.path for v in problem.design]), BangBang)
     results = run_tasks(solve, [(problem, model, z) for z in problem.damping_ratios],
                         workers=workers)
     if problem.controller == "optimal":

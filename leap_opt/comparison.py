@@ -45,7 +45,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .controllers import BangBang, Controller
-from .dynamics import State
+from .dynamics import State, model_shape
 from .errors import InfeasibleError, SolverError
 from .integration import SIMULATION_TOLERANCES, Integration, prepared
 from .io import RunFolder, chosen_frame, shipped_file
@@ -511,10 +511,10 @@ def compare_controllers(problem: ComparisonProblem, model: Model, *,
             continue
         designed[name] = (controller, report, time.perf_counter() - began)
 
-    n_profile = len(model.coil.force_constant_profile)
-    integration = prepared(problem.integrator, SIMULATION_TOLERANCES, n_profile, BangBang)
+    shape = model_shape(model)
+    integration = prepared(problem.integrator, SIMULATION_TOLERANCES, shape, BangBang)
     for controller, _, _ in designed.values():  # built here rather than in every worker
-        prepared(problem.integrator, SIMULATION_TOLERANCES, n_profile, type(controller))
+        prepared(problem.integrator, SIMULATION_TOLERANCES, shape, type(controller))
     runs = {"nominal": model, **cases}
     first = _pool_map([(m, designed[n][0]) for n in designed for m in runs.values()], problem,
                       workers, progress)

@@ -174,6 +174,29 @@ def physical_parameters(model: Model, values: Mapping[str, Any] | None = None) -
     return ca.vertcat(*items) if symbolic else np.array(items, dtype=float)
 
 
+@dataclass(frozen=True)
+class ModelShape:
+    """What the symbolic equations are built for (one build serves every model of a shape):
+    the number of Kf profile nodes, and whether the friction terms are present (a model without
+    friction integrates some 20 % faster without them)."""
+
+    profile_nodes: int
+    friction: bool
+
+
+#: The model fields of the friction forces (any nonzero one needs the friction terms).
+FRICTION_FORCE_FIELDS = ("friction.stroke_breakaway_N", "friction.stroke_sliding_N",
+                         "friction.rail_sliding_N", "friction.rail_viscous_N_s_m")
+
+
+def model_shape(model: Model, gradient_fields: tuple[str, ...] | list[str] = ()) -> ModelShape:
+    """The shape of ``model``'s equations; with friction terms if it has friction or if a
+    derivative with respect to a friction field is wanted (it is not zero at zero friction)."""
+    friction = (any(field_value(model, path) for path in FRICTION_FORCE_FIELDS)
+                or any(path.startswith("friction.") for path in gradient_fields))
+    return ModelShape(len(model.coil.force_constant_profile), friction)
+
+
 def contact_force(kg: ca.SX, vmax: ca.SX, d: ca.SX, d_rate: ca.SX) -> ca.SX:
     """Eq (5) in penetration form [N]: ``kg d (1 + d'/vmax)`` for ``d > 0``, ``d' > -vmax``,
     else 0."""
@@ -196,12 +219,13 @@ def contact_margin(vmax: ca.SX, d: ca.SX, d_rate: ca.SX) -> ca.SX:
 
 
 class HopperDynamics:
-    """The hopper's symbolic equations for a Kf profile of ``n_profile`` nodes.
+    """The hopper's symbolic equations for a model shape.
 
     Parameters
     ----------
-    n_profile : int
-        Number of nodes of the force-constant profile.
+    shape : ModelShape
+        The number of nodes of the force-constant profile, and whether there is friction (the
+        friction parameters stay in ``p`` either way).
     n_controller : int
         Number of controller parameters appended to the parameter vector.
 
@@ -212,8 +236,9 @@ class HopperDynamics:
     :meth:`guards`).
     """
 
-    def __init__(self, n_profile: int, n_controller: int) -> None:
-        self.n_profile = n_profile
+    def __init__(self, shape: ModelShape, n_controller: int) -> None:
+        self.shape = shape
+        self.n_profile = n_profile = shape.profile_nodes
         self.n_controller = n_controller
         self.x = ca.SX.sym("x", len(STATE_NAMES))
         #: the energy integrals of ``QUAD_NAMES``, integrated as extra states [J]
@@ -256,10 +281,13 @@ class HopperDynamics:
         max_stop = s["max_stop_contact"] * contact_force(s["kg"], s["vmax"], q2 - s["q2_max"], v2)
         min_stop = s["min_stop_contact"] * contact_force(s["kg"], s["vmax"], s["q2_min"] - q2, -v2)
         coil = self.force_constant * current
-        stroke_friction = dry_friction(s["stroke_breakaway"], s["stroke_sliding"],
-                                       s["stribeck_speed"], s["slip_speed"], v2)
-        rail_friction = (dry_friction(s["rail_sliding"], s["rail_sliding"], s["stribeck_speed"],
-                                      s["slip_speed"], v1) - s["rail_viscous"] * v1)
+        stroke_friction = rail_friction = ca.SX(0)
+        if self.shape.friction:
+            stroke_friction = dry_friction(s["stroke_breakaway"], s["stroke_sliding"],
+                                           s["stribeck_speed"], s["slip_speed"], v2)
+            rail_friction = (dry_friction(s["rail_sliding"], s["rail_sliding"],
+                                          s["stribeck_speed"], s["slip_speed"], v1)
+                             - s["rail_viscous"] * v1)
         leg = (s["k"] * (s["l0"] - q2) - s["b"] * v2 + coil + min_stop - max_stop
                + stroke_friction)
         return {"ground": ground, "max_stop": max_stop, "min_stop": min_stop, "coil": coil,

@@ -27,7 +27,8 @@ import casadi as ca
 import numpy as np
 
 from .controllers import Controller
-from .dynamics import CONTACT_NAMES, HopperDynamics, Mode, State, physical_parameters
+from .dynamics import (CONTACT_NAMES, HopperDynamics, Mode, ModelShape, State,
+                       physical_parameters)
 from .model import Model
 
 #: The kind of event when a contact starts or stops pushing.
@@ -241,12 +242,12 @@ class HybridSolver:
     #: The engine's name in results and manifests.
     engine: str = ""
 
-    def __init__(self, settings: Any, n_profile: int, controller_class: type) -> None:
+    def __init__(self, settings: Any, shape: ModelShape, controller_class: type) -> None:
         self.settings = settings
         # object.__new__ skips the fields the guards do not use (see leap_opt.controllers)
         self.controller_class = controller_class
         controller = object.__new__(controller_class)
-        self.dynamics = dyn = HopperDynamics(n_profile, controller.parameters_size)
+        self.dynamics = dyn = HopperDynamics(shape, controller.parameters_size)
         self.n_state = dyn.xe.shape[0]
         self.guard_names = CONTACT_NAMES + controller.guard_names + ("apex",)
         self.guards = dyn.guards(controller.guards(dyn.x, dyn.controller_parameters))

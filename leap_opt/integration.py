@@ -37,6 +37,7 @@ from .errors import InputError
 from .schema import Config, check
 
 if TYPE_CHECKING:
+    from .dynamics import ModelShape
     from .hybrid import HybridSolver
 
 ENGINES = ("auto", "compiled", "casadi")
@@ -160,40 +161,40 @@ def resolve_engine(settings: Integration) -> str:
     return "compiled" if problem is None else _unavailable(settings, problem)
 
 
-def solver_for(settings: Integration, n_profile: int, controller_class: type) -> HybridSolver:
-    """The solver of ``settings`` (tolerances resolved) for a Kf profile of ``n_profile`` nodes
-    and a controller class: built once per process and reused by every call. A compiled
+def solver_for(settings: Integration, shape: ModelShape, controller_class: type) -> HybridSolver:
+    """The solver of ``settings`` (tolerances resolved) for a model shape
+    (:func:`~leap_opt.dynamics.model_shape`) and a controller class: built once per process and reused by every call. A compiled
     engine that fails to build falls back as one that is missing (:func:`resolve_engine`)."""
     from .engines.build import EngineUnavailable
     if settings.rtol is None or settings.atol is None:
         raise ValueError("resolve the tolerances first (Integration.with_tolerances)")
     engine = resolve_engine(settings)
     if engine == "compiled":
-        failure = _BUILD_FAILURES.get((n_profile, controller_class))
+        failure = _BUILD_FAILURES.get((shape, controller_class))
         if failure is None:
             try:
-                return _solver(dataclasses.replace(settings, engine="compiled"), n_profile,
+                return _solver(dataclasses.replace(settings, engine="compiled"), shape,
                                controller_class)
             except EngineUnavailable as exc:
-                failure = _BUILD_FAILURES[(n_profile, controller_class)] = str(exc)
+                failure = _BUILD_FAILURES[(shape, controller_class)] = str(exc)
         engine = _unavailable(settings, failure)
-    return _solver(dataclasses.replace(settings, engine=engine), n_profile, controller_class)
+    return _solver(dataclasses.replace(settings, engine=engine), shape, controller_class)
 
 
-def prepared(settings: Integration, tolerances: tuple[float, float], n_profile: int,
+def prepared(settings: Integration, tolerances: tuple[float, float], shape: ModelShape,
              controller_class: type) -> Integration:
     """``settings`` as they will run a job: unset tolerances from the job's ``tolerances``
     and the engine that builds (the solver is built here, so that worker processes started
     afterwards inherit it rather than each building their own)."""
     resolved = settings.with_tolerances(tolerances)
-    solver = solver_for(resolved, n_profile, controller_class)
+    solver = solver_for(resolved, shape, controller_class)
     return dataclasses.replace(resolved, engine=solver.engine)
 
 
 @lru_cache(maxsize=16)
-def _solver(settings: Integration, n_profile: int, controller_class: type) -> HybridSolver:
+def _solver(settings: Integration, shape: ModelShape, controller_class: type) -> HybridSolver:
     from .engines import ENGINE_CLASSES
-    return ENGINE_CLASSES[settings.engine](settings, n_profile, controller_class)
+    return ENGINE_CLASSES[settings.engine](settings, shape, controller_class)
 
 
 def forget_solvers() -> None:

@@ -49,7 +49,7 @@ import numpy as np
 
 from .controllers import HOP_PHASES, BangBang, VoltageProfile
 from .dynamics import (ENERGY_ROW, MODE_NAMES, PARAMETER_FIELDS, PHYSICAL_NAMES, STATE_NAMES,
-                       HopperDynamics, State, physical_parameters)
+                       HopperDynamics, ModelShape, State, model_shape, physical_parameters)
 from .errors import InputError, interruptible
 from .io import RunFolder, data_frame, shipped_file
 from .model import Model, field_value, with_fields
@@ -426,7 +426,7 @@ def _cvodes_interval(rhs: ca.Function) -> ca.Function:
 
 
 @lru_cache(maxsize=16)
-def interval_function(n_profile: int, ground: bool, integrator: str,
+def interval_function(shape: ModelShape, ground: bool, integrator: str,
                       substeps: int) -> ca.Function:
     """The map ``(x0, u [V], h [s], p) -> x(h)`` of one shooting interval, in stance
     (``ground``) or in flight, for physical parameters ``p`` (:func:`physical_parameters`).
@@ -435,7 +435,7 @@ def interval_function(n_profile: int, ground: bool, integrator: str,
     stroke stops are left out (the problem keeps the stroke between them); in stance the ground
     is the compliant law of eq (5).
     """
-    dyn = HopperDynamics(n_profile, 0)
+    dyn = HopperDynamics(shape, 0)
     x = ca.vertcat(dyn.x, dyn.energy[:2])
     u = ca.SX.sym("u")
     p = ca.SX.sym("p", dyn.p.shape[0] - len(MODE_NAMES) - 1)
@@ -501,7 +501,8 @@ class _Transcription:
         self.q_min, self.q_max = get("stroke.min_m"), get("stroke.max_m")
         self.v_max_ground = get("ground.max_relaxation_speed_m_s")
         self.vmax = get("coil.max_voltage_V")
-        self.n_profile = len(model.coil.force_constant_profile)
+        self.shape = model_shape(model)
+        self.n_profile = self.shape.profile_nodes
         self.height = _HEIGHT_SCALE * opti.variable()
         opti.subject_to(self.height >= 0)
         self.phases: dict[str, dict[str, Any]] = {}
@@ -558,7 +559,7 @@ class _Transcription:
             voltage = self.vmax * v
         else:
             v, voltage = None, ca.DM.zeros(1, n)
-        step = interval_function(self.n_profile, ground, problem.integrator, problem.substeps)
+        step = interval_function(self.shape, ground, problem.integrator, problem.substeps)
         starts = ca.horzcat(start, x[:, :-1])
         ends = step.map(n)(starts, voltage, duration * ca.DM(fractions).T,
                            ca.repmat(self.p, 1, n))

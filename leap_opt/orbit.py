@@ -297,7 +297,7 @@ def periodic_orbit(
     if settings.method != "cvodes":
         raise ValueError("periodic orbits integrate with cvodes (forward sensitivities), "
                          f"not {settings.method}")
-    solver = solver_for_model(model, controller, settings)
+    solver = solver_for_model(model, controller, settings, gradient_fields)
     field_models = [_perturbed(model, path, field_step) for path in gradient_fields]
     status, message, hop, iterations, converged = Status.NOT_CONVERGED, "", None, 0, False
     try:

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Hashable
+from collections.abc import Hashable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .controllers import BangBang, Controller
-from .dynamics import QUAD_NAMES, STATE_NAMES, STORED_ENERGY_NAMES
+from .dynamics import QUAD_NAMES, STATE_NAMES, STORED_ENERGY_NAMES, model_shape
 from .hybrid import Event, HybridSolver, Lift
 from .integration import SIMULATION_TOLERANCES, Integration, solver_for
 from .io import RunFolder, chosen_frame
@@ -272,11 +272,12 @@ class SimulationResult:
         return animate(self, path, **options)
 
 
-def solver_for_model(model: Model, controller: Controller,
-                     integration: Integration) -> HybridSolver:
-    """The solver of ``integration`` (tolerances resolved) for ``model``'s Kf profile and the
-    controller's class (:func:`~leap_opt.integration.solver_for`)."""
-    return solver_for(integration, len(model.coil.force_constant_profile), type(controller))
+def solver_for_model(model: Model, controller: Controller, integration: Integration,
+                     gradient_fields: Sequence[str] = ()) -> HybridSolver:
+    """The solver of ``integration`` (tolerances resolved) for ``model``'s shape (with
+    friction terms wherever derivatives by friction fields are wanted) and the controller's
+    class (:func:`~leap_opt.integration.solver_for`)."""
+    return solver_for(integration, model_shape(model, tuple(gradient_fields)), type(controller))
 
 
 def start_state(model: Model) -> np.ndarray:

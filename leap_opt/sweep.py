@@ -38,6 +38,7 @@ from .errors import InputError, Interrupted, LeapOptError
 from .hybrid import HybridState
 from .integration import PRECISE_TOLERANCES, SIMULATION_TOLERANCES, Integration, prepared
 from .io import StudyFolder, data_frame, shipped_file, to_json
+from .dynamics import model_shape
 from .model import Model, field_value, model_from_dict, with_fields
 from .orbit import Orbit, periodic_orbit
 from .pool import default_workers, run_tasks
@@ -561,8 +562,7 @@ def sweep_integration(problem: SweepProblem, model: Model) -> Integration:
     """How ``problem``'s points integrate, engine and tolerances resolved (the solver is
     built here, before any worker starts)."""
     tolerances = PRECISE_TOLERANCES if problem.method == "orbit" else SIMULATION_TOLERANCES
-    return prepared(problem.integrator, tolerances, len(model.coil.force_constant_profile),
-                    BangBang)
+    return prepared(problem.integrator, tolerances, model_shape(model), BangBang)
 
 
 def run_sweep(problem: SweepProblem, model: Model, *, workers: int | None = None,

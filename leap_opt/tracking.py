@@ -45,7 +45,7 @@ import casadi as ca
 import numpy as np
 
 from .controllers import HOP_PHASES, VoltageProfile
-from .dynamics import STATE_NAMES, physical_parameters
+from .dynamics import STATE_NAMES, model_shape, physical_parameters
 from .model import Model
 from .ocp import OptimalHop, interval_function, with_design
 
@@ -132,7 +132,7 @@ def stance_linearisation(model: Model, hop: OptimalHop) -> tuple[np.ndarray, np.
     maps, by exact derivatives of the optimiser's interval integrator."""
     stance = next(p for p in hop.phases if p.name == "stance")
     design_model = with_design(model, hop.design)
-    step = interval_function(len(design_model.coil.force_constant_profile), True,
+    step = interval_function(model_shape(design_model), True,
                              hop.solver["integrator"], hop.solver["substeps"])
     n_state = step.size1_in(0)  # the hopper's state, then the interval's energy integrals
     x0, u, h = ca.MX.sym("x0", n_state), ca.MX.sym("u"), ca.MX.sym("h")

@@ -21,6 +21,7 @@ from conftest import COMPILED_REQUIRED, MODELS, require_compiled_engine
 import leap_opt.integration as integration
 from leap_opt import Integration, InputError, SolverError, load_model, simulate
 from leap_opt.controllers import BangBang
+from leap_opt.dynamics import model_shape
 from leap_opt.engines import build
 from leap_opt.simulation import solver_for_model, start_state
 
@@ -220,7 +221,7 @@ def test_an_engine_gives_the_same_bits_whatever_it_ran_before(engine):
     started from its previous call's last step, and differed at 1e-13.)"""
     model = load_model()
     settings = Integration(engine=engine).with_tolerances(integration.PRECISE_TOLERANCES)
-    solver = integration.solver_for(settings, len(model.coil.force_constant_profile), BangBang)
+    solver = integration.solver_for(settings, model_shape(model), BangBang)
     state = solver.initial_state(model, BangBang(), start_state(model))
     p = solver.mode_parameters(model, BangBang(), state)
     dx, dp = np.eye(state.x.size)[:, :2], np.zeros((p.size, 2))

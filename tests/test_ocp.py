@@ -12,7 +12,7 @@ import pytest
 
 from leap_opt.codesign import DesignVariable
 from leap_opt.controllers import VoltageProfile
-from leap_opt.dynamics import physical_parameters
+from leap_opt.dynamics import model_shape, physical_parameters
 from leap_opt.model import load_model
 from leap_opt.ocp import (Intervals, OptimalHopProblem, interval_function,
                           load_optimal_hop_problem, optimal_hop)
@@ -119,7 +119,7 @@ def test_rosenbrock_interval_converges_to_cvodes(model, x0):
     """One 5-ms stance interval at -Vmax: the Rosenbrock end state approaches CVODES's (tight
     tolerances) at least at first order in the step, down to sub-micrometre stroke errors."""
     p = physical_parameters(model)
-    n = len(model.coil.force_constant_profile)
+    n = model_shape(model)
     reference = np.array(interval_function(n, True, "cvodes", 1)(x0, -22.2, 5e-3, p)).ravel()
     scale = np.array([1e-3, 1e-3, 1.0, 1.0, 1.0, 1.0, 1.0])  # mm, m/s, A, J
     errors = [np.abs((np.array(interval_function(n, True, "rosenbrock", substeps)(

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from leap_opt import Integration, load_model, simulate
-from leap_opt.dynamics import physical_parameters
+from leap_opt.dynamics import model_shape, physical_parameters
 from leap_opt.model import with_fields
 from leap_opt.ocp import interval_function, optimal_hop
 from leap_opt.status import Status
@@ -36,7 +36,7 @@ def from_apex(model, hop, **fields):
 def test_linearisation_matches_finite_differences(model, hop):
     a, b = stance_linearisation(model, hop)
     stance = next(p for p in hop.phases if p.name == "stance")
-    step = interval_function(len(model.coil.force_constant_profile), True, "rosenbrock",
+    step = interval_function(model_shape(model), True, "rosenbrock",
                              hop.solver["substeps"])
     p = physical_parameters(model)
     # small steps: the last interval ends near the extended stop, where Kf(q2) is clamped

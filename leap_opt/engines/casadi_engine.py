@@ -35,6 +35,7 @@ import casadi as ca
 import numpy as np
 
 from ..controllers import Controller
+from ..dynamics import ModelShape
 from ..errors import SolverError, interruptible
 from ..hybrid import (FIRE_TOL, HybridRun, HybridSolver, HybridState, Lift, Segment, _Buffered,
                       _PendingLift)
@@ -49,8 +50,8 @@ class CasadiSolver(HybridSolver):
 
     engine = "casadi"
 
-    def __init__(self, settings: Any, n_profile: int, controller_class: type) -> None:
-        super().__init__(settings, n_profile, controller_class)
+    def __init__(self, settings: Any, shape: ModelShape, controller_class: type) -> None:
+        super().__init__(settings, shape, controller_class)
         dyn, n = self.dynamics, settings.window_points
         values = ca.Function("guard_values", [dyn.xe, dyn.p], [self.guards], ["x", "p"], ["g"])
         self.window_guards = _Buffered(values.map("window_guards", "serial", n, [1], []),

@@ -32,7 +32,7 @@ import numpy as np
 
 from ..controllers import Controller
 from ..dynamics import (MODE_NAMES, PHYSICAL_NAMES, QUAD_NAMES, STATE_NAMES, HopperDynamics,
-                        physical_parameters)
+                        ModelShape, physical_parameters)
 from ..errors import SolverError
 from ..hybrid import (FIRE_TOL, Event, HybridRun, HybridSolver, HybridState, Lift, Segment,
                       _PendingLift)
@@ -51,12 +51,12 @@ _NE = len(STATE_NAMES) + len(QUAD_NAMES)  # the state and its energy integrals (
 _SEGMENTS, _EVENTS = 2048, 4096  # buffer sizes per call (a full buffer returns and resumes)
 
 
-def generate_model(n_profile: int, controller_class: type) -> tuple[str, str]:
+def generate_model(shape: ModelShape, controller_class: type) -> tuple[str, str]:
     """The C source and header of the model functions the driver calls (see the module
-    docstring), for a Kf profile of ``n_profile`` nodes and the guards of a controller
+    docstring), for a model shape and the guards of a controller
     class. The integrated state is the hopper's with its energy integrals (``xe``)."""
     controller = object.__new__(controller_class)
-    dyn = HopperDynamics(n_profile, controller.parameters_size)
+    dyn = HopperDynamics(shape, controller.parameters_size)
     xe, p, rhs = dyn.xe, dyn.p, dyn.ode_with_energy
     guards = dyn.guards(controller.guards(dyn.x, dyn.controller_parameters))
     jacobian = ca.jacobian(rhs, xe)
@@ -142,7 +142,7 @@ def _load(built: Built) -> ctypes.CDLL:
     return library
 
 
-def load_library(n_profile: int, controller_class: type) -> tuple[ctypes.CDLL, Built]:
+def load_library(shape: ModelShape, controller_class: type) -> tuple[ctypes.CDLL, Built]:
     """The engine library for a model shape, built first if the cache has none. A cached copy
     that cannot be loaded is removed and built once more.
 
@@ -151,7 +151,7 @@ def load_library(n_profile: int, controller_class: type) -> tuple[ctypes.CDLL, B
     EngineUnavailable
         If it cannot be built or loaded; the message says why.
     """
-    source, header = generate_model(n_profile, controller_class)
+    source, header = generate_model(shape, controller_class)
     built = build_library(source, header)
     try:
         return _load(built), built
@@ -258,11 +258,11 @@ class CompiledSolver(HybridSolver):
 
     engine = "compiled"
 
-    def __init__(self, settings: Any, n_profile: int, controller_class: type) -> None:
-        super().__init__(settings, n_profile, controller_class)
-        self.library, self.built = load_library(n_profile, controller_class)
+    def __init__(self, settings: Any, shape: ModelShape, controller_class: type) -> None:
+        super().__init__(settings, shape, controller_class)
+        self.library, self.built = load_library(shape, controller_class)
         self.n_p = self.dynamics.p.shape[0]
-        self.mode0 = len(PHYSICAL_NAMES) + n_profile
+        self.mode0 = len(PHYSICAL_NAMES) + shape.profile_nodes
         error = ctypes.create_string_buffer(600)
         method = ("cvodes", "idas").index(settings.method)
         self.session = self.library.leap_session_new(
