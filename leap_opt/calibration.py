@@ -46,7 +46,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 import yaml
-from scipy import optimize, stats
+from scipy import optimize
 
 from .controllers import BangBang
 from .errors import InputError
@@ -461,6 +461,7 @@ class LineFit:
 
 def line_fit(data: Measurements) -> LineFit:
     """The linear fit of Fig. 5 (slope, bias, R^2) of a ``force_sensor`` dataset."""
+    from scipy import stats  # slow to import: only when a calibration runs
     x, y = data.columns["sensor_voltage_V"], data.columns["force_N"]
     if x.size < 3:
         raise InputError(str(data.path), "", f"a line fit needs at least 3 rows, got {x.size}")
@@ -688,6 +689,7 @@ def calibrate(problem: CalibrationProblem, model: Model, *, problem_path: str | 
     InputError
         Bad data or fields (naming the file, row and column or the problem's field).
     """
+    from scipy import stats  # slow to import: only when a calibration runs
     started = time.perf_counter()
     source = str(problem_path) if problem_path is not None else "<problem>"
     folder = Path(problem_path).parent if problem_path is not None else Path.cwd()
