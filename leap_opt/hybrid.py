@@ -232,8 +232,9 @@ class _PendingLift:
 
 class HybridSolver:
     """An engine's solver for one :class:`~leap_opt.integration.Integration`, model shape
-    (:class:`~leap_opt.dynamics.ModelShape`) and controller class (the guards depend on the branch only through the controller's
-    parameters, so one solver serves every instance of the class).
+    (:class:`~leap_opt.dynamics.ModelShape`) and controller class (the guards depend on the
+    branch only through the controller's parameters, so one solver serves every instance of
+    the class).
 
     Subclasses implement :meth:`run` and :meth:`propagate`, and count their work in
     :attr:`steps` (internal integrator steps) and :attr:`calls` (integrator calls).
