@@ -4,8 +4,9 @@ CasADi generates C for the model's functions (:func:`generate_model`): the right
 its dense Jacobian, the energy integrals, the guards, the DAE residual and its Jacobian for
 IDAS, and the state-with-energies system with its Jacobians for the sensitivities. Every model
 value stays a parameter, so one build serves every model of the same shape (Kf profile size,
-friction or none) and controller guards. ``driver.c`` runs SUNDIALS on them; :mod:`leap_opt.engines.build` finds
-SUNDIALS and a compiler and keeps the library in a per-user cache.
+friction or none) and controller guards. ``driver.c`` runs SUNDIALS on them;
+:mod:`leap_opt.engines.build` finds SUNDIALS and a compiler and keeps the library in a
+per-user cache.
 
 The hot path stays in C: contacts, apexes and the bang-bang law's switches (a controller that
 declares ``compiled_law = "bang-bang"``) never return to Python. Any other controller is
