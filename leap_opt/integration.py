@@ -164,8 +164,8 @@ def resolve_engine(settings: Integration) -> str:
 def solver_for(settings: Integration, shape: ModelShape, controller_class: type) -> HybridSolver:
     """The solver of ``settings`` (tolerances resolved) for a model shape
     (:func:`~leap_opt.dynamics.model_shape`) and a controller class: built once per process
-    and reused by every call. A compiled
-    engine that fails to build falls back as one that is missing (:func:`resolve_engine`)."""
+    and reused by every call. A compiled engine that fails to build falls back as one that is
+    missing (:func:`resolve_engine`)."""
     from .engines.build import EngineUnavailable
     if settings.rtol is None or settings.atol is None:
         raise ValueError("resolve the tolerances first (Integration.with_tolerances)")
