@@ -725,6 +725,10 @@ def calibrate(problem: CalibrationProblem, model: Model, *, problem_path: str | 
                 and "coil.force_constant_N_A" in paths:
             raise InputError(source, f"data[{i}].sensor_gain_A_V", "fitting the force "
                              "constant to sensor data needs the sensor's gain")
+    for i, m in enumerate(data):
+        if "damping_ratio" in m.columns and "spring.damping_ratio" in paths:
+            raise InputError(source, f"data[{i}]", f"{m.path.name} gives the damping ratio of "
+                             "each row: spring.damping_ratio cannot be fitted to it")
     blocks = [Block(m, paths, integration) for m in data]
     line_fits = [line_fit(m) for m in data if m.dataset.kind == "force_sensor"]
     sizes = [b.size(paths) for b in blocks]
