@@ -560,6 +560,7 @@ def _calibration_profile(ax: Axes, cal: Calibration) -> None:
                     xytext=(4, 6), fontsize=7)
     best = next(e.value for e in cal.estimates if e.path == held)
     ax.axvline(best, color="C3", lw=0.8, ls="--", label=f"the fit: {best:.3g}")
+    ax.margins(y=0.25)  # room for the notes above the points
     ax.set_xlabel(field_label(held))
     ax.set_ylabel("cost (half the sum of\nsquared residuals)")
     ax.set_title(f"profile of the fit along {held}", fontsize=10)
