@@ -53,9 +53,9 @@ from .errors import InputError
 from .integration import PRECISE_TOLERANCES, Integration, prepared
 from .io import RunFolder, chosen_frame, shipped_file
 from .dynamics import model_shape
-from .model import DAMPING_FIELDS, Model, field_value, with_fields
+from .model import DAMPING_FIELDS, Model, check_number_field, field_value, with_fields
 from .orbit import periodic_orbit
-from .schema import Config, check, field_type, read_config
+from .schema import Config, check, read_config
 from .simulation import simulate
 from .status import Status, status_text
 
@@ -207,12 +207,7 @@ def _check_path(path: str, source: str, where: str) -> None:
         return
     if path in DAMPING_FIELDS and path != "spring.damping_ratio":
         raise InputError(source, where, f"{path}: fit spring.damping_ratio instead")
-    try:
-        kind = field_type(Model, path, source)
-    except InputError as exc:
-        raise InputError(source, where, f"{path}: {exc.message}") from None
-    if kind is not float:
-        raise InputError(source, where, f"{path} is not a number field")
+    check_number_field(path, source, where)
 
 
 # --- measurements ------------------------------------------------------------------------------

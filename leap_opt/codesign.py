@@ -42,10 +42,10 @@ from .errors import InputError, LeapOptError
 from .integration import PRECISE_TOLERANCES, Integration, prepared
 from .io import RunFolder, chosen_frame, shipped_file
 from .dynamics import model_shape
-from .model import DAMPING_FIELDS, Model, field_value, with_fields
+from .model import DAMPING_FIELDS, Model, check_number_field, field_value, with_fields
 from .ocp import DESIGNABLE_FIELDS, OptimalHopProblem, optimal_hop
 from .orbit import Orbit, periodic_orbit
-from .schema import Config, check, field_type, read_config
+from .schema import Config, check, read_config
 from .pool import default_workers, run_tasks
 from .registry import CODESIGN_LAWS
 from .status import Status, status_text
@@ -123,12 +123,7 @@ def check_design(problem: CodesignProblem, model: Model, source: str) -> None:
         where = f"design[{i}]"
         if variable.path in DAMPING_FIELDS:
             raise InputError(source, f"{where}.path", "the damping is set by damping_ratios")
-        try:
-            kind = field_type(Model, variable.path, source)
-        except InputError as exc:
-            raise InputError(source, f"{where}.path", f"{variable.path}: {exc.message}") from None
-        if kind is not float:
-            raise InputError(source, f"{where}.path", f"{variable.path} is not a number field")
+        check_number_field(variable.path, source, f"{where}.path")
         if problem.controller == "optimal" and variable.path not in DESIGNABLE_FIELDS:
             raise InputError(source, f"{where}.path", f"{variable.path} does not enter the "
                              f"optimal-control problem (it designs {', '.join(DESIGNABLE_FIELDS)})")

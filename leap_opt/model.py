@@ -16,7 +16,7 @@ from typing import Any, Protocol, Sequence
 
 from .errors import InputError
 from .io import read_yaml, shipped_file
-from .schema import INTERNAL, Config, apply_overrides, build, check, to_dict
+from .schema import INTERNAL, Config, apply_overrides, build, check, field_type, to_dict
 
 #: The model used when none is named: Table I of the paper with an assumed bell-shaped Kf(q2).
 DEFAULT_MODEL = shipped_file("models", "leap_table1.yaml")
@@ -193,6 +193,17 @@ def field_value(model: Model, path: str) -> Any:
     for name in path.split("."):
         value = getattr(value, name)
     return value
+
+
+def check_number_field(path: str, source: str, where: str) -> None:
+    """``InputError`` naming ``source`` and the problem entry ``where`` unless ``path`` is a
+    number field of the model schema (what a study, a design or a fit can vary)."""
+    try:
+        kind = field_type(Model, path, source)
+    except InputError as exc:
+        raise InputError(source, where, f"{path}: {exc.message}") from None
+    if kind is not float:
+        raise InputError(source, where, f"{path} is not a number field")
 
 
 def with_fields(model: Model, values: dict[str, float]) -> Model:

@@ -39,10 +39,10 @@ from .hybrid import HybridState
 from .integration import PRECISE_TOLERANCES, SIMULATION_TOLERANCES, Integration, prepared
 from .io import StudyFolder, data_frame, shipped_file, to_json
 from .dynamics import model_shape
-from .model import Model, field_value, model_from_dict, with_fields
+from .model import Model, check_number_field, field_value, model_from_dict, with_fields
 from .orbit import Orbit, periodic_orbit
 from .pool import default_workers, run_tasks
-from .schema import Config, check, field_type, read_config, to_dict
+from .schema import Config, check, read_config, to_dict
 from .simulation import simulate
 from .status import Status
 
@@ -307,13 +307,7 @@ def check_fields(problem: SweepProblem, source: str) -> None:
     where = "samples.fields" if problem.samples is not None else "axes"
     offset = 0 if problem.samples is not None or problem.stiffness_N_m is None else 2
     for i, path in enumerate(problem.fields):
-        entry = f"{where}[{i - offset}].path"
-        try:
-            kind = field_type(Model, path, source)
-        except InputError as exc:
-            raise InputError(source, entry, f"{path}: {exc.message}") from None
-        if kind is not float:
-            raise InputError(source, entry, f"{path} is not a number field")
+        check_number_field(path, source, f"{where}[{i - offset}].path")
 
 
 @dataclass(frozen=True)
