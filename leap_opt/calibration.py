@@ -341,14 +341,18 @@ class Block:
     def predict(self, model: Model) -> Prediction:
         return getattr(self, f"_{self.kind}")(model)
 
-    def _orbit(self, model: Model, stiffness: float, ratio: float | None, fields=()):
-        values = {"spring.stiffness_N_m": stiffness}
+    def orbit(self, model: Model, stiffness: float, ratio: float | None,
+              fields: Sequence[str] = (), start: Any = None) -> Any:
+        """The steady hop of ``model`` with a spring of ``stiffness`` [N/m] (and damping
+        ``ratio``, if given), with height gradients by ``fields``, from an apex ``start``."""
+        values = {"spring.stiffness_N_m": float(stiffness)}
         if ratio is not None:
-            values["spring.damping_ratio"] = ratio
-        return periodic_orbit(with_fields(model, values), BangBang(),
+            values["spring.damping_ratio"] = float(ratio)
+        return periodic_orbit(with_fields(model, values), BangBang(), start=start,
                               integration=self.integration, gradient_fields=fields)
 
-    def _ratios(self) -> np.ndarray | list[None]:
+    def damping_ratios(self) -> np.ndarray | list[None]:
+        """Each row's damping ratio (None where the data give none: the model's)."""
         c = self.data.columns
         return c["damping_ratio"] if "damping_ratio" in c else [None] * self.data.rows
 
@@ -356,10 +360,10 @@ class Block:
         c, n = self.data.columns, self.data.rows
         modelled, derivative = np.empty(n), np.full((n, len(self.paths)), np.nan)
         seen: dict[tuple, Any] = {}
-        for i, (k, ratio) in enumerate(zip(c["stiffness_N_m"], self._ratios())):
+        for i, (k, ratio) in enumerate(zip(c["stiffness_N_m"], self.damping_ratios())):
             key = (float(k), None if ratio is None else float(ratio))
             if key not in seen:
-                seen[key] = self._orbit(model, *key, fields=self.gradient_paths)
+                seen[key] = self.orbit(model, *key, fields=self.gradient_paths)
             orbit = seen[key]
             modelled[i] = orbit.apex_height_m
             if orbit.stable:
@@ -373,7 +377,7 @@ class Block:
     def _peak(self, model: Model) -> Prediction:
         c, n = self.data.columns, self.data.rows
         modelled = np.empty(2 * n)
-        for i, (k, ratio) in enumerate(zip(c["stiffness_N_m"], self._ratios())):
+        for i, (k, ratio) in enumerate(zip(c["stiffness_N_m"], self.damping_ratios())):
             modelled[2 * i], modelled[2 * i + 1] = self.peak(
                 model, float(k), None if ratio is None else float(ratio))
         measured = np.column_stack([c["stiffness_N_m"], c["height_m"]]).ravel()
@@ -389,11 +393,7 @@ class Block:
         last: list[Any] = [None]
 
         def depth(k: float) -> float:
-            values = {"spring.stiffness_N_m": k}
-            if ratio is not None:
-                values["spring.damping_ratio"] = ratio
-            orbit = periodic_orbit(with_fields(model, values), BangBang(),
-                                   integration=self.integration, start=last[0])
+            orbit = self.orbit(model, k, ratio, start=last[0])
             last[0] = orbit.start if orbit.stable else None
             return -orbit.apex_height_m
         lo = max(stiffness - PEAK_WINDOW_N_M, 0.25 * stiffness)
@@ -844,14 +844,10 @@ def _height_curves(block: Block, model: Model, points: int = 31) -> list[dict[st
     lo, hi = (0.85 * k.min(), 1.15 * k.max()) if block.kind == "heights" else (
         k.min() - 0.75 * PEAK_WINDOW_N_M, k.max() + 0.75 * PEAK_WINDOW_N_M)
     curves = []
-    for ratio in dict.fromkeys(block._ratios()):
+    for ratio in dict.fromkeys(block.damping_ratios()):
         stiffness, heights, start = np.linspace(lo, hi, points), [], None
         for value in stiffness:
-            values = {"spring.stiffness_N_m": float(value)}
-            if ratio is not None:
-                values["spring.damping_ratio"] = float(ratio)
-            orbit = periodic_orbit(with_fields(model, values), BangBang(),
-                                   integration=block.integration, start=start)
+            orbit = block.orbit(model, value, ratio, start=start)
             start = orbit.start if orbit.stable else None
             heights.append(orbit.apex_height_m if orbit.stable else math.nan)
         curves.append({"file": str(block.data.path), "kind": block.kind,
