@@ -553,11 +553,13 @@ def _calibration_profile(ax: Axes, cal: Calibration) -> None:
     values = [row[held] for row in cal.profile]
     ax.plot(values, [row["cost"] for row in cal.profile], "o-", color="C2",
             label="cost, the other fields refitted")
+    middle = 0.5 * (min(values) + max(values))
     for row in cal.profile:
         others = "\n".join(f"{p.rsplit('.', 1)[-1]} {v:.3g}" for p, v in row.items()
                            if p not in ("cost", "status", held, "fitted"))
+        left = row[held] <= middle  # notes point inwards, clear of the axes' edges
         ax.annotate(others, (row[held], row["cost"]), textcoords="offset points",
-                    xytext=(4, 6), fontsize=7)
+                    xytext=(4 if left else -4, 6), ha="left" if left else "right", fontsize=7)
     best = next(e.value for e in cal.estimates if e.path == held)
     ax.axvline(best, color="C3", lw=0.8, ls="--", label=f"the fit: {best:.3g}")
     ax.margins(y=0.25)  # room for the notes above the points
