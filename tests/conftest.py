@@ -3,7 +3,8 @@ engines to test.
 
 The CasADi engine runs everywhere. The compiled engine runs where SUNDIALS and a C compiler are
 found; elsewhere its tests are skipped, except under ``CI=true`` on Python >= 3.12, where pip
-installs SUNDIALS with leap-opt (``sundials4py``): there a missing compiled engine is a failure.
+installs SUNDIALS with leap-opt (``sundials4py``), or with ``$SUNDIALS_DIR`` set (CI's run on a
+system SUNDIALS 6): there a missing compiled engine is a failure.
 """
 
 from __future__ import annotations
@@ -22,7 +23,8 @@ ROOT = Path(__file__).resolve().parent.parent
 MODELS = ROOT / "models"
 PROBLEMS = ROOT / "problems"
 #: The compiled engine must be there (see the module docstring).
-COMPILED_REQUIRED = os.environ.get("CI") == "true" and sys.version_info >= (3, 12)
+COMPILED_REQUIRED = os.environ.get("CI") == "true" and (sys.version_info >= (3, 12)
+                                                      or bool(os.environ.get("SUNDIALS_DIR")))
 
 # Ctrl-C as a terminal delivers it, whatever the caller left: a shell without job control
 # starts its background jobs with SIGINT ignored, and the commands these tests interrupt would
@@ -48,7 +50,8 @@ def require_compiled_engine() -> None:
     if problem is None:
         return
     if COMPILED_REQUIRED:
-        pytest.fail(f"the compiled engine must run here (CI on Python >= 3.12): {problem}")
+        pytest.fail(f"the compiled engine must run here (CI on Python >= 3.12, or with "
+                    f"$SUNDIALS_DIR): {problem}")
     pytest.skip(f"the compiled engine is not available: {problem}")
 
 

@@ -1,7 +1,7 @@
 """The compiled engine against the CasADi engine, and how the compiled one fails.
 
 The two engines share the equations (:mod:`leap_opt.dynamics`) and the rules at a mode change
-(:mod:`leap_opt.hybrid`), but nothing of their integration: CVODES/IDAS 7 with their own root
+(:mod:`leap_opt.hybrid`), but nothing of their integration: CVODES/IDAS (6 or 7) with their own root
 finding in C against CasADi's integrators with events located in Python. At tight tolerances
 they must tell the same story, event by event.
 """
@@ -32,10 +32,10 @@ LEAP_OPT = Path(sys.executable).with_name("leap-opt")
 
 
 def test_the_compiled_engine_runs_where_it_must():
-    """Under CI on Python >= 3.12 (sundials4py installed with leap-opt) it is available and
-    the automatic engine picks it."""
+    """Under CI on Python >= 3.12 (sundials4py installed with leap-opt), or with a system
+    SUNDIALS in $SUNDIALS_DIR, it is available and the automatic engine picks it."""
     if not COMPILED_REQUIRED:
-        pytest.skip("only required under CI=true on Python >= 3.12")
+        pytest.skip("only required under CI=true on Python >= 3.12 or with $SUNDIALS_DIR")
     assert integration.compiled_engine_problem() is None
     assert simulate(load_model(), duration=0.2).solver.engine == "compiled"
 

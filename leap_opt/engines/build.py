@@ -10,6 +10,10 @@ SUNDIALS (>= 6, with CVODES and IDAS) is looked for, in this order:
    ``include/cvodes/cvodes.h`` and the libraries in ``lib``, ``lib64`` or the multiarch
    folder). SUNDIALS installs no pkg-config files, so there is nothing else to ask.
 
+Tested: SUNDIALS 7.9.0 (the wheel), 6.7.0 (built from source) and Debian 12's 6.4.1 packages
+(CI runs the engine's tests on the first and the last). The driver's few differences between 6 and 7 (the
+communicator, the error handler, the logger) are ``#if`` on ``SUNDIALS_VERSION_MAJOR``.
+
 The C compiler is ``$CC``, else the first of ``cc``, ``gcc`` and ``clang`` on the ``PATH``.
 
 The library is keyed by a hash of everything that goes into it (the driver's and the generated
@@ -44,7 +48,8 @@ LIBRARIES = ("cvodes", "idas", "sunlinsoldense", "sunmatrixdense", "nvecserial",
 CFLAGS = ("-O2", "-fPIC", "-shared", "-std=c99", "-w")
 #: How to get the compiled engine, for messages.
 HOW_TO_GET_IT = ("use Python >= 3.12, where pip installs SUNDIALS with leap-opt (sundials4py), "
-                 "or install SUNDIALS >= 6 and set SUNDIALS_DIR to its prefix")
+                 "or install SUNDIALS >= 6 (Debian, Ubuntu: apt install libsundials-dev) and, "
+                 "outside /usr and /usr/local, set SUNDIALS_DIR to its prefix")
 
 
 class EngineUnavailable(Exception):

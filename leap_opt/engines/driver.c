@@ -423,8 +423,10 @@ Session* leap_session_new(int method, int np, int ng, int mode0, double rtol, do
   SUNContext_ClearErrHandlers(s->ctx);
   SUNContext_PushErrHandler(s->ctx, on_error, s);
 #endif
-#if SUNDIALS_VERSION_MAJOR >= 7 || (SUNDIALS_VERSION_MAJOR == 6 && SUNDIALS_VERSION_MINOR >= 2)
-  { /* warnings ("t + h = t", ...) go to stdout by default; they are not the user's business */
+#if (SUNDIALS_VERSION_MAJOR >= 7 || (SUNDIALS_VERSION_MAJOR == 6 && SUNDIALS_VERSION_MINOR >= 2)) \
+    && SUNDIALS_LOGGING_LEVEL >= 2
+  { /* warnings ("t + h = t", ...) go to stdout by default; they are not the user's business
+     * (a SUNDIALS built to log less than warnings says so on stderr if given a file) */
     SUNLogger logger;
     if (!SUNContext_GetLogger(s->ctx, &logger)) SUNLogger_SetWarningFilename(logger, "/dev/null");
   }
