@@ -197,7 +197,8 @@ def test_a_corrupted_cache_entry_is_built_again(fresh_engine_state):
 @pytest.mark.slow
 def test_processes_building_at_once_build_one_library(fresh_engine_state):
     """Three processes starting on an empty cache together: all run, one library is built
-    (the others wait for it and load it), and no temporary file is left behind."""
+    (the others wait for it and load it), no temporary file is left behind, and nothing is
+    said on stderr."""
     require_compiled_engine()
     script = ("import leap_opt\nfrom leap_opt import Integration\n"
               "r = leap_opt.simulate(leap_opt.load_model(), duration=0.2, "
@@ -208,6 +209,7 @@ def test_processes_building_at_once_build_one_library(fresh_engine_state):
     outputs = [p.communicate(timeout=300) for p in procs]
     assert [p.returncode for p in procs] == [0, 0, 0], outputs
     assert len({out for out, _ in outputs}) == 1 and "compiled" in outputs[0][0]
+    assert [err for _, err in outputs] == ["", "", ""]  # SUNDIALS says nothing (its logger)
     entries = list((fresh_engine_state / "shared" / "engine").iterdir())
     assert len(entries) == 1
     names = sorted(p.name for p in entries[0].iterdir())
