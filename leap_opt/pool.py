@@ -185,7 +185,11 @@ class DaskPool:
         from distributed import as_completed
         self._futures = [self._client.submit(_call, (i, fn, args), pure=False)
                          for i, args in enumerate(tasks)]
-        for future in as_completed(self._futures):
+        # on this client's event loop: by default as_completed tracks the futures on the
+        # loop of the process's default client, which need not be this one (a user's own
+        # client, a test's); a future's state then belongs to two loops, and result() of
+        # one lost with a killed worker can raise "bound to a different event loop"
+        for future in as_completed(self._futures, loop=self._client.loop):
             yield future.result()
 
     def close(self) -> None:
