@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Hashable, Sequence
+from collections.abc import Callable, Hashable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -111,6 +111,53 @@ class SolverStats:
         return dict(self.__dict__)
 
 
+class Signals(Mapping[str, np.ndarray]):
+    """A run's signals, read like a dict: the energy integrals as integrated, and the derived
+    signals (forces, voltage, contact flags, ...) evaluated at every recorded point the first
+    time any of them is read. A trial read for its heights and energies does not pay for them
+    (a tenth of a 10-s trial on the compiled engine). Pickles as a plain dict.
+
+    Parameters
+    ----------
+    derived_names : sequence of str
+        The derived signals, in the order ``evaluate`` returns them.
+    evaluate : callable
+        Returns the derived signals, shape (len(derived_names), N).
+    integrals : dict of str to ndarray
+        The energy integrals at the recorded points [J].
+    """
+
+    def __init__(self, derived_names: Sequence[str], evaluate: Callable[[], np.ndarray],
+                 integrals: dict[str, np.ndarray]) -> None:
+        self._derived_names = tuple(derived_names)
+        self._evaluate: Callable[[], np.ndarray] | None = evaluate
+        self._values: dict[str, np.ndarray] = {}
+        self._integrals = integrals
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        if name in self._integrals:
+            return self._integrals[name]
+        if self._evaluate is not None and name in self._derived_names:
+            self._values = dict(zip(self._derived_names, self._evaluate()))
+            self._evaluate = None  # and what it held (the solver, the run) is let go
+        return self._values[name]
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._integrals or name in self._derived_names
+
+    def __iter__(self) -> Iterator[str]:
+        return iter((*self._derived_names, *self._integrals))
+
+    def __len__(self) -> int:
+        return len(self._derived_names) + len(self._integrals)
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return dict, (dict(self),)
+
+    def __repr__(self) -> str:
+        return f"Signals({', '.join(self)})"
+
+
 @dataclass(frozen=True)
 class SimulationResult:
     """A simulated run of the hopper.
@@ -126,9 +173,10 @@ class SimulationResult:
         event, and the end.
     states : ndarray, shape (N, 5)
         ``STATE_NAMES`` at those times (SI units).
-    signals : dict of str to ndarray
+    signals : mapping of str to ndarray
         Derived signals (foot height, ground force, coil force, voltage, ...) and the energy
-        integrals from the start (``electrical_in_J``, ``copper_loss_J``, ...), SI units.
+        integrals from the start (``electrical_in_J``, ``copper_loss_J``, ...), SI units; the
+        derived ones are evaluated when first read (:class:`Signals`).
     events : list of Event
         Located events in time order.
     energy : EnergyAudit
@@ -143,7 +191,7 @@ class SimulationResult:
     duration_s: float
     time_s: np.ndarray
     states: np.ndarray
-    signals: dict[str, np.ndarray]
+    signals: Mapping[str, np.ndarray]
     events: list[Event]
     energy: EnergyAudit
     solver: SolverStats
@@ -339,7 +387,6 @@ def simulate(
                      lift=lift)
 
     x_all = run.states
-    signal_values = solver.signals(run)
     ends = run.param_table[:, run.param_index[[0, -1]]]
     (stored,) = solver.stored_energy(x_all[:, [0, -1]], ends)
     change = stored[:, 1] - stored[:, 0]
@@ -350,11 +397,11 @@ def simulate(
     stats = SolverStats(solver.engine, settings.method, settings.rtol, settings.atol,
                         solver.steps - steps0, solver.calls - calls0, len(run.events),
                         time.perf_counter() - started)
-    signals = {name: signal_values[i] for i, name in enumerate(solver.signal_names)}
-    signals.update({name: x_all[len(STATE_NAMES) + i] for i, name in enumerate(QUAD_NAMES)})
+    signals = Signals(solver.signal_names, lambda: solver.signals(run),
+                      {name: x_all[len(STATE_NAMES) + i] for i, name in enumerate(QUAD_NAMES)})
     return SimulationResult(model, duration, run.time_s, x_all[:len(STATE_NAMES)].T, signals,
                             run.events, energy, stats, run.branches)
 
 
-__all__ = ["Event", "EnergyAudit", "Lift", "SimulationResult", "SolverStats", "simulate",
-           "solver_for_model", "start_state", "STATE_NAMES"]
+__all__ = ["Event", "EnergyAudit", "Lift", "Signals", "SimulationResult", "SolverStats",
+           "simulate", "solver_for_model", "start_state", "STATE_NAMES"]

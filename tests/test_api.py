@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import pickle
 import re
 import subprocess
 import sys
@@ -18,7 +19,7 @@ from leap_opt import Status, load_model, simulate
 from leap_opt.codesign import CONTROLLERS as CODESIGN_CONTROLLERS
 from leap_opt.comparison import ComparisonProblem
 from leap_opt.controllers import VoltageProfile
-from leap_opt.dynamics import STATE_NAMES
+from leap_opt.dynamics import QUAD_NAMES, STATE_NAMES
 from leap_opt.io import RunFolder, to_json
 from leap_opt.model import with_fields
 from leap_opt.registry import (CODESIGN_LAWS, CONTROLLER_NAMES, CONTROLLERS, controller_entry,
@@ -45,6 +46,24 @@ def test_a_run_as_tidy_tables(result):
     np.testing.assert_allclose(apexes["foot_height_m"], result.apex_heights_m)
     with pytest.raises(ValueError, match="table: must be one of trajectory, events"):
         result.to_pandas("states")
+
+
+def test_signals_read_like_a_dict_and_pickle_as_one():
+    """The derived signals are evaluated when first read (a trial read for its heights does
+    not pay for them): the names, membership and a missing name behave as a dict's, and a
+    pickled run carries them as a plain dict."""
+    run = simulate(load_model(), duration=0.5)
+    signals = run.signals
+    names = list(signals)
+    assert names[-len(QUAD_NAMES):] == list(QUAD_NAMES) and "voltage_V" in signals
+    assert "no_such_signal" not in signals and len(signals) == len(names)
+    with pytest.raises(KeyError):
+        signals["no_such_signal"]
+    again = pickle.loads(pickle.dumps(run))
+    assert type(again.signals) is dict and list(again.signals) == names
+    for name in names:
+        np.testing.assert_array_equal(again.signals[name], signals[name])
+    assert signals["ground_force_N"].max() > 0 and signals["ground_contact"].max() == 1.0
 
 
 def test_the_energy_line_adds_up(result):
