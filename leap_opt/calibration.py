@@ -470,6 +470,13 @@ def line_fit(data: Measurements) -> LineFit:
 
 # --- the fit -----------------------------------------------------------------------------------
 
+def _at_bound(value: Any, low: Any, high: Any) -> Any:
+    """Whether a fitted value (or each of an array's) lies within 1e-3 of its range from
+    either end."""
+    near = 1e-3 * (high - low)
+    return (value <= low + near) | (value >= high - near)
+
+
 @dataclass(frozen=True)
 class Estimate:
     """A fitted field: its start, estimate, standard error and 95 % interval (same unit)."""
@@ -584,6 +591,16 @@ class Calibration:
             bound = "  (at a bound)" if e.at_bound else ""
             lines.append(f"  {e.path:<{width}}  {text(e.value):>12} +- {e.std_error:.2g}  "
                          f"95 % [{text(e.low)}, {text(e.high)}]  (start {text(e.start)}){bound}")
+        bounds = {f.path: (f.min, f.max) for f in self.problem.fields}
+        past = [e.path for e in self.estimates
+                if e.low < bounds[e.path][0] or e.high > bounds[e.path][1]]
+        if past:
+            guide = (f"; the profile along {self.problem.profile.path} is the better guide"
+                     if self.problem.profile else "")
+            lines.append(textwrap.fill(
+                f"the 95 % intervals of {', '.join(past)} reach past the fitted bounds: the "
+                f"data leave them loosely determined, and the linearised intervals do not "
+                f"hold that far{guide}", 96, initial_indent="  ", subsequent_indent="    "))
         if len(self.estimates) > 1:
             pairs = [(abs(self.correlation[i, j]), i, j) for i in range(len(self.estimates))
                      for j in range(i)]
@@ -598,8 +615,10 @@ class Calibration:
             held = self.problem.profile.path
             lines.append(f"  profile along {held} (the others refitted):")
             for row in self.profile:
-                others = ", ".join(f"{p} {v:.4g}" for p, v in row.items()
-                                   if p not in ("cost", "status", held, "fitted"))
+                refitted = [(p, v) for p, v in row.items()
+                            if p not in ("cost", "status", held, "fitted")]
+                others = ", ".join(f"{p} {v:.4g}" + (" (at a bound)" if _at_bound(v, *bounds[p])
+                                                     else "") for p, v in refitted)
                 lines.append(f"    {row[held]:8.4g}: cost {row['cost']:8.3g}  {others}  "
                              f"[fitted {row['fitted']}]")
         for f in self.line_fits:
@@ -791,7 +810,7 @@ def calibrate(problem: CalibrationProblem, model: Model, *, problem_path: str | 
                                                        else math.nan)
     with np.errstate(invalid="ignore", divide="ignore"):
         correlation = cov / np.outer(se, se)
-    at_bound = (fit.x <= lower + 1e-3 * span) | (fit.x >= upper - 1e-3 * span)
+    at_bound = _at_bound(fit.x, lower, upper)
     estimates = [Estimate(p, float(start[j]), float(fit.x[j]), float(se[j]),
                           float(fit.x[j] - quantile * se[j]), float(fit.x[j] + quantile * se[j]),
                           bool(at_bound[j])) for j, p in enumerate(paths)]

@@ -13,7 +13,7 @@ import dataclasses
 import math
 import sys
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, NoReturn, Sequence
 
 from tqdm import tqdm
 
@@ -112,9 +112,17 @@ def _output_options(parser: argparse.ArgumentParser) -> None:
                         help="print one JSON object instead of the summary")
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse held to the rule for bad input: one line (no usage block), exit status 2.
+    The commands' parsers are of this class too (``add_subparsers`` makes them so)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: {message} ({self.prog} --help lists the options)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``leap-opt``."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="leap-opt", description="Model, simulate and design voice-coil hopping legs (LEAP).")
     parser.add_argument("--version", action="version", version=f"leap-opt {__version__}")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -148,8 +156,8 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--method", choices=SWEEP_METHODS, default=None,
                        help="simulate: the mean apex height of a long trial, as the paper "
                        "(the default of the shipped problem); orbit: the periodic orbit's, "
-                       "faster and more accurate, falling back to simulation where there is no "
-                       "stable period-1 orbit")
+                       "more accurate (cheaper than simulating to the same accuracy), falling "
+                       "back to simulation where there is no stable period-1 orbit")
     sweep.add_argument("--workers", type=_positive_int, default=None, metavar="N",
                        help=f"worker processes (default: all cores, here {default_workers()})")
     sweep.add_argument("--scheduler", metavar="ADDRESS",

@@ -651,7 +651,8 @@ def run_study(problem: SweepProblem, model: Model, inputs: dict[str, Any], *,
     Raises
     ------
     InputError
-        ``out`` and ``resume`` together, or a ``resume`` folder of another study.
+        ``out`` naming another folder than ``resume``, or a ``resume`` folder of another
+        study.
     Interrupted
         On Ctrl-C, after the manifest is marked incomplete; the message says how to resume.
     """
@@ -659,8 +660,9 @@ def run_study(problem: SweepProblem, model: Model, inputs: dict[str, Any], *,
     integration = to_dict(sweep_integration(problem, model))
     done: list[SweepPoint] = []
     if resume is not None:
-        if out is not None:
-            raise InputError("--out", "", "--resume continues its folder: give one of them")
+        # the stopped command with --resume added (as Ctrl-C's line says) names the same folder
+        if out is not None and Path(out).resolve() != Path(resume).resolve():
+            raise InputError("--out", str(out), f"--resume continues {resume}: give one folder")
         folder, record = StudyFolder.reopen(resume)
         _same_study(record, inputs, integration, Path(resume))
         done = points_from_rows(problem, folder.read_csv("sweep.csv"))

@@ -64,14 +64,14 @@ def test_table2_statistics():
 FIELD_RANGE = {"coil.force_constant_N_A": (1.0, 10.0, 5.0), "friction.rail_sliding_N": (0.0, 2.0)}
 
 
-def force_problem(path: Path, n: int, fields=("coil.force_constant_N_A",), **extra):
+def force_problem(path: Path, n: int, fields=("coil.force_constant_N_A",), sd=0.05, **extra):
     rng = np.random.default_rng(1)
     volts = np.linspace(0.05, 0.4, n)
-    force = 5.2 * GAIN_A_V * volts + 0.16 + rng.normal(0, 0.05, n)
+    force = 5.2 * GAIN_A_V * volts + 0.16 + rng.normal(0, sd, n)
     write_csv(path, {"sensor_voltage_V": volts, "force_N": force})
     return CalibrationProblem(
         name="force sensor", fields=tuple(FittedField(p, *FIELD_RANGE[p]) for p in fields),
-        data=(Dataset("force_sensor", path.name, Noise(force_N=0.05), GAIN_A_V),), **extra)
+        data=(Dataset("force_sensor", path.name, Noise(force_N=sd), GAIN_A_V),), **extra)
 
 
 def test_force_sensor_recovery(tmp_path):
@@ -84,6 +84,19 @@ def test_force_sensor_recovery(tmp_path):
         assert line.force_constant_N_A == pytest.approx(fit.estimates[0].value, rel=1e-9)
         assert line.bias_N == pytest.approx(0.16, abs=0.1) and line.r_squared > 0.99
     assert (widths(fits[1]) < 0.7 * widths(fits[0])).all()
+    assert "reach past" not in fits[0].report()
+
+
+def test_intervals_past_the_bounds_are_flagged(tmp_path):
+    """Data too noisy to pin Kf within its range: the report says its interval reaches past
+    the fitted bounds, rather than printing it bare."""
+    fit = calibrate(force_problem(tmp_path / "f.csv", 4, sd=20.0), load_model(),
+                    problem_path=tmp_path / "p.yaml", curves=False)
+    (kf,) = fit.estimates
+    low, high = FIELD_RANGE["coil.force_constant_N_A"][:2]
+    assert kf.low < low or kf.high > high
+    assert ("the 95 % intervals of coil.force_constant_N_A reach past the fitted bounds"
+            in fit.report())
 
 
 def test_unidentifiable_fit_says_so_and_exits_1(tmp_path, capsys):

@@ -173,10 +173,8 @@ def test_cli_writes_the_comparison(tmp_path, write_yaml):
 def test_cli_bad_input(tmp_path, args, status, message):
     proc = run("compare-controllers", *args, "--out", str(tmp_path / "x"), cwd=tmp_path)
     assert proc.returncode == status
-    lines = error_lines(proc.stderr)
-    assert message in lines[-1] and "Traceback" not in proc.stderr
-    if not message.startswith("argument"):  # (argparse prints its usage first)
-        assert len(lines) == 1
+    (line,) = error_lines(proc.stderr)
+    assert message in line and "Traceback" not in proc.stderr
 
 
 def test_a_missing_optimal_problem_file_is_bad_input(tmp_path, write_yaml):

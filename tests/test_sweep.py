@@ -285,8 +285,8 @@ def slow_enough() -> int:
 @pytest.mark.slow
 def test_a_killed_study_leaves_no_workers_and_resumes(tmp_path, write_yaml, slow_enough):
     """kill -9 of the command in the middle: its workers exit within a few seconds, the
-    folder keeps the finished rows (no partial line), and --resume ends with the table of an
-    uninterrupted run."""
+    folder keeps the finished rows (no partial line), and the same command with --resume ends
+    with the table of an uninterrupted run (an --out elsewhere is refused)."""
     problem = _study_file(write_yaml, slow_enough)
     out = tmp_path / "killed"
     proc = _start(["sweep", "--problem", str(problem), "--workers", "2", "--out", str(out)],
@@ -301,8 +301,16 @@ def test_a_killed_study_leaves_no_workers_and_resumes(tmp_path, write_yaml, slow
     assert 8 <= len(kept) < slow_enough
     assert json.loads((out / "manifest.json").read_text())["status"] == "running"
 
-    done = subprocess.run([str(LEAP_OPT), "sweep", "--problem", str(problem), "--resume",
-                           str(out), "--json"], cwd=tmp_path, capture_output=True, text=True)
+    elsewhere = subprocess.run([str(LEAP_OPT), "sweep", "--problem", str(problem), "--out",
+                                str(tmp_path / "other"), "--resume", str(out)], cwd=tmp_path,
+                               capture_output=True, text=True)
+    assert elsewhere.returncode == 2
+    assert error_lines(elsewhere.stderr) == [f"--out: {tmp_path / 'other'}: --resume continues "
+                                             f"{out}: give one folder"]
+    # the same command with --resume added, as Ctrl-C's line advises
+    done = subprocess.run([str(LEAP_OPT), "sweep", "--problem", str(problem), "--out",
+                           str(out), "--resume", str(out), "--json"], cwd=tmp_path,
+                          capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     whole = subprocess.run([str(LEAP_OPT), "sweep", "--problem", str(problem), "--out",
                             str(tmp_path / "whole")], cwd=tmp_path, capture_output=True,
