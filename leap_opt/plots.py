@@ -17,6 +17,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 from matplotlib.patheffects import withStroke
+from matplotlib.ticker import MaxNLocator
 
 from .dynamics import MODE_NAMES, PHYSICAL_NAMES
 from .status import Status, status_text
@@ -491,6 +492,11 @@ def plot_calibration(calibration: Calibration, path: Path) -> None:
             last.plot(np.flatnonzero(here), table["normalised"][here], "o", ms=3,
                       color=f"C{i}", label=Path(name).name)
     last.axhline(0, color="0.3", lw=0.8)
+    last.xaxis.set_major_locator(MaxNLocator(integer=True))
+    if len(table["quantity"]) <= 12:  # few enough to say which is which
+        for i, (quantity, value) in enumerate(zip(table["quantity"], table["normalised"])):
+            last.annotate(quantity, (i, value), textcoords="offset points", xytext=(6, 0),
+                          va="center", fontsize=8)
     last.set_xlabel("residual (in the order of residuals.csv)")
     last.set_ylabel("(fitted - measured) / sd" if cal.absolute else "fitted - measured [SI]")
     estimates = "; ".join(f"{e.path} = {e.value:.4g} +- {e.std_error:.2g}"
