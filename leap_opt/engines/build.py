@@ -11,8 +11,9 @@ SUNDIALS (>= 6, with CVODES and IDAS) is looked for, in this order:
    folder). SUNDIALS installs no pkg-config files, so there is nothing else to ask.
 
 Tested: SUNDIALS 7.9.0 (the wheel), 6.7.0 (built from source) and Debian 12's 6.4.1 packages
-(CI runs the engine's tests on the first and the last). The driver's few differences between 6 and 7 (the
-communicator, the error handler, the logger) are ``#if`` on ``SUNDIALS_VERSION_MAJOR``.
+(CI runs the engine's tests on the first and the last). The driver's few differences between 6
+and 7 (the communicator, the error handler, the logger) are ``#if`` on
+``SUNDIALS_VERSION_MAJOR``.
 
 The C compiler is ``$CC``, else the first of ``cc``, ``gcc`` and ``clang`` on the ``PATH``.
 
