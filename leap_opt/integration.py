@@ -205,5 +205,5 @@ def forget_solvers() -> None:
 
 
 __all__ = ["DEFAULT", "ENGINES", "Integration", "METHODS", "PRECISE_TOLERANCES",
-           "SHOOTING_TOLERANCES", "SIMULATION_TOLERANCES", "compiled_engine_problem", "forget_solvers",
-           "prepared", "resolve_engine", "solver_for"]
+           "SHOOTING_TOLERANCES", "SIMULATION_TOLERANCES", "compiled_engine_problem",
+           "forget_solvers", "prepared", "resolve_engine", "solver_for"]

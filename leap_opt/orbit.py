@@ -3,10 +3,10 @@
 A hop starts at a foot apex (the foot's vertical speed is zero) and ends at the next one. On
 that Poincaré section the state is ``s = (q1, q2, q1', I)`` (``q2' = q1'`` there). The return
 map ``P(s)`` integrates one hop with the hybrid simulator (the engine's
-:meth:`~leap_opt.hybrid.HybridSolver.run`); its Jacobians come from CVODES forward sensitivities over every mode of the hop, joined at each
-located event by the saltation rule (the event time moves with the perturbation,
-``dt = -(dg/dx dx + dg/dp dp) / (dg/dx f-)``, and the state picks up ``(f- - f+) dt``), and
-projected onto the section at the final apex. Newton's method on ``P(s) = s`` gives the orbit;
+:meth:`~leap_opt.hybrid.HybridSolver.run`); its Jacobians come from CVODES forward
+sensitivities over every mode of the hop, joined at each located event by the saltation rule
+(the event time moves with the perturbation, ``dt = -(dg/dx dx + dg/dp dp) / (dg/dx f-)``, and
+the state picks up ``(f- - f+) dt``), and projected onto the section at the final apex. Newton's method on ``P(s) = s`` gives the orbit;
 the eigenvalues of ``dP/ds`` are its Floquet multipliers, and the implicit function theorem on
 the fixed point gives the apex height's gradient with respect to every model parameter.
 

@@ -427,7 +427,8 @@ def _segments(seg: dict[str, np.ndarray], branches: list[tuple[int, Any]], final
     firsts = [first for first, _ in branches]
     segments = []
     for k in range(count):
-        fired = tuple(j for j in range(len(solver.guard_names)) if int(seg["seg_fired"][k]) >> j & 1)
+        bits = int(seg["seg_fired"][k])
+        fired = tuple(j for j in range(len(solver.guard_names)) if bits >> j & 1)
         if k + 1 < count:
             p_next = seg["seg_p"][k + 1]
             branch = branches[bisect.bisect_right(firsts, k + 1) - 1][1]

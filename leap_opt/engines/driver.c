@@ -2,8 +2,9 @@
  * CVODES (ODE form) or IDAS (DAE form) with their own root finding.
  *
  * The model functions come from leap_model.c, which CasADi generates for one model shape (Kf
- * profile size, friction or none) and one set of controller guards (leap_opt/engines/compiled.py). Every model value is a
- * parameter, so one build serves every model of that shape.
+ * profile size, friction or none) and one set of controller guards
+ * (leap_opt/engines/compiled.py). Every model value is a parameter, so one build serves every
+ * model of that shape.
  *
  * State: xe = [q1, q2, q1', q2', I, the five energy integrals of the audit] (CVODES), or
  * [xe, q1'', q2''] (IDAS, the accelerations algebraic). The energy integrals are states, not
