@@ -6,9 +6,10 @@ map ``P(s)`` integrates one hop with the hybrid simulator (the engine's
 :meth:`~leap_opt.hybrid.HybridSolver.run`); its Jacobians come from CVODES forward
 sensitivities over every mode of the hop, joined at each located event by the saltation rule
 (the event time moves with the perturbation, ``dt = -(dg/dx dx + dg/dp dp) / (dg/dx f-)``, and
-the state picks up ``(f- - f+) dt``), and projected onto the section at the final apex. Newton's method on ``P(s) = s`` gives the orbit;
-the eigenvalues of ``dP/ds`` are its Floquet multipliers, and the implicit function theorem on
-the fixed point gives the apex height's gradient with respect to every model parameter.
+the state picks up ``(f- - f+) dt``), and projected onto the section at the final apex.
+Newton's method on ``P(s) = s`` gives the orbit; the eigenvalues of ``dP/ds`` are its Floquet
+multipliers, and the implicit function theorem on the fixed point gives the apex height's
+gradient with respect to every model parameter.
 
 Where no stable period-1 orbit exists (period doubling, chaos, no flight), the result says so
 and carries the long-simulation average instead, so the caller still gets a number.
