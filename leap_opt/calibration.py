@@ -568,6 +568,11 @@ class Calibration:
         keys = list(self.profile[0]) if self.profile else []
         return {k: [row[k] for row in self.profile] for k in keys}
 
+    def refitted(self, row: dict[str, Any]) -> list[tuple[str, float]]:
+        """The other fitted fields' values in a row of :attr:`profile`, refitted there."""
+        held = self.problem.profile.path
+        return [(p, v) for p, v in row.items() if p not in ("cost", "status", held, "fitted")]
+
     def summary(self) -> dict[str, Any]:
         """What ``calibrate --json`` prints."""
         return {"problem": self.problem.name, "status": self.status, "message": self.message,
@@ -615,10 +620,8 @@ class Calibration:
             held = self.problem.profile.path
             lines.append(f"  profile along {held} (the others refitted):")
             for row in self.profile:
-                refitted = [(p, v) for p, v in row.items()
-                            if p not in ("cost", "status", held, "fitted")]
                 others = ", ".join(f"{p} {v:.4g}" + (" (at a bound)" if _at_bound(v, *bounds[p])
-                                                     else "") for p, v in refitted)
+                                                     else "") for p, v in self.refitted(row))
                 lines.append(f"    {row[held]:8.4g}: cost {row['cost']:8.3g}  {others}  "
                              f"[fitted {row['fitted']}]")
         for f in self.line_fits:

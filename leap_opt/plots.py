@@ -561,8 +561,7 @@ def _calibration_profile(ax: Axes, cal: Calibration) -> None:
             label="cost, the other fields refitted")
     middle = 0.5 * (min(values) + max(values))
     for row in cal.profile:
-        others = "\n".join(f"{p.rsplit('.', 1)[-1]} {v:.3g}" for p, v in row.items()
-                           if p not in ("cost", "status", held, "fitted"))
+        others = "\n".join(f"{p.rsplit('.', 1)[-1]} {v:.3g}" for p, v in cal.refitted(row))
         left = row[held] <= middle  # notes point inwards, clear of the axes' edges
         ax.annotate(others, (row[held], row["cost"]), textcoords="offset points",
                     xytext=(4 if left else -4, 6), ha="left" if left else "right", fontsize=7)
