@@ -178,7 +178,8 @@ def physical_parameters(model: Model, values: Mapping[str, Any] | None = None) -
 class ModelShape:
     """What the symbolic equations are built for (one build serves every model of a shape):
     the number of Kf profile nodes, and whether the friction terms are present (a model without
-    friction integrates some 20 % faster without them)."""
+    friction integrates some 10 % faster without them: 12.2-12.9 ms a trial against
+    13.8-14.1 ms, measured when friction was added)."""
 
     profile_nodes: int
     friction: bool

@@ -446,7 +446,6 @@ def plot_comparison(comparison: Comparison, path: Path) -> None:
     fig.savefig(path, dpi=110)
 
 
-
 def plot_calibration(calibration: Calibration, path: Path) -> None:
     """Measured against fitted, one panel per dataset (heights and peaks over stiffness with
     the fitted model's curve, each trajectory signal over time, the force-sensor line), and

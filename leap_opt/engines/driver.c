@@ -6,7 +6,7 @@
  * (leap_opt/engines/compiled.py). Every model value is a parameter, so one build serves every
  * model of that shape.
  *
- * State: xe = [q1, q2, q1', q2', I, the five energy integrals of the audit] (CVODES), or
+ * State: xe = [q1, q2, q1', q2', I, the six energy integrals of the audit] (CVODES), or
  * [xe, q1'', q2''] (IDAS, the accelerations algebraic). The energy integrals are states, not
  * quadratures: measured, that took fewer steps and less time (one vector instead of two), and
  * the audit's books close on error-controlled values. The parameter vector p ends with the
@@ -251,9 +251,9 @@ static int ida_guards(sunrealtype t, N_Vector y, N_Vector yp, double* g, void* d
 
 /* The energy integrals do not feed back into the hopper's state, so CVODES's Newton matrix
  * M = I - gamma J has the block form [[M11, 0], [M21, I]], M11 the 5 x 5 block of the state:
- * solved as such it costs about a quarter of a dense 10 x 10 LU solve (measured: the dense
- * solve was a sixth of a whole run). leap_opt.engines.compiled checks that the generated
- * Jacobian has that structure. */
+ * solved as such it cost about a quarter of a dense LU solve of the whole (measured when
+ * there were ten components: the dense solve was a sixth of a whole run).
+ * leap_opt.engines.compiled checks that the generated Jacobian has that structure. */
 
 typedef struct {
   double lu[NS * NS]; /* column-major LU factors of M11, row-pivoted */
