@@ -45,8 +45,12 @@ from typing import Iterator
 DRIVER = Path(__file__).with_name("driver.c")
 #: SUNDIALS libraries the driver links, in link order (``core`` exists from SUNDIALS 7 on).
 LIBRARIES = ("cvodes", "idas", "sunlinsoldense", "sunmatrixdense", "nvecserial", "core")
-#: Optimisation flags (part of the cache key).
-CFLAGS = ("-O2", "-fPIC", "-shared", "-std=c99", "-w")
+#: Compiler flags (part of the cache key). The library exports the driver's ``LEAP_API``
+#: functions alone: calls inside it (to the model's functions and, linked from static archives,
+#: SUNDIALS's own) then bind directly instead of through the PLT. Measured on the 10-s trial
+#: with the sundials4py archives: 10.6 ms against 12.5 ms (medians of 6 alternating processes).
+CFLAGS = ("-O2", "-fPIC", "-shared", "-std=c99", "-w", "-fvisibility=hidden",
+          "-Wl,--exclude-libs,ALL")
 #: How to get the compiled engine, for messages.
 HOW_TO_GET_IT = ("use Python >= 3.12, where pip installs SUNDIALS with leap-opt (sundials4py), "
                  "or install SUNDIALS >= 6 (Debian, Ubuntu: apt install libsundials-dev) and, "

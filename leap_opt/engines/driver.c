@@ -43,6 +43,8 @@
 #include "leap_model.h"
 
 #define LEAP_ABI 2
+/* what Python calls; everything else stays inside the library */
+#define LEAP_API __attribute__((visibility("default")))
 
 #if SUNDIALS_VERSION_MAJOR >= 7
 #define LEAP_COMM SUN_COMM_NULL
@@ -349,11 +351,11 @@ static SUNLinearSolver block_solver(SUNContext ctx)
 
 /* --- the session ----------------------------------------------------------------------- */
 
-const char* leap_message(Session* s) { return s->message; }
+LEAP_API const char* leap_message(Session* s) { return s->message; }
 
-int leap_abi(void) { return LEAP_ABI; }
+LEAP_API int leap_abi(void) { return LEAP_ABI; }
 
-int leap_sundials_version(void)
+LEAP_API int leap_sundials_version(void)
 {
   return 10000 * SUNDIALS_VERSION_MAJOR + 100 * SUNDIALS_VERSION_MINOR + SUNDIALS_VERSION_PATCH;
 }
@@ -383,8 +385,8 @@ static void session_free(Session* s);
 static double tolerance_scale(int n) { return sqrt((double)NS / n); }
 
 /* A solver for one method and tolerances; NULL (with *error set) if SUNDIALS refuses. */
-Session* leap_session_new(int method, int np, int ng, int mode0, double rtol, double atol,
-                          long max_steps, char* error, int error_size)
+LEAP_API Session* leap_session_new(int method, int np, int ng, int mode0, double rtol,
+                                   double atol, long max_steps, char* error, int error_size)
 {
   Session* s = (Session*)calloc(1, sizeof(Session));
   if (!s) { snprintf(error, error_size, "out of memory"); return NULL; }
@@ -527,10 +529,10 @@ static void session_free(Session* s)
   free(s);
 }
 
-void leap_session_free(Session* s) { session_free(s); }
+LEAP_API void leap_session_free(Session* s) { session_free(s); }
 
 /* work counters summed over every integration since the session began */
-void leap_statistics(Session* s, long* out)
+LEAP_API void leap_statistics(Session* s, long* out)
 {
   out[0] = s->steps; out[1] = s->rhs_evals; out[2] = s->jac_evals; out[3] = s->guard_evals;
   out[4] = s->error_test_failures; out[5] = s->convergence_failures; out[6] = s->sens_steps;
@@ -707,7 +709,7 @@ static int needs_python(const Session* s, const Run* r, long long fired)
          ((fired & apex) && (r->hear & HEAR_APEX));
 }
 
-int leap_run(Session* s, Run* r)
+LEAP_API int leap_run(Session* s, Run* r)
 {
   double xe[NE];
   double t = r->t0;
@@ -875,8 +877,8 @@ static int sensitivity_solver(Session* s, int ns)
 
 /* x(span) from xe0 in the mode p, and dxf = dx(span)/d(directions): the ns columns of dx
  * (NE each) perturb the start, the columns of dp (np each) the parameters. */
-int leap_propagate(Session* s, const double* xe0, const double* p, double span, int ns,
-                   const double* dx, const double* dp, double* xf, double* dxf)
+LEAP_API int leap_propagate(Session* s, const double* xe0, const double* p, double span, int ns,
+                            const double* dx, const double* dp, double* xf, double* dxf)
 {
   s->message[0] = '\0';
   memcpy(s->p, p, s->np * sizeof(double));
@@ -923,8 +925,8 @@ int leap_propagate(Session* s, const double* xe0, const double* p, double span, 
 
 /* The derived signals (leap_opt.dynamics.HopperDynamics.outputs) at n points: rows of x (NE
  * each) in force with the rows index[i] of table (np each); rows of out (n_signals each). */
-int leap_signals_at(Session* s, int n, const double* x, const int* index, const double* table,
-                    double* out)
+LEAP_API int leap_signals_at(Session* s, int n, const double* x, const int* index,
+                             const double* table, double* out)
 {
   casadi_int n_signals = leap_signals_sparsity_out(0)[0];
   for (int i = 0; i < n; i++) {
