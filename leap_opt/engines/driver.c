@@ -804,7 +804,10 @@ LEAP_API int leap_run(Session* s, Run* r)
 
 /* --- forward sensitivities over one mode ----------------------------------------------- */
 
-/* s_j' = (df/dxe) s_j + (df/dp) dp_j */
+/* s_j' = (df/dxe) s_j + (df/dp) dp_j. The energy integrals do not feed back (the columns of
+ * df/dxe past NS are zero), and df/dp is evaluated only when a direction moves the parameters
+ * (an orbit's return map alone needs none: measured, that made a hop's sensitivities a
+ * quarter cheaper). */
 static int sens_directions(int ns, sunrealtype t, N_Vector y, N_Vector ydot, N_Vector* yS,
                            N_Vector* ySdot, void* data, N_Vector t1, N_Vector t2)
 {
@@ -812,19 +815,19 @@ static int sens_directions(int ns, sunrealtype t, N_Vector y, N_Vector ydot, N_V
   Session* s = (Session*)data;
   const double* arg[] = {N_VGetArrayPointer(y), s->p};
   double* res[] = {s->sjac, s->sjac + NE * NE};
-  if (CALL(leap_sensitivity_jac, arg, res)) return -1;
+  if (s->sdp ? CALL(leap_sensitivity_jac, arg, res) : CALL(leap_jac, arg, res)) return -1;
   const double* jx = s->sjac;
   const double* jp = s->sjac + NE * NE;
   for (int j = 0; j < ns; j++) {
     const double* v = N_VGetArrayPointer(yS[j]);
-    const double* dp = s->sdp + (size_t)j * s->np;
     double* out = N_VGetArrayPointer(ySdot[j]);
     for (int row = 0; row < NE; row++) out[row] = 0.0;
-    for (int col = 0; col < NE; col++) {
+    for (int col = 0; col < NS; col++) {
       double a = v[col];
-      if (a != 0.0)
-        for (int row = 0; row < NE; row++) out[row] += jx[col * NE + row] * a;
+      for (int row = 0; row < NE; row++) out[row] += jx[col * NE + row] * a;
     }
+    if (!s->sdp) continue;
+    const double* dp = s->sdp + (size_t)j * s->np;
     for (int col = 0; col < s->np; col++) {
       double a = dp[col];
       if (a != 0.0)
@@ -839,6 +842,7 @@ static int sensitivity_solver(Session* s, int ns)
   if (s->smem && s->sNs == ns) return 0;
   free_sensitivities(s);
   s->sy = N_VNew_Serial(NE, s->ctx);
+  if (s->sy) N_VEnableFusedOps_Serial(s->sy, SUNTRUE);
   s->syS = s->sy ? N_VCloneVectorArray(ns, s->sy) : NULL;
   s->sA = SUNDenseMatrix(NE, NE, s->ctx);
   s->sLS = s->sy && s->sA ? block_solver(s->ctx) : NULL;
@@ -889,7 +893,9 @@ LEAP_API int leap_propagate(Session* s, const double* xe0, const double* p, doub
   }
   int flag = sensitivity_solver(s, ns);
   if (flag) return fail(s, "setting up the sensitivities", flag);
-  s->sdp = dp;
+  s->sdp = NULL; /* (see sens_directions) */
+  for (size_t i = 0; i < (size_t)ns * s->np; i++)
+    if (dp[i] != 0.0) { s->sdp = dp; break; }
   /* the energy integrals from zero, as in restart: the start's values and their derivatives
    * are added back at the end */
   double* y0 = N_VGetArrayPointer(s->sy);
