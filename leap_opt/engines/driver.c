@@ -259,6 +259,7 @@ static int ida_guards(sunrealtype t, N_Vector y, N_Vector yp, double* g, void* d
 
 typedef struct {
   double lu[NS * NS]; /* column-major LU factors of M11, row-pivoted */
+  double inverse_diagonal[NS]; /* of U: the solves multiply (a division costs ~15 cycles) */
   int pivot[NS];
 } BlockLU;
 
@@ -287,7 +288,7 @@ static int block_setup(SUNLinearSolver S, SUNMatrix A)
         a[c * NS + k] = a[c * NS + p];
         a[c * NS + p] = t;
       }
-    double inv = 1.0 / a[k * NS + k];
+    double inv = f->inverse_diagonal[k] = 1.0 / a[k * NS + k];
     for (int r = k + 1; r < NS; r++) a[k * NS + r] *= inv;
     for (int c = k + 1; c < NS; c++) {
       double u = a[c * NS + k];
@@ -315,7 +316,7 @@ static int block_solve(SUNLinearSolver S, SUNMatrix A, N_Vector x, N_Vector b, s
   for (int k = 0; k < NS; k++) /* L */
     for (int r = k + 1; r < NS; r++) y[r] -= a[k * NS + r] * y[k];
   for (int k = NS - 1; k >= 0; k--) { /* U */
-    y[k] /= a[k * NS + k];
+    y[k] *= f->inverse_diagonal[k];
     for (int r = 0; r < k; r++) y[r] -= a[k * NS + r] * y[k];
   }
   for (int r = NS; r < NE; r++) { /* the energy rows: M21 x1 + x2 = b2 */
