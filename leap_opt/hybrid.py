@@ -21,7 +21,7 @@ import math
 from collections.abc import Hashable
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Any, Callable
+from typing import Any, Callable, NamedTuple
 
 import casadi as ca
 import numpy as np
@@ -42,9 +42,9 @@ FIRE_TOL = 1e-12
 _CHUNK = 512  # columns per call when evaluating signals along a trajectory
 
 
-@dataclass(frozen=True)
-class Event:
-    """One located event.
+class Event(NamedTuple):
+    """One located event (a named tuple: a 10-s trial makes hundreds, and building frozen
+    dataclasses cost 0.4 ms of a 12-ms trial).
 
     Attributes
     ----------
