@@ -114,8 +114,13 @@ def _chattering(max_events: int, t: float) -> SolverError:
                        "modes?)")
 
 
+#: ctypes pointer types by numpy dtype (looked up: building them costs microseconds a call)
+_POINTERS = {np.dtype(float): _double_p, np.dtype(np.intc): _int_p,
+             np.dtype(np.longlong): ctypes.POINTER(ctypes.c_longlong)}
+
+
 def _pointer(array: np.ndarray) -> Any:
-    return array.ctypes.data_as(ctypes.POINTER(np.ctypeslib.as_ctypes_type(array.dtype)))
+    return array.ctypes.data_as(_POINTERS[array.dtype])
 
 
 def _load(built: Built) -> ctypes.CDLL:
