@@ -380,7 +380,9 @@ class HybridSolver:
         """Over one mode of ``span_s`` seconds from ``x0`` under ``p``: the end state, and how
         the perturbations ``dx`` (columns, of the start state) and ``dp`` (columns, of the
         parameters) move it: ``(dx(span)/dx0) dx + (dx(span)/dp) dp`` (CVODES forward
-        sensitivities)."""
+        sensitivities). ``dx`` has a row per integrated state (``n_state``), or one per
+        ``STATE_NAMES`` for the hopper's state alone: the energy integrals' derivatives are
+        then not computed (cheaper; the end state's energy integrals may be NaN)."""
         raise NotImplementedError
 
 

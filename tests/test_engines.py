@@ -21,7 +21,7 @@ from conftest import COMPILED_REQUIRED, MODELS, require_compiled_engine
 import leap_opt.integration as integration
 from leap_opt import Integration, InputError, SolverError, load_model, simulate
 from leap_opt.controllers import BangBang
-from leap_opt.dynamics import model_shape
+from leap_opt.dynamics import STATE_NAMES, model_shape
 from leap_opt.engines import build
 from leap_opt.simulation import solver_for_model, start_state
 
@@ -237,3 +237,27 @@ def test_an_engine_gives_the_same_bits_whatever_it_ran_before(engine):
     solver.propagate(1.1 * state.x, p, 0.2, dx, dp)  # something else in between
     solver.run(model.with_spring(500.0, 0.0), BangBang(), state, 0.3, output_interval_s=0.3)
     assert once() == first
+
+
+def test_the_states_sensitivities_alone_are_the_full_ones_rows(engine):
+    """Propagated without the energy integrals (what an orbit without design fields asks for),
+    the sensitivities of the hopper's state are the full ones' state rows: exactly on the
+    CasADi engine (one Jacobian, sliced); on the compiled engine, which integrates a smaller
+    system, within 3e-3 of each column's largest entry over every mode of a hop, at the orbit
+    tolerances (measured worst 1.1e-3; the full ones are themselves 1e-4 off a reference)."""
+    model = load_model()
+    settings = Integration(engine=engine).with_tolerances(integration.PRECISE_TOLERANCES)
+    solver = integration.solver_for(settings, model_shape(model), BangBang)
+    state = solver.initial_state(model, BangBang(), start_state(model))
+    run = solver.run(model, BangBang(), state, 0.6, output_interval_s=0.6)
+    n = len(STATE_NAMES)
+    assert len(run.segments) > 10
+    for seg in run.segments:
+        dx = np.eye(solver.n_state)[:, :5]
+        dp = np.zeros((seg.p.size, 5))
+        dp[0, 4] = 1.0  # a parameter's direction too
+        _, full = solver.propagate(seg.x0, seg.p, seg.t1 - seg.t0, dx, dp)
+        _, alone = solver.propagate(seg.x0, seg.p, seg.t1 - seg.t0, dx[:n], dp)
+        assert alone.shape == (n, 5)
+        error = np.abs(alone - full[:n]).max(axis=0) / np.abs(full[:n]).max(axis=0)
+        assert error.max() <= (0.0 if engine == "casadi" else 3e-3), seg.t0

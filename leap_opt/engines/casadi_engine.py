@@ -126,7 +126,8 @@ class CasadiSolver(HybridSolver):
             xf, jac_x, jac_p = self.segment_sensitivity(x0, np.append(p, span_s))
         except RuntimeError as exc:
             raise SolverError(_solver_reason("cvodes", str(exc))) from None
-        return xf.copy(), jac_x @ dx + jac_p[:, :p.size] @ dp
+        n = dx.shape[0]  # the state's rows depend on the state alone
+        return xf.copy(), jac_x[:n, :n] @ dx + jac_p[:n, :p.size] @ dp
 
     @interruptible()
     def run(self, model: Model, controller: Controller, start: HybridState, duration: float,

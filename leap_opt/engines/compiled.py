@@ -47,7 +47,7 @@ EVENT_KINDS = ("touchdown", "lift-off", "max_stop_contact", "max_stop_release",
 _END, _PYTHON, _APEX, _FULL, _ERROR, _CHATTER = 0, 1, 2, 3, -1, -2
 _LAW_PYTHON, _LAW_BANG_BANG = 0, 1
 _HEAR = {"touchdown": 1, "lift-off": 1, "apex": 2}
-_ABI = 2
+_ABI = 3
 _NE = len(STATE_NAMES) + len(QUAD_NAMES)  # the state and its energy integrals (the driver's NE)
 _SEGMENTS, _EVENTS = 2048, 4096  # buffer sizes per call (a full buffer returns and resumes)
 
@@ -139,7 +139,8 @@ def _load(built: Built) -> ctypes.CDLL:
     library.leap_run.argtypes = [ctypes.c_void_p, ctypes.POINTER(_Run)]
     library.leap_propagate.restype = ctypes.c_int
     library.leap_propagate.argtypes = [ctypes.c_void_p, _double_p, _double_p, ctypes.c_double,
-                                       ctypes.c_int, _double_p, _double_p, _double_p, _double_p]
+                                       ctypes.c_int, ctypes.c_int, _double_p, _double_p,
+                                       _double_p, _double_p]
     library.leap_statistics.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_long)]
     library.leap_signals_at.restype = ctypes.c_int
     library.leap_signals_at.argtypes = [ctypes.c_void_p, ctypes.c_int, _double_p, _int_p,
@@ -410,14 +411,16 @@ class CompiledSolver(HybridSolver):
         """See :meth:`HybridSolver.propagate`."""
         if self.settings.method != "cvodes":
             raise ValueError("sensitivities are computed with cvodes")
-        m = dx.shape[1]
+        n, m = dx.shape
+        if n not in (len(STATE_NAMES), _NE):
+            raise ValueError(f"dx has {n} rows: the state's {len(STATE_NAMES)} or {_NE}")
         x0 = np.ascontiguousarray(x0, dtype=float)
         p = np.ascontiguousarray(p, dtype=float)
         dx_t = np.ascontiguousarray(dx.T, dtype=float)
         dp_t = np.ascontiguousarray(dp.T, dtype=float)
-        xf, dxf = np.zeros(_NE), np.zeros((m, _NE))
+        xf, dxf = np.zeros(_NE), np.zeros((m, n))
         flag = self.library.leap_propagate(self.session, _pointer(x0), _pointer(p),
-                                           float(span_s), m, _pointer(dx_t), _pointer(dp_t),
+                                           float(span_s), m, n, _pointer(dx_t), _pointer(dp_t),
                                            _pointer(xf), _pointer(dxf))
         if flag != 0:
             raise SolverError(f"cvodes failed: {self._message()}")

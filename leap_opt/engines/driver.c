@@ -19,7 +19,8 @@
  * Python must decide: a guard of a controller written in Python, a hopper event such a
  * controller hears, an apex Python asked for (a drop, the end of one hop), or full buffers.
  * leap_propagate integrates one mode with forward sensitivities (CVODES) for the orbit
- * solver's return-map Jacobian.
+ * solver's return-map Jacobian: of the state with its energy integrals, or of the state alone
+ * when no energy's derivatives are asked for.
  *
  * Guards are >= 0 while their mode holds and cross to < 0 when it must change: the root
  * direction is -1 for all of them. The generated guards are shifted by leap-opt's FIRE_TOL
@@ -42,7 +43,7 @@
 
 #include "leap_model.h"
 
-#define LEAP_ABI 2
+#define LEAP_ABI 3
 /* what Python calls; everything else stays inside the library */
 #define LEAP_API __attribute__((visibility("default")))
 
@@ -104,11 +105,11 @@ typedef struct {
   int* roots;
   char message[600];
   long steps, rhs_evals, jac_evals, guard_evals, error_test_failures, convergence_failures;
-  /* the sensitivity solver (CVODES on the state with its energy integrals) */
+  /* the sensitivity solver (CVODES on the state, NS, or on it with its energy integrals, NE) */
   void* smem;
   N_Vector sy;
   N_Vector* syS;
-  int sNs;
+  int sNs, sNx;
   SUNMatrix sA;
   SUNLinearSolver sLS;
   const double* sdp;
@@ -203,6 +204,37 @@ static int cv_jac(sunrealtype t, N_Vector y, N_Vector fy, SUNMatrix J, void* dat
   return CALL(leap_jac, arg, res);
 }
 
+/* The hopper's state alone (NS): nothing in its right-hand side depends on the energy
+ * integrals, which are given as zeros. */
+static int cv_rhs_state(sunrealtype t, N_Vector y, N_Vector ydot, void* data)
+{
+  (void)t;
+  Session* s = (Session*)data;
+  double xe[NE] = {0}, out[NE];
+  memcpy(xe, N_VGetArrayPointer(y), NS * sizeof(double));
+  const double* arg[] = {xe, s->p};
+  double* res[] = {out};
+  if (CALL(leap_rhs, arg, res)) return -1;
+  memcpy(N_VGetArrayPointer(ydot), out, NS * sizeof(double));
+  return 0;
+}
+
+static int cv_jac_state(sunrealtype t, N_Vector y, N_Vector fy, SUNMatrix J, void* data,
+                        N_Vector t1, N_Vector t2, N_Vector t3)
+{
+  (void)t; (void)fy; (void)t1; (void)t2; (void)t3;
+  Session* s = (Session*)data;
+  double xe[NE] = {0};
+  memcpy(xe, N_VGetArrayPointer(y), NS * sizeof(double));
+  const double* arg[] = {xe, s->p};
+  double* res[] = {s->sjac};
+  if (CALL(leap_jac, arg, res)) return -1;
+  double* m = SM_DATA_D(J);
+  for (int c = 0; c < NS; c++)
+    for (int r = 0; r < NS; r++) m[c * NS + r] = s->sjac[c * NE + r];
+  return 0;
+}
+
 static int cv_guards(sunrealtype t, N_Vector y, double* g, void* data)
 {
   (void)t;
@@ -255,7 +287,8 @@ static int ida_guards(sunrealtype t, N_Vector y, N_Vector yp, double* g, void* d
  * M = I - gamma J has the block form [[M11, 0], [M21, I]], M11 the 5 x 5 block of the state:
  * solved as such it cost about a quarter of a dense LU solve of the whole (measured when
  * there were ten components: the dense solve was a sixth of a whole run).
- * leap_opt.engines.compiled checks that the generated Jacobian has that structure. */
+ * leap_opt.engines.compiled checks that the generated Jacobian has that structure. The matrix
+ * is n x n, n = NE, or NS for the state alone (no M21). */
 
 typedef struct {
   double lu[NS * NS]; /* column-major LU factors of M11, row-pivoted */
@@ -273,9 +306,10 @@ static int block_setup(SUNLinearSolver S, SUNMatrix A)
 {
   BlockLU* f = (BlockLU*)S->content;
   const double* m = SM_DATA_D(A);
+  const sunindextype n = SM_ROWS_D(A);
   double* a = f->lu;
   for (int c = 0; c < NS; c++)
-    for (int r = 0; r < NS; r++) a[c * NS + r] = m[c * NE + r];
+    for (int r = 0; r < NS; r++) a[c * NS + r] = m[c * n + r];
   for (int k = 0; k < NS; k++) { /* Gaussian elimination with partial pivoting */
     int p = k;
     for (int r = k + 1; r < NS; r++)
@@ -304,6 +338,7 @@ static int block_solve(SUNLinearSolver S, SUNMatrix A, N_Vector x, N_Vector b, s
   (void)tol;
   const BlockLU* f = (const BlockLU*)S->content;
   const double* m = SM_DATA_D(A);
+  const sunindextype n = SM_ROWS_D(A);
   const double* a = f->lu;
   double* v = N_VGetArrayPointer(x);
   const double* rhs = N_VGetArrayPointer(b);
@@ -319,9 +354,9 @@ static int block_solve(SUNLinearSolver S, SUNMatrix A, N_Vector x, N_Vector b, s
     y[k] *= f->inverse_diagonal[k];
     for (int r = 0; r < k; r++) y[r] -= a[k * NS + r] * y[k];
   }
-  for (int r = NS; r < NE; r++) { /* the energy rows: M21 x1 + x2 = b2 */
+  for (int r = NS; r < n; r++) { /* the energy rows: M21 x1 + x2 = b2 */
     double sum = rhs[r];
-    for (int c = 0; c < NS; c++) sum -= m[c * NE + r] * y[c];
+    for (int c = 0; c < NS; c++) sum -= m[c * n + r] * y[c];
     v[r] = sum;
   }
   for (int i = 0; i < NS; i++) v[i] = y[i];
@@ -805,8 +840,9 @@ LEAP_API int leap_run(Session* s, Run* r)
 
 /* --- forward sensitivities over one mode ----------------------------------------------- */
 
-/* s_j' = (df/dxe) s_j + (df/dp) dp_j. The energy integrals do not feed back (the columns of
- * df/dxe past NS are zero), and df/dp is evaluated only when a direction moves the parameters
+/* s_j' = (df/dxe) s_j + (df/dp) dp_j, in the sNx rows integrated. The energy integrals do
+ * not feed back (the columns of df/dxe past NS are zero), and df/dp is evaluated only when a
+ * direction moves the parameters
  * (an orbit's return map alone needs none: measured with the state's columns only, a hop's
  * sensitivities took 8.5 ms against 9.8 ms; fused vector operations took off 5 % more). */
 static int sens_directions(int ns, sunrealtype t, N_Vector y, N_Vector ydot, N_Vector* yS,
@@ -814,7 +850,10 @@ static int sens_directions(int ns, sunrealtype t, N_Vector y, N_Vector ydot, N_V
 {
   (void)t; (void)ydot; (void)t1; (void)t2;
   Session* s = (Session*)data;
-  const double* arg[] = {N_VGetArrayPointer(y), s->p};
+  const int n = s->sNx;
+  double xe[NE] = {0};
+  memcpy(xe, N_VGetArrayPointer(y), n * sizeof(double));
+  const double* arg[] = {xe, s->p};
   double* res[] = {s->sjac, s->sjac + NE * NE};
   if (s->sdp ? CALL(leap_sensitivity_jac, arg, res) : CALL(leap_jac, arg, res)) return -1;
   const double* jx = s->sjac;
@@ -822,45 +861,47 @@ static int sens_directions(int ns, sunrealtype t, N_Vector y, N_Vector ydot, N_V
   for (int j = 0; j < ns; j++) {
     const double* v = N_VGetArrayPointer(yS[j]);
     double* out = N_VGetArrayPointer(ySdot[j]);
-    for (int row = 0; row < NE; row++) out[row] = 0.0;
+    for (int row = 0; row < n; row++) out[row] = 0.0;
     for (int col = 0; col < NS; col++) {
       double a = v[col];
-      for (int row = 0; row < NE; row++) out[row] += jx[col * NE + row] * a;
+      for (int row = 0; row < n; row++) out[row] += jx[col * NE + row] * a;
     }
     if (!s->sdp) continue;
     const double* dp = s->sdp + (size_t)j * s->np;
     for (int col = 0; col < s->np; col++) {
       double a = dp[col];
       if (a != 0.0)
-        for (int row = 0; row < NE; row++) out[row] += jp[col * NE + row] * a;
+        for (int row = 0; row < n; row++) out[row] += jp[col * NE + row] * a;
     }
   }
   return 0;
 }
 
-static int sensitivity_solver(Session* s, int ns)
+/* The sensitivity solver for ns directions in n rows (NS or NE). */
+static int sensitivity_solver(Session* s, int ns, int n)
 {
-  if (s->smem && s->sNs == ns) return 0;
+  if (s->smem && s->sNs == ns && s->sNx == n) return 0;
   free_sensitivities(s);
-  s->sy = N_VNew_Serial(NE, s->ctx);
+  s->sy = N_VNew_Serial(n, s->ctx);
   if (s->sy) N_VEnableFusedOps_Serial(s->sy, SUNTRUE);
   s->syS = s->sy ? N_VCloneVectorArray(ns, s->sy) : NULL;
-  s->sA = SUNDenseMatrix(NE, NE, s->ctx);
+  s->sA = SUNDenseMatrix(n, n, s->ctx);
   s->sLS = s->sy && s->sA ? block_solver(s->ctx) : NULL;
   if (!s->syS || !s->sLS) { set_message(s, "out of memory"); return -1; }
   s->sNs = ns;
+  s->sNx = n;
   N_VConst(0.0, s->sy);
   for (int j = 0; j < ns; j++) N_VConst(0.0, s->syS[j]);
   s->smem = CVodeCreate(CV_BDF, s->ctx);
-  int flag = s->smem ? CVodeInit(s->smem, cv_rhs, 0.0, s->sy) : -1;
+  int flag = s->smem ? CVodeInit(s->smem, n == NE ? cv_rhs : cv_rhs_state, 0.0, s->sy) : -1;
 #if SUNDIALS_VERSION_MAJOR < 7
   if (!flag) flag = CVodeSetErrHandlerFn(s->smem, on_error, s);
 #endif
   if (!flag) flag = CVodeSetUserData(s->smem, s);
-  double f = tolerance_scale(NE);
+  double f = tolerance_scale(n);
   if (!flag) flag = CVodeSStolerances(s->smem, f * s->rtol, f * s->atol);
   if (!flag) flag = CVodeSetLinearSolver(s->smem, s->sLS, s->sA);
-  if (!flag) flag = CVodeSetJacFn(s->smem, cv_jac);
+  if (!flag) flag = CVodeSetJacFn(s->smem, n == NE ? cv_jac : cv_jac_state);
   if (!flag) flag = CVodeSetMaxNumSteps(s->smem, s->max_steps);
   if (!flag) flag = CVodeSensInit(s->smem, ns, CV_SIMULTANEOUS, sens_directions, s->syS);
   /* The sensitivities are in the error test: in the stroke's stiff stop contacts they have
@@ -880,19 +921,21 @@ static int sensitivity_solver(Session* s, int ns)
   return flag;
 }
 
-/* x(span) from xe0 in the mode p, and dxf = dx(span)/d(directions): the ns columns of dx
- * (NE each) perturb the start, the columns of dp (np each) the parameters. */
+/* x(span) from xe0 in the mode p, and dxf = dx(span)/d(directions): the ns columns of dx (n
+ * rows each: NE, or NS for the state alone) perturb the start, the columns of dp (np each)
+ * the parameters. With n = NS the energy integrals are not integrated: xf's are NaN. */
 LEAP_API int leap_propagate(Session* s, const double* xe0, const double* p, double span, int ns,
-                            const double* dx, const double* dp, double* xf, double* dxf)
+                            int n, const double* dx, const double* dp, double* xf, double* dxf)
 {
   s->message[0] = '\0';
+  if (n != NS && n != NE) { set_message(s, "leap_propagate: n must be NS or NE"); return -1; }
   memcpy(s->p, p, s->np * sizeof(double));
   if (span <= 0.0) {
     memcpy(xf, xe0, NE * sizeof(double));
-    memcpy(dxf, dx, (size_t)ns * NE * sizeof(double));
+    memcpy(dxf, dx, (size_t)ns * n * sizeof(double));
     return 0;
   }
-  int flag = sensitivity_solver(s, ns);
+  int flag = sensitivity_solver(s, ns, n);
   if (flag) return fail(s, "setting up the sensitivities", flag);
   s->sdp = NULL; /* (see sens_directions) */
   for (size_t i = 0; i < (size_t)ns * s->np; i++)
@@ -900,12 +943,12 @@ LEAP_API int leap_propagate(Session* s, const double* xe0, const double* p, doub
   /* the energy integrals from zero, as in restart: the start's values and their derivatives
    * are added back at the end */
   double* y0 = N_VGetArrayPointer(s->sy);
-  memcpy(y0, xe0, NE * sizeof(double));
-  for (int i = NS; i < NE; i++) y0[i] = 0.0;
+  memcpy(y0, xe0, NS * sizeof(double));
+  for (int i = NS; i < n; i++) y0[i] = 0.0;
   for (int j = 0; j < ns; j++) {
     double* v = N_VGetArrayPointer(s->syS[j]);
-    memcpy(v, dx + (size_t)j * NE, NE * sizeof(double));
-    for (int i = NS; i < NE; i++) v[i] = 0.0;
+    memcpy(v, dx + (size_t)j * n, NS * sizeof(double));
+    for (int i = NS; i < n; i++) v[i] = 0.0;
   }
   flag = CVodeReInit(s->smem, 0.0, s->sy);
   if (!flag) flag = CVodeSensReInit(s->smem, CV_SIMULTANEOUS, s->syS);
@@ -918,12 +961,12 @@ LEAP_API int leap_propagate(Session* s, const double* xe0, const double* p, doub
   if (flag < 0) return fail(s, "CVode (sensitivities)", flag);
   flag = CVodeGetSens(s->smem, &t, s->syS);
   if (flag) return fail(s, "CVodeGetSens", flag);
-  memcpy(xf, N_VGetArrayPointer(s->sy), NE * sizeof(double));
-  for (int i = NS; i < NE; i++) xf[i] += xe0[i];
+  const double* y = N_VGetArrayPointer(s->sy);
+  for (int i = 0; i < NE; i++) xf[i] = i < NS ? y[i] : i < n ? y[i] + xe0[i] : NAN;
   for (int j = 0; j < ns; j++) {
-    double* out = dxf + (size_t)j * NE;
-    memcpy(out, N_VGetArrayPointer(s->syS[j]), NE * sizeof(double));
-    for (int i = NS; i < NE; i++) out[i] += dx[(size_t)j * NE + i];
+    double* out = dxf + (size_t)j * n;
+    memcpy(out, N_VGetArrayPointer(s->syS[j]), n * sizeof(double));
+    for (int i = NS; i < n; i++) out[i] += dx[(size_t)j * n + i];
   }
   return 0;
 }
