@@ -535,20 +535,29 @@ def run_batch(model: Model, problem: SweepProblem,
 def batches(problem: SweepProblem, values: np.ndarray,
             todo: Iterable[int]) -> list[list[tuple[int, tuple[float, ...]]]]:
     """The points ``todo`` (indices into ``values``) in batches: a few simulations each (few
-    messages between processes, yet a smooth progress bar), or up to 25 orbits along the first
-    axis (continued one from another; each batch begins with a simulation to find its first
-    orbit). The partition depends on the problem and ``todo`` alone."""
+    messages between processes, yet a smooth progress bar), or up to 34 orbits along the first
+    axis (continued one from another), each run of consecutive points along it split into
+    batches of equal size. Each orbit batch begins with a simulation to find its first orbit,
+    which costs about four continued orbits: the Fig. 4 grid's rows of 101 are three batches
+    each (25, the earlier size, made five, the last of a single point). The partition depends
+    on the problem and ``todo`` alone."""
     along = problem.method == "orbit" and problem.samples is None
-    size = 25 if along else 4
-    out: list[list[tuple[int, tuple[float, ...]]]] = []
+    runs: list[list[tuple[int, tuple[float, ...]]]] = []  # of consecutive points
     for i in sorted(todo):
-        row = (i, tuple(float(v) for v in values[i]))
-        last = out[-1] if out else None
-        if last is None or len(last) >= size or last[-1][0] != i - 1 \
-                or (along and last[-1][1][1:] != row[1][1:]):
-            out.append([row])
+        point = (i, tuple(float(v) for v in values[i]))
+        last = runs[-1] if runs else None
+        if last is None or last[-1][0] != i - 1 or (along and last[-1][1][1:] != point[1][1:]):
+            runs.append([point])
         else:
-            last.append(row)
+            last.append(point)
+    out = []
+    for run in runs:
+        if along:  # equal batches of at most 34
+            count = -(-len(run) // 34)
+            edges = [len(run) * b // count for b in range(count + 1)]
+        else:
+            edges = [*range(0, len(run), 4), len(run)]
+        out.extend(run[a:b] for a, b in zip(edges, edges[1:]))
     return out
 
 
