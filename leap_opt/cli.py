@@ -156,8 +156,9 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--method", choices=SWEEP_METHODS, default=None,
                        help="simulate: the mean apex height of a long trial, as the paper "
                        "(the default of the shipped problem); orbit: the periodic orbit's, "
-                       "more accurate (cheaper than simulating to the same accuracy), falling "
-                       "back to simulation where there is no stable period-1 orbit")
+                       "more accurate (cheaper than simulating to the same accuracy), of one "
+                       "hop or of two (a soft spring's high and low hop), falling back to "
+                       "simulation where there is no stable orbit of either")
     sweep.add_argument("--workers", type=_positive_int, default=None, metavar="N",
                        help=f"worker processes (default: all cores, here {default_workers()})")
     sweep.add_argument("--scheduler", metavar="ADDRESS",

@@ -11,14 +11,20 @@ Newton's method on ``P(s) = s`` gives the orbit; the eigenvalues of ``dP/ds`` ar
 multipliers, and the implicit function theorem on the fixed point gives the apex height's
 gradient with respect to every model parameter.
 
-Where no stable period-1 orbit exists (period doubling, chaos, no flight), the result says so
-and carries the long-simulation average instead, so the caller still gets a number.
+A soft spring makes the hopper alternate a high and a low hop: past a period doubling the
+period-1 orbit is unstable and the hopper settles on a period-2 orbit, a fixed point of
+``P(P(s))``. Asked for (``periods``), the same Newton method solves for it, the two hops'
+sensitivities chained, and its steady values are the means over its hops, as a long
+simulation's average would be. Where no stable orbit of the periods asked for exists (chaos,
+no flight), the result says so and carries the long-simulation average instead, so the caller
+still gets a number.
 """
 
 from __future__ import annotations
 
+import functools
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,25 +52,30 @@ class Orbit:
     Attributes
     ----------
     status : Status
-        ``stable`` (a period-1 orbit with all Floquet multipliers inside the unit circle),
+        ``stable`` (a periodic orbit with all Floquet multipliers inside the unit circle),
         ``unstable`` (a period-1 orbit that a hopper would not settle on), ``not converged``
-        (Newton found no period-1 orbit: typically period doubling, the simulation's apexes
-        then alternate) or ``no flight``. Only ``stable`` orbits describe the steady state.
+        (Newton found no orbit: typically period doubling, the simulation's apexes then
+        alternate, when period 2 was not asked for) or ``no flight``. Only ``stable`` orbits
+        describe the steady state.
     apex_height_m : float
-        Foot apex height (ground clearance) on the orbit [m]; for any other status, the
-        long-simulation average (``simulate``'s steady-state height) instead.
-    period_s, stance_time_s : float
-        Hop period and time on the ground [s] (NaN without an orbit).
+        Foot apex height (ground clearance) on the orbit [m], the mean over its hops; for any
+        other status, the long-simulation average (``simulate``'s steady-state height) instead.
+    period_s : float
+        Time of one period of the orbit, all its ``hops`` [s] (NaN without an orbit).
+    stance_time_s : float
+        Time on the ground per hop, the mean over the orbit's hops [s] (NaN without an orbit).
     electrical_energy_per_hop_J, copper_loss_per_hop_J : float
-        Energy drawn from the supply and lost in the coil's resistance per hop [J].
+        Energy drawn from the supply and lost in the coil's resistance per hop, the mean over
+        the orbit's hops [J].
     floquet_multipliers : ndarray of complex
-        Eigenvalues of the return map's Jacobian on the section (empty without an orbit).
+        Eigenvalues of the Jacobian of the orbit's whole period's return map on the section
+        (empty without an orbit).
     height_gradient, energy_gradient : dict of str to float
         d(apex height)/d(field) [m per unit of the field] and d(electrical energy per
-        hop)/d(field) [J per unit] for each requested model field, by the implicit function
-        theorem on the fixed point.
+        hop)/d(field) [J per unit] for each requested model field (of the means over the
+        orbit's hops), by the implicit function theorem on the fixed point.
     apex_state : ndarray
-        ``STATE_NAMES`` at the apex.
+        ``STATE_NAMES`` at the apex the orbit starts from.
     iterations : int
         Newton iterations.
     wall_time_s : float
@@ -75,10 +86,13 @@ class Orbit:
         The hybrid state at the orbit's apex: pass it as ``start`` to solve a neighbouring
         design from here.
     return_map_jacobian : ndarray or None
-        ``dP/ds`` at the orbit (pass it as ``start_jacobian`` with ``start``).
+        ``dP/ds`` at the orbit, of its whole period (pass it as ``start_jacobian`` with
+        ``start``).
     field_jacobian : ndarray or None
         ``dP/d(field)`` at the orbit, one column per gradient field (the input matrix of the
         linearised return map, for an apex-to-apex regulator).
+    hops : int
+        Hops in one period: 1, or 2 for a period-2 orbit (a high and a low hop).
     """
 
     status: Status
@@ -97,6 +111,7 @@ class Orbit:
     start: HybridState | None
     return_map_jacobian: np.ndarray | None
     field_jacobian: np.ndarray | None = None
+    hops: int = 1
 
     @property
     def stable(self) -> bool:
@@ -106,7 +121,8 @@ class Orbit:
 
 @dataclass
 class _Hop:
-    """One evaluation of the return map."""
+    """One hop of the return map (of a period of hops: the derivatives are then with respect to
+    the period's first apex)."""
 
     run: HybridRun
     s_next: np.ndarray
@@ -114,8 +130,10 @@ class _Hop:
     jac_s: np.ndarray | None       # dP/ds on the section (4 x 4)
     jac_p: np.ndarray | None       # dP/d(design fields) (4 x n_fields)
     height_row: np.ndarray | None  # d(apex height)/d[s, design fields]
-    energy_row: np.ndarray | None  # d(electrical energy per hop)/d[s, design fields]
+    # d(electrical energy integral)/d[s, design fields] (None without design fields)
+    energy_row: np.ndarray | None
     end: np.ndarray         # integrated state at the next apex
+    end_dx: np.ndarray | None  # d(end)/d[s, design fields]
 
 
 def _section_state(s: np.ndarray, n_state: int) -> np.ndarray:
@@ -128,10 +146,12 @@ def _section_state(s: np.ndarray, n_state: int) -> np.ndarray:
 
 def _hop(solver: HybridSolver, model: Model, controller: Controller, start: HybridState,
          max_hop_s: float, field_models: Sequence[tuple[Model, Model, float]] | None,
-         run: HybridRun | None = None) -> _Hop:
+         run: HybridRun | None = None, start_dx: np.ndarray | None = None) -> _Hop:
     """Integrate one hop from an apex (unless its ``run`` is given: one integrated from
     ``start`` before) and, unless ``field_models`` is None, differentiate it (see the module
-    docstring).
+    docstring): with respect to the section coordinates at ``start``, or to those of an
+    earlier apex when ``start_dx`` (``start.x``'s derivatives with respect to them and the
+    fields) is given.
 
     ``field_models`` holds, per design field, the model with the field raised and lowered and
     the difference of the two values: the parameter vector of every mode is differentiated
@@ -144,13 +164,19 @@ def _hop(solver: HybridSolver, model: Model, controller: Controller, start: Hybr
     if not last.fired or solver.guard_names[last.fired[0]] != "apex":
         raise NoFlight(f"no foot apex within {max_hop_s:g} s of the last one")
     if field_models is None:
-        return _Hop(run, last.x1[list(SECTION)].copy(), None, None, None, None, last.x1.copy())
-    n_state, n_s, n_f = solver.n_state, len(SECTION), len(field_models)
-    # perturbation of the integrated state w.r.t. [s (section coordinates), design fields]
-    dx = np.zeros((n_state, n_s + n_f))
-    for col, row in enumerate(SECTION):
-        dx[row, col] = 1.0
-    dx[State.Q2_DOT, _S_Q1_DOT] = 1.0  # q2' = q1' on the section
+        return _Hop(run, last.x1[list(SECTION)].copy(), None, None, None, None, last.x1.copy(),
+                    None)
+    n_s, n_f = len(SECTION), len(field_models)
+    # perturbation of the integrated state w.r.t. [s (section coordinates), design fields]; of
+    # the energy integrals too only for the design fields' energy gradients (cheaper without)
+    n_rows = solver.n_state if n_f else len(STATE_NAMES)
+    if start_dx is not None:
+        dx = start_dx
+    else:
+        dx = np.zeros((n_rows, n_s + n_f))
+        for col, row in enumerate(SECTION):
+            dx[row, col] = 1.0
+        dx[State.Q2_DOT, _S_Q1_DOT] = 1.0  # q2' = q1' on the section
     if any(not seg.fired for seg in run.segments):
         raise ValueError("orbit sensitivities need a controller without time events")
     mode = start
@@ -161,18 +187,37 @@ def _hop(solver: HybridSolver, model: Model, controller: Controller, start: Hybr
                           - solver.mode_parameters(minus, controller, mode)) / width
         _, dx = solver.propagate(seg.x0, seg.p, seg.t1 - seg.t0, dx, dp)
         rhs_minus, g_x, g_p = (a.copy() for a in solver.guard_derivatives(seg.x1, seg.p))
+        rhs_minus, g_x = rhs_minus[:n_rows], g_x[:, :n_rows]
         guard = seg.fired[0]
         slope = g_x[guard] @ rhs_minus[:, 0]
         dt = -(g_x[guard] @ dx + g_p[guard] @ dp) / slope
         if seg is last:  # onto the section: the next apex comes earlier or later
             dx = dx + np.outer(rhs_minus[:, 0], dt)
         else:
-            rhs_plus = solver.guard_derivatives(seg.x1, seg.p_next)[0][:, 0]
+            rhs_plus = solver.guard_derivatives(seg.x1, seg.p_next)[0][:n_rows, 0]
             dx = dx + np.outer(rhs_minus[:, 0] - rhs_plus, dt)
         mode = seg.after
     rows = dx[list(SECTION)]
     return _Hop(run, last.x1[list(SECTION)].copy(), rows[:, :n_s], rows[:, n_s:],
-                dx[State.Q1] - dx[State.Q2], dx[_ELECTRICAL], last.x1.copy())
+                dx[State.Q1] - dx[State.Q2], dx[_ELECTRICAL] if n_f else None, last.x1.copy(),
+                dx)
+
+
+def _period(solver: HybridSolver, model: Model, controller: Controller, start: HybridState,
+            max_hop_s: float, field_models: Sequence[tuple[Model, Model, float]] | None,
+            hops: int, runs: Sequence[HybridRun] | None = None) -> list[_Hop]:
+    """``hops`` hops in a row from an apex (the ``runs`` of an earlier call reused), each
+    differentiated (unless ``field_models`` is None) with respect to the first apex's section
+    coordinates: the last one's ``s_next`` and ``jac_s`` are those of ``P`` applied ``hops``
+    times. The energy integrals run on through the period."""
+    period: list[_Hop] = []
+    dx = None
+    for i in range(hops):
+        hop = _hop(solver, model, controller, start, max_hop_s, field_models,
+                   runs[i] if runs else None, dx)
+        period.append(hop)
+        start, dx = hop.run.final, hop.end_dx
+    return period
 
 
 class NoFlight(Exception):
@@ -192,48 +237,51 @@ def last_apex_state(solver: HybridSolver, model: Model, controller: Controller,
 
 
 def _newton(solver: HybridSolver, model: Model, controller: Controller, state: HybridState,
-            max_hop_s: float,
-            field_models: Sequence[tuple[Model, Model, float]], tol: float, max_iter: int,
-            jacobian: np.ndarray | None) -> tuple[_Hop | None, int, bool, str]:
-    """Chord Newton on ``P(s) = s`` from ``state``: a Jacobian is computed only when the last
-    one stops helping, and at the fixed point. Two steps in a row taken with a fresh Jacobian
-    that do not shrink the residual end the search (the hops then alternate between two
-    event sequences: there is no period-1 orbit near here). Returns the last differentiated
-    hop, the iterations, whether it converged, and why not."""
+            max_hop_s: float, field_models: Sequence[tuple[Model, Model, float]], tol: float,
+            max_iter: int, jacobian: np.ndarray | None,
+            hops: int) -> tuple[list[_Hop] | None, int, bool, str]:
+    """Chord Newton on ``P^hops(s) = s`` from ``state``: a Jacobian is computed only when the
+    last one stops helping, and at the fixed point. Two steps in a row taken with a fresh
+    Jacobian that do not shrink the residual end the search (the hops then alternate between
+    two event sequences: there is no orbit of this period near here). Returns the last
+    differentiated period's hops, the iterations, whether it converged, and why not."""
     s = state.x[list(SECTION)].copy()
     jacobian = None if jacobian is None else np.array(jacobian)
-    previous, hop, fresh, stalls = np.inf, None, False, 0
+    previous, period, fresh, stalls = np.inf, None, False, 0
     for iteration in range(1, max_iter + 1):
         state = HybridState(_section_state(s, solver.n_state), state.contacts, False,
                             state.branch)
         try:
-            hop = _hop(solver, model, controller, state, max_hop_s,
-                       field_models if jacobian is None else None)
-            jacobian = hop.jac_s if hop.jac_s is not None else jacobian
-            residual = np.abs(hop.s_next - s).max()
+            period = _period(solver, model, controller, state, max_hop_s,
+                             field_models if jacobian is None else None, hops)
+            last = period[-1]
+            jacobian = last.jac_s if last.jac_s is not None else jacobian
+            residual = np.abs(last.s_next - s).max()
             stalls = stalls + 1 if fresh and residual > 0.9 * previous else 0
             if residual <= tol or iteration == max_iter or stalls == 2:
-                if hop.jac_s is None:  # the exact derivatives at the last state
-                    hop = _hop(solver, model, controller, state, max_hop_s, field_models,
-                               hop.run)
+                if last.jac_s is None:  # the exact derivatives at the last state
+                    period = _period(solver, model, controller, state, max_hop_s,
+                                     field_models, hops, [hop.run for hop in period])
                 if residual <= tol:
-                    return hop, iteration, True, ""
+                    return period, iteration, True, ""
                 if stalls == 2:
-                    return hop, iteration, False, (f"Newton stalled at a residual of "
-                                                   f"{residual:.3g} after {iteration} "
-                                                   f"iterations")
+                    return period, iteration, False, (f"Newton stalled at a residual of "
+                                                      f"{residual:.3g} after {iteration} "
+                                                      f"iterations")
                 break
-            if residual > 0.5 * previous and hop.jac_s is None:  # refresh the Jacobian here
-                hop = _hop(solver, model, controller, state, max_hop_s, field_models, hop.run)
-                jacobian = hop.jac_s
-            fresh = hop.jac_s is not None
+            if residual > 0.5 * previous and last.jac_s is None:  # refresh the Jacobian here
+                period = _period(solver, model, controller, state, max_hop_s, field_models,
+                                 hops, [hop.run for hop in period])
+                jacobian = period[-1].jac_s
+            fresh = period[-1].jac_s is not None
             previous = residual
-            s = s + np.linalg.solve(jacobian - np.eye(len(SECTION)), s - hop.s_next)
-            # the next hop starts in the discrete state this one ended in
-            state = HybridState(state.x, hop.run.final.contacts, False, hop.run.final.branch)
+            s = s + np.linalg.solve(jacobian - np.eye(len(SECTION)), s - period[-1].s_next)
+            # the next period starts in the discrete state this one ended in
+            final = period[-1].run.final
+            state = HybridState(state.x, final.contacts, False, final.branch)
         except (NoFlight, SolverError, np.linalg.LinAlgError) as exc:
             return None, iteration, False, f"Newton left the hopping regime: {exc}"
-    return hop, max_iter, False, f"Newton did not converge in {max_iter} iterations"
+    return period, max_iter, False, f"Newton did not converge in {max_iter} iterations"
 
 
 def periodic_orbit(
@@ -250,6 +298,7 @@ def periodic_orbit(
     gradient_fields: Sequence[str] = ("spring.stiffness_N_m",),
     field_step: float = 1e-6,
     start_jacobian: np.ndarray | None = None,
+    periods: Sequence[int] = (1,),
 ) -> Orbit:
     """Solve for the steady hop of ``model`` under ``controller`` (bang-bang by default).
 
@@ -287,6 +336,10 @@ def periodic_orbit(
         The return map's Jacobian near ``start`` (a neighbouring orbit's
         ``return_map_jacobian``): Newton then reuses it (chord steps) until it stops helping,
         and differentiates the hop only at the fixed point.
+    periods : sequence of int
+        The orbits to look for, in order, by their hops per period: ``(1,)`` the period-1
+        orbit, ``(1, 2)`` then a period-2 orbit where there is no stable period-1 one. The
+        first stable one is the result; ``start`` and ``start_jacobian`` are for the first.
 
     Returns
     -------
@@ -298,63 +351,107 @@ def periodic_orbit(
     if settings.method != "cvodes":
         raise ValueError("periodic orbits integrate with cvodes (forward sensitivities), "
                          f"not {settings.method}")
+    periods = tuple(periods)
+    if not periods or not set(periods) <= {1, 2}:
+        raise ValueError(f"periods: orbits of 1 or 2 hops, got {periods}")
     solver = solver_for_model(model, controller, settings, gradient_fields)
     field_models = [_perturbed(model, path, field_step) for path in gradient_fields]
-    status, message, hop, iterations, converged = Status.NOT_CONVERGED, "", None, 0, False
+    warm_up = functools.cache(lambda: last_apex_state(solver, model, controller, warm_start_s))
+    attempts: list[tuple[Status, str, list[_Hop] | None]] = []  # (status, message, hops)
+    iterations = 0
     try:
-        state = start or last_apex_state(solver, model, controller, warm_start_s)
-        hop, iterations, converged, message = _newton(
-            solver, model, controller, state, max_hop_s, field_models, tol, max_iter,
-            start_jacobian)
-        if not converged and start is not None:  # a distant start can lead Newton astray
-            state = last_apex_state(solver, model, controller, warm_start_s)
-            hop, more, converged, message = _newton(
-                solver, model, controller, state, max_hop_s, field_models, tol, max_iter, None)
+        for n, hops in enumerate(periods):
+            status, message, period, more = _attempt(
+                solver, model, controller, start if n == 0 else None,
+                start_jacobian if n == 0 else None, warm_up, max_hop_s, field_models, tol,
+                max_iter, hops)
             iterations += more
+            attempts.append((status, message, period))
+            if status == Status.STABLE:
+                break
     except NoFlight as exc:
-        status, message = Status.NO_FLIGHT, str(exc)
-    if converged:
-        multipliers = np.linalg.eigvals(hop.jac_s)
-        status = Status.STABLE if np.abs(multipliers).max() < 1 else Status.UNSTABLE
-        message = (f"period-1 orbit, largest |Floquet multiplier| "
-                   f"{np.abs(multipliers).max():.3g}")
+        attempts.append((Status.NO_FLIGHT, str(exc), None))
+    status, _, period = attempts[-1]
     if status != Status.STABLE:
         # a simulation: the tolerances set are the orbit's, unset ones the simulation's own
         fallback = simulate(model, controller, duration=fallback_duration_s,
                             integration=integration, output_interval_s=fallback_duration_s)
-        message = message or "no period-1 orbit"
+        message = "; ".join(text if len(periods) == 1 else f"period {hops}: {text}"
+                            for hops, (_, text, _) in zip(periods, attempts))
         message += f"; reporting the {fallback_duration_s:g}-s simulation average instead"
+        found = [attempt[0] for attempt in attempts]
+        status = next((s for s in (Status.NO_FLIGHT, Status.UNSTABLE) if s in found),
+                      Status.NOT_CONVERGED)
         # multipliers only of an orbit (an unstable one), not of a Newton guess that failed
-        unstable = status == Status.UNSTABLE
+        unstable = attempts[found.index(Status.UNSTABLE)][2] if Status.UNSTABLE in found \
+            else None
         return Orbit(status=status, apex_height_m=fallback.steady_state_height_m,
                      period_s=np.nan, stance_time_s=np.nan, electrical_energy_per_hop_J=np.nan,
                      copper_loss_per_hop_J=np.nan,
-                     floquet_multipliers=np.linalg.eigvals(hop.jac_s) if unstable
+                     floquet_multipliers=np.linalg.eigvals(unstable[-1].jac_s) if unstable
                      else np.zeros(0), height_gradient={}, energy_gradient={},
                      apex_state=np.full(len(STATE_NAMES), np.nan), iterations=iterations,
                      wall_time_s=time.perf_counter() - started, message=message, start=None,
                      return_map_jacobian=None)
+    last, hops, n_s = period[-1], len(period), len(SECTION)
     # the implicit function theorem on P(s*, p) = s*: ds*/dp = (I - dP/ds)^-1 dP/dp
-    ds_dp = np.linalg.solve(np.eye(len(SECTION)) - hop.jac_s, hop.jac_p)
-    n_s = len(SECTION)
+    ds_dp = np.linalg.solve(np.eye(n_s) - last.jac_s, last.jac_p)
 
     def total(row: np.ndarray) -> dict[str, float]:
         return dict(zip(gradient_fields, map(float, row[:n_s] @ ds_dp + row[n_s:])))
 
-    events = hop.run.events
-    touchdown = next((e.time_s for e in events if e.kind == "touchdown"), np.nan)
-    liftoff = max((e.time_s for e in events if e.kind == "lift-off"), default=np.nan)
-    apex = hop.end
+    # the energy integrals ran on through the period; its heights and stances are averaged
+    heights = [hop.end[State.Q1] - hop.end[State.Q2] for hop in period]
     return Orbit(
-        status=status, apex_height_m=float(apex[State.Q1] - apex[State.Q2]),
-        period_s=hop.run.t_end, stance_time_s=float(liftoff - touchdown),
-        electrical_energy_per_hop_J=float(apex[_ELECTRICAL]),
-        copper_loss_per_hop_J=float(apex[_COPPER]),
-        floquet_multipliers=np.linalg.eigvals(hop.jac_s),
-        height_gradient=total(hop.height_row), energy_gradient=total(hop.energy_row),
-        apex_state=apex[:len(STATE_NAMES)].copy(), iterations=iterations,
-        wall_time_s=time.perf_counter() - started, message=message, start=hop.run.final,
-        return_map_jacobian=hop.jac_s, field_jacobian=hop.jac_p)
+        status=status, apex_height_m=float(np.mean(heights)),
+        period_s=float(sum(hop.run.t_end for hop in period)),
+        stance_time_s=float(np.mean([_stance_time_s(hop.run) for hop in period])),
+        electrical_energy_per_hop_J=float(last.end[_ELECTRICAL] / hops),
+        copper_loss_per_hop_J=float(last.end[_COPPER] / hops),
+        floquet_multipliers=np.linalg.eigvals(last.jac_s),
+        height_gradient=total(np.mean([hop.height_row for hop in period], axis=0)),
+        energy_gradient={} if last.energy_row is None else total(last.energy_row / hops),
+        apex_state=last.end[:len(STATE_NAMES)].copy(), iterations=iterations,
+        wall_time_s=time.perf_counter() - started, message=attempts[-1][1],
+        start=last.run.final, return_map_jacobian=last.jac_s, field_jacobian=last.jac_p,
+        hops=hops)
+
+
+def _attempt(solver: HybridSolver, model: Model, controller: Controller,
+             start: HybridState | None, start_jacobian: np.ndarray | None,
+             warm_up: Callable[[], HybridState], max_hop_s: float,
+             field_models: Sequence[tuple[Model, Model, float]], tol: float, max_iter: int,
+             hops: int) -> tuple[Status, str, list[_Hop] | None, int]:
+    """Newton for an orbit of ``hops`` hops, from ``start`` (with its Jacobian) and, failing
+    that, from the warm-up's apex: its status, a message, the orbit's hops (None unless it
+    converged) and the iterations."""
+    period, iterations, converged, message = _newton(
+        solver, model, controller, start or warm_up(), max_hop_s, field_models, tol, max_iter,
+        start_jacobian if start is not None else None, hops)
+    if not converged and start is not None:  # a distant start can lead Newton astray
+        period, more, converged, message = _newton(
+            solver, model, controller, warm_up(), max_hop_s, field_models, tol, max_iter, None,
+            hops)
+        iterations += more
+    if not converged:
+        return Status.NOT_CONVERGED, message, None, iterations
+    # a period-2 orbit whose two hops are one is the period-1 orbit
+    split = max((np.abs(hop.s_next - period[-1].s_next).max() for hop in period[:-1]),
+                default=np.inf)
+    if split <= 100 * tol:
+        return (Status.NOT_CONVERGED, f"the period-{hops} orbit found repeats one hop", None,
+                iterations)
+    largest = np.abs(np.linalg.eigvals(period[-1].jac_s)).max()
+    status = Status.STABLE if largest < 1 else Status.UNSTABLE
+    return (status, f"period-{hops} orbit, largest |Floquet multiplier| {largest:.3g}", period,
+            iterations)
+
+
+def _stance_time_s(run: HybridRun) -> float:
+    """Time on the ground in one hop: its first touchdown to its last lift-off [s]."""
+    touchdown = next((e.time_s for e in run.events if e.kind == "touchdown"), np.nan)
+    liftoff = max((e.time_s for e in run.events if e.kind == "lift-off"), default=np.nan)
+    return float(liftoff - touchdown)
 
 
 def _perturbed(model: Model, path: str, step: float) -> tuple[Model, Model, float]:

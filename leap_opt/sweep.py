@@ -9,8 +9,9 @@ normal or lognormal, each seeded), at random or as a Latin hypercube. The paper'
 
 Every point is a model with those fields set; its steady hop is found by a ``duration_s``
 simulation (the mean apex over its second half, as the paper) or as the periodic orbit
-(``method: orbit``; the simulation where there is no stable period-1 orbit), with the energy
-per hop and the period, and for orbits the largest Floquet multiplier. A point that fails
+(``method: orbit``: of one hop, or of two where soft springs alternate a high and a low hop;
+the simulation where there is neither), with the energy per hop and the period, and for
+orbits the largest Floquet multiplier. A point that fails
 (an invalid sample, a solver failure) is recorded with its status and the study carries on.
 
 Points run in batches on worker processes or a Dask cluster (:mod:`leap_opt.pool`); a batch is
@@ -50,7 +51,7 @@ if TYPE_CHECKING:  # pandas is imported where it is used
     import pandas as pd
 
 #: How a point's height is found: the paper's long simulation, or the periodic orbit (more
-#: accurate; where no stable period-1 orbit exists it falls back to the simulation).
+#: accurate; of period 1 or 2; where neither is stable it falls back to the simulation).
 METHODS = ("simulate", "orbit")
 SPACINGS = ("linear", "log")
 DISTRIBUTIONS = ("uniform", "normal", "lognormal")
@@ -322,17 +323,21 @@ class SweepPoint:
     values : tuple of float
         The fields it sets.
     height_m : float
-        Steady apex height (ground clearance) [m]; NaN if it failed.
+        Steady apex height (ground clearance) [m], the mean over a period-2 orbit's two hops;
+        NaN if it failed.
     energy_per_hop_J, period_s : float
-        Electrical energy per hop [J] and the hop period [s] (NaN where unknown).
+        Electrical energy per hop [J] and the hop period [s], means over the steady hops (NaN
+        where unknown).
     floquet_multiplier : float
-        The largest modulus of the orbit's Floquet multipliers (NaN for a simulation).
+        The largest modulus of the orbit's Floquet multipliers, of its whole period (NaN for a
+        simulation).
     status : Status
         ``ok`` or ``failed``.
     message : str
         Why it failed (empty for ``ok``).
     method : str
-        ``simulate``, ``orbit``, or ``simulate (<status> orbit)`` for an orbit's fallback.
+        ``simulate``, ``orbit``, ``orbit (period 2)``, or ``simulate (<status> orbit)`` for
+        an orbit's fallback.
     wall_time_s : float
         Time to compute it [s].
     """
@@ -469,14 +474,15 @@ def _predicted_start(solved: list[tuple[tuple[float, ...], Orbit]],
                      values: tuple[float, ...]) -> HybridState | None:
     """An apex state to start a point's orbit from: the last stable orbit's apex, moved along
     the line through the two before it when the three differ in the first field alone
-    (in the same discrete state)."""
+    (orbits of one period, in the same discrete state)."""
     if not solved:
         return None
     key_b, b = solved[-1]
     if len(solved) < 2 or solved[-2][0][1:] != values[1:] or key_b[1:] != values[1:]:
         return b.start
     key_a, a = solved[-2]
-    same = (a.start.contacts, a.start.branch) == (b.start.contacts, b.start.branch)
+    same = (a.hops, a.start.contacts, a.start.branch) == (b.hops, b.start.contacts,
+                                                          b.start.branch)
     if not same or key_b[0] == key_a[0]:
         return b.start
     step = (values[0] - key_b[0]) / (key_b[0] - key_a[0])
@@ -498,17 +504,21 @@ def run_batch(model: Model, problem: SweepProblem,
             design = with_fields(model, dict(zip(fields, values)))
             if problem.method == "orbit":
                 previous = solved[-1][1] if solved else None
+                # the neighbour's period first (a soft spring's hops alternate: period 2)
                 orbit = periodic_orbit(
                     design, fallback_duration_s=problem.duration_s,
                     integration=problem.integrator, gradient_fields=(),
                     start=_predicted_start(solved, values),
-                    start_jacobian=previous.return_map_jacobian if previous else None)
+                    start_jacobian=previous.return_map_jacobian if previous else None,
+                    periods=(2, 1) if previous and previous.hops == 2 else (1, 2))
                 if orbit.stable:  # warm starts from stable ones only
                     solved.append((values, orbit))
                     multiplier = float(np.abs(orbit.floquet_multipliers).max())
+                    method = "orbit" if orbit.hops == 1 else f"orbit (period {orbit.hops})"
+                else:
+                    method = f"simulate ({orbit.status} orbit)"
                 height = orbit.apex_height_m
-                energy, period = orbit.electrical_energy_per_hop_J, orbit.period_s
-                method = "orbit" if orbit.stable else f"simulate ({orbit.status} orbit)"
+                energy, period = orbit.electrical_energy_per_hop_J, orbit.period_s / orbit.hops
             else:
                 # the apexes are events: no output grid is needed for the steady values
                 run = simulate(design, duration=problem.duration_s,
