@@ -46,7 +46,6 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 import yaml
-from scipy import optimize
 
 from .controllers import BangBang
 from .errors import InputError
@@ -390,6 +389,8 @@ class Block:
     def peak(self, model: Model, stiffness: float, ratio: float | None) -> tuple[float, float]:
         """The stiffness [N/m] and steady height [m] of the model's highest hop within
         :data:`PEAK_WINDOW_N_M` of ``stiffness`` (orbits warm-started from the last)."""
+        from scipy import optimize  # slow to import: only when a calibration runs
+
         last: list[Any] = [None]
 
         def depth(k: float) -> float:
@@ -706,7 +707,7 @@ def calibrate(problem: CalibrationProblem, model: Model, *, problem_path: str | 
     InputError
         Bad data or fields (naming the file, row and column or the problem's field).
     """
-    from scipy import stats  # slow to import: only when a calibration runs
+    from scipy import optimize, stats  # slow to import: only when a calibration runs
     started = time.perf_counter()
     source = str(problem_path) if problem_path is not None else "<problem>"
     folder = Path(problem_path).parent if problem_path is not None else Path.cwd()

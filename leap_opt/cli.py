@@ -18,9 +18,6 @@ from typing import Any, NoReturn, Sequence
 from tqdm import tqdm
 
 from . import __version__
-from .calibration import calibrate, load_calibration_problem
-from .codesign import CONTROLLERS as CODESIGN_CONTROLLERS
-from .codesign import check_design, load_codesign_problem, run_codesign
 from .comparison import compare_controllers, load_comparison_problem
 from .errors import InputError, Interrupted, LeapOptError
 from .integration import ENGINES, METHODS, Integration
@@ -30,7 +27,8 @@ from .ocp import INTEGRATORS as OCP_INTEGRATORS
 from .ocp import OBJECTIVES as OCP_OBJECTIVES
 from .ocp import load_optimal_hop_problem, optimal_hop
 from .pool import default_workers
-from .registry import CONTROLLER_NAMES, CONTROLLERS, controller_entry, controllers_help
+from .registry import (CODESIGN_LAWS, CONTROLLER_NAMES, CONTROLLERS, controller_entry,
+                       controllers_help)
 from .schema import to_dict
 from .simulation import simulate
 from .status import status_text
@@ -180,7 +178,7 @@ def build_parser() -> argparse.ArgumentParser:
         "bracket then a bounded local method, per damping ratio.")
     _problem_options(codesign, "co-design", "codesign.yaml",
                      "; the damping ratio comes from the problem")
-    codesign.add_argument("--controller", choices=CODESIGN_CONTROLLERS, default=None,
+    codesign.add_argument("--controller", choices=tuple(CODESIGN_LAWS), default=None,
                           help="voltage law (default: the problem's, bang-bang); optimal: the "
                           "design variables join the optimal-control problem, reported beside "
                           "the bang-bang design")
@@ -323,6 +321,9 @@ def _sweep(args: argparse.Namespace) -> int:
 
 
 def _codesign(args: argparse.Namespace) -> int:
+    # here, not at the top: scipy.optimize takes 0.2 s to import, which no other command needs
+    from .codesign import check_design, load_codesign_problem, run_codesign
+
     problem, problem_path = load_codesign_problem(args.problem)
     if args.controller is not None:
         problem = dataclasses.replace(problem, controller=args.controller)
@@ -439,6 +440,8 @@ def _compare(args: argparse.Namespace) -> int:
 
 
 def _calibrate(args: argparse.Namespace) -> int:
+    from .calibration import calibrate, load_calibration_problem  # (see _codesign)
+
     problem, problem_path = load_calibration_problem(args.problem)
     problem = _replaced(problem, integrator=_integration(problem.integrator, args))
     _refuse_overrides(args.set, [f.path for f in problem.fields], "is fitted: the calibration "
