@@ -471,6 +471,9 @@ LEAP_API Session* leap_session_new(int method, int np, int ng, int mode0, double
   }
 #endif
   s->y = N_VNew_Serial(s->nx, s->ctx);
+  /* the interpolation and the history updates in one pass each: the 10-s trial 10.2 against
+   * 10.5 ms (medians of 10 alternating processes; earlier measurements were within noise) */
+  if (s->y) N_VEnableFusedOps_Serial(s->y, SUNTRUE);
   s->A = SUNDenseMatrix(s->nx, s->nx, s->ctx);
   if (s->y && s->A)
     s->LS = method == METHOD_CVODES ? block_solver(s->ctx) : SUNLinSol_Dense(s->y, s->A, s->ctx);
