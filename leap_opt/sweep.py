@@ -11,8 +11,8 @@ Every point is a model with those fields set; its steady hop is found by a ``dur
 simulation (the mean apex over its second half, as the paper) or as the periodic orbit
 (``method: orbit``: of one hop, or of two where soft springs alternate a high and a low hop;
 the simulation where there is neither), with the energy per hop and the period, and for
-orbits the largest Floquet multiplier. A point that fails
-(an invalid sample, a solver failure) is recorded with its status and the study carries on.
+orbits the largest Floquet multiplier. A point that fails (an invalid sample, a solver
+failure) is recorded with its status and the study carries on.
 
 Points run in batches on worker processes or a Dask cluster (:mod:`leap_opt.pool`); a batch is
 the same whatever runs it, and so are its results, bit for bit. Orbits are continued along
@@ -546,11 +546,10 @@ def batches(problem: SweepProblem, values: np.ndarray,
             todo: Iterable[int]) -> list[list[tuple[int, tuple[float, ...]]]]:
     """The points ``todo`` (indices into ``values``) in batches: a few simulations each (few
     messages between processes, yet a smooth progress bar), or up to 34 orbits along the first
-    axis (continued one from another), each run of consecutive points along it split into
-    batches of equal size. Each orbit batch begins with a simulation to find its first orbit,
-    which costs about four continued orbits: the Fig. 4 grid's rows of 101 are three batches
-    each (25, the earlier size, made five, the last of a single point). The partition depends
-    on the problem and ``todo`` alone."""
+    axis (continued one from another; each batch begins with a simulation to find its first
+    orbit, which costs about four continued ones), each run of consecutive points along it
+    split into batches of equal size. The partition depends on the problem and ``todo``
+    alone."""
     along = problem.method == "orbit" and problem.samples is None
     runs: list[list[tuple[int, tuple[float, ...]]]] = []  # of consecutive points
     for i in sorted(todo):

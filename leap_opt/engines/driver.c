@@ -845,9 +845,9 @@ LEAP_API int leap_run(Session* s, Run* r)
 
 /* s_j' = (df/dxe) s_j + (df/dp) dp_j, in the sNx rows integrated. The energy integrals do
  * not feed back (the columns of df/dxe past NS are zero), and df/dp is evaluated only when a
- * direction moves the parameters
- * (an orbit's return map alone needs none: measured with the state's columns only, a hop's
- * sensitivities took 8.5 ms against 9.8 ms; fused vector operations took off 5 % more). */
+ * direction moves the parameters (an orbit's return map alone needs none: measured with the
+ * state's columns only, a hop's sensitivities took 8.5 ms against 9.8 ms; fused vector
+ * operations took off 5 % more). */
 static int sens_directions(int ns, sunrealtype t, N_Vector y, N_Vector ydot, N_Vector* yS,
                            N_Vector* ySdot, void* data, N_Vector t1, N_Vector t2)
 {
