@@ -73,17 +73,22 @@ def _problem_options(parser: argparse.ArgumentParser, kind: str, default: str,
                    + model_note)
 
 
-def _integration_options(parser: argparse.ArgumentParser, default: str) -> None:
+def _integration_options(parser: argparse.ArgumentParser, problem: bool) -> None:
     """``--engine``, ``--rtol`` and ``--atol``: how the command integrates (over the problem
     file's ``integrator`` block, where it has one)."""
+    given = "the problem's integrator block, else " if problem else ""
+    job = ("the job's own: {} for simulations, {} for orbits, co-designs and replays"
+           if problem else "{}")
     parser.add_argument("--engine", choices=ENGINES, default=None,
                         help="compiled: CVODES/IDAS root finding in C, built at first use; "
                         "casadi: CasADi's integrators, events located in Python; auto: compiled "
-                        f"where it can be built (default: {default})")
+                        f"where it can be built (default: {given}auto)")
     parser.add_argument("--rtol", type=_positive_float, default=None, metavar="R",
-                        help="relative tolerance of the integrator")
+                        help="relative tolerance of the integrator (default: "
+                        f"{given}{job.format('1e-4', '1e-6')})")
     parser.add_argument("--atol", type=_positive_float, default=None, metavar="A",
-                        help="absolute tolerance (SI units of each state, J for the energies)")
+                        help="absolute tolerance, in SI units of each state and J for the "
+                        f"energies (default: {given}{job.format('1e-5', '1e-8')})")
 
 
 def _integration(settings: Integration, args: argparse.Namespace) -> Integration:
@@ -117,6 +122,17 @@ class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: {message} ({self.prog} --help lists the options)\n")
 
+    def parse_args(self, args: Sequence[str] | None = None,  # type: ignore[override]
+                   namespace: argparse.Namespace | None = None) -> argparse.Namespace:
+        """As argparse's, but an unknown option is the command's error (``leap-opt sweep:
+        unrecognized arguments: ...``), whose ``--help`` lists the options, not the top
+        level's."""
+        parsed, unknown = self.parse_known_args(args, namespace)
+        if unknown:
+            getattr(parsed, "command_parser", self).error(
+                f"unrecognized arguments: {' '.join(unknown)}")
+        return parsed
+
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``leap-opt``."""
@@ -134,7 +150,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--integrator", choices=METHODS, default=None,
                      help="SUNDIALS integrator: cvodes (ODE form, the default) or idas (DAE "
                      "form)")
-    _integration_options(sim, "auto; tolerances 1e-4 and 1e-5")
+    _integration_options(sim, problem=False)
     _output_options(sim)
     sim.add_argument("--no-plot", action="store_true", help="do not write simulate.png")
     sim.add_argument("--animate", action="store_true",
@@ -152,11 +168,11 @@ def build_parser() -> argparse.ArgumentParser:
     _problem_options(sweep, "sweep", "fig4_sweep.yaml",
                      "; the sweep sets the fields it varies itself")
     sweep.add_argument("--method", choices=SWEEP_METHODS, default=None,
-                       help="simulate: the mean apex height of a long trial, as the paper "
-                       "(the default of the shipped problem); orbit: the periodic orbit's, "
-                       "more accurate (cheaper than simulating to the same accuracy), of one "
-                       "hop or of two (a soft spring's high and low hop), falling back to "
-                       "simulation where there is no stable orbit of either")
+                       help="simulate: the mean apex height of a long trial, as in the paper "
+                       "(what the shipped problem does); orbit: the height of the periodic "
+                       "orbit, more accurate (cheaper than simulating to the same accuracy), "
+                       "of one hop or of two (a soft spring's high and low hop), falling back "
+                       "to simulation where there is no stable orbit of either")
     sweep.add_argument("--workers", type=_positive_int, default=None, metavar="N",
                        help=f"worker processes (default: all cores, here {default_workers()})")
     sweep.add_argument("--scheduler", metavar="ADDRESS",
@@ -167,7 +183,7 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--resume", type=Path, metavar="DIR",
                        help="continue the stopped or killed run in DIR (the same problem and "
                        "model) instead of starting a new one")
-    _integration_options(sweep, "the problem's integrator block, else auto")
+    _integration_options(sweep, problem=True)
     _output_options(sweep)
     sweep.set_defaults(handler=_sweep)
 
@@ -184,7 +200,7 @@ def build_parser() -> argparse.ArgumentParser:
                           "the bang-bang design")
     codesign.add_argument("--workers", type=_positive_int, default=None, metavar="N",
                           help="worker processes, one damping ratio each (default: all cores)")
-    _integration_options(codesign, "the problem's integrator block, else auto")
+    _integration_options(codesign, problem=True)
     _output_options(codesign)
     codesign.set_defaults(handler=_codesign)
 
@@ -237,7 +253,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "90 %% of the bang-bang orbit's)")
     compare.add_argument("--workers", type=_positive_int, default=None, metavar="N",
                          help="worker processes for the simulations (default: all cores)")
-    _integration_options(compare, "the problem's integrator block, else auto")
+    _integration_options(compare, problem=True)
     _output_options(compare)
     compare.set_defaults(handler=_compare)
 
@@ -250,9 +266,11 @@ def build_parser() -> argparse.ArgumentParser:
         "correlations, and write the fitted model as a model file.")
     _problem_options(fit, "calibration", "calibrate_hardware.yaml",
                      "; the problem's fixed fields are applied to it")
-    _integration_options(fit, "the problem's integrator block, else auto")
+    _integration_options(fit, problem=True)
     _output_options(fit)
     fit.set_defaults(handler=_calibrate)
+    for command in commands.choices.values():  # (see _Parser.parse_args)
+        command.set_defaults(command_parser=command)
     return parser
 
 

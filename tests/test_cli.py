@@ -184,6 +184,10 @@ def test_bad_command_line_values_exit_2(tmp_path):
     assert proc.returncode == 2 and "must be a finite number > 0" in proc.stderr
     proc = run("simulate", "--duration", "inf", cwd=tmp_path)
     assert proc.returncode == 2 and "must be a finite number > 0" in proc.stderr
+    # an unknown option is the command's error, pointing to the command's --help
+    assert _one_line_error(run("sweep", "--bogus", cwd=tmp_path), 2) == (
+        "leap-opt sweep: unrecognized arguments: --bogus (leap-opt sweep --help lists the "
+        "options)")
 
 
 def test_optimize_writes_profile_manifest_plot_and_json(tmp_path):
