@@ -53,15 +53,16 @@ class Orbit:
     ----------
     status : Status
         ``stable`` (a periodic orbit with all Floquet multipliers inside the unit circle),
-        ``unstable`` (a period-1 orbit that a hopper would not settle on), ``not converged``
-        (Newton found no orbit: typically period doubling, the simulation's apexes then
-        alternate, when period 2 was not asked for) or ``no flight``. Only ``stable`` orbits
-        describe the steady state.
+        ``unstable`` (an orbit that a hopper would not settle on), ``not converged`` (Newton
+        found no orbit of the periods asked for: typically a period doubling when period 2
+        was not asked for, the simulation's apexes then alternating) or ``no flight``. Only
+        ``stable`` orbits describe the steady state.
     apex_height_m : float
         Foot apex height (ground clearance) on the orbit [m], the mean over its hops; for any
         other status, the long-simulation average (``simulate``'s steady-state height) instead.
     period_s : float
-        Time of one period of the orbit, all its ``hops`` [s] (NaN without an orbit).
+        Time of one period of the orbit, all its ``hops`` [s] (NaN without an orbit); the hop
+        period is ``period_s / hops``.
     stance_time_s : float
         Time on the ground per hop, the mean over the orbit's hops [s] (NaN without an orbit).
     electrical_energy_per_hop_J, copper_loss_per_hop_J : float
@@ -376,10 +377,12 @@ def periodic_orbit(
         # a simulation: the tolerances set are the orbit's, unset ones the simulation's own
         fallback = simulate(model, controller, duration=fallback_duration_s,
                             integration=integration, output_interval_s=fallback_duration_s)
+        found = [attempt[0] for attempt in attempts]
         message = "; ".join(text if len(periods) == 1 else f"period {hops}: {text}"
                             for hops, (_, text, _) in zip(periods, attempts))
+        if 2 not in periods and Status.NO_FLIGHT not in found:
+            message += " (periods=(1, 2) also looks for a period-2 orbit)"
         message += f"; reporting the {fallback_duration_s:g}-s simulation average instead"
-        found = [attempt[0] for attempt in attempts]
         status = next((s for s in (Status.NO_FLIGHT, Status.UNSTABLE) if s in found),
                       Status.NOT_CONVERGED)
         # multipliers only of an orbit (an unstable one), not of a Newton guess that failed
