@@ -20,6 +20,7 @@ from matplotlib.patheffects import withStroke
 from matplotlib.ticker import MaxNLocator
 
 from .dynamics import MODE_NAMES, PHYSICAL_NAMES
+from .sweep import PERIOD_2_METHOD
 from .status import Status, status_text
 
 if TYPE_CHECKING:  # the results' modules are the commands' to import, not the figures'
@@ -189,6 +190,10 @@ def _plot_curves(result: SweepResult, fig: Figure, ax: Axes) -> None:
         x = np.array([p.values[0] for p in points])
         h = np.array([p.height_m for p in points])
         line = ax.plot(x, 1000 * h, ".-", ms=3, color=colour)[0]
+        twos = [p for p in points if p.method == PERIOD_2_METHOD]
+        if twos:
+            ax.plot([p.values[0] for p in twos], [1000 * p.height_m for p in twos], "D", ms=3.5,
+                    mfc="white", color=colour)
         label = ", ".join(_value_label(f, v) for f, v in zip(fields[1:], key))
         failed = [p.values[0] for p in points if p.status != "ok"]
         if failed:  # on the axis, unclipped
@@ -203,6 +208,9 @@ def _plot_curves(result: SweepResult, fig: Figure, ax: Axes) -> None:
         else:
             entries.append((line, f"{label}\nno point succeeded" if label
                             else "no point succeeded"))
+    if any(p.method == PERIOD_2_METHOD for p in result.points):
+        entries.append((Line2D([], [], ls="none", marker="D", ms=3.5, mfc="white", color="0.3"),
+                        "period-2 orbits: the mean\nof a high and a low hop"))
     if any(p.status != "ok" for p in result.points):
         entries.append((Line2D([], [], ls="none", marker="x", color="0.3"), "failed points"))
     ax.set_ylim(bottom=0)

@@ -53,6 +53,8 @@ if TYPE_CHECKING:  # pandas is imported where it is used
 #: How a point's height is found: the paper's long simulation, or the periodic orbit (more
 #: accurate; of period 1 or 2; where neither is stable it falls back to the simulation).
 METHODS = ("simulate", "orbit")
+#: A point's ``method`` when its steady hop is a period-2 orbit (a high and a low hop).
+PERIOD_2_METHOD = "orbit (period 2)"
 SPACINGS = ("linear", "log")
 DISTRIBUTIONS = ("uniform", "normal", "lognormal")
 #: How samples fill the unit cube before each field's inverse distribution: independently
@@ -436,6 +438,12 @@ class SweepResult:
         problem = self.problem
         lines = [f"{problem.name}: {self.model.label}, {len(self.points)} points on "
                  f"{self.workers} workers in {self.wall_time_s:.1f} s ({self.failures} failed)"]
+        if problem.method == "orbit":
+            ok = [p.method for p in self.points if p.status == Status.OK]
+            simulated = sum(m.startswith("simulate") for m in ok)
+            lines.append(f"  {ok.count('orbit')} period-1 orbits, "
+                         f"{ok.count(PERIOD_2_METHOD)} period-2 orbits, {simulated} points "
+                         "simulated for want of a stable orbit")
         if problem.samples is not None:
             d = self.distribution()
             if d["ok"]:
@@ -514,7 +522,7 @@ def run_batch(model: Model, problem: SweepProblem,
                 if orbit.stable:  # warm starts from stable ones only
                     solved.append((values, orbit))
                     multiplier = float(np.abs(orbit.floquet_multipliers).max())
-                    method = "orbit" if orbit.hops == 1 else f"orbit (period {orbit.hops})"
+                    method = "orbit" if orbit.hops == 1 else PERIOD_2_METHOD
                 else:
                     method = f"simulate ({orbit.status} orbit)"
                 height = orbit.apex_height_m
