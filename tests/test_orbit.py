@@ -122,6 +122,7 @@ def test_an_orbit_sweep_finds_and_continues_period_two_orbits(model):
     orbit = run_sweep(SweepProblem("o", stiffness_N_m=grid, damping_ratios=(0.1,),
                                    method="orbit"), model, workers=1)
     assert [p.method for p in orbit.points] == ["orbit (period 2)"] * 2 + ["orbit"]
+    assert "1 period-1 orbits, 2 period-2 orbits, 0 points simulated" in orbit.report()
     for point in orbit.points:
         sim = simulate(model.with_spring(point.values[0], 0.1),
                        integration=Integration(rtol=1e-8, atol=1e-10))
