@@ -122,19 +122,42 @@ class Orbit:
 
 @dataclass
 class _Hop:
-    """One hop of the return map (of a period of hops: the derivatives are then with respect to
-    the period's first apex)."""
+    """One hop of the return map: its run, the integrated state at the next apex, and for a
+    differentiated hop that state's derivatives with respect to ``[s, design fields]``: the
+    section coordinates (of the period's first apex, in a period of hops) and the fields. The
+    derivatives hold the hopper's state's rows, and the energy integrals' only with design
+    fields; the properties read them (None for a hop integrated without them)."""
 
     run: HybridRun
-    s_next: np.ndarray
-    # the derivatives are None for a hop integrated without them
-    jac_s: np.ndarray | None       # dP/ds on the section (4 x 4)
-    jac_p: np.ndarray | None       # dP/d(design fields) (4 x n_fields)
-    height_row: np.ndarray | None  # d(apex height)/d[s, design fields]
-    # d(electrical energy integral)/d[s, design fields] (None without design fields)
-    energy_row: np.ndarray | None
-    end: np.ndarray         # integrated state at the next apex
-    end_dx: np.ndarray | None  # d(end)/d[s, design fields]
+    end: np.ndarray
+    end_dx: np.ndarray | None
+
+    @property
+    def s_next(self) -> np.ndarray:
+        """The section coordinates at the next apex."""
+        return self.end[list(SECTION)]
+
+    @property
+    def jac_s(self) -> np.ndarray | None:
+        """dP/ds on the section (4 x 4)."""
+        return None if self.end_dx is None else self.end_dx[list(SECTION), :len(SECTION)]
+
+    @property
+    def jac_p(self) -> np.ndarray | None:
+        """dP/d(design fields) (4 x n_fields)."""
+        return None if self.end_dx is None else self.end_dx[list(SECTION), len(SECTION):]
+
+    @property
+    def height_row(self) -> np.ndarray | None:
+        """d(apex height)/d[s, design fields]."""
+        return None if self.end_dx is None else self.end_dx[State.Q1] - self.end_dx[State.Q2]
+
+    @property
+    def energy_row(self) -> np.ndarray | None:
+        """d(electrical energy integral)/d[s, design fields] (None without design fields)."""
+        if self.end_dx is None or self.end_dx.shape[0] <= _ELECTRICAL:
+            return None
+        return self.end_dx[_ELECTRICAL]
 
 
 def _section_state(s: np.ndarray, n_state: int) -> np.ndarray:
@@ -165,8 +188,7 @@ def _hop(solver: HybridSolver, model: Model, controller: Controller, start: Hybr
     if not last.fired or solver.guard_names[last.fired[0]] != "apex":
         raise NoFlight(f"no foot apex within {max_hop_s:g} s of the last one")
     if field_models is None:
-        return _Hop(run, last.x1[list(SECTION)].copy(), None, None, None, None, last.x1.copy(),
-                    None)
+        return _Hop(run, last.x1.copy(), None)
     n_s, n_f = len(SECTION), len(field_models)
     # perturbation of the integrated state w.r.t. [s (section coordinates), design fields]; of
     # the energy integrals too only for the design fields' energy gradients (cheaper without)
@@ -198,10 +220,7 @@ def _hop(solver: HybridSolver, model: Model, controller: Controller, start: Hybr
             rhs_plus = solver.guard_derivatives(seg.x1, seg.p_next)[0][:n_rows, 0]
             dx = dx + np.outer(rhs_minus[:, 0] - rhs_plus, dt)
         mode = seg.after
-    rows = dx[list(SECTION)]
-    return _Hop(run, last.x1[list(SECTION)].copy(), rows[:, :n_s], rows[:, n_s:],
-                dx[State.Q1] - dx[State.Q2], dx[_ELECTRICAL] if n_f else None, last.x1.copy(),
-                dx)
+    return _Hop(run, last.x1.copy(), dx)
 
 
 def _period(solver: HybridSolver, model: Model, controller: Controller, start: HybridState,
