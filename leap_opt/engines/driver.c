@@ -204,14 +204,21 @@ static int cv_jac(sunrealtype t, N_Vector y, N_Vector fy, SUNMatrix J, void* dat
   return CALL(leap_jac, arg, res);
 }
 
-/* The hopper's state alone (NS): nothing in its right-hand side depends on the energy
- * integrals, which are given as zeros. */
+/* y's first n components as the state with its energy integrals, xe (NE), the rest zero:
+ * nothing in the hopper's state's right-hand side depends on the energy integrals. */
+static void with_energies(N_Vector y, int n, double* xe)
+{
+  memcpy(xe, N_VGetArrayPointer(y), n * sizeof(double));
+  for (int i = n; i < NE; i++) xe[i] = 0.0;
+}
+
+/* The hopper's state alone (NS), for the sensitivities without the energy integrals. */
 static int cv_rhs_state(sunrealtype t, N_Vector y, N_Vector ydot, void* data)
 {
   (void)t;
   Session* s = (Session*)data;
-  double xe[NE] = {0}, out[NE];
-  memcpy(xe, N_VGetArrayPointer(y), NS * sizeof(double));
+  double xe[NE], out[NE];
+  with_energies(y, NS, xe);
   const double* arg[] = {xe, s->p};
   double* res[] = {out};
   if (CALL(leap_rhs, arg, res)) return -1;
@@ -224,8 +231,8 @@ static int cv_jac_state(sunrealtype t, N_Vector y, N_Vector fy, SUNMatrix J, voi
 {
   (void)t; (void)fy; (void)t1; (void)t2; (void)t3;
   Session* s = (Session*)data;
-  double xe[NE] = {0};
-  memcpy(xe, N_VGetArrayPointer(y), NS * sizeof(double));
+  double xe[NE];
+  with_energies(y, NS, xe);
   const double* arg[] = {xe, s->p};
   double* res[] = {s->sjac};
   if (CALL(leap_jac, arg, res)) return -1;
@@ -854,8 +861,8 @@ static int sens_directions(int ns, sunrealtype t, N_Vector y, N_Vector ydot, N_V
   (void)t; (void)ydot; (void)t1; (void)t2;
   Session* s = (Session*)data;
   const int n = s->sNx;
-  double xe[NE] = {0};
-  memcpy(xe, N_VGetArrayPointer(y), n * sizeof(double));
+  double xe[NE];
+  with_energies(y, n, xe);
   const double* arg[] = {xe, s->p};
   double* res[] = {s->sjac, s->sjac + NE * NE};
   if (s->sdp ? CALL(leap_sensitivity_jac, arg, res) : CALL(leap_jac, arg, res)) return -1;
