@@ -160,6 +160,16 @@ class _Hop:
         return self.end_dx[_ELECTRICAL]
 
 
+def section_directions(n_rows: int, n_columns: int) -> np.ndarray:
+    """The first ``n_rows`` of the integrated state's perturbation at an apex with respect to
+    ``n_columns`` directions: the section coordinates, then (zeros) the design fields."""
+    dx = np.zeros((n_rows, n_columns))
+    for col, row in enumerate(SECTION):
+        dx[row, col] = 1.0
+    dx[State.Q2_DOT, _S_Q1_DOT] = 1.0  # q2' = q1' on the section
+    return dx
+
+
 def _section_state(s: np.ndarray, n_state: int) -> np.ndarray:
     """The integrated state at an apex with section coordinates ``s`` (energies zero)."""
     x = np.zeros(n_state)
@@ -193,13 +203,7 @@ def _hop(solver: HybridSolver, model: Model, controller: Controller, start: Hybr
     # perturbation of the integrated state w.r.t. [s (section coordinates), design fields]; of
     # the energy integrals too only for the design fields' energy gradients (cheaper without)
     n_rows = solver.n_state if n_f else len(STATE_NAMES)
-    if start_dx is not None:
-        dx = start_dx
-    else:
-        dx = np.zeros((n_rows, n_s + n_f))
-        for col, row in enumerate(SECTION):
-            dx[row, col] = 1.0
-        dx[State.Q2_DOT, _S_Q1_DOT] = 1.0  # q2' = q1' on the section
+    dx = start_dx if start_dx is not None else section_directions(n_rows, n_s + n_f)
     if any(not seg.fired for seg in run.segments):
         raise ValueError("orbit sensitivities need a controller without time events")
     mode = start
