@@ -4,6 +4,7 @@ the common command-line options."""
 from __future__ import annotations
 
 import argparse
+import platform
 import subprocess
 import time
 from collections.abc import Callable
@@ -11,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import leap_opt
+from leap_opt.integration import compiled_engine_problem
 
 
 def timed(fn: Callable[..., Any], *args: Any, **kwargs: Any) -> tuple[float, Any]:
@@ -32,6 +34,18 @@ def source_state() -> str:
         return "not a git checkout"
     changed = [line[3:] for line in dirty if line.strip()]
     return head + (f" + uncommitted changes in {', '.join(changed)}" if changed else "")
+
+
+def engines_here() -> list[str]:
+    """The engines to measure: both, or the CasADi one alone where the compiled one cannot
+    run."""
+    return ["casadi"] if compiled_engine_problem() else ["compiled", "casadi"]
+
+
+def header(engines: list[str]) -> str:
+    """The first line of a benchmark's output: what was measured, on what."""
+    return (f"leap-opt {leap_opt.__version__}, Python {platform.python_version()}, "
+            f"{source_state()}; engines: {', '.join(engines)}")
 
 
 def parser(description: str, repeats_help: str) -> argparse.ArgumentParser:

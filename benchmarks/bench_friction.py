@@ -20,7 +20,6 @@ This is a benchmark, not a test: it prints a table and optionally writes JSON.
 from __future__ import annotations
 
 import json
-import platform
 import statistics
 from typing import Any
 
@@ -31,7 +30,7 @@ import bench_common
 from bench_common import timed
 import leap_opt
 from leap_opt import Integration
-from leap_opt.integration import SIMULATION_TOLERANCES, compiled_engine_problem
+from leap_opt.integration import SIMULATION_TOLERANCES
 from leap_opt.model import with_fields
 
 RTOL, ATOL = SIMULATION_TOLERANCES
@@ -79,9 +78,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = bench_common.parser(__doc__.splitlines()[0], "alternating trials (5; quick 2)")
     args = parser.parse_args(argv)
     repeats = args.repeats or (2 if args.quick else 5)
-    engines = ["casadi"] if compiled_engine_problem() else ["compiled", "casadi"]
-    print(f"leap-opt {leap_opt.__version__}, Python {platform.python_version()}, "
-          f"{bench_common.source_state()}; engines: {', '.join(engines)}")
+    engines = bench_common.engines_here()
+    print(bench_common.header(engines))
     trials = bench_trials(repeats, engines)
     m = trials["medians_s"]
     print(f"(a) one 10-s trial, warm, medians of {repeats} (rtol {RTOL:g}, atol {ATOL:g}); "

@@ -23,7 +23,6 @@ JSON.
 from __future__ import annotations
 
 import json
-import platform
 import statistics
 import time
 from collections.abc import Callable
@@ -36,7 +35,7 @@ import leap_opt
 from leap_opt import Integration
 from leap_opt.controllers import BangBang
 from leap_opt.dynamics import STATE_NAMES
-from leap_opt.integration import PRECISE_TOLERANCES, compiled_engine_problem
+from leap_opt.integration import PRECISE_TOLERANCES
 from leap_opt.orbit import SECTION, periodic_orbit, section_directions
 from leap_opt.simulation import solver_for_model
 
@@ -132,9 +131,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = bench_common.parser(__doc__.splitlines()[0], "alternating calls (15; quick 3)")
     args = parser.parse_args(argv)
     repeats = args.repeats or (3 if args.quick else 15)
-    engines = ["casadi"] if compiled_engine_problem() else ["compiled", "casadi"]
-    print(f"leap-opt {leap_opt.__version__}, Python {platform.python_version()}, "
-          f"{bench_common.source_state()}; engines: {', '.join(engines)}")
+    engines = bench_common.engines_here()
+    print(bench_common.header(engines))
     print(f"one orbit-sweep point at 600 N/m and 10 % damping (rtol {PRECISE_TOLERANCES[0]:g}, "
           f"atol {PRECISE_TOLERANCES[1]:g}), medians of {repeats}:")
     results = {}
