@@ -235,6 +235,17 @@ def field_type(cls: type, dotted: str, source: str) -> Any:
     return tp
 
 
+def check_field_value(cls: type, dotted: str, value: Any) -> None:
+    """``ValueError("dotted: message")`` unless ``value`` meets the constraint that the field
+    at ``dotted`` inside ``cls`` declares itself (its bounds; not checks across fields)."""
+    *parents, leaf = dotted.split(".")
+    owner = cls
+    for name in parents:
+        owner = _unwrap_optional(_type_hints(owner)[name])
+    meta = next(f.metadata for f in dataclasses.fields(owner) if f.name == leaf)
+    _check_constraints(value, meta, dotted)
+
+
 def _unwrap_optional(tp: Any) -> Any:
     if typing.get_origin(tp) in (typing.Union, types.UnionType):
         return next(a for a in typing.get_args(tp) if a is not type(None))

@@ -43,7 +43,7 @@ from .dynamics import model_shape
 from .model import Model, check_number_field, field_value, model_from_dict, with_fields
 from .orbit import Orbit, periodic_orbit
 from .pool import default_workers, run_tasks
-from .schema import Config, check, read_config, to_dict
+from .schema import Config, check, check_field_value, read_config, to_dict
 from .simulation import simulate
 from .status import Status
 
@@ -301,8 +301,11 @@ def study_model(problem: SweepProblem, model: Model) -> Model:
 
 
 def check_fields(problem: SweepProblem, source: str) -> None:
-    """Every field the problem sets is a number field of the model, and none is also among its
-    ``model_overrides`` (``InputError`` naming ``source`` and the entry otherwise)."""
+    """Every field the problem sets is a number field of the model, none is also among its
+    ``model_overrides``, and every value of a grid axis lies in its field's domain (the bound
+    the model schema gives it: a stiffness > 0, say); ``InputError`` naming ``source`` and the
+    entry otherwise, before any work. Random samples that fall outside a domain are not
+    refused here: they are recorded as failed points."""
     fixed = {item.partition("=")[0].strip() for item in problem.model_overrides}
     for path in problem.fields:
         if path in fixed:
@@ -311,6 +314,14 @@ def check_fields(problem: SweepProblem, source: str) -> None:
     offset = 0 if problem.samples is not None or problem.stiffness_N_m is None else 2
     for i, path in enumerate(problem.fields):
         check_number_field(path, source, f"{where}[{i - offset}].path")
+    for i, axis in enumerate(problem.axes):
+        given = ({f"values[{j}]": v for j, v in enumerate(axis.values)}
+                 if axis.values is not None else {"start": axis.start, "stop": axis.stop})
+        for entry, value in given.items():  # a range's values lie between its ends
+            try:
+                check_field_value(Model, axis.path, value)
+            except ValueError as exc:
+                raise InputError(source, f"axes[{i}].{entry}", str(exc)) from None
 
 
 @dataclass(frozen=True)

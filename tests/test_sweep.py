@@ -140,6 +140,26 @@ def test_an_invalid_sample_is_a_failed_point():
     assert (masses <= 0).any() and (masses > 0).any()
 
 
+
+@pytest.mark.parametrize("axis, entry", [
+    ({"start": -300, "stop": 900, "points": 5}, "axes[0].start"),
+    ({"start": 300, "stop": -900, "points": 5}, "axes[0].stop"),
+    ({"values": [300, 0.0]}, "axes[0].values[1]"),
+])
+def test_a_grid_axis_outside_its_fields_domain_is_bad_input(tmp_path, write_yaml, axis, entry):
+    """A grid value the model schema refuses (a stiffness <= 0) exits 2 with one line naming
+    the file and the entry, before any work (no results folder), as ``--set`` of it does."""
+    problem = write_yaml({"name": "negative spring",
+                          "axes": [{"path": "spring.stiffness_N_m", **axis}]}, "study.yaml")
+    out = tmp_path / "out"
+    run = subprocess.run([str(LEAP_OPT), "sweep", "--problem", str(problem), "--out", str(out)],
+                         cwd=tmp_path, capture_output=True, text=True)
+    assert run.returncode == 2, run.stderr
+    (line,) = error_lines(run.stderr)
+    bad = axis["values"][1] if "values" in axis else axis[entry.rpartition(".")[2]]
+    assert line == f"{problem}: {entry}: spring.stiffness_N_m: must be > 0, got {bad:g}"
+    assert not out.exists()
+
 def test_parallel_and_serial_sweeps_agree():
     problem = fig4(StiffnessGrid(500, 900, 3), (0.0, 0.1), duration_s=2.0)
     serial = run_sweep(problem, load_model(), workers=1)
