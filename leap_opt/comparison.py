@@ -14,10 +14,11 @@ initial state, on
   and falls from there: the hops until the apex height is, and stays, within
   ``recovery_tolerance`` of the nominal steady height.
 
-Steady values are taken over the apexes in the second half of the run, like
+Steady values are taken over the hops in the second half of the run, in whole periods, like
 :attr:`~leap_opt.simulation.SimulationResult.steady_state_height_m` (the bang-bang row *is*
-``leap-opt simulate``'s height): per-hop energies are the energy integrals between the first
-and last of those apexes divided by the hops between them; the mechanical work is what the
+``leap-opt simulate``'s height; ground bounces left out: :mod:`leap_opt.steady`): per-hop
+energies are the energy integrals between the first and last of those hops' apexes divided by
+the hops between them; the mechanical work is what the
 coil force did on the legs (electrical energy less copper loss and the change of the magnetic
 energy, plus the work of any Kb != Kf mismatch), the efficiency its share of the electrical
 energy; the RMS current is ``sqrt(copper loss / (R T))``; the force-tracking error is the RMS,
@@ -156,7 +157,7 @@ class DropRun:
 def run_metrics(result: SimulationResult, controller: Controller) -> RunMetrics:
     """The metrics of a run (see the module docstring)."""
     times, heights = result.apex_times_s, result.apex_heights_m
-    late = np.nonzero(times > result.duration_s / 2)[0]
+    late = result.steady_hop_indices(intervals=True)  # as the steady height counts them
     nan = math.nan
     tracking = _force_tracking_error(result, controller, result.duration_s / 2)
     if late.size < 2:

@@ -17,6 +17,7 @@ from typing import Any, Protocol, Sequence
 from .errors import InputError
 from .io import read_yaml, shipped_file
 from .schema import INTERNAL, Config, apply_overrides, build, check, field_type, to_dict
+from .steady import MIN_HOP_CLEARANCE_M
 
 #: The model used when none is named: Table I of the paper with an assumed bell-shaped Kf(q2).
 DEFAULT_MODEL = shipped_file("models", "leap_table1.yaml")
@@ -136,6 +137,9 @@ class Model(Config):
     controller: ControllerSettings
     initial: InitialState
     friction: Friction = field(default_factory=Friction)
+    #: The least foot apex height of a hop [m]; a lift-off below it is a ground bounce, which
+    #: no steady value averages (:mod:`leap_opt.steady`).
+    min_hop_clearance_m: float = field(default=MIN_HOP_CLEARANCE_M, metadata=check(ge=0))
     #: The file it was read from, for people (:attr:`label`); not a model value.
     source: str = field(default="", compare=False, repr=False, metadata=INTERNAL)
 

@@ -37,6 +37,7 @@ from .integration import PRECISE_TOLERANCES, Integration
 from .model import Model, field_value, with_fields
 from .simulation import simulate, solver_for_model, start_state
 from .status import Status
+from .steady import is_hop
 
 #: Rows of the integrated state that form the section coordinates (q1, q2, q1', I); on the
 #: section the foot is at rest, so q2' = q1'.
@@ -58,16 +59,17 @@ class Orbit:
         was not asked for, the simulation's apexes then alternating) or ``no flight``. Only
         ``stable`` orbits describe the steady state.
     apex_height_m : float
-        Foot apex height (ground clearance) on the orbit [m], the mean over its hops; for any
-        other status, the long-simulation average (``simulate``'s steady-state height) instead.
+        Foot apex height (ground clearance) on the orbit [m], the mean over its hops (ground
+        bounces left out); for any other status, the long-simulation average (``simulate``'s
+        steady-state height) instead.
     period_s : float
         Time of one period of the orbit, all its ``hops`` [s] (NaN without an orbit); the hop
-        period is ``period_s / hops``.
+        period is ``period_s / (hops - bounces)``.
     stance_time_s : float
-        Time on the ground per hop, the mean over the orbit's hops [s] (NaN without an orbit).
+        Time on the ground per hop over the orbit's period [s] (NaN without an orbit).
     electrical_energy_per_hop_J, copper_loss_per_hop_J : float
-        Energy drawn from the supply and lost in the coil's resistance per hop, the mean over
-        the orbit's hops [J].
+        Energy drawn from the supply and lost in the coil's resistance per hop over the
+        orbit's period [J].
     floquet_multipliers : ndarray of complex
         Eigenvalues of the Jacobian of the orbit's whole period's return map on the section
         (empty without an orbit).
@@ -94,6 +96,10 @@ class Orbit:
         linearised return map, for an apex-to-apex regulator).
     hops : int
         Hops in one period: 1, or 2 for a period-2 orbit (a high and a low hop).
+    bounces : int
+        Of those, the ground bounces: apexes below the model's ``min_hop_clearance_m``
+        (:mod:`leap_opt.steady`). The per-hop values (height, stance, energies, gradients)
+        are per hop that clears the ground, ``hops - bounces`` of them a period.
     """
 
     status: Status
@@ -113,10 +119,11 @@ class Orbit:
     return_map_jacobian: np.ndarray | None
     field_jacobian: np.ndarray | None = None
     hops: int = 1
+    bounces: int = 0
 
     @property
     def stable(self) -> bool:
-        """True for a stable period-1 orbit."""
+        """True for a stable orbit (of one hop or of two)."""
         return self.status == Status.STABLE
 
 
@@ -426,21 +433,25 @@ def periodic_orbit(
     def total(row: np.ndarray) -> dict[str, float]:
         return dict(zip(gradient_fields, map(float, row[:n_s] @ ds_dp + row[n_s:])))
 
-    # the energy integrals ran on through the period; its heights and stances are averaged
-    heights = [hop.end[State.Q1] - hop.end[State.Q2] for hop in period]
+    # the energy integrals ran on through the period; per hop is per apex that clears the
+    # ground (a ground bounce is no hop: leap_opt.steady), heights averaged over those
+    heights = np.array([hop.end[State.Q1] - hop.end[State.Q2] for hop in period])
+    cleared = is_hop(heights, model.min_hop_clearance_m)
+    flights = int(cleared.sum()) or np.nan  # no hop at all: per-hop values NaN, height 0
     return Orbit(
-        status=status, apex_height_m=float(np.mean(heights)),
+        status=status, apex_height_m=float(heights[cleared].mean()) if cleared.any() else 0.0,
         period_s=float(sum(hop.run.t_end for hop in period)),
-        stance_time_s=float(np.mean([_stance_time_s(hop.run) for hop in period])),
-        electrical_energy_per_hop_J=float(last.end[_ELECTRICAL] / hops),
-        copper_loss_per_hop_J=float(last.end[_COPPER] / hops),
+        stance_time_s=float(sum(_stance_time_s(hop.run) for hop in period) / flights),
+        electrical_energy_per_hop_J=float(last.end[_ELECTRICAL] / flights),
+        copper_loss_per_hop_J=float(last.end[_COPPER] / flights),
         floquet_multipliers=np.linalg.eigvals(last.jac_s),
-        height_gradient=total(np.mean([hop.height_row for hop in period], axis=0)),
-        energy_gradient={} if last.energy_row is None else total(last.energy_row / hops),
+        height_gradient=total(sum(hop.height_row for hop, up in zip(period, cleared) if up)
+                              / flights),
+        energy_gradient={} if last.energy_row is None else total(last.energy_row / flights),
         apex_state=last.end[:len(STATE_NAMES)].copy(), iterations=iterations,
         wall_time_s=time.perf_counter() - started, message=attempts[-1][1],
         start=last.run.final, return_map_jacobian=last.jac_s, field_jacobian=last.jac_p,
-        hops=hops)
+        hops=hops, bounces=hops - int(cleared.sum()))
 
 
 def _attempt(solver: HybridSolver, model: Model, controller: Controller,

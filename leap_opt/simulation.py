@@ -24,6 +24,7 @@ from .hybrid import Event, HybridSolver, Lift
 from .integration import SIMULATION_TOLERANCES, Integration, solver_for
 from .io import RunFolder, chosen_frame
 from .model import Model
+from .steady import is_hop, steady_hops, whole_periods
 
 if TYPE_CHECKING:  # matplotlib and pandas are imported where they are used
     import pandas as pd
@@ -215,24 +216,36 @@ class SimulationResult:
 
     @property
     def hops(self) -> int:
-        """Number of flight phases with a recorded foot apex."""
-        return int(self.apex_heights_m.size)
+        """Number of hops: flights whose foot apex clears the ground by at least the model's
+        ``min_hop_clearance_m`` (:mod:`leap_opt.steady`)."""
+        return int(is_hop(self.apex_heights_m, self.model.min_hop_clearance_m).sum())
 
-    def _steady_apexes(self) -> np.ndarray:
-        """Indices (into :attr:`apex_times_s`) of the apexes in the second half."""
-        return np.nonzero(self.apex_times_s > self.duration_s / 2)[0]
+    @property
+    def bounces(self) -> int:
+        """Number of ground bounces: lift-offs whose foot apex stays below the model's
+        ``min_hop_clearance_m``."""
+        return int(self.apex_heights_m.size) - self.hops
+
+    def steady_hop_indices(self, *, intervals: bool) -> np.ndarray:
+        """Indices (into :attr:`apex_times_s`) of the hops of the second half that a steady
+        value takes, in whole periods of heights or (``intervals``) of hop intervals
+        (:mod:`leap_opt.steady`)."""
+        late, period = steady_hops(self.apex_times_s, self.apex_heights_m, self.duration_s,
+                                   self.model.min_hop_clearance_m)
+        return whole_periods(late, period, intervals=intervals)
 
     @property
     def steady_period_s(self) -> float:
-        """Mean time between the apexes in the second half [s] (NaN with fewer than two)."""
-        late = self.apex_times_s[self._steady_apexes()]
+        """Mean time between hops in the second half, over whole periods [s] (NaN with fewer
+        than two hops)."""
+        late = self.apex_times_s[self.steady_hop_indices(intervals=True)]
         return float((late[-1] - late[0]) / (late.size - 1)) if late.size > 1 else math.nan
 
     @property
     def steady_energy_per_hop_J(self) -> float:
-        """Electrical energy drawn per hop between the first and last apex of the second half
-        [J] (NaN with fewer than two)."""
-        late = self.apex_times_s[self._steady_apexes()]
+        """Electrical energy drawn per hop between hops of the second half, over whole periods
+        [J] (NaN with fewer than two hops)."""
+        late = self.apex_times_s[self.steady_hop_indices(intervals=True)]
         if late.size < 2:
             return math.nan
         at = np.searchsorted(self.time_s, late[[0, -1]])  # every apex is a recorded point
@@ -241,13 +254,12 @@ class SimulationResult:
 
     @property
     def steady_state_height_m(self) -> float:
-        """Mean foot apex height (ground clearance) over the apexes in the second half [m].
-
-        Every flight with an apex above the ground counts, however small: with very soft
-        springs the hopper may alternate real hops with sub-millimetre ones, and the mean
-        then averages both. Zero when the foot never leaves the ground in the second half.
-        """
-        late = self.apex_heights_m[self.apex_times_s > self.duration_s / 2]
+        """Mean foot apex height (ground clearance) of the hops in the second half, over whole
+        periods [m]: ground bounces (apexes below the model's ``min_hop_clearance_m``) are
+        left out, and where the hops alternate high and low an even number of them is
+        averaged (:mod:`leap_opt.steady`). Zero when no hop clears the ground in the second
+        half."""
+        late = self.apex_heights_m[self.steady_hop_indices(intervals=False)]
         return float(late.mean()) if late.size else 0.0
 
     def trajectory_columns(self) -> dict[str, Any]:
@@ -280,7 +292,7 @@ class SimulationResult:
         the solver's work and the model."""
         return {"steady_state_height_m": self.steady_state_height_m,
                 "apex_heights_m": self.apex_heights_m, "apex_times_s": self.apex_times_s,
-                "hops": self.hops, "duration_s": self.duration_s,
+                "hops": self.hops, "bounces": self.bounces, "duration_s": self.duration_s,
                 "energy": self.energy.to_dict(), "solver": self.solver.to_dict(),
                 "model": self.model.to_dict()}
 
@@ -290,10 +302,18 @@ class SimulationResult:
         return "\n".join([
             f"{m.label}: k = {m.spring.stiffness_N_m:g} N/m, b = {m.damping_N_s_m:.3g} N s/m, "
             f"{self.duration_s:g} s, {s.method} ({s.engine} engine)",
-            f"  hops {self.hops}, steady-state height {1000 * self.steady_state_height_m:.2f} "
-            "mm (mean foot apex over the second half)",
+            f"  hops {self.hops}{self._bounce_text()}, steady-state height "
+            f"{1000 * self.steady_state_height_m:.2f} mm (mean foot apex of the hops over the "
+            "second half)",
             f"  {e.report()}",
             f"  solver: {s.steps} steps, {s.events} events, {s.wall_time_s:.2f} s wall"])
+
+    def _bounce_text(self) -> str:
+        """`` and N ground bounces (apex < X mm)`` where there are any, else nothing."""
+        if not self.bounces:
+            return ""
+        return (f" and {self.bounces} ground bounce{'s' if self.bounces > 1 else ''} (apex < "
+                f"{1000 * self.model.min_hop_clearance_m:g} mm)")
 
     def write(self, folder: RunFolder, *, plot: bool = True, animate: bool = False) -> None:
         """``trajectory.csv``, ``events.csv`` and (``plot``) ``simulate.png`` (Fig. 7-like)

@@ -537,7 +537,9 @@ def run_batch(model: Model, problem: SweepProblem,
                 else:
                     method = f"simulate ({orbit.status} orbit)"
                 height = orbit.apex_height_m
-                energy, period = orbit.electrical_energy_per_hop_J, orbit.period_s / orbit.hops
+                energy = orbit.electrical_energy_per_hop_J
+                flights = orbit.hops - orbit.bounces  # per hop that clears the ground
+                period = orbit.period_s / flights if flights else nan
             else:
                 # the apexes are events: no output grid is needed for the steady values
                 run = simulate(design, duration=problem.duration_s,
