@@ -110,8 +110,8 @@ def test_fig4_where_the_low_hop_is_a_ground_bounce():
     """What the 0.3-mm default changes in Fig. 4: at 380 N/m without damping the hopper
     alternates a 30.6-mm hop and a 0.12-mm bounce, so the point's height is the hop's, twice
     the mean of both (15.4 mm; the sweep said 15.9 mm before, over an odd count of them), and
-    the period-2 orbit, whose low apex is that bounce, says the same. (So do 308 N/m at 5 % and 272 N/m at 10 %; the best springs
-    and heights are unchanged.)"""
+    the period-2 orbit, whose low apex is that bounce, says the same. (So do 308 N/m at 5 %
+    and 272 N/m at 10 %; the best springs and heights are unchanged.)"""
     design = load_model().with_spring(380.0, 0.0)
     run = simulate(design)
     late = run.apex_heights_m[run.apex_times_s > 5.0]
