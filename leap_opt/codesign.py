@@ -19,9 +19,10 @@ With ``controller: optimal`` the bang-bang design of each damping ratio is follo
 design: the design variables become decision variables of the optimal-control problem of
 :mod:`leap_opt.ocp`, solved from the bang-bang optimum, and both results are reported.
 
-Every bang-bang evaluation is a periodic orbit (:func:`leap_opt.orbit.periodic_orbit`),
-warm-started from the nearest design already solved. A design whose hop is not a stable
-period-1 orbit is scored with its long-simulation average, as the orbit solver reports it.
+Every bang-bang evaluation is a periodic orbit (:func:`leap_opt.orbit.periodic_orbit`) of
+one hop or, where soft springs alternate a high and a low hop, of two, warm-started from the
+nearest design already solved. A design with no stable orbit of either (an unstable one, or
+none converged) is scored with its long-simulation average, as the orbit solver reports it.
 """
 
 from __future__ import annotations
@@ -44,7 +45,7 @@ from .io import RunFolder, chosen_frame, shipped_file
 from .dynamics import model_shape
 from .model import DAMPING_FIELDS, Model, check_number_field, field_value, with_fields
 from .ocp import DESIGNABLE_FIELDS, OptimalHopProblem, optimal_hop
-from .orbit import Orbit, periodic_orbit
+from .orbit import ORBIT_OUTCOMES, Orbit, periodic_orbit
 from .schema import Config, check, read_config
 from .pool import default_workers, run_tasks
 from .registry import CODESIGN_LAWS
@@ -158,7 +159,9 @@ class _Evaluator:
                 with_fields(self.model, dict(zip(self.paths, key))), self.controller,
                 gradient_fields=self.paths, integration=self.integration,
                 start=orbit.start if orbit else None,
-                start_jacobian=orbit.return_map_jacobian if orbit else None)
+                start_jacobian=orbit.return_map_jacobian if orbit else None,
+                # soft springs hop in period 2: the neighbour's period first, as the sweep
+                periods=(2, 1) if orbit and orbit.hops == 2 else (1, 2))
         return self.seen[key]
 
     def height(self, values: np.ndarray) -> float:
@@ -178,8 +181,10 @@ class CodesignResult:
     status : Status
         ``optimal``; ``infeasible`` (energy objective: the height cannot be reached; the
         message says the highest one); ``not converged`` (the message is the optimiser's);
-        ``not a stable orbit`` (the optimum's hop is not period-1: its height is the
-        simulation average); or ``failed`` (the message says why).
+        ``not a stable orbit`` (the optimum's hop is no stable orbit of one hop or two: its
+        height is the simulation average; the message says whether the orbit was unstable or
+        did not converge, :data:`~leap_opt.orbit.ORBIT_OUTCOMES`); or ``failed`` (the message
+        says why).
     message : str
         For people: what the status means here (for the joint design also its replay).
     gradient : dict of str to float
@@ -193,9 +198,10 @@ class CodesignResult:
         optimum's.
     evaluations : int
         Orbits solved.
-    points : list of (values, height, stable)
-        Every evaluated design: its values, height, and whether it is a stable orbit (else the
-        height is a simulation average).
+    points : list of (values, height, status)
+        Every evaluated design: its values, height, and its orbit's status (``stable``, else
+        the height is a simulation average: ``unstable``, ``not converged`` or ``no
+        flight``).
     """
 
     damping_ratio: float
@@ -280,14 +286,14 @@ def design_for_ratio(problem: CodesignProblem, model: Model, ratio: float) -> Co
             x, status, message = _least_energy(evaluate, problem, first, fixed, grid, heights)
         best = evaluate(x)
         if status == Status.OPTIMAL and not best.stable:
-            status, message = Status.NOT_STABLE, best.message
+            status, message = Status.NOT_STABLE, f"{best.outcome}: {best.message}"
         fixed = dict(zip(fixed, map(float, x[1:])))  # along the first variable, at the optimum
         if status != Status.INFEASIBLE:
             curvature, slopes = _local_shape(height_1d, float(x[0]), best.apex_height_m, first)
             flat = _flat_range(height_1d, float(x[0]), best.apex_height_m, grid, first)
     except (LeapOptError, np.linalg.LinAlgError, ValueError) as exc:
         status, message = Status.FAILED, str(exc)
-    points = sorted((k, o.apex_height_m, o.stable) for k, o in evaluate.seen.items())
+    points = sorted((k, o.apex_height_m, o.status) for k, o in evaluate.seen.items())
     return CodesignResult(
         damping_ratio=ratio, controller=problem.controller,
         design=dict(zip(paths, map(float, x))),
@@ -550,12 +556,14 @@ class Codesign(Sequence[CodesignResult]):
 
     def point_rows(self) -> dict[str, list[Any]]:
         """Columns of ``codesign_points.csv``, one row per evaluated design: damping ratio,
-        the design by path, height [m] and whether it was a stable orbit."""
+        the design by path, height [m] and its orbit's outcome (``stable orbit``, ``unstable
+        orbit``, ``orbit not converged``, ``no flight``: :data:`~leap_opt.orbit.ORBIT_OUTCOMES`;
+        all but the first a simulation average)."""
         points = [(r.damping_ratio, *point) for r in self.results for point in r.points]
         return {"damping_ratio": [z for z, _, _, _ in points],
                 **{p: [v[i] for _, v, _, _ in points] for i, p in enumerate(self.paths)},
                 "height_m": [h for _, _, h, _ in points],
-                "stable_orbit": [stable for _, _, _, stable in points]}
+                "orbit": [ORBIT_OUTCOMES[status] for _, _, _, status in points]}
 
     def to_pandas(self, table: str = "results") -> pd.DataFrame:
         """A table as a DataFrame: ``results`` (:meth:`rows`) or ``points``

@@ -25,7 +25,7 @@ from __future__ import annotations
 import functools
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -43,6 +43,10 @@ from .steady import is_hop
 #: section the foot is at rest, so q2' = q1'.
 SECTION = (State.Q1, State.Q2, State.Q1_DOT, State.CURRENT)
 _S_Q1_DOT = SECTION.index(State.Q1_DOT)
+#: What a design's steady hop is, by its orbit's status: one wording for every console, CSV,
+#: plot and notebook. For any status but ``stable`` the height is a simulation average.
+ORBIT_OUTCOMES = {Status.STABLE: "stable orbit", Status.UNSTABLE: "unstable orbit",
+                  Status.NOT_CONVERGED: "orbit not converged", Status.NO_FLIGHT: "no flight"}
 _ELECTRICAL, _COPPER = ENERGY_ROW["electrical_in_J"], ENERGY_ROW["copper_loss_J"]
 
 
@@ -125,6 +129,12 @@ class Orbit:
     def stable(self) -> bool:
         """True for a stable orbit (of one hop or of two)."""
         return self.status == Status.STABLE
+
+    @property
+    def outcome(self) -> str:
+        """What the steady hop is, in words (:data:`ORBIT_OUTCOMES`): ``stable orbit``,
+        ``unstable orbit``, ``orbit not converged`` or ``no flight``."""
+        return ORBIT_OUTCOMES[self.status]
 
 
 @dataclass
@@ -270,12 +280,14 @@ def last_apex_state(solver: HybridSolver, model: Model, controller: Controller,
 def _newton(solver: HybridSolver, model: Model, controller: Controller, state: HybridState,
             max_hop_s: float, field_models: Sequence[tuple[Model, Model, float]], tol: float,
             max_iter: int, jacobian: np.ndarray | None,
-            hops: int) -> tuple[list[_Hop] | None, int, bool, str]:
+            hops: int) -> tuple[list[_Hop] | None, int, bool, str, float]:
     """Chord Newton on ``P^hops(s) = s`` from ``state``: a Jacobian is computed only when the
     last one stops helping, and at the fixed point. Two steps in a row taken with a fresh
-    Jacobian that do not shrink the residual end the search (the hops then alternate between
-    two event sequences: there is no orbit of this period near here). Returns the last
-    differentiated period's hops, the iterations, whether it converged, and why not."""
+    Jacobian that do not shrink the residual end the search (a stall: far from a fixed point,
+    the hops alternate between two event sequences and there is no orbit of this period near
+    here; close to one, the integration's error hides it). Returns the last differentiated
+    period's hops, the iterations, whether it converged, why not, and the last residual
+    (``max |P(s) - s|``, inf if Newton left the hopping regime)."""
     s = state.x[list(SECTION)].copy()
     jacobian = None if jacobian is None else np.array(jacobian)
     previous, period, fresh, stalls = np.inf, None, False, 0
@@ -294,11 +306,11 @@ def _newton(solver: HybridSolver, model: Model, controller: Controller, state: H
                     period = _period(solver, model, controller, state, max_hop_s,
                                      field_models, hops, [hop.run for hop in period])
                 if residual <= tol:
-                    return period, iteration, True, ""
+                    return period, iteration, True, "", residual
                 if stalls == 2:
                     return period, iteration, False, (f"Newton stalled at a residual of "
                                                       f"{residual:.3g} after {iteration} "
-                                                      f"iterations")
+                                                      f"iterations"), residual
                 break
             if residual > 0.5 * previous and last.jac_s is None:  # refresh the Jacobian here
                 period = _period(solver, model, controller, state, max_hop_s, field_models,
@@ -311,8 +323,9 @@ def _newton(solver: HybridSolver, model: Model, controller: Controller, state: H
             final = period[-1].run.final
             state = HybridState(state.x, final.contacts, False, final.branch)
         except (NoFlight, SolverError, np.linalg.LinAlgError) as exc:
-            return None, iteration, False, f"Newton left the hopping regime: {exc}"
-    return period, max_iter, False, f"Newton did not converge in {max_iter} iterations"
+            return None, iteration, False, f"Newton left the hopping regime: {exc}", np.inf
+    return (period, max_iter, False, f"Newton did not converge in {max_iter} iterations",
+            residual)
 
 
 def periodic_orbit(
@@ -388,14 +401,19 @@ def periodic_orbit(
     solver = solver_for_model(model, controller, settings, gradient_fields)
     field_models = [_perturbed(model, path, field_step) for path in gradient_fields]
     warm_up = functools.cache(lambda: last_apex_state(solver, model, controller, warm_start_s))
+    settled = functools.cache(lambda: last_apex_state(solver, model, controller,
+                                                      max(fallback_duration_s, warm_start_s)))
+    tighter = functools.cache(lambda: solver_for_model(model, controller, replace(
+        settings, rtol=settings.rtol / RETRY_TIGHTENING, atol=settings.atol / RETRY_TIGHTENING),
+        gradient_fields))
     attempts: list[tuple[Status, str, list[_Hop] | None]] = []  # (status, message, hops)
     iterations = 0
     try:
         for n, hops in enumerate(periods):
             status, message, period, more = _attempt(
                 solver, model, controller, start if n == 0 else None,
-                start_jacobian if n == 0 else None, warm_up, max_hop_s, field_models, tol,
-                max_iter, hops)
+                start_jacobian if n == 0 else None, warm_up, settled, tighter, max_hop_s,
+                field_models, tol, max_iter, hops)
             iterations += more
             attempts.append((status, message, period))
             if status == Status.STABLE:
@@ -454,24 +472,48 @@ def periodic_orbit(
         hops=hops, bounces=hops - int(cleared.sum()))
 
 
+#: A Newton search that stalls within this many times its tolerance is retried (a stall is no
+#: verdict on the orbit): from a settled simulation's apex, then at tighter tolerances.
+STALL_RETRY_FACTOR = 100.0
+#: How much tighter the integration tolerances of the last retry are.
+RETRY_TIGHTENING = 100.0
+
+
 def _attempt(solver: HybridSolver, model: Model, controller: Controller,
              start: HybridState | None, start_jacobian: np.ndarray | None,
-             warm_up: Callable[[], HybridState], max_hop_s: float,
+             warm_up: Callable[[], HybridState], settled: Callable[[], HybridState],
+             tighter: Callable[[], HybridSolver], max_hop_s: float,
              field_models: Sequence[tuple[Model, Model, float]], tol: float, max_iter: int,
              hops: int) -> tuple[Status, str, list[_Hop] | None, int]:
     """Newton for an orbit of ``hops`` hops, from ``start`` (with its Jacobian) and, failing
-    that, from the warm-up's apex: its status, a message, the orbit's hops (None unless it
-    converged) and the iterations."""
-    period, iterations, converged, message = _newton(
+    that, from the warm-up's apex. A search that stalls close to a fixed point (within
+    :data:`STALL_RETRY_FACTOR` times ``tol``) is retried from the ``settled`` apex (a
+    fallback-length simulation's last one), then from there with the ``tighter`` solver
+    (:data:`RETRY_TIGHTENING`); the message says which retry solved it. Returns the status,
+    a message, the orbit's hops (None unless it converged) and the iterations."""
+    period, iterations, converged, message, residual = _newton(
         solver, model, controller, start or warm_up(), max_hop_s, field_models, tol, max_iter,
         start_jacobian if start is not None else None, hops)
     if not converged and start is not None:  # a distant start can lead Newton astray
-        period, more, converged, message = _newton(
+        period, more, converged, message, residual = _newton(
             solver, model, controller, warm_up(), max_hop_s, field_models, tol, max_iter, None,
             hops)
         iterations += more
+    retries = (("from the last apex of a settled simulation", lambda: solver),
+               (f"from there at {RETRY_TIGHTENING:g} times tighter tolerances", tighter))
+    stall, tried = message, []
+    for how, retry_solver in retries:
+        if converged or not residual <= STALL_RETRY_FACTOR * tol:
+            break
+        period, more, converged, message, residual = _newton(
+            retry_solver(), model, controller, settled(), max_hop_s, field_models, tol,
+            max_iter, None, hops)
+        iterations += more
+        tried.append(how)
     if not converged:
-        return Status.NOT_CONVERGED, message, None, iterations
+        retried = f"; retried {' and '.join(tried)}: {message}" if tried else ""
+        return Status.NOT_CONVERGED, (stall if tried else message) + retried, None, iterations
+    retried = f" (first {stall}; solved {tried[-1]})" if tried else ""
     # a period-2 orbit whose two hops are one is the period-1 orbit
     split = max((np.abs(hop.s_next - period[-1].s_next).max() for hop in period[:-1]),
                 default=np.inf)
@@ -480,8 +522,8 @@ def _attempt(solver: HybridSolver, model: Model, controller: Controller,
                 iterations)
     largest = np.abs(np.linalg.eigvals(period[-1].jac_s)).max()
     status = Status.STABLE if largest < 1 else Status.UNSTABLE
-    return (status, f"period-{hops} orbit, largest |Floquet multiplier| {largest:.3g}", period,
-            iterations)
+    return (status, f"period-{hops} orbit, largest |Floquet multiplier| {largest:.3g}{retried}",
+            period, iterations)
 
 
 def _stance_time_s(run: HybridRun) -> float:

@@ -20,6 +20,7 @@ from matplotlib.patheffects import withStroke
 from matplotlib.ticker import MaxNLocator
 
 from .dynamics import MODE_NAMES, PHYSICAL_NAMES
+from .orbit import ORBIT_OUTCOMES
 from .sweep import PERIOD_2_METHOD
 from .status import Status, status_text
 
@@ -283,10 +284,16 @@ def _uncertain_text(field: Any) -> str:
     return f"{name}: lognormal, sigma {field.sigma:g}"
 
 
+#: How the co-design plot marks a design whose height is a simulation average, by its orbit's
+#: status.
+_FALLBACK_MARKERS = {Status.UNSTABLE: "x", Status.NOT_CONVERGED: "s", Status.NO_FLIGHT: "v"}
+
+
 def plot_codesign(codesign: Codesign, out: Path) -> None:
     """Steady height vs the first design variable through each optimum (the designs the
     optimiser solved with the other variables at their optimal values), one curve per damping
-    ratio; the optimum and its 5 % range marked, designs without a stable orbit crossed. Joint
+    ratio; the optimum and its 5 % range marked, designs without a stable orbit marked by
+    why (:data:`~leap_opt.orbit.ORBIT_OUTCOMES`: an unstable orbit, one not converged). Joint
     designs with the optimal voltage profile are stars in their damping ratio's colour. The
     legend, right of the axes, gives every optimum's design (to its variable's tolerance) and
     height [mm]."""
@@ -297,7 +304,7 @@ def plot_codesign(codesign: Codesign, out: Path) -> None:
     ratios = sorted({r.damping_ratio for r in results})
     curves: list[tuple[Any, str]] = []
     stars: list[tuple[Any, str]] = []
-    unstable = spans = False
+    spans, fallbacks = False, set()
     for r in results:
         colour = f"C{ratios.index(r.damping_ratio)}"
         damping = f"{100 * r.damping_ratio:g} % critical damping"
@@ -313,20 +320,23 @@ def plot_codesign(codesign: Codesign, out: Path) -> None:
             continue
         handles = [_best_marker(ax, r.design[path], r.height_m, colour)]
         others = [v for p, v in r.design.items() if p != path]
-        profile = sorted((values[0], h, stable) for values, h, stable in r.points
+        profile = sorted((values[0], h, str(status)) for values, h, status in r.points
                          if np.allclose(values[1:], others))
         if profile:
-            xs, hs, stable = (np.array(column) for column in zip(*profile))
+            xs, hs, statuses = (np.array(column) for column in zip(*profile))
             handles.insert(0, ax.plot(xs, 1000 * hs, ".-", ms=3, lw=1, color=colour)[0])
-            ax.plot(xs[~stable], 1000 * hs[~stable], "x", color=colour)
-            unstable |= not stable.all()
+            for status, marker in _FALLBACK_MARKERS.items():
+                at = statuses == status
+                ax.plot(xs[at], 1000 * hs[at], marker, color=colour, mfc="none")
+                fallbacks.update([status] if at.any() else [])
         curves.append((tuple(handles), f"{damping}\noptimum {optimum}"))
         if np.all(np.isfinite(r.flat_range)):
             ax.axvspan(*r.flat_range, color=colour, alpha=0.12)
             spans = True
-    if unstable:
-        curves.append((Line2D([], [], ls="none", marker="x", color="0.3"),
-                       "no stable orbit (simulation average)"))
+    for status, marker in _FALLBACK_MARKERS.items():
+        if status in fallbacks:
+            curves.append((Line2D([], [], ls="none", marker=marker, color="0.3", mfc="none"),
+                           f"{ORBIT_OUTCOMES[status]} (simulation average)"))
     if spans:
         curves.append((Patch(color="0.5", alpha=0.25), "within 5 % of the optimum"))
     ax.set_xlabel(field_label(path))

@@ -16,10 +16,12 @@ class Status(StrEnum):
     ``ok`` a run or point that gave its numbers; ``optimal`` and ``acceptable`` an optimiser
     that converged (``acceptable``: to IPOPT's reduced tolerances); ``stable`` and
     ``unstable`` a periodic orbit (of one hop, or of two) and whether a hopper settles on it;
-    ``not converged`` an iteration that stopped without a solution; ``not a stable orbit`` an
-    optimum whose hop is no stable period-1 orbit (its height is a simulation average); ``no
-    flight`` a design whose foot never leaves the ground; ``infeasible`` a request out of reach
-    (a height the supply cannot give); ``failed`` an error (the message says which).
+    ``not converged`` an iteration that stopped without a solution (a periodic orbit's Newton
+    search that stalled or ran out of iterations: no verdict on its stability); ``not a stable
+    orbit`` an optimum whose hop is no stable orbit of one hop or two (its height is a
+    simulation average); ``no flight`` a design whose foot never leaves the ground;
+    ``infeasible`` a request out of reach (a height the supply cannot give); ``failed`` an
+    error (the message says which).
     """
 
     OK = "ok"

@@ -8,10 +8,11 @@ normal or lognormal, each seeded), at random or as a Latin hypercube. The paper'
 ``stiffness_N_m: {start, stop, points}`` with ``damping_ratios: [...]``, is two axes.
 
 Every point is a model with those fields set; its steady hop is found by a ``duration_s``
-simulation (the mean apex over its second half, as the paper) or as the periodic orbit
-(``method: orbit``: of one hop, or of two where soft springs alternate a high and a low hop;
-the simulation where there is neither), with the energy per hop and the period, and for
-orbits the largest Floquet multiplier. A point that fails (an invalid sample, a solver
+simulation (the mean apex of the hops over its second half, as the paper, in whole periods and
+without ground bounces: :mod:`leap_opt.steady`) or as the periodic orbit (``method: orbit``:
+of one hop, or of two where soft springs alternate a high and a low hop; the simulation where
+there is neither, its ``method`` saying why: an unstable orbit, or none converged), with the
+energy per hop and the period, and for orbits the largest Floquet multiplier. A point that fails (an invalid sample, a solver
 failure) is recorded with its status and the study carries on.
 
 Points run in batches on worker processes or a Dask cluster (:mod:`leap_opt.pool`); a batch is
@@ -22,6 +23,7 @@ study that is stopped keeps them and can be resumed (``leap-opt sweep --resume``
 
 from __future__ import annotations
 
+import collections
 import itertools
 import json
 import math
@@ -347,10 +349,12 @@ class SweepPoint:
     status : Status
         ``ok`` or ``failed``.
     message : str
-        Why it failed (empty for ``ok``).
+        Why it failed; for ``ok``, empty, or why an orbit point was simulated (the orbit
+        solver's message: ``Newton stalled at ...``, say).
     method : str
-        ``simulate``, ``orbit``, ``orbit (period 2)``, or ``simulate (<status> orbit)`` for
-        an orbit's fallback.
+        ``simulate``, ``orbit``, ``orbit (period 2)``, or for an orbit's fallback
+        ``simulate (<outcome>)``: ``simulate (orbit not converged)``, ``simulate (unstable
+        orbit)`` or ``simulate (no flight)`` (:data:`~leap_opt.orbit.ORBIT_OUTCOMES`).
     wall_time_s : float
         Time to compute it [s].
     """
@@ -451,10 +455,13 @@ class SweepResult:
                  f"{self.workers} workers in {self.wall_time_s:.1f} s ({self.failures} failed)"]
         if problem.method == "orbit":
             ok = [p.method for p in self.points if p.status == Status.OK]
-            simulated = sum(m.startswith("simulate") for m in ok)
+            simulated = collections.Counter(m[len("simulate ("):-1] for m in ok
+                                            if m.startswith("simulate ("))
+            why = ", ".join(f"{n} {outcome}" for outcome, n in sorted(simulated.items()))
             lines.append(f"  {ok.count('orbit')} period-1 orbits, "
-                         f"{ok.count(PERIOD_2_METHOD)} period-2 orbits, {simulated} points "
-                         "simulated for want of a stable orbit")
+                         f"{ok.count(PERIOD_2_METHOD)} period-2 orbits, "
+                         f"{sum(simulated.values())} points simulated"
+                         + (f" ({why})" if why else ""))
         if problem.samples is not None:
             d = self.distribution()
             if d["ok"]:
@@ -519,6 +526,7 @@ def run_batch(model: Model, problem: SweepProblem,
         started = time.perf_counter()
         nan = math.nan
         energy = period = multiplier = nan
+        fallback = ""  # why an orbit point's height is a simulation average
         try:
             design = with_fields(model, dict(zip(fields, values)))
             if problem.method == "orbit":
@@ -534,8 +542,8 @@ def run_batch(model: Model, problem: SweepProblem,
                     solved.append((values, orbit))
                     multiplier = float(np.abs(orbit.floquet_multipliers).max())
                     method = "orbit" if orbit.hops == 1 else PERIOD_2_METHOD
-                else:
-                    method = f"simulate ({orbit.status} orbit)"
+                else:  # the orbit's outcome says why, its message how (a stall, say)
+                    method, fallback = f"simulate ({orbit.outcome})", orbit.message
                 height = orbit.apex_height_m
                 energy = orbit.electrical_energy_per_hop_J
                 flights = orbit.hops - orbit.bounces  # per hop that clears the ground
@@ -548,7 +556,7 @@ def run_batch(model: Model, problem: SweepProblem,
                 height, energy, period = (run.steady_state_height_m, run.steady_energy_per_hop_J,
                                           run.steady_period_s)
                 method = "simulate"
-            status, message = Status.OK, ""
+            status, message = Status.OK, fallback
         except InputError as exc:  # an invalid point (a sample outside a field's range)
             height, method = nan, problem.method
             status, message = Status.FAILED, f"invalid point: {exc.field}: {exc.message}"

@@ -51,7 +51,7 @@ import leap_opt
 from leap_opt.codesign import (DesignVariable, check_design, design_for_ratio,
                                load_codesign_problem)
 from leap_opt.model import with_fields
-from leap_opt.orbit import periodic_orbit
+from leap_opt.orbit import ORBIT_OUTCOMES, periodic_orbit
 from leap_opt.sweep import StiffnessGrid, SweepProblem, run_sweep
 
 QUICK = os.environ.get("LEAP_OPT_QUICK", "") == "1"
@@ -140,7 +140,7 @@ for (ratio, k), orbit in orbits.items():
 unstable = [(ratio, k, o) for (ratio, k), o in orbits.items() if not o.stable]
 print(f"\n{len(unstable)} design(s) without a stable period-1 orbit:")
 for ratio, k, orbit in unstable:
-    print(f"  ratio {ratio:g}, k = {k:.0f} N/m: {orbit.status} ({orbit.message})")
+    print(f"  ratio {ratio:g}, k = {k:.0f} N/m: {orbit.outcome} ({orbit.message})")
 
 # %% [markdown]
 # Stable orbits agree with the simulations to a fraction of a millimetre (a simulation
@@ -156,6 +156,8 @@ for ratio, k, _ in unstable:
     print(f"  ratio {ratio:g}, k = {k:.0f} N/m: last apexes [cm] {last}")
 
 # %%
+# how a design without a stable orbit is marked, by its orbit's status (leap_opt's wording)
+FALLBACK_MARKERS = {"unstable": "x", "not converged": "s"}
 fig, (ax_h, ax_mu) = plt.subplots(1, 2, figsize=(12, 4.2))
 for i, ratio in enumerate(RATIOS):
     ks = GRID.values()
@@ -167,13 +169,19 @@ for i, ratio in enumerate(RATIOS):
     ax_h.plot(ks[stable], 100 * heights[stable], "-", color=f"C{i}", label=f"orbit, {label}")
     ax_h.plot(ks, 100 * sims, "o", ms=5, mfc="none", color=f"C{i}",
               label=f"{DURATION_S:g}-s simulation, {label}")
-    mu = np.array([np.abs(o.floquet_multipliers).max() if o.stable else np.nan for o in rows])
-    ax_mu.plot(ks, mu, "o-", ms=4, color=f"C{i}", label=label)
-    if (~stable).any():
-        ax_h.plot(ks[~stable], 100 * sims[~stable], "x", ms=8, color=f"C{i}")
-        ax_mu.plot(ks[~stable], np.ones((~stable).sum()), "x", ms=8, color=f"C{i}")
-ax_h.plot([], [], "x", color="0.3", label="no stable period-1 orbit")
-ax_mu.plot([], [], "x", color="0.3", label="no stable period-1 orbit (drawn at 1)")
+    # multipliers of orbits only: a stable or an unstable one (a search that did not converge
+    # says nothing of stability, and has none)
+    mu = np.array([np.abs(o.floquet_multipliers).max() if o.floquet_multipliers.size
+                   else np.nan for o in rows])
+    ax_mu.plot(ks[stable], mu[stable], "o-", ms=4, color=f"C{i}", label=label)
+    for status, marker in FALLBACK_MARKERS.items():
+        at = np.array([o.status == status for o in rows])
+        ax_h.plot(ks[at], 100 * sims[at], marker, ms=8, mfc="none", color=f"C{i}")
+        ax_mu.plot(ks[at], np.minimum(mu[at], 1.08), marker, ms=8, mfc="none", color=f"C{i}")
+for status, marker in FALLBACK_MARKERS.items():
+    ax_h.plot([], [], marker, mfc="none", color="0.3", label=ORBIT_OUTCOMES[status])
+ax_mu.plot([], [], FALLBACK_MARKERS["unstable"], mfc="none", color="0.3",
+           label=f"{ORBIT_OUTCOMES['unstable']} (above 1.08: at 1.08)")
 ax_mu.axhline(1.0, color="C3", ls="--", lw=1, label="unit circle")
 ax_h.set_xlabel("spring stiffness k [N/m]")
 ax_h.set_ylabel("steady foot clearance [cm]")
