@@ -27,6 +27,6 @@ ground: {stiffness_N_m: 14300.0, max_relaxation_speed_m_s: 0.01}
 controller: {flight_threshold_m: 0.0585}
 initial: {torso_height_m: 0.1635, stroke_m: 0.0635}   # foot 0.1 m above the ground, at rest
 # a lift-off whose foot apex clears the ground by less than this is a ground bounce, not a hop:
-# counted apart, and no steady height averages it (about one count of the paper's rail encoder,
+# counted apart, and no steady height averages it (under one count of the paper's rail encoder,
 # 788 counts/m read in quadrature: 0.32 mm)
-min_hop_clearance_m: 0.0003
+min_hop_clearance_m: 0.00025

@@ -50,7 +50,7 @@ def test_hops_that_do_not_alternate_are_of_period_one():
 
 def test_bounces_are_not_hops_and_not_averaged():
     """Apexes alternating 14.8 mm and 0.005 mm: the low ones are ground bounces (below the
-    0.3-mm default); the steady hops are the high ones alone, of period 1."""
+    0.25-mm default); the steady hops are the high ones alone, of period 1."""
     times, heights = _alternating(50, 0.0148, 5e-6)
     late, period = steady_hops(times, heights, 10.0, MIN_HOP_CLEARANCE_M)
     assert period == 1 and np.all(heights[late] == 0.0148) and late.size == 12
@@ -67,7 +67,7 @@ def constant_kf_300():
 def test_a_ground_bounce_is_counted_as_such_not_as_a_hop(constant_kf_300):
     """The constant-Kf 300 N/m, 10 % point alternates a 14.8-mm hop and a 0.005-mm bounce:
     with the default clearance the steady height is the hop's (the mean of the apexes that
-    clear 0.3 mm), the bounces are counted apart and the report says so; with a clearance of
+    clear 0.25 mm), the bounces are counted apart and the report says so; with a clearance of
     0 every lift-off counts again, and the mean halves."""
     run = simulate(constant_kf_300)
     late = run.apex_heights_m[run.apex_times_s > 5.0]
@@ -77,7 +77,7 @@ def test_a_ground_bounce_is_counted_as_such_not_as_a_hop(constant_kf_300):
     assert run.steady_state_height_m == pytest.approx(high.mean(), rel=1e-12)
     assert run.hops == int((run.apex_heights_m >= MIN_HOP_CLEARANCE_M).sum())
     assert run.bounces == run.apex_heights_m.size - run.hops > 0
-    assert f"hops {run.hops} and {run.bounces} ground bounces (apex < 0.3 mm)" in run.report()
+    assert f"hops {run.hops} and {run.bounces} ground bounces (apex < 0.25 mm)" in run.report()
     assert run.summary()["bounces"] == run.bounces
     every = simulate(with_fields(constant_kf_300, {"min_hop_clearance_m": 0.0}))
     assert every.hops == run.apex_heights_m.size and every.bounces == 0
@@ -107,7 +107,7 @@ def test_a_period_two_points_simulated_height_is_its_orbits(k):
 
 
 def test_fig4_where_the_low_hop_is_a_ground_bounce():
-    """What the 0.3-mm default changes in Fig. 4: at 380 N/m without damping the hopper
+    """What the 0.25-mm default changes in Fig. 4: at 380 N/m without damping the hopper
     alternates a 30.6-mm hop and a 0.12-mm bounce, so the point's height is the hop's, twice
     the mean of both (15.4 mm; the sweep said 15.9 mm before, over an odd count of them), and
     the period-2 orbit, whose low apex is that bounce, says the same. (So do 308 N/m at 5 %
