@@ -49,7 +49,7 @@ Guards (``direction`` is the sign of the crossing that ends the mode):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -77,6 +77,8 @@ class ReferenceResult:
     final_state: np.ndarray
     segments: int = 0
     rhs_evaluations: int = 0
+    sample_times_s: np.ndarray = field(default_factory=lambda: np.empty(0))
+    samples: np.ndarray = field(default_factory=lambda: np.empty((0, 5)))  # rows: x at those
 
     @property
     def steady_state_height_m(self) -> float:
@@ -109,6 +111,12 @@ def _parameters(model: Model) -> dict:
         thresh=model.controller.flight_threshold_m,
         friction=model.friction,
     )
+
+
+def force_constant(model: Model, q2: np.ndarray) -> np.ndarray:
+    """Kf(q2) [N/A]: the model's profile, linear between its nodes over the stroke, clamped."""
+    P = _parameters(model)
+    return np.interp(q2, P["kf_nodes"], P["kf_values"])
 
 
 def _friction(P: dict, v1: float, v2: float) -> tuple[float, float]:
@@ -182,13 +190,19 @@ def _guards(P: dict, active: dict, branch: int, apex_armed: bool) -> list[tuple[
 
 def simulate_reference(model: Model, duration: float = 10.0, *, method: str = "BDF",
                        rtol: float = 1e-8, atol: float = 1e-10, max_step: float = 1e-3,
-                       max_events: int = 20_000) -> ReferenceResult:
+                       max_events: int = 20_000,
+                       sample_times_s: np.ndarray | None = None) -> ReferenceResult:
     """Simulate the hopper from the model's initial state (velocities and current zero).
 
     ``method`` is "BDF" (faster here) or "Radau" (event times agree to < 1e-6 s over 10 s at these
     tolerances). ``max_step`` [s] bounds the solver step so that a guard cannot cross and
     re-cross inside one step unseen (scipy only looks for sign changes between step ends).
+    ``sample_times_s`` (increasing, inside the run) are where the state is also recorded
+    (``samples``), from each mode's ``t_eval``.
     """
+    wanted = np.empty(0) if sample_times_s is None else np.asarray(sample_times_s, dtype=float)
+    sampled_t: list[np.ndarray] = []
+    sampled_x: list[np.ndarray] = []
     P = _parameters(model)
     x = np.array([model.initial.torso_height_m, model.initial.stroke_m, 0.0, 0.0, 0.0])
     t = 0.0
@@ -201,11 +215,17 @@ def simulate_reference(model: Model, duration: float = 10.0, *, method: str = "B
 
     while t < duration:
         guards = _guards(P, active, branch, apex_armed)
+        wanted = wanted[wanted >= t]
         sol = solve_ivp(_rhs(P, active, branch * P["Vmax"]), (t, duration), x, method=method,
                         rtol=rtol, atol=atol, max_step=max_step,
-                        events=[fn for _, fn in guards])
+                        events=[fn for _, fn in guards],
+                        t_eval=wanted if wanted.size else None)
         if sol.status < 0:
             raise RuntimeError(f"reference solver failed at t = {t:.9g} s: {sol.message}")
+        if wanted.size:  # the samples this mode reached
+            sampled_t.append(sol.t)
+            sampled_x.append(sol.y.T)
+            wanted = wanted[wanted > sol.t[-1]] if sol.t.size else wanted
         segments += 1
         nfev += sol.nfev
         if sol.status == 0:  # reached the end
@@ -241,4 +261,6 @@ def simulate_reference(model: Model, duration: float = 10.0, *, method: str = "B
         apex_times_s=times("apex"),
         apex_heights_m=np.array([v for _, k, v in events if k == "apex"]),
         touchdown_times_s=times("touchdown"), lift_off_times_s=times("lift-off"),
-        final_state=np.asarray(x, dtype=float), segments=segments, rhs_evaluations=nfev)
+        final_state=np.asarray(x, dtype=float), segments=segments, rhs_evaluations=nfev,
+        sample_times_s=np.concatenate([np.empty(0), *sampled_t]),
+        samples=np.concatenate([np.empty((0, 5)), *sampled_x]))

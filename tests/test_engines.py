@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import COMPILED_REQUIRED, MODELS, require_compiled_engine
+from reference_scipy import force_constant
 
 import leap_opt.integration as integration
 from leap_opt import Integration, InputError, SolverError, load_model, simulate
@@ -44,8 +45,8 @@ def test_the_compiled_engine_runs_where_it_must():
 @pytest.mark.parametrize("model_file", ["leap_table1.yaml", "leap_table1_constant_kf.yaml"])
 def test_compiled_and_casadi_engines_tell_the_same_story(model_file):
     """Six springs per model, 3 s each at rtol 1e-8: the same events in the same order, at the
-    same times (1e-6 s; measured <= 2e-8 s), the same steady height (0.1 %; measured <= 3e-7)
-    and both energy books closed (1e-3 of the input; measured <= 2e-7)."""
+    same times (1e-6 s; measured <= 2e-8 s), the same steady height (1e-6; measured <= 3e-7)
+    and both energy books closed (1e-6 of the input; measured <= 2e-7)."""
     require_compiled_engine()
     base = load_model(MODELS / model_file)
     for k, ratio in POINTS:
@@ -59,27 +60,52 @@ def test_compiled_and_casadi_engines_tell_the_same_story(model_file):
         assert np.abs(times[:, 0] - times[:, 1]).max() <= 1e-6, (k, ratio)
         assert compiled.hops > 0
         assert compiled.steady_state_height_m == pytest.approx(casadi.steady_state_height_m,
-                                                               rel=1e-3), (k, ratio)
+                                                               rel=1e-6), (k, ratio)
         for run in runs:
             e = run.energy
-            assert abs(e.residual_J) <= 1e-3 * e.electrical_in_J, (k, ratio, e.to_dict())
+            assert abs(e.residual_J) <= 1e-6 * e.electrical_in_J, (k, ratio, e.to_dict())
 
 
-def test_both_engines_record_the_same_signals(engine):
+def test_each_engine_records_every_interval_every_event_and_the_end(engine):
     """Whatever the engine, the recorded trajectory holds a point in every output interval,
-    every event and the end, and the derived signals (the coil force is Kf(q2) I, with Kf at
-    most 5 N/A, at every point)."""
+    every event and the end, and the coil force is Kf(q2) I at every point, with Kf(q2) the
+    profile interpolated by the scipy reference (measured 1.8e-15 N on both engines)."""
     r = simulate(load_model(), duration=0.5, integration=Integration(engine=engine))
     assert r.time_s[0] == 0.0 and r.time_s[-1] == pytest.approx(0.5)
     assert np.all(np.diff(r.time_s) >= 0)
     bins = np.unique(np.floor(r.time_s[:-1] / 1e-3 + 1e-9))
     assert np.array_equal(bins, np.arange(500))
     assert {e.time_s for e in r.events} <= set(r.time_s)
-    current = r.states[:, 4]
-    touchdown = next(e.time_s for e in r.events if e.kind == "touchdown")
-    after = r.time_s > touchdown
-    assert np.all(np.abs(r.signals["coil_force_N"][after]) <= 5.0 * np.abs(current[after])
-                  + 1e-12)
+    kf = force_constant(load_model(), r.states[:, 1])
+    assert np.abs(r.states[:, 4]).max() > 1.0  # the coil is driven: the check has a force
+    assert np.abs(r.signals["coil_force_N"] - kf * r.states[:, 4]).max() <= 1e-12
+
+
+def test_both_engines_record_the_same_signals():
+    """Half a second at rtol 1e-8 on each engine: the same signals by name, the same events at
+    the same times (2e-7 s; measured 8.4e-8 s), and at every event and at the end every signal
+    and state the same to 5e-5 of its largest size over the run (measured 1.6e-5: the current,
+    and with it the coil force, at a lift-off; the positions and energies 4e-7); the discrete
+    ones (voltage, contacts) exactly."""
+    require_compiled_engine()
+    runs = [simulate(load_model(), duration=0.5, integration=Integration(engine=e, **TIGHT))
+            for e in ("compiled", "casadi")]
+    compiled, casadi = runs
+    assert sorted(compiled.signals) == sorted(casadi.signals)
+    assert [e.kind for e in compiled.events] == [e.kind for e in casadi.events]
+    rows = [np.array([np.nonzero(r.time_s == e.time_s)[0][-1] for e in r.events]
+                     + [r.time_s.size - 1]) for r in runs]  # after each event, and the end
+    times = [r.time_s[i] for r, i in zip(runs, rows)]
+    assert len(rows[0]) > 10 and np.abs(times[0] - times[1]).max() <= 2e-7
+    columns = {name: [np.asarray(r.signals[name], dtype=float) for r in runs]
+               for name in compiled.signals}
+    columns |= {name: [r.states[:, j] for r in runs] for j, name in enumerate(STATE_NAMES)}
+    for name, (a, b) in columns.items():
+        difference = np.abs(a[rows[0]] - b[rows[1]]).max()
+        if name in ("voltage_V", "ground_contact", "max_stop_contact", "min_stop_contact"):
+            assert difference == 0.0, name
+        else:
+            assert difference <= 5e-5 * max(np.abs(a).max(), 1e-12), (name, difference)
 
 
 def test_a_cvodes_failure_is_a_solver_error_not_a_crash(engine):
