@@ -124,17 +124,23 @@ def _kb_constant_model():
     return model_from_dict(data)
 
 
-@pytest.mark.parametrize("rtol, atol", [(1e-7, 1e-9), (1e-8, 1e-10)])
-def test_energy_audit_tight(engine, rtol, atol):
-    """Electrical energy in = copper + damper + contact losses + stored-energy change.
+#: The energy audit's relative residual |residual| / electrical input over 10 s, measured per
+#: engine at rtol 1e-7 (atol 1e-9) and rtol 1e-8 (atol 1e-10); the bounds are 3x these.
+AUDIT_MEASURED = {"compiled": (6.4e-8, 5.9e-9), "casadi": (1.0e-7, 1.5e-9)}
 
-    Measured: relative residual 6e-8 at rtol 1e-7 and 8e-9 at rtol 1e-8 (it falls with the
-    tolerance, as integration error should).
-    """
-    r = sim(load_model(), engine, rtol=rtol, atol=atol)
-    e = r.energy
-    assert e.electrical_in_J > 100  # ~177 J over 10 s
-    assert abs(r.energy.residual_J) <= 1e-4 * e.electrical_in_J, e.to_dict()
+
+def test_energy_audit_tight(engine):
+    """Electrical energy in = copper + damper + contact losses + stored-energy change, to the
+    integration error: within 3x the residual measured at each tolerance (``AUDIT_MEASURED``),
+    and falling with the tolerance, as integration error does (a tenth of rtol takes off at
+    least a factor 4; measured 11 on the compiled engine, 70 on the CasADi one)."""
+    residuals = []
+    for (rtol, atol), measured in zip([(1e-7, 1e-9), (1e-8, 1e-10)], AUDIT_MEASURED[engine]):
+        e = sim(load_model(), engine, rtol=rtol, atol=atol).energy
+        assert e.electrical_in_J > 100  # ~177 J over 10 s
+        residuals.append(abs(e.residual_J) / e.electrical_in_J)
+        assert residuals[-1] <= 3 * measured, (rtol, e.to_dict())
+    assert residuals[1] <= residuals[0] / 4, residuals
 
 
 @pytest.mark.parametrize("variant", ["kb_follows_kf", "kb_constant"])
@@ -180,11 +186,11 @@ def test_a_lift_drops_the_hopper_and_the_audit_counts_its_work(engine):
 # --- 4. two integrators ------------------------------------------------------------------------
 
 def test_cvodes_and_idas_agree(engine):
-    """Steady-state height from CVODES (ODE form) and IDAS (DAE form) within 1e-3 relative.
+    """Steady-state height from CVODES (ODE form) and IDAS (DAE form) within 1e-5 relative.
 
     At the default tolerances they differ by ~2e-3 (each ~1e-3 to 2e-3 from the scipy
     reference: integration error), so both run at rtol 1e-6, atol 1e-8, where they agree to
-    ~1e-6. IDAS needs the accelerations (algebraic, they jump at impacts) out of its error test
+    3.9e-6 on the compiled engine and 1.8e-6 on the CasADi one (measured). IDAS needs the accelerations (algebraic, they jump at impacts) out of its error test
     (``suppress_algebraic``) to run at tight tolerances.
     """
     tol = dict(rtol=1e-6, atol=1e-8)
@@ -192,7 +198,7 @@ def test_cvodes_and_idas_agree(engine):
     idas = sim(load_model(), engine, method="idas", **tol)
     h_c, h_i = cvodes.steady_state_height_m, idas.steady_state_height_m
     assert h_c > 0.02
-    assert abs(h_i - h_c) <= 1e-3 * h_c
+    assert abs(h_i - h_c) <= 1e-5 * h_c  # measured 3.9e-6 (compiled), 1.8e-6 (CasADi)
 
 
 # --- 5. independent scipy reference ------------------------------------------------------------
