@@ -10,11 +10,28 @@ otherwise swallow.
 from __future__ import annotations
 
 import io
+import os
 import signal
 import sys
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
+from types import FrameType
+
+#: A file's path, or empty: where :func:`interruptible` says that a block of a solver has begun
+#: (``inside IPOPT``, once per solver and process), for each Ctrl-C it notes, in which Python
+#: function the signal was taken (``interrupted inside IPOPT in casadi.casadi.solve``), and
+#: when the solver swallowed it (``IPOPT swallowed the interrupt: raised again``: the block
+#: ended without the ``KeyboardInterrupt``, which it then raised). For tests that must
+#: interrupt a solver while it runs; read when leap-opt is imported.
+SOLVER_MARKER = os.environ.get("LEAP_OPT_SOLVER_MARKER", "")
+_marked: set[str] = set()
+
+
+def _mark(line: str) -> None:
+    """Append ``line`` to :data:`SOLVER_MARKER` (flushed and closed at once)."""
+    with open(SOLVER_MARKER, "a") as marker:
+        marker.write(line + "\n")
 
 
 class LeapOptError(Exception):
@@ -66,7 +83,7 @@ class Interrupted(LeapOptError):
 
 
 @contextmanager
-def interruptible() -> Iterator[None]:
+def interruptible(solver: str) -> Iterator[None]:
     """A block whose Ctrl-C is never lost: CasADi's solvers (IPOPT, its integrators) turn a
     ``KeyboardInterrupt`` raised inside them into a failed solve and return. Within the block a
     Ctrl-C is noted as well as raised, and ``KeyboardInterrupt`` is raised again when the
@@ -74,7 +91,9 @@ def interruptible() -> Iterator[None]:
     failure (what the solver writes to ``sys.stderr`` while it unwinds is dropped).
 
     Only in the main thread, and only where SIGINT is handled (a worker that ignores it is left
-    alone). Also a decorator (``@interruptible()``)."""
+    alone). Also a decorator (``@interruptible("IPOPT")``). ``solver`` names what the block
+    runs; with ``$LEAP_OPT_SOLVER_MARKER`` set, the block reports to that file (see
+    :data:`SOLVER_MARKER`)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -85,20 +104,34 @@ def interruptible() -> Iterator[None]:
     noted: list[bool] = []
     stderr = sys.stderr
 
-    def note(signum: int, frame: object) -> None:
+    def note(signum: int, frame: FrameType | None) -> None:
         noted.append(True)
+        if SOLVER_MARKER and frame is not None:
+            _mark(f"interrupted inside {solver} in {frame.f_globals.get('__name__')}."
+                  f"{frame.f_code.co_name}")
         sys.stderr = io.StringIO()  # the solver's warnings as it unwinds: not for the user
         previous(signum, frame)
 
     signal.signal(signal.SIGINT, note)
+    if SOLVER_MARKER and solver not in _marked:
+        _marked.add(solver)
+        _mark(f"inside {solver}")
     try:
         yield
     except Exception:
         if noted:  # the failure the swallowed interrupt caused
+            _swallowed(solver)
             raise KeyboardInterrupt from None
         raise
     finally:
         signal.signal(signal.SIGINT, previous)
         sys.stderr = stderr
     if noted:
+        _swallowed(solver)
         raise KeyboardInterrupt
+
+
+def _swallowed(solver: str) -> None:
+    """Report to :data:`SOLVER_MARKER`, if set, that ``solver`` swallowed a Ctrl-C."""
+    if SOLVER_MARKER:
+        _mark(f"{solver} swallowed the interrupt: raised again")

@@ -646,7 +646,7 @@ class _Transcription:
                 opti.set_initial(ph["v"], np.interp(mid, times, params[v_row])
                                  / self.model.coil.max_voltage_V)
 
-    @interruptible()  # IPOPT turns Ctrl-C into a failed solve
+    @interruptible("IPOPT")  # IPOPT turns Ctrl-C into a failed solve
     def solve(self, mu_init: float = 1e-3) -> dict[str, Any]:
         """Run IPOPT from barrier parameter ``mu_init`` (small: the start is near the optimum);
         the values of everything reported, and its statistics."""

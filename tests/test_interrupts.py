@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 from conftest import error_lines
 
+from leap_opt import errors
 from leap_opt.errors import interruptible
 
 LEAP_OPT = Path(sys.executable).with_name("leap-opt")
@@ -36,13 +37,27 @@ def swallowing_solver(then_fail: bool) -> str:
 @pytest.mark.parametrize("then_fail", [False, True], ids=["returns", "raises"])
 def test_a_swallowed_interrupt_is_raised_again(then_fail):
     with pytest.raises(KeyboardInterrupt):
-        with interruptible():
+        with interruptible("a solver"):
             swallowing_solver(then_fail)
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
 
 
+def test_the_marker_says_where_the_interrupt_landed(tmp_path, monkeypatch):
+    """With ``$LEAP_OPT_SOLVER_MARKER``: the block's beginning (once per solver), the function
+    that took the signal, and that the solver swallowed it."""
+    monkeypatch.setattr(errors, "SOLVER_MARKER", str(tmp_path / "marker"))
+    monkeypatch.setattr(errors, "_marked", set())
+    for _ in range(2):
+        with pytest.raises(KeyboardInterrupt):
+            with interruptible("a solver"):
+                swallowing_solver(then_fail=True)
+    assert (tmp_path / "marker").read_text().splitlines() == [
+        "inside a solver"] + ["interrupted inside a solver in test_interrupts.swallowing_solver",
+                              "a solver swallowed the interrupt: raised again"] * 2
+
+
 def test_without_an_interrupt_values_and_errors_pass_unchanged():
-    @interruptible()
+    @interruptible("a solver")
     def solve(fail: bool) -> int:
         if fail:
             raise RuntimeError("not converged")
@@ -57,7 +72,7 @@ def test_outside_the_main_thread_it_changes_nothing():
     found = []
 
     def work() -> None:
-        with interruptible():
+        with interruptible("a solver"):
             found.append(signal.getsignal(signal.SIGINT))
 
     thread = threading.Thread(target=work)
@@ -66,25 +81,52 @@ def test_outside_the_main_thread_it_changes_nothing():
     assert found == [signal.default_int_handler]
 
 
-def _interrupt(args: list[str], tmp_path: Path, after_s: float) -> subprocess.CompletedProcess:
+def _interrupt(args: list[str], tmp_path: Path, inside: str) -> tuple[
+        subprocess.CompletedProcess, list[str]]:
+    """Run the command, send Ctrl-C half a second after it reports ``inside SOLVER`` in
+    ``$LEAP_OPT_SOLVER_MARKER`` (see :data:`leap_opt.errors.SOLVER_MARKER`), and return how it
+    ended with what it reported there."""
+    marker = tmp_path / "marker"
+    marker.unlink(missing_ok=True)
     proc = subprocess.Popen([str(LEAP_OPT), *args, "--out", str(tmp_path / "out")],
                             cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, start_new_session=True)
-    time.sleep(after_s)
+                            text=True, start_new_session=True,
+                            env=dict(os.environ, LEAP_OPT_SOLVER_MARKER=str(marker)))
+    deadline = time.monotonic() + 300
+    while not (marker.exists() and f"inside {inside}\n" in marker.read_text()):
+        assert proc.poll() is None, "it finished before it began the solver"
+        assert time.monotonic() < deadline, "the solver did not begin"
+        time.sleep(0.02)
+    time.sleep(0.5)  # into the solve
     assert proc.poll() is None, "it finished before it could be interrupted"
     os.killpg(proc.pid, signal.SIGINT)
-    stdout, stderr = proc.communicate(timeout=30)
-    return subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr)
+    stdout, stderr = proc.communicate(timeout=60)
+    return (subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr),
+            marker.read_text().splitlines())
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("args", [
-    ["optimize", "--intervals", "300"],  # inside IPOPT
-    ["sweep", "--workers", "1", "--method", "orbit", "--engine", "casadi"],  # CVODES in CasADi
+@pytest.mark.parametrize("args, inside", [
+    (["optimize", "--intervals", "300"], "IPOPT"),
+    # at rtol 1e-10 the orbits' time is all but all inside the integrator's calls
+    (["sweep", "--workers", "1", "--method", "orbit", "--engine", "casadi", "--rtol", "1e-10",
+      "--atol", "1e-12"], "a CasADi integrator"),
 ], ids=["IPOPT", "CasADi's CVODES"])
-def test_ctrl_c_inside_a_casadi_solver_exits_130_with_one_line(tmp_path, args):
-    done = _interrupt(args, tmp_path, after_s=2.5)
-    assert done.returncode == 130, done.stderr
-    (line,) = error_lines(done.stderr)
-    assert line.startswith("interrupted")
-    assert "failed" not in done.stderr and "Exception" not in done.stderr
+def test_ctrl_c_inside_a_casadi_solver_exits_130_with_one_line(tmp_path, args, inside):
+    """Ctrl-C while the solver runs (the command says when it has begun): exit status 130 and
+    one line, no solver failure; and the command reports that the solver swallowed the signal,
+    so that it was raised again. (A Ctrl-C taken in Python between two solver calls needs no
+    help: measured, at the orbits' default tolerances 3 in 4 of them; at rtol 1e-10, 6 in 6
+    were swallowed. Up to three tries, each of which must exit as above.)"""
+    for _ in range(3):
+        done, reported = _interrupt(args, tmp_path, inside)
+        assert done.returncode == 130, done.stderr
+        (line,) = error_lines(done.stderr)
+        assert line.startswith("interrupted")
+        assert "failed" not in done.stderr and "Exception" not in done.stderr
+        noted = [r for r in reported if r.startswith("interrupted inside ")]
+        assert noted and noted[0].startswith(f"interrupted inside {inside} in "), reported
+        if f"{inside} swallowed the interrupt: raised again" in reported:
+            break
+    else:
+        raise AssertionError(f"the signal never landed inside {inside}: {reported}")

@@ -118,7 +118,7 @@ class CasadiSolver(HybridSolver):
                             ["xf", "jac_x", "jac_p"])
         return _Buffered(dense, ("x0", "p"), ("xf", "jac_x", "jac_p"))
 
-    @interruptible()
+    @interruptible("a CasADi integrator")
     def propagate(self, x0: np.ndarray, p: np.ndarray, span_s: float, dx: np.ndarray,
                   dp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """See :meth:`HybridSolver.propagate`."""
@@ -129,7 +129,7 @@ class CasadiSolver(HybridSolver):
         n = dx.shape[0]  # the state's rows depend on the state alone
         return xf.copy(), jac_x[:n, :n] @ dx + jac_p[:n, :p.size] @ dp
 
-    @interruptible()
+    @interruptible("a CasADi integrator")
     def run(self, model: Model, controller: Controller, start: HybridState, duration: float,
             *, output_interval_s: float = 1e-3, stop_at_apex: bool = False,
             lift: Lift | None = None) -> HybridRun:
