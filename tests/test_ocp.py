@@ -41,9 +41,10 @@ def test_optimal_height_replays_in_the_simulator(highest):
     assert highest.status == "optimal", highest.message
     assert highest.replay.mode == "open loop"
     assert highest.replay.apex_heights_m.size == 10
-    assert abs(highest.replay.height_m / highest.height_m - 1) < 0.02
-    # and, closer than the issue asks, the energy of the replayed hop
-    assert highest.replay.energy_per_hop_J == pytest.approx(highest.energy_per_hop_J, rel=0.02)
+    # "open loop" already means within the code's own 2 % acceptance; the replay is closer:
+    # measured 0.13 % on the height and 0.36 % on the energy per hop
+    assert abs(highest.replay.height_m / highest.height_m - 1) < 5e-3
+    assert highest.replay.energy_per_hop_J == pytest.approx(highest.energy_per_hop_J, rel=1e-2)
 
 
 def test_the_hop_as_a_table_runs_apex_to_apex(highest):
@@ -61,12 +62,18 @@ def test_the_hop_as_a_table_runs_apex_to_apex(highest):
     assert len(repr(highest)) < 150 and len(repr(highest.controller())) < 150
 
 
-def test_optimal_beats_the_bang_bang_orbit(highest):
-
-    # the bang-bang input is feasible for the problem, so the optimum is at least as high
+def test_optimal_beats_the_bang_bang_orbit(highest, model):
+    """IPOPT starts from the bang-bang orbit (a feasible input), so a solve that returned its
+    start would reach its height exactly: the optimum must be 2 % higher (measured +2.8 %,
+    replayed +2.9 %), after iterations, with a profile the bang-bang law (+-Vmax or 0) is
+    not (measured: 53 of the 95 stance intervals inside +-0.95 Vmax)."""
     assert highest.bang_bang.stable
-    assert highest.height_m >= highest.bang_bang.apex_height_m
-    assert highest.replay.height_m >= highest.bang_bang.apex_height_m
+    assert highest.height_m >= 1.02 * highest.bang_bang.apex_height_m
+    assert highest.replay.height_m >= 1.02 * highest.bang_bang.apex_height_m
+    assert highest.solver["iterations"] > 0
+    stance = next(p for p in highest.phases if p.name == "stance")
+    inside = np.abs(stance.voltages_V) < 0.95 * model.coil.max_voltage_V
+    assert np.count_nonzero(inside) >= 20
 
 
 def test_profile_respects_the_voltage_bound_and_the_stroke(highest, model):
@@ -86,9 +93,11 @@ def test_energy_optimal_hop_at_the_bang_bang_height(model, problem, highest):
     orbit = hop.bang_bang
     assert hop.status == "optimal", hop.message
     assert hop.height_m >= orbit.apex_height_m * (1 - 1e-6)
-    assert hop.energy_per_hop_J <= orbit.electrical_energy_per_hop_J
-    assert hop.energy_per_hop_J < highest.energy_per_hop_J  # cheaper than the highest hop
-    assert abs(hop.replay.height_m / hop.height_m - 1) < 0.02
+    # the bang-bang input is feasible; the optimum saves 23 % of its energy (measured), 17 %
+    # of the highest hop's: a solve that stayed at its start would save nothing
+    assert hop.energy_per_hop_J <= 0.85 * orbit.electrical_energy_per_hop_J
+    assert hop.energy_per_hop_J <= 0.9 * highest.energy_per_hop_J
+    assert abs(hop.replay.height_m / hop.height_m - 1) < 5e-3  # measured 0.11 %
 
 
 def test_limits_hold(model, problem):
@@ -156,20 +165,22 @@ def test_flight_actuation_adds_at_least_nothing(model, problem, highest):
     # the stance-only optimum is feasible with flight actuation (0 V in flight)
     hop = optimal_hop(model, dataclasses.replace(problem, flight_actuation=True), replay_hops=3)
     assert hop.success, hop.message
-    assert hop.height_m >= highest.height_m * (1 - 1e-6)
-    assert abs(hop.replay.height_m / hop.height_m - 1) < 0.02
+    assert hop.height_m >= highest.height_m * (1 - 1e-6)  # measured +0.013 %
+    assert abs(hop.replay.height_m / hop.height_m - 1) < 1.5e-2  # measured 0.56 %
 
 
 @pytest.mark.slow
 def test_joint_design_is_at_least_the_fixed_design(model, problem, highest):
-    # the fixed stiffness is inside the bounds, so the joint optimum is at least as high
+    # the fixed stiffness is inside the bounds, so the joint optimum is at least as high; it
+    # moves the spring (measured: 680 to 713 N/m) and gains (measured +5.5 %), which a solve
+    # that kept the spring could not
     design = [DesignVariable(path="spring.stiffness_N_m", min=300.0, max=2000.0, tolerance=1.0)]
     hop = optimal_hop(model, problem, design=design, replay_hops=3)
     assert hop.success, hop.message
     k = hop.design["spring.stiffness_N_m"]
-    assert 300.0 <= k <= 2000.0
-    assert hop.height_m >= highest.height_m * (1 - 1e-6)
-    assert abs(hop.replay.height_m / hop.height_m - 1) < 0.02
+    assert 300.0 <= k <= 2000.0 and abs(k - STIFFNESS) > 10.0
+    assert hop.height_m >= 1.04 * highest.height_m
+    assert abs(hop.replay.height_m / hop.height_m - 1) < 1e-3  # measured 0.034 %
 
 
 def test_design_of_a_field_without_effect_is_refused(model, problem):
