@@ -3,7 +3,6 @@ judged in the hybrid simulator from a disturbed start and on a mismatched model.
 
 from __future__ import annotations
 
-import control
 import numpy as np
 import pytest
 
@@ -33,22 +32,24 @@ def test_nominal_voltage_gives_the_requested_orbit(model, regulator):
 
 
 def test_gains_stabilise_the_linearised_return_map(model, regulator):
+    """The closed loop on the exact linearised return map, by its properties (not by dlqr again
+    with the design's own weights): spectral radius at most 0.45 (measured 0.381; the open
+    loop's 0.390), a 1-mm apex height disturbance within 2 % of itself after 6 hops (measured
+    5), and no steady height error under a constant voltage error (integral action)."""
     orbit = periodic_orbit(with_fields(model, {"coil.max_voltage_V": regulator.nominal_voltage_V}),
                            gradient_fields=("coil.max_voltage_V",))
     row = np.array([1.0, -1.0, 0.0, 0.0])
     a = np.block([[orbit.return_map_jacobian, np.zeros((4, 1))], [row[None, :], np.ones((1, 1))]])
     b = np.vstack([orbit.field_jacobian, np.zeros((1, 1))])
-    closed = np.linalg.eigvals(a - b @ np.array(regulator.gains)[None, :])
-    assert np.abs(closed).max() < 1
-    gains, _, _ = control.dlqr(a, b, _q(row), [[1.0]])
-    np.testing.assert_allclose(regulator.gains, np.ravel(gains), rtol=1e-6, atol=1e-9)
-
-
-def _q(row: np.ndarray) -> np.ndarray:
-    q = np.zeros((5, 5))
-    q[:4, :4] = 1e6 * np.outer(row, row)
-    q[4, 4] = 1e6
-    return q
+    closed = a - b @ np.array(regulator.gains)[None, :]
+    assert np.abs(np.linalg.eigvals(closed)).max() <= 0.45
+    x, heights = np.array([1e-3, 0.0, 0.0, 0.0, 0.0]), []  # the torso 1 mm higher at an apex
+    for _ in range(20):
+        heights.append(abs(row @ x[:4]))
+        x = closed @ x
+    assert max(heights[6:]) <= 0.02 * 1e-3
+    steady = np.linalg.solve(np.eye(5) - closed, b[:, 0])  # 1 V off, at every hop
+    assert abs(row @ steady[:4]) < 1e-12
 
 
 @pytest.mark.parametrize("mismatch", [{}, {"torso_mass_kg": 1.2 * 1.145},

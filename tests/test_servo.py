@@ -1,12 +1,12 @@
-"""The current servo and the sampled loop (``leap_opt.servo``): the design against
-python-control's own LQR on an independently discretised plant, step tracking with a wrong
-resistance, the encoder's counts, and the sampled bang-bang law against the continuous one."""
+"""The current servo and the sampled loop (``leap_opt.servo``): the plant against an analytic
+zero-order hold and the closed loop's poles, settling and integral action, step tracking with a
+wrong resistance, the encoder's counts, and the sampled bang-bang law against the continuous
+one."""
 
 from __future__ import annotations
 
 import math
 
-import control
 import numpy as np
 import pytest
 
@@ -24,20 +24,31 @@ def servo(model):
     return design_current_servo(model)
 
 
-def test_design_is_lqr_on_the_zero_order_hold_plant(model, servo):
+def test_design_is_a_stable_integrating_loop_on_the_zero_order_hold_plant(model, servo):
+    """The plant against an analytic zero-order hold, and the closed loop by its properties
+    (not by dlqr again with the design's own weights): poles inside the unit circle and the
+    ones reported, a current error settled to 2 % within 15 samples (measured 13: the integral
+    mode's pole is 0.808), and no steady error under a constant disturbance (integral
+    action)."""
     coil, period = model.coil, 1e-3
     a = math.exp(-coil.resistance_ohm * period / coil.inductance_H)  # ZOH of L I' = V - R I
     b = (1 - a) / coil.resistance_ohm
     assert servo.plant.A[0, 0] == pytest.approx(a, rel=1e-12)
     assert servo.plant.B[0, 0] == pytest.approx(b, rel=1e-12)
     a_aug, b_aug = np.array([[a, 0.0], [1.0, 1.0]]), np.array([[b], [0.0]])
-    gains, _, poles = control.dlqr(a_aug, b_aug, np.diag([1.0, 0.05]), [[1e-3]])
-    np.testing.assert_allclose(servo.gains, np.ravel(gains), rtol=1e-10)
-    closed = np.linalg.eigvals(a_aug - b_aug @ servo.gains[None, :])
-    np.testing.assert_allclose(np.sort(closed.real), np.sort(np.real(poles)), atol=1e-12)
+    closed = a_aug - b_aug @ servo.gains[None, :]
+    poles = np.linalg.eigvals(closed)
+    np.testing.assert_allclose(np.sort(np.abs(poles)), np.sort(np.abs(servo.poles)), atol=1e-12)
     np.testing.assert_allclose(np.sort(np.abs(servo.closed_loop.poles())),
                                np.sort(np.abs(poles)), atol=1e-12)
-    assert np.all(np.abs(servo.poles) < 1)
+    assert np.abs(poles).max() <= 0.85  # measured 0.808
+    x, errors = np.array([1.0, 0.0]), []  # a unit current error, no integral yet
+    for _ in range(40):
+        errors.append(abs(x[0]))
+        x = closed @ x
+    assert max(errors[15:]) <= 0.02  # measured: within 2 % from sample 13 on
+    steady = np.linalg.solve(np.eye(2) - closed, [1.0, 0.0])  # a constant disturbance
+    assert abs(steady[0]) < 1e-12
     # L/R = 0.32 ms against a 1-ms sample: the coil itself settles to 4 % in one sample
     assert servo.model_pole == pytest.approx(math.exp(-1 / 0.32), rel=1e-9)
 
@@ -81,7 +92,9 @@ def test_current_noise_is_seeded():
 
 
 def test_sampled_bang_bang_matches_the_continuous_law(model):
-    """Perfect sensors at 2 kHz: the same hops as the located-event law within 1 %."""
+    """Perfect sensors at 2 kHz: the same hops as the located-event law within 1 % (measured
+    0.52 % on the compiled engine, 0.55 % on the CasADi one: the switches wait up to half a
+    sample)."""
     precise = Integration(rtol=1e-6, atol=1e-8)
     continuous = simulate(model, duration=2.0, integration=precise)
     sampled = simulate(model, SampledLoop(model, 2000.0, Sensors.perfect()), duration=2.0,
@@ -99,5 +112,6 @@ def test_force_commanded_bang_bang_through_the_servo_hops(model, servo):
     assert result.hops >= 4
     plain = simulate(model, duration=2.0)
     # the servo commands the stall force the voltage law applies, plus stiction feed-forward
-    assert result.apex_heights_m[-1] == pytest.approx(plain.apex_heights_m[-1], rel=0.05)
+    assert result.apex_heights_m[-1] == pytest.approx(plain.apex_heights_m[-1],
+                                                      rel=1e-2)  # measured 0.37 %
     assert abs(result.energy.residual_J) < 1e-3 * result.energy.electrical_in_J
