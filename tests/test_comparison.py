@@ -68,16 +68,19 @@ def test_bang_bang_row_is_simulate_and_the_orbit(model, rows):
     row = rows["bang-bang"].nominal
     assert row.height_m == simulate(model, duration=DURATION).steady_state_height_m
     orbit = periodic_orbit(model)  # an independent route to the steady hop
+    # at the simulation's default tolerances; measured 2.8e-3, 3.6e-4 and 4.6e-4
     assert row.height_m == pytest.approx(orbit.apex_height_m, rel=5e-3)
-    assert row.energy_per_hop_J == pytest.approx(orbit.electrical_energy_per_hop_J, rel=2e-2)
-    assert row.period_s == pytest.approx(orbit.period_s, rel=5e-3)
+    assert row.energy_per_hop_J == pytest.approx(orbit.electrical_energy_per_hop_J, rel=2e-3)
+    assert row.period_s == pytest.approx(orbit.period_s, rel=2e-3)
 
 
 @pytest.mark.slow
-def test_optimal_rows_hop_at_least_as_high_as_bang_bang(rows):
+def test_optimal_rows_hop_higher_than_bang_bang(rows):
+    """The optimal profile starts from the bang-bang orbit: both of its rows must hop 10 %
+    higher than bang-bang (measured +13.3 % and +13.2 %), which its start would not."""
     bang_bang = rows["bang-bang"].nominal.height_m
     for name in ("optimal-replay", "optimal-tracking"):
-        assert rows[name].nominal.height_m >= bang_bang
+        assert rows[name].nominal.height_m >= 1.10 * bang_bang
     assert rows["optimal-replay"].nominal.height_m == pytest.approx(
         rows["optimal-replay"].design["predicted_height_m"], rel=5e-3)
 
@@ -105,7 +108,8 @@ def test_only_the_servo_row_has_a_force_tracking_error(rows):
         error = row.nominal.force_tracking_error_N
         assert math.isfinite(error) == (name == "servo-bang-bang")
     # a bang-bang command reverses within a sample: the error is a fraction of the stall force
-    assert 0 < rows["servo-bang-bang"].nominal.force_tracking_error_N < 22.2 * 5 / 10
+    # (22.2 V / 10 ohm x 5 N/A = 11.1 N): measured 2.2 N RMS (20 %); the bound is 30 %
+    assert 0 < rows["servo-bang-bang"].nominal.force_tracking_error_N < 0.3 * 22.2 * 5 / 10
     assert rows["servo-bang-bang"].design["poles"][1] < 1
 
 
