@@ -190,7 +190,8 @@ def test_cvodes_and_idas_agree(engine):
 
     At the default tolerances they differ by ~2e-3 (each ~1e-3 to 2e-3 from the scipy
     reference: integration error), so both run at rtol 1e-6, atol 1e-8, where they agree to
-    3.9e-6 on the compiled engine and 1.8e-6 on the CasADi one (measured). IDAS needs the accelerations (algebraic, they jump at impacts) out of its error test
+    3.9e-6 on the compiled engine and 1.8e-6 on the CasADi one (measured). IDAS needs the
+    accelerations (algebraic, they jump at impacts) out of its error test
     (``suppress_algebraic``) to run at tight tolerances.
     """
     tol = dict(rtol=1e-6, atol=1e-8)
