@@ -197,16 +197,31 @@ def test_a_stopped_study_resumes_to_the_same_table():
 
 
 @pytest.mark.slow
-def test_fig4_optima_match_the_paper():
-    """Paper, Fig. 4: the 10 % damping curve peaks near 600 N/m, and more damping moves the
-    optimum to softer springs. A 40 N/m grid over the interesting range keeps this affordable."""
-    problem = fig4(StiffnessGrid(400, 1400, 26), (0.0, 0.05, 0.10))
-    result = run_sweep(problem, load_model())
+def test_fig4_optima_are_the_orbits_and_move_softer_with_damping():
+    """Fig. 4's shape: interior optima, softer springs and lower hops for more damping, on a
+    40 N/m grid over the interesting range. What is known exactly is checked against an
+    independent route, the periodic orbit (no simulation): at each grid optimum and its two
+    neighbours the orbit's heights peak at the same spring (the neighbours are 2 to 4 % lower),
+    and the simulated height is the orbit's (at the default tolerances; measured on the compiled
+    engine 4.0e-4 undamped, where 10 s have not quite settled, 3.7e-5 at 5 %, 5.9e-6 at 10 %:
+    bound 1e-3; on the CasADi engine 2.3e-3, 1.3e-3 and 9.8e-4: bound 5e-3). The paper's
+    number is a comparison, not a pass band: its 10 % damping curve peaks near 600 N/m; this
+    model's grid optimum is 680 N/m (the co-design's, to 1 N/m: 681 N/m; Table I's model, not
+    the calibrated hardware one, which ``test_calibration`` checks against its targets)."""
+    grid = StiffnessGrid(400, 1400, 26)
+    result = run_sweep(fig4(grid, (0.0, 0.05, 0.10)), load_model())
     assert result.failures == 0
+    agreement = 1e-3 if compiled_engine_problem() is None else 5e-3
     best = {row["spring.damping_ratio"]: row for row in result.best()}
-    for row in best.values():  # interior optima, not the edge of the grid
-        assert 400 < row["spring.stiffness_N_m"] < 1400
-    assert 500 <= best[0.10]["spring.stiffness_N_m"] <= 750
+    spacing = (grid.stop - grid.start) / (grid.points - 1)
+    for ratio, row in best.items():  # interior optima, not the edge of the grid
+        k = row["spring.stiffness_N_m"]
+        assert 400 < k < 1400
+        orbits = [periodic_orbit(load_model().with_spring(k + d, ratio), gradient_fields=())
+                  for d in (-spacing, 0.0, spacing)]
+        heights = [o.apex_height_m for o in orbits]
+        assert heights[1] > max(heights[0], heights[2]), (ratio, heights)
+        assert row["height_m"] == pytest.approx(heights[1], rel=agreement), ratio
     k = {z: row["spring.stiffness_N_m"] for z, row in best.items()}
     assert k[0.0] > k[0.05] > k[0.10]
     assert best[0.0]["height_m"] > best[0.05]["height_m"] > best[0.10]["height_m"] > 0.03
