@@ -1,10 +1,10 @@
 """Calibration: recovery of known models from synthetic measurements (the honest oracle), the
-paper's Table II, bad data, and the hardware model's co-design.
+paper's Table II, bad data, and the hardware model against its own fitting targets.
 
-Each recovery test generates data with the simulator from a model with known values, adds
-noise of known size (seeded), fits the values back from a different start, and checks that
-the truth lies within the reported 95 % intervals and that the intervals shrink as points are
-added.
+Each recovery test generates data from a model with known values (with leap-opt's simulator or
+orbits, and once with the independent scipy model of ``reference_scipy.py``), adds noise of
+known size (seeded), fits the values back from a different start, and checks that the truth
+lies within the reported 95 % intervals and that the intervals shrink as points are added.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import require_compiled_engine
+from reference_scipy import simulate_reference
 
 from leap_opt import load_model, simulate
 from leap_opt.calibration import (CalibrationProblem, Dataset, FittedField, Noise, calibrate,
@@ -138,25 +139,21 @@ def test_not_converged_exits_1_after_writing(tmp_path, capsys):
 TRUTH = {"friction.stroke_sliding_N": 0.3, "friction.rail_sliding_N": 0.8}
 
 
-def test_trajectory_recovery(engine, tmp_path):
-    """A recorded second of hopping (torso height and stroke, noise 0.5 mm) gives back the
-    stroke's and the rail's sliding friction; 4 times the samples, narrower intervals."""
-    truth = with_fields(load_model(), TRUTH)
-    run = simulate(truth, duration=1.0, integration=Integration(engine=engine, rtol=1e-8,
-                                                                atol=1e-10))
+def _recover_trajectory(engine: str, tmp_path: Path, times_s: np.ndarray,
+                        positions_m: np.ndarray) -> None:
+    """Fit TRUTH back from (torso height, stroke) at ``times_s`` with 0.5 mm of seeded noise,
+    sampled every 4th point and at every point: the truth inside the 95 % intervals of both
+    fits, and 4 times the samples narrow every interval."""
     rng = np.random.default_rng(0)
     fits = []
-    for step in (0.02, 0.005):
-        t = np.arange(0.01, 1.0, step)
-        columns = {"time_s": t,
-                   "torso_height_m": np.interp(t, run.time_s, run.states[:, 0]),
-                   "stroke_m": np.interp(t, run.time_s, run.states[:, 1])}
-        for name in ("torso_height_m", "stroke_m"):
-            columns[name] = columns[name] + rng.normal(0, 5e-4, t.size)
-        write_csv(tmp_path / f"log{step}.csv", columns)
+    for every in (4, 1):
+        columns = {"time_s": times_s[::every]}
+        for j, name in enumerate(("torso_height_m", "stroke_m")):
+            columns[name] = positions_m[::every, j] + rng.normal(0, 5e-4, columns["time_s"].size)
+        write_csv(tmp_path / f"log{every}.csv", columns)
         problem = CalibrationProblem(
             name="trajectory", fields=tuple(FittedField(p, 0.0, 2.0, start=0.5) for p in TRUTH),
-            data=(Dataset("trajectory", f"log{step}.csv",
+            data=(Dataset("trajectory", f"log{every}.csv",
                           Noise(torso_height_m=5e-4, stroke_m=5e-4)),),
             integrator=Integration(engine=engine))
         fits.append(calibrate(problem, load_model(), problem_path=tmp_path / "p.yaml",
@@ -165,6 +162,31 @@ def test_trajectory_recovery(engine, tmp_path):
         assert fit.status == "ok", fit.message
         covers(fit, TRUTH)
     assert (widths(fits[1]) < 0.7 * widths(fits[0])).all()
+
+
+SAMPLES_S = np.arange(0.01, 1.0, 0.005)
+
+
+def test_trajectory_recovery(engine, tmp_path):
+    """A recorded second of hopping (torso height and stroke, noise 0.5 mm) made by leap-opt
+    itself gives back the stroke's and the rail's sliding friction; 4 times the samples,
+    narrower intervals."""
+    run = simulate(with_fields(load_model(), TRUTH), duration=1.0,
+                   integration=Integration(engine=engine, rtol=1e-8, atol=1e-10))
+    positions = np.column_stack([np.interp(SAMPLES_S, run.time_s, run.states[:, j])
+                                 for j in (0, 1)])
+    _recover_trajectory(engine, tmp_path, SAMPLES_S, positions)
+
+
+@pytest.mark.slow
+def test_trajectory_recovery_from_the_reference(engine, tmp_path):
+    """The same recovery from data leap-opt did not make: the second of hopping from the
+    independent scipy model (``reference_scipy``, rtol 1e-6: its positions are 1e-8 m from
+    leap-opt's at rtol 1e-8, far below the 0.5 mm noise)."""
+    reference = simulate_reference(with_fields(load_model(), TRUTH), 1.0, rtol=1e-6,
+                                   atol=1e-9, sample_times_s=SAMPLES_S)
+    assert np.array_equal(reference.sample_times_s, SAMPLES_S)
+    _recover_trajectory(engine, tmp_path, SAMPLES_S, reference.samples[:, :2])
 
 
 @pytest.mark.slow
@@ -263,10 +285,13 @@ def test_set_of_a_fitted_field_is_refused(capsys):
 
 
 @pytest.mark.slow
-def test_hardware_model_codesign_near_the_papers_peak():
-    """The co-design at 10 % damping on the calibrated hardware model: the optimum within
-    600 +- 25 N/m, the steady hop within 3.5 +- 0.2 cm, the paper's two hardware numbers (the
-    calibration's closest member reaches both, near the edges: 624 N/m, 33.9 mm)."""
+def test_hardware_model_reaches_its_calibration_targets():
+    """The fit reached its targets, which is not a validation: ``leap_hardware.yaml`` was fitted
+    to the paper's two hardware numbers, the peak near 600 N/m and the 3.5 cm hop, with sds of
+    25 N/m and 2 mm (``problems/calibrate_hardware.yaml``), so this only checks that the shipped
+    model still lies within those sds (measured 624.39 N/m and 33.9 mm, near the edges). That
+    the calibration recovers a model is tested above, from synthetic data with a known truth,
+    including data made by the independent scipy model."""
     problem, _ = load_codesign_problem(ROOT / "problems/codesign.yaml")
     problem = replace(problem, damping_ratios=(0.10,))
     model = load_model(ROOT / "models/leap_hardware.yaml")
