@@ -222,10 +222,11 @@ def simulate_reference(model: Model, duration: float = 10.0, *, method: str = "B
                         t_eval=wanted if wanted.size else None)
         if sol.status < 0:
             raise RuntimeError(f"reference solver failed at t = {t:.9g} s: {sol.message}")
-        if wanted.size:  # the samples this mode reached
-            sampled_t.append(sol.t)
-            sampled_x.append(sol.y.T)
-            wanted = wanted[wanted > sol.t[-1]] if sol.t.size else wanted
+        if wanted.size:  # the samples this mode reached (scipy gives lists where it reached none)
+            sampled_t.append(np.asarray(sol.t, dtype=float))
+            sampled_x.append(np.reshape(np.asarray(sol.y, dtype=float), (5, -1)).T)
+            if sampled_t[-1].size:
+                wanted = wanted[wanted > sampled_t[-1][-1]]
         segments += 1
         nfev += sol.nfev
         if sol.status == 0:  # reached the end
