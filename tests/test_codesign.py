@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -11,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import error_lines
+from reference_scipy import simulate_reference
 
 from leap_opt import load_model
 from leap_opt.codesign import (DesignVariable, design_for_ratio, load_codesign_problem,
@@ -43,8 +45,9 @@ def test_a_codesign_as_tables_and_a_report(default_codesign):
                                   [r.design["spring.stiffness_N_m"] for r in default_codesign])
     points = default_codesign.to_pandas("points")
     assert len(points) == sum(len(r.points) for r in default_codesign)
-    assert points.groupby("damping_ratio")["height_m"].max().to_numpy() == pytest.approx(
-        results["height_m"].to_numpy(), rel=1e-3)  # no evaluated design beats an optimum
+    # no evaluated design beats an optimum (measured: the optimum is the best of them)
+    assert np.all(points.groupby("damping_ratio")["height_m"].max().to_numpy()
+                  <= results["height_m"].to_numpy())
     # to the 1-N/m tolerance, with the unit: "681 N/m", not "681.525547"
     row = default_codesign.report().splitlines()[-1]
     k = default_codesign[-1].design["spring.stiffness_N_m"]
@@ -54,12 +57,22 @@ def test_a_codesign_as_tables_and_a_report(default_codesign):
 
 
 @pytest.mark.slow
-def test_default_codesign_finds_the_papers_optimum(default_results):
-    """Paper, Fig. 4: the 10 % damping optimum near 600 N/m, softer springs for more damping."""
+def test_default_codesign_finds_peaks_softer_with_damping_and_the_references_hop(
+        default_results):
+    """Softer springs for more damping (Fig. 4's shape), each optimum a peak inside its 5 %
+    range, and the 10 % optimum's hop the independent scipy model's: its last apex over 3 s
+    at that spring (rtol 1e-6) within 1e-5 of the orbit's (measured 1.9e-6, most of it the
+    3 s not quite settled). The paper's number is a comparison, not a pass band: its 10 %
+    damping curve peaks near 600 N/m, this model's at 681 N/m (+14 %; measured, with a
+    41.2 mm hop): Table I's model, not the calibrated hardware one (``test_calibration``
+    co-designs that). That the optimum is the best spring is
+    ``test_codesign_optimum_is_the_best_point_of_a_fine_sweep``'s to check."""
     best = default_results
     assert all(r.status == "optimal" for r in best.values())
-    assert 500 <= best[0.10].design["spring.stiffness_N_m"] <= 750
-    assert 0.03 <= best[0.10].height_m <= 0.05
+    optimum = best[0.10]
+    reference = simulate_reference(load_model().with_spring(
+        optimum.design["spring.stiffness_N_m"], 0.10), 3.0, rtol=1e-6, atol=1e-9)
+    assert reference.apex_heights_m[-1] == pytest.approx(optimum.height_m, rel=1e-5)
     k = {z: r.design["spring.stiffness_N_m"] for z, r in best.items()}
     assert k[0.0] > k[0.05] > k[0.10]
     for r in best.values():  # the 5 % range brackets the optimum; the optimum is a peak
@@ -116,7 +129,18 @@ def test_energy_objective_finds_the_cheapest_design_that_reaches_the_height():
     too_high = design_for_ratio(dataclasses.replace(problem, required_height_m=0.2), model,
                                 0.10)
     assert too_high.status == Status.INFEASIBLE
+    # a regression guard, not an oracle: this model's highest hop at 10 % (measured 0.04116 m)
     assert too_high.message.startswith("the highest steady hop is 0.041")
+    # the oracle: the orbit at the spring it names hops as high as it says, and the springs
+    # 10 N/m either side hop lower
+    found = re.fullmatch(r"the highest steady hop is ([0-9.]+) m, at spring\.stiffness_N_m = "
+                         r"([0-9.]+)", too_high.message)
+    assert found, too_high.message
+    spring = float(found[2])
+    orbit = periodic_orbit(model.with_spring(spring, 0.10))
+    assert f"{orbit.apex_height_m:.4g}" == found[1]
+    for other in (spring - 10, spring + 10):
+        assert periodic_orbit(model.with_spring(other, 0.10)).apex_height_m < orbit.apex_height_m
 
 
 def _run(*args: str, cwd: Path) -> subprocess.CompletedProcess:
@@ -159,7 +183,10 @@ def test_codesign_command_writes_results_and_json(tmp_path, write_yaml):
     assert {"damping_ratio", "controller", "design", "height_m", "status", "evaluations",
             "wall_time_s"} <= set(result)
     assert result["controller"] == "bang-bang" and result["status"] == "optimal"
-    assert 500 <= result["design"]["spring.stiffness_N_m"] <= 750
+    # the command's optimum is the library's for the same problem, to the bit
+    (same,) = run_codesign(load_codesign_problem(problem)[0], load_model())
+    assert result["design"]["spring.stiffness_N_m"] == same.design["spring.stiffness_N_m"]
+    assert result["height_m"] == same.height_m
     assert sorted(p.name for p in out.iterdir()) == ["codesign.csv", "codesign.png",
                                                     "codesign_points.csv", "manifest.json"]
 
@@ -207,8 +234,9 @@ def test_codesign_with_the_optimal_controller_reports_both_laws(tmp_path, write_
     assert (bang_bang["controller"], optimal["controller"]) == ("bang-bang", "optimal")
     assert optimal["status"] == "optimal" and optimal["message"].startswith("IPOPT converged; "
                                                                            "replay")
-    # the bang-bang optimum is where the joint design starts, and the profile can only add
-    assert optimal["height_m"] >= bang_bang["height_m"]
+    # the bang-bang optimum is where the joint design starts: a solve that kept its start
+    # would add nothing; measured +8.4 % (the spring moves from 682 to 713 N/m)
+    assert optimal["height_m"] >= 1.05 * bang_bang["height_m"]
     assert 400 <= optimal["design"]["spring.stiffness_N_m"] <= 1200
 
 
