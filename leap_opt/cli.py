@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+import os
 import sys
 from pathlib import Path
 from typing import Any, NoReturn, Sequence
@@ -484,9 +485,26 @@ def _calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+#: The exit status of a command whose reader went away (``leap-opt codesign | head -1``): as a
+#: shell reports a Unix tool that SIGPIPE ended (128 + 13).
+BROKEN_PIPE_STATUS = 141
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run ``leap-opt``; returns the exit status (130 after Ctrl-C)."""
-    args = build_parser().parse_args(argv)
+    """Run ``leap-opt``; returns the exit status (130 after Ctrl-C, 141 when the reader of its
+    output went away, without a word, as Unix tools do)."""
+    try:
+        try:
+            return _run(build_parser().parse_args(argv))
+        finally:
+            sys.stdout.flush()  # a closed pipe fails here, not as Python exits
+    except BrokenPipeError:
+        _silence_stdout()
+        return BROKEN_PIPE_STATUS
+
+
+def _run(args: argparse.Namespace) -> int:
+    """The command's handler; its errors as one line on stderr and an exit status."""
     try:
         return args.handler(args)
     except LeapOptError as exc:
@@ -495,6 +513,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:  # outside the pools, which say what they kept
         print("interrupted", file=sys.stderr)
         return Interrupted.exit_status
+
+
+def _silence_stdout() -> None:
+    """Point standard output at ``os.devnull``, so that what is still buffered for a closed
+    pipe is dropped rather than failing again as Python exits."""
+    try:
+        descriptor = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):  # not a file (a test's capture)
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, descriptor)
+    os.close(devnull)
 
 
 if __name__ == "__main__":

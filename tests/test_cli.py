@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -236,3 +237,31 @@ def test_optimize_bad_problem_file_names_file_and_field(tmp_path, write_yaml):
     path = write_yaml({"name": "x", "intervals": {"stance": 90, "flight_upp": 5}}, "p.yaml")
     line = _one_line_error(run("optimize", "--problem", str(path), cwd=tmp_path), 2)
     assert line == (f"{path}: intervals.flight_upp: unknown field; did you mean 'flight_up'?")
+
+
+def test_a_reader_that_goes_away_ends_the_command_quietly(tmp_path):
+    """``leap-opt simulate | head -1``: the pipe is closed before the command prints. Before,
+    a BrokenPipeError traceback and exit 1; now nothing on stderr but the engine's notice, the
+    status a shell reports for a Unix tool that SIGPIPE ended, and the run folder written."""
+    reader, writer = os.pipe()
+    os.close(reader)  # the reader is gone: every write to the pipe fails with EPIPE
+    try:
+        proc = subprocess.run([str(LEAP_OPT), "simulate", "--duration", "0.1", "--no-plot",
+                               "--out", str(tmp_path / "run")], cwd=tmp_path, stdout=writer,
+                              stderr=subprocess.PIPE, text=True, timeout=600)
+    finally:
+        os.close(writer)
+    assert proc.returncode == cli.BROKEN_PIPE_STATUS == 141
+    assert error_lines(proc.stderr) == []
+    assert (tmp_path / "run" / "manifest.json").exists()
+
+
+def test_broken_pipe_in_process_returns_its_status(monkeypatch, capsys):
+    """The same through :func:`cli.main` (as the entry point calls it), where stdout is not a
+    file: no traceback, the status."""
+    def closed_pipe(args):
+        raise BrokenPipeError(32, "Broken pipe")
+
+    monkeypatch.setattr(cli, "_simulate", closed_pipe)
+    assert cli.main(["simulate"]) == 141
+    assert capsys.readouterr().err == ""
