@@ -54,7 +54,7 @@ from .io import RunFolder, chosen_frame, shipped_file
 from .dynamics import model_shape
 from .model import DAMPING_FIELDS, Model, check_number_field, field_value, with_fields
 from .orbit import periodic_orbit
-from .schema import Config, check, read_config
+from .schema import Config, ProblemFile, check, read_config
 from .simulation import simulate
 from .status import Status, status_text
 
@@ -143,7 +143,7 @@ class ProfileSpec(Config):
 
 
 @dataclass(frozen=True)
-class CalibrationProblem(Config):
+class CalibrationProblem(ProblemFile):
     """Fields to fit, fields fixed beforehand, datasets and integration of a calibration.
 
     ``fixed`` sets model fields before the fit (values measured elsewhere, such as Table II's
@@ -227,11 +227,14 @@ class Measurements:
         return getattr(self.dataset.sd, quantity)
 
 
-def read_measurements(dataset: Dataset, folder: Path, source: str, where: str) -> Measurements:
-    """Read a dataset's CSV (``InputError`` naming the file, row and column of bad data)."""
+def read_measurements(dataset: Dataset, problem: CalibrationProblem, where: str
+                      ) -> Measurements:
+    """Read the CSV of ``dataset``, the entry ``where`` (``data[0]``) of ``problem`` (its file
+    relative to the problem's), with ``InputError`` naming the file, row and column of bad
+    data."""
     if not dataset.file:
-        raise InputError(source, f"{where}.file", "missing required field")
-    path = folder / dataset.file
+        raise InputError(problem.source or "<problem>", f"{where}.file", "missing required field")
+    path = problem.resolve(dataset.file)
     shown = str(path)
     try:
         with open(path, newline="") as handle:
@@ -694,8 +697,9 @@ def calibrate(problem: CalibrationProblem, model: Model, *, problem_path: str | 
     model : Model
         The start model (the problem's ``fixed`` values are applied to it).
     problem_path : str or Path, optional
-        Where the problem file is: dataset paths are relative to its folder (the current
-        folder when omitted).
+        Where the problem file is: dataset paths are relative to its folder (by default the
+        file the problem was read from, its ``source``; the current folder for a problem made
+        in Python).
     progress : callable, optional
         Called with 1 after each model evaluation.
     curves : bool
@@ -709,8 +713,9 @@ def calibrate(problem: CalibrationProblem, model: Model, *, problem_path: str | 
     """
     from scipy import optimize, stats  # slow to import: only when a calibration runs
     started = time.perf_counter()
-    source = str(problem_path) if problem_path is not None else "<problem>"
-    folder = Path(problem_path).parent if problem_path is not None else Path.cwd()
+    if problem_path is not None:
+        problem = replace(problem, source=str(problem_path))
+    source = problem.source or "<problem>"
     for i, f in enumerate(problem.fields):
         _check_path(f.path, source, f"fields[{i}].path")
     for i, f in enumerate(problem.fixed):
@@ -736,8 +741,7 @@ def calibrate(problem: CalibrationProblem, model: Model, *, problem_path: str | 
                                  f"model ({exc.field}: {exc.message})") from None
     integration = prepared(problem.integrator, PRECISE_TOLERANCES,
                            model_shape(start_model, paths), BangBang)
-    data = [read_measurements(d, folder, source, f"data[{i}]") for i, d in
-            enumerate(problem.data)]
+    data = [read_measurements(d, problem, f"data[{i}]") for i, d in enumerate(problem.data)]
     for i, m in enumerate(data):
         if m.dataset.kind == "force_sensor" and m.dataset.sensor_gain_A_V is None \
                 and "coil.force_constant_N_A" in paths:
@@ -829,8 +833,7 @@ def calibrate(problem: CalibrationProblem, model: Model, *, problem_path: str | 
             "evaluations"
     fitted = replace(with_values(start_model, dict(zip(paths, map(float, fit.x)))),
                      name=problem.fitted_name or f"{model.name}, calibrated", source="")
-    profile = [] if problem.profile is None else _profile(problem, model, problem_path,
-                                                          progress)
+    profile = [] if problem.profile is None else _profile(problem, model, progress)
     return Calibration(
         problem=problem, model=start_model, fitted=fitted,
         status=status, message=message, estimates=estimates, correlation=correlation,
@@ -842,7 +845,7 @@ def calibrate(problem: CalibrationProblem, model: Model, *, problem_path: str | 
         curves=[c for b in blocks for c in _height_curves(b, fitted)] if curves else [])
 
 
-def _profile(problem: CalibrationProblem, model: Model, problem_path: str | Path | None,
+def _profile(problem: CalibrationProblem, model: Model,
              progress: Callable[[int], None] | None) -> list[dict[str, Any]]:
     """The fit refitted with the profile field held at each of its values."""
     held = problem.profile.path
@@ -850,7 +853,7 @@ def _profile(problem: CalibrationProblem, model: Model, problem_path: str | Path
     for value in problem.profile.values:
         sub = replace(problem, fields=tuple(f for f in problem.fields if f.path != held),
                       fixed=(*problem.fixed, FixedField(held, value, "profile")), profile=None)
-        fit = calibrate(sub, model, problem_path=problem_path, progress=progress, curves=False)
+        fit = calibrate(sub, model, progress=progress, curves=False)
         text = ", ".join(f"{q} {v:.4g}" for q, v in zip(fit.residuals["quantity"],
                                                        fit.residuals["fitted"]))
         rows.append({held: value, "cost": fit.cost, "status": str(fit.status),

@@ -45,7 +45,7 @@ from .dynamics import model_shape
 from .model import DAMPING_FIELDS, Model, check_number_field, field_value, with_fields
 from .ocp import DESIGNABLE_FIELDS, OptimalHopProblem, optimal_hop
 from .orbit import Orbit, periodic_orbit
-from .schema import Config, check, read_config
+from .schema import Config, ProblemFile, check, read_config
 from .pool import default_workers, run_tasks
 from .registry import CODESIGN_LAWS
 from .status import Status, status_text
@@ -80,7 +80,7 @@ class DesignVariable(Config):
 
 
 @dataclass(frozen=True)
-class CodesignProblem(Config):
+class CodesignProblem(ProblemFile):
     """Design variables, damping ratios and objective of a co-design (see the module docstring).
 
     ``integrator`` says how the orbits integrate (unset tolerances:

@@ -52,7 +52,7 @@ from .io import RunFolder, chosen_frame, shipped_file
 from .model import Model, field_value, with_fields
 from .pool import run_tasks
 from .registry import CONTROLLER_NAMES, CONTROLLERS, DesignContext
-from .schema import Config, check, read_config
+from .schema import Config, ProblemFile, check, read_config
 from .servo import STROKE_COUNTS_PER_M, SampledLoop, Sensors
 from .simulation import Lift, SimulationResult, simulate
 from .status import Status, status_text
@@ -90,7 +90,7 @@ class SensorSettings(Config):
 
 
 @dataclass(frozen=True)
-class ComparisonProblem(Config):
+class ComparisonProblem(ProblemFile):
     """A controller comparison (``problems/compare_controllers.yaml``; see the module
     docstring). ``requested_height_m`` is the apex regulator's height (by default
     :data:`REGULATOR_HEIGHT_SHARE` of the bang-bang orbit's); ``optimal_problem`` an
@@ -478,7 +478,8 @@ def compare_controllers(problem: ComparisonProblem, model: Model, *,
     model : Model
         The nominal hopper.
     problem_path : Path, optional
-        The problem's file, against which ``optimal_problem`` is resolved.
+        The problem's file, against which ``optimal_problem`` is resolved (by default the
+        file the problem was read from).
     workers : int
         Processes for the simulations (the designs run in this one).
     progress : callable, optional

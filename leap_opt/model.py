@@ -295,19 +295,22 @@ def load_model(path: str | Path | None = None, overrides: Sequence[str] = ()) ->
 
 
 class NamesModelFile(Protocol):
-    """A problem (sweep, co-design, optimal hop, comparison) that may name a model file
-    relative to itself."""
+    """A problem (sweep, co-design, optimal hop, comparison, calibration) that may name a model
+    file relative to itself (a :class:`~leap_opt.schema.ProblemFile`)."""
 
     model: str | None
+    source: str
+
+    def resolve(self, name: str | Path) -> Path: ...
 
 
-def load_problem_model(problem: NamesModelFile, problem_path: str | Path | None,
+def load_problem_model(problem: NamesModelFile, problem_path: str | Path | None = None,
                        path: str | Path | None = None, overrides: Sequence[str] = ()) -> Model:
     """The model a problem runs on: ``path`` if given, else the file the problem's ``model:``
-    names (relative to the problem file), else the shipped default; with ``overrides``
-    (:func:`load_model`)."""
+    names (relative to the problem file: ``problem_path``, by default the file the problem was
+    read from), else the shipped default; with ``overrides`` (:func:`load_model`)."""
     if path is None and problem.model is not None:
-        folder = Path(problem_path).parent if problem_path is not None else Path.cwd()
-        path = os.path.normpath(folder / problem.model)
-
+        if problem_path is not None:
+            problem = replace(problem, source=str(problem_path))
+        path = problem.resolve(problem.model)
     return load_model(path, overrides)

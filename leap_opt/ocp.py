@@ -54,9 +54,9 @@ from .errors import InputError, interruptible
 from .io import RunFolder, data_frame, shipped_file
 from .model import Model, field_value, with_fields
 from .hybrid import HybridRun, apex_segments
-from .integration import PRECISE_TOLERANCES, SHOOTING_TOLERANCES, Integration
+from .integration import PRECISE_TOLERANCES, SHOOTING_TOLERANCES, Integration, prepared
 from .orbit import NoFlight, Orbit, last_apex_state, periodic_orbit
-from .schema import Config, check, read_config, to_dict
+from .schema import Config, ProblemFile, check, read_config, to_dict
 from .simulation import solver_for_model, start_state
 from .status import Status
 
@@ -118,7 +118,7 @@ class Limits(Config):
 
 
 @dataclass(frozen=True)
-class OptimalHopProblem(Config):
+class OptimalHopProblem(ProblemFile):
     """An optimal-control problem for one steady hop (``problems/optimal_hop.yaml``).
 
     ``objective``: ``height`` maximises the apex foot clearance; ``energy`` (electrical energy

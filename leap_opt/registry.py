@@ -63,7 +63,8 @@ class DesignContext:
     problem : ComparisonProblem
         The comparison's settings.
     problem_path : Path, optional
-        The problem's file, against which ``optimal_problem`` is resolved.
+        The problem's file, against which ``optimal_problem`` is resolved (by default the
+        file the problem was read from).
     model : Model
         The nominal hopper the controllers are designed for.
     """
@@ -77,10 +78,11 @@ class DesignContext:
         self._ocp_problem = None
         if any("optimal_problem" in CONTROLLERS[name].options for name in problem.controllers):
             from .ocp import load_optimal_hop_problem
+            located = problem if problem_path is None else dataclasses.replace(
+                problem, source=str(problem_path))
             path = problem.optimal_problem
-            if path is not None and problem_path is not None:
-                path = str(problem_path.parent / path)
-            self._ocp_problem, _ = load_optimal_hop_problem(path)
+            self._ocp_problem, _ = load_optimal_hop_problem(
+                None if path is None else located.resolve(path))
 
     def optimal_hop(self) -> OptimalHop:
         """The height-optimal hop (solved once); raises

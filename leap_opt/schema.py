@@ -16,6 +16,7 @@ import dataclasses
 import difflib
 import functools
 import math
+import os
 import types
 import typing
 from collections.abc import Mapping
@@ -117,6 +118,28 @@ class Config:
             _check_constraints(getattr(self, f.name), f.metadata, f.name)
 
 
+@dataclasses.dataclass(frozen=True)
+class ProblemFile(Config):
+    """Base of the problem classes (sweep, co-design, optimal hop, comparison, calibration):
+    a problem knows the file it was read from, and resolves the paths it names (its
+    ``model``, a dataset's ``file``) against that file's folder, wherever it runs from.
+
+    Attributes
+    ----------
+    source : str
+        The file the problem was read from (:func:`read_config` sets it); empty for a problem
+        made in Python, whose paths are relative to the current folder.
+    """
+
+    source: str = dataclasses.field(default="", kw_only=True, compare=False, repr=False,
+                                    metadata=INTERNAL)
+
+    def resolve(self, name: str | Path) -> Path:
+        """The path ``name`` that the problem names, relative to its file's folder (as is, if
+        absolute)."""
+        return Path(os.path.normpath(Path(self.source).parent / name))
+
+
 @functools.lru_cache(maxsize=None)
 def _type_hints(cls: type) -> dict[str, Any]:
     """The resolved field types of a configuration class (resolving them is slow: models are
@@ -161,9 +184,13 @@ def _build_value(tp: Any, value: Any, meta: Mapping[str, Any], source: str, path
 
 def read_config(cls: type[T], path: str | Path | None, default: Path) -> tuple[T, Path]:
     """Read and validate a configuration file of class ``cls`` (``default`` when ``path`` is
-    None); returns it with the path it was read from."""
+    None); returns it with the path it was read from (also its ``source``, for a
+    :class:`ProblemFile`)."""
     path = Path(path) if path is not None else default
-    return build(cls, read_yaml(path), str(path)), path
+    config = build(cls, read_yaml(path), str(path))
+    if isinstance(config, ProblemFile):
+        config = dataclasses.replace(config, source=str(path))
+    return config, path
 
 
 def build(cls: type[T], data: Any, source: str, path: str = "") -> T:

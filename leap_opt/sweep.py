@@ -43,7 +43,7 @@ from .dynamics import model_shape
 from .model import Model, check_number_field, field_value, model_from_dict, with_fields
 from .orbit import Orbit, periodic_orbit
 from .pool import default_workers, run_tasks
-from .schema import Config, check, read_config, to_dict
+from .schema import Config, ProblemFile, check, read_config, to_dict
 from .simulation import simulate
 from .status import Status
 
@@ -191,7 +191,7 @@ class Samples(Config):
 
 
 @dataclass(frozen=True)
-class SweepProblem(Config):
+class SweepProblem(ProblemFile):
     """A study of the steady hop over model fields (see the module docstring).
 
     Attributes

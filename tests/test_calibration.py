@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from conftest import require_compiled_engine
 
-from leap_opt import load_model, simulate
+from leap_opt import load_model, load_problem_model, simulate
 from leap_opt.calibration import (CalibrationProblem, Dataset, FittedField, Noise, calibrate,
                                   load_calibration_problem, parabolic_profile, with_values)
 from leap_opt.cli import main
@@ -274,3 +274,72 @@ def test_hardware_model_codesign_near_the_papers_peak():
     (result,) = run_codesign(problem, model, workers=1)
     assert result.design["spring.stiffness_N_m"] == pytest.approx(600, abs=25)
     assert result.height_m == pytest.approx(0.035, abs=0.002)
+
+
+def test_a_problem_reads_its_data_relative_to_itself_from_any_folder(tmp_path, monkeypatch):
+    """A problem file read in one folder and fitted from another: its dataset is found next
+    to it, without naming the problem's path again (before: ``data/f.csv: no such file``)."""
+    folder = tmp_path / "problems"
+    (folder / "data").mkdir(parents=True)
+    write_csv(folder / "data" / "f.csv", {"sensor_voltage_V": np.linspace(0.05, 0.4, 8),
+                                          "force_N": 5.2 * GAIN_A_V * np.linspace(0.05, 0.4, 8)})
+    (folder / "p.yaml").write_text(
+        "name: bench\nmodel: ../leg.yaml\nfields:\n  - {path: coil.force_constant_N_A, min: 1, "
+        "max: 9, start: 2}\ndata:\n  - {kind: force_sensor, file: data/f.csv, sd: {force_N: "
+        f"0.05}}, sensor_gain_A_V: {GAIN_A_V}}}\n")
+    (tmp_path / "leg.yaml").write_text((ROOT / "models/leap_table1.yaml").read_text())
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    problem, path = load_calibration_problem(folder / "p.yaml")
+    assert problem.source == str(path) == str(folder / "p.yaml")
+    model = load_problem_model(problem)
+    assert Path(model.source) == tmp_path / "leg.yaml"
+    fit = calibrate(problem, model, curves=False)
+    assert fit.residuals["file"] == [str(folder / "data" / "f.csv")] * 8
+    assert fit.estimates[0].value == pytest.approx(5.2, rel=1e-6)  # noiseless data
+    # a problem made in Python names its paths relative to the current folder
+    (elsewhere / "data").mkdir()
+    (elsewhere / "data" / "f.csv").write_text((folder / "data" / "f.csv").read_text())
+    made = replace(problem, source="")
+    assert calibrate(made, model, curves=False).residuals["file"] == ["data/f.csv"] * 8
+
+
+def _readme_block(marker: str) -> str:
+    """The README's Python block that contains ``marker``."""
+    text = (ROOT / "README.md").read_text()
+    blocks = [b.split("```", 1)[0] for b in text.split("```python\n")[1:]]
+    (block,) = [b for b in blocks if marker in b]
+    return block
+
+
+@pytest.mark.slow
+def test_the_readmes_calibration_block_runs_from_another_folder(monkeypatch, tmp_path):
+    """The README's lines run as written from a folder that is not the repository's: the
+    problem resolves its dataset and model against its own file (before, ``calibrate`` looked
+    for ``data/leap_paper_hardware.csv`` in the current folder). The fit is shortened (one
+    evaluation, no profile) by the loader the block calls; the paths stay the shipped ones.
+    On the compiled engine (about a minute on the CasADi one, which the fast test above
+    covers)."""
+    import leap_opt
+
+    require_compiled_engine()
+    shipped = leap_opt.load_calibration_problem
+    loaded = []
+
+    def shortened(*args):
+        problem, path = shipped(*args)
+        loaded.append(path)
+        return replace(problem, profile=None, max_evaluations=1), path
+
+    monkeypatch.setattr(leap_opt, "load_calibration_problem", shortened)
+    monkeypatch.chdir(tmp_path)
+    scope: dict = {}
+    exec(_readme_block("calibrate(problem, model)"), scope)
+    assert loaded == [ROOT / "problems" / "calibrate_hardware.yaml"]
+    fit = scope["fit"]
+    assert fit.problem.source == str(loaded[0])
+    data = str(ROOT / "problems" / "data" / "leap_paper_hardware.csv")
+    assert fit.residuals["file"] == [data, data]  # the peak's stiffness and height
+    assert scope["model"].source == str(ROOT / "models" / "leap_table1.yaml")
+    assert fit.evaluations >= 1 and len(fit.to_pandas()) == 2
