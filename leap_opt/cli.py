@@ -22,7 +22,7 @@ from . import __version__
 from .comparison import compare_controllers, load_comparison_problem
 from .errors import InputError, Interrupted, LeapOptError
 from .integration import ENGINES, METHODS, Integration
-from .io import RunFolder, StudyFolder, run_inputs, to_json
+from .io import RunFolder, StudyFolder, recorded_path, run_inputs, solver_record, to_json
 from .model import DAMPING_FIELDS, load_model, load_problem_model
 from .ocp import INTEGRATORS as OCP_INTEGRATORS
 from .ocp import OBJECTIVES as OCP_OBJECTIVES
@@ -30,7 +30,6 @@ from .ocp import load_optimal_hop_problem, optimal_hop
 from .pool import default_workers
 from .registry import (CODESIGN_LAWS, CONTROLLER_NAMES, CONTROLLERS, controller_entry,
                        controllers_help)
-from .schema import to_dict
 from .simulation import simulate
 from .status import status_text
 from .sweep import METHODS as SWEEP_METHODS
@@ -282,7 +281,7 @@ def _simulate(args: argparse.Namespace) -> int:
     result = simulate(model, duration=args.duration, integration=integration)
     with run:
         result.write(run, plot=not args.no_plot, animate=args.animate)
-        inputs = {"model_file": model.source, "overrides": args.set,
+        inputs = {"model_file": recorded_path(model.source), "overrides": args.set,
                   "model": model.to_dict(), "duration_s": args.duration}
         run.write_manifest("simulate", inputs, result.solver.to_dict())
     _show(args, result.summary(), result.report(), run)
@@ -291,11 +290,13 @@ def _simulate(args: argparse.Namespace) -> int:
 
 def _show(args: argparse.Namespace, summary: dict[str, Any], report: str,
           folder: RunFolder | StudyFolder) -> None:
-    """Print the result: one JSON object (``summary`` and the folder) with ``--json``, else
-    the human ``report`` and what was written where."""
+    """Print the result: one JSON object with ``--json`` (``summary``, the manifest's
+    ``solver``: the engine that ran and its tolerances, and the folder), else the human
+    ``report`` and what was written where."""
     where = folder.final if isinstance(folder, RunFolder) else folder.path
     if args.json:
-        print(to_json({**summary, "output_dir": str(where)}))
+        assert folder.record is not None, "write the manifest first"
+        print(to_json({**summary, "solver": folder.record["solver"], "output_dir": str(where)}))
     else:
         print(report)
         print(f"  wrote {where}/ ({', '.join(folder.files)})")
@@ -310,18 +311,18 @@ def _refuse_overrides(overrides: Sequence[str], fields: Sequence[str], why: str)
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    problem, problem_path = load_sweep_problem(args.problem)
+    problem, _ = load_sweep_problem(args.problem)
     problem = _replaced(problem, method=args.method or problem.method,
                         integrator=_integration(problem.integrator, args),
                         scheduler=args.scheduler or problem.scheduler)
-    check_fields(problem, str(problem_path))
+    check_fields(problem, problem.source)
     varied = set(problem.fields)
     if varied & set(DAMPING_FIELDS):
         varied |= set(DAMPING_FIELDS)
     _refuse_overrides(args.set, sorted(varied), "is what the sweep varies; change the problem "
                       "file's axes or samples instead")
-    model = load_problem_model(problem, problem_path, args.model, args.set)
-    inputs = run_inputs(problem_path, model, args.set, problem)
+    model = load_problem_model(problem, path=args.model, overrides=args.set)
+    inputs = run_inputs(problem, model, args.set)
     with tqdm(desc="sweep", unit="point", file=sys.stderr, disable=None, leave=False) as bar:
         def progress(points: int, total: int) -> None:
             bar.total = total
@@ -343,7 +344,7 @@ def _codesign(args: argparse.Namespace) -> int:
     # here, not at the top: scipy.optimize takes 0.2 s to import, which no other command needs
     from .codesign import check_design, load_codesign_problem, run_codesign
 
-    problem, problem_path = load_codesign_problem(args.problem)
+    problem, _ = load_codesign_problem(args.problem)
     if args.controller is not None:
         problem = dataclasses.replace(problem, controller=args.controller)
     problem = _replaced(problem, integrator=_integration(problem.integrator, args))
@@ -351,18 +352,17 @@ def _codesign(args: argparse.Namespace) -> int:
                       "the damping is set by the problem's damping_ratios")
     _refuse_overrides(args.set, [v.path for v in problem.design], "is a design variable: the "
                       "co-design chooses it within the problem's bounds (change them there)")
-    model = load_problem_model(problem, problem_path, args.model, args.set)
-    check_design(problem, model, str(problem_path))
+    model = load_problem_model(problem, path=args.model, overrides=args.set)
+    check_design(problem, model, problem.source)
     run = RunFolder("codesign", args.out)  # refuses an existing --out before any work
     codesign = run_codesign(problem, model, workers=args.workers)
     with run:
         codesign.write(run)
-        solver = {"method": "periodic orbits (Newton, CVODES forward sensitivities)",
-                  **to_dict(codesign.integration),
-                  "evaluations": sum(r.evaluations for r in codesign),
-                  "wall_time_s": codesign.wall_time_s}
-        run.write_manifest("codesign", run_inputs(problem_path, model, args.set, problem),
-                           solver)
+        solver = solver_record(codesign.integration, algorithm="periodic orbits (Newton, "
+                               "CVODES forward sensitivities)",
+                               evaluations=sum(r.evaluations for r in codesign),
+                               wall_time_s=codesign.wall_time_s)
+        run.write_manifest("codesign", run_inputs(problem, model, args.set), solver)
     _show(args, codesign.summary(), codesign.report(), run)
     if codesign.failures:
         first = codesign.failures[0]
@@ -374,7 +374,7 @@ def _codesign(args: argparse.Namespace) -> int:
 
 
 def _optimize(args: argparse.Namespace) -> int:
-    problem, problem_path = load_optimal_hop_problem(args.problem)
+    problem, _ = load_optimal_hop_problem(args.problem)
     changes: dict[str, Any] = {}
     for name, value in (("objective", args.objective), ("required_height_m", args.target_height),
                         ("integrator", args.integrator), ("max_iterations", args.max_iterations)):
@@ -394,14 +394,14 @@ def _optimize(args: argparse.Namespace) -> int:
     if problem.objective == "height" and args.target_height is not None:
         raise InputError("--target-height", "objective", "a target height needs an energy "
                          "objective (--objective energy or copper_loss)")
-    model = load_problem_model(problem, problem_path, args.model, args.set)
+    model = load_problem_model(problem, path=args.model, overrides=args.set)
     run = RunFolder("optimize", args.out)  # refuses an existing --out before any work
     hop = optimal_hop(model, problem)
     summary = hop.summary()
     with run:
         hop.write(run)
-        run.write_manifest("optimize", run_inputs(problem_path, model, args.set, problem),
-                           hop.solver, results=summary)
+        run.write_manifest("optimize", run_inputs(problem, model, args.set),
+                           solver_record(hop.simulator, **hop.solver), results=summary)
     _show(args, summary, hop.report(), run)
     if not hop.success:
         print(status_text(hop.status, hop.message), file=sys.stderr)
@@ -410,7 +410,7 @@ def _optimize(args: argparse.Namespace) -> int:
 
 
 def _compare(args: argparse.Namespace) -> int:
-    problem, problem_path = load_comparison_problem(args.problem)
+    problem, _ = load_comparison_problem(args.problem)
     changes: dict[str, Any] = {}
     if args.controllers is not None:
         names = tuple(n.strip() for n in args.controllers.split(",") if n.strip())
@@ -433,21 +433,19 @@ def _compare(args: argparse.Namespace) -> int:
         if value is not None and not set(needs) & set(problem.controllers):
             raise InputError(option, "", f"no controller compared uses it (it is for "
                              f"{' and '.join(needs)})")
-    model = load_problem_model(problem, problem_path, args.model, args.set)
+    model = load_problem_model(problem, path=args.model, overrides=args.set)
     run = RunFolder("compare-controllers", args.out)  # refuses an existing --out before any work
     with tqdm(total=8 * len(problem.controllers), desc="compare", unit="run", file=sys.stderr,
               disable=None, leave=False) as bar:
-        comparison = compare_controllers(problem, model, problem_path=problem_path,
-                                         workers=args.workers or default_workers(),
-                                         progress=bar.update)
+        comparison = compare_controllers(problem, model, workers=args.workers or
+                                         default_workers(), progress=bar.update)
     summary = comparison.summary()
     with run:
         comparison.write(run)
-        solver = {**to_dict(comparison.integration), "workers": comparison.workers,
-                  "wall_time_s": comparison.wall_time_s,
-                  "designs": {r.name: r.design for r in comparison.rows}}
-        run.write_manifest("compare-controllers",
-                           run_inputs(problem_path, model, args.set, problem), solver,
+        solver = solver_record(comparison.integration, workers=comparison.workers,
+                               wall_time_s=comparison.wall_time_s,
+                               designs={r.name: r.design for r in comparison.rows})
+        run.write_manifest("compare-controllers", run_inputs(problem, model, args.set), solver,
                            results=summary)
     _show(args, summary, comparison.report(), run)
     if comparison.failures:
@@ -461,23 +459,23 @@ def _compare(args: argparse.Namespace) -> int:
 def _calibrate(args: argparse.Namespace) -> int:
     from .calibration import calibrate, load_calibration_problem  # (see _codesign)
 
-    problem, problem_path = load_calibration_problem(args.problem)
+    problem, _ = load_calibration_problem(args.problem)
     problem = _replaced(problem, integrator=_integration(problem.integrator, args))
     _refuse_overrides(args.set, [f.path for f in problem.fields], "is fitted: the calibration "
                       "chooses it within the problem's bounds (change them there)")
-    model = load_problem_model(problem, problem_path, args.model, args.set)
+    model = load_problem_model(problem, path=args.model, overrides=args.set)
     run = RunFolder("calibrate", args.out)  # refuses an existing --out before any work
     with tqdm(desc="calibrate", unit="evaluation", file=sys.stderr, disable=None,
               leave=False) as bar:
-        result = calibrate(problem, model, problem_path=problem_path, progress=bar.update)
+        result = calibrate(problem, model, progress=bar.update)
     summary = result.summary()
     with run:
         result.write(run)
-        solver = {"method": "least squares (trust region reflective), orbit gradients",
-                  **to_dict(result.integration), "evaluations": result.evaluations,
-                  "wall_time_s": result.wall_time_s}
-        run.write_manifest("calibrate", run_inputs(problem_path, model, args.set, problem),
-                           solver, results=summary)
+        solver = solver_record(result.integration, algorithm="least squares (trust region "
+                               "reflective), orbit gradients", evaluations=result.evaluations,
+                               wall_time_s=result.wall_time_s)
+        run.write_manifest("calibrate", run_inputs(problem, model, args.set), solver,
+                           results=summary)
     _show(args, summary, result.report(), run)
     if result.status != "ok":
         print(status_text(result.status, result.message), file=sys.stderr)

@@ -119,14 +119,37 @@ def chosen_frame(tables: Mapping[str, Callable[[], Mapping[str, Any]]], table: s
 
 
 
-def run_inputs(problem_path: str | Path, model: Any, overrides: Sequence[str],
-               problem: Any) -> dict[str, Any]:
-    """The ``inputs`` of a problem command's manifest: the files, the ``--set`` overrides,
-    the resolved model and problem (a :class:`~leap_opt.model.Model` and a problem
-    :class:`~leap_opt.schema.Config`)."""
+def recorded_path(path: str | Path) -> str | None:
+    """How a manifest records a file it names: the absolute path (a manifest is read from
+    anywhere, and does not say which folder its command ran in); None for no file (a model
+    made in Python)."""
+    return str(Path(path).resolve()) if str(path) else None
+
+
+def run_inputs(problem: Any, model: Any, overrides: Sequence[str]) -> dict[str, Any]:
+    """The ``inputs`` of a problem command's manifest: the files (:func:`recorded_path`), the
+    ``--set`` overrides, the resolved model and problem (a :class:`~leap_opt.model.Model` and
+    a :class:`~leap_opt.schema.ProblemFile`)."""
     from .schema import to_dict
-    return {"problem_file": str(problem_path), "model_file": model.source,
-            "overrides": list(overrides), "model": model.to_dict(), "problem": to_dict(problem)}
+    return {"problem_file": recorded_path(problem.source),
+            "model_file": recorded_path(model.source), "overrides": list(overrides),
+            "model": model.to_dict(), "problem": to_dict(problem)}
+
+
+def solver_record(integration: Any, **statistics: Any) -> dict[str, Any]:
+    """The ``solver`` of a manifest (and of ``--json``): the settings an
+    :class:`~leap_opt.integration.Integration` ran with, its engine and tolerances resolved
+    (:func:`~leap_opt.integration.prepared`), then the command's ``statistics``."""
+    from .schema import to_dict
+    settings = to_dict(integration)
+    shadowed = sorted(set(settings) & set(statistics))
+    if shadowed:
+        raise ValueError(f"statistics {', '.join(shadowed)} would hide the integration's")
+    return {**settings, **statistics}
+
+
+#: The engines that can have run (``auto`` is a request).
+RAN_ENGINES = ("compiled", "casadi")
 
 
 def versions() -> dict[str, str]:
@@ -143,7 +166,15 @@ def versions() -> dict[str, str]:
 def manifest(command: str, inputs: Mapping[str, Any], solver: Any,
              outputs: Sequence[str], results: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """What a run folder's ``manifest.json`` records: inputs, versions, solver statistics (and
-    the headline results, if given)."""
+    the headline results, if given).
+
+    ``solver`` names the engine that ran and the tolerances it used (``engine``, ``rtol``,
+    ``atol``; :func:`solver_record`): a ``ValueError`` otherwise.
+    """
+    if solver.get("engine") not in RAN_ENGINES or any(solver.get(key) is None
+                                                      for key in ("rtol", "atol")):
+        raise ValueError(f"a manifest's solver names the engine that ran (compiled or casadi) "
+                         f"and its rtol and atol, not {solver}")
     record = {
         "command": command,
         "argv": sys.argv,
@@ -164,6 +195,8 @@ class _Folder:
 
     path: Path | None
     files: list[str]
+    #: What ``manifest.json`` holds, once written (:meth:`write_manifest`)
+    record: dict[str, Any] | None = None
 
     def file(self, name: str) -> Path:
         """Path of a new file ``name`` inside the folder (recorded in the manifest)."""
@@ -197,8 +230,8 @@ class _Folder:
         """``manifest.json`` (:func:`manifest`, with ``extra`` entries), listing the files
         written so far and itself: write it last."""
         self.file("manifest.json")
-        record = manifest(command, inputs, solver, self.files, results)
-        self.write_json("manifest.json", {**record, **extra})
+        self.record = {**manifest(command, inputs, solver, self.files, results), **extra}
+        self.write_json("manifest.json", self.record)
 
 
 class RunFolder(_Folder):

@@ -216,6 +216,9 @@ class OptimalHop:
         IPOPT's ``return_status``, ``iterations``, ``wall_time_s`` (solve), ``build_time_s``.
     message : str
         For people.
+    simulator : Integration
+        How the hybrid simulator ran the bang-bang orbit and the replay: the engine that ran
+        and the tolerances used.
     """
 
     status: Status
@@ -229,6 +232,7 @@ class OptimalHop:
     design: dict[str, float]
     solver: dict[str, Any]
     message: str
+    simulator: Integration
     bang_bang: Orbit | None = None
     bang_bang_hop: HybridRun | None = None
     replay: Replay | None = None
@@ -740,7 +744,8 @@ def optimal_hop(model: Model, problem: OptimalHopProblem | None = None, *,
                              f"{variable.path} cannot be designed with the optimal controller "
                              f"(choose from {', '.join(DESIGNABLE_FIELDS)})")
     started = time.perf_counter()
-    orbit, run = _bang_bang_hop(model, problem.simulator)
+    simulator = prepared(problem.simulator, PRECISE_TOLERANCES, model_shape(model), BangBang)
+    orbit, run = _bang_bang_hop(model, simulator)
     required = problem.required_height_m or orbit.apex_height_m
     nlp = _Transcription(model, problem, required, design)
     nlp.guess(run)
@@ -769,11 +774,11 @@ def optimal_hop(model: Model, problem: OptimalHopProblem | None = None, *,
                 "wall_time_s": values["wall_time_s"], "build_time_s": build_time,
                 "integrator": problem.integrator, "substeps": problem.substeps,
                 "intervals": to_dict(problem.intervals)},
-        message=message, bang_bang=orbit, bang_bang_hop=run, warm_start=values["warm_start"],
-        problem=problem, model=model)
+        message=message, simulator=simulator, bang_bang=orbit, bang_bang_hop=run,
+        warm_start=values["warm_start"], problem=problem, model=model)
     hops = problem.replay_hops if replay_hops is None else replay_hops
     if hop.success and hops > 0:
-        played = replay(with_design(model, hop.design), hop, hops, problem.simulator)
+        played = replay(with_design(model, hop.design), hop, hops, simulator)
         hop = dataclasses.replace(hop, replay=played)
     return hop
 

@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from leap_opt import SolverError, cli, sweep
+from leap_opt.integration import PRECISE_TOLERANCES, Integration, resolve_engine
 from conftest import MODELS, error_lines
 
 LEAP_OPT = Path(sys.executable).with_name("leap-opt")
@@ -211,6 +212,11 @@ def test_optimize_writes_profile_manifest_plot_and_json(tmp_path):
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["solver"]["iterations"] == summary["solver"]["iterations"]
     assert manifest["results"]["height_m"] == summary["height_m"]
+    # the hybrid simulator as it ran the bang-bang orbit and the replay, not the request
+    assert manifest["inputs"]["problem"]["simulator"]["engine"] == "auto"
+    assert summary["solver"] == json.loads(json.dumps(manifest["solver"]))
+    assert summary["solver"]["engine"] == resolve_engine(Integration())
+    assert (summary["solver"]["rtol"], summary["solver"]["atol"]) == PRECISE_TOLERANCES
 
 
 def test_optimize_unreachable_height_exits_1_after_writing(tmp_path):
@@ -265,3 +271,75 @@ def test_broken_pipe_in_process_returns_its_status(monkeypatch, capsys):
     monkeypatch.setattr(cli, "_simulate", closed_pipe)
     assert cli.main(["simulate"]) == 141
     assert capsys.readouterr().err == ""
+
+
+#: The smallest run of every command: its problem file (None: none) and arguments.
+SMALL_RUNS = {
+    "simulate": (None, ["--duration", "0.2", "--no-plot"]),
+    "sweep": ({"name": "s", "axes": [{"path": "spring.stiffness_N_m", "values": [600, 700]}],
+               "duration_s": 0.5}, ["--workers", "1"]),
+    "codesign": ({"name": "c", "damping_ratios": [0.1], "bracket_points": 3,
+                  "design": [{"path": "spring.stiffness_N_m", "min": 650, "max": 750,
+                              "tolerance": 20}]}, ["--workers", "1"]),
+    "compare-controllers": ({"name": "k", "controllers": ["bang-bang"], "duration_s": 0.5},
+                            ["--workers", "1"]),
+    "calibrate": ({"name": "bench", "fields": [{"path": "coil.force_constant_N_A", "min": 1,
+                                                "max": 9, "start": 2}],
+                   "data": [{"kind": "force_sensor", "file": "f.csv", "sd": {"force_N": 0.05},
+                             "sensor_gain_A_V": 5.4}]}, []),
+}
+
+
+@pytest.mark.parametrize("command", list(SMALL_RUNS))
+def test_every_command_names_the_engine_that_ran_and_its_tolerances(tmp_path, write_yaml,
+                                                                   command):
+    """``--json`` and the manifest both carry the same ``solver``: the engine that ran (never
+    the request ``auto``), the method and the tolerances used (numbers, never the unset
+    ``null``); the optimal hop is checked in its own test. Asked for the CasADi engine with
+    a tolerance of its own, the command reports exactly that."""
+    problem, extra = SMALL_RUNS[command]
+    args = [*extra, "--engine", "casadi", "--rtol", "2e-6"]
+    if problem is not None:
+        (tmp_path / "f.csv").write_text("sensor_voltage_V,force_N\n0.1,2.9\n0.2,5.7\n0.3,8.6\n")
+        args += ["--problem", str(write_yaml(problem, "p.yaml"))]
+    out = tmp_path / "run"
+    proc = run(command, *args, "--out", str(out), "--json", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    solver = json.loads(proc.stdout)["solver"]
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert solver == json.loads(json.dumps(manifest["solver"]))
+    assert solver["engine"] == "casadi" and solver["method"] == "cvodes"
+    assert solver["rtol"] == 2e-6 and isinstance(solver["atol"], float) and solver["atol"] > 0
+    # the files as absolute paths, the problem's and the model's alike
+    assert manifest["inputs"]["model_file"] == str(MODELS / "leap_table1.yaml")
+    if problem is not None:
+        assert manifest["inputs"]["problem_file"] == str(tmp_path / "p.yaml")
+
+
+def test_auto_names_the_engine_it_chose(tmp_path):
+    """``auto`` is a request: what ran is the compiled engine where it builds, else the
+    CasADi one (as the library resolves it)."""
+    out = tmp_path / "run"
+    proc = run("simulate", "--duration", "0.2", "--no-plot", "--out", str(out), "--json",
+               cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    ran = resolve_engine(Integration())
+    assert json.loads(proc.stdout)["solver"]["engine"] == ran
+    assert json.loads((out / "manifest.json").read_text())["solver"]["engine"] == ran
+
+
+def test_a_manifest_refuses_a_solver_that_does_not_say_what_ran():
+    """The one place every command's solver passes: the request (``auto``, unset tolerances)
+    is refused, the settings that ran are recorded with the statistics after them, and a
+    statistic may not hide a setting."""
+    from leap_opt.io import manifest, solver_record
+
+    with pytest.raises(ValueError, match="names the engine that ran"):
+        manifest("x", {}, solver_record(Integration()), [])
+    ran = Integration(engine="casadi", rtol=1e-6, atol=1e-8)
+    solver = manifest("x", {}, solver_record(ran, steps=3), [])["solver"]
+    assert list(solver)[:4] == ["engine", "method", "rtol", "atol"]
+    assert (solver["engine"], solver["rtol"], solver["atol"], solver["steps"]) == (
+        "casadi", 1e-6, 1e-8, 3)
+    with pytest.raises(ValueError, match="statistics method would hide the integration's"):
+        solver_record(ran, method="least squares")
