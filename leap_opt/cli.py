@@ -27,7 +27,7 @@ from .model import DAMPING_FIELDS, load_model, load_problem_model
 from .ocp import INTEGRATORS as OCP_INTEGRATORS
 from .ocp import OBJECTIVES as OCP_OBJECTIVES
 from .ocp import load_optimal_hop_problem, optimal_hop
-from .pool import default_workers
+from .pool import default_workers, require_dask
 from .registry import (CODESIGN_LAWS, CONTROLLER_NAMES, CONTROLLERS, controller_entry,
                        controllers_help)
 from .simulation import simulate
@@ -321,17 +321,27 @@ def _sweep(args: argparse.Namespace) -> int:
         varied |= set(DAMPING_FIELDS)
     _refuse_overrides(args.set, sorted(varied), "is what the sweep varies; change the problem "
                       "file's axes or samples instead")
+    if problem.scheduler:
+        require_dask()  # before the engine is chosen (and says so)
     model = load_problem_model(problem, path=args.model, overrides=args.set)
     inputs = run_inputs(problem, model, args.set)
+    reports: list[int] = []  # the points finished by each report; the first, those kept
     with tqdm(desc="sweep", unit="point", file=sys.stderr, disable=None, leave=False) as bar:
         def progress(points: int, total: int) -> None:
+            reports.append(points)
             bar.total = total
             bar.update(points)
 
         result, folder = run_study(problem, model, inputs, out=args.out, resume=args.resume,
                                    workers=args.workers, progress=progress)
 
-    _show(args, result.to_dict(), result.report(), folder)
+    summary, report = result.to_dict(), result.report()
+    if args.resume is not None:
+        kept = reports[0]
+        summary["resumed"] = {"kept": kept, "computed": len(result.points) - kept}
+        report += (f"\n  resumed {args.resume}: {kept} of {len(result.points)} points kept, "
+                   f"{len(result.points) - kept} computed")
+    _show(args, summary, report, folder)
     if result.failures == len(result.points):
         first = result.points[0]
         print(f"every sweep point failed; the first: {status_text(first.status, first.message)}",

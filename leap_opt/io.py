@@ -319,6 +319,9 @@ class StudyFolder(_Folder):
         """A folder an earlier run of a study left, with its manifest; ``InputError`` if it
         is none or is complete."""
         folder = Path(path)
+        if not folder.is_dir():
+            raise InputError(str(folder), "", "not a folder" if folder.exists()
+                             else "no such folder")
         record_path = folder / "manifest.json"
         try:
             record = json.loads(record_path.read_text())

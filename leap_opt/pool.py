@@ -50,6 +50,16 @@ def default_workers() -> int:
         return os.cpu_count() or 1
 
 
+def require_dask() -> None:
+    """``InputError`` (``--scheduler``, saying how to install it) where Dask's distributed
+    scheduler cannot be imported."""
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        raise InputError("--scheduler", "", f"needs Dask's distributed scheduler: "
+                         f"{DASK_INSTALL}") from None
+
+
 def _die_with_parent(parent: int) -> None:
     """Make this worker exit when ``parent`` does (see the module docstring)."""
     if sys.platform.startswith("linux"):
@@ -133,11 +143,8 @@ class DaskPool:
     elsewhere."""
 
     def __init__(self, address: str) -> None:
-        try:
-            from distributed import Client, LocalCluster
-        except ImportError:
-            raise InputError("--scheduler", "", f"needs Dask's distributed scheduler: "
-                             f"{DASK_INSTALL}") from None
+        require_dask()
+        from distributed import Client, LocalCluster
         self.address = address
         self._cluster = None
         self._local_pids: list[int] = []
@@ -278,4 +285,4 @@ def run_tasks(fn: Callable[..., Any], tasks: Sequence[tuple[Any, ...]], *, worke
 
 
 __all__ = ["DASK_INSTALL", "DaskPool", "Interrupted", "LocalPool", "default_workers",
-           "executor", "run_tasks", "worker_start"]
+           "executor", "require_dask", "run_tasks", "worker_start"]

@@ -343,3 +343,43 @@ def test_a_manifest_refuses_a_solver_that_does_not_say_what_ran():
         "casadi", 1e-6, 1e-8, 3)
     with pytest.raises(ValueError, match="statistics method would hide the integration's"):
         solver_record(ran, method="least squares")
+
+
+def test_resume_says_what_is_wrong_with_the_folder(capsys, tmp_path):
+    """A file, a missing folder and a folder without a manifest: each its own one line."""
+    (tmp_path / "README.md").write_text("not a run\n")
+    (tmp_path / "empty").mkdir()
+    for name, message in (("README.md", "not a folder"), ("missing", "no such folder"),
+                          ("empty", "is not a run folder (no manifest.json)")):
+        assert cli.main(["sweep", "--resume", str(tmp_path / name)]) == 2
+        assert error_lines(capsys.readouterr().err) == [f"{tmp_path / name}: {message}"]
+
+
+def test_a_resumed_sweep_says_how_many_points_it_kept_and_computed(tmp_path, write_yaml):
+    """A study stopped after one of its three points (its table cut to that row, its manifest
+    marked incomplete): the resumed run keeps that row and computes the other two, and says
+    so, in --json and in the summary."""
+    problem = write_yaml({"name": "s", "axes": [{"path": "spring.stiffness_N_m",
+                                                 "values": [600, 700, 800]}],
+                          "duration_s": 0.5}, "s.yaml")
+    out = tmp_path / "run"
+    first = run("sweep", "--problem", str(problem), "--workers", "1", "--out", str(out),
+                cwd=tmp_path)
+    assert first.returncode == 0, first.stderr
+    whole = (out / "sweep.csv").read_text()
+
+    def stop_after_one_point() -> None:
+        (out / "sweep.csv").write_text("".join(whole.splitlines(keepends=True)[:2]))
+        record = json.loads((out / "manifest.json").read_text())
+        (out / "manifest.json").write_text(json.dumps({**record, "status": "incomplete"}))
+
+    stop_after_one_point()
+    resumed = run("sweep", "--problem", str(problem), "--workers", "1", "--resume", str(out),
+                  "--json", cwd=tmp_path)
+    assert resumed.returncode == 0, resumed.stderr
+    assert json.loads(resumed.stdout)["resumed"] == {"kept": 1, "computed": 2}
+    stop_after_one_point()
+    resumed = run("sweep", "--problem", str(problem), "--workers", "1", "--resume", str(out),
+                  cwd=tmp_path)
+    assert resumed.returncode == 0, resumed.stderr
+    assert f"  resumed {out}: 1 of 3 points kept, 2 computed\n" in resumed.stdout

@@ -117,7 +117,7 @@ def test_without_dask_a_scheduler_is_one_line_and_exit_2(tmp_path, write_yaml):
                            "--scheduler", "local", "--out", str(out)], capture_output=True,
                           text=True)
     assert proc.returncode == 2
-    (line,) = error_lines(proc.stderr)
+    (line,) = proc.stderr.splitlines()  # before the engine is chosen: not even its notice
     assert line.startswith("--scheduler: needs Dask's distributed scheduler: pip install")
     assert "leap-opt[dask]" in line
     assert not out.exists()
