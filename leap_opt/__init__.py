@@ -10,7 +10,7 @@ The public surface::
     result.to_pandas()                       # the trajectory as a DataFrame
 """
 
-from importlib.metadata import PackageNotFoundError, version
+from importlib import metadata as _metadata
 
 from .calibration import Calibration, calibrate, load_calibration_problem
 from .controllers import BangBang
@@ -22,8 +22,8 @@ from .status import Status
 from .sweep import StiffnessGrid, SweepProblem, SweepResult, load_sweep_problem, run_sweep
 
 try:
-    __version__ = version("leap-opt")
-except PackageNotFoundError:  # running from a source tree that is not installed
+    __version__ = _metadata.version("leap-opt")
+except _metadata.PackageNotFoundError:  # running from a source tree that is not installed
     __version__ = "0+unknown"
 
 __all__ = [

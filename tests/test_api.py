@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from leap_opt import Status, load_model, simulate
+from leap_opt import InputError, Status, load_model, simulate
 from leap_opt.codesign import CONTROLLERS as CODESIGN_CONTROLLERS
 from leap_opt.comparison import ComparisonProblem
 from leap_opt.controllers import VoltageProfile
@@ -118,8 +118,11 @@ def test_one_registry_feeds_comparison_codesign_and_command_line():
         assert f"{entry.name}: {entry.description}" in controllers_help()
     with pytest.raises(ValueError, match="pid"):
         ComparisonProblem("x", controllers=("bang-bang", "pid"))
-    with pytest.raises(Exception, match="unknown controller 'pid' \\(choose from bang-bang, "):
+    with pytest.raises(InputError) as error:
         controller_entry("pid")
+    assert (error.value.source, error.value.field, error.value.message) == (
+        "--controllers", "", f"unknown controller 'pid' (choose from {', '.join(CONTROLLERS)})")
+    assert str(error.value) == f"--controllers: {error.value.message}"
     shown = subprocess.run([str(LEAP_OPT), "compare-controllers", "--help"],
                            capture_output=True, text=True, check=True,
                            env={**os.environ, "COLUMNS": "400"}).stdout
@@ -143,3 +146,16 @@ def test_run_folders_are_readable_by_others(tmp_path):
         os.umask(mask)
     assert (tmp_path / "run").stat().st_mode & 0o777 == 0o755
     assert (tmp_path / "run" / "x.csv").stat().st_mode & 0o777 == 0o644
+
+
+def test_the_package_namespace_is_its_public_surface():
+    """``dir(leap_opt)``: the names of ``__all__`` and the submodules, nothing borrowed (such
+    as ``importlib.metadata``'s ``PackageNotFoundError`` and ``version``)."""
+    import inspect
+
+    import leap_opt
+
+    public = {name for name in dir(leap_opt)
+              if not name.startswith("_") and not inspect.ismodule(getattr(leap_opt, name))}
+    assert public == set(leap_opt.__all__) - {"__version__"}
+    assert "PackageNotFoundError" not in dir(leap_opt) and "version" not in dir(leap_opt)
