@@ -28,6 +28,8 @@ from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 from matplotlib.patches import Polygon, Rectangle
 
+from .simulation import contact_phase
+
 if TYPE_CHECKING:
     from .simulation import SimulationResult
 
@@ -184,10 +186,11 @@ class _Hopper:
             winding.set_facecolor(colour)
 
 
-def _readout(time_s: float, in_stance: bool, foot_mm: float, torso_mm: float,
+def _readout(time_s: float, phase: str, foot_mm: float, torso_mm: float,
              current_A: float) -> str:
-    """A frame's numbers: time [s], phase, foot and torso heights [mm], coil current [A]."""
-    return (f"t = {time_s:6.3f} s   {'stance' if in_stance else 'flight'}\n"
+    """A frame's numbers: time [s], phase (:func:`~leap_opt.simulation.contact_phase`), foot
+    and torso heights [mm], coil current [A]."""
+    return (f"t = {time_s:6.3f} s   {phase}\n"
             f"foot q1 - q2 = {foot_mm:6.1f} mm\ntorso q1     = {torso_mm:6.1f} mm\n"
             f"coil I       = {round(current_A, 2) + 0.0:+5.2f} A")
 
@@ -255,7 +258,8 @@ def animate(result: SimulationResult, path: str | Path | None = None, *, fps: fl
     torso_mm, stroke_mm = (1000.0 * np.interp(times, t, result.states[:, i]) for i in (0, 1))
     foot_mm = torso_mm - stroke_mm
     current_A = np.interp(times, t, result.states[:, 4])
-    in_stance = result.signals["ground_contact"][np.searchsorted(t, times, "right") - 1] > 0.5
+    phase = contact_phase(result.signals["ground_contact"][np.searchsorted(t, times, "right") - 1],
+                          foot_mm)
     shown = (t >= times[0]) & (t <= times[-1])
     limit_A = float(np.abs(result.states[shown, 4]).max(initial=np.abs(current_A).max())) or 1.0
 
@@ -285,7 +289,7 @@ def animate(result: SimulationResult, path: str | Path | None = None, *, fps: fl
             for i, time_s in enumerate(times):
                 hopper.move(foot_mm[i], torso_mm[i], current_colour(current_A[i], limit_A))
                 current_mark.set_ydata([current_A[i]] * 2)
-                readout.set_text(_readout(time_s, in_stance[i], foot_mm[i], torso_mm[i],
+                readout.set_text(_readout(time_s, phase[i], foot_mm[i], torso_mm[i],
                                           current_A[i]))
                 writer.grab_frame()
         gif = target.read_bytes()

@@ -158,6 +158,18 @@ class Signals(Mapping[str, np.ndarray]):
         return f"Signals({', '.join(self)})"
 
 
+def contact_phase(ground_contact: np.ndarray, foot_height_m: np.ndarray) -> np.ndarray:
+    """The phase of each point of a run, from its ground-contact flag and foot height [m].
+
+    ``stance`` where the ground holds the foot; ``release`` where the contact has ended but the
+    foot is still below the ground's rest level (it rises faster than the compliant ground
+    relaxes behind it: for a few ms after each lift-off, down to about -2 mm on the shipped
+    model); ``flight`` above the ground.
+    """
+    return np.where(np.asarray(ground_contact) > 0.5, "stance",
+                    np.where(np.asarray(foot_height_m) < 0, "release", "flight")).astype(object)
+
+
 @dataclass(frozen=True)
 class SimulationResult:
     """A simulated run of the hopper.
@@ -207,8 +219,9 @@ class SimulationResult:
         object.__setattr__(self, "apex_heights_m", heights)
 
     def mode_labels(self) -> list[str]:
-        """Per recorded point: ``flight`` or ``stance``, plus ``+max_stop``/``+min_stop``."""
-        base = np.where(self.signals["ground_contact"] > 0.5, "stance", "flight").astype(object)
+        """Per recorded point: :func:`contact_phase` (``stance``, ``release`` or ``flight``),
+        plus ``+max_stop``/``+min_stop``."""
+        base = contact_phase(self.signals["ground_contact"], self.states[:, 0] - self.states[:, 1])
         base = base + np.where(self.signals["max_stop_contact"] > 0.5, "+max_stop", "")
         base = base + np.where(self.signals["min_stop_contact"] > 0.5, "+min_stop", "")
         return list(base)
@@ -404,4 +417,4 @@ def simulate(
 
 
 __all__ = ["Event", "EnergyAudit", "Lift", "Signals", "SimulationResult", "SolverStats",
-           "simulate", "solver_for_model", "start_state", "STATE_NAMES"]
+           "contact_phase", "simulate", "solver_for_model", "start_state", "STATE_NAMES"]

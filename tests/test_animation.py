@@ -128,3 +128,23 @@ def test_simulate_animate_writes_hop_gif_into_the_run_folder(tmp_path):
     assert "hop.gif" in manifest["outputs"]
     with Image.open(out / "hop.gif") as gif:
         assert gif.n_frames == 80  # the last second at a quarter of real speed, 20 fps
+
+
+def test_a_foot_below_the_ground_after_lift_off_is_in_release_not_in_flight(result):
+    """The contact ends while the foot is still below the ground's rest level (the compliant
+    ground relaxing behind it): those points are ``release`` in ``trajectory.csv`` and the
+    animation, ``flight`` only above the ground, ``stance`` exactly where the ground holds."""
+    from leap_opt.animation import _readout
+
+    phase = np.array([label.split("+")[0] for label in result.mode_labels()])
+    foot = result.states[:, 0] - result.states[:, 1]
+    assert set(phase) == {"stance", "release", "flight"}
+    assert np.array_equal(phase == "stance", result.signals["ground_contact"] > 0.5)
+    assert np.all(foot[phase == "release"] < 0) and np.all(foot[phase == "flight"] >= 0)
+    assert foot[phase == "release"].min() < -1e-3  # the millimetres once shown as flight
+    # every release begins at a lift-off (after stance) and ends in flight
+    starts = np.flatnonzero((phase[1:] == "release") & (phase[:-1] != "release")) + 1
+    assert all(phase[i - 1] == "stance" for i in starts)
+    ends = np.flatnonzero((phase[:-1] == "release") & (phase[1:] != "release"))
+    assert all(phase[i + 1] == "flight" for i in ends)
+    assert _readout(0.25, "release", -1.6, 120.0, 0.5).startswith("t =  0.250 s   release\n")
