@@ -257,9 +257,14 @@ def test_bad_problem_exits_2(tmp_path, capsys, text, expected):
     assert len(err.splitlines()) == 1 and expected in err, err
 
 
-def test_set_of_a_fitted_field_is_refused(capsys):
-    assert main(["calibrate", "--set", "friction.rail_sliding_N=1"]) == 2
-    assert "is fitted" in capsys.readouterr().err
+def test_set_of_a_fitted_field_is_refused(capsys, tmp_path):
+    """Refused before any work (no folder), in one line naming --set, the field and why."""
+    out = tmp_path / "run"
+    assert main(["calibrate", "--set", "friction.rail_sliding_N=1", "--out", str(out)]) == 2
+    assert capsys.readouterr().err == ("--set: friction.rail_sliding_N: is fitted: the "
+                                       "calibration chooses it within the problem's bounds "
+                                       "(change them there)\n")
+    assert not out.exists()
 
 
 @pytest.mark.slow

@@ -179,14 +179,23 @@ def test_sweep_bad_problem_is_one_line_and_exit_2(tmp_path, write_yaml, edit, ex
     assert line == f"{path}: {expected}"
 
 
-def test_bad_command_line_values_exit_2(tmp_path):
-    proc = run("sweep", "--workers", "0", cwd=tmp_path)
-    assert proc.returncode == 2 and "must be >= 1" in proc.stderr
-    proc = run("simulate", "--duration", "-1", cwd=tmp_path)
-    assert proc.returncode == 2 and "must be a finite number > 0" in proc.stderr
-    proc = run("simulate", "--duration", "inf", cwd=tmp_path)
-    assert proc.returncode == 2 and "must be a finite number > 0" in proc.stderr
-    # an unknown option is the command's error, pointing to the command's --help
+@pytest.mark.parametrize("args, expected", [
+    (["sweep", "--workers", "0"], "leap-opt sweep: argument --workers: must be >= 1, got 0 "
+                                  "(leap-opt sweep --help lists the options)"),
+    (["simulate", "--duration", "-1"], "leap-opt simulate: argument --duration: must be a "
+     "finite number > 0, got -1 (leap-opt simulate --help lists the options)"),
+    (["simulate", "--duration", "inf"], "leap-opt simulate: argument --duration: must be a "
+     "finite number > 0, got inf (leap-opt simulate --help lists the options)"),
+    (["simulate", "--duration", "ten"], "leap-opt simulate: argument --duration: must be a "
+     "number, got 'ten' (leap-opt simulate --help lists the options)"),
+])
+def test_bad_command_line_values_are_one_line_and_exit_2(tmp_path, args, expected):
+    """The whole line: the command, the option, what is wrong with the value given."""
+    assert _one_line_error(run(*args, cwd=tmp_path), 2) == expected
+
+
+def test_an_unknown_option_is_the_commands_error(tmp_path):
+    """An unknown option is the command's error, pointing to the command's --help."""
     assert _one_line_error(run("sweep", "--bogus", cwd=tmp_path), 2) == (
         "leap-opt sweep: unrecognized arguments: --bogus (leap-opt sweep --help lists the "
         "options)")

@@ -182,15 +182,18 @@ def test_a_missing_optimal_problem_file_is_bad_input(tmp_path, write_yaml):
                           "controllers": ["bang-bang", "optimal-replay"]})
     proc = run("compare-controllers", "--problem", str(problem), "--out", str(tmp_path / "x"),
                cwd=tmp_path)
-    assert proc.returncode == 2 and "nothere.yaml" in proc.stderr
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert error_lines(proc.stderr) == [f"{tmp_path / 'nothere.yaml'}: no such file"]
     assert not (tmp_path / "x").exists()
 
 
 def test_cli_names_the_problem_file_and_field(tmp_path, write_yaml):
     problem = write_yaml({"name": "x", "controllers": ["bang-bang", "lqr"]})
     proc = run("compare-controllers", "--problem", str(problem), cwd=tmp_path)
-    assert proc.returncode == 2
-    assert f"{problem}: controllers[1]" in proc.stderr and "Traceback" not in proc.stderr
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert error_lines(proc.stderr) == [
+        f"{problem}: controllers[1]: must be one of {', '.join(CONTROLLER_NAMES)}, got 'lqr'"]
     problem = write_yaml({"name": "x", "sample_rate_hz": -5}, "rate.yaml")
     proc = run("compare-controllers", "--problem", str(problem), cwd=tmp_path)
-    assert proc.returncode == 2 and "sample_rate_hz" in proc.stderr
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert error_lines(proc.stderr) == [f"{problem}: sample_rate_hz: must be > 0, got -5"]

@@ -14,7 +14,8 @@ from leap_opt.codesign import DesignVariable
 from leap_opt.controllers import VoltageProfile
 from leap_opt.dynamics import model_shape, physical_parameters
 from leap_opt.model import load_model
-from leap_opt.ocp import (Intervals, OptimalHopProblem, interval_function,
+from leap_opt.errors import InputError
+from leap_opt.ocp import (DESIGNABLE_FIELDS, Intervals, OptimalHopProblem, interval_function,
                           load_optimal_hop_problem, optimal_hop)
 from leap_opt.integration import Integration
 from leap_opt.simulation import solver_for_model, start_state
@@ -175,8 +176,12 @@ def test_joint_design_is_at_least_the_fixed_design(model, problem, highest):
 def test_design_of_a_field_without_effect_is_refused(model, problem):
     design = [DesignVariable(path="controller.flight_threshold_m", min=0.05, max=0.06,
                              tolerance=1e-4)]
-    with pytest.raises(Exception, match="cannot be designed with the optimal controller"):
+    with pytest.raises(InputError) as error:
         optimal_hop(model, problem, design=design)
+    assert (error.value.source, error.value.field) == ("<design>", "design[0].path")
+    assert error.value.message == (
+        "controller.flight_threshold_m cannot be designed with the optimal controller (choose "
+        f"from {', '.join(DESIGNABLE_FIELDS)})")
 
 
 def test_problem_defaults_are_the_shipped_file():
