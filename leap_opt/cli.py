@@ -321,8 +321,11 @@ def _sweep(args: argparse.Namespace) -> int:
         varied |= set(DAMPING_FIELDS)
     _refuse_overrides(args.set, sorted(varied), "is what the sweep varies; change the problem "
                       "file's axes or samples instead")
+    # before the engine is chosen (and says so): a missing Dask, a folder that is no study's
     if problem.scheduler:
-        require_dask()  # before the engine is chosen (and says so)
+        require_dask()
+    if args.resume is not None:
+        StudyFolder.reopen(args.resume)
     model = load_problem_model(problem, path=args.model, overrides=args.set)
     inputs = run_inputs(problem, model, args.set)
     reports: list[int] = []  # the points finished by each report; the first, those kept

@@ -362,6 +362,9 @@ def test_resume_says_what_is_wrong_with_the_folder(capsys, tmp_path):
                           ("empty", "is not a run folder (no manifest.json)")):
         assert cli.main(["sweep", "--resume", str(tmp_path / name)]) == 2
         assert error_lines(capsys.readouterr().err) == [f"{tmp_path / name}: {message}"]
+    # refused before the engine is chosen: not even the CasADi engine's notice
+    proc = run("sweep", "--resume", "README.md", cwd=tmp_path)
+    assert proc.returncode == 2 and proc.stderr == "README.md: not a folder\n"
 
 
 def test_a_resumed_sweep_says_how_many_points_it_kept_and_computed(tmp_path, write_yaml):
