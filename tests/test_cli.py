@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -10,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from leap_opt import SolverError, cli, sweep
+from leap_opt.integration import PRECISE_TOLERANCES, Integration, resolve_engine
 from conftest import MODELS, error_lines
 
 LEAP_OPT = Path(sys.executable).with_name("leap-opt")
@@ -177,14 +179,23 @@ def test_sweep_bad_problem_is_one_line_and_exit_2(tmp_path, write_yaml, edit, ex
     assert line == f"{path}: {expected}"
 
 
-def test_bad_command_line_values_exit_2(tmp_path):
-    proc = run("sweep", "--workers", "0", cwd=tmp_path)
-    assert proc.returncode == 2 and "must be >= 1" in proc.stderr
-    proc = run("simulate", "--duration", "-1", cwd=tmp_path)
-    assert proc.returncode == 2 and "must be a finite number > 0" in proc.stderr
-    proc = run("simulate", "--duration", "inf", cwd=tmp_path)
-    assert proc.returncode == 2 and "must be a finite number > 0" in proc.stderr
-    # an unknown option is the command's error, pointing to the command's --help
+@pytest.mark.parametrize("args, expected", [
+    (["sweep", "--workers", "0"], "leap-opt sweep: argument --workers: must be >= 1, got 0 "
+                                  "(leap-opt sweep --help lists the options)"),
+    (["simulate", "--duration", "-1"], "leap-opt simulate: argument --duration: must be a "
+     "finite number > 0, got -1 (leap-opt simulate --help lists the options)"),
+    (["simulate", "--duration", "inf"], "leap-opt simulate: argument --duration: must be a "
+     "finite number > 0, got inf (leap-opt simulate --help lists the options)"),
+    (["simulate", "--duration", "ten"], "leap-opt simulate: argument --duration: must be a "
+     "number, got 'ten' (leap-opt simulate --help lists the options)"),
+])
+def test_bad_command_line_values_are_one_line_and_exit_2(tmp_path, args, expected):
+    """The whole line: the command, the option, what is wrong with the value given."""
+    assert _one_line_error(run(*args, cwd=tmp_path), 2) == expected
+
+
+def test_an_unknown_option_is_the_commands_error(tmp_path):
+    """An unknown option is the command's error, pointing to the command's --help."""
     assert _one_line_error(run("sweep", "--bogus", cwd=tmp_path), 2) == (
         "leap-opt sweep: unrecognized arguments: --bogus (leap-opt sweep --help lists the "
         "options)")
@@ -212,6 +223,11 @@ def test_optimize_writes_profile_manifest_plot_and_json(tmp_path):
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["solver"]["iterations"] == summary["solver"]["iterations"]
     assert manifest["results"]["height_m"] == summary["height_m"]
+    # the hybrid simulator as it ran the bang-bang orbit and the replay, not the request
+    assert manifest["inputs"]["problem"]["simulator"]["engine"] == "auto"
+    assert summary["solver"] == json.loads(json.dumps(manifest["solver"]))
+    assert summary["solver"]["engine"] == resolve_engine(Integration())
+    assert (summary["solver"]["rtol"], summary["solver"]["atol"]) == PRECISE_TOLERANCES
 
 
 def test_optimize_unreachable_height_exits_1_after_writing(tmp_path):
@@ -238,3 +254,146 @@ def test_optimize_bad_problem_file_names_file_and_field(tmp_path, write_yaml):
     path = write_yaml({"name": "x", "intervals": {"stance": 90, "flight_upp": 5}}, "p.yaml")
     line = _one_line_error(run("optimize", "--problem", str(path), cwd=tmp_path), 2)
     assert line == (f"{path}: intervals.flight_upp: unknown field; did you mean 'flight_up'?")
+
+
+def test_a_reader_that_goes_away_ends_the_command_quietly(tmp_path):
+    """``leap-opt simulate | head -1``: the pipe is closed before the command prints. Before,
+    a BrokenPipeError traceback and exit 1; now nothing on stderr but the engine's notice, the
+    status a shell reports for a Unix tool that SIGPIPE ended, and the run folder written."""
+    reader, writer = os.pipe()
+    os.close(reader)  # the reader is gone: every write to the pipe fails with EPIPE
+    try:
+        proc = subprocess.run([str(LEAP_OPT), "simulate", "--duration", "0.1", "--no-plot",
+                               "--out", str(tmp_path / "run")], cwd=tmp_path, stdout=writer,
+                              stderr=subprocess.PIPE, text=True, timeout=600)
+    finally:
+        os.close(writer)
+    assert proc.returncode == cli.BROKEN_PIPE_STATUS == 141
+    assert error_lines(proc.stderr) == []
+    assert (tmp_path / "run" / "manifest.json").exists()
+
+
+def test_broken_pipe_in_process_returns_its_status(monkeypatch, capsys):
+    """The same through :func:`cli.main` (as the entry point calls it), where stdout is not a
+    file: no traceback, the status."""
+    def closed_pipe(args):
+        raise BrokenPipeError(32, "Broken pipe")
+
+    monkeypatch.setattr(cli, "_simulate", closed_pipe)
+    assert cli.main(["simulate"]) == 141
+    assert capsys.readouterr().err == ""
+
+
+#: The smallest run of every command: its problem file (None: none) and arguments.
+SMALL_RUNS = {
+    "simulate": (None, ["--duration", "0.2", "--no-plot"]),
+    "sweep": ({"name": "s", "axes": [{"path": "spring.stiffness_N_m", "values": [600, 700]}],
+               "duration_s": 0.5}, ["--workers", "1"]),
+    "codesign": ({"name": "c", "damping_ratios": [0.1], "bracket_points": 3,
+                  "design": [{"path": "spring.stiffness_N_m", "min": 650, "max": 750,
+                              "tolerance": 20}]}, ["--workers", "1"]),
+    "compare-controllers": ({"name": "k", "controllers": ["bang-bang"], "duration_s": 0.5},
+                            ["--workers", "1"]),
+    "calibrate": ({"name": "bench", "fields": [{"path": "coil.force_constant_N_A", "min": 1,
+                                                "max": 9, "start": 2}],
+                   "data": [{"kind": "force_sensor", "file": "f.csv", "sd": {"force_N": 0.05},
+                             "sensor_gain_A_V": 5.4}]}, []),
+}
+
+
+@pytest.mark.parametrize("command", list(SMALL_RUNS))
+def test_every_command_names_the_engine_that_ran_and_its_tolerances(tmp_path, write_yaml,
+                                                                   command):
+    """``--json`` and the manifest both carry the same ``solver``: the engine that ran (never
+    the request ``auto``), the method and the tolerances used (numbers, never the unset
+    ``null``); the optimal hop is checked in its own test. Asked for the CasADi engine with
+    a tolerance of its own, the command reports exactly that."""
+    problem, extra = SMALL_RUNS[command]
+    args = [*extra, "--engine", "casadi", "--rtol", "2e-6"]
+    if problem is not None:
+        (tmp_path / "f.csv").write_text("sensor_voltage_V,force_N\n0.1,2.9\n0.2,5.7\n0.3,8.6\n")
+        args += ["--problem", str(write_yaml(problem, "p.yaml"))]
+    out = tmp_path / "run"
+    proc = run(command, *args, "--out", str(out), "--json", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    solver = json.loads(proc.stdout)["solver"]
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert solver == json.loads(json.dumps(manifest["solver"]))
+    assert solver["engine"] == "casadi" and solver["method"] == "cvodes"
+    assert solver["rtol"] == 2e-6 and isinstance(solver["atol"], float) and solver["atol"] > 0
+    # the files as absolute paths, the problem's and the model's alike
+    assert manifest["inputs"]["model_file"] == str(MODELS / "leap_table1.yaml")
+    if problem is not None:
+        assert manifest["inputs"]["problem_file"] == str(tmp_path / "p.yaml")
+
+
+def test_auto_names_the_engine_it_chose(tmp_path):
+    """``auto`` is a request: what ran is the compiled engine where it builds, else the
+    CasADi one (as the library resolves it)."""
+    out = tmp_path / "run"
+    proc = run("simulate", "--duration", "0.2", "--no-plot", "--out", str(out), "--json",
+               cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    ran = resolve_engine(Integration())
+    assert json.loads(proc.stdout)["solver"]["engine"] == ran
+    assert json.loads((out / "manifest.json").read_text())["solver"]["engine"] == ran
+
+
+def test_a_manifest_refuses_a_solver_that_does_not_say_what_ran():
+    """The one place every command's solver passes: the request (``auto``, unset tolerances)
+    is refused, the settings that ran are recorded with the statistics after them, and a
+    statistic may not hide a setting."""
+    from leap_opt.io import manifest, solver_record
+
+    with pytest.raises(ValueError, match="names the engine that ran"):
+        manifest("x", {}, solver_record(Integration()), [])
+    ran = Integration(engine="casadi", rtol=1e-6, atol=1e-8)
+    solver = manifest("x", {}, solver_record(ran, steps=3), [])["solver"]
+    assert list(solver)[:4] == ["engine", "method", "rtol", "atol"]
+    assert (solver["engine"], solver["rtol"], solver["atol"], solver["steps"]) == (
+        "casadi", 1e-6, 1e-8, 3)
+    with pytest.raises(ValueError, match="statistics method would hide the integration's"):
+        solver_record(ran, method="least squares")
+
+
+def test_resume_says_what_is_wrong_with_the_folder(capsys, tmp_path):
+    """A file, a missing folder and a folder without a manifest: each its own one line."""
+    (tmp_path / "README.md").write_text("not a run\n")
+    (tmp_path / "empty").mkdir()
+    for name, message in (("README.md", "not a folder"), ("missing", "no such folder"),
+                          ("empty", "is not a run folder (no manifest.json)")):
+        assert cli.main(["sweep", "--resume", str(tmp_path / name)]) == 2
+        assert error_lines(capsys.readouterr().err) == [f"{tmp_path / name}: {message}"]
+    # refused before the engine is chosen: not even the CasADi engine's notice
+    proc = run("sweep", "--resume", "README.md", cwd=tmp_path)
+    assert proc.returncode == 2 and proc.stderr == "README.md: not a folder\n"
+
+
+def test_a_resumed_sweep_says_how_many_points_it_kept_and_computed(tmp_path, write_yaml):
+    """A study stopped after one of its three points (its table cut to that row, its manifest
+    marked incomplete): the resumed run keeps that row and computes the other two, and says
+    so, in --json and in the summary."""
+    problem = write_yaml({"name": "s", "axes": [{"path": "spring.stiffness_N_m",
+                                                 "values": [600, 700, 800]}],
+                          "duration_s": 0.5}, "s.yaml")
+    out = tmp_path / "run"
+    first = run("sweep", "--problem", str(problem), "--workers", "1", "--out", str(out),
+                cwd=tmp_path)
+    assert first.returncode == 0, first.stderr
+    whole = (out / "sweep.csv").read_text()
+
+    def stop_after_one_point() -> None:
+        (out / "sweep.csv").write_text("".join(whole.splitlines(keepends=True)[:2]))
+        record = json.loads((out / "manifest.json").read_text())
+        (out / "manifest.json").write_text(json.dumps({**record, "status": "incomplete"}))
+
+    stop_after_one_point()
+    resumed = run("sweep", "--problem", str(problem), "--workers", "1", "--resume", str(out),
+                  "--json", cwd=tmp_path)
+    assert resumed.returncode == 0, resumed.stderr
+    assert json.loads(resumed.stdout)["resumed"] == {"kept": 1, "computed": 2}
+    stop_after_one_point()
+    resumed = run("sweep", "--problem", str(problem), "--workers", "1", "--resume", str(out),
+                  cwd=tmp_path)
+    assert resumed.returncode == 0, resumed.stderr
+    assert f"  resumed {out}: 1 of 3 points kept, 2 computed\n" in resumed.stdout
