@@ -53,7 +53,8 @@ _BAR_GAP_IN, _BAR_WIDTH_IN, _RIGHT_IN = 0.15, 0.15, 0.8
 
 @dataclass(frozen=True)
 class HopAnimation:
-    """An animated GIF of a run; shows itself inline in Jupyter (as an ``<img>``).
+    """An animated GIF of a run; shows itself inline in Jupyter (as an ``<img>``), and
+    elsewhere as one line of text (frames, rate, size, path), never the GIF's bytes.
 
     Attributes
     ----------
@@ -74,6 +75,13 @@ class HopAnimation:
     frames: int
     fps: float
     times_s: np.ndarray
+
+    def __repr__(self) -> str:
+        """One line: the frames, their rate and simulated times [s], the GIF's size and path."""
+        where = "in memory" if self.path is None else f"path='{self.path}'"
+        return (f"HopAnimation({self.frames} frames at {self.fps:g} fps, t = "
+                f"{self.times_s[0]:.3f} .. {self.times_s[-1]:.3f} s, "
+                f"{len(self.gif) / 1000:.0f} kB GIF, {where})")
 
     def _repr_html_(self) -> str:
         """The GIF inline, as base64 data (what Jupyter shows)."""

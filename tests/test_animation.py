@@ -110,6 +110,18 @@ def test_result_animate_shows_inline(result):
     assert data == animation.gif and data.startswith(b"GIF89a")
 
 
+def test_the_repr_is_one_short_line_without_the_gif(result, tmp_path):
+    # a terminal (python, IPython) prints the repr: it must not dump the GIF
+    written = result.animate(tmp_path / "hop.gif", fps=10, speed=1.0, seconds=0.2)
+    for animation, where in ((written, f"path='{tmp_path / 'hop.gif'}'"),
+                             (result.animate(fps=10, speed=1.0, seconds=0.2), "in memory")):
+        text = repr(animation)
+        assert "\n" not in text and len(text) < 100 + len(where), text
+        assert text.startswith("HopAnimation(2 frames at 10 fps") and text.endswith(where + ")")
+        assert f"{len(animation.gif) / 1000:.0f} kB" in text
+        assert "GIF89a" not in text and "base64" not in text
+
+
 def test_simulating_imports_no_matplotlib():
     code = ("import sys, leap_opt; leap_opt.simulate(leap_opt.load_model(), duration=0.1); "
             "print(sorted(m for m in sys.modules if m.startswith(('matplotlib', 'IPython'))))")
