@@ -4,6 +4,7 @@ docstrings. Build with ``python -m sphinx -W --keep-going -b html docs docs/_bui
 import pkgutil
 from pathlib import Path
 
+from sphinx.ext import autosummary
 from sphinx.util import logging
 
 import leap_opt
@@ -30,6 +31,9 @@ autodoc_member_order = "bysource"
 autodoc_typehints = "none"
 autodoc_default_options = {"members": True, "show-inheritance": True}
 autosummary_generate = False
+# the summaries' first sentences go on past the paper's references ("the shipped Fig. 4 sweep")
+autosummary.WELL_KNOWN_ABBREVIATIONS = (*autosummary.WELL_KNOWN_ABBREVIATIONS, "Fig.", "Sec.",
+                                        "Eq.")
 numpydoc_show_class_members = False
 numpydoc_xref_param_type = False
 nitpicky = False
