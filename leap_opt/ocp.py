@@ -754,7 +754,7 @@ def optimal_hop(model: Model, problem: OptimalHopProblem | None = None, *,
     limited = any(v is not None for v in to_dict(problem.limits).values())
     message = {Status.OPTIMAL: "IPOPT converged",
                Status.ACCEPTABLE: "IPOPT converged to its acceptable tolerances",
-               Status.INFEASIBLE: f"no hop reaches {required:.4g} m"
+               Status.INFEASIBLE: f"no hop reaches {1000 * required:.2f} mm"
                + (" with these limits" if limited else "")
                }.get(status, f"IPOPT stopped: {values['return_status']}")
     if values["return_status"] == "Maximum_Iterations_Exceeded":

@@ -217,7 +217,8 @@ def test_optimize_unreachable_height_exits_1_after_writing(tmp_path):
     proc = run("optimize", "--objective", "energy", "--target-height", "0.5", "--out", str(out),
                cwd=tmp_path)
     line = _one_line_error(proc, 1)
-    assert line == "infeasible: no hop reaches 0.5 m"
+    assert line == "infeasible: no hop reaches 500.00 mm"  # in the summary's unit
+    assert "required apex height 500.00 mm" in proc.stdout
     assert (out / "manifest.json").exists()
 
 
