@@ -42,7 +42,8 @@ from .errors import InputError, LeapOptError
 from .integration import PRECISE_TOLERANCES, Integration, prepared
 from .io import RunFolder, chosen_frame, shipped_file
 from .dynamics import model_shape
-from .model import DAMPING_FIELDS, Model, check_number_field, field_value, with_fields
+from .model import (DAMPING_FIELDS, Model, check_number_field, field_value, split_unit,
+                    with_fields)
 from .ocp import DESIGNABLE_FIELDS, OptimalHopProblem, optimal_hop
 from .orbit import Orbit, periodic_orbit
 from .schema import Config, check, read_config
@@ -530,22 +531,35 @@ class Codesign(Sequence[CodesignResult]):
     def rows(self) -> dict[str, list[Any]]:
         """Columns of ``codesign.csv``, one row per result: damping ratio, law, the design by
         path, height [m], energy per hop [J], status and message, work, the height's gradient
-        by path, curvature, one-sided slopes and the range within 5 % of the optimum."""
+        by path, curvature, one-sided slopes and the range within 5 % of the optimum.
+
+        Every name carries its unit: for ``spring.stiffness_N_m`` the gradient is
+        ``dheight_d_spring.stiffness_m_per_N_m``, the curvature (in the first variable)
+        ``curvature_m_per_N_m_squared``, the slopes ``left_slope_m_per_N_m`` and
+        ``right_slope_m_per_N_m``, the range ``flat_min_spring.stiffness_N_m`` and
+        ``flat_max_spring.stiffness_N_m``; a variable without a unit leaves ``_per_...`` out.
+        """
         results, paths = self.results, self.paths
+
+        def per(path: str, power: str = "") -> str:  # height [m] per unit of the variable
+            unit = split_unit(path)[1]
+            return f"_m_per_{unit}{power}" if unit else "_m"
+
+        first = paths[0]
         columns: dict[str, list[Any]] = {"damping_ratio": [r.damping_ratio for r in results],
                                          "controller": [r.controller for r in results]}
         columns.update({p: [r.design[p] for r in results] for p in paths})
         for name in ("height_m", "energy_per_hop_J", "status", "message", "evaluations",
                      "wall_time_s"):
             columns[name] = [getattr(r, name) for r in results]
-        columns.update({f"dheight_d_{p}": [r.gradient.get(p, math.nan) for r in results]
-                        for p in paths})
+        columns.update({f"dheight_d_{split_unit(p)[0]}{per(p)}":
+                        [r.gradient.get(p, math.nan) for r in results] for p in paths})
         columns.update({
-            "curvature": [r.curvature for r in results],
-            "left_slope": [r.slopes[0] for r in results],
-            "right_slope": [r.slopes[1] for r in results],
-            "flat_min": [r.flat_range[0] for r in results],
-            "flat_max": [r.flat_range[1] for r in results]})
+            f"curvature{per(first, '_squared')}": [r.curvature for r in results],
+            f"left_slope{per(first)}": [r.slopes[0] for r in results],
+            f"right_slope{per(first)}": [r.slopes[1] for r in results],
+            f"flat_min_{first}": [r.flat_range[0] for r in results],
+            f"flat_max_{first}": [r.flat_range[1] for r in results]})
         return columns
 
     def point_rows(self) -> dict[str, list[Any]]:

@@ -22,6 +22,21 @@ from .schema import INTERNAL, Config, apply_overrides, build, check, field_type,
 DEFAULT_MODEL = shipped_file("models", "leap_table1.yaml")
 #: The two ways to give the spring's damping (setting one removes the other).
 DAMPING_FIELDS = ("spring.damping_ratio", "spring.damping_N_s_m")
+#: Units of the model fields by the suffix of their names (longest first), with their symbols
+#: in matplotlib's mathtext.
+UNIT_SUFFIXES = (("_N_s_m", "N s/m"), ("_V_s_m", "V s/m"), ("_m_s2", "m/s$^2$"),
+                 ("_N_m", "N/m"), ("_N_A", "N/A"), ("_m_s", "m/s"), ("_ohm", "$\\Omega$"),
+                 ("_kg", "kg"), ("_V", "V"), ("_H", "H"), ("_m", "m"), ("_N", "N"))
+
+
+def split_unit(path: str) -> tuple[str, str, str]:
+    """A field's dotted path without its unit suffix, the suffix (no leading underscore) and
+    the unit's symbol: ``spring.stiffness_N_m`` -> ``("spring.stiffness", "N_m", "N/m")``;
+    ``(path, "", "-")`` for a field without a unit (a ratio)."""
+    for suffix, symbol in UNIT_SUFFIXES:
+        if path.endswith(suffix):
+            return path[:-len(suffix)], suffix[1:], symbol
+    return path, "", "-"
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,7 @@ from matplotlib.patheffects import withStroke
 from matplotlib.ticker import MaxNLocator
 
 from .dynamics import MODE_NAMES, PHYSICAL_NAMES
+from .model import split_unit
 from .sweep import PERIOD_2_METHOD
 from .status import Status, status_text
 
@@ -77,20 +78,10 @@ def plot_simulation(result: SimulationResult, path: Path, zoom_s: float = 1.0) -
     fig.savefig(path, dpi=110)
 
 
-#: Units of the model fields, by the suffix of their names (longest first).
-_UNITS = (("_N_s_m", "N s/m"), ("_V_s_m", "V s/m"), ("_m_s2", "m/s$^2$"), ("_N_m", "N/m"),
-          ("_N_A", "N/A"), ("_m_s", "m/s"), ("_ohm", "$\\Omega$"), ("_kg", "kg"), ("_V", "V"),
-          ("_H", "H"), ("_m", "m"), ("_N", "N"))
-
-
 def _name_and_unit(path: str) -> tuple[str, str]:
-    *groups, name = path.split(".")
-    unit = "-"
-    for suffix, symbol in _UNITS:
-        if name.endswith(suffix):
-            name, unit = name[:-len(suffix)], symbol
-            break
-    return " ".join([*groups, name.replace("_", " ")]), unit
+    """A field's name for people (``spring stiffness``) and its unit's symbol (``N/m``)."""
+    name, _, unit = split_unit(path)
+    return name.replace(".", " ").replace("_", " "), unit
 
 
 def field_label(path: str) -> str:

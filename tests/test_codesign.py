@@ -41,6 +41,11 @@ def test_a_codesign_as_tables_and_a_report(default_codesign):
     assert list(results["status"]) == ["optimal"] * 3
     np.testing.assert_array_equal(results["spring.stiffness_N_m"],
                                   [r.design["spring.stiffness_N_m"] for r in default_codesign])
+    # every column carries its unit: the height's derivatives in m per N/m (per (N/m)^2)
+    assert {"dheight_d_spring.stiffness_m_per_N_m", "curvature_m_per_N_m_squared",
+            "left_slope_m_per_N_m", "right_slope_m_per_N_m", "flat_min_spring.stiffness_N_m",
+            "flat_max_spring.stiffness_N_m"} <= set(results.columns)
+    assert np.all(results["flat_min_spring.stiffness_N_m"] < results["spring.stiffness_N_m"])
     points = default_codesign.to_pandas("points")
     assert len(points) == sum(len(r.points) for r in default_codesign)
     assert points.groupby("damping_ratio")["height_m"].max().to_numpy() == pytest.approx(
