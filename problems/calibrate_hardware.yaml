@@ -1,6 +1,6 @@
 # The hardware model: Table I with the bearings' friction of Table II, fitted to what the paper
 # reports of its hardware's hops (problems/data/leap_paper_hardware.csv: the height peaks near
-# 600 N/m at the paper's 10 % damping, and the best steady hop is 3.5 cm).
+# 600 N/m at the paper's 10 % damping, and the best steady hop is 35 mm).
 #
 # Two reported numbers determine at most two fields. Fitted are the two the paper did not
 # measure: the rail's sliding friction on the torso (the cause the paper names first, Sec. V)
