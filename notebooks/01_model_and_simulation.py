@@ -152,7 +152,7 @@ for name, value, unit in scales:
 result = leap_opt.simulate(model, duration=DURATION_S)
 stats = result.solver
 print(f"{result.hops} hops in {result.duration_s:g} s; steady-state foot clearance "
-      f"{100 * result.steady_state_height_m:.2f} cm (mean apex over the second half)")
+      f"{1000 * result.steady_state_height_m:.1f} mm (mean apex over the second half)")
 print(f"{stats.method} on the {stats.engine} engine: rtol {stats.rtol:g}, atol {stats.atol:g}, "
       f"{stats.steps} steps, "
       f"{stats.integrator_calls} integrator calls, {stats.events} events, "
@@ -179,17 +179,17 @@ after = lift_offs[lift_offs > apex_t]
 zoom = (before[-1] - 0.02 if before.size else max(0.0, apex_t - 0.2),
         after[0] + 0.02 if after.size else result.duration_s)
 
-fig, axes = plt.subplots(2, 2, figsize=(12, 6), sharex="col",
+fig, axes = plt.subplots(2, 2, figsize=(13.5, 6), sharex="col", layout="constrained",
                          gridspec_kw={"width_ratios": [2.2, 1]})
 for col, (lo, hi) in enumerate([(0.0, result.duration_s), zoom]):
     top, bottom = axes[0, col], axes[1, col]
-    top.plot(t, 100 * result.states[:, 0], label="torso $q_1$")
-    top.plot(t, 100 * foot, label="foot $q_1 - q_2$")
+    top.plot(t, 1000 * result.states[:, 0], label="torso $q_1$")
+    top.plot(t, 1000 * foot, label="foot $q_1 - q_2$")
     if result.hops:
-        top.plot(result.apex_times_s, 100 * result.apex_heights_m, "v", ms=4, color="C3",
+        top.plot(result.apex_times_s, 1000 * result.apex_heights_m, "v", ms=4, color="C3",
                  label="foot apexes")
-    top.axhline(100 * result.steady_state_height_m, color="C3", lw=0.8, ls="--",
-                label=f"steady state {100 * result.steady_state_height_m:.2f} cm")
+    top.axhline(1000 * result.steady_state_height_m, color="C3", lw=0.8, ls="--",
+                label=f"steady state {1000 * result.steady_state_height_m:.1f} mm")
     bottom.plot(t, result.signals["commanded_force_N"], lw=0.9, label="commanded $K_f V/R$")
     bottom.plot(t, result.signals["coil_force_N"], lw=0.9, label="actual $K_f I$")
     for ax in (top, bottom):
@@ -198,13 +198,13 @@ for col, (lo, hi) in enumerate([(0.0, result.duration_s), zoom]):
         ax.set_xlim(lo, hi)
         ax.grid(alpha=0.3)
     bottom.set_xlabel("time [s]")
-axes[0, 0].set_ylabel("height [cm]")
+axes[0, 0].set_ylabel("height [mm]")
 axes[1, 0].set_ylabel("coil force [N]")
-axes[0, 0].legend(loc="upper right", fontsize=8)
-axes[1, 0].legend(loc="upper right", fontsize=8)
+for row in axes:  # right of the zoom, off the curves
+    row[1].legend(*row[0].get_legend_handles_labels(), loc="upper left",
+                  bbox_to_anchor=(1.02, 1), fontsize=8)
 axes[0, 0].set_title(f"k = {k:g} N/m, b = {model.damping_N_s_m:.3g} N s/m")
 axes[0, 1].set_title("one hop")
-fig.tight_layout()
 
 # %% [markdown]
 # The hop height settles within a few hops; each apex is a located event, so the steady-state
@@ -212,10 +212,10 @@ fig.tight_layout()
 
 # %%
 fig, ax = plt.subplots(figsize=(6, 3))
-ax.plot(np.arange(1, result.hops + 1), 100 * result.apex_heights_m, "o-", ms=4)
-ax.axhline(100 * result.steady_state_height_m, color="C3", lw=0.8, ls="--")
+ax.plot(np.arange(1, result.hops + 1), 1000 * result.apex_heights_m, "o-", ms=4)
+ax.axhline(1000 * result.steady_state_height_m, color="C3", lw=0.8, ls="--")
 ax.set_xlabel("hop")
-ax.set_ylabel("apex foot clearance [cm]")
+ax.set_ylabel("apex foot clearance [mm]")
 ax.grid(alpha=0.3)
 fig.tight_layout()
 
@@ -268,7 +268,7 @@ for event in result.events[:16]:
     if event.kind == "voltage_switch":
         value = f"{event.value:+.1f} V"
     elif event.kind == "apex":
-        value = f"foot at {100 * event.value:.2f} cm"
+        value = f"foot at {1000 * event.value:.1f} mm"
     else:
         value = ""
     print(f"  {1000 * event.time_s:>10.3f}  {event.kind:<18} {value}")
@@ -312,10 +312,10 @@ problem = SweepProblem(
 sweep = run_sweep(problem, model, workers=1 if QUICK else None)
 print(f"{len(sweep.points)} points in {sweep.wall_time_s:.1f} s on {sweep.workers} worker(s), "
       f"{sweep.failures} failed")
-print(f"  {'damping ratio':>13}  {'best k [N/m]':>12}  {'height [cm]':>11}")
+print(f"  {'damping ratio':>13}  {'best k [N/m]':>12}  {'height [mm]':>11}")
 for row in sweep.best():
     print(f"  {row['spring.damping_ratio']:>13g}  {row['spring.stiffness_N_m']:>12.0f}  "
-          f"{100 * row['height_m']:>11.2f}")
+          f"{1000 * row['height_m']:>11.1f}")
 
 # %%
 fig, ax = plt.subplots(figsize=(7, 4))
@@ -323,13 +323,13 @@ for i, ratio in enumerate(problem.damping_ratios):
     on_curve = sweep.column("spring.damping_ratio") == ratio
     ks = sweep.column("spring.stiffness_N_m")[on_curve]
     heights = sweep.column("height_m")[on_curve]
-    ax.plot(ks, 100 * heights, "o-", ms=4, color=f"C{i}",
+    ax.plot(ks, 1000 * heights, "o-", ms=4, color=f"C{i}",
             label=f"{100 * ratio:g} % critical damping")
 for i, row in enumerate(sweep.best()):
-    ax.plot(row["spring.stiffness_N_m"], 100 * row["height_m"], "*", ms=12, color=f"C{i}")
+    ax.plot(row["spring.stiffness_N_m"], 1000 * row["height_m"], "*", ms=12, color=f"C{i}")
 ax.axvline(600, color="0.5", ls=":", lw=1, label="paper's optimum (10 %), ~600 N/m")
 ax.set_xlabel("spring stiffness k [N/m]")
-ax.set_ylabel("steady-state foot clearance [cm]")
+ax.set_ylabel("steady hop height (foot clearance) [mm]")
 ax.set_title(f"{problem.name}, {problem.duration_s:g}-s trials")
 ax.grid(alpha=0.3)
 ax.legend(fontsize=8)
@@ -337,6 +337,6 @@ fig.tight_layout()
 
 # %% [markdown]
 # Simulation is expected to overestimate the hardware (the model has no rail friction on the
-# torso); the paper's best hardware steady state is 3.5 cm of ground clearance. In quick mode
+# torso); the paper's best hardware steady state is 35 mm of ground clearance. In quick mode
 # the trials are only 3 s long and the grid is coarse, so read the curve's shape, not its
 # numbers.

@@ -97,10 +97,10 @@ sweep_problem = SweepProblem(name="Fig. 4-style sweep", stiffness_N_m=GRID,
 sweep = run_sweep(sweep_problem, model, workers=1 if QUICK else None)
 print(f"{len(sweep.points)} points in {sweep.wall_time_s:.1f} s on {sweep.workers} worker(s), "
       f"{sweep.failures} failed")
-print(f"  {'damping ratio':>13}  {'best grid k [N/m]':>17}  {'height [cm]':>11}")
+print(f"  {'damping ratio':>13}  {'best grid k [N/m]':>17}  {'height [mm]':>11}")
 for row in sweep.best():
     print(f"  {row['spring.damping_ratio']:>13g}  {row['spring.stiffness_N_m']:>17.0f}  "
-          f"{100 * row['height_m']:>11.2f}")
+          f"{1000 * row['height_m']:>11.1f}")
 simulated = {(z, k): h for k, z, h in zip(sweep.column("spring.stiffness_N_m"),
                                           sweep.column("spring.damping_ratio"),
                                           sweep.column("height_m"))}
@@ -128,13 +128,13 @@ orbit_time = time.perf_counter() - started
 print(f"{len(orbits)} orbits in {orbit_time:.1f} s "
       f"({orbit_time / len(orbits):.2f} s each, fallback simulations included)")
 
-print(f"\n  {'ratio':>5} {'k [N/m]':>8} {'status':>13} {'orbit [cm]':>10} {'sim [cm]':>9} "
+print(f"\n  {'ratio':>5} {'k [N/m]':>8} {'status':>13} {'orbit [mm]':>10} {'sim [mm]':>9} "
       f"{'diff [mm]':>9} {'max|mu|':>8} {'Newton':>6} {'period [s]':>10}")
 for (ratio, k), orbit in orbits.items():
     sim = simulated[ratio, k]
     mu = np.abs(orbit.floquet_multipliers).max() if orbit.stable else np.nan
-    print(f"  {ratio:>5g} {k:>8.0f} {orbit.status:>13} {100 * orbit.apex_height_m:>10.3f} "
-          f"{100 * sim:>9.3f} {1000 * (orbit.apex_height_m - sim):>9.3f} {mu:>8.3f} "
+    print(f"  {ratio:>5g} {k:>8.0f} {orbit.status:>13} {1000 * orbit.apex_height_m:>10.2f} "
+          f"{1000 * sim:>9.2f} {1000 * (orbit.apex_height_m - sim):>9.3f} {mu:>8.3f} "
           f"{orbit.iterations:>6d} {orbit.period_s:>10.3f}")
 
 unstable = [(ratio, k, o) for (ratio, k), o in orbits.items() if not o.stable]
@@ -152,8 +152,8 @@ for ratio, k, orbit in unstable:
 # %%
 for ratio, k, _ in unstable:
     trial = leap_opt.simulate(model.with_spring(k, ratio), duration=DURATION_S)
-    last = ", ".join(f"{100 * h:.2f}" for h in trial.apex_heights_m[-6:])
-    print(f"  ratio {ratio:g}, k = {k:.0f} N/m: last apexes [cm] {last}")
+    last = ", ".join(f"{1000 * h:.1f}" for h in trial.apex_heights_m[-6:])
+    print(f"  ratio {ratio:g}, k = {k:.0f} N/m: last apexes [mm] {last}")
 
 # %%
 fig, (ax_h, ax_mu) = plt.subplots(1, 2, figsize=(12, 4.2))
@@ -164,19 +164,19 @@ for i, ratio in enumerate(RATIOS):
     heights = np.array([o.apex_height_m for o in rows])
     sims = np.array([simulated[ratio, float(k)] for k in ks])
     label = f"{100 * ratio:g} % critical damping"
-    ax_h.plot(ks[stable], 100 * heights[stable], "-", color=f"C{i}", label=f"orbit, {label}")
-    ax_h.plot(ks, 100 * sims, "o", ms=5, mfc="none", color=f"C{i}",
+    ax_h.plot(ks[stable], 1000 * heights[stable], "-", color=f"C{i}", label=f"orbit, {label}")
+    ax_h.plot(ks, 1000 * sims, "o", ms=5, mfc="none", color=f"C{i}",
               label=f"{DURATION_S:g}-s simulation, {label}")
     mu = np.array([np.abs(o.floquet_multipliers).max() if o.stable else np.nan for o in rows])
     ax_mu.plot(ks, mu, "o-", ms=4, color=f"C{i}", label=label)
     if (~stable).any():
-        ax_h.plot(ks[~stable], 100 * sims[~stable], "x", ms=8, color=f"C{i}")
+        ax_h.plot(ks[~stable], 1000 * sims[~stable], "x", ms=8, color=f"C{i}")
         ax_mu.plot(ks[~stable], np.ones((~stable).sum()), "x", ms=8, color=f"C{i}")
 ax_h.plot([], [], "x", color="0.3", label="no stable period-1 orbit")
 ax_mu.plot([], [], "x", color="0.3", label="no stable period-1 orbit (drawn at 1)")
 ax_mu.axhline(1.0, color="C3", ls="--", lw=1, label="unit circle")
 ax_h.set_xlabel("spring stiffness k [N/m]")
-ax_h.set_ylabel("steady foot clearance [cm]")
+ax_h.set_ylabel("steady hop height (foot clearance) [mm]")
 ax_h.set_title("apex height: periodic orbit vs simulation")
 ax_mu.set_xlabel("spring stiffness k [N/m]")
 ax_mu.set_ylabel("largest |Floquet multiplier| [-]")
@@ -209,13 +209,13 @@ designs = {}
 for ratio in problem.damping_ratios:
     designs[ratio] = design_for_ratio(problem, model, ratio)
 
-print(f"  {'ratio':>5} {'k* [N/m]':>8} {'h* [cm]':>7} {'status':>8} {'flat range [N/m]':>17} "
+print(f"  {'ratio':>5} {'k* [N/m]':>8} {'h* [mm]':>7} {'status':>8} {'flat range [N/m]':>17} "
       f"{'width':>6} {'slope L':>8} {'slope R':>8} {'dh/dk':>7} {'curv.':>6} {'orbits':>6} "
       f"{'time [s]':>8}")
 for ratio, r in designs.items():
     lo, hi = r.flat_range
     left, right = r.slopes
-    print(f"  {ratio:>5g} {r.design[K_PATH]:>8.1f} {100 * r.height_m:>7.3f} {r.status:>8} "
+    print(f"  {ratio:>5g} {r.design[K_PATH]:>8.1f} {1000 * r.height_m:>7.2f} {r.status:>8} "
           f"{lo:>8.1f}..{hi:<8.1f} {hi - lo:>6.1f} {1e6 * left:>8.1f} {1e6 * right:>8.1f} "
           f"{1e6 * r.gradient[K_PATH]:>7.2f} {1e6 * r.curvature:>6.1f} {r.evaluations:>6d} "
           f"{r.wall_time_s:>8.1f}")
@@ -232,8 +232,8 @@ for row in sweep.best():
 
     if r is not None:
         print(f"  ratio {row['spring.damping_ratio']:g}: the sweep's best grid point "
-              f"{row['spring.stiffness_N_m']:.0f} N/m, {100 * row['height_m']:.2f} cm; the optimum "
-              f"{r.design[K_PATH]:.1f} N/m, {100 * r.height_m:.3f} cm")
+              f"{row['spring.stiffness_N_m']:.0f} N/m, {1000 * row['height_m']:.1f} mm; the "
+              f"optimum {r.design[K_PATH]:.1f} N/m, {1000 * r.height_m:.2f} mm")
 
 # %% [markdown]
 # The 10 % curve peaks close to the ~600 N/m the paper reports for simulation and hardware
@@ -256,10 +256,10 @@ for ratio, r in designs.items():
     ks = np.array([values[0] for values, _, _ in r.points])
     hs = np.array([h for _, h, _ in r.points])
     k_best = r.design[K_PATH]
-    ax_all.plot(ks, 100 * hs, ".-", ms=5, lw=0.8, color=color,
+    ax_all.plot(ks, 1000 * hs, ".-", ms=5, lw=0.8, color=color,
                 label=f"{100 * ratio:g} % damping: orbits evaluated")
-    ax_all.plot(k_best, 100 * r.height_m, "*", ms=13, color=color,
-                label=f"optimum {k_best:.0f} N/m, {100 * r.height_m:.2f} cm")
+    ax_all.plot(k_best, 1000 * r.height_m, "*", ms=13, color=color,
+                label=f"optimum {k_best:.0f} N/m, {1000 * r.height_m:.1f} mm")
     ax_all.axvspan(*r.flat_range, color=color, alpha=0.12, lw=0)
     near = np.abs(ks - k_best) <= 120
     ax_zoom.plot(ks[near] - k_best, hs[near] / r.height_m, ".-", ms=6, lw=0.8, color=color,
@@ -269,7 +269,7 @@ for ratio, r in designs.items():
 ax_zoom.axhline(0.95, color="0.4", ls="--", lw=1, label="95 % of the optimum (flat range: |)")
 ax_all.set_title("height along the stiffness (shaded: within 5 % of the optimum)")
 ax_all.set_xlabel("spring stiffness k [N/m]")
-ax_all.set_ylabel("steady foot clearance [cm]")
+ax_all.set_ylabel("steady hop height (foot clearance) [mm]")
 ax_zoom.set_title("near the optima: kinks")
 ax_zoom.set_xlabel("k - k* [N/m]")
 ax_zoom.set_ylabel("height / optimal height [-]")
@@ -297,7 +297,7 @@ k_best = best.design[K_PATH]
 at_best = periodic_orbit(model.with_spring(k_best, ratio))
 offsets = (-20.0, -5.0, 5.0, 20.0) if QUICK else (-40.0, -20.0, -5.0, -2.0, 2.0, 5.0, 20.0, 40.0)
 print(f"damping ratio {ratio:g}, optimum k* = {k_best:.1f} N/m")
-print(f"  {'k - k* [N/m]':>12} {'h [cm]':>8} {'dh/dk [um per N/m]':>18} {'bottoms out':>11} "
+print(f"  {'k - k* [N/m]':>12} {'h [mm]':>8} {'dh/dk [um per N/m]':>18} {'bottoms out':>11} "
       f"{'least stroke [mm]':>17}")
 for offset in (*[o for o in offsets if o < 0], 0.0, *[o for o in offsets if o > 0]):
     k = k_best + offset
@@ -309,7 +309,7 @@ for offset in (*[o for o in offsets if o < 0], 0.0, *[o for o in offsets if o > 
     bottoms = any(e.kind == "min_stop_contact" for e in last_hop)
     in_hop = (trial.time_s > apexes[-2]) & (trial.time_s <= apexes[-1])
     least = trial.states[in_hop, 1].min()
-    print(f"  {offset:>+12.1f} {100 * orbit.apex_height_m:>8.3f} "
+    print(f"  {offset:>+12.1f} {1000 * orbit.apex_height_m:>8.2f} "
           f"{1e6 * orbit.height_gradient[K_PATH]:>18.2f} {'yes' if bottoms else 'no':>11} "
           f"{1000 * least:>17.3f}")
 
@@ -324,7 +324,7 @@ for offset in (*[o for o in offsets if o < 0], 0.0, *[o for o in offsets if o > 
 fd_model = model.with_spring(1000.0, 0.10)
 fd_orbit = periodic_orbit(fd_model, gradient_fields=(K_PATH, THRESHOLD_PATH))
 print(f"k = 1000 N/m, 10 % damping: {fd_orbit.message}; h = "
-      f"{100 * fd_orbit.apex_height_m:.4f} cm")
+      f"{1000 * fd_orbit.apex_height_m:.3f} mm")
 print(f"  {'field':<30} {'step':>9} {'exact':>12} {'central FD':>12} {'rel. diff':>9}")
 for path, value, steps, unit in (
         (K_PATH, fd_model.spring.stiffness_N_m, (1.0, 5.0), "m per N/m"),
@@ -368,13 +368,13 @@ default_threshold = model.controller.flight_threshold_m
 print(f"two-variable design, {100 * ratio:g} % damping: {joint.status}, "
       f"{joint.evaluations} orbits, {joint.wall_time_s:.1f} s")
 print(f"  k* = {joint.design[K_PATH]:.1f} N/m, threshold* = "
-      f"{1000 * joint.design[THRESHOLD_PATH]:.2f} mm, h* = {100 * joint.height_m:.3f} cm")
+      f"{1000 * joint.design[THRESHOLD_PATH]:.2f} mm, h* = {1000 * joint.height_m:.2f} mm")
 print(f"  exact gradient there: dh/dk = {1e6 * joint.gradient[K_PATH]:.3g} um per N/m, "
       f"dh/dthreshold = {joint.gradient[THRESHOLD_PATH]:.3g} m per m")
 print(f"  flat range in k at the optimal threshold: {joint.flat_range[0]:.1f} .. "
       f"{joint.flat_range[1]:.1f} N/m")
 print(f"  stiffness only (threshold {1000 * default_threshold:g} mm): "
-      f"k* = {baseline.design[K_PATH]:.1f} N/m, h* = {100 * baseline.height_m:.3f} cm")
+      f"k* = {baseline.design[K_PATH]:.1f} N/m, h* = {1000 * baseline.height_m:.2f} mm")
 gain = joint.height_m / baseline.height_m - 1
 print(f"  the second variable gains {100 * gain:+.1f} % of height")
 assert joint.height_m >= baseline.height_m - 1e-6, "a larger design space cannot do worse"
@@ -388,22 +388,22 @@ for t in thresholds:
     profile[t] = design_for_ratio(problem, with_fields(model, {THRESHOLD_PATH: t}), ratio)
 profile = dict(sorted(profile.items()))
 print(f"stiffness-only optimum per flight threshold, {100 * ratio:g} % damping:")
-print(f"  {'threshold [mm]':>14} {'k* [N/m]':>8} {'h* [cm]':>8} {'status':>8}")
+print(f"  {'threshold [mm]':>14} {'k* [N/m]':>8} {'h* [mm]':>8} {'status':>8}")
 for t, r in profile.items():
-    print(f"  {1000 * t:>14.2f} {r.design[K_PATH]:>8.1f} {100 * r.height_m:>8.3f} {r.status:>8}")
+    print(f"  {1000 * t:>14.2f} {r.design[K_PATH]:>8.1f} {1000 * r.height_m:>8.2f} {r.status:>8}")
 top = max(profile.values(), key=lambda r: r.height_m)
-print(f"best profile point {100 * top.height_m:.3f} cm; two-variable optimum "
-      f"{100 * joint.height_m:.3f} cm")
+print(f"best profile point {1000 * top.height_m:.2f} mm; two-variable optimum "
+      f"{1000 * joint.height_m:.2f} mm")
 
 ts = np.array(list(profile))
 fig, (ax_h, ax_k) = plt.subplots(1, 2, figsize=(12, 4))
-ax_h.plot(1000 * ts, [100 * r.height_m for r in profile.values()], "o-",
+ax_h.plot(1000 * ts, [1000 * r.height_m for r in profile.values()], "o-",
           label="best over stiffness at a fixed threshold")
-ax_h.plot(1000 * joint.design[THRESHOLD_PATH], 100 * joint.height_m, "*", ms=14, color="C3",
+ax_h.plot(1000 * joint.design[THRESHOLD_PATH], 1000 * joint.height_m, "*", ms=14, color="C3",
           label="two-variable optimum")
-ax_h.axhline(100 * baseline.height_m, color="0.4", ls="--", lw=1,
+ax_h.axhline(1000 * baseline.height_m, color="0.4", ls="--", lw=1,
              label=f"stiffness only, threshold {1000 * default_threshold:g} mm")
-ax_h.set_ylabel("steady foot clearance [cm]")
+ax_h.set_ylabel("steady hop height (foot clearance) [mm]")
 ax_k.plot(1000 * ts, [r.design[K_PATH] for r in profile.values()], "o-",
           label="optimal stiffness at a fixed threshold")
 ax_k.plot(1000 * joint.design[THRESHOLD_PATH], joint.design[K_PATH], "*", ms=14, color="C3",

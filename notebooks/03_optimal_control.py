@@ -102,8 +102,8 @@ def percent(a, b):
 print(f"optimal hop: {hop.status} ({hop.message}), {hop.solver['iterations']} IPOPT iterations, "
       f"{hop.solver['wall_time_s']:.1f} s solve, {elapsed:.1f} s in all (replay included)")
 print(f"  {'':<28} {'optimal':>10} {'bang-bang':>10} {'change':>8}")
-print(f"  {'apex foot clearance [cm]':<28} {100 * hop.height_m:>10.3f} "
-      f"{100 * bang.apex_height_m:>10.3f} {percent(hop.height_m, bang.apex_height_m):>+7.2f}%")
+print(f"  {'apex foot clearance [mm]':<28} {1000 * hop.height_m:>10.2f} "
+      f"{1000 * bang.apex_height_m:>10.2f} {percent(hop.height_m, bang.apex_height_m):>+7.2f}%")
 print(f"  {'electrical energy/hop [J]':<28} {hop.energy_per_hop_J:>10.3f} "
       f"{bang.electrical_energy_per_hop_J:>10.3f} "
       f"{percent(hop.energy_per_hop_J, bang.electrical_energy_per_hop_J):>+7.2f}%")
@@ -114,9 +114,9 @@ print(f"  {'period [s]':<28} {hop.period_s:>10.4f} {bang.period_s:>10.4f}")
 print(f"  bang-bang orbit: {bang.status}")
 replayed = hop.replay
 print(f"replay ({len(replayed.apex_heights_m)} hops): mode {replayed.mode!r}, height "
-      f"{100 * replayed.height_m:.3f} cm ({percent(replayed.height_m, hop.height_m):+.2f} % "
+      f"{1000 * replayed.height_m:.2f} mm ({percent(replayed.height_m, hop.height_m):+.2f} % "
       f"from the prediction), first hop's energy {replayed.energy_per_hop_J:.3f} J")
-print("  replayed apexes [cm]: " + ", ".join(f"{100 * h:.3f}" for h in replayed.apex_heights_m))
+print("  replayed apexes [mm]: " + ", ".join(f"{1000 * h:.2f}" for h in replayed.apex_heights_m))
 
 # %% [markdown]
 # The phases of the hop: `hop.durations_s` has every phase's length, including the closed-form
@@ -191,7 +191,7 @@ for label, (t, volts, q1, q2, current), color, lw, style in curves:
     ax_v.plot(1000 * t, volts, drawstyle=style, color=color, lw=lw, label=label)
     ax_i.plot(1000 * t, current, color=color, lw=lw, label=label)
     ax_q.plot(1000 * t, 1000 * q2, color=color, lw=lw, label=label)
-    ax_h.plot(1000 * t, 100 * (q1 - q2), color=color, lw=lw, label=label)
+    ax_h.plot(1000 * t, 1000 * (q1 - q2), color=color, lw=lw, label=label)
 window = 1000 * np.array([stance.start_s - 0.01, stance.node_times_s[-1] + 0.01])
 for ax in (ax_v, ax_i, ax_q):
     ax.set_xlim(*window)
@@ -200,7 +200,7 @@ ax_q.axhline(1000 * model.controller.flight_threshold_m, color="0.5", ls=":", lw
 ax_v.set_ylabel("voltage [V]")
 ax_i.set_ylabel("coil current [A]")
 ax_q.set_ylabel("stroke $q_2$ [mm]")
-ax_h.set_ylabel("foot height $q_1 - q_2$ [cm]")
+ax_h.set_ylabel("foot height $q_1 - q_2$ [mm]")
 ax_h.set_title("the whole hop")
 ax_v.set_title("stance")
 for ax in axes.ravel():
@@ -209,8 +209,8 @@ for ax in axes.ravel():
 ax_v.legend(fontsize=8, loc="lower right")
 ax_q.legend(fontsize=8, loc="upper center")
 fig.suptitle(f"height-optimal profile at k = {model.spring.stiffness_N_m:g} N/m: "
-             f"{100 * hop.height_m:.2f} cm predicted, {100 * hop.replay.height_m:.2f} cm "
-             f"replayed; bang-bang {100 * bang.apex_height_m:.2f} cm", fontsize=10)
+             f"{1000 * hop.height_m:.1f} mm predicted, {1000 * hop.replay.height_m:.1f} mm "
+             f"replayed; bang-bang {1000 * bang.apex_height_m:.1f} mm", fontsize=10)
 fig.tight_layout()
 
 # %% [markdown]
@@ -236,16 +236,16 @@ flying = optimal_hop(model, dataclasses.replace(problem, flight_actuation=True),
                      replay_hops=REPLAY_HOPS)
 print(f"flight actuation: {flying.status}, {flying.solver['iterations']} iterations, "
       f"{time.perf_counter() - started:.1f} s")
-print(f"  height {100 * flying.height_m:.4f} cm vs {100 * hop.height_m:.4f} cm on the ground "
+print(f"  height {1000 * flying.height_m:.3f} mm vs {1000 * hop.height_m:.3f} mm on the ground "
       f"only: {1e6 * (flying.height_m - hop.height_m):+.1f} um "
       f"({percent(flying.height_m, hop.height_m):+.3f} %)")
 print(f"  energy per hop {flying.energy_per_hop_J:.3f} J vs {hop.energy_per_hop_J:.3f} J: "
       f"{flying.energy_per_hop_J - hop.energy_per_hop_J:+.3f} J; copper loss "
       f"{flying.copper_loss_per_hop_J:.3f} J vs {hop.copper_loss_per_hop_J:.3f} J")
 print(f"  replay ({len(flying.replay.apex_heights_m)} hops): {flying.replay.mode!r}, "
-      f"{100 * flying.replay.height_m:.3f} cm "
+      f"{1000 * flying.replay.height_m:.2f} mm "
       f"({percent(flying.replay.height_m, flying.height_m):+.2f} % from the prediction); "
-      "apexes [cm] " + ", ".join(f"{100 * h:.3f}" for h in flying.replay.apex_heights_m))
+      "apexes [mm] " + ", ".join(f"{1000 * h:.2f}" for h in flying.replay.apex_heights_m))
 down = next(p for p in flying.phases if p.name == "flight_down")
 print(f"  fall: V in [{down.voltages_V.min():.2f}, {down.voltages_V.max():.2f}] V, "
       f"least stroke {1000 * down.nodes[1].min():.2f} mm, stroke at touchdown "
@@ -271,8 +271,8 @@ frugal = optimal_hop(model, dataclasses.replace(problem, objective="energy"),
                      replay_hops=REPLAY_HOPS)
 print(f"energy-optimal hop: {frugal.status}, {frugal.solver['iterations']} iterations, "
       f"{time.perf_counter() - started:.1f} s")
-print(f"  height {100 * frugal.height_m:.4f} cm (required: the bang-bang orbit's "
-      f"{100 * bang.apex_height_m:.4f} cm)")
+print(f"  height {1000 * frugal.height_m:.3f} mm (required: the bang-bang orbit's "
+      f"{1000 * bang.apex_height_m:.3f} mm)")
 print(f"  {'':<28} {'optimal':>10} {'bang-bang':>10} {'change':>8}")
 print(f"  {'electrical energy/hop [J]':<28} {frugal.energy_per_hop_J:>10.3f} "
       f"{bang.electrical_energy_per_hop_J:>10.3f} "
@@ -287,11 +287,11 @@ print(f"  copper loss share of the energy: "
       f"{frugal.copper_loss_per_hop_J / frugal.energy_per_hop_J:.2f} (bang-bang "
       f"{bang.copper_loss_per_hop_J / bang.electrical_energy_per_hop_J:.2f})")
 print(f"  replay ({len(frugal.replay.apex_heights_m)} hops): {frugal.replay.mode!r}, "
-      f"{100 * frugal.replay.height_m:.3f} cm, first hop's energy "
+      f"{1000 * frugal.replay.height_m:.2f} mm, first hop's energy "
       f"{frugal.replay.energy_per_hop_J:.3f} J")
 
 # %%
-fig, (ax_v, ax_q) = plt.subplots(1, 2, figsize=(12, 4.2))
+fig, (ax_v, ax_q) = plt.subplots(1, 2, figsize=(12, 4.6), layout="constrained")
 for label, one, color in (("height-optimal", hop, "C0"), ("height-optimal, flight actuation",
                                                           flying, "C3"),
                           ("energy-optimal at the bang-bang height", frugal, "C4")):
@@ -303,13 +303,12 @@ ax_v.plot(1000 * t, volts, color="C2", lw=1, label="bang-bang orbit")
 ax_q.plot(1000 * t, 1000 * q2, color="C2", lw=1, label="bang-bang orbit")
 ax_v.set_ylabel("voltage [V]")
 ax_q.set_ylabel("stroke $q_2$ [mm]")
-ax_v.legend(fontsize=8, loc="lower right")
-ax_q.legend(fontsize=8, loc="lower left")
+fig.legend(*ax_v.get_legend_handles_labels(), loc="outside lower center", ncols=4,
+           fontsize=8)  # one legend for both panels, under them: off the curves
 for ax in (ax_v, ax_q):
     ax.set_xlabel("time from the apex [ms]")
     ax.grid(alpha=0.3)
 fig.suptitle("optimal profiles (predictions) and the bang-bang hop", fontsize=10)
-fig.tight_layout()
 
 # %% [markdown]
 # At the same height the energy-optimal profile draws about a fifth less energy than the
@@ -335,13 +334,13 @@ bang_design = design_for_ratio(problem_c, load_model(), 0.1)
 bang_time = time.perf_counter() - started
 print(f"joint design (spring + optimal profile): {joint.status}, "
       f"{joint.solver['iterations']} iterations, {joint_time:.1f} s")
-print(f"  k* = {joint.design[K_PATH]:.1f} N/m, height {100 * joint.height_m:.3f} cm, "
+print(f"  k* = {joint.design[K_PATH]:.1f} N/m, height {1000 * joint.height_m:.2f} mm, "
       f"energy {joint.energy_per_hop_J:.3f} J per hop")
 print(f"  replay ({len(joint.replay.apex_heights_m)} hops): {joint.replay.mode!r}, "
-      f"{100 * joint.replay.height_m:.3f} cm")
+      f"{1000 * joint.replay.height_m:.2f} mm")
 print(f"bang-bang co-design: {bang_design.status}, {bang_design.evaluations} orbits, "
       f"{bang_time:.1f} s")
-print(f"  k* = {bang_design.design[K_PATH]:.1f} N/m, height {100 * bang_design.height_m:.3f} cm, "
+print(f"  k* = {bang_design.design[K_PATH]:.1f} N/m, height {1000 * bang_design.height_m:.2f} mm, "
       f"energy {bang_design.energy_per_hop_J:.3f} J per hop")
 print(f"the joint design is {percent(joint.height_m, bang_design.height_m):+.2f} % higher than "
       f"the bang-bang co-design, and {percent(joint.height_m, hop.height_m):+.2f} % higher "
@@ -369,12 +368,12 @@ else:
                        replay_hops=REPLAY_HOPS)
     print(f"twice the intervals ({fine.solver['intervals']}): {fine.status}, "
           f"{fine.solver['iterations']} iterations, {time.perf_counter() - started:.1f} s")
-    print(f"  height {100 * fine.height_m:.4f} cm vs {100 * hop.height_m:.4f} cm: "
+    print(f"  height {1000 * fine.height_m:.3f} mm vs {1000 * hop.height_m:.3f} mm: "
           f"{percent(fine.height_m, hop.height_m):+.3f} %")
     print(f"  energy per hop {fine.energy_per_hop_J:.3f} J vs {hop.energy_per_hop_J:.3f} J: "
           f"{percent(fine.energy_per_hop_J, hop.energy_per_hop_J):+.2f} %")
-    print(f"  replay: {fine.replay.mode!r}, {100 * fine.replay.height_m:.4f} cm vs "
-          f"{100 * hop.replay.height_m:.4f} cm for the default grid")
+    print(f"  replay: {fine.replay.mode!r}, {1000 * fine.replay.height_m:.3f} mm vs "
+          f"{1000 * hop.replay.height_m:.3f} mm for the default grid")
 
 # %% [markdown]
 # In full mode the finer grid moves the predicted height by about 0.05 % and the energy per hop

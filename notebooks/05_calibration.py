@@ -14,8 +14,8 @@
 # %% [markdown]
 # # Calibration: measure, fit the model, design on the fitted model
 #
-# The paper's model says the best spring at 10 % damping is near 680 N/m and hops 4.1 cm; the
-# paper's hardware peaks near 600 N/m and hops 3.5 cm. The paper blames friction it did not
+# The paper's model says the best spring at 10 % damping is near 680 N/m and hops 41 mm; the
+# paper's hardware peaks near 600 N/m and hops 35 mm. The paper blames friction it did not
 # model. This notebook
 #
 # 1. calibrates a model step by step on a recorded run (here a run simulated from a model with
@@ -139,7 +139,7 @@ for label, h in curves.items():
 ax.errorbar([600], [35], xerr=[25], yerr=[2], fmt="o", color="k", capsize=3,
             label="paper's hardware (Sec. IV-C, V)")
 ax.set_xlabel("spring stiffness [N/m]")
-ax.set_ylabel("steady apex height [mm]")
+ax.set_ylabel("steady hop height (foot clearance) [mm]")
 ax.legend()
 plt.show()
 for label, h in curves.items():
