@@ -52,7 +52,8 @@ from .errors import InputError
 from .integration import PRECISE_TOLERANCES, Integration, prepared
 from .io import RunFolder, chosen_frame, shipped_file
 from .dynamics import model_shape
-from .model import DAMPING_FIELDS, Model, check_number_field, field_value, with_fields
+from .model import (DAMPING_FIELDS, Model, check_number_field, field_value, split_unit,
+                    with_fields)
 from .orbit import periodic_orbit
 from .schema import Config, check, read_config
 from .simulation import simulate
@@ -842,6 +843,16 @@ def calibrate(problem: CalibrationProblem, model: Model, *, problem_path: str | 
         curves=[c for b in blocks for c in _height_curves(b, fitted)] if curves else [])
 
 
+def _quantity_text(quantity: str, value: float) -> str:
+    """A residual's quantity and value for people, with its unit (lengths in mm):
+    ``height 33.78 mm``, ``stiffness 626.4 N/m``."""
+    name, unit, symbol = split_unit(quantity)
+    name = name.replace("_", " ")
+    if unit == "m":
+        return f"{name} {1000 * value:.4g} mm"
+    return f"{name} {value:.4g}" + (f" {symbol}" if unit else "")
+
+
 def _profile(problem: CalibrationProblem, model: Model, problem_path: str | Path | None,
              progress: Callable[[int], None] | None) -> list[dict[str, Any]]:
     """The fit refitted with the profile field held at each of its values."""
@@ -851,8 +862,8 @@ def _profile(problem: CalibrationProblem, model: Model, problem_path: str | Path
         sub = replace(problem, fields=tuple(f for f in problem.fields if f.path != held),
                       fixed=(*problem.fixed, FixedField(held, value, "profile")), profile=None)
         fit = calibrate(sub, model, problem_path=problem_path, progress=progress, curves=False)
-        text = ", ".join(f"{q} {v:.4g}" for q, v in zip(fit.residuals["quantity"],
-                                                       fit.residuals["fitted"]))
+        text = ", ".join(_quantity_text(q, v) for q, v in zip(fit.residuals["quantity"],
+                                                             fit.residuals["fitted"]))
         rows.append({held: value, "cost": fit.cost, "status": str(fit.status),
                      **{e.path: e.value for e in fit.estimates}, "fitted": text})
     return rows

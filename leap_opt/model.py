@@ -26,7 +26,8 @@ DAMPING_FIELDS = ("spring.damping_ratio", "spring.damping_N_s_m")
 #: in matplotlib's mathtext.
 UNIT_SUFFIXES = (("_N_s_m", "N s/m"), ("_V_s_m", "V s/m"), ("_m_s2", "m/s$^2$"),
                  ("_N_m", "N/m"), ("_N_A", "N/A"), ("_m_s", "m/s"), ("_ohm", "$\\Omega$"),
-                 ("_kg", "kg"), ("_V", "V"), ("_H", "H"), ("_m", "m"), ("_N", "N"))
+                 ("_kg", "kg"), ("_V", "V"), ("_A", "A"), ("_H", "H"), ("_m", "m"),
+                 ("_N", "N"))
 
 
 def split_unit(path: str) -> tuple[str, str, str]:
