@@ -34,6 +34,10 @@ if TYPE_CHECKING:  # the results' modules are the commands' to import, not the f
     from .sweep import SweepResult
 
 
+#: The steady hop's height, by one name in every figure: the foot's clearance at its apexes.
+HEIGHT_LABEL = "steady hop height (foot clearance) [mm]"
+
+
 def plot_simulation(result: SimulationResult, path: Path, zoom_s: float = 1.0) -> None:
     """Fig. 7-like: torso and foot height (top), commanded and actual coil force (bottom).
 
@@ -206,7 +210,7 @@ def _plot_curves(result: SweepResult, fig: Figure, ax: Axes) -> None:
         entries.append((Line2D([], [], ls="none", marker="x", color="0.3"), "failed points"))
     ax.set_ylim(bottom=0)
     ax.set_xlabel(field_label(fields[0]))
-    ax.set_ylabel("steady hop height (foot clearance) [mm]")
+    ax.set_ylabel(HEIGHT_LABEL)
     ax.grid(alpha=0.3)
     _outside_legend(fig, entries)
 
@@ -220,7 +224,7 @@ def _plot_map(result: SweepResult, fig: Figure, ax) -> None:
         heights[np.searchsorted(ys, p.values[1]), np.searchsorted(xs, p.values[0])] = \
             1000 * p.height_m if p.status == "ok" else np.nan
     mesh = ax.pcolormesh(xs, ys, heights, shading="nearest", cmap="viridis")
-    fig.colorbar(mesh, ax=ax, label="steady hop height (foot clearance) [mm]")
+    fig.colorbar(mesh, ax=ax, label=HEIGHT_LABEL)
     best = result.best()
     # white, outlined in black: seen on the map's bright end and in the legend's white box
     ax.plot([row[fields[0]] for row in best], [row[fields[1]] for row in best], "w.-", ms=5,
@@ -243,17 +247,18 @@ def _plot_samples(result: SweepResult, fig: Figure, ax) -> None:
             alpha=0.7, label=f"{heights.size} samples ({result.failures} failed)")
     if heights.size:
         q = {k: 1000 * v for k, v in d["quantiles_m"].items()}
-        for key, style in (("0.05", "--"), ("0.5", "-"), ("0.95", "--")):
-            ax.axvline(q[key], color="k", lw=1, ls=style,
-                       label=(f"5 / 50 / 95 % quantiles: {q['0.05']:.1f} / {q['0.5']:.1f} / "
-                              f"{q['0.95']:.1f} mm") if key == "0.5" else None)
+        ax.axvline(q["0.5"], color="k", lw=1, label=f"median {q['0.5']:.1f} mm")
+        for key in ("0.05", "0.95"):  # one legend entry, in the lines' own (dashed) style
+            ax.axvline(q[key], color="k", lw=1, ls="--",
+                       label=(f"5 and 95 % quantiles: {q['0.05']:.1f} and {q['0.95']:.1f} mm"
+                              if key == "0.05" else None))
     if "probability" in d:
         low, high = d["probability_95"]
         ax.axvline(1000 * d["required_height_m"], color="C3", lw=2,
                    label=f"required {1000 * d['required_height_m']:.1f} mm: reached by "
                          f"{100 * d['probability']:.1f} % ({100 * low:.1f} .. {100 * high:.1f} "
                          "%, 95 %)")
-    ax.set_xlabel("steady hop height (foot clearance) [mm]")
+    ax.set_xlabel(HEIGHT_LABEL)
     ax.set_ylabel("samples")
     ax.set_ylim(top=1.25 * ax.get_ylim()[1])  # room for the legend
     ax.legend(fontsize=8, loc="upper left")
@@ -321,7 +326,7 @@ def plot_codesign(codesign: Codesign, out: Path) -> None:
     if spans:
         curves.append((Patch(color="0.5", alpha=0.25), "within 5 % of the optimum"))
     ax.set_xlabel(field_label(path))
-    ax.set_ylabel("steady apex height (foot clearance) [mm]")
+    ax.set_ylabel(HEIGHT_LABEL)
     ax.set_ylim(bottom=0)
     laws = " and ".join(dict.fromkeys(
         "bang-bang law (periodic orbits)" if r.controller == "bang-bang"
@@ -333,39 +338,46 @@ def plot_codesign(codesign: Codesign, out: Path) -> None:
 
 
 def plot_optimal_hop(hop: OptimalHop, model: Model, path: Path) -> None:
-    """Voltage, current, stroke and heights over one hop (time from the apex): the optimal
-    profile (its nodes and closed-form flights), its open-loop replay in the simulator, and the
-    bang-bang orbit's hop."""
-    fig = Figure(figsize=(11, 7), layout="constrained")
+    """Voltage, current, stroke and foot height over one hop (time from the apex): the
+    optimal profile (its nodes and closed-form flights; IPOPT's last iterate, so named, when it
+    did not succeed), its open-loop replay in the simulator, and the bang-bang orbit's hop. One
+    legend, under the panels."""
+    fig = Figure(figsize=(11, 7.4), layout="constrained")
     axes = fig.subplots(2, 2, sharex=True).ravel()
     optimal = hop.trajectory(model)
-    curves = [("optimal (prediction)", optimal["time_s"], optimal["voltage_V"],
+    prediction = ("optimal (prediction)" if hop.success
+                  else f"IPOPT's last iterate ({hop.status}: not a solution)")
+    curves = [("prediction", optimal["time_s"], optimal["voltage_V"],
                np.vstack([optimal[k] for k in ("q1_m", "q2_m", "current_A")]), "steps-post")]
     n_profile = len(model.coil.force_constant_profile)
     v_row = len(PHYSICAL_NAMES) + n_profile + MODE_NAMES.index("voltage_V")
-    for label, run in (("optimal, replayed", hop.replay.run if hop.replay else None),
-                       ("bang-bang orbit", hop.bang_bang_hop)):
+    for kind, run in (("replay", hop.replay.run if hop.replay else None),
+                      ("bang-bang", hop.bang_bang_hop)):
         if run is None:
             continue
         t, x, p = run.time_s, run.states, run.params
-        first = t <= (hop.period_s if label.startswith("optimal") else t[-1])
-        curves.append((label, t[first], p[v_row, first], x[[0, 1, 4]][:, first], "default"))
-    looks = {"optimal (prediction)": ("C0", 2.4, "-"), "optimal, replayed": ("C1", 1.0, "--"),
-             "bang-bang orbit": ("C2", 1.0, "-")}  # the prediction broad, the replay over it
-    for label, t, volts, states, style in curves:
-        color, lw, ls = looks[label]
+        first = t <= (hop.period_s if kind == "replay" else t[-1])
+        curves.append((kind, t[first], p[v_row, first], x[[0, 1, 4]][:, first], "default"))
+    looks = {"prediction": (prediction, "C0", 2.4, "-"),  # broad, the replay over it
+             "replay": ("optimal, replayed" if hop.success else "last iterate, replayed", "C1",
+                        1.0, "--"),
+             "bang-bang": ("bang-bang orbit", "C2", 1.0, "-")}
+    for kind, t, volts, states, style in curves:
+        label, color, lw, ls = looks[kind]
         axes[0].plot(t, volts, drawstyle=style, color=color, lw=lw, ls=ls, label=label)
         axes[1].plot(t, states[2], color=color, lw=lw, ls=ls, label=label)
         axes[2].plot(t, 1000 * states[1], color=color, lw=lw, ls=ls, label=label)
         axes[3].plot(t, 1000 * (states[0] - states[1]), color=color, lw=lw, ls=ls, label=label)
-    labels = ("voltage [V]", "current [A]", "stroke $q_2$ [mm]",
-              "foot height [mm] (below 0: in the compliant ground)")
+    axes[3].axhline(0.0, color="0.4", lw=0.8, ls=":",
+                    label="the ground's surface (below it: the foot in the compliant ground)")
+    labels = ("voltage [V]", "current [A]", "stroke $q_2$ [mm]", "foot height $q_1 - q_2$ [mm]")
     for ax, label in zip(axes, labels):
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
     for ax in axes[2:]:
         ax.set_xlabel("time from the apex [s]")
-    axes[1].legend(fontsize=8, loc="lower left")
+    fig.legend(*axes[3].get_legend_handles_labels(), loc="outside lower center", ncols=4,
+               fontsize=8)  # under the panels, off the curves
     replayed = (f", replay {1000 * hop.replay.height_m:.2f} mm ({hop.replay.mode})"
                 if hop.replay else "")
     bang_bang = (f", bang-bang orbit {1000 * hop.bang_bang.apex_height_m:.2f} mm"
@@ -374,7 +386,6 @@ def plot_optimal_hop(hop: OptimalHop, model: Model, path: Path) -> None:
     fig.suptitle(f"{name}: {textwrap.fill(model.label, 110)}\nobjective {hop.objective} "
                  f"({hop.status}): apex {1000 * hop.height_m:.2f} mm{replayed}{bang_bang}; "
                  f"{hop.energy_per_hop_J:.2f} J per hop", fontsize=10)
-
     fig.savefig(path, dpi=110)
 
 
@@ -388,7 +399,7 @@ def plot_comparison(comparison: Comparison, path: Path) -> None:
     problem, rows = comparison.problem, comparison.rows
     cases = comparison.cases
     width = 0.8 / max(len(rows), 1)
-    markers = "osD^vP"
+    markers = "osD^vph8"  # open outlines all: stacked ones show through each other
     entries: list[tuple[Any, str]] = []
     for i, row in enumerate(rows):
         colour, marker = f"C{i}", markers[i % len(markers)]
@@ -404,11 +415,10 @@ def plot_comparison(comparison: Comparison, path: Path) -> None:
             band = row.nominal.height_m * np.array([1 - problem.recovery_tolerance,
                                                     1 + problem.recovery_tolerance])
             drop_ax.axhspan(*(1000 * band), color=colour, alpha=0.08)
-        # later markers smaller and on top, so that controllers at one point all show
+        # one size, hollow: controllers at one point show as outlines of different shapes
         energy_ax.plot(row.nominal.energy_per_hop_J, 1000 * row.nominal.height_m, marker,
-                       ms=16 - 1.6 * i, mfc="none", mew=2, color=colour, zorder=3 + i,
-                       clip_on=False)
-        entries.append((Line2D([], [], color=colour, marker=marker, mfc="none", mew=2, lw=1),
+                       ms=14, mfc="none", mew=1.8, color=colour, zorder=3, clip_on=False)
+        entries.append((Line2D([], [], color=colour, marker=marker, mfc="none", mew=1.8, lw=1),
                         row.name))
         if row.robustness:
             heights = [1000 * row.robustness[case] for case in cases]
@@ -428,9 +438,9 @@ def plot_comparison(comparison: Comparison, path: Path) -> None:
     for ax in (nominal_ax, drop_ax):
         ax.set_ylabel("foot apex height [mm]")
     energy_ax.set_xlabel("electrical energy per hop [J]")
-    energy_ax.set_ylabel("steady apex height [mm]")
+    energy_ax.set_ylabel(HEIGHT_LABEL)
     robust_ax.set_xticks(np.arange(len(cases)), cases)
-    robust_ax.set_ylabel("steady apex height [mm]")
+    robust_ax.set_ylabel(HEIGHT_LABEL)
     for ax in (nominal_ax, drop_ax, energy_ax, robust_ax):
         ax.grid(alpha=0.3)
     entries.append((Line2D([], [], color="0.3", lw=0.8, ls=":"), "nominal height (bars)"))
@@ -503,8 +513,12 @@ def plot_calibration(calibration: Calibration, path: Path) -> None:
                    fontsize=10)
     last.grid(alpha=0.3)
     last.legend(loc="upper left", bbox_to_anchor=(1.01, 1), fontsize=8)
-    _title(axes[0], f"{cal.problem.name}: {_short(status_text(cal.status, cal.message))}",
-           cal.fitted)
+    # the fitted model by its name and the model the fit started from: the fitted one may
+    # bear a shipped model's name (models/leap_hardware.yaml), and its label would list the
+    # differences from that file, not what the fit changed
+    axes[0].set_title(f"{cal.problem.name}: {_short(status_text(cal.status, cal.message))}\n"
+                      + textwrap.fill(f"{cal.fitted.name}, fitted from {cal.model.label}", 110),
+                      fontsize=9)
     fig.savefig(path, dpi=110)
 
 
@@ -529,7 +543,7 @@ def _calibration_heights(ax: Axes, cal: Calibration, name: str, kind: str,
         ax.plot(table["fitted"][k], 1000 * table["fitted"][h], "*", ms=11, color="C3",
                 label="fitted model's peak")
     ax.set_xlabel("spring stiffness [N/m]")
-    ax.set_ylabel("steady apex height [mm]")
+    ax.set_ylabel(HEIGHT_LABEL)
     ax.set_title(f"{Path(name).name}: {'steady heights' if kind == 'heights' else 'peak'}",
                  fontsize=10)
 
@@ -553,19 +567,19 @@ def _calibration_line(ax: Axes, cal: Calibration, name: str, table: dict[str, np
 
 
 def _calibration_profile(ax: Axes, cal: Calibration) -> None:
+    """The cost along the profiled field; the other fields' refitted values, per point, listed
+    in the legend (notes beside the points would cross the curve)."""
     held = cal.problem.profile.path
     values = [row[held] for row in cal.profile]
     ax.plot(values, [row["cost"] for row in cal.profile], "o-", color="C2",
             label="cost, the other fields refitted")
-    middle = 0.5 * (min(values) + max(values))
-    for row in cal.profile:
-        others = "\n".join(f"{p.rsplit('.', 1)[-1]} {v:.3g}" for p, v in cal.refitted(row))
-        left = row[held] <= middle  # notes point inwards, clear of the axes' edges
-        ax.annotate(others, (row[held], row["cost"]), textcoords="offset points",
-                    xytext=(4 if left else -4, 6), ha="left" if left else "right", fontsize=7)
     best = next(e.value for e in cal.estimates if e.path == held)
-    ax.axvline(best, color="C3", lw=0.8, ls="--", label=f"the fit: {best:.3g}")
-    ax.margins(y=0.25)  # room for the notes above the points
+    ax.axvline(best, color="C3", lw=0.8, ls="--",
+               label=f"the fit: {field_value_text(held, best)}")
+    ax.plot([], [], ls="none", label="refitted at each point:")
+    for row in cal.profile:
+        others = ", ".join(f"{p.rsplit('.', 1)[-1]} {v:.3g}" for p, v in cal.refitted(row))
+        ax.plot([], [], ls="none", label=f"  {field_value_text(held, row[held])}: {others}")
     ax.set_xlabel(field_label(held))
     ax.set_ylabel("cost (half the sum of\nsquared residuals)")
     ax.set_title(f"profile of the fit along {held}", fontsize=10)
