@@ -1,12 +1,17 @@
-"""Every notebook (``notebooks/*.py``, jupytext percent scripts) executes cleanly in a kernel.
+"""Every notebook (``notebooks/*.py``, jupytext percent scripts) executes cleanly in a kernel
+and finds what its text says it finds.
 
 Each script is converted with jupytext and run with nbclient in a fresh ``python3`` kernel, in
 quick mode (``LEAP_OPT_QUICK=1``) and with a temporary working directory so that nothing is
-written into the repository.
+written into the repository. After its last cell runs one more: the notebook's checks
+(:data:`CHECKS`), assertions on one or two of the results its text states, in its own kernel.
+Without jupytext or nbclient the tests skip, except under ``CI=true`` (CI installs the test
+extra, which has them): there they fail.
 """
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -14,8 +19,67 @@ import pytest
 NOTEBOOK_DIR = Path(__file__).resolve().parent.parent / "notebooks"
 NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("*.py"))
 
-jupytext = pytest.importorskip("jupytext")
-nbclient = pytest.importorskip("nbclient")
+#: Per notebook, code run after its last cell: what its text claims, as assertions on its
+#: variables (in quick mode: short trials, coarse grids, one damping ratio).
+CHECKS = {
+    "01_model_and_simulation": """
+# the energy books balance to the integration error
+assert abs(audit["residual_J"]) < 1e-3 * audit["electrical_in_J"], audit
+# the first touchdown at the tightest tolerances against the free fall's sqrt(2 h / g)
+assert abs(first.time_s - exact) < 1e-7, first.time_s - exact
+# the 10 % curve peaks near the paper's 600 N/m (the quick grid: 200, 560, 920, ... N/m)
+best = {row["spring.damping_ratio"]: row for row in sweep.best()}
+assert best[0.1]["spring.stiffness_N_m"] == 560.0, best
+""",
+    "02_codesign": """
+# stable orbits agree with the simulations to a fraction of a millimetre
+for (ratio, k), orbit in orbits.items():
+    if orbit.stable:
+        assert abs(orbit.apex_height_m - simulated[ratio, k]) < 1e-3, (ratio, k)
+# the 10 % optimum lies between 600 and 800 N/m, a kink: slopes of opposite sign
+optimum = designs[0.1]
+assert optimum.status == "optimal" and 600 < optimum.design[K_PATH] < 800, optimum
+assert optimum.slopes[0] > 0 > optimum.slopes[1], optimum.slopes
+# the exact gradient agrees with central differences (the last: the threshold, 0.2-mm step)
+assert abs(fd - exact) < 1e-2 * abs(exact), (fd, exact)
+# the flight threshold as a second variable raises the hop
+assert joint.height_m > baseline.height_m, (joint.height_m, baseline.height_m)
+""",
+    "03_optimal_control": """
+# the optimal profile hops higher than the bang-bang orbit, and its replay holds the height
+assert hop.status == "optimal" and hop.height_m > bang.apex_height_m
+assert hop.replay.mode == "open loop"
+assert abs(hop.replay.height_m / hop.height_m - 1) < 0.02
+# at the bang-bang height, the energy-optimal hop draws about a fifth less energy
+assert frugal.height_m > (1 - 1e-6) * bang.apex_height_m
+assert 0.1 < 1 - frugal.energy_per_hop_J / bang.electrical_energy_per_hop_J < 0.35
+# the joint spring and profile design beats the bang-bang co-design
+assert joint.height_m > bang_design.height_m
+""",
+    "04_controllers": """
+# sampling at 1 kHz through the paper's encoder costs nothing measurable (under 1 %)
+sampled = runs["1 kHz, encoder, voltages"].steady_state_height_m
+assert abs(sampled / continuous.steady_state_height_m - 1) < 0.01
+# the optimal profile hops highest, above the bang-bang law
+heights = {name: row.nominal.height_m for name, row in rows.items() if row.nominal}
+assert max(heights, key=heights.get).startswith("optimal"), heights
+assert heights["optimal-replay"] > heights["bang-bang"], heights
+""",
+    "05_calibration": """
+# the fitted hardware model hops lower than Table I's, near the paper's 35 mm at ~600 N/m
+best = {label: (springs[h.argmax()], h.max()) for label, h in curves.items()}
+assert best["hardware (fitted)"][1] < best["default (Table I)"][1], best
+assert 550 <= best["hardware (fitted)"][0] <= 700, best
+assert abs(best["hardware (fitted)"][1] - 0.035) < 0.003, best
+""",
+}
+
+if os.environ.get("CI") != "true":  # CI installs the test extra: there they must run
+    pytest.importorskip("jupytext")
+    pytest.importorskip("nbclient")
+import jupytext  # noqa: E402
+import nbclient  # noqa: E402
+import nbformat  # noqa: E402
 
 
 def _stderr_text(nb) -> str:
@@ -23,6 +87,11 @@ def _stderr_text(nb) -> str:
     return "".join(output.get("text", "") for cell in nb.cells if cell.cell_type == "code"
                    for output in cell.get("outputs", [])
                    if output.get("output_type") == "stream" and output.get("name") == "stderr")
+
+
+def test_every_notebook_has_its_checks() -> None:
+    # an empty glob (a moved folder) would leave the test below with nothing to run
+    assert [p.stem for p in NOTEBOOKS] == sorted(CHECKS), (NOTEBOOK_DIR, NOTEBOOKS)
 
 
 @pytest.mark.slow
@@ -33,12 +102,13 @@ def test_notebook_executes(path: Path, tmp_path: Path, monkeypatch: pytest.Monke
     monkeypatch.setenv("MPLBACKEND", "Agg")
 
     nb = jupytext.read(path)
+    nb.cells.append(nbformat.v4.new_code_cell(CHECKS[path.stem]))
     client = nbclient.NotebookClient(nb, timeout=300, kernel_name="python3",
                                      resources={"metadata": {"path": str(tmp_path)}})
-    client.execute()  # raises CellExecutionError naming the failing cell
+    client.execute()  # raises CellExecutionError naming the failing cell (or check)
 
     code_cells = [cell for cell in nb.cells if cell.cell_type == "code"]
-    assert code_cells, f"{path.name} has no code cells"
+    assert len(code_cells) > 1, f"{path.name} has no code cells"
     errors = [output for cell in code_cells for output in cell.outputs
               if output.get("output_type") == "error"]
     assert not errors
