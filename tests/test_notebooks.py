@@ -57,13 +57,18 @@ assert 0.1 < 1 - frugal.energy_per_hop_J / bang.electrical_energy_per_hop_J < 0.
 assert joint.height_m > bang_design.height_m
 """,
     "04_controllers": """
-# sampling at 1 kHz through the paper's encoder costs nothing measurable (under 1 %)
-sampled = runs["1 kHz, encoder, voltages"].steady_state_height_m
-assert abs(sampled / continuous.steady_state_height_m - 1) < 0.01
-# the optimal profile hops highest, above the bang-bang law
-heights = {name: row.nominal.height_m for name, row in rows.items() if row.nominal}
-assert max(heights, key=heights.get).startswith("optimal"), heights
-assert heights["optimal-replay"] > heights["bang-bang"], heights
+# the optimal profile hops highest, about 14 % above the bang-bang law, for about 4 % more
+# energy per hop (quick mode: 13 % and 4 %)
+nominal = {name: row.nominal for name, row in rows.items() if row.nominal}
+assert max(nominal, key=lambda name: nominal[name].height_m) == "optimal-replay", nominal
+optimal, bang_bang = nominal["optimal-replay"], nominal["bang-bang"]
+assert 0.10 < optimal.height_m / bang_bang.height_m - 1 < 0.18
+assert 0.0 < optimal.energy_per_hop_J / bang_bang.energy_per_hop_J - 1 < 0.08
+# tracking keeps the mismatched heights closer to the nominal than the open-loop replay
+error = {name: np.mean([abs(h - rows[name].nominal.height_m)
+                        for h in rows[name].robustness.values()])
+         for name in ("optimal-replay", "optimal-tracking")}
+assert error["optimal-tracking"] < error["optimal-replay"], error
 """,
     "05_calibration": """
 # the fitted hardware model hops lower than Table I's, near the paper's 35 mm at ~600 N/m
