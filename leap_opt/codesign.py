@@ -381,7 +381,8 @@ def _least_energy(evaluate: _Evaluator, problem: CodesignProblem, first: DesignV
     if not intervals:
         x, _, _ = _highest(evaluate, dataclasses.replace(problem, design=(first,)), first,
                            fixed, grid, heights)
-        return x, Status.INFEASIBLE, (f"the highest steady hop is {evaluate.height(x):.4g} m, "
+        return x, Status.INFEASIBLE, (f"the highest steady hop is "
+                                      f"{1000 * evaluate.height(x):.2f} mm, "
                                       f"at {first.path} = {x[0]:.6g}")
     candidates = []
     for a, b in intervals:

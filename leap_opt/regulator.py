@@ -121,12 +121,13 @@ def design_apex_regulator(model: Model, requested_height_m: float,
 
     highest = height(supply)
     if not requested_height_m < highest:
-        raise InfeasibleError(f"requested height {requested_height_m:g} m is out of reach: the "
-                         f"bang-bang law at {supply:g} V hops {highest:.4g} m")
+        raise InfeasibleError(f"requested height {1000 * requested_height_m:.4g} mm is out of "
+                              f"reach: the bang-bang law at {supply:g} V hops "
+                              f"{1000 * highest:.2f} mm")
     lowest = 0.3 * supply
     if height(lowest) > requested_height_m:
-        raise InfeasibleError(f"requested height {requested_height_m:g} m is below what "
-                         f"{lowest:g} V gives ({height(lowest):.4g} m)")
+        raise InfeasibleError(f"requested height {1000 * requested_height_m:.4g} mm is below "
+                              f"what {lowest:g} V gives ({1000 * height(lowest):.2f} mm)")
     nominal = brentq(lambda v: height(v) - requested_height_m, lowest, supply, xtol=1e-6)
     orbit = periodic_orbit(with_fields(model, {_VOLTAGE_FIELD: nominal}),
                            gradient_fields=(_VOLTAGE_FIELD,), integration=integration)

@@ -121,7 +121,7 @@ def test_energy_objective_finds_the_cheapest_design_that_reaches_the_height():
     too_high = design_for_ratio(dataclasses.replace(problem, required_height_m=0.2), model,
                                 0.10)
     assert too_high.status == Status.INFEASIBLE
-    assert too_high.message.startswith("the highest steady hop is 0.041")
+    assert too_high.message.startswith("the highest steady hop is 41.")  # mm
 
 
 def _run(*args: str, cwd: Path) -> subprocess.CompletedProcess:

@@ -116,7 +116,7 @@ def test_a_failed_design_is_listed_and_the_others_run(model):
     rows = compare_controllers(problem, model, problem_path=path).rows
     assert rows[0].status == "ok" and rows[0].nominal.height_m > 0
     assert rows[1].status == Status.INFEASIBLE
-    assert rows[1].message.startswith("requested height 1 m is out of reach")
+    assert rows[1].message.startswith("requested height 1000 mm is out of reach")
     assert rows[1].nominal is None
 
 
@@ -168,7 +168,7 @@ def test_cli_writes_the_comparison(tmp_path, write_yaml):
      "--target-height: no controller compared uses it"),
     (["--sample-rate", "0"], 2, "argument --sample-rate: must be a finite number > 0"),
     (["--controllers", "apex-regulator", "--target-height", "1"], 1,
-     "apex-regulator: infeasible: requested height 1 m is out of reach"),
+     "apex-regulator: infeasible: requested height 1000 mm is out of reach"),
 ])
 def test_cli_bad_input(tmp_path, args, status, message):
     proc = run("compare-controllers", *args, "--out", str(tmp_path / "x"), cwd=tmp_path)
