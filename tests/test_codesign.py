@@ -43,6 +43,11 @@ def test_a_codesign_as_tables_and_a_report(default_codesign):
     assert list(results["status"]) == ["optimal"] * 3
     np.testing.assert_array_equal(results["spring.stiffness_N_m"],
                                   [r.design["spring.stiffness_N_m"] for r in default_codesign])
+    # every column carries its unit: the height's derivatives in m per N/m (per (N/m)^2)
+    assert {"dheight_d_spring.stiffness_m_per_N_m", "curvature_m_per_N_m_squared",
+            "left_slope_m_per_N_m", "right_slope_m_per_N_m", "flat_min_spring.stiffness_N_m",
+            "flat_max_spring.stiffness_N_m"} <= set(results.columns)
+    assert np.all(results["flat_min_spring.stiffness_N_m"] < results["spring.stiffness_N_m"])
     points = default_codesign.to_pandas("points")
     assert len(points) == sum(len(r.points) for r in default_codesign)
     # no evaluated design beats an optimum (measured: the optimum is the best of them)
@@ -129,16 +134,16 @@ def test_energy_objective_finds_the_cheapest_design_that_reaches_the_height():
     too_high = design_for_ratio(dataclasses.replace(problem, required_height_m=0.2), model,
                                 0.10)
     assert too_high.status == Status.INFEASIBLE
-    # a regression guard, not an oracle: this model's highest hop at 10 % (measured 0.04116 m)
-    assert too_high.message.startswith("the highest steady hop is 0.041")
+    # a regression guard, not an oracle: this model's highest hop at 10 % (measured 41.16 mm)
+    assert too_high.message.startswith("the highest steady hop is 41.")
     # the oracle: the orbit at the spring it names hops as high as it says, and the springs
     # 10 N/m either side hop lower
-    found = re.fullmatch(r"the highest steady hop is ([0-9.]+) m, at spring\.stiffness_N_m = "
+    found = re.fullmatch(r"the highest steady hop is ([0-9.]+) mm, at spring\.stiffness_N_m = "
                          r"([0-9.]+)", too_high.message)
     assert found, too_high.message
     spring = float(found[2])
     orbit = periodic_orbit(model.with_spring(spring, 0.10))
-    assert f"{orbit.apex_height_m:.4g}" == found[1]
+    assert f"{1000 * orbit.apex_height_m:.2f}" == found[1]
     for other in (spring - 10, spring + 10):
         assert periodic_orbit(model.with_spring(other, 0.10)).apex_height_m < orbit.apex_height_m
 
