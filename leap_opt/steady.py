@@ -5,11 +5,12 @@ orbits' fallback, ``compare-controllers``) and every orbit's.
 **Hops and ground bounces.** A lift-off whose foot apex clears the ground by less than the
 model's ``min_hop_clearance_m`` (:data:`MIN_HOP_CLEARANCE_M`, 0.25 mm, by default: under one
 count of the paper's rail encoder read in quadrature, 1 / (4 x 788 counts/m) = 0.32 mm) is a
-*ground bounce*: the foot barely leaves the compliant ground, and the rail encoder would not
-see it. (The default lies between the low apexes of Fig. 4's period-2 points, 0.28-0.45 mm
-where they are hops, 0.12-0.19 mm where they are bounces, so that integration error does not
-move a point from one side to the other.) A bounce is counted and reported as such, and no steady value averages it: a soft spring
-whose apexes alternate 14.8 mm and 0.005 mm hops 14.8 mm, with a bounce between hops.
+*ground bounce*: the foot barely leaves the compliant ground, and the rail encoder would not see
+it. (The default lies between the low apexes of Fig. 4's period-2 points, 0.28-0.45 mm where
+they are hops, 0.12-0.19 mm where they are bounces, so that integration error does not move a
+point from one side to the other.) A bounce is counted and reported as such, and no steady value
+averages it: a soft spring whose apexes alternate 14.8 mm and 0.005 mm hops 14.8 mm, with a
+bounce between hops.
 
 **Whole periods.** The steady values are taken over the hops of a run's second half, in whole
 periods of the hops' pattern: where their apexes alternate high and low (a period-2 hop: the

@@ -9,11 +9,11 @@ normal or lognormal, each seeded), at random or as a Latin hypercube. The paper'
 
 Every point is a model with those fields set; its steady hop is found by a ``duration_s``
 simulation (the mean apex of the hops over its second half, as the paper, in whole periods and
-without ground bounces: :mod:`leap_opt.steady`) or as the periodic orbit (``method: orbit``:
-of one hop, or of two where soft springs alternate a high and a low hop; the simulation where
-there is neither, its ``method`` saying why: an unstable orbit, or none converged), with the
-energy per hop and the period, and for orbits the largest Floquet multiplier. A point that fails (an invalid sample, a solver
-failure) is recorded with its status and the study carries on.
+without ground bounces: :mod:`leap_opt.steady`) or as the periodic orbit (``method: orbit``: of
+one hop, or of two where soft springs alternate a high and a low hop; the simulation where there
+is neither, its ``method`` saying why: an unstable orbit, or none converged), with the energy
+per hop and the period, and for orbits the largest Floquet multiplier. A point that fails (an
+invalid sample, a solver failure) is recorded with its status and the study carries on.
 
 Points run in batches on worker processes or a Dask cluster (:mod:`leap_opt.pool`); a batch is
 the same whatever runs it, and so are its results, bit for bit. Orbits are continued along
