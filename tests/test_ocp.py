@@ -120,7 +120,7 @@ def test_unreachable_height_is_infeasible(model, problem):
                                                  required_height_m=0.5), replay_hops=0)
     assert hop.status == "infeasible"
     assert not hop.success
-    assert "0.5 m" in hop.message
+    assert hop.message == "no hop reaches 500.00 mm"
 
 
 @pytest.mark.parametrize("x0", [[0.0635, 0.0635, -0.9, 0.0, 0.0, 0.0, 0.0],  # landing
