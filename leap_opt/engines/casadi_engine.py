@@ -28,6 +28,7 @@ back") whenever an output interval spans more than one step, and IDAS ignores th
 
 from __future__ import annotations
 
+import math
 from functools import cached_property
 from typing import Any
 
@@ -35,12 +36,31 @@ import casadi as ca
 import numpy as np
 
 from ..controllers import Controller
-from ..dynamics import ModelShape
+from ..dynamics import STATE_NAMES, ModelShape
 from ..errors import SolverError, interruptible
 from ..hybrid import (FIRE_TOL, HybridRun, HybridSolver, HybridState, Lift, Segment, _Buffered,
                       _PendingLift)
 from ..model import Model
 
+def tolerance_scale(n: int) -> float:
+    """What the tolerances are multiplied by for an integrator of ``n`` components, so that
+    they hold for the hopper's five states as the compiled engine's do (its driver's
+    ``tolerance_scale``).
+
+    SUNDIALS's error test is a root-mean-square norm over all ``n`` components; the energy
+    integrals (their errors small against rtol times their size) and IDAS's masked
+    accelerations would loosen the test on the state by ``sqrt(n / 5)``. Scaling both
+    tolerances by ``sqrt(5 / n)`` keeps the state's share of the norm that of a five-state
+    integrator's.
+    """
+    return math.sqrt(len(STATE_NAMES) / n)
+
+
+#: The share of the asked absolute tolerance this engine integrates to. At the same scaled
+#: tolerances it is the less accurate engine (rtol 1e-4, atol 1e-5: the steady height of the
+#: default model 0.10 % low against 0.02 % for the compiled engine); a tenth of the atol
+#: brings it to 0.06 % (``benchmarks/bench_accuracy.py``).
+ATOL_SHARE = 0.1
 _SCAN_POINTS = 64  # points per scan of the interpolant when locating a crossing
 _FIRST_STEP = 1e-4  # of a segment's span: the sensitivity integrator's first step
 
@@ -58,8 +78,7 @@ class CasadiSolver(HybridSolver):
                                        ("x", "p"), ("g",))
         self.scan_guards = _Buffered(values.map("scan_guards", "serial", _SCAN_POINTS, [1], []),
                                      ("x", "p"), ("g",))
-        opts: dict[str, Any] = {"abstol": settings.atol, "reltol": settings.rtol,
-                                "max_num_steps": settings.max_steps,
+        opts: dict[str, Any] = {"max_num_steps": settings.max_steps,
                                 "disable_internal_warnings": True}
         if settings.method == "cvodes":
             dae = dyn.ode_form()
@@ -73,6 +92,8 @@ class CasadiSolver(HybridSolver):
             self.accelerations = _Buffered(
                 ca.Function("a", [dyn.xe, dyn.p], [ca.vertcat(*dyn.accelerations)], ["x", "p"],
                             ["a"]), ("x", "p"), ("a",))
+        scale = tolerance_scale(dae["x"].numel() + (dae["z"].numel() if "z" in dae else 0))
+        opts.update(abstol=scale * ATOL_SHARE * settings.atol, reltol=scale * settings.rtol)
         # time is scaled by the last parameter, so that one built integrator serves windows of
         # any length; its points sit at equal fractions of the window
         span = ca.SX.sym("span")
