@@ -98,7 +98,8 @@ class _Run(ctypes.Structure):
         ("t0", ctypes.c_double), ("t_stop", ctypes.c_double), ("out_dt", ctypes.c_double),
         ("apex_return_after", ctypes.c_double), ("law_voltage", ctypes.c_double),
         ("law", ctypes.c_int), ("hear", ctypes.c_int), ("out_cap", ctypes.c_int),
-        ("ev_cap", ctypes.c_int), ("seg_cap", ctypes.c_int), ("max_events", ctypes.c_long),
+        ("ev_cap", ctypes.c_int), ("seg_cap", ctypes.c_int), ("resume", ctypes.c_int),
+        ("max_events", ctypes.c_long),
         ("x", _double_p), ("p", _double_p), ("out_t", _double_p), ("out_x", _double_p),
         ("out_seg", _int_p), ("ev_t", _double_p), ("ev_value", _double_p), ("ev_kind", _int_p),
         ("seg_t0", _double_p), ("seg_t1", _double_p), ("seg_x0", _double_p),
@@ -321,11 +322,12 @@ class CompiledSolver(HybridSolver):
         record.add_point(t, x, -1)
         branches = [(0, state.branch)]  # the Python controller's branch from each segment on
         switch_at = controller.next_time_event(state.branch)
+        r.resume = 0  # the first call starts the integrator
         while t < duration * (1 - 1e-15):
             t_stop = min(duration, switch_at)
             decided: list[Event] = []
             if t_stop - t <= 1e-12 * max(1.0, t):  # a clock event now: nothing to integrate
-                t, status = t_stop, _END
+                t, status, r.resume = t_stop, _END, 0
             else:
                 record.reserve(int((t_stop - t) / output_interval_s) + 2)
                 record.x[:] = x
@@ -334,6 +336,7 @@ class CompiledSolver(HybridSolver):
                 r.apex_return_after = 0.0 if stop_at_apex else (
                     pending.lift.after_s if pending.lift is not None else math.inf)
                 status = self.library.leap_run(self.session, ctypes.byref(r))
+                r.resume = int(status == _END)  # the integrator is where it stopped, in p
                 self.calls += 1
                 if status == _ERROR:
                     raise SolverError(f"{self.settings.method} failed: {self._message()}")
@@ -351,6 +354,15 @@ class CompiledSolver(HybridSolver):
                                     state.branch)
             elif status == _END and t >= switch_at * (1 - 1e-15):
                 state = self.apply_clock(model, controller, t, state, decided)
+                if r.resume and np.array_equal(
+                        self.mode_parameters(model, controller, state, physical), p):
+                    # the same mode goes on (a sampled loop holding its voltage): the
+                    # integrator continues without a restart (see the driver's resume)
+                    if state.branch != branches[-1][1]:
+                        branches.append((r.n_seg, state.branch))
+                    switch_at = controller.next_time_event(state.branch)
+                    continue
+                r.resume = 0
             else:  # the end, full buffers, or an apex with nothing to do: the driver recorded it
                 if apex and stop_at_apex:
                     break

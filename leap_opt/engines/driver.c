@@ -105,6 +105,7 @@ typedef struct {
   int* roots;
   char message[600];
   long steps, rhs_evals, jac_evals, guard_evals, error_test_failures, convergence_failures;
+  long counted[6]; /* the solver's own counters already summed since its last restart */
   /* the sensitivity solver (CVODES on the state, NS, or on it with its energy integrals, NE) */
   void* smem;
   N_Vector sy;
@@ -121,6 +122,7 @@ typedef struct {
   /* in */
   double t0, t_stop, out_dt, apex_return_after, law_voltage;
   int law, hear, out_cap, ev_cap, seg_cap;
+  int resume; /* go on where the last run stopped (x and p unchanged): no restart */
   long max_events;
   double* x; /* NE: the state at t0 on entry, at run->t on return */
   double* p; /* np: the mode at t0 on entry, the one in force at run->t on return */
@@ -588,23 +590,30 @@ LEAP_API void leap_statistics(Session* s, long* out)
 
 static void collect_statistics(Session* s)
 {
-  long v = 0;
+  long v[6] = {0};
   if (s->method == METHOD_CVODES) {
-    if (!CVodeGetNumSteps(s->mem, &v)) s->steps += v;
-    if (!CVodeGetNumRhsEvals(s->mem, &v)) s->rhs_evals += v;
-    if (!CVodeGetNumJacEvals(s->mem, &v)) s->jac_evals += v;
-    if (!CVodeGetNumGEvals(s->mem, &v)) s->guard_evals += v;
-    if (!CVodeGetNumErrTestFails(s->mem, &v)) s->error_test_failures += v;
-    if (!CVodeGetNumNonlinSolvConvFails(s->mem, &v)) s->convergence_failures += v;
+    CVodeGetNumSteps(s->mem, &v[0]);
+    CVodeGetNumRhsEvals(s->mem, &v[1]);
+    CVodeGetNumJacEvals(s->mem, &v[2]);
+    CVodeGetNumGEvals(s->mem, &v[3]);
+    CVodeGetNumErrTestFails(s->mem, &v[4]);
+    CVodeGetNumNonlinSolvConvFails(s->mem, &v[5]);
   } else {
-    if (!IDAGetNumSteps(s->mem, &v)) s->steps += v;
-    if (!IDAGetNumResEvals(s->mem, &v)) s->rhs_evals += v;
-    if (!IDAGetNumJacEvals(s->mem, &v)) s->jac_evals += v;
-    if (!IDAGetNumGEvals(s->mem, &v)) s->guard_evals += v;
-    if (!IDAGetNumErrTestFails(s->mem, &v)) s->error_test_failures += v;
-    if (!IDAGetNumNonlinSolvConvFails(s->mem, &v)) s->convergence_failures += v;
+    IDAGetNumSteps(s->mem, &v[0]);
+    IDAGetNumResEvals(s->mem, &v[1]);
+    IDAGetNumJacEvals(s->mem, &v[2]);
+    IDAGetNumGEvals(s->mem, &v[3]);
+    IDAGetNumErrTestFails(s->mem, &v[4]);
+    IDAGetNumNonlinSolvConvFails(s->mem, &v[5]);
+  }
+  long* total[6] = {&s->steps, &s->rhs_evals, &s->jac_evals, &s->guard_evals,
+                    &s->error_test_failures, &s->convergence_failures};
+  for (int i = 0; i < 6; i++) {
+    if (v[i] >= s->counted[i]) *total[i] += v[i] - s->counted[i];
+    s->counted[i] = v[i];
   }
 }
+
 
 /* (Re)start the integrator at (t, xe) in the mode s->p, to stop at t_stop.
  *
@@ -615,6 +624,7 @@ static void collect_statistics(Session* s)
  * of 1e-4). */
 static int restart(Session* s, double t, const double* xe, double t_stop)
 {
+  memset(s->counted, 0, sizeof s->counted); /* the solver's counters start again */
   double* y = N_VGetArrayPointer(s->y);
   memcpy(y, xe, NS * sizeof(double));
   for (int i = NS; i < NE; i++) {
@@ -637,6 +647,16 @@ static int restart(Session* s, double t, const double* xe, double t_stop)
     if (!flag) flag = IDASetStopTime(s->mem, t_stop);
   }
   return flag;
+}
+
+/* Go on from where the integrator stopped, in the same mode, to a new stop time: at a clock
+ * event that changed nothing (a sampled loop holding its voltage). A restart there would cost
+ * a first-order start every sample; at 1 kHz those starts biased the sampled bang-bang law's
+ * steady height by -1.8 % at rtol 1e-4, atol 1e-5 (benchmarks/bench_accuracy.py). */
+static int resume(Session* s, double t_stop)
+{
+  return s->method == METHOD_CVODES ? CVodeSetStopTime(s->mem, t_stop)
+                                    : IDASetStopTime(s->mem, t_stop);
 }
 
 /* The state with its energy integrals from the run since the mode began. */
@@ -768,7 +788,7 @@ LEAP_API int leap_run(Session* s, Run* r)
   int status = STATUS_END, stalled = 0;
   double last_event = -INFINITY;
 
-  int flag = restart(s, t, xe, r->t_stop);
+  int flag = r->resume ? resume(s, r->t_stop) : restart(s, t, xe, r->t_stop);
   if (flag) { collect_statistics(s); return fail(s, "re-initialisation", flag); }
   open_segment(s, r, t, xe);
   /* the output grid: multiples of out_dt after t0, interpolated inside the steps */
