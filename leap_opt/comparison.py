@@ -66,7 +66,8 @@ DEFAULT_PROBLEM = shipped_file("problems", "compare_controllers.yaml")
 MISMATCH_FIELDS = {"m1": "torso_mass_kg", "b": "spring.damping_N_s_m",
                    "Kf": "coil.force_constant_N_A"}
 #: What a run reports per controller (attributes of :class:`RunMetrics`, in table order).
-METRICS = ("height_m", "period_s", "energy_per_hop_J", "copper_loss_per_hop_J",
+METRICS = ("height_m", "height_min_m", "height_max_m", "period_s", "energy_per_hop_J",
+           "copper_loss_per_hop_J",
            "mechanical_work_per_hop_J", "efficiency", "peak_current_A", "rms_current_A",
            "force_tracking_error_N")
 
@@ -96,7 +97,9 @@ class ComparisonProblem(Config):
     :data:`REGULATOR_HEIGHT_SHARE` of the bang-bang orbit's); ``optimal_problem`` an
     optimal-hop problem file relative to this one (the shipped one when null); ``integrator``
     how the runs integrate (the designs' orbits use its engine with their own tolerances);
-    ``model`` a model file relative to this one (``--model`` overrides it)."""
+    ``sample_phases`` how many nominal runs a sampled loop gets, its samples shifted by equal
+    fractions of a period (:func:`sample_phases`); ``model`` a model file relative to this one
+    (``--model`` overrides it)."""
 
     name: str
     controllers: tuple[str, ...] = field(default=CONTROLLER_NAMES,
@@ -109,6 +112,7 @@ class ComparisonProblem(Config):
     mismatch: float = field(default=0.2, metadata=check(gt=0, lt=1))
     drop_factor: float = field(default=2.0, metadata=check(gt=1))
     recovery_tolerance: float = field(default=0.05, metadata=check(gt=0, lt=1))
+    sample_phases: int = field(default=8, metadata=check(ge=1))
     integrator: Integration = field(default_factory=Integration)
     model: str | None = None
 
@@ -121,7 +125,9 @@ def load_comparison_problem(path: str | Path | None = None) -> tuple[ComparisonP
 @dataclass(frozen=True)
 class RunMetrics:
     """What one simulated run of a controller gave (see the module docstring for how each
-    value is taken; NaN where the run has too few steady hops)."""
+    value is taken; NaN where the run has too few steady hops), or the mean of a sampled
+    loop's runs over its sample phases (:func:`phase_mean`): then ``phase_heights_m`` are
+    their steady heights [m] and the apexes are those of the first phase's run."""
 
     height_m: float
     period_s: float
@@ -133,6 +139,22 @@ class RunMetrics:
     force_tracking_error_N: float
     apex_times_s: np.ndarray
     apex_heights_m: np.ndarray
+    phase_heights_m: tuple[float, ...] = ()
+
+    @property
+    def phases(self) -> int:
+        """The runs averaged (1 for one run)."""
+        return max(len(self.phase_heights_m), 1)
+
+    @property
+    def height_min_m(self) -> float:
+        """The lowest steady height of the runs averaged [m]."""
+        return min(self.phase_heights_m, default=self.height_m)
+
+    @property
+    def height_max_m(self) -> float:
+        """The highest steady height of the runs averaged [m]."""
+        return max(self.phase_heights_m, default=self.height_m)
 
     @property
     def efficiency(self) -> float:
@@ -183,6 +205,39 @@ def run_metrics(result: SimulationResult, controller: Controller) -> RunMetrics:
                       mechanical_work_per_hop_J=work,
                       peak_current_A=float(np.abs(current[i0:i1 + 1]).max()), rms_current_A=rms,
                       force_tracking_error_N=tracking, apex_times_s=times, apex_heights_m=heights)
+
+
+#: The figures :func:`phase_mean` averages.
+_AVERAGED = ("height_m", "period_s", "energy_per_hop_J", "copper_loss_per_hop_J",
+             "mechanical_work_per_hop_J", "peak_current_A", "rms_current_A",
+             "force_tracking_error_N")
+
+
+def phase_mean(runs: Sequence[RunMetrics]) -> RunMetrics:
+    """The mean of a sampled loop's runs at several sample phases: every figure averaged,
+    the range of the steady heights kept, the first run's apexes.
+
+    A loop that decides on quantised samples is not a smooth function of the state: an error
+    of a few micrometres flips an encoder count and moves a switch by a sample, and the steady
+    height of one run then depends on where the samples fall (at 1 kHz on the paper's encoder
+    its range over eight phases is about 0.8 % of the height, at any tolerance). The mean over
+    the phases is what a person can compare; the range says how far one run may be off it.
+    """
+    figures = {name: float(np.mean([getattr(run, name) for run in runs])) for name in _AVERAGED}
+    return RunMetrics(**figures, apex_times_s=runs[0].apex_times_s,
+                      apex_heights_m=runs[0].apex_heights_m,
+                      phase_heights_m=tuple(run.height_m for run in runs))
+
+
+def sample_phases(controller: Controller, phases: int) -> list[Controller]:
+    """``controller`` at ``phases`` sample phases, its first sample at equal fractions of
+    a sample period (the first at 0: the controller itself); the controller alone if it is not
+    sampled (has no ``phase_s``)."""
+    if not hasattr(controller, "phase_s") or phases == 1:
+        return [controller]
+    period = controller.period_s
+    return [controller] + [dataclasses.replace(controller, phase_s=k * period / phases)
+                           for k in range(1, phases)]
 
 
 def _force_tracking_error(result: SimulationResult, controller: Controller,
@@ -368,6 +423,13 @@ class Comparison:
                          f"{n.energy_per_hop_J:7.2f} {n.copper_loss_per_hop_J:7.2f} "
                          f"{n.mechanical_work_per_hop_J:6.2f} {100 * n.efficiency:5.1f} "
                          f"{n.peak_current_A:6.2f} {n.rms_current_A:6.2f}  {error}  {hops:>8}")
+        phased = [row for row in self.rows if row.nominal is not None and row.nominal.phases > 1]
+        if phased:
+            lines.append(f"  sampled loops: the means over {problem.sample_phases} sample phases; "
+                         "one run (as with the model mismatched) may be anywhere in their range:")
+            lines.append("    " + ", ".join(f"{row.name} {1000 * row.nominal.height_min_m:.2f} "
+                                            f"to {1000 * row.nominal.height_max_m:.2f} mm"
+                                            for row in phased))
         if any(row.robustness for row in self.rows):
             lines.append("  steady height [mm] with the model mismatched (each controller keeps "
                          "its nominal design):")
@@ -483,7 +545,8 @@ def compare_controllers(problem: ComparisonProblem, model: Model, *,
         Processes for the simulations (the designs run in this one).
     progress : callable, optional
         Called with the number of simulations just finished; there are ``8 *
-        len(problem.controllers)`` (nominal, six mismatches, the drop), fewer if a design fails.
+        len(problem.controllers)`` (nominal, six mismatches, the drop) and ``sample_phases -
+        1`` more nominal runs for each sampled loop, fewer if a design fails.
 
     Raises
     ------
@@ -516,11 +579,13 @@ def compare_controllers(problem: ComparisonProblem, model: Model, *,
     for controller, _, _ in designed.values():  # built here rather than in every worker
         prepared(problem.integrator, SIMULATION_TOLERANCES, shape, type(controller))
     runs = {"nominal": model, **cases}
-    first = _pool_map([(m, designed[n][0]) for n in designed for m in runs.values()], problem,
-                      workers, progress)
-    results: dict[tuple[str, str], RunMetrics | DropRun | str] = {}
-    for i, (name, case) in enumerate((n, c) for n in designed for c in runs):
-        results[(name, case)] = first[i]
+    tasks = [(name, case, runs[case], designed[name][0]) for name in designed for case in runs]
+    tasks += [(name, f"phase {k}", model, shifted) for name in designed
+              for k, shifted in enumerate(sample_phases(designed[name][0],
+                                                        problem.sample_phases)[1:], 1)]
+    first = _pool_map([task[2:] for task in tasks], problem, workers, progress)
+    results: dict[tuple[str, str], RunMetrics | DropRun | str] = {
+        task[:2]: result for task, result in zip(tasks, first)}
     drops = [(model, designed[name][0], problem.drop_factor * nominal.height_m, name)
              for name in designed
              if isinstance(nominal := results[(name, "nominal")], RunMetrics)
@@ -551,6 +616,9 @@ def _row(name: str, report: dict[str, Any], design_time: float,
         return ControllerComparison(name=name, status=Status.FAILED,
                                     message=f"the nominal run: {nominal}", design=report,
                                     notes=notes, wall_time_s=design_time)
+    shifted = [r for (n, case), r in results.items() if n == name and case.startswith("phase")]
+    if shifted:
+        nominal = phase_mean([nominal, *(r for r in shifted if isinstance(r, RunMetrics))])
     robustness = {case: (r.height_m if isinstance(r := results[(name, case)], RunMetrics)
                          else math.nan) for case in cases}
     drop = results.get((name, "drop"))

@@ -286,7 +286,8 @@ class SampledLoop:
     zero-order hold.
 
     The branch is ``(sample, voltage [V], servo state, measured stroke [m], force command [N])``
-    (the command is 0 without a servo).
+    (the command is 0 without a servo). Sample ``k`` is taken at ``phase_s + k T`` [s]; the
+    voltage is 0 before the first.
     """
 
     name: ClassVar[str] = "sampled"
@@ -297,6 +298,11 @@ class SampledLoop:
     sample_rate_hz: float = 1000.0
     sensors: Sensors = Sensors()
     servo: CurrentServo | None = None
+    phase_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.phase_s < self.period_s:
+            raise ValueError(f"phase_s must be in [0, {self.period_s:g}) s, got {self.phase_s}")
 
     @property
     def period_s(self) -> float:
@@ -308,7 +314,7 @@ class SampledLoop:
         return ca.SX(0, 1)
 
     def initial_branch(self, model: Model, x: np.ndarray) -> Hashable:
-        """Sample 0 is taken at time 0 (by the first time event, at once)."""
+        """Sample 0 is taken at ``phase_s`` (by the first time event; at once for 0)."""
         return (-1, 0.0, (0.0, 0.0), self.sensors.stroke(float(x[State.Q2])), 0.0)
 
     def after_event(self, index: int, x: np.ndarray, branch: Hashable) -> Hashable:
@@ -317,7 +323,7 @@ class SampledLoop:
 
     def next_time_event(self, branch: Hashable) -> float:
         """The next sample instant."""
-        return (branch[0] + 1) * self.period_s
+        return self.phase_s + (branch[0] + 1) * self.period_s
 
     def after_time_event(self, time_s: float, x: np.ndarray, branch: Hashable) -> Hashable:
         """Sample, run the law, hold the new voltage."""

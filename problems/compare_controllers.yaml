@@ -9,6 +9,7 @@ sample_rate_hz: 1000       # the sampled loops (the paper's hardware ran at 1 kH
 # the sampled loops' sensors: the paper's stroke encoder (4724 counts/m, x4 with quadrature)
 # and a current sensor with Gaussian noise (standard deviation) and bias
 sensors: {encoder: true, quadrature: true, current_noise_A: 0.01, current_bias_A: 0.0, seed: 0}
+sample_phases: 8           # the sampled loops' nominal run at 8 sample phases: means and range
 requested_height_m: null   # the apex regulator's height; null: 90 % of the bang-bang orbit's
 optimal_problem: optimal_hop.yaml   # relative to this file; its objective is set to height
 mismatch: 0.2              # m1, b and Kf each -20 % and +20 %
