@@ -1,0 +1,87 @@
+"""The defaults' accuracy, the cheap part of ``benchmarks/bench_accuracy.py``: headline numbers
+at the default tolerances against a tight reference run (rtol 1e-9, atol 1e-11), on both
+engines, and the sampled loops' mean over sample phases."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from conftest import require_compiled_engine
+
+from leap_opt import Integration, load_model, simulate
+from leap_opt.comparison import (RunMetrics, compare_controllers, load_comparison_problem,
+                                 phase_mean, sample_phases)
+from leap_opt.servo import SampledLoop, Sensors
+
+TIGHT = {"rtol": 1e-9, "atol": 1e-11}
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_model()
+
+
+@pytest.mark.slow
+def test_steady_height_and_energy_within_0_1_percent_at_the_defaults(model, engine):
+    """Newcomer item 8: the CasADi engine was 0.09-0.15 % off; both are now within 0.1 %."""
+    default = simulate(model, integration=Integration(engine=engine))
+    tight = simulate(model, integration=Integration(engine=engine, **TIGHT))
+    assert default.steady_state_height_m == pytest.approx(tight.steady_state_height_m, rel=1e-3)
+    assert default.steady_energy_per_hop_J == pytest.approx(tight.steady_energy_per_hop_J,
+                                                            rel=1e-3)
+
+
+def test_a_sampled_loop_holding_its_voltage_keeps_the_defaults_accuracy(model):
+    """At 1 kHz with exact sensors the compiled engine restarted CVODES every sample: 1.8 %
+    low at the defaults. A sample that changes nothing now continues the integrator. (One
+    apex may still differ by 1 %: a sampled decision moves by a whole sample when the state
+    moves by little; the steady mean does not.)"""
+    require_compiled_engine()
+    loop = SampledLoop(model, 1000.0, Sensors.perfect())
+    default = simulate(model, loop, duration=5.0, integration=Integration(engine="compiled"))
+    tight = simulate(model, loop, duration=5.0,
+                     integration=Integration(engine="compiled", **TIGHT))
+    assert default.steady_state_height_m == pytest.approx(tight.steady_state_height_m, rel=1e-3)
+    continuous = simulate(model, duration=5.0, integration=Integration(engine="compiled"))
+    # a step ends at every sample, but no sample starts the integrator again (3.6 times)
+    assert default.solver.steps < 2 * continuous.solver.steps
+
+
+def test_a_phase_shifts_every_sample_and_is_checked(model):
+    loop = SampledLoop(model, 1000.0, Sensors.perfect(), phase_s=4e-4)
+    result = simulate(model, loop, duration=0.5)
+    switches = np.array([e.time_s for e in result.events if e.kind == "voltage_switch"])
+    assert switches.size and np.allclose((switches - 4e-4) * 1000,
+                                         np.round((switches - 4e-4) * 1000), atol=1e-6)
+    with pytest.raises(ValueError, match="phase_s"):
+        SampledLoop(model, 1000.0, phase_s=1e-3)
+    shifted = sample_phases(loop, 4)
+    assert [c.phase_s for c in shifted[1:]] == pytest.approx([2.5e-4, 5e-4, 7.5e-4])
+    assert sample_phases(loop, 1) == [loop]
+
+
+def test_phase_mean_averages_and_keeps_the_range():
+    apexes = np.array([0.1, 0.2])
+    runs = [RunMetrics(h, 0.3, e, 5.0, 0.9, 2.2, 1.2, np.nan, apexes, apexes)
+            for h, e in ((0.037, 6.0), (0.038, 5.8), (0.036, 5.9))]
+    mean = phase_mean(runs)
+    assert mean.height_m == pytest.approx(0.037) and mean.energy_per_hop_J == pytest.approx(5.9)
+    assert (mean.height_min_m, mean.height_max_m, mean.phases) == (0.036, 0.038, 3)
+    assert (runs[0].height_min_m, runs[0].height_max_m, runs[0].phases) == (0.037, 0.037, 1)
+
+
+def test_the_comparison_reports_a_sampled_loop_over_its_phases(model):
+    require_compiled_engine()
+    problem, path = load_comparison_problem()
+    problem = dataclasses.replace(problem, controllers=("bang-bang", "sampled-bang-bang"),
+                                  duration_s=2.0, sample_phases=3)
+    comparison = compare_controllers(problem, model, problem_path=path, workers=2)
+    continuous, sampled = (row.nominal for row in comparison.rows)
+    assert continuous.phases == 1 and sampled.phases == 3
+    assert sampled.height_min_m <= sampled.height_m <= sampled.height_max_m
+    assert sampled.height_m == pytest.approx(np.mean(sampled.phase_heights_m))
+    columns = comparison.controller_columns()
+    assert columns["height_min_m"][1] == sampled.height_min_m
+    assert "sample phases" in comparison.report()
