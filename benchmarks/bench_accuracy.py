@@ -20,10 +20,10 @@ the bound it is held to, and exits with status 1 when a number exceeds its bound
 * ``codesign``: the optimum at 10 % damping (its tolerance, 1 N/m) and its height (0.1 %).
 * ``optimize``: the optimal hop's objective and its replay (0.1 %).
 * ``compare-controllers``: every row's height, energy per hop, RMS and peak current (0.1 %),
-  recovery (the same hops) and the mismatch columns (0.1 %). A sampled loop's numbers are the mean over its sample phases;
-  they are held to the spread of that mean (twice its standard error, the phases' standard
-  deviation over the square root of their number), and its mismatch columns (one run each)
-  to the phases' whole range.
+  recovery (the same hops) and the mismatch columns (0.1 %). A sampled loop's numbers are the
+  mean over its sample phases: they are held to the spread of the difference of two such
+  means (twice its standard error), and its mismatch columns (one run each) to the phases'
+  whole range.
 * ``calibrate``: the hardware fit's estimates, relative to their standard errors (0.1).
 
 The co-design, the optimal hop, the comparison and the calibration run on the CasADi engine
@@ -362,7 +362,7 @@ def main(argv: list[str] | None = None) -> int:
         args.markdown.write_text("\n".join(markdown) + "\n")
     if args.json:
         args.json.write_text(json.dumps({"checks": [dataclasses.asdict(c) | {
-            "difference": c.difference, "ok": c.ok} for c in checks], "times_s": times},
+            "difference": c.difference, "ok": bool(c.ok)} for c in checks], "times_s": times},
             indent=2) + "\n")
     return 1 if failed else 0
 

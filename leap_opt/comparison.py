@@ -285,6 +285,9 @@ class ControllerComparison:
         Runs that failed, by case name, with the reason.
     wall_time_s : float
         Design and simulations, summed over processes [s].
+    tolerances : tuple of float or None
+        The (rtol, atol) its runs integrated to (the registry's ``tolerances`` where the
+        problem leaves them unset).
     """
 
     name: str
@@ -297,6 +300,7 @@ class ControllerComparison:
     design: dict[str, Any] = field(default_factory=dict)
     notes: dict[str, str] = field(default_factory=dict)
     wall_time_s: float = 0.0
+    tolerances: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -395,6 +399,7 @@ class Comparison:
                 "heights_m": {case: row.robustness.get(case, math.nan) for case in self.cases},
                 "recovery_hops": row.recovery_hops}
             entry["design"], entry["notes"] = row.design, row.notes
+            entry["tolerances"] = list(row.tolerances) if row.tolerances else None
             controllers.append(entry)
         return {"controllers": controllers, "wall_time_s": self.wall_time_s,
                 "workers": self.workers}
@@ -423,6 +428,9 @@ class Comparison:
                          f"{n.energy_per_hop_J:7.2f} {n.copper_loss_per_hop_J:7.2f} "
                          f"{n.mechanical_work_per_hop_J:6.2f} {100 * n.efficiency:5.1f} "
                          f"{n.peak_current_A:6.2f} {n.rms_current_A:6.2f}  {error}  {hops:>8}")
+        own = self.integration.rtol, self.integration.atol
+        lines += [f"  {row.name} runs at rtol {row.tolerances[0]:g}, atol {row.tolerances[1]:g}"
+                  for row in self.rows if row.tolerances and row.tolerances != own]
         phased = [row for row in self.rows if row.nominal is not None and row.nominal.phases > 1]
         if phased:
             lines.append(f"  sampled loops: the means over {problem.sample_phases} sample phases; "
@@ -494,7 +502,8 @@ def recovery_hops(heights_m: np.ndarray, target_m: float, tolerance: float) -> i
     return int(outside[-1]) + 2 if outside.size else 1
 
 
-def _simulate_case(model: Model, controller: Controller, problem: ComparisonProblem,
+def _simulate_case(model: Model, controller: Controller, integration: Integration,
+                   problem: ComparisonProblem,
                    drop_from_m: float | None = None) -> RunMetrics | DropRun | str:
     """One run's metrics; with ``drop_from_m`` [m], a run twice as long with the drop after the
     first half and what followed it; the reason (a string) if the run failed."""
@@ -502,7 +511,7 @@ def _simulate_case(model: Model, controller: Controller, problem: ComparisonProb
     try:
         result = simulate(model, controller, duration=problem.duration_s * (1 if lift is None
                                                                              else 2),
-                          integration=problem.integrator, output_interval_s=1e-4, lift=lift)
+                          integration=integration, output_interval_s=1e-4, lift=lift)
     except Exception as exc:  # a failed run is recorded, the comparison goes on
         return str(exc)
     if lift is None:
@@ -520,10 +529,10 @@ def _simulate_case(model: Model, controller: Controller, problem: ComparisonProb
 
 def _pool_map(tasks: Sequence[tuple[Any, ...]], problem: ComparisonProblem, workers: int,
               progress: Callable[[int], Any] | None) -> list[RunMetrics | DropRun | str]:
-    """:func:`_simulate_case` of every task ``(model, controller[, drop_from_m])``, in order,
-    on ``workers`` processes (:mod:`leap_opt.pool`: Ctrl-C raises
+    """:func:`_simulate_case` of every task ``(model, controller, integration[,
+    drop_from_m])``, in order, on ``workers`` processes (:mod:`leap_opt.pool`: Ctrl-C raises
     :class:`~leap_opt.errors.Interrupted`)."""
-    calls = [(task[0], task[1], problem, *task[2:]) for task in tasks]
+    calls = [(*task[:3], problem, *task[3:]) for task in tasks]
     return run_tasks(_simulate_case, calls, workers=workers,
                      on_result=(lambda _, __: progress(1)) if progress else None)
 
@@ -576,22 +585,25 @@ def compare_controllers(problem: ComparisonProblem, model: Model, *,
 
     shape = model_shape(model)
     integration = prepared(problem.integrator, SIMULATION_TOLERANCES, shape, BangBang)
-    for controller, _, _ in designed.values():  # built here rather than in every worker
-        prepared(problem.integrator, SIMULATION_TOLERANCES, shape, type(controller))
+    # each controller's runs: its own default tolerances where the problem leaves them unset
+    # (the solvers are built here rather than in every worker)
+    settings = {name: prepared(problem.integrator, CONTROLLERS[name].tolerances, shape,
+                               type(controller)) for name, (controller, _, _) in designed.items()}
     runs = {"nominal": model, **cases}
     tasks = [(name, case, runs[case], designed[name][0]) for name in designed for case in runs]
     tasks += [(name, f"phase {k}", model, shifted) for name in designed
               for k, shifted in enumerate(sample_phases(designed[name][0],
                                                         problem.sample_phases)[1:], 1)]
-    first = _pool_map([task[2:] for task in tasks], problem, workers, progress)
+    first = _pool_map([(*task[2:], settings[task[0]]) for task in tasks], problem, workers,
+                      progress)
     results: dict[tuple[str, str], RunMetrics | DropRun | str] = {
         task[:2]: result for task, result in zip(tasks, first)}
-    drops = [(model, designed[name][0], problem.drop_factor * nominal.height_m, name)
-             for name in designed
+    drops = [(model, designed[name][0], settings[name], problem.drop_factor * nominal.height_m,
+              name) for name in designed
              if isinstance(nominal := results[(name, "nominal")], RunMetrics)
              and nominal.height_m > 0]
-    second = _pool_map([task[:3] for task in drops], problem, workers, progress)
-    results.update({(task[3], "drop"): r for task, r in zip(drops, second)})
+    second = _pool_map([task[:4] for task in drops], problem, workers, progress)
+    results.update({(task[4], "drop"): r for task, r in zip(drops, second)})
 
     rows = []
     for name in problem.controllers:
@@ -600,7 +612,8 @@ def compare_controllers(problem: ComparisonProblem, model: Model, *,
             rows.append(ControllerComparison(name=name, status=status, message=message))
             continue
         _, report, design_time = designed[name]
-        rows.append(_row(name, report, design_time, results, list(cases)))
+        rows.append(dataclasses.replace(_row(name, report, design_time, results, list(cases)),
+                                        tolerances=(settings[name].rtol, settings[name].atol)))
     return Comparison(problem=problem, model=model, rows=rows, cases=list(cases),
                       wall_time_s=time.perf_counter() - started, workers=workers,
                       integration=integration)

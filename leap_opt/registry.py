@@ -39,7 +39,7 @@ import numpy as np
 
 from .controllers import BangBang, Controller
 from .errors import InfeasibleError, InputError, SolverError
-from .integration import Integration
+from .integration import PRECISE_TOLERANCES, SIMULATION_TOLERANCES, Integration
 from .model import Model
 from .status import Status
 
@@ -124,6 +124,10 @@ class ControllerEntry:
     codesign_as : str or None
         The name under which the co-design designs the hopper for this law (its
         ``controller:``), None if it cannot.
+    tolerances : tuple of float
+        The (rtol, atol) the comparison's runs of it take where its problem leaves them
+        unset: those of simulations, unless its numbers need tighter ones to hold their
+        digits (``benchmarks/bench_accuracy.py`` measures them).
     """
 
     name: str
@@ -131,6 +135,7 @@ class ControllerEntry:
     options: tuple[str, ...]
     design: Factory
     codesign_as: str | None = None
+    tolerances: tuple[float, float] = SIMULATION_TOLERANCES
 
 
 def _bang_bang(context: DesignContext) -> tuple[Controller, dict[str, Any]]:
@@ -194,8 +199,12 @@ CONTROLLERS: dict[str, ControllerEntry] = {entry.name: entry for entry in (
     ControllerEntry("apex-regulator", "the bang-bang switches with the voltage set per hop by "
                     "LQR on the return map, to hold an apex height", ("requested_height_m",),
                     _regulator),
+    # an open loop: its steady height drifts with the integration error of ~1500 intervals
+    # in 5 s (each a new voltage, so a restart), 0.26 % low at the simulations' tolerances
+    # against 0.001 % at these, for 0.1 s more a run
     ControllerEntry("optimal-replay", "the height-optimal voltage profile (IPOPT) played open "
-                    "loop", ("optimal_problem",), _replay, codesign_as="optimal"),
+                    "loop", ("optimal_problem",), _replay, codesign_as="optimal",
+                    tolerances=PRECISE_TOLERANCES),
     ControllerEntry("optimal-tracking", "the optimal profile with time-varying LQR along its "
                     "stance", ("optimal_problem",), _tracking),
 )}
