@@ -167,7 +167,7 @@ def check_orbit(engine: str, quick: bool) -> list[Check]:
                             engine)
         checks.append(Check("orbit", f"height [m], {name}", engine, d.apex_height_m,
                             t.apex_height_m, RELATIVE, seconds=(td, tt)))
-        checks.append(Check("orbit", f"|leading multiplier|, {name}", engine,
+        checks.append(Check("orbit", f"leading multiplier (modulus), {name}", engine,
                             float(np.abs(d.floquet_multipliers).max()),
                             float(np.abs(t.floquet_multipliers).max()), 1e-3, "absolute",
                             seconds=(td, tt)))

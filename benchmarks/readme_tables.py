@@ -40,7 +40,7 @@ def accuracy_table(path: Path) -> list[str]:
         bounded = [c for c in checks if c["kind"] != "equal"]
         worst = max(bounded, key=lambda c: abs(c["difference"]) / c["bound"], default=None)
         share = "" if worst is None else (
-            f"{worst['quantity']}: {worst['difference']:+.1e} against "
+            f"{worst['quantity'].replace('|', '')}: {worst['difference']:+.1e} against "
             f"{worst['bound']:.1e} ({'relative' if worst['kind'] == 'relative' else 'absolute'})")
         lines.append(f"| {command} | {engine} | {len(checks)} | "
                      f"{sum(c['ok'] for c in checks)} | {share} |")
