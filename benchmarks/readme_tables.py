@@ -2,16 +2,16 @@
 
 Usage::
 
-    python benchmarks/readme_tables.py [--accuracy FILE] [--check]
+    python benchmarks/readme_tables.py [--accuracy FILE [FILE ...]] [--check]
 
 Runs ``compare-controllers`` on the shipped problem and model (every controller, the
 defaults, 2 workers) and rewrites the block of README.md between ``<!-- comparison table -->``
 and ``<!-- end comparison table -->`` with its table and the work it took
 (``bench_accuracy.comparison_table``); with ``--accuracy FILE`` (the JSON of
-``bench_accuracy.py``) also the block ``<!-- accuracy table -->``: per command and engine the
-numbers checked and the largest difference from the tight run against its bound. ``--check``
-changes nothing and exits with status 1 if a block differs (the numbers move with the code:
-rerun this after a change that moves them).
+``bench_accuracy.py``, one or more runs) also the block ``<!-- accuracy table -->``: per
+command and engine the numbers checked and the largest difference from the tight run against
+its bound. ``--check`` changes nothing and exits with status 1 if a block differs (the
+numbers move with the code: rerun this after a change that moves them).
 """
 
 from __future__ import annotations
@@ -28,12 +28,16 @@ from leap_opt.comparison import compare_controllers, load_comparison_problem
 README = ROOT / "README.md"
 
 
-def accuracy_table(path: Path) -> list[str]:
-    """Per command and engine, the checks of ``bench_accuracy.py --json`` and the largest
-    difference against its bound, as a Markdown table."""
+def accuracy_table(paths: list[Path]) -> list[str]:
+    """Per command and engine, the checks of ``bench_accuracy.py --json`` (of one or more
+    runs; a later run's command and engine replace an earlier's) and the largest difference
+    against its bound, as a Markdown table."""
     groups: dict[tuple[str, str], list[dict]] = {}
-    for check in json.loads(path.read_text())["checks"]:
-        groups.setdefault((check["command"], check["engine"]), []).append(check)
+    for path in paths:
+        found: dict[tuple[str, str], list[dict]] = {}
+        for check in json.loads(path.read_text())["checks"]:
+            found.setdefault((check["command"], check["engine"]), []).append(check)
+        groups.update(found)
     lines = ["| command | engine | numbers checked | within their bounds | the largest share of "
              "its bound |", "| --- | --- | --- | --- | --- |"]
     for (command, engine), checks in groups.items():
@@ -59,8 +63,9 @@ def replace_block(text: str, name: str, lines: list[str]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--accuracy", type=Path, metavar="FILE",
-                        help="bench_accuracy.py's JSON, for the accuracy table")
+    parser.add_argument("--accuracy", type=Path, nargs="+", metavar="FILE",
+                        help="bench_accuracy.py's JSON (of one or more runs), for the accuracy "
+                        "table")
     parser.add_argument("--check", action="store_true",
                         help="exit 1 if the README's blocks are not what this run gives")
     args = parser.parse_args(argv)
