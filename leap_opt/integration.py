@@ -66,7 +66,10 @@ class Integration(Config):
     rtol, atol : float or None
         Relative and absolute tolerances (absolute in SI units of each state, J for the
         energy integrals); None: the job's default (:data:`SIMULATION_TOLERANCES`,
-        :data:`PRECISE_TOLERANCES`).
+        :data:`PRECISE_TOLERANCES`). Both engines scale them so that they hold for the
+        hopper's five states; the CasADi engine integrates to a tenth of ``atol``
+        (:data:`~leap_opt.engines.casadi_engine.ATOL_SHARE`), which brings it as close to a
+        tight reference as the compiled engine (``benchmarks/bench_accuracy.py``).
     event_time_tol_s : float
         The CasADi engine's final bracket around each event [s]; the compiled engine's root
         finding locates events to about 1e-13 s relative to the time, always within it.
