@@ -27,7 +27,13 @@ command.
 The controllers are those of the registry (:mod:`leap_opt.registry`), designed there.
 
 The sampled loops read the stroke and the current through the sensor models; the apex regulator
-and the profile tracker read the exact state (no observer is modelled).
+and the profile tracker read the exact state (no observer is modelled). A sampled loop's
+steady height depends on where its samples fall (a quantised, sampled decision moves by a
+whole sample when the state moves by micrometres), so its nominal run is repeated at
+``sample_phases`` sample phases and its nominal figures are their means, with the heights'
+range (:func:`phase_mean`); its mismatch and drop runs are one run each, at phase 0. Each
+controller's runs take the tolerances of its registry entry where the problem leaves them
+unset (:attr:`~leap_opt.registry.ControllerEntry.tolerances`).
 
 A controller whose design fails is listed with that status and the others still run.
 """
