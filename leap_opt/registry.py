@@ -201,7 +201,7 @@ CONTROLLERS: dict[str, ControllerEntry] = {entry.name: entry for entry in (
                     _regulator),
     # an open loop: its steady height drifts with the integration error of ~1500 intervals
     # in 5 s (each a new voltage, so a restart), 0.26 % low at the simulations' tolerances
-    # against 0.001 % at these, for 0.1 s more a run
+    # against 0.001 % at these, for 2.4 times the steps (33,000 against 13,500 a 5-s run)
     ControllerEntry("optimal-replay", "the height-optimal voltage profile (IPOPT) played open "
                     "loop", ("optimal_problem",), _replay, codesign_as="optimal",
                     tolerances=PRECISE_TOLERANCES),
