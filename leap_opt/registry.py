@@ -191,9 +191,14 @@ def _tracking(context: DesignContext) -> tuple[Controller, dict[str, Any]]:
 CONTROLLERS: dict[str, ControllerEntry] = {entry.name: entry for entry in (
     ControllerEntry("bang-bang", "the paper's bang-bang voltage law, eq (6), in continuous time",
                     (), _bang_bang, codesign_as="bang-bang"),
+    # a quantised decision: at the simulations' tolerances one run is another member of the
+    # spread over sample phases than the tight run (the mean of eight 0.17 % low); at these
+    # each phase's run is the tight one's but for a rare count (the mean 0.02 % off), at no
+    # measurable cost on the compiled engine (the Python sample dominates: 0.19 against
+    # 0.18 s a 5-s run)
     ControllerEntry("sampled-bang-bang", "eq (6) sampled through the encoder and current "
                     "sensor, voltages held between samples", ("sample_rate_hz", "sensors"),
-                    _sampled),
+                    _sampled, tolerances=PRECISE_TOLERANCES),
     ControllerEntry("servo-bang-bang", "eq (6) as force commands through an LQR current servo "
                     "(python-control)", ("sample_rate_hz", "sensors"), _servo),
     ControllerEntry("apex-regulator", "the bang-bang switches with the voltage set per hop by "

@@ -16,6 +16,6 @@ mismatch: 0.2              # m1, b and Kf each -20 % and +20 %
 drop_factor: 2.0           # the disturbance: a drop from twice the steady height
 recovery_tolerance: 0.05   # recovered: every later apex within 5 % of the steady height
 # how every run integrates (the designs' orbits take its engine, with their own tolerances);
-# rtol and atol left out: each controller's own, 1e-4 and 1e-5 (the open-loop optimal-replay:
-# 1e-6 and 1e-8, see benchmarks/bench_accuracy.py)
+# rtol and atol left out: each controller's own, 1e-4 and 1e-5 (sampled-bang-bang and the
+# open-loop optimal-replay: 1e-6 and 1e-8, see benchmarks/bench_accuracy.py)
 integrator: {engine: auto, method: cvodes}

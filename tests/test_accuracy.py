@@ -13,7 +13,7 @@ from conftest import require_compiled_engine
 from leap_opt import Integration, load_model, simulate
 from leap_opt.comparison import (RunMetrics, compare_controllers, load_comparison_problem,
                                  phase_mean, sample_phases)
-from leap_opt.integration import SIMULATION_TOLERANCES
+from leap_opt.integration import PRECISE_TOLERANCES, SIMULATION_TOLERANCES
 from leap_opt.servo import SampledLoop, Sensors
 
 TIGHT = {"rtol": 1e-9, "atol": 1e-11}
@@ -86,6 +86,7 @@ def test_the_comparison_reports_a_sampled_loop_over_its_phases(model):
     columns = comparison.controller_columns()
     assert columns["height_min_m"][1] == sampled.height_min_m
     assert "sample phases" in comparison.report()
-    # the shipped problem leaves the tolerances to each controller: these take simulate's
-    assert [row.tolerances for row in comparison.rows] == [SIMULATION_TOLERANCES] * 2
-    assert comparison.summary()["controllers"][1]["tolerances"] == list(SIMULATION_TOLERANCES)
+    # the shipped problem leaves the tolerances to each controller: the registry's
+    assert [row.tolerances for row in comparison.rows] == [SIMULATION_TOLERANCES,
+                                                           PRECISE_TOLERANCES]
+    assert comparison.summary()["controllers"][1]["tolerances"] == list(PRECISE_TOLERANCES)
