@@ -21,7 +21,7 @@ import json
 import re
 from pathlib import Path
 
-from bench_accuracy import ROOT, comparison_table  # benchmarks/ is first on sys.path
+from bench_accuracy import COMMANDS, ROOT, comparison_table  # benchmarks/: first on sys.path
 import leap_opt
 from leap_opt.comparison import compare_controllers, load_comparison_problem
 
@@ -40,7 +40,9 @@ def accuracy_table(paths: list[Path]) -> list[str]:
         groups.update(found)
     lines = ["| command | engine | numbers checked | within their bounds | the largest share of "
              "its bound |", "| --- | --- | --- | --- | --- |"]
-    for (command, engine), checks in groups.items():
+    order = sorted(groups, key=lambda key: (COMMANDS.index(key[0]), key[1] != "compiled"))
+    for command, engine in order:
+        checks = groups[command, engine]
         bounded = [c for c in checks if c["kind"] != "equal"]
         worst = max(bounded, key=lambda c: abs(c["difference"]) / c["bound"], default=None)
         share = "" if worst is None else (
