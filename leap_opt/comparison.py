@@ -604,6 +604,8 @@ def compare_controllers(problem: ComparisonProblem, model: Model, *,
                       progress)
     results: dict[tuple[str, str], RunMetrics | DropRun | str] = {
         task[:2]: result for task, result in zip(tasks, first)}
+    for name in designed:  # a sampled loop's nominal figures: the mean over its phases
+        results[(name, "nominal")] = _nominal(name, results)
     drops = [(model, designed[name][0], settings[name], problem.drop_factor * nominal.height_m,
               name) for name in designed
              if isinstance(nominal := results[(name, "nominal")], RunMetrics)
@@ -625,6 +627,18 @@ def compare_controllers(problem: ComparisonProblem, model: Model, *,
                       integration=integration)
 
 
+def _nominal(name: str, results: dict[tuple[str, str], RunMetrics | DropRun | str]
+             ) -> RunMetrics | str:
+    """A controller's nominal run, or the mean over its sample phases' runs
+    (:func:`phase_mean`, of those that succeeded); the reason if the first failed."""
+    nominal = results[(name, "nominal")]
+    shifted = [r for (n, case), r in results.items() if n == name and case.startswith("phase")
+               and isinstance(r, RunMetrics)]
+    if not isinstance(nominal, RunMetrics) or not shifted:
+        return nominal
+    return phase_mean([nominal, *shifted])
+
+
 def _row(name: str, report: dict[str, Any], design_time: float,
          results: dict[tuple[str, str], RunMetrics | DropRun | str],
          cases: list[str]) -> ControllerComparison:
@@ -635,9 +649,6 @@ def _row(name: str, report: dict[str, Any], design_time: float,
         return ControllerComparison(name=name, status=Status.FAILED,
                                     message=f"the nominal run: {nominal}", design=report,
                                     notes=notes, wall_time_s=design_time)
-    shifted = [r for (n, case), r in results.items() if n == name and case.startswith("phase")]
-    if shifted:
-        nominal = phase_mean([nominal, *(r for r in shifted if isinstance(r, RunMetrics))])
     robustness = {case: (r.height_m if isinstance(r := results[(name, case)], RunMetrics)
                          else math.nan) for case in cases}
     drop = results.get((name, "drop"))
