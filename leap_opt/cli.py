@@ -18,7 +18,7 @@ from typing import Any, NoReturn, Sequence
 from tqdm import tqdm
 
 from . import __version__
-from .comparison import compare_controllers, load_comparison_problem
+from .comparison import compare_controllers, load_comparison_problem, simulation_count
 from .errors import InputError, Interrupted, LeapOptError
 from .integration import ENGINES, METHODS, Integration
 from .io import RunFolder, StudyFolder, run_inputs, to_json
@@ -434,7 +434,7 @@ def _compare(args: argparse.Namespace) -> int:
                              f"{' and '.join(needs)})")
     model = load_problem_model(problem, problem_path, args.model, args.set)
     run = RunFolder("compare-controllers", args.out)  # refuses an existing --out before any work
-    with tqdm(total=8 * len(problem.controllers), desc="compare", unit="run", file=sys.stderr,
+    with tqdm(total=simulation_count(problem), desc="compare", unit="run", file=sys.stderr,
               disable=None, leave=False) as bar:
         comparison = compare_controllers(problem, model, problem_path=problem_path,
                                          workers=args.workers or default_workers(),

@@ -246,6 +246,14 @@ def sample_phases(controller: Controller, phases: int) -> list[Controller]:
                            for k in range(1, phases)]
 
 
+def simulation_count(problem: ComparisonProblem) -> int:
+    """The simulations :func:`compare_controllers` runs when every design succeeds: per
+    controller the nominal run, one per mismatch and the drop, and ``sample_phases - 1`` more
+    nominal runs for each sampled loop (a controller reading ``sample_rate_hz``)."""
+    sampled = sum("sample_rate_hz" in CONTROLLERS[name].options for name in problem.controllers)
+    return 8 * len(problem.controllers) + (problem.sample_phases - 1) * sampled
+
+
 def _force_tracking_error(result: SimulationResult, controller: Controller,
                           after_s: float) -> float:
     """RMS [N] of the coil force one sample after each nonzero force command less the command,
@@ -559,9 +567,8 @@ def compare_controllers(problem: ComparisonProblem, model: Model, *,
     workers : int
         Processes for the simulations (the designs run in this one).
     progress : callable, optional
-        Called with the number of simulations just finished; there are ``8 *
-        len(problem.controllers)`` (nominal, six mismatches, the drop) and ``sample_phases -
-        1`` more nominal runs for each sampled loop, fewer if a design fails.
+        Called with the number of simulations just finished; there are
+        :func:`simulation_count`, fewer if a design fails.
 
     Raises
     ------

@@ -12,7 +12,7 @@ from conftest import require_compiled_engine
 
 from leap_opt import Integration, load_model, simulate
 from leap_opt.comparison import (RunMetrics, compare_controllers, load_comparison_problem,
-                                 phase_mean, sample_phases)
+                                 phase_mean, sample_phases, simulation_count)
 from leap_opt.integration import PRECISE_TOLERANCES, SIMULATION_TOLERANCES
 from leap_opt.servo import SampledLoop, Sensors
 
@@ -78,7 +78,10 @@ def test_the_comparison_reports_a_sampled_loop_over_its_phases(model):
     problem, path = load_comparison_problem()
     problem = dataclasses.replace(problem, controllers=("bang-bang", "sampled-bang-bang"),
                                   duration_s=2.0, sample_phases=3)
-    comparison = compare_controllers(problem, model, problem_path=path, workers=2)
+    finished: list[int] = []
+    comparison = compare_controllers(problem, model, problem_path=path, workers=2,
+                                     progress=finished.append)
+    assert sum(finished) == simulation_count(problem) == 2 * 8 + 2  # the progress bar's total
     continuous, sampled = (row.nominal for row in comparison.rows)
     assert continuous.phases == 1 and sampled.phases == 3
     assert sampled.height_min_m <= sampled.height_m <= sampled.height_max_m
