@@ -73,9 +73,8 @@ MISMATCH_FIELDS = {"m1": "torso_mass_kg", "b": "spring.damping_N_s_m",
                    "Kf": "coil.force_constant_N_A"}
 #: What a run reports per controller (attributes of :class:`RunMetrics`, in table order).
 METRICS = ("height_m", "height_min_m", "height_max_m", "period_s", "energy_per_hop_J",
-           "copper_loss_per_hop_J",
-           "mechanical_work_per_hop_J", "efficiency", "peak_current_A", "rms_current_A",
-           "force_tracking_error_N")
+           "copper_loss_per_hop_J", "mechanical_work_per_hop_J", "efficiency", "peak_current_A",
+           "rms_current_A", "force_tracking_error_N")
 
 
 @dataclass(frozen=True)
@@ -226,7 +225,8 @@ def phase_mean(runs: Sequence[RunMetrics]) -> RunMetrics:
     A loop that decides on quantised samples is not a smooth function of the state: an error
     of a few micrometres flips an encoder count and moves a switch by a sample, and the steady
     height of one run then depends on where the samples fall (at 1 kHz on the paper's encoder
-    its range over eight phases is about 0.8 % of the height, at any tolerance). The mean over
+    its range over eight phases is about 0.3 % of the height at any tolerance, 0.8 % at rtol
+    1e-4). The mean over
     the phases is what a person can compare; the range says how far one run may be off it.
     """
     figures = {name: float(np.mean([getattr(run, name) for run in runs])) for name in _AVERAGED}
