@@ -226,8 +226,8 @@ def phase_mean(runs: Sequence[RunMetrics]) -> RunMetrics:
     of a few micrometres flips an encoder count and moves a switch by a sample, and the steady
     height of one run then depends on where the samples fall (at 1 kHz on the paper's encoder
     its range over eight phases is about 0.3 % of the height at any tolerance, 0.8 % at rtol
-    1e-4). The mean over
-    the phases is what a person can compare; the range says how far one run may be off it.
+    1e-4). The mean over the phases is what a person can compare; the range says how far one
+    run may be off it.
     """
     figures = {name: float(np.mean([getattr(run, name) for run in runs])) for name in _AVERAGED}
     return RunMetrics(**figures, apex_times_s=runs[0].apex_times_s,
