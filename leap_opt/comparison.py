@@ -28,7 +28,13 @@ command.
 The controllers are those of the registry (:mod:`leap_opt.registry`), designed there.
 
 The sampled loops read the stroke and the current through the sensor models; the apex regulator
-and the profile tracker read the exact state (no observer is modelled).
+and the profile tracker read the exact state (no observer is modelled). A sampled loop's
+steady height depends on where its samples fall (a quantised, sampled decision moves by a
+whole sample when the state moves by micrometres), so its nominal run is repeated at
+``sample_phases`` sample phases and its nominal figures are their means, with the heights'
+range (:func:`phase_mean`); its mismatch and drop runs are one run each, at phase 0. Each
+controller's runs take the tolerances of its registry entry where the problem leaves them
+unset (:attr:`~leap_opt.registry.ControllerEntry.tolerances`).
 
 A controller whose design fails is listed with that status and the others still run.
 """
@@ -67,9 +73,9 @@ DEFAULT_PROBLEM = shipped_file("problems", "compare_controllers.yaml")
 MISMATCH_FIELDS = {"m1": "torso_mass_kg", "b": "spring.damping_N_s_m",
                    "Kf": "coil.force_constant_N_A"}
 #: What a run reports per controller (attributes of :class:`RunMetrics`, in table order).
-METRICS = ("height_m", "period_s", "energy_per_hop_J", "copper_loss_per_hop_J",
-           "mechanical_work_per_hop_J", "efficiency", "peak_current_A", "rms_current_A",
-           "force_tracking_error_N")
+METRICS = ("height_m", "height_min_m", "height_max_m", "period_s", "energy_per_hop_J",
+           "copper_loss_per_hop_J", "mechanical_work_per_hop_J", "efficiency", "peak_current_A",
+           "rms_current_A", "force_tracking_error_N")
 
 
 @dataclass(frozen=True)
@@ -97,7 +103,9 @@ class ComparisonProblem(ProblemFile):
     :data:`REGULATOR_HEIGHT_SHARE` of the bang-bang orbit's); ``optimal_problem`` an
     optimal-hop problem file relative to this one (the shipped one when null); ``integrator``
     how the runs integrate (the designs' orbits use its engine with their own tolerances);
-    ``model`` a model file relative to this one (``--model`` overrides it)."""
+    ``sample_phases`` how many nominal runs a sampled loop gets, its samples shifted by equal
+    fractions of a period (:func:`sample_phases`); ``model`` a model file relative to this one
+    (``--model`` overrides it)."""
 
     name: str
     controllers: tuple[str, ...] = field(default=CONTROLLER_NAMES,
@@ -110,6 +118,7 @@ class ComparisonProblem(ProblemFile):
     mismatch: float = field(default=0.2, metadata=check(gt=0, lt=1))
     drop_factor: float = field(default=2.0, metadata=check(gt=1))
     recovery_tolerance: float = field(default=0.05, metadata=check(gt=0, lt=1))
+    sample_phases: int = field(default=8, metadata=check(ge=1))
     integrator: Integration = field(default_factory=Integration)
     model: str | None = None
 
@@ -122,7 +131,9 @@ def load_comparison_problem(path: str | Path | None = None) -> tuple[ComparisonP
 @dataclass(frozen=True)
 class RunMetrics:
     """What one simulated run of a controller gave (see the module docstring for how each
-    value is taken; NaN where the run has too few steady hops)."""
+    value is taken; NaN where the run has too few steady hops), or the mean of a sampled
+    loop's runs over its sample phases (:func:`phase_mean`): then ``phase_heights_m`` are
+    their steady heights [m] and the apexes are those of the first phase's run."""
 
     height_m: float
     period_s: float
@@ -134,6 +145,22 @@ class RunMetrics:
     force_tracking_error_N: float
     apex_times_s: np.ndarray
     apex_heights_m: np.ndarray
+    phase_heights_m: tuple[float, ...] = ()
+
+    @property
+    def phases(self) -> int:
+        """The runs averaged (1 for one run)."""
+        return max(len(self.phase_heights_m), 1)
+
+    @property
+    def height_min_m(self) -> float:
+        """The lowest steady height of the runs averaged [m]."""
+        return min(self.phase_heights_m, default=self.height_m)
+
+    @property
+    def height_max_m(self) -> float:
+        """The highest steady height of the runs averaged [m]."""
+        return max(self.phase_heights_m, default=self.height_m)
 
     @property
     def efficiency(self) -> float:
@@ -186,6 +213,48 @@ def run_metrics(result: SimulationResult, controller: Controller) -> RunMetrics:
                       force_tracking_error_N=tracking, apex_times_s=times, apex_heights_m=heights)
 
 
+#: The figures :func:`phase_mean` averages.
+_AVERAGED = ("height_m", "period_s", "energy_per_hop_J", "copper_loss_per_hop_J",
+             "mechanical_work_per_hop_J", "peak_current_A", "rms_current_A",
+             "force_tracking_error_N")
+
+
+def phase_mean(runs: Sequence[RunMetrics]) -> RunMetrics:
+    """The mean of a sampled loop's runs at several sample phases: every figure averaged,
+    the range of the steady heights kept, the first run's apexes.
+
+    A loop that decides on quantised samples is not a smooth function of the state: an error
+    of a few micrometres flips an encoder count and moves a switch by a sample, and the steady
+    height of one run then depends on where the samples fall (at 1 kHz on the paper's encoder
+    its range over eight phases is about 0.3 % of the height at any tolerance, 0.8 % at rtol
+    1e-4). The mean over the phases is what a person can compare; the range says how far one
+    run may be off it.
+    """
+    figures = {name: float(np.mean([getattr(run, name) for run in runs])) for name in _AVERAGED}
+    return RunMetrics(**figures, apex_times_s=runs[0].apex_times_s,
+                      apex_heights_m=runs[0].apex_heights_m,
+                      phase_heights_m=tuple(run.height_m for run in runs))
+
+
+def sample_phases(controller: Controller, phases: int) -> list[Controller]:
+    """``controller`` at ``phases`` sample phases, its first sample at equal fractions of
+    a sample period (the first at 0: the controller itself); the controller alone if it is not
+    sampled (has no ``phase_s``)."""
+    if not hasattr(controller, "phase_s") or phases == 1:
+        return [controller]
+    period = controller.period_s
+    return [controller] + [dataclasses.replace(controller, phase_s=k * period / phases)
+                           for k in range(1, phases)]
+
+
+def simulation_count(problem: ComparisonProblem) -> int:
+    """The simulations :func:`compare_controllers` runs when every design succeeds: per
+    controller the nominal run, one per mismatch and the drop, and ``sample_phases - 1`` more
+    nominal runs for each sampled loop (a controller reading ``sample_rate_hz``)."""
+    sampled = sum("sample_rate_hz" in CONTROLLERS[name].options for name in problem.controllers)
+    return 8 * len(problem.controllers) + (problem.sample_phases - 1) * sampled
+
+
 def _force_tracking_error(result: SimulationResult, controller: Controller,
                           after_s: float) -> float:
     """RMS [N] of the coil force one sample after each nonzero force command less the command,
@@ -231,6 +300,9 @@ class ControllerComparison:
         Runs that failed, by case name, with the reason.
     wall_time_s : float
         Design and simulations, summed over processes [s].
+    tolerances : tuple of float or None
+        The (rtol, atol) its runs integrated to (the registry's ``tolerances`` where the
+        problem leaves them unset).
     """
 
     name: str
@@ -243,6 +315,7 @@ class ControllerComparison:
     design: dict[str, Any] = field(default_factory=dict)
     notes: dict[str, str] = field(default_factory=dict)
     wall_time_s: float = 0.0
+    tolerances: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -341,6 +414,7 @@ class Comparison:
                 "heights_m": {case: row.robustness.get(case, math.nan) for case in self.cases},
                 "recovery_hops": row.recovery_hops}
             entry["design"], entry["notes"] = row.design, row.notes
+            entry["tolerances"] = list(row.tolerances) if row.tolerances else None
             controllers.append(entry)
         return {"controllers": controllers, "wall_time_s": self.wall_time_s,
                 "workers": self.workers}
@@ -369,6 +443,16 @@ class Comparison:
                          f"{n.energy_per_hop_J:7.2f} {n.copper_loss_per_hop_J:7.2f} "
                          f"{n.mechanical_work_per_hop_J:6.2f} {100 * n.efficiency:5.1f} "
                          f"{n.peak_current_A:6.2f} {n.rms_current_A:6.2f}  {error}  {hops:>8}")
+        own = self.integration.rtol, self.integration.atol
+        lines += [f"  {row.name} runs at rtol {row.tolerances[0]:g}, atol {row.tolerances[1]:g}"
+                  for row in self.rows if row.tolerances and row.tolerances != own]
+        phased = [row for row in self.rows if row.nominal is not None and row.nominal.phases > 1]
+        if phased:
+            lines.append(f"  sampled loops: the means over {problem.sample_phases} sample phases; "
+                         "one run (as with the model mismatched) may be anywhere in their range:")
+            lines.append("    " + ", ".join(f"{row.name} {1000 * row.nominal.height_min_m:.2f} "
+                                            f"to {1000 * row.nominal.height_max_m:.2f} mm"
+                                            for row in phased))
         if any(row.robustness for row in self.rows):
             lines.append("  steady height [mm] with the model mismatched (each controller keeps "
                          "its nominal design):")
@@ -433,7 +517,8 @@ def recovery_hops(heights_m: np.ndarray, target_m: float, tolerance: float) -> i
     return int(outside[-1]) + 2 if outside.size else 1
 
 
-def _simulate_case(model: Model, controller: Controller, problem: ComparisonProblem,
+def _simulate_case(model: Model, controller: Controller, integration: Integration,
+                   problem: ComparisonProblem,
                    drop_from_m: float | None = None) -> RunMetrics | DropRun | str:
     """One run's metrics; with ``drop_from_m`` [m], a run twice as long with the drop after the
     first half and what followed it; the reason (a string) if the run failed."""
@@ -441,7 +526,7 @@ def _simulate_case(model: Model, controller: Controller, problem: ComparisonProb
     try:
         result = simulate(model, controller, duration=problem.duration_s * (1 if lift is None
                                                                              else 2),
-                          integration=problem.integrator, output_interval_s=1e-4, lift=lift)
+                          integration=integration, output_interval_s=1e-4, lift=lift)
     except Exception as exc:  # a failed run is recorded, the comparison goes on
         return str(exc)
     if lift is None:
@@ -459,10 +544,10 @@ def _simulate_case(model: Model, controller: Controller, problem: ComparisonProb
 
 def _pool_map(tasks: Sequence[tuple[Any, ...]], problem: ComparisonProblem, workers: int,
               progress: Callable[[int], Any] | None) -> list[RunMetrics | DropRun | str]:
-    """:func:`_simulate_case` of every task ``(model, controller[, drop_from_m])``, in order,
-    on ``workers`` processes (:mod:`leap_opt.pool`: Ctrl-C raises
+    """:func:`_simulate_case` of every task ``(model, controller, integration[,
+    drop_from_m])``, in order, on ``workers`` processes (:mod:`leap_opt.pool`: Ctrl-C raises
     :class:`~leap_opt.errors.Interrupted`)."""
-    calls = [(task[0], task[1], problem, *task[2:]) for task in tasks]
+    calls = [(*task[:3], problem, *task[3:]) for task in tasks]
     return run_tasks(_simulate_case, calls, workers=workers,
                      on_result=(lambda _, __: progress(1)) if progress else None)
 
@@ -484,8 +569,8 @@ def compare_controllers(problem: ComparisonProblem, model: Model, *,
     workers : int
         Processes for the simulations (the designs run in this one).
     progress : callable, optional
-        Called with the number of simulations just finished; there are ``8 *
-        len(problem.controllers)`` (nominal, six mismatches, the drop), fewer if a design fails.
+        Called with the number of simulations just finished; there are
+        :func:`simulation_count`, fewer if a design fails.
 
     Raises
     ------
@@ -515,20 +600,27 @@ def compare_controllers(problem: ComparisonProblem, model: Model, *,
 
     shape = model_shape(model)
     integration = prepared(problem.integrator, SIMULATION_TOLERANCES, shape, BangBang)
-    for controller, _, _ in designed.values():  # built here rather than in every worker
-        prepared(problem.integrator, SIMULATION_TOLERANCES, shape, type(controller))
+    # each controller's runs: its own default tolerances where the problem leaves them unset
+    # (the solvers are built here rather than in every worker)
+    settings = {name: prepared(problem.integrator, CONTROLLERS[name].tolerances, shape,
+                               type(controller)) for name, (controller, _, _) in designed.items()}
     runs = {"nominal": model, **cases}
-    first = _pool_map([(m, designed[n][0]) for n in designed for m in runs.values()], problem,
-                      workers, progress)
-    results: dict[tuple[str, str], RunMetrics | DropRun | str] = {}
-    for i, (name, case) in enumerate((n, c) for n in designed for c in runs):
-        results[(name, case)] = first[i]
-    drops = [(model, designed[name][0], problem.drop_factor * nominal.height_m, name)
-             for name in designed
+    tasks = [(name, case, runs[case], designed[name][0]) for name in designed for case in runs]
+    tasks += [(name, f"phase {k}", model, shifted) for name in designed
+              for k, shifted in enumerate(sample_phases(designed[name][0],
+                                                        problem.sample_phases)[1:], 1)]
+    first = _pool_map([(*task[2:], settings[task[0]]) for task in tasks], problem, workers,
+                      progress)
+    results: dict[tuple[str, str], RunMetrics | DropRun | str] = {
+        task[:2]: result for task, result in zip(tasks, first)}
+    for name in designed:  # a sampled loop's nominal figures: the mean over its phases
+        results[(name, "nominal")] = _nominal(name, results)
+    drops = [(model, designed[name][0], settings[name], problem.drop_factor * nominal.height_m,
+              name) for name in designed
              if isinstance(nominal := results[(name, "nominal")], RunMetrics)
              and nominal.height_m > 0]
-    second = _pool_map([task[:3] for task in drops], problem, workers, progress)
-    results.update({(task[3], "drop"): r for task, r in zip(drops, second)})
+    second = _pool_map([task[:4] for task in drops], problem, workers, progress)
+    results.update({(task[4], "drop"): r for task, r in zip(drops, second)})
 
     rows = []
     for name in problem.controllers:
@@ -537,10 +629,23 @@ def compare_controllers(problem: ComparisonProblem, model: Model, *,
             rows.append(ControllerComparison(name=name, status=status, message=message))
             continue
         _, report, design_time = designed[name]
-        rows.append(_row(name, report, design_time, results, list(cases)))
+        rows.append(dataclasses.replace(_row(name, report, design_time, results, list(cases)),
+                                        tolerances=(settings[name].rtol, settings[name].atol)))
     return Comparison(problem=problem, model=model, rows=rows, cases=list(cases),
                       wall_time_s=time.perf_counter() - started, workers=workers,
                       integration=integration)
+
+
+def _nominal(name: str, results: dict[tuple[str, str], RunMetrics | DropRun | str]
+             ) -> RunMetrics | str:
+    """A controller's nominal run, or the mean over its sample phases' runs
+    (:func:`phase_mean`, of those that succeeded); the reason if the first failed."""
+    nominal = results[(name, "nominal")]
+    shifted = [r for (n, case), r in results.items() if n == name and case.startswith("phase")
+               and isinstance(r, RunMetrics)]
+    if not isinstance(nominal, RunMetrics) or not shifted:
+        return nominal
+    return phase_mean([nominal, *shifted])
 
 
 def _row(name: str, report: dict[str, Any], design_time: float,

@@ -39,7 +39,7 @@ import numpy as np
 
 from .controllers import BangBang, Controller
 from .errors import InfeasibleError, InputError, SolverError
-from .integration import Integration
+from .integration import PRECISE_TOLERANCES, SIMULATION_TOLERANCES, Integration
 from .model import Model
 from .status import Status
 
@@ -126,6 +126,10 @@ class ControllerEntry:
     codesign_as : str or None
         The name under which the co-design designs the hopper for this law (its
         ``controller:``), None if it cannot.
+    tolerances : tuple of float
+        The (rtol, atol) the comparison's runs of it take where its problem leaves them
+        unset: those of simulations, unless its numbers need tighter ones to hold their
+        digits (``benchmarks/bench_accuracy.py`` measures them).
     """
 
     name: str
@@ -133,6 +137,7 @@ class ControllerEntry:
     options: tuple[str, ...]
     design: Factory
     codesign_as: str | None = None
+    tolerances: tuple[float, float] = SIMULATION_TOLERANCES
 
 
 def _bang_bang(context: DesignContext) -> tuple[Controller, dict[str, Any]]:
@@ -188,16 +193,25 @@ def _tracking(context: DesignContext) -> tuple[Controller, dict[str, Any]]:
 CONTROLLERS: dict[str, ControllerEntry] = {entry.name: entry for entry in (
     ControllerEntry("bang-bang", "the paper's bang-bang voltage law, eq (6), in continuous time",
                     (), _bang_bang, codesign_as="bang-bang"),
+    # a quantised decision: at the simulations' tolerances one run is another member of the
+    # spread over sample phases than the tight run (the mean of eight 0.17 % low); at these
+    # each phase's run is the tight one's but for a rare count (the mean 0.02 % off), at no
+    # measurable cost on the compiled engine (the Python sample dominates: 0.19 against
+    # 0.18 s a 5-s run)
     ControllerEntry("sampled-bang-bang", "eq (6) sampled through the encoder and current "
                     "sensor, voltages held between samples", ("sample_rate_hz", "sensors"),
-                    _sampled),
+                    _sampled, tolerances=PRECISE_TOLERANCES),
     ControllerEntry("servo-bang-bang", "eq (6) as force commands through an LQR current servo "
                     "(python-control)", ("sample_rate_hz", "sensors"), _servo),
     ControllerEntry("apex-regulator", "the bang-bang switches with the voltage set per hop by "
                     "LQR on the return map, to hold an apex height", ("requested_height_m",),
                     _regulator),
+    # an open loop: its steady height drifts with the integration error of ~1500 intervals
+    # in 5 s (each a new voltage, so a restart), 0.26 % low at the simulations' tolerances
+    # against 0.001 % at these, for 2.4 times the steps (33,000 against 13,500 a 5-s run)
     ControllerEntry("optimal-replay", "the height-optimal voltage profile (IPOPT) played open "
-                    "loop", ("optimal_problem",), _replay, codesign_as="optimal"),
+                    "loop", ("optimal_problem",), _replay, codesign_as="optimal",
+                    tolerances=PRECISE_TOLERANCES),
     ControllerEntry("optimal-tracking", "the optimal profile with time-varying LQR along its "
                     "stance", ("optimal_problem",), _tracking),
 )}

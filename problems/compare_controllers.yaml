@@ -9,10 +9,13 @@ sample_rate_hz: 1000       # the sampled loops (the paper's hardware ran at 1 kH
 # the sampled loops' sensors: the paper's stroke encoder (4724 counts/m, x4 with quadrature)
 # and a current sensor with Gaussian noise (standard deviation) and bias
 sensors: {encoder: true, quadrature: true, current_noise_A: 0.01, current_bias_A: 0.0, seed: 0}
+sample_phases: 8           # the sampled loops' nominal run at 8 sample phases: means and range
 requested_height_m: null   # the apex regulator's height; null: 90 % of the bang-bang orbit's
 optimal_problem: optimal_hop.yaml   # relative to this file; its objective is set to height
 mismatch: 0.2              # m1, b and Kf each -20 % and +20 %
 drop_factor: 2.0           # the disturbance: a drop from twice the steady height
 recovery_tolerance: 0.05   # recovered: every later apex within 5 % of the steady height
-# how every run integrates (the designs' orbits take its engine, with their own tolerances)
-integrator: {engine: auto, method: cvodes, rtol: 1.0e-4, atol: 1.0e-5}
+# how every run integrates (the designs' orbits take its engine, with their own tolerances);
+# rtol and atol left out: each controller's own, 1e-4 and 1e-5 (sampled-bang-bang and the
+# open-loop optimal-replay: 1e-6 and 1e-8, see benchmarks/bench_accuracy.py)
+integrator: {engine: auto, method: cvodes}
