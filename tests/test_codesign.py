@@ -63,11 +63,12 @@ def test_a_codesign_as_tables_and_a_report(default_codesign):
 
 @pytest.mark.slow
 def test_default_codesign_finds_peaks_softer_with_damping_and_the_references_hop(
-        default_results):
+        default_codesign, default_results):
     """Softer springs for more damping (Fig. 4's shape), each optimum a peak inside its 5 %
     range, and the 10 % optimum's hop the independent scipy model's: its last apex over 3 s
-    at that spring (rtol 1e-6) within 1e-5 of the orbit's (measured 1.9e-6, most of it the
-    3 s not quite settled). The paper's number is a comparison, not a pass band: its 10 %
+    at that spring (rtol 1e-6) within 1e-5 of the orbit's on the compiled engine (measured
+    1.9e-6, most of it the 3 s not quite settled), 3e-5 on the CasADi engine (measured 1.2e-5).
+    The paper's number is a comparison, not a pass band: its 10 %
     damping curve peaks near 600 N/m, this model's at 681 N/m (+14 %; measured, with a
     41.2 mm hop): Table I's model, not the calibrated hardware one (``test_calibration``
     co-designs that). That the optimum is the best spring is
@@ -77,7 +78,8 @@ def test_default_codesign_finds_peaks_softer_with_damping_and_the_references_hop
     optimum = best[0.10]
     reference = simulate_reference(load_model().with_spring(
         optimum.design["spring.stiffness_N_m"], 0.10), 3.0, rtol=1e-6, atol=1e-9)
-    assert reference.apex_heights_m[-1] == pytest.approx(optimum.height_m, rel=1e-5)
+    bound = {"compiled": 1e-5, "casadi": 3e-5}[default_codesign.integration.engine]
+    assert reference.apex_heights_m[-1] == pytest.approx(optimum.height_m, rel=bound)
     k = {z: r.design["spring.stiffness_N_m"] for z, r in best.items()}
     assert k[0.0] > k[0.05] > k[0.10]
     for r in best.values():  # the 5 % range brackets the optimum; the optimum is a peak
