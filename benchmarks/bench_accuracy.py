@@ -321,7 +321,7 @@ CHECKS = {"simulate": check_simulate, "sweep": check_sweep, "orbit": check_orbit
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = bench_common.parser(__doc__.splitlines()[0], "(unused: one run of each)")
+    parser = bench_common.parser(__doc__.splitlines()[0], None)
     parser.add_argument("--full", action="store_true",
                         help="also the slow commands on the CasADi engine")
     parser.add_argument("--only", help="commands to check, comma-separated "

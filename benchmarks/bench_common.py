@@ -48,11 +48,12 @@ def header(engines: list[str]) -> str:
             f"{source_state()}; engines: {', '.join(engines)}")
 
 
-def parser(description: str, repeats_help: str) -> argparse.ArgumentParser:
+def parser(description: str, repeats_help: str | None) -> argparse.ArgumentParser:
     """An argument parser with the options of every benchmark: ``--quick``, ``--json FILE``
-    and ``--repeats N`` (described by ``repeats_help``)."""
+    and, for one that repeats its runs, ``--repeats N`` (described by ``repeats_help``)."""
     result = argparse.ArgumentParser(description=description)
     result.add_argument("--quick", action="store_true", help="shrink everything (smoke run)")
     result.add_argument("--json", type=Path, metavar="FILE", help="also write the numbers here")
-    result.add_argument("--repeats", type=int, help=repeats_help)
+    if repeats_help is not None:
+        result.add_argument("--repeats", type=int, help=repeats_help)
     return result
