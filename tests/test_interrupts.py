@@ -92,15 +92,21 @@ def _interrupt(args: list[str], tmp_path: Path, inside: str) -> tuple[
                             cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, start_new_session=True,
                             env=dict(os.environ, LEAP_OPT_SOLVER_MARKER=str(marker)))
-    deadline = time.monotonic() + 300
-    while not (marker.exists() and f"inside {inside}\n" in marker.read_text()):
-        assert proc.poll() is None, "it finished before it began the solver"
-        assert time.monotonic() < deadline, "the solver did not begin"
-        time.sleep(0.02)
-    time.sleep(0.5)  # into the solve
-    assert proc.poll() is None, "it finished before it could be interrupted"
-    os.killpg(proc.pid, signal.SIGINT)
-    stdout, stderr = proc.communicate(timeout=60)
+    try:
+        deadline = time.monotonic() + 300
+        while not (marker.exists() and f"inside {inside}\n" in marker.read_text()):
+            assert proc.poll() is None, "it finished before it began the solver"
+            assert time.monotonic() < deadline, "the solver did not begin"
+            time.sleep(0.02)
+        time.sleep(0.5)  # into the solve
+        assert proc.poll() is None, "it finished before it could be interrupted"
+        os.killpg(proc.pid, signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=60)
+    except BaseException:  # a failed wait: nothing left running, its pipes closed
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+        raise
     return (subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr),
             marker.read_text().splitlines())
 
@@ -118,8 +124,10 @@ def test_ctrl_c_inside_a_casadi_solver_exits_130_with_one_line(tmp_path, args, i
     so that it was raised again. (A Ctrl-C taken in Python between two solver calls needs no
     help: measured, at the orbits' default tolerances 3 in 4 of them; at rtol 1e-10, 6 in 6
     were swallowed. Up to three tries, each of which must exit as above.)"""
-    for _ in range(3):
-        done, reported = _interrupt(args, tmp_path, inside)
+    for attempt in range(3):
+        folder = tmp_path / f"try-{attempt}"  # each try its own run folder and marker
+        folder.mkdir()
+        done, reported = _interrupt(args, folder, inside)
         assert done.returncode == 130, done.stderr
         (line,) = error_lines(done.stderr)
         assert line.startswith("interrupted")

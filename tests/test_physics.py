@@ -125,17 +125,22 @@ def _kb_constant_model():
 
 
 #: The energy audit's relative residual |residual| / electrical input over 10 s, measured per
-#: engine at rtol 1e-7 (atol 1e-9) and rtol 1e-8 (atol 1e-10); the bounds are 3x these.
-AUDIT_MEASURED = {"compiled": (6.4e-8, 5.9e-9), "casadi": (1.0e-7, 1.5e-9)}
+#: engine at two tolerances a decade apart; the bounds are 3x these. The compiled engine's at
+#: rtol 1e-7 (atol 1e-9) and 1e-8 (1e-10). The CasADi engine's at 1e-6 (1e-8) and 1e-7
+#: (1e-9): below rtol 1e-7 its residual stays near 7e-9 (6.8e-9 at 1e-8), a floor its events'
+#: location sets, not its tolerances (measured 4.2e-5, 7.7e-6, 4.5e-7, 7.3e-9, 6.8e-9 from
+#: rtol 1e-4 to 1e-8).
+AUDIT_MEASURED = {"compiled": {(1e-7, 1e-9): 6.4e-8, (1e-8, 1e-10): 5.9e-9},
+                  "casadi": {(1e-6, 1e-8): 4.5e-7, (1e-7, 1e-9): 7.3e-9}}
 
 
 def test_energy_audit_tight(engine):
     """Electrical energy in = copper + damper + contact losses + stored-energy change, to the
     integration error: within 3x the residual measured at each tolerance (``AUDIT_MEASURED``),
     and falling with the tolerance, as integration error does (a tenth of rtol takes off at
-    least a factor 4; measured 11 on the compiled engine, 70 on the CasADi one)."""
+    least a factor 4; measured 11 on the compiled engine, 60 on the CasADi one)."""
     residuals = []
-    for (rtol, atol), measured in zip([(1e-7, 1e-9), (1e-8, 1e-10)], AUDIT_MEASURED[engine]):
+    for (rtol, atol), measured in AUDIT_MEASURED[engine].items():
         e = sim(load_model(), engine, rtol=rtol, atol=atol).energy
         assert e.electrical_in_J > 100  # ~177 J over 10 s
         residuals.append(abs(e.residual_J) / e.electrical_in_J)
