@@ -291,9 +291,12 @@ def comparison_table(comparison: Any) -> list[str]:
                      f"{n.copper_loss_per_hop_J:.2f} | {100 * n.efficiency:.1f} % | "
                      f"{n.rms_current_A:.2f} | {row.recovery_hops} | {pairs} |")
     lines.append("")
+    own = (comparison.integration.rtol, comparison.integration.atol)
+    others = [f"{row.name} at rtol {row.tolerances[0]:g}, atol {row.tolerances[1]:g}"
+              for row in comparison.rows if row.tolerances and row.tolerances != own]
     lines.append(f"(work {comparison.wall_time_s:.1f} s on {comparison.workers} workers, "
-                 f"engine {comparison.integration.engine}, rtol {comparison.integration.rtol:g}, "
-                 f"atol {comparison.integration.atol:g})")
+                 f"engine {comparison.integration.engine}, rtol {own[0]:g}, atol {own[1]:g}"
+                 + "".join(f"; {text}" for text in others) + ")")
     return lines
 
 

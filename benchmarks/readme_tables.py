@@ -63,6 +63,11 @@ def replace_block(text: str, name: str, lines: list[str]) -> str:
     return pattern.sub(lambda _: "\n".join([begin, *lines, end]), text)
 
 
+def _without_work_time(text: str) -> str:
+    """``text`` with the comparison's wall time (``(work 6.4 s``) left out."""
+    return re.sub(r"\(work [0-9.]+ s", "(work", text)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--accuracy", type=Path, nargs="+", metavar="FILE",
@@ -78,8 +83,8 @@ def main(argv: list[str] | None = None) -> int:
     updated = replace_block(text, "comparison table", comparison_table(comparison))
     if args.accuracy:
         updated = replace_block(updated, "accuracy table", accuracy_table(args.accuracy))
-    if args.check:
-        return 0 if updated == text else 1
+    if args.check:  # the numbers, not the work's wall time, which every run changes
+        return 0 if _without_work_time(updated) == _without_work_time(text) else 1
     README.write_text(updated)
     print(f"rewrote the tables of {README}")
     return 0

@@ -63,6 +63,7 @@ from .schema import Config, ProblemFile, check, read_config
 from .servo import STROKE_COUNTS_PER_M, SampledLoop, Sensors
 from .simulation import Lift, SimulationResult, simulate
 from .status import Status, status_text
+from .steady import is_hop
 
 if TYPE_CHECKING:  # pandas is imported where it is used
     import pandas as pd
@@ -534,7 +535,9 @@ def _simulate_case(model: Model, controller: Controller, integration: Integratio
     lifted = next((e.time_s for e in result.events if e.kind == "lift"), None)
     if lifted is None:
         return "no apex after the steady part of the run to drop from"
-    after = result.apex_times_s > lifted
+    # the hops after the drop: ground bounces count as no hop (leap_opt.steady)
+    after = (result.apex_times_s > lifted) & is_hop(result.apex_heights_m,
+                                                     model.min_hop_clearance_m)
     heights = result.apex_heights_m[after]
     nominal = drop_from_m / problem.drop_factor
     recovered = recovery_hops(heights, nominal, problem.recovery_tolerance)

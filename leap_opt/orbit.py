@@ -486,8 +486,9 @@ def _attempt(solver: HybridSolver, model: Model, controller: Controller,
              field_models: Sequence[tuple[Model, Model, float]], tol: float, max_iter: int,
              hops: int) -> tuple[Status, str, list[_Hop] | None, int]:
     """Newton for an orbit of ``hops`` hops, from ``start`` (with its Jacobian) and, failing
-    that, from the warm-up's apex. A search that stalls close to a fixed point (within
-    :data:`STALL_RETRY_FACTOR` times ``tol``) is retried from the ``settled`` apex (a
+    that, from the warm-up's apex. A search that ends close to a fixed point without converging
+    (it stalled, or reached ``max_iter``, with its residual within :data:`STALL_RETRY_FACTOR`
+    times ``tol``) is retried from the ``settled`` apex (a
     fallback-length simulation's last one), then from there with the ``tighter`` solver
     (:data:`RETRY_TIGHTENING`); the message says which retry solved it. Returns the status,
     a message, the orbit's hops (None unless it converged) and the iterations."""

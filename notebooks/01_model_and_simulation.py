@@ -152,7 +152,7 @@ for name, value, unit in scales:
 result = leap_opt.simulate(model, duration=DURATION_S)
 stats = result.solver
 print(f"{result.hops} hops in {result.duration_s:g} s; steady-state foot clearance "
-      f"{1000 * result.steady_state_height_m:.1f} mm (mean apex over the second half)")
+      f"{1000 * result.steady_state_height_m:.1f} mm (mean apex of the hops over the second half)")
 print(f"{stats.method} on the {stats.engine} engine: rtol {stats.rtol:g}, atol {stats.atol:g}, "
       f"{stats.steps} steps, "
       f"{stats.integrator_calls} integrator calls, {stats.events} events, "
@@ -212,9 +212,9 @@ axes[0, 1].set_title("one hop")
 
 # %%
 fig, ax = plt.subplots(figsize=(6, 3))
-ax.plot(np.arange(1, result.hops + 1), 1000 * result.apex_heights_m, "o-", ms=4)
+ax.plot(np.arange(1, result.apex_heights_m.size + 1), 1000 * result.apex_heights_m, "o-", ms=4)
 ax.axhline(1000 * result.steady_state_height_m, color="C3", lw=0.8, ls="--")
-ax.set_xlabel("hop")
+ax.set_xlabel("apex (hops and any ground bounces)")
 ax.set_ylabel("apex foot clearance [mm]")
 ax.grid(alpha=0.3)
 fig.tight_layout()

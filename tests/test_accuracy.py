@@ -46,7 +46,8 @@ def test_a_sampled_loop_holding_its_voltage_keeps_the_defaults_accuracy(model):
                      integration=Integration(engine="compiled", **TIGHT))
     assert default.steady_state_height_m == pytest.approx(tight.steady_state_height_m, rel=1e-3)
     continuous = simulate(model, duration=5.0, integration=Integration(engine="compiled"))
-    # a step ends at every sample, but no sample starts the integrator again (3.6 times)
+    # a step ends at every sample, but no sample starts the integrator again (measured 10,304
+    # steps against 7,013 for the continuous law, 1.47 times; 3.6 times when every sample did)
     assert default.solver.steps < 2 * continuous.solver.steps
 
 

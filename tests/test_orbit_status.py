@@ -6,12 +6,14 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import re
 
 import pytest
 
 from leap_opt import load_model, sweep
 from leap_opt import orbit as orbit_module
 from leap_opt.codesign import DesignVariable, design_for_ratio, load_codesign_problem
+from leap_opt.integration import compiled_engine_problem
 from leap_opt.orbit import ORBIT_OUTCOMES, periodic_orbit
 from leap_opt.status import Status
 from leap_opt.sweep import Axis, SweepProblem, run_sweep
@@ -22,15 +24,20 @@ def model():
     return load_model()
 
 
-def test_the_issues_stall_is_a_stable_orbit(model):
-    """2800 N/m, 5 % damping: a stable period-1 orbit (|multiplier| 0.66, as its neighbours);
-    the compiled engine's first Newton search stalls at a residual of 2e-6 (tolerance 1e-6),
-    and the retry from a settled simulation's apex solves it, which the message says."""
+def test_a_stall_at_2800_n_m_is_a_stable_orbit(model):
+    """2800 N/m, 5 % damping: a stable period-1 orbit (|multiplier| 0.66, as its neighbours).
+    The compiled engine's first Newton search stalls there at a residual of 2.2e-6 (tolerance
+    1e-6), and the retry from a settled simulation's apex solves it, which the message says;
+    the CasADi engine's first search converges (measured)."""
     orbit = periodic_orbit(model.with_spring(2800.0, 0.05), gradient_fields=())
     assert orbit.stable and orbit.outcome == "stable orbit", orbit.message
     assert abs(orbit.floquet_multipliers).max() == pytest.approx(0.66, abs=0.01)
-    if "stalled" in orbit.message:
-        assert "; solved from the last apex of a settled simulation" in orbit.message
+    if compiled_engine_problem() is None:  # the automatic engine is the compiled one
+        assert re.search(r"\(first Newton stalled at a residual of \S+ after \d+ iterations; "
+                         r"solved from the last apex of a settled simulation\)$",
+                         orbit.message), orbit.message
+    else:
+        assert "stalled" not in orbit.message, orbit.message
 
 
 def test_a_stall_near_the_orbit_is_retried_and_says_so(model, monkeypatch):

@@ -590,7 +590,9 @@ LEAP_API void leap_statistics(Session* s, long* out)
 
 static void collect_statistics(Session* s)
 {
-  long v[6] = {0};
+  /* a Get that fails writes nothing: its count then stays as counted */
+  long v[6];
+  for (int i = 0; i < 6; i++) v[i] = s->counted[i];
   if (s->method == METHOD_CVODES) {
     CVodeGetNumSteps(s->mem, &v[0]);
     CVodeGetNumRhsEvals(s->mem, &v[1]);
