@@ -12,7 +12,7 @@ as well). The script prints the default value, the tight one, their relative dif
 the bound it is held to, and exits with status 1 when a number exceeds its bound:
 
 * ``simulate``: the steady height and the energy per hop of the default model, and the heights
-  of the newcomer issue's models (650 N/m; constant Kf at 300 N/m): 0.1 %.
+  of two more models (650 N/m; constant Kf at 300 N/m): 0.1 %.
 * ``sweep``: the heights of a stiffness row at 10 % damping (0.1 %) and the grid's best point
   (the same point).
 * ``orbit`` (``sweep --method orbit``, the co-design's evaluations): the height (0.1 %) and the

@@ -21,7 +21,7 @@ from tqdm import tqdm
 from . import __version__
 from .comparison import compare_controllers, load_comparison_problem, simulation_count
 from .errors import InputError, Interrupted, LeapOptError
-from .integration import ENGINES, METHODS, Integration
+from .integration import ENGINES, METHODS, SIMULATION_TOLERANCES, Integration
 from .io import RunFolder, StudyFolder, recorded_path, run_inputs, solver_record, to_json
 from .model import DAMPING_FIELDS, load_model, load_problem_model
 from .ocp import INTEGRATORS as OCP_INTEGRATORS
@@ -73,11 +73,12 @@ def _problem_options(parser: argparse.ArgumentParser, kind: str, default: str,
                    + model_note)
 
 
-def _integration_options(parser: argparse.ArgumentParser, problem: bool) -> None:
+def _integration_options(parser: argparse.ArgumentParser, problem: bool,
+                         note: str = "") -> None:
     """``--engine``, ``--rtol`` and ``--atol``: how the command integrates (over the problem
-    file's ``integrator`` block, where it has one)."""
+    file's ``integrator`` block, where it has one; ``note`` adds to the tolerances' default)."""
     given = "the problem's integrator block, else " if problem else ""
-    job = ("the job's own: {} for simulations, {} for orbits, co-designs and replays"
+    job = ("the job's own: {} for simulations, {} for orbits, co-designs and replays" + note
            if problem else "{}")
     parser.add_argument("--engine", choices=ENGINES, default=None,
                         help="compiled: CVODES/IDAS root finding in C, built at first use; "
@@ -253,7 +254,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "90 %% of the bang-bang orbit's)")
     compare.add_argument("--workers", type=_positive_int, default=None, metavar="N",
                          help="worker processes for the simulations (default: all cores)")
-    _integration_options(compare, problem=True)
+    own = [f"{e.name} at {e.tolerances[0]:g} / {e.tolerances[1]:g}" for e in CONTROLLERS.values()
+           if e.tolerances != SIMULATION_TOLERANCES]
+    _integration_options(compare, problem=True, note=f" ({', '.join(own)} unless given)")
     _output_options(compare)
     compare.set_defaults(handler=_compare)
 

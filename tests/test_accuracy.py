@@ -26,7 +26,8 @@ def model():
 
 @pytest.mark.slow
 def test_steady_height_and_energy_within_0_1_percent_at_the_defaults(model, engine):
-    """Newcomer item 8: the CasADi engine was 0.09-0.15 % off; both are now within 0.1 %."""
+    """The default model's steady height and energy per hop within 0.1 % of a tight run on each
+    engine (the CasADi engine at its asked tolerances alone: 0.09-0.15 % off)."""
     default = simulate(model, integration=Integration(engine=engine))
     tight = simulate(model, integration=Integration(engine=engine, **TIGHT))
     assert default.steady_state_height_m == pytest.approx(tight.steady_state_height_m, rel=1e-3)

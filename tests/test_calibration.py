@@ -308,7 +308,7 @@ def test_hardware_model_reaches_its_calibration_targets():
 
 def test_a_problem_reads_its_data_relative_to_itself_from_any_folder(tmp_path, monkeypatch):
     """A problem file read in one folder and fitted from another: its dataset is found next
-    to it, without naming the problem's path again (before: ``data/f.csv: no such file``)."""
+    to it, without naming the problem's path again (not in the current folder)."""
     folder = tmp_path / "problems"
     (folder / "data").mkdir(parents=True)
     write_csv(folder / "data" / "f.csv", {"sensor_voltage_V": np.linspace(0.05, 0.4, 8),
@@ -346,8 +346,8 @@ def _readme_block(marker: str) -> str:
 @pytest.mark.slow
 def test_the_readmes_calibration_block_runs_from_another_folder(monkeypatch, tmp_path):
     """The README's lines run as written from a folder that is not the repository's: the
-    problem resolves its dataset and model against its own file (before, ``calibrate`` looked
-    for ``data/leap_paper_hardware.csv`` in the current folder). The fit is shortened (one
+    problem resolves its dataset and model against its own file, not against the current
+    folder. The fit is shortened (one
     evaluation, no profile) by the loader the block calls; the paths stay the shipped ones.
     On the compiled engine (about a minute on the CasADi one, which the fast test above
     covers)."""

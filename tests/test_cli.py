@@ -258,9 +258,9 @@ def test_optimize_bad_problem_file_names_file_and_field(tmp_path, write_yaml):
 
 
 def test_a_reader_that_goes_away_ends_the_command_quietly(tmp_path):
-    """``leap-opt simulate | head -1``: the pipe is closed before the command prints. Before,
-    a BrokenPipeError traceback and exit 1; now nothing on stderr but the engine's notice, the
-    status a shell reports for a Unix tool that SIGPIPE ended, and the run folder written."""
+    """``leap-opt simulate | head -1``: the pipe is closed before the command prints. No
+    BrokenPipeError traceback: nothing on stderr but the engine's notice, the status a shell
+    reports for a Unix tool that SIGPIPE ended, and the run folder written."""
     reader, writer = os.pipe()
     os.close(reader)  # the reader is gone: every write to the pipe fails with EPIPE
     try:

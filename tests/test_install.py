@@ -110,8 +110,8 @@ def installed(tmp_path_factory) -> Path:
 @pytest.mark.slow
 def test_every_shipped_problem_reads_its_files_from_a_regular_install(installed, tmp_path):
     """Every file a shipped problem names (its model, the calibration's measurements, the
-    comparison's optimal-hop problem) is installed where the problem looks for it: before,
-    ``problems/data/`` was not installed and ``leap-opt calibrate`` exited 2."""
+    comparison's optimal-hop problem) is installed where the problem looks for it (without
+    ``problems/data/``, ``leap-opt calibrate`` exits 2)."""
     assert sorted(SHIPPED_PROBLEMS) == sorted(p.name for p in (ROOT / "problems").glob("*.yaml"))
     share = installed / "share" / "leap-opt"
     python = installed / "bin" / "python"

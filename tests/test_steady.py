@@ -60,7 +60,7 @@ def test_bounces_are_not_hops_and_not_averaged():
 
 @pytest.fixture(scope="module")
 def constant_kf_300():
-    """The issue's point: constant-Kf model, 300 N/m, 10 % damping."""
+    """Constant-Kf model, 300 N/m, 10 % damping: its apexes alternate a hop and a bounce."""
     return load_model(MODELS / "leap_table1_constant_kf.yaml").with_spring(300.0, 0.10)
 
 
@@ -109,7 +109,7 @@ def test_a_period_two_points_simulated_height_is_its_orbits(k):
 def test_fig4_where_the_low_hop_is_a_ground_bounce():
     """What the 0.25-mm default changes in Fig. 4: at 380 N/m without damping the hopper
     alternates a 30.6-mm hop and a 0.12-mm bounce, so the point's height is the hop's, twice
-    the mean of both (15.4 mm; the sweep said 15.9 mm before, over an odd count of them), and
+    the mean of both (15.4 mm; 15.9 mm over an odd count of them), and
     the period-2 orbit, whose low apex is that bounce, says the same. (So do 308 N/m at 5 %
     and 272 N/m at 10 %; the best springs and heights are unchanged.)"""
     design = load_model().with_spring(380.0, 0.0)
