@@ -253,7 +253,8 @@ def simulation_count(problem: ComparisonProblem) -> int:
     controller the nominal run, one per mismatch and the drop, and ``sample_phases - 1`` more
     nominal runs for each sampled loop (a controller reading ``sample_rate_hz``)."""
     sampled = sum("sample_rate_hz" in CONTROLLERS[name].options for name in problem.controllers)
-    return 8 * len(problem.controllers) + (problem.sample_phases - 1) * sampled
+    runs = 2 + 2 * len(MISMATCH_FIELDS)  # nominal, each field low and high, the drop
+    return runs * len(problem.controllers) + (problem.sample_phases - 1) * sampled
 
 
 def _force_tracking_error(result: SimulationResult, controller: Controller,

@@ -289,7 +289,7 @@ def plot_codesign(codesign: Codesign, out: Path) -> None:
     """Steady height vs the first design variable through each optimum (the designs the
     optimiser solved with the other variables at their optimal values), one curve per damping
     ratio; the optimum and its 5 % range marked, designs without a stable orbit marked by
-    why (:data:`~leap_opt.orbit.ORBIT_OUTCOMES`: an unstable orbit, one not converged). Joint
+    why (:data:`~leap_opt.orbit.ORBIT_OUTCOMES`: an unstable orbit, one not converged, no flight). Joint
     designs with the optimal voltage profile are stars in their damping ratio's colour. The
     legend, right of the axes, gives every optimum's design (to its variable's tolerance) and
     height [mm]."""

@@ -17,7 +17,7 @@ periods of the hops' pattern: where their apexes alternate high and low (a perio
 apexes two apart agree at least twice as well, on average, as neighbouring ones), heights are
 averaged over an even number of hops, and periods and energies over an even number of hop
 intervals, each ending at the last hop, so that an odd count does not weigh one of the two
-hops more (up to 3 % of the mean in a 10-s trial). Otherwise over all of them.
+hops more (up to 3.3 % of the mean in a 10-s trial). Otherwise over all of them.
 """
 
 from __future__ import annotations

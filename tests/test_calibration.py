@@ -292,7 +292,7 @@ def test_set_of_a_fitted_field_is_refused(capsys, tmp_path):
 @pytest.mark.slow
 def test_hardware_model_reaches_its_calibration_targets():
     """The fit reached its targets, which is not a validation: ``leap_hardware.yaml`` was fitted
-    to the paper's two hardware numbers, the peak near 600 N/m and the 3.5 cm hop, with sds of
+    to the paper's two hardware numbers, the peak near 600 N/m and the 35 mm hop, with sds of
     25 N/m and 2 mm (``problems/calibrate_hardware.yaml``), so this only checks that the shipped
     model still lies within those sds (measured 624.39 N/m and 33.9 mm, near the edges). That
     the calibration recovers a model is tested above, from synthetic data with a known truth,

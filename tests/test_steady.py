@@ -90,7 +90,7 @@ def test_a_ground_bounce_is_counted_as_such_not_as_a_hop(constant_kf_300):
 def test_a_period_two_points_simulated_height_is_its_orbits(k):
     """Default model, no damping: the hopper alternates two hops (period 2). The 10-s sweep's
     height averages whole periods, so it is the period-2 orbit's mean (measured 0.01 and
-    0.02 % apart; an odd count of alternating hops was off by up to 3.3 %), and so is a tight
+    0.02 % apart on the compiled engine; an odd count of alternating hops is off by up to 3.3 %), and so is a tight
     40-s simulation's."""
     model = load_model()
     axes = (Axis("spring.stiffness_N_m", values=(k,)),)
@@ -99,8 +99,10 @@ def test_a_period_two_points_simulated_height_is_its_orbits(k):
     (solved,) = run_sweep(SweepProblem("p2", axes=axes, method="orbit"),
                           model.with_spring(k, 0.0), workers=1).points
     assert solved.method == "orbit (period 2)"
-    assert simulated.height_m == pytest.approx(solved.height_m, rel=5e-3)
-    assert simulated.period_s == pytest.approx(solved.period_s, rel=5e-3)
+    # measured: heights 1.1e-4 and 1.6e-4 apart on the compiled engine, 9.0e-4 and 5.2e-4 on
+    # the CasADi one; periods within 4.8e-5 on both
+    assert simulated.height_m == pytest.approx(solved.height_m, rel=2e-3)
+    assert simulated.period_s == pytest.approx(solved.period_s, rel=2e-4)
     tight = simulate(model.with_spring(k, 0.0), duration=40.0,
                      integration=Integration(rtol=1e-8, atol=1e-10))
     assert tight.steady_state_height_m == pytest.approx(solved.height_m, abs=1e-6)
@@ -123,5 +125,6 @@ def test_fig4_where_the_low_hop_is_a_ground_bounce():
                                                         rel=1e-4)
     orbit = periodic_orbit(design, periods=(1, 2), gradient_fields=())
     assert orbit.stable and orbit.hops == 2 and orbit.bounces == 1
-    assert orbit.apex_height_m == pytest.approx(run.steady_state_height_m, rel=5e-3)
-    assert orbit.period_s == pytest.approx(run.steady_period_s, rel=5e-3)  # hop to hop
+    # measured: heights 1.3e-4 apart (compiled engine) and 5.5e-4 (CasADi), periods 3.5e-5
+    assert orbit.apex_height_m == pytest.approx(run.steady_state_height_m, rel=2e-3)
+    assert orbit.period_s == pytest.approx(run.steady_period_s, rel=2e-4)  # hop to hop

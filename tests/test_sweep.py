@@ -140,7 +140,6 @@ def test_an_invalid_sample_is_a_failed_point():
     assert (masses <= 0).any() and (masses > 0).any()
 
 
-
 @pytest.mark.parametrize("axis, entry", [
     ({"start": -300, "stop": 900, "points": 5}, "axes[0].start"),
     ({"start": 300, "stop": -900, "points": 5}, "axes[0].stop"),
@@ -159,6 +158,7 @@ def test_a_grid_axis_outside_its_fields_domain_is_bad_input(tmp_path, write_yaml
     bad = axis["values"][1] if "values" in axis else axis[entry.rpartition(".")[2]]
     assert line == f"{problem}: {entry}: spring.stiffness_N_m: must be > 0, got {bad:g}"
     assert not out.exists()
+
 
 def test_parallel_and_serial_sweeps_agree():
     problem = fig4(StiffnessGrid(500, 900, 3), (0.0, 0.1), duration_s=2.0)

@@ -42,6 +42,7 @@ from ..hybrid import (FIRE_TOL, HybridRun, HybridSolver, HybridState, Lift, Segm
                       _PendingLift)
 from ..model import Model
 
+
 def tolerance_scale(n: int) -> float:
     """What the tolerances are multiplied by for an integrator of ``n`` components, so that
     they hold for the hopper's five states as the compiled engine's do (its driver's
