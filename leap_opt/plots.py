@@ -289,10 +289,10 @@ def plot_codesign(codesign: Codesign, out: Path) -> None:
     """Steady height vs the first design variable through each optimum (the designs the
     optimiser solved with the other variables at their optimal values), one curve per damping
     ratio; the optimum and its 5 % range marked, designs without a stable orbit marked by
-    why (:data:`~leap_opt.orbit.ORBIT_OUTCOMES`: an unstable orbit, one not converged, no flight). Joint
-    designs with the optimal voltage profile are stars in their damping ratio's colour. The
-    legend, right of the axes, gives every optimum's design (to its variable's tolerance) and
-    height [mm]."""
+    why (:data:`~leap_opt.orbit.ORBIT_OUTCOMES`: an unstable orbit, one not converged, no
+    flight). Joint designs with the optimal voltage profile are stars in their damping ratio's
+    colour. The legend, right of the axes, gives every optimum's design (to its variable's
+    tolerance) and height [mm]."""
     results, path = codesign.results, codesign.paths[0]
     tolerances = {v.path: v.tolerance for v in codesign.problem.design}
     fig = Figure(figsize=(10, 5), layout="constrained")
