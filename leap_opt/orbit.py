@@ -23,6 +23,7 @@ still gets a number.
 from __future__ import annotations
 
 import functools
+import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
@@ -129,6 +130,13 @@ class Orbit:
     def stable(self) -> bool:
         """True for a stable orbit (of one hop or of two)."""
         return self.status == Status.STABLE
+
+    @property
+    def hop_period_s(self) -> float:
+        """Time from one hop that clears the ground to the next [s]: ``period_s`` over the
+        period's ``hops - bounces`` (NaN without a hop)."""
+        flights = self.hops - self.bounces
+        return self.period_s / flights if flights else math.nan
 
     @property
     def outcome(self) -> str:

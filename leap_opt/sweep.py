@@ -546,8 +546,7 @@ def run_batch(model: Model, problem: SweepProblem,
                     method, fallback = f"simulate ({orbit.outcome})", orbit.message
                 height = orbit.apex_height_m
                 energy = orbit.electrical_energy_per_hop_J
-                flights = orbit.hops - orbit.bounces  # per hop that clears the ground
-                period = orbit.period_s / flights if flights else nan
+                period = orbit.hop_period_s
             else:
                 # the apexes are events: no output grid is needed for the steady values
                 run = simulate(design, duration=problem.duration_s,
