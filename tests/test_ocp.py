@@ -9,6 +9,8 @@ import math
 
 import numpy as np
 import pytest
+import reference_scipy
+from scipy.integrate import solve_ivp
 
 from leap_opt.codesign import DesignVariable
 from leap_opt.controllers import VoltageProfile
@@ -137,6 +139,34 @@ def test_rosenbrock_interval_converges_to_cvodes(model, x0):
     assert errors[0] < 0.5
     assert errors[1] < errors[0] / 4 and errors[2] < errors[1] / 4
     assert errors[2] < 1e-2
+
+
+@pytest.mark.parametrize("x0, bound", [
+    ([0.0635, 0.0635, -0.9, 0.0, 0.0, 0.0, 0.0], 4e-3),  # landing
+    ([0.02, 0.0215, -0.5, -0.49, -1.8, 1.0, 1.0], 4e-5)])  # mid-stance
+def test_interval_energies_agree_with_their_integrands(model, x0, bound):
+    """One 5-ms stance interval at -Vmax: the electrical energy and the copper loss (which the
+    interval takes from the circuit's balance) against ``V I`` and ``R I^2`` integrated directly
+    beside the independent right-hand side of tests/reference_scipy.py (Radau, tight). Measured
+    at 4 substeps: 2.7e-3 and 1.1e-3 J landing, 1.7e-5 and 2.8e-5 J mid-stance (the trapezoidal
+    rule beside the steps: 2.7e-2 and 3.7e-3 J)."""
+    volts = -model.coil.max_voltage_V
+    parameters = reference_scipy._parameters(model)
+    rhs = reference_scipy._rhs(parameters, {"ground": True, "max_stop": False,
+                                            "min_stop": False}, volts)
+
+    def with_energies(t, y):
+        return [*rhs(t, y[:5]), volts * y[4], parameters["R"] * y[4] ** 2]
+
+    exact = solve_ivp(with_energies, (0.0, 5e-3), x0, method="Radau", rtol=1e-11,
+                      atol=1e-13).y[5:, -1]
+    p, n = physical_parameters(model), model_shape(model)
+    errors = {(integrator, substeps): np.abs(np.array(interval_function(
+        n, True, integrator, substeps)(x0, volts, 5e-3, p)).ravel()[5:] - exact).max()
+        for integrator, substeps in (("rosenbrock", 4), ("rosenbrock", 16), ("cvodes", 1))}
+    assert errors["rosenbrock", 4] < bound
+    assert errors["rosenbrock", 16] < errors["rosenbrock", 4] / 2
+    assert errors["cvodes", 1] < 1e-6
 
 
 def test_voltage_profile_switches_on_the_clock(model):
