@@ -18,7 +18,9 @@ the bound it is held to, and exits with status 1 when a number exceeds its bound
 * ``orbit`` (``sweep --method orbit``, the co-design's evaluations): the height (0.1 %) and the
   leading Floquet multiplier (0.001, the digits printed).
 * ``codesign``: the optimum at 10 % damping (its tolerance, 1 N/m) and its height (0.1 %).
-* ``optimize``: the optimal hop's objective and its replay (0.1 %).
+* ``optimize``: the highest hop's height and its replay, its energy per hop against the tight
+  simulator's for the same profile (the height objective does not price energy: equally high
+  profiles differ), and the least energy per hop at the bang-bang orbit's height (0.1 %).
 * ``compare-controllers``: every row's height, energy per hop, RMS and peak current (0.1 %),
   recovery (the same hops) and the mismatch columns (0.1 %). A sampled loop's numbers are the
   mean over its sample phases: they are held to the spread of the difference of two such
@@ -194,26 +196,36 @@ def check_codesign(engine: str, quick: bool) -> list[Check]:
 
 
 def check_optimize(engine: str, quick: bool) -> list[Check]:
-    """The optimal hop's height and its replay: the shipped transcription and simulator
-    tolerances against twice the intervals and substeps with tight ones."""
-    from leap_opt.ocp import load_optimal_hop_problem, optimal_hop
+    """The optimal hop's height, its replay and its energy per hop, and the least energy per
+    hop at the bang-bang orbit's height: the shipped transcription and simulator tolerances
+    against twice the intervals and substeps with tight ones. The height objective does not
+    price energy (equally high profiles draw different energies), so the highest hop's energy
+    is held to the tight simulator's for the same profile."""
+    from leap_opt.ocp import load_optimal_hop_problem, optimal_hop, replay
     problem, _ = load_optimal_hop_problem()
     model = leap_opt.load_model()
 
-    def run(settings: Integration) -> Any:
-        changed = dataclasses.replace(problem, simulator=settings)
+    def run(settings: Integration, objective: str = "height") -> Any:
+        changed = dataclasses.replace(problem, simulator=settings, objective=objective)
         if settings.rtol is not None:  # the reference: a finer transcription too
             changed = dataclasses.replace(changed, intervals=problem.intervals.scaled(2),
                                           substeps=2 * problem.substeps)
         return optimal_hop(model, changed)
 
     d, t, td, tt = both(run, engine)
-    return [Check("optimize", "height [m] (objective)", engine, d.height_m, t.height_m,
-                  RELATIVE, seconds=(td, tt)),
-            Check("optimize", "energy per hop [J]", engine, d.energy_per_hop_J,
-                  t.energy_per_hop_J, RELATIVE, seconds=(td, tt)),
-            Check("optimize", "replay height [m]", engine, d.replay.height_m, t.replay.height_m,
-                  RELATIVE, seconds=(td, tt))]
+    played = replay(model, d, 1, tight(Integration(engine=engine)))
+    checks = [Check("optimize", "height [m] (objective)", engine, d.height_m, t.height_m,
+                    RELATIVE, seconds=(td, tt)),
+              Check("optimize", "replay height [m]", engine, d.replay.height_m,
+                    t.replay.height_m, RELATIVE, seconds=(td, tt)),
+              Check("optimize", "energy per hop [J], the profile's", engine,
+                    d.energy_per_hop_J, played.energy_per_hop_J, RELATIVE, seconds=(td, tt))]
+    if not quick:
+        d, t, td, tt = both(lambda settings: run(settings, "energy"), engine)
+        checks.append(Check("optimize", "least energy per hop [J] (objective)", engine,
+                            d.energy_per_hop_J, t.energy_per_hop_J, RELATIVE,
+                            seconds=(td, tt)))
+    return checks
 
 
 def _mean_spread(default: Any, reference: Any) -> tuple[float, float]:
