@@ -7,7 +7,7 @@ Usage::
 
 The model is the shipped Table I model at k = 680 N/m and 10 % damping
 (``load_model().with_spring(680, 0.1)``), the problem the shipped one
-(``problems/optimal_hop.yaml``: the highest steady hop, N = 100 shooting intervals over the
+(``problems/optimal_hop.yaml``: the highest steady hop, N = 147 shooting intervals over the
 stance and the free leg's flight, Rosenbrock ROS2 with 4 substeps, exact Hessian). Every timed
 solve runs with ``replay_hops=0`` and starts from the bang-bang orbit's hop (no ``start``).
 
@@ -17,7 +17,7 @@ solve runs with ``replay_hops=0`` and starts from the bang-bang orbit's hop (no 
     (``solver['wall_time_s']``, which includes CasADi's set-up of the solver's functions).
 (b) Warm: ``--repeats`` calls in this process after one warm-up call; each starts again from
     the bang-bang orbit's hop. Medians of the IPOPT wall time, build time and iterations,
-    against the issue's target: IPOPT within 1 s for the default N = 100. Then ``--repeats``
+    against the issue's target: IPOPT within 1 s (set for the former N = 100). Then ``--repeats``
     solves at k + 10 N/m warm-started from the last solution (``start=``: its primal and dual
     values), as a sweep or a co-design would chain neighbouring designs.
 (c) Integrators: Rosenbrock with 2, 4 and 8 substeps and CVODES, one call each with
@@ -28,7 +28,7 @@ solve runs with ``replay_hops=0`` and starts from the bang-bang orbit's hop (no 
 (d) A straightforward scipy optimiser, direct single shooting, run in the same process:
 
     * the stance voltage as N piecewise-constant values (``--scipy-intervals``, 20 by default,
-      not leap-opt's 100) on a uniform grid over the bang-bang orbit's stance time, the last one
+      not leap-opt's 147) on a uniform grid over the bang-bang orbit's stance time, the last one
       held until lift-off, 0 V in flight (as leap-opt without flight actuation); started from
       the bang-bang law's voltages at the interval midpoints (one hop of
       ``tests/reference_scipy.py``'s simulator);
@@ -45,10 +45,11 @@ solve runs with ``replay_hops=0`` and starts from the bang-bang orbit's hop (no 
     Its wall time is compared with leap-opt's warm IPOPT time, and so are the times it took
     to come within 1 % of leap-opt's height and within 0.1 % of its own final one. The
     shooting optimiser is smaller (N = 20) than leap-opt's problem, so its time is also
-    EXTRAPOLATED to N = 100: a hop timed at N = 100, times the evaluations per iteration at
-    N = 100 (N + 1 for the gradient plus the line-search evaluations measured at N = 20), times
+    EXTRAPOLATED to leap-opt's N: a hop timed at that N, times the evaluations per iteration at
+    that N (N + 1 for the gradient plus the line-search evaluations measured at N = 20), times
     the iterations it took at N = 20. That is a LOWER BOUND: more variables take SLSQP more
-    iterations. ``--long`` runs it at N = 100 instead (about half an hour on 2 cores).
+    iterations. ``--long`` runs it at leap-opt's N instead (at N = 100: about half an hour on 2
+    cores).
 
     It does not solve the same problem: it optimises the full hybrid model, where the stroke
     may hit its stops, while leap-opt's transcription keeps the stroke between them (a state
@@ -92,7 +93,7 @@ from leap_opt.ocp import OptimalHop, OptimalHopProblem, load_optimal_hop_problem
 from leap_opt.orbit import Orbit
 
 STIFFNESS_N_M, DAMPING_RATIO = 680.0, 0.1
-WARM_TARGET_S = 1.0            # the issue's target: IPOPT within 1 s for N = 100
+WARM_TARGET_S = 1.0            # the issue's target: IPOPT within 1 s (set for N = 100)
 REPLAY_HOPS = 3                # the replay of each integrator variant
 VARIANTS = (("rosenbrock", 2), ("rosenbrock", 4), ("rosenbrock", 8), ("cvodes", None))
 REFERENCE = Path(__file__).resolve().parent.parent / "tests" / "reference_scipy.py"
@@ -650,7 +651,7 @@ def print_report(cold: dict[str, Any], warm: dict[str, Any], variants: list[dict
 def main(argv: list[str] | None = None) -> int:
     parser = bench_common.parser(__doc__.splitlines()[0], "warm calls (3; quick 1)")
     parser.add_argument("--long", action="store_true",
-                        help="run the scipy optimiser at leap-opt's N (100) with a 1-hour "
+                        help="run the scipy optimiser at leap-opt's N (147) with a 1-hour "
                              "budget")
     parser.add_argument("--scipy-intervals", type=int,
                         help="stance intervals of the scipy optimiser (20; quick 8; long "

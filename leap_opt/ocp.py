@@ -87,8 +87,8 @@ class Intervals(Config):
     flight actuation (otherwise that phase is in closed form)."""
 
     flight_down: int = field(default=20, metadata=check(ge=1))
-    stance: int = field(default=95, metadata=check(ge=20))
-    flight_up: int = field(default=5, metadata=check(ge=1))
+    stance: int = field(default=140, metadata=check(ge=20))
+    flight_up: int = field(default=7, metadata=check(ge=1))
 
     def with_total(self, total: int, flight_actuation: bool) -> Intervals:
         """``total`` intervals over the integrated phases, shared as these are (at least one
@@ -357,6 +357,9 @@ class OptimalHop:
                          f"{self.energy_per_hop_J:.2f} J (bang-bang "
                          f"{orbit.electrical_energy_per_hop_J:.2f} J), copper loss "
                          f"{self.copper_loss_per_hop_J:.2f} J")
+        if self.objective == "height":
+            lines.append("  (the energies are this profile's: the height objective does not "
+                         "price them, and equally high profiles differ)")
         if self.replay is not None:
             r = self.replay
             error = 100 * (r.height_m / self.height_m - 1)
@@ -482,8 +485,8 @@ def _stance_fractions(n: int) -> np.ndarray:
     """Interval lengths as fractions of the stance, graded towards both ends by factors of 1.5:
     from 1/50 of the uniform length at touchdown (the landing transient lasts about a
     millisecond) and from 1/5 at lift-off (where the optimal voltage changes fastest; with a
-    uniform end the optimal height moved by 0.6 % when the intervals were doubled, graded by
-    0.05 %)."""
+    uniform end the optimal height moved by 0.6 % when 95 stance intervals were doubled, graded
+    by 0.05 %)."""
     k = np.arange(n)
     weights = np.minimum.reduce([np.ones(n), 0.02 * 1.5 ** k, 0.2 * 1.5 ** (n - 1 - k)])
     return weights / weights.sum()

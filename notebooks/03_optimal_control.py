@@ -376,9 +376,11 @@ else:
           f"{1000 * hop.replay.height_m:.3f} mm for the default grid")
 
 # %% [markdown]
-# In full mode the finer grid moves the predicted height by about 0.05 % and the energy per hop
-# by about 0.1 %, and the replays agree to a few micrometres: the default grid (graded towards
-# touchdown and lift-off) has converged far below the gains of sections 1 and 4.
+# In full mode the finer grid moves the predicted height by about 0.002 %: the default grid
+# (graded towards touchdown and lift-off) has converged far below the gains of sections 1 and 4.
+# The energy per hop moves by a few percent (2.5 % when measured): the height objective does not
+# price energy, and the finer grid's equally high profile happens to draw less. Each energy is
+# its own profile's (the replays draw the same); section 3 asks for the least.
 
 # %%
 print(f"notebook ran in {time.perf_counter() - NOTEBOOK_STARTED:.0f} s (quick mode: {QUICK})")

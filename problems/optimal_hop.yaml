@@ -6,7 +6,7 @@ model: ../models/leap_table1.yaml
 # required_height_m or more (default: the bang-bang orbit's height)
 objective: height
 # shooting intervals per phase (one voltage each); flight_down counts only with flight actuation
-intervals: {flight_down: 20, stance: 95, flight_up: 5}
+intervals: {flight_down: 20, stance: 140, flight_up: 7}
 # false: voltage only while the foot is on the ground, like the bang-bang law
 flight_actuation: false
 integrator: rosenbrock   # or cvodes (adaptive, slower)

@@ -23,6 +23,9 @@ from leap_opt.integration import Integration
 from leap_opt.simulation import solver_for_model, start_state
 
 STIFFNESS, RATIO = 680.0, 0.1
+#: A coarser grid than the default, for the tests that do not test the transcription itself
+#: (limits, infeasibility): they stay fast on it
+COARSE = Intervals(stance=95, flight_up=5)
 
 
 @pytest.fixture(scope="module")
@@ -45,9 +48,9 @@ def test_optimal_height_replays_in_the_simulator(highest):
     assert highest.replay.mode == "open loop"
     assert highest.replay.apex_heights_m.size == 10
     # "open loop" already means within the code's own 2 % acceptance; the replay is closer:
-    # measured 0.13 % on the height and 0.36 % on the energy per hop
-    assert abs(highest.replay.height_m / highest.height_m - 1) < 5e-3
-    assert highest.replay.energy_per_hop_J == pytest.approx(highest.energy_per_hop_J, rel=1e-2)
+    # measured 0.09 % on the height and 1.1e-5 on the energy per hop (the same profile's energy)
+    assert abs(highest.replay.height_m / highest.height_m - 1) < 2e-3
+    assert highest.replay.energy_per_hop_J == pytest.approx(highest.energy_per_hop_J, rel=1e-4)
 
 
 def test_the_hop_as_a_table_runs_apex_to_apex(highest):
@@ -69,7 +72,7 @@ def test_optimal_beats_the_bang_bang_orbit(highest, model):
     """IPOPT starts from the bang-bang orbit (a feasible input), so a solve that returned its
     start would reach its height exactly: the optimum must be 2 % higher (measured +2.8 %,
     replayed +2.9 %), after iterations, with a profile the bang-bang law (+-Vmax or 0) is
-    not (measured: 53 of the 95 stance intervals inside +-0.95 Vmax)."""
+    not (measured: 78 of the 140 stance intervals inside +-0.95 Vmax)."""
     assert highest.bang_bang.stable
     assert highest.height_m >= 1.02 * highest.bang_bang.apex_height_m
     assert highest.replay.height_m >= 1.02 * highest.bang_bang.apex_height_m
@@ -96,15 +99,15 @@ def test_energy_optimal_hop_at_the_bang_bang_height(model, problem, highest):
     orbit = hop.bang_bang
     assert hop.status == "optimal", hop.message
     assert hop.height_m >= orbit.apex_height_m * (1 - 1e-6)
-    # the bang-bang input is feasible; the optimum saves 23 % of its energy (measured), 17 %
+    # the bang-bang input is feasible; the optimum saves 23 % of its energy (measured), 18 %
     # of the highest hop's: a solve that stayed at its start would save nothing
     assert hop.energy_per_hop_J <= 0.85 * orbit.electrical_energy_per_hop_J
     assert hop.energy_per_hop_J <= 0.9 * highest.energy_per_hop_J
-    assert abs(hop.replay.height_m / hop.height_m - 1) < 5e-3  # measured 0.11 %
+    assert abs(hop.replay.height_m / hop.height_m - 1) < 5e-3  # measured 0.09 %
 
 
 def test_limits_hold(model, problem):
-    limited = dataclasses.replace(problem, limits=dataclasses.replace(
+    limited = dataclasses.replace(problem, intervals=COARSE, limits=dataclasses.replace(
         problem.limits, peak_current_A=1.5, rms_current_A=1.0, slew_rate_V_s=20000.0))
     hop = optimal_hop(model, limited, replay_hops=0)
     assert hop.success, hop.message
@@ -118,7 +121,7 @@ def test_limits_hold(model, problem):
 
 
 def test_unreachable_height_is_infeasible(model, problem):
-    hop = optimal_hop(model, dataclasses.replace(problem, objective="energy",
+    hop = optimal_hop(model, dataclasses.replace(problem, objective="energy", intervals=COARSE,
                                                  required_height_m=0.5), replay_hops=0)
     assert hop.status == "infeasible"
     assert not hop.success
