@@ -188,10 +188,12 @@ def test_voltage_profile_switches_on_the_clock(model):
 
 @pytest.mark.slow
 def test_refinement_changes_the_height_little(model, problem, highest):
+    """Twice the intervals: the height within the issue's 0.1 % (measured 2e-5; the energy of
+    that equally high profile is 2.5 % lower, which the height objective does not price)."""
     finer = optimal_hop(model, dataclasses.replace(problem, intervals=problem.intervals.scaled(2)),
                         replay_hops=0)
     assert finer.success, finer.message
-    assert abs(finer.height_m / highest.height_m - 1) < 0.005
+    assert abs(finer.height_m / highest.height_m - 1) < 1e-3
 
 
 @pytest.mark.slow
