@@ -242,7 +242,7 @@ def test_codesign_with_the_optimal_controller_reports_both_laws(tmp_path, write_
     assert optimal["status"] == "optimal" and optimal["message"].startswith("IPOPT converged; "
                                                                            "replay")
     # the bang-bang optimum is where the joint design starts: a solve that kept its start
-    # would add nothing; measured +8.4 % (the spring moves from 682 to 713 N/m)
+    # would add nothing; measured +8.5 % (the spring moves from 682 to 713 N/m)
     assert optimal["height_m"] >= 1.05 * bang_bang["height_m"]
     assert 400 <= optimal["design"]["spring.stiffness_N_m"] <= 1200
 
