@@ -201,14 +201,14 @@ def test_flight_actuation_adds_at_least_nothing(model, problem, highest):
     # the stance-only optimum is feasible with flight actuation (0 V in flight)
     hop = optimal_hop(model, dataclasses.replace(problem, flight_actuation=True), replay_hops=3)
     assert hop.success, hop.message
-    assert hop.height_m >= highest.height_m * (1 - 1e-6)  # measured +0.013 %
-    assert abs(hop.replay.height_m / hop.height_m - 1) < 1.5e-2  # measured 0.56 %
+    assert hop.height_m >= highest.height_m * (1 - 1e-6)  # measured +0.012 %
+    assert abs(hop.replay.height_m / hop.height_m - 1) < 1.5e-2  # measured 0.45 %
 
 
 @pytest.mark.slow
 def test_joint_design_is_at_least_the_fixed_design(model, problem, highest):
     # the fixed stiffness is inside the bounds, so the joint optimum is at least as high; it
-    # moves the spring (measured: 680 to 713 N/m) and gains (measured +5.5 %), which a solve
+    # moves the spring (measured: 680 to 713 N/m) and gains (measured +5.6 %), which a solve
     # that kept the spring could not
     design = [DesignVariable(path="spring.stiffness_N_m", min=300.0, max=2000.0, tolerance=1.0)]
     hop = optimal_hop(model, problem, design=design, replay_hops=3)
@@ -216,7 +216,7 @@ def test_joint_design_is_at_least_the_fixed_design(model, problem, highest):
     k = hop.design["spring.stiffness_N_m"]
     assert 300.0 <= k <= 2000.0 and abs(k - STIFFNESS) > 10.0
     assert hop.height_m >= 1.04 * highest.height_m
-    assert abs(hop.replay.height_m / hop.height_m - 1) < 1e-3  # measured 0.034 %
+    assert abs(hop.replay.height_m / hop.height_m - 1) < 1e-3  # measured 0.004 %
 
 
 def test_design_of_a_field_without_effect_is_refused(model, problem):
