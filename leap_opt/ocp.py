@@ -780,7 +780,8 @@ def optimal_hop(model: Model, problem: OptimalHopProblem | None = None, *,
     if warm:
         nlp.start_from(start.warm_start)
     build_time = time.perf_counter() - started
-    # from the bang-bang hop, mu = 1e-3 took 18 iterations (1e-4: 40); from a solution, less
+    # from the bang-bang hop (95 stance intervals), mu = 1e-3 took 18 iterations (1e-4: 40); from
+    # a solution, less
     values = nlp.solve(mu_init=1e-6 if warm else 1e-3)
     status = _STATUS.get(values["return_status"], Status.NOT_CONVERGED)
     limited = any(v is not None for v in to_dict(problem.limits).values())
