@@ -9,6 +9,8 @@ import math
 
 import numpy as np
 import pytest
+import reference_scipy
+from scipy.integrate import solve_ivp
 
 from leap_opt.codesign import DesignVariable
 from leap_opt.controllers import VoltageProfile
@@ -21,6 +23,9 @@ from leap_opt.integration import Integration
 from leap_opt.simulation import solver_for_model, start_state
 
 STIFFNESS, RATIO = 680.0, 0.1
+#: A coarser grid than the default, for the tests that do not test the transcription itself
+#: (limits, infeasibility): they stay fast on it
+COARSE = Intervals(stance=95, flight_up=5)
 
 
 @pytest.fixture(scope="module")
@@ -43,9 +48,9 @@ def test_optimal_height_replays_in_the_simulator(highest):
     assert highest.replay.mode == "open loop"
     assert highest.replay.apex_heights_m.size == 10
     # "open loop" already means within the code's own 2 % acceptance; the replay is closer:
-    # measured 0.13 % on the height and 0.36 % on the energy per hop
-    assert abs(highest.replay.height_m / highest.height_m - 1) < 5e-3
-    assert highest.replay.energy_per_hop_J == pytest.approx(highest.energy_per_hop_J, rel=1e-2)
+    # measured 0.09 % on the height and 1.1e-5 on the energy per hop (the same profile's energy)
+    assert abs(highest.replay.height_m / highest.height_m - 1) < 2e-3
+    assert highest.replay.energy_per_hop_J == pytest.approx(highest.energy_per_hop_J, rel=1e-4)
 
 
 def test_the_hop_as_a_table_runs_apex_to_apex(highest):
@@ -67,7 +72,7 @@ def test_optimal_beats_the_bang_bang_orbit(highest, model):
     """IPOPT starts from the bang-bang orbit (a feasible input), so a solve that returned its
     start would reach its height exactly: the optimum must be 2 % higher (measured +2.8 %,
     replayed +2.9 %), after iterations, with a profile the bang-bang law (+-Vmax or 0) is
-    not (measured: 53 of the 95 stance intervals inside +-0.95 Vmax)."""
+    not (measured: 78 of the 140 stance intervals inside +-0.95 Vmax)."""
     assert highest.bang_bang.stable
     assert highest.height_m >= 1.02 * highest.bang_bang.apex_height_m
     assert highest.replay.height_m >= 1.02 * highest.bang_bang.apex_height_m
@@ -94,15 +99,15 @@ def test_energy_optimal_hop_at_the_bang_bang_height(model, problem, highest):
     orbit = hop.bang_bang
     assert hop.status == "optimal", hop.message
     assert hop.height_m >= orbit.apex_height_m * (1 - 1e-6)
-    # the bang-bang input is feasible; the optimum saves 23 % of its energy (measured), 17 %
+    # the bang-bang input is feasible; the optimum saves 23 % of its energy (measured), 18 %
     # of the highest hop's: a solve that stayed at its start would save nothing
     assert hop.energy_per_hop_J <= 0.85 * orbit.electrical_energy_per_hop_J
     assert hop.energy_per_hop_J <= 0.9 * highest.energy_per_hop_J
-    assert abs(hop.replay.height_m / hop.height_m - 1) < 5e-3  # measured 0.11 %
+    assert abs(hop.replay.height_m / hop.height_m - 1) < 5e-3  # measured 0.09 %
 
 
 def test_limits_hold(model, problem):
-    limited = dataclasses.replace(problem, limits=dataclasses.replace(
+    limited = dataclasses.replace(problem, intervals=COARSE, limits=dataclasses.replace(
         problem.limits, peak_current_A=1.5, rms_current_A=1.0, slew_rate_V_s=20000.0))
     hop = optimal_hop(model, limited, replay_hops=0)
     assert hop.success, hop.message
@@ -116,7 +121,7 @@ def test_limits_hold(model, problem):
 
 
 def test_unreachable_height_is_infeasible(model, problem):
-    hop = optimal_hop(model, dataclasses.replace(problem, objective="energy",
+    hop = optimal_hop(model, dataclasses.replace(problem, objective="energy", intervals=COARSE,
                                                  required_height_m=0.5), replay_hops=0)
     assert hop.status == "infeasible"
     assert not hop.success
@@ -139,6 +144,34 @@ def test_rosenbrock_interval_converges_to_cvodes(model, x0):
     assert errors[2] < 1e-2
 
 
+@pytest.mark.parametrize("x0, bound", [
+    ([0.0635, 0.0635, -0.9, 0.0, 0.0, 0.0, 0.0], 4e-3),  # landing
+    ([0.02, 0.0215, -0.5, -0.49, -1.8, 1.0, 1.0], 4e-5)])  # mid-stance
+def test_interval_energies_agree_with_their_integrands(model, x0, bound):
+    """One 5-ms stance interval at -Vmax: the electrical energy and the copper loss (which the
+    interval takes from the circuit's balance) against ``V I`` and ``R I^2`` integrated directly
+    beside the independent right-hand side of tests/reference_scipy.py (Radau, tight). Measured
+    at 4 substeps: 2.7e-3 and 1.1e-3 J landing, 1.7e-5 and 2.8e-5 J mid-stance (the trapezoidal
+    rule beside the steps: 2.7e-2 and 3.7e-3 J)."""
+    volts = -model.coil.max_voltage_V
+    parameters = reference_scipy._parameters(model)
+    rhs = reference_scipy._rhs(parameters, {"ground": True, "max_stop": False,
+                                            "min_stop": False}, volts)
+
+    def with_energies(t, y):
+        return [*rhs(t, y[:5]), volts * y[4], parameters["R"] * y[4] ** 2]
+
+    exact = solve_ivp(with_energies, (0.0, 5e-3), x0, method="Radau", rtol=1e-11,
+                      atol=1e-13).y[5:, -1]
+    p, n = physical_parameters(model), model_shape(model)
+    errors = {(integrator, substeps): np.abs(np.array(interval_function(
+        n, True, integrator, substeps)(x0, volts, 5e-3, p)).ravel()[5:] - exact).max()
+        for integrator, substeps in (("rosenbrock", 4), ("rosenbrock", 16), ("cvodes", 1))}
+    assert errors["rosenbrock", 4] < bound
+    assert errors["rosenbrock", 16] < errors["rosenbrock", 4] / 2
+    assert errors["cvodes", 1] < 1e-6
+
+
 def test_voltage_profile_switches_on_the_clock(model):
     """A profile's switches land exactly at touchdown + the interval lengths."""
     profile = VoltageProfile.from_arrays([[math.inf], [0.03, 0.05, math.inf], [math.inf]],
@@ -155,10 +188,12 @@ def test_voltage_profile_switches_on_the_clock(model):
 
 @pytest.mark.slow
 def test_refinement_changes_the_height_little(model, problem, highest):
+    """Twice the intervals: the height within the issue's 0.1 % (measured 2e-5; the energy of
+    that equally high profile is 2.5 % lower, which the height objective does not price)."""
     finer = optimal_hop(model, dataclasses.replace(problem, intervals=problem.intervals.scaled(2)),
                         replay_hops=0)
     assert finer.success, finer.message
-    assert abs(finer.height_m / highest.height_m - 1) < 0.005
+    assert abs(finer.height_m / highest.height_m - 1) < 1e-3
 
 
 @pytest.mark.slow
@@ -166,14 +201,14 @@ def test_flight_actuation_adds_at_least_nothing(model, problem, highest):
     # the stance-only optimum is feasible with flight actuation (0 V in flight)
     hop = optimal_hop(model, dataclasses.replace(problem, flight_actuation=True), replay_hops=3)
     assert hop.success, hop.message
-    assert hop.height_m >= highest.height_m * (1 - 1e-6)  # measured +0.013 %
-    assert abs(hop.replay.height_m / hop.height_m - 1) < 1.5e-2  # measured 0.56 %
+    assert hop.height_m >= highest.height_m * (1 - 1e-6)  # measured +0.012 %
+    assert abs(hop.replay.height_m / hop.height_m - 1) < 1.5e-2  # measured 0.45 %
 
 
 @pytest.mark.slow
 def test_joint_design_is_at_least_the_fixed_design(model, problem, highest):
     # the fixed stiffness is inside the bounds, so the joint optimum is at least as high; it
-    # moves the spring (measured: 680 to 713 N/m) and gains (measured +5.5 %), which a solve
+    # moves the spring (measured: 680 to 713 N/m) and gains (measured +5.6 %), which a solve
     # that kept the spring could not
     design = [DesignVariable(path="spring.stiffness_N_m", min=300.0, max=2000.0, tolerance=1.0)]
     hop = optimal_hop(model, problem, design=design, replay_hops=3)
@@ -181,7 +216,7 @@ def test_joint_design_is_at_least_the_fixed_design(model, problem, highest):
     k = hop.design["spring.stiffness_N_m"]
     assert 300.0 <= k <= 2000.0 and abs(k - STIFFNESS) > 10.0
     assert hop.height_m >= 1.04 * highest.height_m
-    assert abs(hop.replay.height_m / hop.height_m - 1) < 1e-3  # measured 0.034 %
+    assert abs(hop.replay.height_m / hop.height_m - 1) < 1e-3  # measured 0.004 %
 
 
 def test_design_of_a_field_without_effect_is_refused(model, problem):
