@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from leap_opt import SolverError, cli, sweep
+from leap_opt.cli import commands
 from leap_opt.integration import PRECISE_TOLERANCES, Integration, resolve_engine
 from conftest import MODELS, error_lines
 
@@ -99,7 +100,7 @@ def test_existing_out_is_refused_before_any_work(monkeypatch, capsys, tmp_path, 
     def must_not_run(*args, **kwargs):
         raise AssertionError("the work started although --out exists")
 
-    monkeypatch.setattr(cli, "simulate", must_not_run)
+    monkeypatch.setattr(commands, "simulate", must_not_run)
     monkeypatch.setattr(sweep, "run_sweep", must_not_run)
     (tmp_path / "taken").mkdir()
     assert cli.main([command, "--out", str(tmp_path / "taken")]) == 2
@@ -139,7 +140,7 @@ def test_integrator_failure_exits_1_with_its_reason(monkeypatch, capsys, tmp_pat
     def failing(*args, **kwargs):
         raise SolverError('cvodes failed: "CV_TOO_MUCH_WORK". Consult CVODES documentation.')
 
-    monkeypatch.setattr(cli, "simulate", failing)
+    monkeypatch.setattr(commands, "simulate", failing)
     monkeypatch.chdir(tmp_path)
     assert cli.main(["simulate"]) == 1
     err = capsys.readouterr().err.strip().splitlines()
@@ -277,10 +278,10 @@ def test_a_reader_that_goes_away_ends_the_command_quietly(tmp_path):
 def test_broken_pipe_in_process_returns_its_status(monkeypatch, capsys):
     """The same through :func:`cli.main` (as the entry point calls it), where stdout is not a
     file: no traceback, the status."""
-    def closed_pipe(args):
+    def closed_pipe(*args, **kwargs):
         raise BrokenPipeError(32, "Broken pipe")
 
-    monkeypatch.setattr(cli, "_simulate", closed_pipe)
+    monkeypatch.setattr(commands, "simulate", closed_pipe)
     assert cli.main(["simulate"]) == 141
     assert capsys.readouterr().err == ""
 
