@@ -18,8 +18,8 @@ from ..ocp import INTEGRATORS as OCP_INTEGRATORS
 from ..ocp import OBJECTIVES as OCP_OBJECTIVES
 from ..ocp import load_optimal_hop_problem, optimal_hop
 from ..pool import default_workers, require_dask
-from ..registry import CODESIGN_LAWS, CONTROLLER_NAMES, CONTROLLERS, controller_entry
-from ..registry import controllers_help
+from ..registry import (CODESIGN_LAWS, CONTROLLER_NAMES, CONTROLLERS, controller_entry,
+                        controllers_help)
 from ..simulation import simulate
 from ..status import status_text
 from ..sweep import METHODS as SWEEP_METHODS
@@ -62,6 +62,7 @@ def _problem_job(problem: Any, args: argparse.Namespace, total: int | None = Non
 
 
 def _simulate_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``simulate``: the model, the duration, the integrator."""
     model_options(parser)
     parser.add_argument("--duration", type=positive_float, default=10.0, metavar="S",
                         help="simulated time in s (default: 10, as in the paper)")
@@ -78,6 +79,7 @@ def _simulate_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _load_simulate(args: argparse.Namespace) -> Job:
+    """The model (with ``--set``) and the integration settings."""
     model = load_model(args.model, args.set)
     integration = _integration(Integration(), args)
     inputs = {"model_file": recorded_path(model.source), "overrides": args.set,
@@ -86,6 +88,7 @@ def _load_simulate(args: argparse.Namespace) -> Job:
 
 
 def _run_simulate(job: Job, args: argparse.Namespace, bar: Bar) -> Outcome:
+    """One trial of ``--duration`` s; it writes its tables (and plot, and GIF)."""
     result = simulate(job.model, duration=args.duration, integration=job.settings)
     return Outcome(result.summary(), result.report(), result.solver.to_dict(),
                    write=lambda run: result.write(run, plot=not args.no_plot,
@@ -100,6 +103,7 @@ SIMULATE = Command(
 
 
 def _sweep_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``sweep``: the problem, the method, where it runs, ``--resume``."""
     problem_options(parser, "sweep", "fig4_sweep.yaml",
                     "; the sweep sets the fields it varies itself")
     parser.add_argument("--method", choices=SWEEP_METHODS, default=None,
@@ -123,6 +127,8 @@ def _sweep_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _load_sweep(args: argparse.Namespace) -> Job:
+    """The sweep problem with the command line's changes, its fields and ``--set``
+    checked, a Dask and the ``--resume`` folder looked for before any work."""
     problem, _ = load_sweep_problem(args.problem)
     problem = _replaced(problem, method=args.method or problem.method,
                         integrator=_integration(problem.integrator, args),
@@ -142,6 +148,8 @@ def _load_sweep(args: argparse.Namespace) -> Job:
 
 
 def _run_sweep(job: Job, args: argparse.Namespace, bar: Bar) -> Outcome:
+    """The study, in its own folder (new or resumed), its progress in points; failed
+    if every point failed."""
     reports: list[int] = []  # the points finished by each report; the first, those kept
 
     def progress(points: int, total: int) -> None:
@@ -176,6 +184,7 @@ SWEEP = Command(
 
 
 def _codesign_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``codesign``: the problem, the voltage law, the workers."""
     problem_options(parser, "co-design", "codesign.yaml",
                     "; the damping ratio comes from the problem")
     parser.add_argument("--controller", choices=tuple(CODESIGN_LAWS), default=None,
@@ -189,6 +198,8 @@ def _codesign_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _load_codesign(args: argparse.Namespace) -> Job:
+    """The co-design problem with the command line's changes; ``--set`` may not set
+    the damping or a design variable."""
     # here, not at the top: scipy.optimize takes 0.2 s to import, which no other command needs
     from ..codesign import check_design, load_codesign_problem
 
@@ -206,6 +217,7 @@ def _load_codesign(args: argparse.Namespace) -> Job:
 
 
 def _run_codesign(job: Job, args: argparse.Namespace, bar: Bar) -> Outcome:
+    """The co-design per damping ratio; failed if one has no design."""
     from ..codesign import run_codesign  # (see _load_codesign)
 
     codesign = run_codesign(job.settings, job.model, workers=args.workers)
@@ -231,6 +243,8 @@ CODESIGN = Command(
 
 
 def _optimize_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``optimize``: the problem's optimal-control settings and the
+    hybrid simulator's."""
     problem_options(parser, "optimal-hop", "optimal_hop.yaml")
     parser.add_argument("--objective", choices=OCP_OBJECTIVES, default=None,
                         help="height: highest apex; energy / copper_loss: least per hop at "
@@ -258,6 +272,7 @@ def _optimize_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _load_optimize(args: argparse.Namespace) -> Job:
+    """The optimal-hop problem with the command line's changes, checked."""
     problem, _ = load_optimal_hop_problem(args.problem)
     changes: dict[str, Any] = {}
     for name, value in (("objective", args.objective), ("required_height_m", args.target_height),
@@ -282,6 +297,7 @@ def _load_optimize(args: argparse.Namespace) -> Job:
 
 
 def _run_optimize(job: Job, args: argparse.Namespace, bar: Bar) -> Outcome:
+    """The optimal hop and its replay; failed if IPOPT did not converge."""
     hop = optimal_hop(job.model, job.settings)
     return Outcome(hop.summary(), hop.report(), solver_record(hop.simulator, **hop.solver),
                    hop.write, results=True,
@@ -297,6 +313,8 @@ OPTIMIZE = Command(
 
 
 def _compare_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``compare-controllers``: the problem, the controllers, their
+    settings, the workers."""
     problem_options(parser, "comparison", "compare_controllers.yaml")
     parser.add_argument("--controllers", metavar="NAME[,NAME]",
                         help="controllers to compare, comma-separated (default: the "
@@ -315,6 +333,8 @@ def _compare_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _load_compare(args: argparse.Namespace) -> Job:
+    """The comparison problem with the command line's changes, checked; the progress
+    counts its simulations."""
     problem, _ = load_comparison_problem(args.problem)
     changes: dict[str, Any] = {}
     if args.controllers is not None:
@@ -342,6 +362,7 @@ def _load_compare(args: argparse.Namespace) -> Job:
 
 
 def _run_compare(job: Job, args: argparse.Namespace, bar: Bar) -> Outcome:
+    """Every controller designed and run; failed if one has no result."""
     comparison = compare_controllers(job.settings, job.model,
                                      workers=args.workers or default_workers(),
                                      progress=bar.update)
@@ -369,6 +390,7 @@ COMPARE = Command(
 
 
 def _calibrate_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``calibrate``: the problem and the integration settings."""
     problem_options(parser, "calibration", "calibrate_hardware.yaml",
                     "; the problem's fixed fields are applied to it")
     integration_options(parser, problem=True)
@@ -376,6 +398,8 @@ def _calibrate_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _load_calibrate(args: argparse.Namespace) -> Job:
+    """The calibration problem with the command line's changes; ``--set`` may not
+    set a fitted field."""
     from ..calibration import load_calibration_problem  # (see _load_codesign)
 
     problem, _ = load_calibration_problem(args.problem)
@@ -386,6 +410,7 @@ def _load_calibrate(args: argparse.Namespace) -> Job:
 
 
 def _run_calibrate(job: Job, args: argparse.Namespace, bar: Bar) -> Outcome:
+    """The fit, its progress in evaluations; failed unless it converged."""
     from ..calibration import calibrate  # (see _load_codesign)
 
     result = calibrate(job.settings, job.model, progress=bar.update)

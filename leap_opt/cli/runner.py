@@ -16,6 +16,7 @@ from typing import Any, Callable
 from tqdm import tqdm
 
 from ..io import RunFolder, StudyFolder, to_json
+from ..model import Model
 
 
 @dataclass(frozen=True)
@@ -36,7 +37,7 @@ class Job:
         The units of work the progress bar counts, where they are known before the run.
     """
 
-    model: Any
+    model: Model
     settings: Any
     inputs: dict[str, Any]
     total: int | None = None
@@ -117,18 +118,21 @@ def execute(command: Command, args: argparse.Namespace) -> int:
     folder is written under a temporary name and renamed when whole (:class:`RunFolder`).
     """
     job = command.load(args)
-    run = None if command.study else RunFolder(command.name, args.out)
+    run = None if command.study else RunFolder(command.name, args.out)  # refuses an existing --out
     with _progress_bar(command.progress, job.total) as bar:
         outcome = command.run(job, args, bar)
-    folder = outcome.folder if run is None else run
-    assert folder is not None, "a study's run gives its folder"
-    if run is not None:
+    folder: RunFolder | StudyFolder
+    if run is None:
+        assert outcome.folder is not None, "a study's run gives its folder"
+        folder = outcome.folder
+    else:
         assert outcome.write is not None and outcome.solver is not None
         with run:
             outcome.write(run)
             run.write_manifest(command.name, job.inputs, outcome.solver,
                                results=outcome.summary if outcome.results else None)
-    show(args, outcome.summary, outcome.report, folder)
+        folder = run
+    _show(args, outcome.summary, outcome.report, folder)
     if outcome.failure is not None:
         print(outcome.failure, file=sys.stderr)
         return 1
@@ -145,8 +149,8 @@ def _progress_bar(progress: tuple[str, str] | None,
     return tqdm(total=total, desc=label, unit=unit, file=sys.stderr, disable=None, leave=False)
 
 
-def show(args: argparse.Namespace, summary: dict[str, Any], report: str,
-         folder: RunFolder | StudyFolder) -> None:
+def _show(args: argparse.Namespace, summary: dict[str, Any], report: str,
+          folder: RunFolder | StudyFolder) -> None:
     """Print the result: one JSON object with ``--json`` (``summary``, the manifest's
     ``solver``: the engine that ran and its tolerances, and the folder), else the human
     ``report`` and what was written where."""
