@@ -213,7 +213,7 @@ def test_optimize_writes_profile_manifest_plot_and_json(tmp_path):
         assert key in summary
     assert summary["status"] == "optimal" and summary["objective"] == "height"
     assert {"iterations", "wall_time_s", "return_status"} <= set(summary["solver"])
-    # IPOPT starts from the bang-bang orbit: measured +2.8 % above it, replayed to 0.13 %
+    # IPOPT starts from the bang-bang orbit: measured +2.8 % above it, replayed to 0.09 %
     # (the code's own open-loop acceptance is 2 %); tests/test_ocp.py has the same hop
     assert summary["height_m"] >= 1.02 * summary["bang_bang_height_m"]
     assert abs(summary["replay_height_m"] / summary["height_m"] - 1) < 5e-3
