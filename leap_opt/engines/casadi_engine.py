@@ -171,51 +171,71 @@ class CasadiSolver(HybridSolver):
         pending = _PendingLift(model, lift)
 
         switch_at = controller.next_time_event(state.branch)
+        held = False  # whether the clock instant at t left the mode as it was
         while t < duration * (1 - 1e-15):
-            end = min(duration, switch_at)
             if refine is None:  # a window a little longer than the predicted next crossing
                 _, g_now, rate_now = self.at_points(x, x, p)
-                span = min(max(_window_span(g_now[:, 0], rate_now[:, 0], longest, shortest),
-                               2 * span), end - t)
+                wanted = min(max(_window_span(g_now[:, 0], rate_now[:, 0], longest, shortest),
+                                 2 * span), duration - t)
+                span = _clocked_span(wanted, switch_at - t, n, held)
             else:  # integrate a bracketed crossing again, more finely
-                span, refine = min(refine, end - t), None
+                span, refine = min(refine, min(duration, switch_at) - t), None
             xs, g = self.run_window(x, p, span)
             grid = t + span * np.arange(1, n + 1) / n
             fired = np.nonzero((g < -FIRE_TOL).any(axis=0))[0]
-            apex = False
-            if fired.size == 0:
-                clock = grid[-1] >= switch_at * (1 - 1e-15)
-                record.add(grid, xs, p, always=grid[-1] >= duration or clock)
-                x, t = xs[:, -1], grid[-1]
-                if not clock:
-                    continue
-                t, crossed = switch_at, ()
+            first = int(fired[0]) if fired.size else n  # the points before it cross nothing
+            taken = 0  # the window's points recorded so far
+            on_point = min(settings.event_time_tol_s, 1e-3 * span / n)
+            # the clock instants on the window's points, in time order, while the mode holds
+            while held or taken == 0:
+                j = _grid_index(grid[:first], switch_at, on_point)
+                if j is None:
+                    break
+                record.add(grid[taken:j + 1], xs[:, taken:j + 1], p, always=True)
+                taken, x, t = j + 1, xs[:, j], switch_at
                 state = self.apply_clock(model, controller, t,
                                          HybridState(x, state.contacts, state.armed,
                                                      state.branch), events)
-            else:
-                j = int(fired[0])
-                if j > 0:
-                    record.add(grid[:j], xs[:, :j], p)
-                    x, t = xs[:, j - 1], grid[j - 1]
-                if grid[j] - t > settings.interpolation_interval_s:
-                    refine = grid[j] - t
-                    continue
-                t, x, g_e = _locate(self, p, t, x, grid[j], xs[:, j], settings.event_time_tol_s)
-                crossed = tuple(int(i) for i in np.nonzero(g_e < -FIRE_TOL)[0])
-                state, apex = self.apply_crossings(model, controller, t, x, crossed, state,
-                                                   events, pending)
-                x = state.x
-                if len(events) > settings.max_events:
-                    raise SolverError(f"more than {settings.max_events} events by t = {t:.6g} s "
-                                      f"(chattering between modes?)")
+                switch_at = controller.next_time_event(state.branch)
+                p_next = self.mode_parameters(model, controller, state)
+                held = bool(np.array_equal(p_next, p))
+                segments.append(Segment(t_start, x_start, p, float(t), x, (), state, p_next))
+                t_start, x_start, p = float(t), x, p_next
+                record.add(np.array([t]), x[:, None], p, always=True)
+                span = shortest
+            if taken and (not held or switch_at < grid[min(first, n - 1)]):
+                continue  # a new mode, or a clock off the points: the rest was speculative
+            apex = False
+            if fired.size == 0:
+                if taken < n:
+                    record.add(grid[taken:], xs[:, taken:], p, always=grid[-1] >= duration)
+                    x, t = xs[:, -1], grid[-1]
+                    held = False
+                continue
+            j = first
+            if j > taken:
+                record.add(grid[taken:j], xs[:, taken:j], p)
+                x, t = xs[:, j - 1], grid[j - 1]
+                held = False
+            if grid[j] - t > settings.interpolation_interval_s:
+                refine = grid[j] - t
+                continue
+            t, x, g_e = _locate(self, p, t, x, grid[j], xs[:, j], settings.event_time_tol_s)
+            crossed = tuple(int(i) for i in np.nonzero(g_e < -FIRE_TOL)[0])
+            state, apex = self.apply_crossings(model, controller, t, x, crossed, state,
+                                               events, pending)
+            x = state.x
+            held = False
+            if len(events) > settings.max_events:
+                raise SolverError(f"more than {settings.max_events} events by t = {t:.6g} s "
+                                  f"(chattering between modes?)")
             switch_at = controller.next_time_event(state.branch)
             p_next = self.mode_parameters(model, controller, state)
             segments.append(Segment(t_start, x_start, p, float(t), x, crossed, state, p_next))
             t_start, x_start, p = float(t), x, p_next
             record.add(np.array([t]), x[:, None], p, always=True)
             span = shortest
-            if crossed and apex and stop_at_apex:
+            if apex and stop_at_apex:
                 break
         final = HybridState(x, state.contacts, state.armed, state.branch)
         if not segments or segments[-1].t1 < t:
@@ -278,6 +298,34 @@ def _window_span(g: np.ndarray, rate: np.ndarray, longest: float, shortest: floa
         return longest
     predicted = float(np.min(np.maximum(g[approaching], 0.0) / -rate[approaching]))
     return min(longest, max(shortest, 1.5 * predicted))
+
+
+def _clocked_span(wanted: float, to_clock: float, points: int, held: bool) -> float:
+    """Window length [s]: ``wanted``, but not past the controller's next clock instant,
+    ``to_clock`` seconds away, so that the instant is the window's last point.
+
+    If the clock instant at the window's start left the mode as it was (a sampled loop
+    holding its voltage), the window instead spans the most whole periods of ``to_clock`` that
+    fit in ``wanted`` and divide ``points``: every later sample instant is then one of its
+    points, and the integrator goes on through those that hold the mode without a restart.
+    """
+    if to_clock >= wanted:
+        return wanted
+    if not held:
+        return to_clock
+    periods = max(k for k in range(1, points + 1) if points % k == 0 and k * to_clock <= wanted)
+    return periods * to_clock
+
+
+def _grid_index(grid: np.ndarray, time: float, tol: float) -> int | None:
+    """The index of the point of ``grid`` (increasing) within ``tol`` (plus round-off) of
+    ``time`` [s], or None."""
+    i = int(np.searchsorted(grid, time))
+    near = [k for k in (i - 1, i) if 0 <= k < grid.size]
+    if not near:
+        return None
+    k = min(near, key=lambda k: abs(grid[k] - time))
+    return k if abs(grid[k] - time) <= tol + 1e-15 * abs(grid[k]) else None
 
 
 class _Trajectory:
