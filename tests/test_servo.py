@@ -111,7 +111,8 @@ def test_force_commanded_bang_bang_through_the_servo_hops(model, servo):
     result = simulate(model, loop, duration=2.0)
     assert result.hops >= 4
     plain = simulate(model, duration=2.0)
-    # the servo commands the stall force the voltage law applies, plus stiction feed-forward
-    assert result.apex_heights_m[-1] == pytest.approx(plain.apex_heights_m[-1],
-                                                      rel=1e-2)  # measured 0.37 %
+    # the servo commands the stall force the voltage law applies, plus stiction feed-forward:
+    # 1.15 % higher at rtol 1e-9, atol 1e-11 on both engines (41.61 against 41.14 mm); at the
+    # defaults 0.94 % on the compiled engine, 1.15 % on the CasADi one
+    assert 1.005 <= result.apex_heights_m[-1] / plain.apex_heights_m[-1] <= 1.015
     assert abs(result.energy.residual_J) < 1e-3 * result.energy.electrical_in_J

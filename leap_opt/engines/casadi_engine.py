@@ -175,9 +175,9 @@ class CasadiSolver(HybridSolver):
         while t < duration * (1 - 1e-15):
             if refine is None:  # a window a little longer than the predicted next crossing
                 _, g_now, rate_now = self.at_points(x, x, p)
-                wanted = min(max(_window_span(g_now[:, 0], rate_now[:, 0], longest, shortest),
-                                 2 * span), duration - t)
-                span = _clocked_span(wanted, switch_at - t, n, held)
+                wanted = max(_window_span(g_now[:, 0], rate_now[:, 0], longest, shortest),
+                             2 * span)
+                span = min(_clocked_span(wanted, switch_at - t, n, held, longest), duration - t)
             else:  # integrate a bracketed crossing again, more finely
                 span, refine = min(refine, min(duration, switch_at) - t), None
             xs, g = self.run_window(x, p, span)
@@ -300,20 +300,21 @@ def _window_span(g: np.ndarray, rate: np.ndarray, longest: float, shortest: floa
     return min(longest, max(shortest, 1.5 * predicted))
 
 
-def _clocked_span(wanted: float, to_clock: float, points: int, held: bool) -> float:
+def _clocked_span(wanted: float, to_clock: float, points: int, held: bool,
+                  longest: float) -> float:
     """Window length [s]: ``wanted``, but not past the controller's next clock instant,
     ``to_clock`` seconds away, so that the instant is the window's last point.
 
     If the clock instant at the window's start left the mode as it was (a sampled loop
-    holding its voltage), the window instead spans the most whole periods of ``to_clock`` that
-    fit in ``wanted`` and divide ``points``: every later sample instant is then one of its
-    points, and the integrator goes on through those that hold the mode without a restart.
+    holding its voltage) and a period ``to_clock`` is no longer than ``longest``, the window
+    instead spans whole periods, as many as fit in ``wanted`` (at least one) and divide
+    ``points``: every later sample instant is then one of its points, and the integrator goes
+    on through those that hold the mode without a restart.
     """
-    if to_clock >= wanted:
-        return wanted
-    if not held:
-        return to_clock
-    periods = max(k for k in range(1, points + 1) if points % k == 0 and k * to_clock <= wanted)
+    if not held or to_clock > longest:
+        return min(wanted, to_clock)
+    fit = max(wanted, to_clock)
+    periods = max(k for k in range(1, points + 1) if points % k == 0 and k * to_clock <= fit)
     return periods * to_clock
 
 
