@@ -18,8 +18,13 @@ smooth mode at a time:
    from the event.
 
 A controller's clock (:meth:`~leap_opt.controllers.Controller.next_time_event`) ends a window
-exactly at its time. The integrator is built once per process (time is scaled by a parameter,
-so one integrator serves windows of any length).
+exactly at its time, except after a clock instant that left the mode as it was (a sampled loop
+holding its voltage): that window spans whole sample periods, its sample instants among its
+points, and the integrator goes on through every instant that holds the mode again; only one
+that changes it ends the window there, and the rest of the window is dropped. (Each call of a
+CasADi integrator starts it again at first order; a restart at every 1-kHz sample had biased
+the sampled bang-bang law's steady height by -0.2 %.) The integrator is built once per process
+(time is scaled by a parameter, so one integrator serves windows of any length).
 
 Why not CasADi's built-in integrator events (casadi 3.8)? They are detected only at output-grid
 points and located by interpolating within the last internal step, which fails ("tout too far
