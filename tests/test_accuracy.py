@@ -55,13 +55,21 @@ def test_a_sampled_loop_holding_its_voltage_keeps_the_defaults_accuracy(model):
 def test_the_casadi_engine_goes_on_through_the_samples_that_hold_the_mode(model):
     """The CasADi engine integrates a window through the sample instants (they are its points)
     and starts its integrator again only where a sample changed the voltage, as the compiled
-    engine's driver does: 1 s of the 1-kHz loop with exact sensors in 216 calls (1,071 when
-    every sample ended a call), its first two apexes 0.045 % and 0.10 % below the tight run's
-    (0.07 % and 0.17 % when every sample restarted the integrator)."""
+    engine's driver does: 1 s of the 1-kHz loop with exact sensors in 217 calls (1,071 when
+    every sample ended a call), every sample instant taken (the run's end, 5 ms after a
+    window's, cuts its last window short of whole periods), its first two apexes 0.045 % and
+    0.10 % below the tight run's (0.07 % and 0.17 % when every sample restarted the
+    integrator)."""
     loop = SampledLoop(model, 1000.0, Sensors.perfect())
-    default = simulate(model, loop, duration=1.0, integration=Integration(engine="casadi"))
-    tight = simulate(model, loop, duration=1.0, integration=Integration(engine="casadi", **TIGHT))
+    default = simulate(model, loop, duration=1.005, integration=Integration(engine="casadi"))
+    tight = simulate(model, loop, duration=1.005,
+                     integration=Integration(engine="casadi", **TIGHT))
     assert default.solver.integrator_calls < 1000 / 3
+    # every sample instant taken, at its time, the last at the run's end
+    branches = default.branches
+    assert [branch[0] for _, branch in branches] == list(range(-1, 1006))
+    np.testing.assert_allclose([t for t, _ in branches[1:]], np.arange(1006) * 1e-3,
+                               rtol=0, atol=1e-12)
     np.testing.assert_allclose(default.apex_heights_m[:2], tight.apex_heights_m[:2],
                                rtol=1.5e-3)
 

@@ -182,7 +182,7 @@ class CasadiSolver(HybridSolver):
                 _, g_now, rate_now = self.at_points(x, x, p)
                 wanted = max(_window_span(g_now[:, 0], rate_now[:, 0], longest, shortest),
                              2 * span)
-                span = min(_clocked_span(wanted, switch_at - t, n, held, longest), duration - t)
+                span = _clocked_span(wanted, switch_at - t, duration - t, n, held, longest)
             else:  # integrate a bracketed crossing again, more finely
                 span, refine = min(refine, min(duration, switch_at) - t), None
             xs, g = self.run_window(x, p, span)
@@ -305,20 +305,21 @@ def _window_span(g: np.ndarray, rate: np.ndarray, longest: float, shortest: floa
     return min(longest, max(shortest, 1.5 * predicted))
 
 
-def _clocked_span(wanted: float, to_clock: float, points: int, held: bool,
+def _clocked_span(wanted: float, to_clock: float, to_end: float, points: int, held: bool,
                   longest: float) -> float:
     """Window length [s]: ``wanted``, but not past the controller's next clock instant,
-    ``to_clock`` seconds away, so that the instant is the window's last point.
+    ``to_clock`` seconds away, so that the instant is the window's last point, nor past the
+    run's end, ``to_end`` seconds away.
 
     If the clock instant at the window's start left the mode as it was (a sampled loop
     holding its voltage) and a period ``to_clock`` is no longer than ``longest``, the window
-    instead spans whole periods, as many as fit in ``wanted`` (at least one) and divide
-    ``points``: every later sample instant is then one of its points, and the integrator goes
-    on through those that hold the mode without a restart.
+    instead spans whole periods, as many as fit in ``wanted`` (at least one) and the run and
+    divide ``points``: every later sample instant is then one of its points, and the
+    integrator goes on through those that hold the mode without a restart.
     """
-    if not held or to_clock > longest:
-        return min(wanted, to_clock)
-    fit = max(wanted, to_clock)
+    if not held or to_clock > longest or to_clock >= to_end:
+        return min(wanted, to_clock, to_end)
+    fit = min(max(wanted, to_clock), to_end)
     periods = max(k for k in range(1, points + 1) if points % k == 0 and k * to_clock <= fit)
     return periods * to_clock
 
