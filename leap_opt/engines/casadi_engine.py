@@ -18,13 +18,14 @@ smooth mode at a time:
    from the event.
 
 A controller's clock (:meth:`~leap_opt.controllers.Controller.next_time_event`) ends a window
-exactly at its time, except after a clock instant that left the mode as it was (a sampled loop
-holding its voltage): that window spans whole sample periods, its sample instants among its
-points, and the integrator goes on through every instant that holds the mode again; only one
-that changes it ends the window there, and the rest of the window is dropped. (Each call of a
-CasADi integrator starts it again at first order; a restart at every 1-kHz sample had biased
-the sampled bang-bang law's steady height by -0.2 %.) The integrator is built once per process
-(time is scaled by a parameter, so one integrator serves windows of any length).
+exactly at its time, except after a clock instant that left the mode as it was, of a periodic
+clock (a sampled loop holding its voltage): that window spans whole sample periods, its sample
+instants among its points, and the integrator goes on through every instant that holds the mode
+again; only one that changes it ends the window there, and the rest of the window is dropped.
+(Each call of a CasADi integrator starts it again at first order; a restart at every 1-kHz
+sample had biased the sampled bang-bang law's steady height by -0.2 %.) The integrator is built
+once per process (time is scaled by a parameter, so one integrator serves windows of any
+length).
 
 Why not CasADi's built-in integrator events (casadi 3.8)? They are detected only at output-grid
 points and located by interpolating within the last internal step, which fails ("tout too far
@@ -177,12 +178,16 @@ class CasadiSolver(HybridSolver):
 
         switch_at = controller.next_time_event(state.branch)
         held = False  # whether the clock instant at t left the mode as it was
+        # whether the next clock instant comes as long after the one at t as that after the one
+        # before (a sample period), and the latest clock instant
+        periodic, last_clock = False, -math.inf
         while t < duration * (1 - 1e-15):
             if refine is None:  # a window a little longer than the predicted next crossing
                 _, g_now, rate_now = self.at_points(x, x, p)
                 wanted = max(_window_span(g_now[:, 0], rate_now[:, 0], longest, shortest),
                              2 * span)
-                span = _clocked_span(wanted, switch_at - t, duration - t, n, held, longest)
+                span = _clocked_span(wanted, switch_at - t, duration - t, n, held and periodic,
+                                     longest)
             else:  # integrate a bracketed crossing again, more finely
                 span, refine = min(refine, min(duration, switch_at) - t), None
             xs, g = self.run_window(x, p, span)
@@ -202,6 +207,8 @@ class CasadiSolver(HybridSolver):
                                          HybridState(x, state.contacts, state.armed,
                                                      state.branch), events)
                 switch_at = controller.next_time_event(state.branch)
+                periodic = math.isclose(switch_at - t, t - last_clock, rel_tol=1e-9)
+                last_clock = t
                 p_next = self.mode_parameters(model, controller, state)
                 held = bool(np.array_equal(p_next, p))
                 segments.append(Segment(t_start, x_start, p, float(t), x, (), state, p_next))
@@ -305,19 +312,20 @@ def _window_span(g: np.ndarray, rate: np.ndarray, longest: float, shortest: floa
     return min(longest, max(shortest, 1.5 * predicted))
 
 
-def _clocked_span(wanted: float, to_clock: float, to_end: float, points: int, held: bool,
+def _clocked_span(wanted: float, to_clock: float, to_end: float, points: int, steady: bool,
                   longest: float) -> float:
     """Window length [s]: ``wanted``, but not past the controller's next clock instant,
     ``to_clock`` seconds away, so that the instant is the window's last point, nor past the
     run's end, ``to_end`` seconds away.
 
-    If the clock instant at the window's start left the mode as it was (a sampled loop
-    holding its voltage) and a period ``to_clock`` is no longer than ``longest``, the window
-    instead spans whole periods, as many as fit in ``wanted`` (at least one) and the run and
-    divide ``points``: every later sample instant is then one of its points, and the
-    integrator goes on through those that hold the mode without a restart.
+    If ``steady`` (the clock instant at the window's start left the mode as it was, and the
+    clock is periodic: a sampled loop holding its voltage) and a period ``to_clock`` is no
+    longer than ``longest``, the window instead spans whole periods, as many as fit in
+    ``wanted`` (at least one) and the run and divide ``points``: every later sample instant is
+    then one of its points, and the integrator goes on through those that hold the mode
+    without a restart.
     """
-    if not held or to_clock > longest or to_clock >= to_end:
+    if not steady or to_clock > longest or to_clock >= to_end:
         return min(wanted, to_clock, to_end)
     fit = min(max(wanted, to_clock), to_end)
     periods = max(k for k in range(1, points + 1) if points % k == 0 and k * to_clock <= fit)
