@@ -9,6 +9,7 @@ they must tell the same story, event by event.
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -166,6 +167,38 @@ def test_a_failed_build_says_why_and_the_automatic_engine_falls_back(fresh_engin
     assert result.solver.engine == "casadi"
     notice = capsys.readouterr().err
     assert "using the CasADi engine" in notice and "the fake compiler refuses" in notice
+
+
+def test_every_part_of_the_driver_is_compiled_and_keys_the_cache(fresh_engine_state,
+                                                                 monkeypatch):
+    """The build compiles each ``*.c`` of the driver's folder, and a change to any of its files
+    (a part or the header) gives a new cache entry (a fake compiler records its arguments)."""
+    require_compiled_engine()
+    log = fresh_engine_state / "cc.log"
+    cc = _fake_compiler(fresh_engine_state, f"""\
+        if [ "$1" = "--version" ]; then echo "fake cc 1.0"; exit 0; fi
+        echo "$@" >> {log}
+        while [ "$1" != "-o" ]; do shift; done
+        echo library > "$2"
+        """)
+    monkeypatch.setenv("CC", str(cc))
+    build.find_compiler.cache_clear()
+    driver = fresh_engine_state / "driver"
+    shutil.copytree(build.DRIVER, driver)
+    monkeypatch.setattr(build, "DRIVER", driver)
+    parts = sorted(path.name for path in driver.glob("*.c"))
+    assert len(parts) >= 6 and (driver / "driver.h").is_file()
+    first = build.build_library("/* model */", "/* header */")
+    (command,) = log.read_text().splitlines()
+    assert sorted(Path(arg).name for arg in command.split() if arg.endswith(".c")) == sorted(
+        parts + ["leap_model.c"])
+    folders = {first.path.parent}
+    for name in ("driver.h", parts[0], parts[-1]):
+        with open(driver / name, "a") as handle:
+            handle.write("/* changed */\n")
+        again = build.build_library("/* model */", "/* header */")
+        assert again.built and again.path.parent not in folders, name
+        folders.add(again.path.parent)
 
 
 def test_no_compiler_is_exit_status_2_with_one_line(fresh_engine_state):

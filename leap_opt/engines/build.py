@@ -17,11 +17,11 @@ and 7 (the communicator, the error handler, the logger) are ``#if`` on
 
 The C compiler is ``$CC``, else the first of ``cc``, ``gcc`` and ``clang`` on the ``PATH``.
 
-The library is keyed by a hash of everything that goes into it (the driver's and the generated
-model's C source, the compiler's version, SUNDIALS's version and location, the flags): a
-changed model or compiler gives a new entry, never a stale one. It is built in a temporary
-file beside its final place and renamed into it, under a lock, so that several worker
-processes starting together build it once and none loads a half-written file. Beside it a
+The library is keyed by a hash of everything that goes into it (every file of the driver, the
+generated model's C source, the compiler's version, SUNDIALS's version and location, the
+flags): a changed model or compiler gives a new entry, never a stale one. It is built in a
+temporary file beside its final place and renamed into it, under a lock, so that several
+worker processes starting together build it once and none loads a half-written file. Beside it a
 checksum is kept; an entry whose checksum does not match (a truncated or corrupted file) is
 built again.
 """
@@ -41,8 +41,8 @@ from importlib import metadata
 from pathlib import Path
 from typing import Iterator
 
-#: The driver, shipped beside this module.
-DRIVER = Path(__file__).with_name("driver.c")
+#: The driver's folder, shipped beside this module: its parts (``*.c``) and their header.
+DRIVER = Path(__file__).with_name("driver")
 #: SUNDIALS libraries the driver links, in link order (``core`` exists from SUNDIALS 7 on).
 LIBRARIES = ("cvodes", "idas", "sunlinsoldense", "sunmatrixdense", "nvecserial", "core")
 #: Compiler flags (part of the cache key). The library exports the driver's ``LEAP_API``
@@ -198,10 +198,11 @@ def build_library(model_source: str, model_header: str) -> Built:
     """
     sundials = find_sundials()
     compiler, compiler_version = find_compiler()
-    driver = DRIVER.read_text()
+    driver = {path.name: path.read_text() for path in sorted(DRIVER.glob("*.[ch]"))}
     key = hashlib.sha256("\0".join((
-        driver, model_source, model_header, compiler, compiler_version, sundials.version,
-        str(sundials.include_dir), *sundials.link_args, *CFLAGS)).encode()).hexdigest()[:20]
+        *(f"{name}\0{text}" for name, text in driver.items()), model_source, model_header,
+        compiler, compiler_version, sundials.version, str(sundials.include_dir),
+        *sundials.link_args, *CFLAGS)).encode()).hexdigest()[:20]
     folder = cache_root() / "engine" / key
     library = folder / "libleap_engine.so"
     checksum = folder / "libleap_engine.sha256"
@@ -225,11 +226,12 @@ def build_library(model_source: str, model_header: str) -> Built:
             work = Path(scratch)
             (work / "leap_model.c").write_text(model_source)
             (work / "leap_model.h").write_text(model_header)
-            (work / "driver.c").write_text(driver)
+            for name, text in driver.items():
+                (work / name).write_text(text)
             output = work / "libleap_engine.so"
-            command = [compiler, *CFLAGS, f"-I{sundials.include_dir}", f"-I{work}",
-                       str(work / "driver.c"), str(work / "leap_model.c"), "-o", str(output),
-                       *sundials.link_args, "-lm"]
+            parts = [str(work / name) for name in driver if name.endswith(".c")]
+            command = [compiler, *CFLAGS, f"-I{sundials.include_dir}", f"-I{work}", *parts,
+                       str(work / "leap_model.c"), "-o", str(output), *sundials.link_args, "-lm"]
             try:
                 done = subprocess.run(command, capture_output=True, text=True, timeout=600)
             except (OSError, subprocess.TimeoutExpired) as exc:

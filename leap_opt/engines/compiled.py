@@ -4,7 +4,7 @@ CasADi generates C for the model's functions (:func:`generate_model`): the right
 its dense Jacobian, the energy integrals, the guards, the DAE residual and its Jacobian for
 IDAS, and the state-with-energies system with its Jacobians for the sensitivities. Every model
 value stays a parameter, so one build serves every model of the same shape (Kf profile size,
-friction or none) and controller guards. ``driver.c`` runs SUNDIALS on them;
+friction or none) and controller guards. The C driver (``driver/``) runs SUNDIALS on them;
 :mod:`leap_opt.engines.build` finds SUNDIALS and a compiler and keeps the library in a
 per-user cache.
 
