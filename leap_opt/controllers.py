@@ -17,9 +17,10 @@ controller instance, so one built integrator serves every instance of a controll
 
 Two optional class attributes let the compiled engine (:mod:`leap_opt.engines.compiled`) stay
 in C: ``hopper_events``, the hopper events a controller hears (a ``frozenset`` of
-``touchdown``, ``lift-off`` and ``apex``; all of them when it does not say), and
-``compiled_law = "bang-bang"``, which says that the controller *is* eq (6) (its guards, its
-branch switches and ``voltage = branch * Vmax``), so the driver applies it itself.
+``touchdown``, ``lift-off`` and ``apex``; all of them when it does not say), and ``law``, a
+:class:`~leap_opt.transitions.SwitchingLaw` that says that the controller *is* a law written as
+data (eq (6): its guards, its branch switches and ``voltage = branch * Vmax``), so the driver
+applies it itself.
 """
 
 from __future__ import annotations
@@ -32,8 +33,9 @@ from typing import ClassVar, Protocol
 import casadi as ca
 import numpy as np
 
-from .dynamics import State
+from .dynamics import STATE_NAMES, State
 from .model import Model
+from .transitions import BranchSwitch, SwitchingLaw
 
 OFF, COMPRESS, EXTEND = 0, -1, 1
 
@@ -102,6 +104,19 @@ def bang_bang_branch(model: Model, q2_m: float, rate_m_s: float) -> int:
     return COMPRESS if rate_m_s < 0 else EXTEND
 
 
+#: Eq (6) as data: above the flight threshold (branch OFF) the threshold guard switches to
+#: COMPRESS while the stroke shortens, else to EXTEND; in COMPRESS or EXTEND it switches OFF,
+#: and the stroke's reversal swaps the two. The voltage is the branch times Vmax.
+BANG_BANG_LAW = SwitchingLaw(
+    guards=("flight_threshold", "stroke_reversal"), branch_parameter=1, switches=(
+        BranchSwitch("flight_threshold", OFF, EXTEND, row="q2_dot_m_s",
+                     to_if_negative=COMPRESS),
+        BranchSwitch("flight_threshold", COMPRESS, OFF),
+        BranchSwitch("flight_threshold", EXTEND, OFF),
+        BranchSwitch("stroke_reversal", COMPRESS, EXTEND),
+        BranchSwitch("stroke_reversal", EXTEND, COMPRESS)))
+
+
 @dataclass(frozen=True)
 class BangBang(StateEventController):
     """The paper's bang-bang voltage law, eq (6).
@@ -114,8 +129,10 @@ class BangBang(StateEventController):
     name: ClassVar[str] = "bang-bang"
     parameters_size: ClassVar[int] = 2
     guard_names: ClassVar[tuple[str, ...]] = ("flight_threshold", "stroke_reversal")
-    #: the compiled engine applies this law in C (see the module docstring)
-    compiled_law: ClassVar[str] = "bang-bang"
+    #: the law as data: the compiled engine applies it in C (see the module docstring)
+    law: ClassVar[SwitchingLaw] = BANG_BANG_LAW
+    #: deaf to the hopper's events (:class:`StateEventController`)
+    hopper_events: ClassVar[frozenset[str]] = frozenset()
 
     def guards(self, x: ca.SX, p: ca.SX) -> ca.SX:
         """[threshold guard, stroke-rate guard]; ``p = [q2_thresh, branch]``."""
@@ -130,12 +147,9 @@ class BangBang(StateEventController):
         return bang_bang_branch(model, float(x[State.Q2]), float(x[State.Q2_DOT]))
 
     def after_event(self, index: int, x: np.ndarray, branch: int) -> int:
-        """The branch after guard ``index`` (0 threshold, 1 stroke reversal) crossed at ``x``."""
-        if index == 0:
-            if branch == OFF:
-                return COMPRESS if x[State.Q2_DOT] < 0 else EXTEND
-            return OFF
-        return -branch
+        """The branch after guard ``index`` (0 threshold, 1 stroke reversal) crossed at ``x``,
+        by :data:`BANG_BANG_LAW`."""
+        return self.law.next_branch(self.guard_names[index], x, branch, STATE_NAMES)
 
     def voltage(self, model: Model, branch: int) -> float:
         """Coil voltage [V] of a branch."""

@@ -5,9 +5,10 @@ awaited, and the controller's branch; with the model it gives the parameter vect
 mode (:func:`mode_parameters`), in which the right-hand side is smooth. A mode ends where one of
 its guards (:attr:`HybridSolver.guard_names`: the three contacts, the controller's guards, the
 apex) crosses from >= 0 to < 0, or where the controller's clock says
-(:meth:`~leap_opt.controllers.Controller.next_time_event`). :meth:`HybridSolver.apply_crossings`
-is what happens there, in Python; the compiled engine applies the same rules in C for the
-contacts, the apex and the bang-bang law, and calls back here for everything else.
+(:meth:`~leap_opt.controllers.Controller.next_time_event`). What happens there is data
+(:mod:`leap_opt.transitions`: the guards' rules, a controller's declared law), which
+:meth:`HybridSolver.apply_crossings` interprets in Python and the compiled engine in C (it
+calls back here for everything else).
 
 :class:`HybridSolver` is the interface of an engine (:mod:`leap_opt.engines`): ``run``
 integrates from a hybrid state, ``propagate`` integrates one mode with the sensitivities the
@@ -30,13 +31,7 @@ from .controllers import Controller
 from .dynamics import (CONTACT_NAMES, HopperDynamics, Mode, ModelShape, State,
                        physical_parameters)
 from .model import Model
-
-#: The kind of event when a contact starts or stops pushing.
-CONTACT_EVENTS = {
-    ("ground", True): "touchdown", ("ground", False): "lift-off",
-    ("max_stop", True): "max_stop_contact", ("max_stop", False): "max_stop_release",
-    ("min_stop", True): "min_stop_contact", ("min_stop", False): "min_stop_release",
-}
+from .transitions import HOPPER_EVENTS, LEAP_FLAGS, hopper_transitions
 #: A guard fires below ``-FIRE_TOL``: round-off on an idle guard is not a crossing.
 FIRE_TOL = 1e-12
 _CHUNK = 512  # columns per call when evaluating signals along a trajectory
@@ -250,7 +245,9 @@ class HybridSolver:
         controller = object.__new__(controller_class)
         self.dynamics = dyn = HopperDynamics(shape, controller.parameters_size)
         self.n_state = dyn.xe.shape[0]
-        self.guard_names = CONTACT_NAMES + controller.guard_names + ("apex",)
+        #: the guards' rules and the controller's law, resolved (:mod:`leap_opt.transitions`)
+        self.transitions = hopper_transitions(dyn, controller)
+        self.guard_names = self.transitions.guard_names
         self.guards = dyn.guards(controller.guards(dyn.x, dyn.controller_parameters))
         self.guard_rates = ca.jtimes(self.guards, dyn.x, dyn.ode)
         point = ca.Function("point", [dyn.xe, dyn.p],
@@ -320,35 +317,47 @@ class HybridSolver:
                         crossed: tuple[int, ...], state: HybridState, events: list[Event],
                         lift: _PendingLift) -> tuple[HybridState, bool]:
         """The hybrid state after the guards ``crossed`` fired at ``t`` (state ``x``), in guard
-        order: contacts toggle (the ground also arms or disarms the apex, and the controller
-        hears touchdown and lift-off), an apex is recorded (a due lift applied, then the
-        controller hears it), a controller guard switches the branch; then a changed voltage
-        is recorded. Returns the new state and whether an apex was among them."""
-        contacts, armed, branch = list(state.contacts), state.armed, state.branch
+        order, by the rules of :attr:`transitions`: a rule toggles its flag, records its event
+        (with its value), sets its linked flags (the ground arms or disarms the apex) and
+        applies its reset; the controller hears touchdown, lift-off and the apex (after a due
+        lift is applied at the apex); a controller's guard switches its branch. Then a changed
+        voltage is recorded. Returns the new state and whether an apex was among them."""
+        tr = self.transitions
+        flags = dict(zip(LEAP_FLAGS, (*state.contacts, state.armed)))
+        branch = state.branch
         before = controller.voltage(model, branch)
         apex = False
-        n_contacts = len(CONTACT_NAMES)
+
+        def mode() -> np.ndarray:  # the mode so far, for a rule's value or reset
+            return self.mode_parameters(model, controller, HybridState(
+                x, tuple(flags[f] for f in LEAP_FLAGS[:-1]), flags[LEAP_FLAGS[-1]], branch))
+
         for i in crossed:
-            name = self.guard_names[i]
-            if i < n_contacts:
-                contacts[i] = not contacts[i]
-                kind = CONTACT_EVENTS[(name, contacts[i])]
-                events.append(Event(float(t), kind))
-                if name == "ground":
-                    armed = not contacts[i]
-                    branch = controller.after_hopper_event(kind, float(t), x, branch)
-            elif name == "apex":
-                armed, apex = False, True
-                events.append(Event(float(t), "apex", float(x[State.Q1] - x[State.Q2])))
+            k = tr.guard_rule[i]
+            if k < 0:  # the controller's guard (a declared law's too: the controller applies it)
+                branch = controller.after_event(i - len(CONTACT_NAMES), x, branch)
+                continue
+            rule = tr.rules[k]
+            value = tr.value(k, x, mode)
+            now_set = rule.flag is None or not flags[rule.flag]
+            if rule.flag is not None:
+                flags[rule.flag] = now_set
+            kind = rule.on if now_set else rule.off
+            events.append(Event(float(t), kind, value))
+            for flag, when_set, when_clear in rule.links:
+                flags[flag] = (when_set if now_set else when_clear) > 0.5
+            x = tr.reset(k, x, mode)
+            if kind == "apex":
+                apex = True
                 if lift.due(t):
                     x = lift.apply(t, x, events)
-                branch = controller.after_hopper_event("apex", float(t), x, branch)
-            else:
-                branch = controller.after_event(i - n_contacts, x, branch)
+            if kind in HOPPER_EVENTS:
+                branch = controller.after_hopper_event(kind, float(t), x, branch)
         after = controller.voltage(model, branch)
         if after != before:
             events.append(Event(float(t), "voltage_switch", after))
-        return HybridState(x, tuple(contacts), armed, branch), apex
+        contacts = tuple(flags[f] for f in LEAP_FLAGS[:-1])
+        return HybridState(x, contacts, flags[LEAP_FLAGS[-1]], branch), apex
 
     def apply_clock(self, model: Model, controller: Controller, t: float, state: HybridState,
                     events: list[Event]) -> HybridState:
@@ -391,5 +400,5 @@ def apex_segments(solver: HybridSolver, run: HybridRun) -> list[Segment]:
     return [s for s in run.segments if s.fired and solver.guard_names[s.fired[0]] == "apex"]
 
 
-__all__ = ["CONTACT_EVENTS", "Event", "HybridRun", "HybridSolver", "HybridState", "Lift",
+__all__ = ["Event", "HybridRun", "HybridSolver", "HybridState", "Lift",
            "Segment", "apex_segments", "mode_parameters"]

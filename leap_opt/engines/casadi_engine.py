@@ -189,7 +189,7 @@ class CasadiSolver(HybridSolver):
                 x, t = xs[:, -1], grid[-1]
                 if not clock:
                     continue
-                t, crossed = switch_at, ()
+                t, crossed, x1 = switch_at, (), x
                 state = self.apply_clock(model, controller, t,
                                          HybridState(x, state.contacts, state.armed,
                                                      state.branch), events)
@@ -203,6 +203,7 @@ class CasadiSolver(HybridSolver):
                     continue
                 t, x, g_e = _locate(self, p, t, x, grid[j], xs[:, j], settings.event_time_tol_s)
                 crossed = tuple(int(i) for i in np.nonzero(g_e < -FIRE_TOL)[0])
+                x1 = x  # the crossing's state (a reset or a lift changes the next mode's)
                 state, apex = self.apply_crossings(model, controller, t, x, crossed, state,
                                                    events, pending)
                 x = state.x
@@ -211,7 +212,7 @@ class CasadiSolver(HybridSolver):
                                       f"(chattering between modes?)")
             switch_at = controller.next_time_event(state.branch)
             p_next = self.mode_parameters(model, controller, state)
-            segments.append(Segment(t_start, x_start, p, float(t), x, crossed, state, p_next))
+            segments.append(Segment(t_start, x_start, p, float(t), x1, crossed, state, p_next))
             t_start, x_start, p = float(t), x, p_next
             record.add(np.array([t]), x[:, None], p, always=True)
             span = shortest

@@ -8,11 +8,14 @@ friction or none) and controller guards. The C driver (``driver/``) runs SUNDIAL
 :mod:`leap_opt.engines.build` finds SUNDIALS and a compiler and keeps the library in a
 per-user cache.
 
-The hot path stays in C: contacts, apexes and the bang-bang law's switches (a controller that
-declares ``compiled_law = "bang-bang"``) never return to Python. Any other controller is
-called back, through the same :class:`~leap_opt.controllers.Controller` protocol, at its own
-guards, at its clock times, and at the hopper events it hears (``hopper_events``; all three
-when it does not say).
+The driver knows no hopper: :func:`generate_model` emits, beside the model's functions, its
+dimensions and the transition tables of :mod:`leap_opt.transitions` (the guards' rules, their
+event codes, links, values and resets, and the controller's switching law). The hot path stays
+in C: contacts, apexes and a declared law's switches (a controller with a ``law``, such as the
+bang-bang law) never return to Python. Any other controller is called back, through the same
+:class:`~leap_opt.controllers.Controller` protocol, at its own guards, at its clock times, and
+at the hopper events it hears (``hopper_events``, a bit mask over the event codes for the
+driver; all three when it does not say).
 
 The recorded trajectory holds the points of the output grid (multiples of
 ``output_interval_s``), every event and the end.
@@ -32,37 +35,36 @@ import casadi as ca
 import numpy as np
 
 from ..controllers import Controller
-from ..dynamics import (MODE_NAMES, PHYSICAL_NAMES, QUAD_NAMES, STATE_NAMES, HopperDynamics,
-                        ModelShape, physical_parameters)
+from ..dynamics import (PHYSICAL_NAMES, QUAD_NAMES, STATE_NAMES, HopperDynamics, ModelShape,
+                        physical_parameters)
 from ..errors import SolverError
 from ..hybrid import (FIRE_TOL, Event, HybridRun, HybridSolver, HybridState, Lift, Segment,
                       _PendingLift)
 from ..model import Model
+from ..transitions import (EVENT_KINDS, HOPPER_EVENTS, Transitions, heard_mask,
+                           hopper_transitions)
 from .build import Built, EngineUnavailable, build_library
 
-#: Event kinds in the order of the driver's codes (``lift`` is Python's alone).
-EVENT_KINDS = ("touchdown", "lift-off", "max_stop_contact", "max_stop_release",
-               "min_stop_contact", "min_stop_release", "voltage_switch", "apex", "lift")
 #: What the driver's ``leap_run`` returns.
-_END, _PYTHON, _APEX, _FULL, _ERROR, _CHATTER = 0, 1, 2, 3, -1, -2
-_LAW_PYTHON, _LAW_BANG_BANG = 0, 1
-_HEAR = {"touchdown": 1, "lift-off": 1, "apex": 2}
-_ABI = 3
+_END, _PYTHON, _RETURN, _FULL, _ERROR, _CHATTER = 0, 1, 2, 3, -1, -2
+_ABI = 4
 _NE = len(STATE_NAMES) + len(QUAD_NAMES)  # the state and its energy integrals (the driver's NE)
 _SEGMENTS, _EVENTS = 2048, 4096  # buffer sizes per call (a full buffer returns and resumes)
 
 
 def generate_model(shape: ModelShape, controller_class: type) -> tuple[str, str]:
-    """The C source and header of the model functions the driver calls (see the module
-    docstring), for a model shape and the guards of a controller
-    class. The integrated state is the hopper's with its energy integrals (``xe``)."""
+    """The C source and header the driver is built with (see the module docstring), for a
+    model shape and the guards (and law) of a controller class: the model's functions, then
+    the dimensions and the transition tables (:func:`transition_tables`). The integrated state
+    is the hopper's with its energy integrals (``xe``)."""
     controller = object.__new__(controller_class)
     dyn = HopperDynamics(shape, controller.parameters_size)
     xe, p, rhs = dyn.xe, dyn.p, dyn.ode_with_energy
     guards = dyn.guards(controller.guards(dyn.x, dyn.controller_parameters))
+    transitions = hopper_transitions(dyn, controller)
     jacobian = ca.jacobian(rhs, xe)
     # the driver's block linear solver relies on it: the energy integrals do not feed back
-    assert jacobian[:, len(STATE_NAMES):].nnz() == 0
+    assert jacobian[:, dyn.x.shape[0]:].nnz() == 0
     dae = dyn.dae_form()
     y = ca.vertcat(xe, dae["z"])
     residual = ca.vertcat(dae["ode"], dae["alg"])
@@ -78,13 +80,74 @@ def generate_model(shape: ModelShape, controller_class: type) -> tuple[str, str]
         ca.Function("leap_sensitivity_jac", [xe, p], [ca.densify(jacobian),
                                                       ca.densify(ca.jacobian(rhs, p))]),
         ca.Function("leap_signals", [xe, p], [ca.vertcat(*dyn.outputs().values())]),
+        transitions.values_fn, transitions.resets_fn,
     ]
     generator = ca.CodeGenerator("leap_model", {"with_header": True})
     for fn in functions:
         generator.add(fn)
+    # the rows of the explicit form that are the algebraic variables: they seed them at a
+    # restart (IDAS)
+    z, ode = dae["z"], dae["ode"]
+    seed = [next(i for i in range(ode.shape[0]) if ca.is_equal(ode[i], z[k]))
+            for k in range(z.shape[0])]
+    source, header = transition_tables(transitions, guards.shape[0], dyn.x.shape[0],
+                                       xe.shape[0], seed)
     with tempfile.TemporaryDirectory() as folder:
         generator.generate(folder + "/")
-        return (Path(folder, "leap_model.c").read_text(), Path(folder, "leap_model.h").read_text())
+        return (Path(folder, "leap_model.c").read_text() + source,
+                Path(folder, "leap_model.h").read_text() + header)
+
+
+def transition_tables(tr: Transitions, n_guards: int, n_state: int, n_integrated: int,
+                      z_seed: list[int]) -> tuple[str, str]:
+    """The C of the dimensions and transition tables the driver reads (appended to the
+    generated source and header): per guard its rule (``-1`` Python's, ``-2`` the law's); per
+    rule its flag's row in ``p`` (``-1`` none), event codes (:data:`EVENT_KINDS`), whether it
+    records a value (``leap_rule_values``' row), its reset (``leap_resets``' column, ``-1``
+    none) and its links (``leap_rule_links[k]`` to ``[k + 1]``); the law's switches."""
+    def array(ctype: str, name: str, values: list[Any]) -> tuple[str, str]:
+        text = ", ".join(repr(float(v)) if ctype == "double" else str(int(v)) for v in values)
+        return (f"const {ctype} {name}[] = {{{text or '0'}}};\n",
+                f"extern const {ctype} {name}[];\n")
+
+    links = [link for rule_links in tr.links for link in rule_links]
+    starts = [0]
+    for rule_links in tr.links:
+        starts.append(starts[-1] + len(rule_links))
+    law = tr.law
+    switches = law.switches if law is not None else ()
+    names = list(tr.guard_names)
+    tables = [
+        ("int", "leap_z_seed", z_seed),
+        ("int", "leap_guard_rule", tr.guard_rule),
+        ("int", "leap_rule_flag", [-1 if f is None else f for f in tr.flags]),
+        ("int", "leap_rule_on", tr.on),
+        ("int", "leap_rule_off", [-1 if f is None else f for f in tr.off]),
+        ("int", "leap_rule_has_value", tr.has_value),
+        ("int", "leap_rule_reset", [-1 if j is None else j for j in tr.resets]),
+        ("int", "leap_rule_links", starts),
+        ("int", "leap_link_flag", [flag for flag, _, _ in links]),
+        ("double", "leap_link_set", [a for _, a, _ in links]),
+        ("double", "leap_link_clear", [b for _, _, b in links]),
+        ("int", "leap_switch_guard", [names.index(w.guard) for w in switches]),
+        ("int", "leap_switch_row", [-1 if w.row is None else tr.state_names.index(w.row)
+                                    for w in switches]),
+        ("double", "leap_switch_from", [w.branch for w in switches]),
+        ("double", "leap_switch_to", [w.to for w in switches]),
+        ("double", "leap_switch_if_negative", [w.to_if_negative for w in switches]),
+    ]
+    defines = {
+        "LEAP_NS": n_state, "LEAP_NE": n_integrated, "LEAP_NZ": len(z_seed),
+        "LEAP_NG": n_guards, "LEAP_N_RULES": len(tr.rules),
+        "LEAP_N_RESETS": tr.resets_fn.size2_out(0), "LEAP_N_SWITCHES": len(switches),
+        "LEAP_LAW_BRANCH": tr.law_branch if law is not None else -1,
+        "LEAP_LAW_DRIVES": tr.law_drives if law is not None else -1,
+        "LEAP_LAW_EVENT": tr.law_event if law is not None else -1,
+    }
+    pieces = [array(*table) for table in tables]
+    comment = "\n/* leap-opt: the dimensions and transition tables (leap_opt.transitions) */\n"
+    header = comment + "".join(f"#define {k} {v}\n" for k, v in defines.items())
+    return comment + "".join(c for c, _ in pieces), header + "".join(h for _, h in pieces)
 
 
 _double_p = ctypes.POINTER(ctypes.c_double)
@@ -96,9 +159,9 @@ class _Run(ctypes.Structure):
 
     _fields_ = [
         ("t0", ctypes.c_double), ("t_stop", ctypes.c_double), ("out_dt", ctypes.c_double),
-        ("apex_return_after", ctypes.c_double), ("law_voltage", ctypes.c_double),
-        ("law", ctypes.c_int), ("hear", ctypes.c_int), ("out_cap", ctypes.c_int),
-        ("ev_cap", ctypes.c_int), ("seg_cap", ctypes.c_int), ("resume", ctypes.c_int),
+        ("return_after", ctypes.c_double), ("law_amplitude", ctypes.c_double),
+        ("return_guard", ctypes.c_int), ("out_cap", ctypes.c_int), ("ev_cap", ctypes.c_int),
+        ("seg_cap", ctypes.c_int), ("resume", ctypes.c_int), ("hear", ctypes.c_longlong),
         ("max_events", ctypes.c_long),
         ("x", _double_p), ("p", _double_p), ("out_t", _double_p), ("out_x", _double_p),
         ("out_seg", _int_p), ("ev_t", _double_p), ("ev_value", _double_p), ("ev_kind", _int_p),
@@ -130,7 +193,7 @@ def _load(built: Built) -> ctypes.CDLL:
     if library.leap_abi() != _ABI:
         raise EngineUnavailable(f"{built.path} is a library of another leap-opt version")
     library.leap_session_new.restype = ctypes.c_void_p
-    library.leap_session_new.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_int,
+    library.leap_session_new.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int,
                                          ctypes.c_double, ctypes.c_double, ctypes.c_long,
                                          ctypes.c_char_p, ctypes.c_int]
     library.leap_session_free.argtypes = [ctypes.c_void_p]
@@ -274,7 +337,7 @@ class CompiledSolver(HybridSolver):
         error = ctypes.create_string_buffer(600)
         method = ("cvodes", "idas").index(settings.method)
         self.session = self.library.leap_session_new(
-            method, self.n_p, len(self.guard_names), self.mode0, settings.rtol, settings.atol,
+            method, self.n_p, len(self.guard_names), settings.rtol, settings.atol,
             settings.max_steps, error, len(error))
         if not self.session:
             raise EngineUnavailable(error.value.decode(errors="replace"))
@@ -292,11 +355,11 @@ class CompiledSolver(HybridSolver):
     def _message(self) -> str:
         return self.library.leap_message(self.session).decode(errors="replace")
 
-    def _state(self, p: np.ndarray, branch: Any, x: np.ndarray, law: int) -> HybridState:
-        """The hybrid state of the mode ``p`` (the branch from ``p`` for the C law)."""
+    def _state(self, p: np.ndarray, branch: Any, x: np.ndarray) -> HybridState:
+        """The hybrid state of the mode ``p`` (the branch from ``p`` for a declared law)."""
         m = self.mode0
-        if law == _LAW_BANG_BANG:
-            branch = int(round(p[m + len(MODE_NAMES) + 1]))
+        if self.transitions.law is not None:
+            branch = int(round(p[self.transitions.law_branch]))
         return HybridState(x, (bool(p[m] > 0.5), bool(p[m + 1] > 0.5), bool(p[m + 2] > 0.5)),
                            bool(p[m + 4] > 0.5), branch)
 
@@ -304,15 +367,14 @@ class CompiledSolver(HybridSolver):
             *, output_interval_s: float = 1e-3, stop_at_apex: bool = False,
             lift: Lift | None = None) -> HybridRun:
         """See :meth:`HybridSolver.run` and the module docstring."""
-        law = _LAW_BANG_BANG if getattr(controller, "compiled_law", None) == "bang-bang" \
-            else _LAW_PYTHON
-        heard = getattr(controller, "hopper_events", frozenset(_HEAR))
+        heard = getattr(controller, "hopper_events", HOPPER_EVENTS)
         physical = physical_parameters(model)
         record = self.record
         record.start()
         r = record.run
-        r.out_dt, r.law, r.hear = output_interval_s, law, sum({_HEAR[k] for k in heard})
-        r.law_voltage = model.coil.max_voltage_V
+        r.out_dt, r.hear = output_interval_s, heard_mask(heard)
+        r.law_amplitude = model.coil.max_voltage_V  # the law drives voltage_V: branch x Vmax
+        r.return_guard = self.guard_names.index("apex")
         r.max_events = self.settings.max_events
         state = start
         x, p = start.x.astype(float), self.mode_parameters(model, controller, start, physical)
@@ -333,7 +395,7 @@ class CompiledSolver(HybridSolver):
                 record.x[:] = x
                 record.p[:] = p
                 r.t0, r.t_stop = t, t_stop
-                r.apex_return_after = 0.0 if stop_at_apex else (
+                r.return_after = 0.0 if stop_at_apex else (
                     pending.lift.after_s if pending.lift is not None else math.inf)
                 status = self.library.leap_run(self.session, ctypes.byref(r))
                 r.resume = int(status == _END)  # the integrator is where it stopped, in p
@@ -343,13 +405,13 @@ class CompiledSolver(HybridSolver):
                 if status == _CHATTER:
                     raise _chattering(self.settings.max_events, r.t)
                 t, x, p = float(r.t), record.x.copy(), record.p.copy()
-                state = self._state(p, state.branch, x, law)
-            apex = status == _APEX
+                state = self._state(p, state.branch, x)
+            apex = status == _RETURN
             if status == _PYTHON:
                 crossed = tuple(i for i in range(len(self.guard_names)) if r.fired >> i & 1)
                 state, apex = self.apply_crossings(model, controller, t, x, crossed, state,
                                                    decided, pending)
-            elif status == _APEX and pending.due(t):
+            elif status == _RETURN and pending.due(t):
                 state = HybridState(pending.apply(t, x, decided), state.contacts, state.armed,
                                     state.branch)
             elif status == _END and t >= switch_at * (1 - 1e-15):
@@ -379,11 +441,11 @@ class CompiledSolver(HybridSolver):
             if apex and stop_at_apex:
                 break
             switch_at = controller.next_time_event(state.branch)
-        return self._result(record, p, extra, state, t, pending.work_J, branches, law)
+        return self._result(record, p, extra, state, t, pending.work_J, branches)
 
     def _result(self, record: _Record, p: np.ndarray, extra: list[np.ndarray],
                 final: HybridState, t: float, lift_work_J: float,
-                branches: list[tuple[int, Any]], law: int) -> HybridRun:
+                branches: list[tuple[int, Any]]) -> HybridRun:
         """The run from its record: points, the parameter table (the segments', then ``p``, the
         one in force at the end, then Python's), events, branches; segments built on
         demand."""
@@ -394,8 +456,8 @@ class CompiledSolver(HybridSolver):
         table = np.vstack([record.seg_p[:segments], p, *extra]).T
         seg = {name: getattr(record, name)[:segments].copy()
                for name in ("seg_t0", "seg_t1", "seg_x0", "seg_x1", "seg_p", "seg_fired")}
-        if law == _LAW_BANG_BANG:
-            values = seg["seg_p"][:, self.mode0 + len(MODE_NAMES) + 1]
+        if self.transitions.law is not None:
+            values = seg["seg_p"][:, self.transitions.law_branch]
             changed = np.nonzero(np.diff(values, prepend=values[:1]))[0]
             history = [(0.0, branches[0][1])] + [(float(seg["seg_t0"][i]), int(round(values[i])))
                                                  for i in changed]
@@ -405,7 +467,7 @@ class CompiledSolver(HybridSolver):
             history[0] = (0.0, history[0][1])
         return HybridRun(record.out_t[:n].copy(), record.out_x[:n].copy().T, table, index,
                          record.event_list(), final, t, lift_work_J, history,
-                         lambda: _segments(seg, branches, final, law, self))
+                         lambda: _segments(seg, branches, final, self))
 
     def signals(self, run: HybridRun) -> np.ndarray:
         """The derived signals at every recorded point of ``run``, evaluated in C."""
@@ -440,7 +502,7 @@ class CompiledSolver(HybridSolver):
 
 
 def _segments(seg: dict[str, np.ndarray], branches: list[tuple[int, Any]], final: HybridState,
-              law: int, solver: CompiledSolver) -> list[Segment]:
+              solver: CompiledSolver) -> list[Segment]:
     """The run's segments from the driver's records: each ends in the state the next one starts
     in (the run's final state for the last)."""
     count = seg["seg_t0"].size
@@ -452,7 +514,7 @@ def _segments(seg: dict[str, np.ndarray], branches: list[tuple[int, Any]], final
         if k + 1 < count:
             p_next = seg["seg_p"][k + 1]
             branch = branches[bisect.bisect_right(firsts, k + 1) - 1][1]
-            after = solver._state(p_next, branch, seg["seg_x0"][k + 1], law)
+            after = solver._state(p_next, branch, seg["seg_x0"][k + 1])
         else:
             p_next, after = seg["seg_p"][k], final
         segments.append(Segment(float(seg["seg_t0"][k]), seg["seg_x0"][k], seg["seg_p"][k],

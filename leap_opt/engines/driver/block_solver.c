@@ -4,8 +4,8 @@
 
 #include "driver.h"
 
-/* The energy integrals do not feed back into the hopper's state, so CVODES's Newton matrix
- * M = I - gamma J has the block form [[M11, 0], [M21, I]], M11 the 5 x 5 block of the state:
+/* The energy integrals do not feed back into the state x, so CVODES's Newton matrix
+ * M = I - gamma J has the block form [[M11, 0], [M21, I]], M11 the NS x NS block of the state:
  * solved as such it cost about a quarter of a dense LU solve of the whole (measured when
  * there were ten components: the dense solve was a sixth of a whole run).
  * leap_opt.engines.compiled checks that the generated Jacobian has that structure. The matrix

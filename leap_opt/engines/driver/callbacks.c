@@ -24,14 +24,14 @@ int cv_jac(sunrealtype t, N_Vector y, N_Vector fy, SUNMatrix J, void* data, N_Ve
 }
 
 /* y's first n components as the state with its energy integrals, xe (NE), the rest zero:
- * nothing in the hopper's state's right-hand side depends on the energy integrals. */
+ * nothing in the state's right-hand side depends on the energy integrals. */
 void with_energies(N_Vector y, int n, double* xe)
 {
   memcpy(xe, N_VGetArrayPointer(y), n * sizeof(double));
   for (int i = n; i < NE; i++) xe[i] = 0.0;
 }
 
-/* The hopper's state alone (NS), for the sensitivities without the energy integrals. */
+/* The state alone (NS), for the sensitivities without the energy integrals. */
 int cv_rhs_state(sunrealtype t, N_Vector y, N_Vector ydot, void* data)
 {
   (void)t;

@@ -1,33 +1,33 @@
 /* The compiled engine's driver, shared by its parts: the types, the constants and the functions
  * one part calls in another (internal: the library exports the LEAP_API functions alone).
  *
- * The driver integrates the LEAP hopper's hybrid dynamics with SUNDIALS CVODES (ODE form) or
- * IDAS (DAE form) and their own root finding. Its parts: callbacks.c (the integrators'
- * right-hand sides, Jacobians and guards), block_solver.c (the Newton systems' linear solver),
- * session.c (a solver created, freed, restarted, resumed; statistics, messages), run.c (the
- * run loop with the mode changes and the records), sensitivities.c (leap_propagate) and
- * signals.c (the derived signals along a run).
+ * The driver integrates a hybrid system with SUNDIALS CVODES (ODE form) or IDAS (DAE form) and
+ * their own root finding. It knows no hopper: the generated leap_model.h gives the dimensions
+ * (LEAP_NS, LEAP_NE, LEAP_NZ) and the transition tables (leap_opt/transitions.py, emitted by
+ * leap_opt/engines/compiled.py), leap_model.c the model's functions (CasADi's code for one
+ * model shape and one controller class; every model value is a parameter, so one build serves
+ * every model of that shape). Its parts: callbacks.c (the integrators' right-hand sides,
+ * Jacobians and guards), block_solver.c (the Newton systems' linear solver), session.c (a
+ * solver created, freed, restarted, resumed; statistics, messages), run.c (the run loop with
+ * the transitions and the records), sensitivities.c (leap_propagate) and signals.c (the
+ * derived signals along a run).
  *
- * The model functions come from leap_model.c, which CasADi generates for one model shape (Kf
- * profile size, friction or none) and one set of controller guards
- * (leap_opt/engines/compiled.py). Every model value is a parameter, so one build serves every
- * model of that shape.
+ * State: xe = [x (NS), the energy integrals of the audit] (NE, CVODES), or [xe, z] (IDAS, the
+ * NZ algebraic variables z seeded at a restart from the right-hand side's rows leap_z_seed).
+ * The energy integrals are states, not quadratures: measured, that took fewer steps and less
+ * time (one vector instead of two), and the audit's books close on error-controlled values.
+ * The parameter vector p holds the mode: its flags (toggled by the rules), the input, the
+ * controller's parameters.
  *
- * State: xe = [q1, q2, q1', q2', I, the six energy integrals of the audit] (CVODES), or
- * [xe, q1'', q2''] (IDAS, the accelerations algebraic). The energy integrals are states, not
- * quadratures: measured, that took fewer steps and less time (one vector instead of two), and
- * the audit's books close on error-controlled values. The parameter vector p ends with the
- * mode: the three contact flags, the voltage, the apex flag, then the controller's
- * parameters.
- *
- * leap_run integrates from a hybrid state until a stop time and applies, in C, every mode
- * change it can: contacts (eq (5) on the ground and both stroke stops), the apex, and the
- * bang-bang law of eq (6) when the controller is that law. It returns to Python only at what
- * Python must decide: a guard of a controller written in Python, a hopper event such a
- * controller hears, an apex Python asked for (a drop, the end of one hop), or full buffers.
- * leap_propagate integrates one mode with forward sensitivities (CVODES) for the orbit
- * solver's return-map Jacobian: of the state with its energy integrals, or of the state alone
- * when no energy's derivatives are asked for.
+ * leap_run integrates from a hybrid state until a stop time and applies, in C, every
+ * transition its tables hold: a guard's rule (toggle a flag, record an event with its value,
+ * set linked flags, apply a reset) and the controller's switching law when it declares one.
+ * It returns to Python only at what Python must decide: a guard without a rule or law (a
+ * controller written in Python), an event such a controller hears (a bit mask over the event
+ * codes), the guard Python asked to return at (the apex: a drop, the end of one hop), or full
+ * buffers. leap_propagate integrates one mode with forward sensitivities (CVODES) for the
+ * orbit solver's return-map Jacobian: of the state with its energy integrals, or of the state
+ * alone when no energy's derivatives are asked for.
  *
  * Guards are >= 0 while their mode holds and cross to < 0 when it must change: the root
  * direction is -1 for all of them. The generated guards are shifted by leap-opt's FIRE_TOL
@@ -51,9 +51,9 @@
 #include <sunlinsol/sunlinsol_dense.h>
 #include <sunmatrix/sunmatrix_dense.h>
 
-#include "leap_model.h"
+#include "leap_model.h" /* generated: the model's functions, dimensions and tables */
 
-#define LEAP_ABI 3
+#define LEAP_ABI 4
 /* what Python calls; everything else stays inside the library */
 #define LEAP_API __attribute__((visibility("default")))
 
@@ -63,30 +63,24 @@
 #define LEAP_COMM NULL
 #endif
 
-enum { NS = 5, NE = 11, NY_IDAS = NE + 2 }; /* the hopper's state; with its energies */
-enum { Q1, Q2, V1, V2, CURRENT };
+/* the state; with its energy integrals; with the algebraic variables (IDAS) */
+enum { NS = LEAP_NS, NE = LEAP_NE, NY_IDAS = LEAP_NE + LEAP_NZ };
 enum { METHOD_CVODES = 0, METHOD_IDAS = 1 };
-enum { LAW_PYTHON = 0, LAW_BANG_BANG = 1 };
-enum { HEAR_GROUND = 1, HEAR_APEX = 2 };
+/* leap_guard_rule's entries for a guard without a rule: Python's, or the law's */
+enum { GUARD_PYTHON = -1, GUARD_LAW = -2 };
 
 /* what leap_run returns */
 enum {
   STATUS_END = 0,    /* reached the stop time */
   STATUS_PYTHON = 1, /* a crossing for Python to apply (run->fired); nothing applied */
-  STATUS_APEX = 2,   /* an apex at or after apex_return_after, transitions applied */
+  STATUS_RETURN = 2, /* return_guard fired at or after return_after, transitions applied */
   STATUS_FULL = 3,   /* buffers nearly full at a mode change (applied): call again */
   STATUS_ERROR = -1, /* see leap_message */
   STATUS_CHATTER = -2 /* more events than max_events (at run->t) */
 };
 
-/* event kinds, in the order of leap_opt.engines.compiled.EVENT_KINDS */
-enum {
-  EV_TOUCHDOWN, EV_LIFT_OFF, EV_MAX_STOP_CONTACT, EV_MAX_STOP_RELEASE,
-  EV_MIN_STOP_CONTACT, EV_MIN_STOP_RELEASE, EV_VOLTAGE_SWITCH, EV_APEX
-};
-
 typedef struct {
-  int method, np, ng, mode0, nx;
+  int method, np, ng, nx;
   double rtol, atol;
   long max_steps;
   SUNContext ctx;
@@ -116,9 +110,12 @@ typedef struct {
 
 typedef struct {
   /* in */
-  double t0, t_stop, out_dt, apex_return_after, law_voltage;
-  int law, hear, out_cap, ev_cap, seg_cap;
+  double t0, t_stop, out_dt;
+  double return_after; /* return once return_guard fires at or after this time */
+  double law_amplitude; /* the law's input is its branch times this */
+  int return_guard, out_cap, ev_cap, seg_cap;
   int resume; /* go on where the last run stopped (x and p unchanged): no restart */
+  long long hear; /* bit mask over the event codes: what a Python controller hears */
   long max_events;
   double* x; /* NE: the state at t0 on entry, at run->t on return */
   double* p; /* np: the mode at t0 on entry, the one in force at run->t on return */

@@ -81,42 +81,88 @@ static void close_segment(Run* r, double t, const double* xe, long long fired)
   r->n_seg++;
 }
 
-/* The mode changes of the guards that fired, in guard order, as the Python loop applies
- * them: contacts toggle (the ground also arms or disarms the apex), an apex is recorded, the
- * bang-bang law switches its branch (voltage = branch x law_voltage). */
-static void apply_transitions(Session* s, Run* r, double t, const double* xe, long long fired)
+/* The value rule k records at xe (its output signal, in the mode that ends). */
+static double rule_value(Session* s, const double* xe, int k)
 {
-  double* p = s->p;
-  int ground = s->mode0, armed = s->mode0 + 4, volts = s->mode0 + 3, branch = s->mode0 + 6;
-  double before = p[volts];
-  for (int i = 0; i < s->ng; i++) {
-    if (!(fired >> i & 1)) continue;
-    if (i < 3) {
-      p[ground + i] = p[ground + i] > 0.5 ? 0.0 : 1.0;
-      int active = p[ground + i] > 0.5;
-      record_event(r, t, 2 * i + (active ? 0 : 1), NAN);
-      if (i == 0) p[armed] = active ? 0.0 : 1.0;
-    } else if (i == s->ng - 1) {
-      p[armed] = 0.0;
-      record_event(r, t, EV_APEX, xe[Q1] - xe[Q2]);
-    } else if (r->law == LAW_BANG_BANG) { /* guard 3: flight threshold, 4: stroke reversal */
-      double b = p[branch];
-      if (i == 3) b = fabs(b) < 0.5 ? (xe[V2] < 0 ? -1.0 : 1.0) : 0.0;
-      else b = -b;
-      p[branch] = b;
-      p[volts] = b * r->law_voltage;
-    }
-  }
-  if (p[volts] != before) record_event(r, t, EV_VOLTAGE_SWITCH, p[volts]);
+  double out[LEAP_N_RULES + 1];
+  const double* arg[] = {xe, s->p};
+  double* res[] = {out};
+  return CALL(leap_rule_values, arg, res) ? NAN : out[k];
 }
 
+/* xe mapped through the declared reset j: x+ = R(x-, p) (every reset's column computed). */
+static int reset_state(Session* s, double* xe, int j)
+{
+  double out[NE * (LEAP_N_RESETS + 1)];
+  const double* arg[] = {xe, s->p};
+  double* res[] = {out};
+  if (CALL(leap_resets, arg, res)) return -1;
+  memcpy(xe, out + (size_t)j * NE, NE * sizeof(double));
+  return 0;
+}
+
+/* Whether rule k's flag becomes set (always, for a flagless rule). */
+static int becomes_set(const Session* s, int k)
+{
+  int flag = leap_rule_flag[k];
+  return flag < 0 || !(s->p[flag] > 0.5);
+}
+
+/* Rule k: its flag toggled, its event recorded, its linked flags set, its reset applied. */
+static int apply_rule(Session* s, Run* r, double t, double* xe, int k)
+{
+  double* p = s->p;
+  double value = leap_rule_has_value[k] ? rule_value(s, xe, k) : NAN;
+  int set = becomes_set(s, k);
+  if (leap_rule_flag[k] >= 0) p[leap_rule_flag[k]] = set ? 1.0 : 0.0;
+  record_event(r, t, set ? leap_rule_on[k] : leap_rule_off[k], value);
+  for (int j = leap_rule_links[k]; j < leap_rule_links[k + 1]; j++)
+    p[leap_link_flag[j]] = set ? leap_link_set[j] : leap_link_clear[j];
+  return leap_rule_reset[k] >= 0 ? reset_state(s, xe, leap_rule_reset[k]) : 0;
+}
+
+/* The law's switch at guard i: the next branch from its table, the input it drives. */
+static void switch_branch(Session* s, const Run* r, const double* xe, int i)
+{
+  double* p = s->p;
+  double b = p[LEAP_LAW_BRANCH];
+  for (int j = 0; j < LEAP_N_SWITCHES; j++) {
+    if (leap_switch_guard[j] != i || !(fabs(b - leap_switch_from[j]) < 0.5)) continue;
+    int row = leap_switch_row[j];
+    b = row >= 0 && xe[row] < 0 ? leap_switch_if_negative[j] : leap_switch_to[j];
+    break;
+  }
+  p[LEAP_LAW_BRANCH] = b;
+  p[LEAP_LAW_DRIVES] = b * r->law_amplitude;
+}
+
+/* The transitions of the guards that fired, in guard order, as the Python loop applies them:
+ * each guard's rule, or the law's switch; then a change of the law's input is recorded. */
+static int apply_transitions(Session* s, Run* r, double t, double* xe, long long fired)
+{
+  const double before = LEAP_LAW_DRIVES >= 0 ? s->p[LEAP_LAW_DRIVES] : 0.0;
+  for (int i = 0; i < s->ng; i++) {
+    if (!(fired >> i & 1)) continue;
+    int k = leap_guard_rule[i];
+    if (k >= 0 && apply_rule(s, r, t, xe, k)) return -1;
+    if (k == GUARD_LAW) switch_branch(s, r, xe, i);
+  }
+  if (LEAP_LAW_DRIVES >= 0 && s->p[LEAP_LAW_DRIVES] != before)
+    record_event(r, t, LEAP_LAW_EVENT, s->p[LEAP_LAW_DRIVES]);
+  return 0;
+}
+
+/* Whether Python must apply the crossing: a guard of its own, or an event it hears. */
 static int needs_python(const Session* s, const Run* r, long long fired)
 {
-  if (r->law != LAW_PYTHON) return 0;
-  long long apex = 1LL << (s->ng - 1);
-  long long controller = ((1LL << (s->ng - 1)) - 1) & ~7LL;
-  return (fired & controller) || ((fired & 1) && (r->hear & HEAR_GROUND)) ||
-         ((fired & apex) && (r->hear & HEAR_APEX));
+  for (int i = 0; i < s->ng; i++) {
+    if (!(fired >> i & 1)) continue;
+    int k = leap_guard_rule[i];
+    if (k == GUARD_PYTHON) return 1;
+    if (k >= 0 && (r->hear >> (becomes_set(s, k) ? leap_rule_on[k] : leap_rule_off[k]) & 1))
+      return 1;
+  }
+  return 0;
 }
 
 LEAP_API int leap_run(Session* s, Run* r)
@@ -127,7 +173,6 @@ LEAP_API int leap_run(Session* s, Run* r)
   memcpy(s->p, r->p, s->np * sizeof(double));
   r->fired = 0;
   s->message[0] = '\0';
-  const long long apex_bit = 1LL << (s->ng - 1);
   const int margin = s->ng + 2; /* events one instant can add */
   int status = STATUS_END, stalled = 0;
   double last_event = -INFINITY;
@@ -180,15 +225,19 @@ LEAP_API int leap_run(Session* s, Run* r)
       status = STATUS_PYTHON;
       break;
     }
-    apply_transitions(s, r, t, xe, fired);
+    if (apply_transitions(s, r, t, xe, fired)) {
+      collect_statistics(s);
+      set_message(s, "a reset map failed");
+      return STATUS_ERROR;
+    }
     record_point(r, t, xe, r->n_seg);
     steps = 0;
     if (r->n_ev > r->max_events || stalled > 1000) { /* chattering between modes */
       status = STATUS_CHATTER;
       break;
     }
-    if ((fired & apex_bit) && t >= r->apex_return_after) {
-      status = STATUS_APEX;
+    if (r->return_guard >= 0 && (fired >> r->return_guard & 1) && t >= r->return_after) {
+      status = STATUS_RETURN;
       break;
     }
     if (t >= r->t_stop) { /* a crossing exactly at the end */

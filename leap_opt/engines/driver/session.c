@@ -73,7 +73,7 @@ static size_t work_size(casadi_int* iw_size)
   if (w > most_w) most_w = w; \
   if (iw > most_iw) most_iw = iw;
   WORK(leap_rhs) WORK(leap_jac) WORK(leap_guards) WORK(leap_dae) WORK(leap_dae_jac)
-  WORK(leap_sensitivity_jac) WORK(leap_signals)
+  WORK(leap_sensitivity_jac) WORK(leap_signals) WORK(leap_rule_values) WORK(leap_resets)
 #undef WORK
   *iw_size = most_iw + 1;
   return (size_t)most_w + 1;
@@ -83,22 +83,21 @@ static void session_free(Session* s);
 
 /* The error test: the solvers' root-mean-square norm divides by the number of components n,
  * so the energy integrals (whose errors are small against rtol x their size) and IDAS's
- * masked accelerations would loosen the test on the hopper's state by sqrt(n / NS). Scaling
- * both tolerances by sqrt(NS / n) makes the state's part of the norm that of a five-state
+ * masked accelerations would loosen the test on the state by sqrt(n / NS). Scaling
+ * both tolerances by sqrt(NS / n) makes the state's part of the norm that of an NS-state
  * integrator's, with the integrals' own errors added on top (measured at 2600 N/m, rtol
  * 1e-4: the steady height 1.1 % off unscaled, 0.4 % scaled). */
 double tolerance_scale(int n) { return sqrt((double)NS / n); }
 
 /* A solver for one method and tolerances; NULL (with *error set) if SUNDIALS refuses. */
-LEAP_API Session* leap_session_new(int method, int np, int ng, int mode0, double rtol,
-                                   double atol, long max_steps, char* error, int error_size)
+LEAP_API Session* leap_session_new(int method, int np, int ng, double rtol, double atol,
+                                   long max_steps, char* error, int error_size)
 {
   Session* s = (Session*)calloc(1, sizeof(Session));
   if (!s) { snprintf(error, error_size, "out of memory"); return NULL; }
   s->method = method;
   s->np = np;
   s->ng = ng;
-  s->mode0 = mode0;
   s->rtol = rtol;
   s->atol = atol;
   s->max_steps = max_steps;
@@ -292,9 +291,10 @@ int restart(Session* s, double t, const double* xe, double t_stop)
     const double* arg[] = {y, s->p};
     double* res[] = {yp};
     if (CALL(leap_rhs, arg, res)) { set_message(s, "the right-hand side failed"); return -1; }
-    y[NE] = yp[V1];
-    y[NE + 1] = yp[V2];
-    yp[NE] = yp[NE + 1] = 0.0;
+    for (int i = 0; i < LEAP_NZ; i++) {
+      y[NE + i] = yp[leap_z_seed[i]];
+      yp[NE + i] = 0.0;
+    }
     flag = IDAReInit(s->mem, t, s->y, s->yp);
     if (!flag) flag = IDASetStopTime(s->mem, t_stop);
   }
