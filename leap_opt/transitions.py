@@ -199,9 +199,7 @@ class Transitions:
         self.rules, self.law = tuple(rules), law
         self.guard_names, self.state_names = tuple(guard_names), tuple(state_names)
         p = dynamics.p
-        position = {}  # the parameters' symbols -> their rows in p
-        for i in range(p.shape[0]):
-            position[p[i].name()] = i
+        position = {p[i].name(): i for i in range(p.shape[0])}  # the parameters' rows in p
 
         def parameter(name: str, item: str) -> int:
             try:
@@ -209,10 +207,11 @@ class Transitions:
             except KeyError:
                 raise RuleError(f"{item}: no parameter {name!r}") from None
 
-        def flag(name: str, item: str) -> int:
-            _index(flag_names, name, "mode flag", item)
-            return parameter(name, item)
+        #: the mode flags' rows in ``p``
+        self.flag_rows = {name: parameter(name, "the mode flags") for name in flag_names}
 
+        def flag(name: str, item: str) -> int:
+            return self.flag_rows[flag_names[_index(flag_names, name, "mode flag", item)]]
         signals = dynamics.outputs()
         reset_names = tuple(r.name for r in resets)
         self.guard_rule = [PYTHON_GUARD] * len(guard_names)
@@ -224,6 +223,8 @@ class Transitions:
             self.guard_rule[g] = k
             self.flags.append(None if rule.flag is None else flag(rule.flag, item))
             self.on.append(_kind(rule.on, item))
+            if (rule.flag is None) != (rule.off is None):
+                raise RuleError(f"{item}: a rule has an off kind if and only if it has a flag")
             self.off.append(None if rule.off is None else _kind(rule.off, item))
             self.links.append(tuple((flag(name, item), float(a), float(b))
                                     for name, a, b in rule.links))
@@ -292,5 +293,5 @@ def heard_mask(kinds: Iterable[str]) -> int:
 
 
 __all__ = ["BranchSwitch", "EVENT_KINDS", "GuardRule", "HOPPER_EVENTS", "LAW_GUARD",
-           "LEAP_FLAGS", "LEAP_RESETS", "LEAP_RULES", "PYTHON_GUARD", "Reset", "RuleError", "SwitchingLaw",
-           "Transitions", "heard_mask", "hopper_transitions"]
+           "LEAP_FLAGS", "LEAP_RESETS", "LEAP_RULES", "PYTHON_GUARD", "Reset", "RuleError",
+           "SwitchingLaw", "Transitions", "heard_mask", "hopper_transitions"]

@@ -94,6 +94,7 @@ def test_the_generated_tables_hold_the_dimensions_and_the_law():
     (GuardRule("apex", "apex", value="knee_angle"), "rule 'apex': no signal 'knee_angle'"),
     (GuardRule("apex", "apex", reset="impact"), "rule 'apex': no reset 'impact'"),
     (GuardRule("apex", "peak"), "rule 'apex': no event kind 'peak'"),
+    (GuardRule("ground", "touchdown", "ground_contact"), "rule 'ground': a rule has an off kind"),
     (GuardRule("apex", "apex", links=(("armed", 0.0, 0.0),)), "rule 'apex': no mode flag "
                                                                 "'armed'"),
 ])

@@ -1,14 +1,14 @@
 """The compiled engine: CVODES / IDAS with their own root finding, in C.
 
-CasADi generates C for the model's functions (:func:`generate_model`): the right-hand side and
-its dense Jacobian, the energy integrals, the guards, the DAE residual and its Jacobian for
-IDAS, and the state-with-energies system with its Jacobians for the sensitivities. Every model
-value stays a parameter, so one build serves every model of the same shape (Kf profile size,
-friction or none) and controller guards. The C driver (``driver/``) runs SUNDIALS on them;
-:mod:`leap_opt.engines.build` finds SUNDIALS and a compiler and keeps the library in a
-per-user cache.
+CasADi generates C for the model's functions (:mod:`leap_opt.engines.codegen`): the right-hand
+side and its dense Jacobian, the energy integrals, the guards, the DAE residual and its
+Jacobian for IDAS, and the state-with-energies system with its Jacobians for the
+sensitivities. Every model value stays a parameter, so one build serves every model of the same
+shape (Kf profile size, friction or none) and controller guards. The C driver (``driver/``)
+runs SUNDIALS on them; :mod:`leap_opt.engines.build` finds SUNDIALS and a compiler and keeps the
+library in a per-user cache.
 
-The driver knows no hopper: :func:`generate_model` emits, beside the model's functions, its
+The driver knows no hopper: the generated code gives it, beside the model's functions, the
 dimensions and the transition tables of :mod:`leap_opt.transitions` (the guards' rules, their
 event codes, links, values and resets, and the controller's switching law). The hot path stays
 in C: contacts, apexes and a declared law's switches (a controller with a ``law``, such as the
@@ -26,128 +26,26 @@ from __future__ import annotations
 import bisect
 import ctypes
 import math
-import tempfile
 import weakref
-from pathlib import Path
 from typing import Any
 
-import casadi as ca
 import numpy as np
 
 from ..controllers import Controller
-from ..dynamics import (PHYSICAL_NAMES, QUAD_NAMES, STATE_NAMES, HopperDynamics, ModelShape,
-                        physical_parameters)
+from ..dynamics import QUAD_NAMES, STATE_NAMES, ModelShape, physical_parameters
 from ..errors import SolverError
-from ..hybrid import (FIRE_TOL, Event, HybridRun, HybridSolver, HybridState, Lift, Segment,
+from ..hybrid import (Event, HybridRun, HybridSolver, HybridState, Lift, Segment,
                       _PendingLift)
 from ..model import Model
-from ..transitions import (EVENT_KINDS, HOPPER_EVENTS, Transitions, heard_mask,
-                           hopper_transitions)
+from ..transitions import EVENT_KINDS, HOPPER_EVENTS, LEAP_FLAGS, heard_mask
 from .build import Built, EngineUnavailable, build_library
+from .codegen import generate_model
 
 #: What the driver's ``leap_run`` returns.
 _END, _PYTHON, _RETURN, _FULL, _ERROR, _CHATTER = 0, 1, 2, 3, -1, -2
 _ABI = 4
 _NE = len(STATE_NAMES) + len(QUAD_NAMES)  # the state and its energy integrals (the driver's NE)
 _SEGMENTS, _EVENTS = 2048, 4096  # buffer sizes per call (a full buffer returns and resumes)
-
-
-def generate_model(shape: ModelShape, controller_class: type) -> tuple[str, str]:
-    """The C source and header the driver is built with (see the module docstring), for a
-    model shape and the guards (and law) of a controller class: the model's functions, then
-    the dimensions and the transition tables (:func:`transition_tables`). The integrated state
-    is the hopper's with its energy integrals (``xe``)."""
-    controller = object.__new__(controller_class)
-    dyn = HopperDynamics(shape, controller.parameters_size)
-    xe, p, rhs = dyn.xe, dyn.p, dyn.ode_with_energy
-    guards = dyn.guards(controller.guards(dyn.x, dyn.controller_parameters))
-    transitions = hopper_transitions(dyn, controller)
-    jacobian = ca.jacobian(rhs, xe)
-    # the driver's block linear solver relies on it: the energy integrals do not feed back
-    assert jacobian[:, dyn.x.shape[0]:].nnz() == 0
-    dae = dyn.dae_form()
-    y = ca.vertcat(xe, dae["z"])
-    residual = ca.vertcat(dae["ode"], dae["alg"])
-    functions = [
-        ca.Function("leap_rhs", [xe, p], [rhs]),
-        ca.Function("leap_jac", [xe, p], [ca.densify(jacobian)]),
-        # shifted as the Python loops fire (below -FIRE_TOL): a guard resting at exactly zero
-        # (the stroke on its extended stop in free fall, a foot placed on the ground) is then
-        # active, not deactivated, and a mode just entered starts at 2 FIRE_TOL > 0
-        ca.Function("leap_guards", [xe, p], [guards + FIRE_TOL]),
-        ca.Function("leap_dae", [y, p], [residual]),
-        ca.Function("leap_dae_jac", [y, p], [ca.densify(ca.jacobian(residual, y))]),
-        ca.Function("leap_sensitivity_jac", [xe, p], [ca.densify(jacobian),
-                                                      ca.densify(ca.jacobian(rhs, p))]),
-        ca.Function("leap_signals", [xe, p], [ca.vertcat(*dyn.outputs().values())]),
-        transitions.values_fn, transitions.resets_fn,
-    ]
-    generator = ca.CodeGenerator("leap_model", {"with_header": True})
-    for fn in functions:
-        generator.add(fn)
-    # the rows of the explicit form that are the algebraic variables: they seed them at a
-    # restart (IDAS)
-    z, ode = dae["z"], dae["ode"]
-    seed = [next(i for i in range(ode.shape[0]) if ca.is_equal(ode[i], z[k]))
-            for k in range(z.shape[0])]
-    source, header = transition_tables(transitions, guards.shape[0], dyn.x.shape[0],
-                                       xe.shape[0], seed)
-    with tempfile.TemporaryDirectory() as folder:
-        generator.generate(folder + "/")
-        return (Path(folder, "leap_model.c").read_text() + source,
-                Path(folder, "leap_model.h").read_text() + header)
-
-
-def transition_tables(tr: Transitions, n_guards: int, n_state: int, n_integrated: int,
-                      z_seed: list[int]) -> tuple[str, str]:
-    """The C of the dimensions and transition tables the driver reads (appended to the
-    generated source and header): per guard its rule (``-1`` Python's, ``-2`` the law's); per
-    rule its flag's row in ``p`` (``-1`` none), event codes (:data:`EVENT_KINDS`), whether it
-    records a value (``leap_rule_values``' row), its reset (``leap_resets``' column, ``-1``
-    none) and its links (``leap_rule_links[k]`` to ``[k + 1]``); the law's switches."""
-    def array(ctype: str, name: str, values: list[Any]) -> tuple[str, str]:
-        text = ", ".join(repr(float(v)) if ctype == "double" else str(int(v)) for v in values)
-        return (f"const {ctype} {name}[] = {{{text or '0'}}};\n",
-                f"extern const {ctype} {name}[];\n")
-
-    links = [link for rule_links in tr.links for link in rule_links]
-    starts = [0]
-    for rule_links in tr.links:
-        starts.append(starts[-1] + len(rule_links))
-    law = tr.law
-    switches = law.switches if law is not None else ()
-    names = list(tr.guard_names)
-    tables = [
-        ("int", "leap_z_seed", z_seed),
-        ("int", "leap_guard_rule", tr.guard_rule),
-        ("int", "leap_rule_flag", [-1 if f is None else f for f in tr.flags]),
-        ("int", "leap_rule_on", tr.on),
-        ("int", "leap_rule_off", [-1 if f is None else f for f in tr.off]),
-        ("int", "leap_rule_has_value", tr.has_value),
-        ("int", "leap_rule_reset", [-1 if j is None else j for j in tr.resets]),
-        ("int", "leap_rule_links", starts),
-        ("int", "leap_link_flag", [flag for flag, _, _ in links]),
-        ("double", "leap_link_set", [a for _, a, _ in links]),
-        ("double", "leap_link_clear", [b for _, _, b in links]),
-        ("int", "leap_switch_guard", [names.index(w.guard) for w in switches]),
-        ("int", "leap_switch_row", [-1 if w.row is None else tr.state_names.index(w.row)
-                                    for w in switches]),
-        ("double", "leap_switch_from", [w.branch for w in switches]),
-        ("double", "leap_switch_to", [w.to for w in switches]),
-        ("double", "leap_switch_if_negative", [w.to_if_negative for w in switches]),
-    ]
-    defines = {
-        "LEAP_NS": n_state, "LEAP_NE": n_integrated, "LEAP_NZ": len(z_seed),
-        "LEAP_NG": n_guards, "LEAP_N_RULES": len(tr.rules),
-        "LEAP_N_RESETS": tr.resets_fn.size2_out(0), "LEAP_N_SWITCHES": len(switches),
-        "LEAP_LAW_BRANCH": tr.law_branch if law is not None else -1,
-        "LEAP_LAW_DRIVES": tr.law_drives if law is not None else -1,
-        "LEAP_LAW_EVENT": tr.law_event if law is not None else -1,
-    }
-    pieces = [array(*table) for table in tables]
-    comment = "\n/* leap-opt: the dimensions and transition tables (leap_opt.transitions) */\n"
-    header = comment + "".join(f"#define {k} {v}\n" for k, v in defines.items())
-    return comment + "".join(c for c, _ in pieces), header + "".join(h for _, h in pieces)
 
 
 _double_p = ctypes.POINTER(ctypes.c_double)
@@ -333,7 +231,6 @@ class CompiledSolver(HybridSolver):
         super().__init__(settings, shape, controller_class)
         self.library, self.built = load_library(shape, controller_class)
         self.n_p = self.dynamics.p.shape[0]
-        self.mode0 = len(PHYSICAL_NAMES) + shape.profile_nodes
         error = ctypes.create_string_buffer(600)
         method = ("cvodes", "idas").index(settings.method)
         self.session = self.library.leap_session_new(
@@ -357,11 +254,11 @@ class CompiledSolver(HybridSolver):
 
     def _state(self, p: np.ndarray, branch: Any, x: np.ndarray) -> HybridState:
         """The hybrid state of the mode ``p`` (the branch from ``p`` for a declared law)."""
-        m = self.mode0
-        if self.transitions.law is not None:
-            branch = int(round(p[self.transitions.law_branch]))
-        return HybridState(x, (bool(p[m] > 0.5), bool(p[m + 1] > 0.5), bool(p[m + 2] > 0.5)),
-                           bool(p[m + 4] > 0.5), branch)
+        tr = self.transitions
+        if tr.law is not None:
+            branch = int(round(p[tr.law_branch]))
+        flags = [bool(p[tr.flag_rows[name]] > 0.5) for name in LEAP_FLAGS]
+        return HybridState(x, tuple(flags[:-1]), flags[-1], branch)
 
     def run(self, model: Model, controller: Controller, start: HybridState, duration: float,
             *, output_interval_s: float = 1e-3, stop_at_apex: bool = False,
