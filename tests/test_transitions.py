@@ -77,7 +77,7 @@ def test_the_generated_tables_hold_the_dimensions_and_the_law():
     source, header = generate_model(SHAPE, BangBang)
     tr = _resolved()
     for line in ("#define LEAP_NS 5", "#define LEAP_NE 11", "#define LEAP_NZ 2",
-                 "#define LEAP_NG 6", "#define LEAP_N_RULES 4", "#define LEAP_N_SWITCHES 5",
+                 "#define LEAP_N_RULES 4", "#define LEAP_N_SWITCHES 5",
                  f"#define LEAP_LAW_BRANCH {tr.law_branch}"):
         assert line + "\n" in header
     assert f"const int leap_z_seed[] = {{{State.Q1_DOT}, {State.Q2_DOT}}};" in source

@@ -53,15 +53,14 @@ def generate_model(shape: ModelShape, controller_class: type) -> tuple[str, str]
     z, ode = dae["z"], dae["ode"]
     seed = [next(i for i in range(ode.shape[0]) if ca.is_equal(ode[i], z[k]))
             for k in range(z.shape[0])]
-    source, header = transition_tables(transitions, guards.shape[0], dyn.x.shape[0],
-                                       xe.shape[0], seed)
+    source, header = transition_tables(transitions, dyn.x.shape[0], xe.shape[0], seed)
     with tempfile.TemporaryDirectory() as folder:
         generator.generate(folder + "/")
         return (Path(folder, "leap_model.c").read_text() + source,
                 Path(folder, "leap_model.h").read_text() + header)
 
 
-def transition_tables(tr: Transitions, n_guards: int, n_state: int, n_integrated: int,
+def transition_tables(tr: Transitions, n_state: int, n_integrated: int,
                       z_seed: list[int]) -> tuple[str, str]:
     """The C of the dimensions and transition tables the driver reads (appended to the
     generated source and header): per guard its rule (``-1`` Python's, ``-2`` the law's); per
@@ -101,7 +100,7 @@ def transition_tables(tr: Transitions, n_guards: int, n_state: int, n_integrated
     ]
     defines = {
         "LEAP_NS": n_state, "LEAP_NE": n_integrated, "LEAP_NZ": len(z_seed),
-        "LEAP_NG": n_guards, "LEAP_N_RULES": len(tr.rules),
+        "LEAP_N_RULES": len(tr.rules),
         "LEAP_N_RESETS": tr.resets_fn.size2_out(0), "LEAP_N_SWITCHES": len(switches),
         "LEAP_LAW_BRANCH": tr.law_branch if law is not None else -1,
         "LEAP_LAW_DRIVES": tr.law_drives if law is not None else -1,
