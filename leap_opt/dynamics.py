@@ -43,13 +43,14 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from enum import IntEnum
-from functools import cached_property
+from functools import cached_property, lru_cache
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from .model import Model, field_value
+from .system import AlgebraicForm, Guard, HybridSystem, Section
 
 
 
@@ -184,6 +185,16 @@ class ModelShape:
     profile_nodes: int
     friction: bool
 
+    def system(self, n_controller: int) -> HybridSystem:
+        """The hopper's :class:`~leap_opt.system.HybridSystem` of this shape, with
+        ``n_controller`` controller slots (built once per process)."""
+        return _system(self, n_controller)
+
+
+@lru_cache(maxsize=32)
+def _system(shape: ModelShape, n_controller: int) -> HybridSystem:
+    return HopperDynamics(shape, n_controller).system()
+
 
 #: The model fields of the friction forces (any nonzero one needs the friction terms).
 FRICTION_FORCE_FIELDS = ("friction.stroke_breakaway_N", "friction.stroke_sliding_N",
@@ -251,7 +262,11 @@ class HopperDynamics:
         self.p = ca.SX.sym("p", len(names) + n_controller + 1)
         self._sym = {name: self.p[i] for i, name in enumerate(names)}
         self._sym["release_speed"] = self.p[-1]
-        self.controller_parameters = self.p[len(names):len(names) + n_controller]
+        self.controller_slots = slice(len(names), len(names) + n_controller)
+        self.controller_parameters = self.p[self.controller_slots]
+        #: the name of every entry of ``p``
+        self.parameter_names = (names + tuple(f"controller{i}" for i in range(n_controller))
+                                + ("release_speed",))
 
     def __getitem__(self, name: str) -> ca.SX:
         return self._sym[name]
@@ -379,11 +394,12 @@ class HopperDynamics:
                           contact_margin(vmax, q2 - s["q2_max"], v2),
                           contact_margin(vmax, s["q2_min"] - q2, -v2))
 
-    def guards(self, controller_guards: ca.SX) -> ca.SX:
-        """All zero-crossing functions: >= 0 while the mode holds, crossing to < 0 ends it.
+    def guards(self) -> tuple[Guard, ...]:
+        """The hopper's zero-crossing functions: >= 0 while the mode holds, crossing to < 0
+        ends it.
 
-        Order: the three contacts (``CONTACT_NAMES``), then ``controller_guards``, then the apex
-        guard (the foot's rate, while the apex is armed and the foot is off the ground).
+        The three contacts (``CONTACT_NAMES``; mode guards), then the apex guard (an observer:
+        the foot's rate, while the apex is armed and the foot is off the ground).
 
         A contact begins where its law starts to push and ends a little past where it stops:
         the surface must be outrun by the parameter ``release_speed`` [m/s] (the force is zero
@@ -400,7 +416,8 @@ class HopperDynamics:
                    for i, flag in enumerate(flags)]
         armed = ca.logic_and(s["apex_armed"] > 0.5, s["ground_contact"] < 0.5)
         apex = ca.if_else(armed, self.x[State.Q1_DOT] - self.x[State.Q2_DOT], 1.0)
-        return ca.vertcat(*contact, controller_guards, apex)
+        return (*(Guard(name, g) for name, g in zip(CONTACT_NAMES, contact)),
+                Guard("apex", apex, observer=True))
 
     def outputs(self) -> dict[str, ca.SX]:
         """Derived signals recorded along a trajectory (SI units)."""
@@ -418,3 +435,19 @@ class HopperDynamics:
             "max_stop_contact": self["max_stop_contact"] + 0 * self.x[State.Q1],
             "min_stop_contact": self["min_stop_contact"] + 0 * self.x[State.Q1],
         }
+
+    def system(self) -> HybridSystem:
+        """The hopper as a :class:`~leap_opt.system.HybridSystem`."""
+        stored = dict(zip(STORED_ENERGY_NAMES, ca.vertsplit(self.stored_energy)))
+        dae = self.dae_form()
+        return HybridSystem(
+            name="LEAP hopper", state_names=STATE_NAMES, x=self.x, integral_names=QUAD_NAMES,
+            integrals=self.energy, parameter_names=self.parameter_names, p=self.p,
+            flow=self.ode, integrands=self.quad, guards=self.guards(),
+            controller_slots=self.controller_slots, stored_energies=stored,
+            energy_sources=("electrical_in_J", "emf_mismatch_J"), outputs=self.outputs(),
+            height="foot_height_m",
+            sections={"apex": Section("apex", ("q1_m", "q2_m", "q1_dot_m_s", "current_A"),
+                                      {"q2_dot_m_s": "q1_dot_m_s"})},
+            algebraic=AlgebraicForm(dae["z"], dae["ode"], dae["alg"],
+                                    ca.vertcat(*self.accelerations)))

@@ -27,8 +27,7 @@ import casadi as ca
 import numpy as np
 
 from .controllers import Controller
-from .dynamics import (CONTACT_NAMES, HopperDynamics, Mode, ModelShape, State,
-                       physical_parameters)
+from .dynamics import CONTACT_NAMES, Mode, ModelShape, State, physical_parameters
 from .model import Model
 
 #: The kind of event when a contact starts or stops pushing.
@@ -248,22 +247,24 @@ class HybridSolver:
         # object.__new__ skips the fields the guards do not use (see leap_opt.controllers)
         self.controller_class = controller_class
         controller = object.__new__(controller_class)
-        self.dynamics = dyn = HopperDynamics(shape, controller.parameters_size)
-        self.n_state = dyn.xe.shape[0]
-        self.guard_names = CONTACT_NAMES + controller.guard_names + ("apex",)
-        self.guards = dyn.guards(controller.guards(dyn.x, dyn.controller_parameters))
-        self.guard_rates = ca.jtimes(self.guards, dyn.x, dyn.ode)
-        point = ca.Function("point", [dyn.xe, dyn.p],
-                            [dyn.ode_with_energy, self.guards, self.guard_rates], ["x", "p"],
-                            ["rhs", "g", "rate"])
+        #: the hybrid system's declaration (:mod:`leap_opt.system`) with the controller's slots
+        self.system = system = shape.system(controller.parameters_size)
+        self.n_state = system.xe.shape[0]
+        self.guard_names = system.guard_names(controller.guard_names)
+        self.guards = system.guard_vector(controller.guards(system.x,
+                                                            system.controller_parameters))
+        self.guard_rates = ca.jtimes(self.guards, system.x, system.flow)
+        xe, p = system.xe, system.p
+        point = ca.Function("point", [xe, p],
+                            [system.flow_with_integrals, self.guards, self.guard_rates],
+                            ["x", "p"], ["rhs", "g", "rate"])
         self.points = _Buffered(point.map("pair", "serial", 2, [1], []), ("x", "p"),
                                 ("rhs", "g", "rate"))
-        energy = ca.Function("stored_energy", [dyn.xe, dyn.p], [dyn.stored_energy], ["x", "p"],
-                             ["e"])
+        energy = ca.Function("stored_energy", [xe, p],
+                             [ca.vertcat(*system.stored_energies.values())], ["x", "p"], ["e"])
         self.stored_energy = _Buffered(energy.map(2), ("x", "p"), ("e",))
-        signals = dyn.outputs()
-        self.signal_names = tuple(signals)
-        signal_fn = ca.Function("signals", [dyn.xe, dyn.p], [ca.vertcat(*signals.values())],
+        self.signal_names = tuple(system.outputs)
+        signal_fn = ca.Function("signals", [xe, p], [ca.vertcat(*system.outputs.values())],
                                 ["x", "p"], ["s"])
         self.signal_chunk = _Buffered(signal_fn.map(_CHUNK), ("x", "p"), ("s",))
         #: how much faster than ``vmax`` a contact's surface must be outrun before the contact
@@ -297,10 +298,11 @@ class HybridSolver:
     @cached_property
     def guard_derivatives(self) -> _Buffered:
         """Right-hand side and the guards' Jacobians w.r.t. the state and the parameters."""
-        dyn = self.dynamics
-        fn = ca.Function("guard_derivatives", [dyn.xe, dyn.p],
-                         [dyn.ode_with_energy, ca.densify(ca.jacobian(self.guards, dyn.xe)),
-                          ca.densify(ca.jacobian(self.guards, dyn.p))], ["x", "p"],
+        system = self.system
+        fn = ca.Function("guard_derivatives", [system.xe, system.p],
+                         [system.flow_with_integrals,
+                          ca.densify(ca.jacobian(self.guards, system.xe)),
+                          ca.densify(ca.jacobian(self.guards, system.p))], ["x", "p"],
                          ["rhs", "gx", "gp"])
         return _Buffered(fn, ("x", "p"), ("rhs", "gx", "gp"))
 

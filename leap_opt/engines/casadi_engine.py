@@ -73,8 +73,9 @@ class CasadiSolver(HybridSolver):
 
     def __init__(self, settings: Any, shape: ModelShape, controller_class: type) -> None:
         super().__init__(settings, shape, controller_class)
-        dyn, n = self.dynamics, settings.window_points
-        values = ca.Function("guard_values", [dyn.xe, dyn.p], [self.guards], ["x", "p"], ["g"])
+        system, n = self.system, settings.window_points
+        values = ca.Function("guard_values", [system.xe, system.p], [self.guards], ["x", "p"],
+                             ["g"])
         self.window_guards = _Buffered(values.map("window_guards", "serial", n, [1], []),
                                        ("x", "p"), ("g",))
         self.scan_guards = _Buffered(values.map("scan_guards", "serial", _SCAN_POINTS, [1], []),
@@ -82,23 +83,23 @@ class CasadiSolver(HybridSolver):
         opts: dict[str, Any] = {"max_num_steps": settings.max_steps,
                                 "disable_internal_warnings": True}
         if settings.method == "cvodes":
-            dae = dyn.ode_form()
+            dae = system.ode_form()
             inputs: tuple[str, ...] = ("x0", "p")
         else:
-            dae = dyn.dae_form()
+            dae = system.dae_form()
             inputs = ("x0", "p", "z0")
             # the accelerations jump at impacts: keep them out of the error test; z0 is given
             # consistent (from the explicit form), so IDACalcIC is not needed
             opts.update(suppress_algebraic=True, calc_ic=False)
             self.accelerations = _Buffered(
-                ca.Function("a", [dyn.xe, dyn.p], [ca.vertcat(*dyn.accelerations)], ["x", "p"],
-                            ["a"]), ("x", "p"), ("a",))
+                ca.Function("a", [system.xe, system.p], [system.algebraic.explicit],
+                            ["x", "p"], ["a"]), ("x", "p"), ("a",))
         scale = tolerance_scale(dae["x"].numel() + (dae["z"].numel() if "z" in dae else 0))
         opts.update(abstol=scale * ATOL_SHARE * settings.atol, reltol=scale * settings.rtol)
         # time is scaled by the last parameter, so that one built integrator serves windows of
         # any length; its points sit at equal fractions of the window
         span = ca.SX.sym("span")
-        self._scaled = dict(dae, p=ca.vertcat(dyn.p, span), ode=span * dae["ode"])
+        self._scaled = dict(dae, p=ca.vertcat(system.p, span), ode=span * dae["ode"])
         self._opts = opts
         fractions = np.arange(1, n + 1) / n
         self.window = _Buffered(ca.integrator("window", settings.method, self._scaled, 0.0,

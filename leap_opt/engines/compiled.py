@@ -32,8 +32,8 @@ import casadi as ca
 import numpy as np
 
 from ..controllers import Controller
-from ..dynamics import (MODE_NAMES, PHYSICAL_NAMES, QUAD_NAMES, STATE_NAMES, HopperDynamics,
-                        ModelShape, physical_parameters)
+from ..dynamics import MODE_NAMES, PHYSICAL_NAMES, QUAD_NAMES, STATE_NAMES, ModelShape, \
+    physical_parameters
 from ..errors import SolverError
 from ..hybrid import (FIRE_TOL, Event, HybridRun, HybridSolver, HybridState, Lift, Segment,
                       _PendingLift)
@@ -57,13 +57,13 @@ def generate_model(shape: ModelShape, controller_class: type) -> tuple[str, str]
     docstring), for a model shape and the guards of a controller
     class. The integrated state is the hopper's with its energy integrals (``xe``)."""
     controller = object.__new__(controller_class)
-    dyn = HopperDynamics(shape, controller.parameters_size)
-    xe, p, rhs = dyn.xe, dyn.p, dyn.ode_with_energy
-    guards = dyn.guards(controller.guards(dyn.x, dyn.controller_parameters))
+    system = shape.system(controller.parameters_size)
+    xe, p, rhs = system.xe, system.p, system.flow_with_integrals
+    guards = system.guard_vector(controller.guards(system.x, system.controller_parameters))
     jacobian = ca.jacobian(rhs, xe)
     # the driver's block linear solver relies on it: the energy integrals do not feed back
-    assert jacobian[:, len(STATE_NAMES):].nnz() == 0
-    dae = dyn.dae_form()
+    assert jacobian[:, system.n_state:].nnz() == 0
+    dae = system.dae_form()
     y = ca.vertcat(xe, dae["z"])
     residual = ca.vertcat(dae["ode"], dae["alg"])
     functions = [
@@ -77,7 +77,7 @@ def generate_model(shape: ModelShape, controller_class: type) -> tuple[str, str]
         ca.Function("leap_dae_jac", [y, p], [ca.densify(ca.jacobian(residual, y))]),
         ca.Function("leap_sensitivity_jac", [xe, p], [ca.densify(jacobian),
                                                       ca.densify(ca.jacobian(rhs, p))]),
-        ca.Function("leap_signals", [xe, p], [ca.vertcat(*dyn.outputs().values())]),
+        ca.Function("leap_signals", [xe, p], [ca.vertcat(*system.outputs.values())]),
     ]
     generator = ca.CodeGenerator("leap_model", {"with_header": True})
     for fn in functions:
@@ -269,7 +269,7 @@ class CompiledSolver(HybridSolver):
     def __init__(self, settings: Any, shape: ModelShape, controller_class: type) -> None:
         super().__init__(settings, shape, controller_class)
         self.library, self.built = load_library(shape, controller_class)
-        self.n_p = self.dynamics.p.shape[0]
+        self.n_p = self.system.p.shape[0]
         self.mode0 = len(PHYSICAL_NAMES) + shape.profile_nodes
         error = ctypes.create_string_buffer(600)
         method = ("cvodes", "idas").index(settings.method)
