@@ -36,7 +36,7 @@ from leap_opt import Integration
 from leap_opt.controllers import BangBang
 from leap_opt.dynamics import STATE_NAMES
 from leap_opt.integration import PRECISE_TOLERANCES
-from leap_opt.orbit import SECTION, periodic_orbit, section_directions
+from leap_opt.orbit import periodic_orbit, section_rows
 from leap_opt.simulation import solver_for_model
 
 
@@ -80,13 +80,14 @@ def bench_point(engine: str, repeats: int) -> dict[str, Any]:
 
     run = hop()
     segments = run.segments
+    section = section_rows(solver.system)
 
     def sensitivities(n_rows: int) -> int:
         steps = solver.steps
         for seg in segments:  # each mode from its own start: the cost, not the chained value
             solver.propagate(seg.x0, seg.p, seg.t1 - seg.t0,
-                             section_directions(n_rows, len(SECTION)),
-                             np.zeros((seg.p.size, len(SECTION))))
+                             section.directions(n_rows, len(section.rows)),
+                             np.zeros((seg.p.size, len(section.rows))))
         return solver.steps - steps
 
     soft = leap_opt.load_model().with_spring(300.0, 0.0)

@@ -306,6 +306,40 @@ class HybridSolver:
                          ["rhs", "gx", "gp"])
         return _Buffered(fn, ("x", "p"), ("rhs", "gx", "gp"))
 
+    @cached_property
+    def height_derivatives(self) -> _Buffered:
+        """The system's height output and its gradient w.r.t. the integrated state."""
+        system = self.system
+        height = system.outputs[system.height]
+        fn = ca.Function("height", [system.xe, system.p],
+                         [height, ca.densify(ca.jacobian(height, system.xe))], ["x", "p"],
+                         ["h", "hx"])
+        return _Buffered(fn, ("x", "p"), ("h", "hx"))
+
+    @cached_property
+    def _resets(self) -> dict[int, _Buffered]:
+        system, x_plus = self.system, {}
+        for i, name in enumerate(self.guard_names):
+            if name in system.resets:
+                reset = ca.vertcat(system.resets[name], system.integrals)
+                fn = ca.Function(f"reset_{i}", [system.xe, system.p],
+                                 [reset, ca.densify(ca.jacobian(reset, system.xe)),
+                                  ca.densify(ca.jacobian(reset, system.p))], ["x", "p"],
+                                 ["x_plus", "rx", "rp"])
+                x_plus[i] = _Buffered(fn, ("x", "p"), ("x_plus", "rx", "rp"))
+        return x_plus
+
+    def reset_derivatives(self, guard: int, x: np.ndarray,
+                          p: np.ndarray) -> tuple[np.ndarray, ...] | None:
+        """The state after guard ``guard``'s reset at ``x`` (mode ``p``), and the reset's
+        Jacobians w.r.t. the integrated state and the parameters (copies); None where the
+        guard resets nothing."""
+        fn = self._resets.get(guard)
+        if fn is None:
+            return None
+        x_plus, rx, rp = fn(x, p)
+        return x_plus[:, 0].copy(), rx.copy(), rp.copy()
+
     def signals(self, run: HybridRun) -> np.ndarray:
         """The derived signals at every recorded point of ``run``, shape (n_signals, N)."""
         x, p = run.states, run.params

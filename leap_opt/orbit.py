@@ -31,24 +31,81 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .controllers import BangBang, Controller
-from .dynamics import ENERGY_ROW, STATE_NAMES, State
 from .errors import InputError, SolverError
 from .hybrid import HybridRun, HybridSolver, HybridState, apex_segments
 from .integration import PRECISE_TOLERANCES, Integration
 from .model import Model, field_value, with_fields
 from .simulation import simulate, solver_for_model, start_state
+from .system import HybridSystem
 from .status import Status
 from .steady import is_hop
 
-#: Rows of the integrated state that form the section coordinates (q1, q2, q1', I); on the
-#: section the foot is at rest, so q2' = q1'.
-SECTION = (State.Q1, State.Q2, State.Q1_DOT, State.CURRENT)
-_S_Q1_DOT = SECTION.index(State.Q1_DOT)
 #: What a design's steady hop is, by its orbit's status: one wording for every console, CSV,
 #: plot and notebook. For any status but ``stable`` the height is a simulation average.
 ORBIT_OUTCOMES = {Status.STABLE: "stable orbit", Status.UNSTABLE: "unstable orbit",
                   Status.NOT_CONVERGED: "orbit not converged", Status.NO_FLIGHT: "no flight"}
-_ELECTRICAL, _COPPER = ENERGY_ROW["electrical_in_J"], ENERGY_ROW["copper_loss_J"]
+#: The section a hop starts and ends on (the hybrid system's declared sections).
+SECTION_NAME = "apex"
+
+
+@dataclass(frozen=True)
+class SectionRows:
+    """A hybrid system's Poincaré section (:class:`~leap_opt.system.Section`) as rows of its
+    integrated state.
+
+    Attributes
+    ----------
+    names : tuple of str
+        The section's coordinates (states).
+    rows : tuple of int
+        Their rows in the integrated state.
+    equal : tuple of (int, int)
+        Rows the section fixes, each with the coordinate it equals there.
+    """
+
+    names: tuple[str, ...]
+    rows: tuple[int, ...]
+    equal: tuple[tuple[int, int], ...]
+
+    @classmethod
+    def of(cls, system: HybridSystem, name: str = SECTION_NAME) -> SectionRows:
+        """The section ``name`` of ``system``."""
+        section = system.sections[name]
+        equal = tuple((system.state_index(a), section.coordinates.index(b))
+                      for a, b in section.equal.items())
+        return cls(section.coordinates, tuple(map(system.state_index, section.coordinates)),
+                   equal)
+
+    def coordinates(self, x: np.ndarray) -> np.ndarray:
+        """The section coordinates of an integrated state (rows of ``x``)."""
+        return x[list(self.rows)]
+
+    def directions(self, n_rows: int, n_columns: int) -> np.ndarray:
+        """The first ``n_rows`` of the integrated state's perturbation on the section with
+        respect to ``n_columns`` directions: the section coordinates, then (zeros) the design
+        fields."""
+        dx = np.zeros((n_rows, n_columns))
+        for col, row in enumerate(self.rows):
+            dx[row, col] = 1.0
+        for row, col in self.equal:
+            dx[row, col] = 1.0
+        return dx
+
+    def on_section(self, row: np.ndarray) -> np.ndarray:
+        """A gradient over the integrated state's rows as one over the section coordinates
+        (the rows the section fixes added to the coordinates they equal)."""
+        out = np.asarray(row)[list(self.rows)].astype(float)
+        for r, col in self.equal:
+            out[col] += row[r]
+        return out
+
+    def state(self, s: np.ndarray, n_state: int) -> np.ndarray:
+        """The integrated state on the section with coordinates ``s`` (the others zero)."""
+        x = np.zeros(n_state)
+        x[list(self.rows)] = s
+        for row, col in self.equal:
+            x[row] = s[col]
+        return x
 
 
 @dataclass(frozen=True)
@@ -83,7 +140,7 @@ class Orbit:
         hop)/d(field) [J per unit] for each requested model field (of the means over the
         orbit's hops), by the implicit function theorem on the fixed point.
     apex_state : ndarray
-        ``STATE_NAMES`` at the apex the orbit starts from.
+        The system's states at the apex the orbit starts from.
     iterations : int
         Newton iterations.
     wall_time_s : float
@@ -101,6 +158,11 @@ class Orbit:
         linearised return map, for an apex-to-apex regulator).
     hops : int
         Hops in one period: 1, or 2 for a period-2 orbit (a high and a low hop).
+    section : SectionRows or None
+        The Poincaré section of the return map (None without an orbit).
+    height_on_section : ndarray or None
+        d(apex height)/ds: the height's gradient in the section coordinates at the orbit's
+        apex (None without an orbit).
     bounces : int
         Of those, the ground bounces: apexes below the model's ``min_hop_clearance_m``
         (:mod:`leap_opt.steady`). The per-hop values (height, stance, energies, gradients)
@@ -125,6 +187,8 @@ class Orbit:
     field_jacobian: np.ndarray | None = None
     hops: int = 1
     bounces: int = 0
+    section: SectionRows | None = None
+    height_on_section: np.ndarray | None = None
 
     @property
     def stable(self) -> bool:
@@ -156,51 +220,79 @@ class _Hop:
     run: HybridRun
     end: np.ndarray
     end_dx: np.ndarray | None
+    section: SectionRows
+    height_m: float
+    height_x: np.ndarray  # d(height)/d(integrated state) at the end
+    electrical_row: int  # the electrical energy integral's row
 
     @property
     def s_next(self) -> np.ndarray:
         """The section coordinates at the next apex."""
-        return self.end[list(SECTION)]
+        return self.section.coordinates(self.end)
 
     @property
     def jac_s(self) -> np.ndarray | None:
-        """dP/ds on the section (4 x 4)."""
-        return None if self.end_dx is None else self.end_dx[list(SECTION), :len(SECTION)]
+        """dP/ds on the section (n_s x n_s)."""
+        n_s = len(self.section.rows)
+        return None if self.end_dx is None else self.section.coordinates(self.end_dx)[:, :n_s]
 
     @property
     def jac_p(self) -> np.ndarray | None:
-        """dP/d(design fields) (4 x n_fields)."""
-        return None if self.end_dx is None else self.end_dx[list(SECTION), len(SECTION):]
+        """dP/d(design fields) (n_s x n_fields)."""
+        n_s = len(self.section.rows)
+        return None if self.end_dx is None else self.section.coordinates(self.end_dx)[:, n_s:]
 
     @property
     def height_row(self) -> np.ndarray | None:
         """d(apex height)/d[s, design fields]."""
-        return None if self.end_dx is None else self.end_dx[State.Q1] - self.end_dx[State.Q2]
+        if self.end_dx is None:
+            return None
+        return self.height_x[:self.end_dx.shape[0]] @ self.end_dx
 
     @property
     def energy_row(self) -> np.ndarray | None:
         """d(electrical energy integral)/d[s, design fields] (None without design fields)."""
-        if self.end_dx is None or self.end_dx.shape[0] <= _ELECTRICAL:
+        if self.end_dx is None or self.end_dx.shape[0] <= self.electrical_row:
             return None
-        return self.end_dx[_ELECTRICAL]
+        return self.end_dx[self.electrical_row]
 
 
-def section_directions(n_rows: int, n_columns: int) -> np.ndarray:
-    """The first ``n_rows`` of the integrated state's perturbation at an apex with respect to
-    ``n_columns`` directions: the section coordinates, then (zeros) the design fields."""
-    dx = np.zeros((n_rows, n_columns))
-    for col, row in enumerate(SECTION):
-        dx[row, col] = 1.0
-    dx[State.Q2_DOT, _S_Q1_DOT] = 1.0  # q2' = q1' on the section
-    return dx
+@functools.cache
+def section_rows(system: HybridSystem) -> SectionRows:
+    """``system``'s apex section (:data:`SECTION_NAME`) as rows."""
+    return SectionRows.of(system)
 
 
-def _section_state(s: np.ndarray, n_state: int) -> np.ndarray:
-    """The integrated state at an apex with section coordinates ``s`` (energies zero)."""
-    x = np.zeros(n_state)
-    x[list(SECTION)] = s
-    x[State.Q2_DOT] = s[_S_Q1_DOT]  # on the section the foot is at rest
-    return x
+def saltation(dx: np.ndarray, dt: np.ndarray, rhs_minus: np.ndarray, rhs_plus: np.ndarray,
+              reset_x: np.ndarray | None = None,
+              reset_p_dp: np.ndarray | None = None) -> np.ndarray:
+    """A perturbation carried through an event: ``R_x (dx + f- dt) - f+ dt (+ R_p dp)``.
+
+    Parameters
+    ----------
+    dx : ndarray, shape (n, k)
+        The perturbation just before the event, ``k`` directions.
+    dt : ndarray, shape (k,)
+        How each direction moves the event time [s]: ``-(g_x dx + g_p dp) / (g_x f-)``.
+    rhs_minus, rhs_plus : ndarray, shape (n,)
+        The flow before the event and after it (at the reset state, in the new mode).
+    reset_x : ndarray, shape (n, n), optional
+        The reset's Jacobian ``R_x`` (identity if None).
+    reset_p_dp : ndarray, shape (n, k), optional
+        ``R_p dp``, the reset's dependence on the perturbed parameters.
+
+    Notes
+    -----
+    In matrix form, for directions of the state alone, this is the saltation matrix
+    ``S = R_x + (f+ - R_x f-) g_x / (g_x f-)``; with an identity reset,
+    ``I + (f+ - f-) g_x / (g_x f-)``.
+    """
+    moved = dx + np.outer(rhs_minus, dt)
+    if reset_x is not None:
+        moved = reset_x @ moved
+    if reset_p_dp is not None:
+        moved = moved + reset_p_dp
+    return moved - np.outer(rhs_plus, dt)
 
 
 def _hop(solver: HybridSolver, model: Model, controller: Controller, start: HybridState,
@@ -223,12 +315,13 @@ def _hop(solver: HybridSolver, model: Model, controller: Controller, start: Hybr
     if not last.fired or solver.guard_names[last.fired[0]] != "apex":
         raise NoFlight(f"no foot apex within {max_hop_s:g} s of the last one")
     if field_models is None:
-        return _Hop(run, last.x1.copy(), None)
-    n_s, n_f = len(SECTION), len(field_models)
+        return _make_hop(solver, run, last.x1.copy(), None)
+    section = section_rows(solver.system)
+    n_s, n_f = len(section.rows), len(field_models)
     # perturbation of the integrated state w.r.t. [s (section coordinates), design fields]; of
     # the energy integrals too only for the design fields' energy gradients (cheaper without)
-    n_rows = solver.n_state if n_f else len(STATE_NAMES)
-    dx = start_dx if start_dx is not None else section_directions(n_rows, n_s + n_f)
+    n_rows = solver.n_state if n_f else solver.system.n_state
+    dx = start_dx if start_dx is not None else section.directions(n_rows, n_s + n_f)
     if any(not seg.fired for seg in run.segments):
         raise ValueError("orbit sensitivities need a controller without time events")
     mode = start
@@ -246,10 +339,24 @@ def _hop(solver: HybridSolver, model: Model, controller: Controller, start: Hybr
         if seg is last:  # onto the section: the next apex comes earlier or later
             dx = dx + np.outer(rhs_minus[:, 0], dt)
         else:
-            rhs_plus = solver.guard_derivatives(seg.x1, seg.p_next)[0][:n_rows, 0]
-            dx = dx + np.outer(rhs_minus[:, 0] - rhs_plus, dt)
+            reset = solver.reset_derivatives(guard, seg.x1, seg.p)
+            if reset is None:
+                x_plus, reset_x, reset_p_dp = seg.x1, None, None
+            else:
+                x_plus, jx, jp = reset
+                reset_x, reset_p_dp = jx[:n_rows, :n_rows], jp[:n_rows] @ dp
+            rhs_plus = solver.guard_derivatives(x_plus, seg.p_next)[0][:n_rows, 0]
+            dx = saltation(dx, dt, rhs_minus[:, 0], rhs_plus, reset_x, reset_p_dp)
         mode = seg.after
-    return _Hop(run, last.x1.copy(), dx)
+    return _make_hop(solver, run, last.x1.copy(), dx)
+
+
+def _make_hop(solver: HybridSolver, run: HybridRun, end: np.ndarray,
+              end_dx: np.ndarray | None) -> _Hop:
+    height, height_x = solver.height_derivatives(end, run.segments[-1].p)
+    system = solver.system
+    return _Hop(run, end, end_dx, section_rows(system), float(height[0, 0]),
+                height_x[0].copy(), system.integral_index("electrical_in_J"))
 
 
 def _period(solver: HybridSolver, model: Model, controller: Controller, start: HybridState,
@@ -296,11 +403,12 @@ def _newton(solver: HybridSolver, model: Model, controller: Controller, state: H
     here; close to one, the integration's error hides it). Returns the last differentiated
     period's hops, the iterations, whether it converged, why not, and the last residual
     (``max |P(s) - s|``, inf if Newton left the hopping regime)."""
-    s = state.x[list(SECTION)].copy()
+    section = section_rows(solver.system)
+    s = section.coordinates(state.x).copy()
     jacobian = None if jacobian is None else np.array(jacobian)
     previous, period, fresh, stalls = np.inf, None, False, 0
     for iteration in range(1, max_iter + 1):
-        state = HybridState(_section_state(s, solver.n_state), state.contacts, False,
+        state = HybridState(section.state(s, solver.n_state), state.contacts, False,
                             state.branch)
         try:
             period = _period(solver, model, controller, state, max_hop_s,
@@ -326,7 +434,7 @@ def _newton(solver: HybridSolver, model: Model, controller: Controller, state: H
                 jacobian = period[-1].jac_s
             fresh = period[-1].jac_s is not None
             previous = residual
-            s = s + np.linalg.solve(jacobian - np.eye(len(SECTION)), s - period[-1].s_next)
+            s = s + np.linalg.solve(jacobian - np.eye(s.size), s - period[-1].s_next)
             # the next period starts in the discrete state this one ended in
             final = period[-1].run.final
             state = HybridState(state.x, final.contacts, False, final.branch)
@@ -449,10 +557,11 @@ def periodic_orbit(
                      copper_loss_per_hop_J=np.nan,
                      floquet_multipliers=np.linalg.eigvals(unstable[-1].jac_s) if unstable
                      else np.zeros(0), height_gradient={}, energy_gradient={},
-                     apex_state=np.full(len(STATE_NAMES), np.nan), iterations=iterations,
+                     apex_state=np.full(solver.system.n_state, np.nan), iterations=iterations,
                      wall_time_s=time.perf_counter() - started, message=message, start=None,
                      return_map_jacobian=None)
-    last, hops, n_s = period[-1], len(period), len(SECTION)
+    last, hops = period[-1], len(period)
+    n_s = len(last.section.rows)
     # the implicit function theorem on P(s*, p) = s*: ds*/dp = (I - dP/ds)^-1 dP/dp
     ds_dp = np.linalg.solve(np.eye(n_s) - last.jac_s, last.jac_p)
 
@@ -461,23 +570,25 @@ def periodic_orbit(
 
     # the energy integrals ran on through the period; per hop is per apex that clears the
     # ground (a ground bounce is no hop: leap_opt.steady), heights averaged over those
-    heights = np.array([hop.end[State.Q1] - hop.end[State.Q2] for hop in period])
+    heights = np.array([hop.height_m for hop in period])
     cleared = is_hop(heights, model.min_hop_clearance_m)
     flights = int(cleared.sum()) or np.nan  # no hop at all: per-hop values NaN, height 0
     return Orbit(
         status=status, apex_height_m=float(heights[cleared].mean()) if cleared.any() else 0.0,
         period_s=float(sum(hop.run.t_end for hop in period)),
         stance_time_s=float(sum(_stance_time_s(hop.run) for hop in period) / flights),
-        electrical_energy_per_hop_J=float(last.end[_ELECTRICAL] / flights),
-        copper_loss_per_hop_J=float(last.end[_COPPER] / flights),
+        electrical_energy_per_hop_J=float(last.end[last.electrical_row] / flights),
+        copper_loss_per_hop_J=float(
+            last.end[solver.system.integral_index("copper_loss_J")] / flights),
         floquet_multipliers=np.linalg.eigvals(last.jac_s),
         height_gradient=total(sum(hop.height_row for hop, up in zip(period, cleared) if up)
                               / flights),
         energy_gradient={} if last.energy_row is None else total(last.energy_row / flights),
-        apex_state=last.end[:len(STATE_NAMES)].copy(), iterations=iterations,
+        apex_state=last.end[:solver.system.n_state].copy(), iterations=iterations,
         wall_time_s=time.perf_counter() - started, message=attempts[-1][1],
         start=last.run.final, return_map_jacobian=last.jac_s, field_jacobian=last.jac_p,
-        hops=hops, bounces=hops - int(cleared.sum()))
+        hops=hops, bounces=hops - int(cleared.sum()), section=last.section,
+        height_on_section=last.section.on_section(last.height_x))
 
 
 #: A Newton search that stalls within this many times its tolerance is retried (a stall is no

@@ -29,10 +29,9 @@ from .controllers import BangBang, StateEventController
 from .errors import InfeasibleError
 from .model import Model, with_fields
 from .integration import Integration
-from .orbit import SECTION, periodic_orbit
+from .orbit import periodic_orbit
 
 _VOLTAGE_FIELD = "coil.max_voltage_V"
-_HEIGHT_ROW = np.array([1.0, -1.0, 0.0, 0.0])  # apex height = q1 - q2 on the section
 
 
 @dataclass(frozen=True)
@@ -50,6 +49,9 @@ class ApexRegulator(StateEventController):
     max_voltage_V: float
     apex_section: tuple[float, ...]
     gains: tuple[float, ...]
+    #: the section coordinates' rows in the state, and the apex height's gradient in them
+    section_rows: tuple[int, ...]
+    height_row: tuple[float, ...]
 
     def guards(self, x: ca.SX, p: ca.SX) -> ca.SX:
         """The bang-bang law's guards."""
@@ -70,10 +72,10 @@ class ApexRegulator(StateEventController):
         if kind != "apex":
             return branch
         law, _, integral = branch
-        deviation = x[list(SECTION)] - np.array(self.apex_section)
-        gains = np.array(self.gains)
-        volts = self.nominal_voltage_V - gains[:4] @ deviation - gains[4] * integral
-        integral += float(_HEIGHT_ROW @ deviation)
+        deviation = x[list(self.section_rows)] - np.array(self.apex_section)
+        gains, n_s = np.array(self.gains), len(self.section_rows)
+        volts = self.nominal_voltage_V - gains[:n_s] @ deviation - gains[n_s] * integral
+        integral += float(np.array(self.height_row) @ deviation)
         return (law, float(np.clip(volts, 0.0, self.max_voltage_V)), integral)
 
     def voltage(self, model: Model, branch: Hashable) -> float:
@@ -133,15 +135,16 @@ def design_apex_regulator(model: Model, requested_height_m: float,
                            gradient_fields=(_VOLTAGE_FIELD,), integration=integration)
     if not orbit.stable:
         raise ValueError(f"no stable bang-bang orbit at {nominal:.4g} V: {orbit.message}")
-    a, b = orbit.return_map_jacobian, orbit.field_jacobian
-    a_aug = np.block([[a, np.zeros((4, 1))], [_HEIGHT_ROW[None, :], np.ones((1, 1))]])
+    a, b, height_row = orbit.return_map_jacobian, orbit.field_jacobian, orbit.height_on_section
+    n_s = a.shape[0]
+    a_aug = np.block([[a, np.zeros((n_s, 1))], [height_row[None, :], np.ones((1, 1))]])
     b_aug = np.vstack([b, np.zeros((1, 1))])
-    q = np.zeros((5, 5))
-    q[:4, :4] = height_weight * np.outer(_HEIGHT_ROW, _HEIGHT_ROW)
-    q[4, 4] = integral_weight
+    q = np.zeros((n_s + 1, n_s + 1))
+    q[:n_s, :n_s] = height_weight * np.outer(height_row, height_row)
+    q[n_s, n_s] = integral_weight
     import control  # here, not at start-up: see leap_opt.servo
     gains, _, _ = control.dlqr(a_aug, b_aug, q, [[voltage_weight]])
-    apex = orbit.apex_state
-    section = tuple(float(apex[i]) for i in SECTION)
+    rows = orbit.section.rows
+    section = tuple(float(orbit.apex_state[i]) for i in rows)
     return ApexRegulator(requested_height_m, float(nominal), supply, section,
-                         tuple(map(float, np.ravel(gains))))
+                         tuple(map(float, np.ravel(gains))), rows, tuple(map(float, height_row)))

@@ -14,7 +14,7 @@ vector ``p``, each entry named:
   change (one root direction for all). *Mode* guards (contacts) come first, then the
   controller's guards (:meth:`HybridSystem.guard_vector` puts them there), then *observer*
   guards (an apex), which record an event and change no flow;
-* the **resets** ``x+ = R(x-, p)`` by name (none is the identity);
+* the **resets** ``x+ = R(x-, p)`` by the guard that applies them (none is the identity);
 * the **stored energies** and which integrals bring energy in, from which the audit's books
   are kept; named **outputs** (signals) and the output that is a hop's **height**;
 * **Poincaré sections** for periodic orbits (:class:`Section`).
@@ -144,7 +144,8 @@ class HybridSystem:
     height : str
         The output that is a hop's height [m].
     resets : mapping of str to casadi.SX
-        ``x+`` by name, each as many rows as ``x``; a transition without one keeps ``x``.
+        ``x+ = R(x-, p)`` by the name of the guard whose crossing applies it, each as many
+        rows as ``x`` (the integrals carry on); a guard without one keeps ``x``.
     sections : mapping of str to Section
         Poincaré sections by name.
     algebraic : AlgebraicForm or None
@@ -284,6 +285,8 @@ class HybridSystem:
         if not 0 <= start <= stop <= len(self.parameter_names):
             fail("controller slots", f"{self.controller_slots} lie outside p")
         for name, reset in self.resets.items():
+            if name not in guard_names:
+                fail(f"reset {name!r}", "names no guard")
             column(f"reset {name!r}", reset, self.n_state)
             closed(f"reset {name!r}", reset)
         for name, energy in self.stored_energies.items():
