@@ -450,4 +450,5 @@ class HopperDynamics:
             sections={"apex": Section("apex", ("q1_m", "q2_m", "q1_dot_m_s", "current_A"),
                                       {"q2_dot_m_s": "q1_dot_m_s"})},
             algebraic=AlgebraicForm(dae["z"], dae["ode"], dae["alg"],
-                                    ca.vertcat(*self.accelerations)))
+                                    ca.vertcat(*self.accelerations)),
+            labels={"emf_mismatch_J": "Kf - Kb mismatch", "contact_loss_J": "contacts"})

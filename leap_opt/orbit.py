@@ -66,6 +66,7 @@ class SectionRows:
     names: tuple[str, ...]
     rows: tuple[int, ...]
     equal: tuple[tuple[int, int], ...]
+    cyclic: tuple[int, ...] = ()
 
     @classmethod
     def of(cls, system: HybridSystem, name: str = SECTION_NAME) -> SectionRows:
@@ -74,7 +75,7 @@ class SectionRows:
         equal = tuple((system.state_index(a), section.coordinates.index(b))
                       for a, b in section.equal.items())
         return cls(section.coordinates, tuple(map(system.state_index, section.coordinates)),
-                   equal)
+                   equal, tuple(map(system.state_index, section.cyclic)))
 
     def coordinates(self, x: np.ndarray) -> np.ndarray:
         """The section coordinates of an integrated state (rows of ``x``)."""
@@ -99,9 +100,11 @@ class SectionRows:
             out[col] += row[r]
         return out
 
-    def state(self, s: np.ndarray, n_state: int) -> np.ndarray:
-        """The integrated state on the section with coordinates ``s`` (the others zero)."""
-        x = np.zeros(n_state)
+    def state(self, s: np.ndarray, like: np.ndarray) -> np.ndarray:
+        """The integrated state on the section with coordinates ``s``: the cyclic states as
+        in ``like`` (an integrated state), the others zero."""
+        x = np.zeros(like.size)
+        x[list(self.cyclic)] = like[list(self.cyclic)]
         x[list(self.rows)] = s
         for row, col in self.equal:
             x[row] = s[col]
@@ -408,7 +411,7 @@ def _newton(solver: HybridSolver, model: Model, controller: Controller, state: H
     jacobian = None if jacobian is None else np.array(jacobian)
     previous, period, fresh, stalls = np.inf, None, False, 0
     for iteration in range(1, max_iter + 1):
-        state = HybridState(section.state(s, solver.n_state), state.contacts, False,
+        state = HybridState(section.state(s, state.x), state.contacts, False,
                             state.branch)
         try:
             period = _period(solver, model, controller, state, max_hop_s,

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .controllers import BangBang, Controller
-from .dynamics import QUAD_NAMES, STATE_NAMES, STORED_ENERGY_NAMES, model_shape
+from .dynamics import QUAD_NAMES, STATE_NAMES, model_shape
 from .hybrid import Event, HybridSolver, Lift
 from .integration import SIMULATION_TOLERANCES, Integration, solver_for
 from .io import RunFolder, chosen_frame
@@ -36,62 +36,93 @@ if TYPE_CHECKING:  # matplotlib and pandas are imported where they are used
 class EnergyAudit:
     """Energy books over a run [J]: what came in, where it went, and what is left unexplained.
 
-    ``residual_J = electrical_in_J + emf_mismatch_J + lift_work_J - (copper_loss_J +
-    damper_loss_J + contact_loss_J + friction_loss_J + magnetic_change_J + kinetic_change_J +
-    gravity_change_J + spring_change_J)``. It is zero for the exact solution, so it measures
-    integration error.
-    ``emf_mismatch_J`` is the work of ``(Kf - Kb) I q2'``, zero when Kb = Kf. ``contact_loss_J``
-    is the net work done on the ground and the stroke stops, ``friction_loss_J`` the work of
-    the stroke's and the rail's friction. ``lift_work_J`` is the potential
-    energy a :class:`Lift` disturbance added (zero without one).
+    The terms are the hybrid system's (:mod:`leap_opt.system`): its integrals, of which the
+    declared energy sources bring energy in and every other is a loss, and the change of each
+    stored energy (``<name>_change_J``). ``residual_J = sources + lift_work_J - losses -
+    changes`` is zero for the exact solution, so it measures integration error. Every term
+    reads as an attribute (``audit.copper_loss_J``).
+
+    For the LEAP hopper the sources are ``electrical_in_J`` and ``emf_mismatch_J`` (the work of
+    ``(Kf - Kb) I q2'``, zero when Kb = Kf); the losses ``copper_loss_J``, ``damper_loss_J``,
+    ``contact_loss_J`` (the net work done on the ground and the stroke stops) and
+    ``friction_loss_J`` (the stroke's and the rail's friction); the changes kinetic, gravity,
+    spring and magnetic. ``lift_work_J`` is the potential energy a :class:`Lift` disturbance
+    added (zero without one).
+
+    Attributes
+    ----------
+    integrals : mapping of str to float
+        Every integral's value over the run, in the system's order [J].
+    sources : tuple of str
+        Which of them bring energy in.
+    changes : mapping of str to float
+        The stored energies' changes, ``<name>_change_J`` [J].
+    lift_work_J : float
+    labels : mapping of str to str
+        People's words for the terms in :meth:`report` (a term without one is named by its
+        name less the unit and suffix).
     """
 
-    electrical_in_J: float
-    copper_loss_J: float
-    damper_loss_J: float
-    contact_loss_J: float
-    emf_mismatch_J: float
-    friction_loss_J: float
-    magnetic_change_J: float
-    kinetic_change_J: float
-    gravity_change_J: float
-    spring_change_J: float
+    integrals: Mapping[str, float]
+    sources: tuple[str, ...]
+    changes: Mapping[str, float]
     lift_work_J: float = 0.0
+    labels: Mapping[str, str] = field(default_factory=dict, repr=False)
+
+    def __getattr__(self, name: str) -> float:
+        terms = self.__dict__  # (during unpickling the fields are not set yet)
+        for part in ("integrals", "changes"):
+            if name in terms.get(part, ()):
+                return terms[part][name]
+        raise AttributeError(f"{type(self).__name__} has no term {name!r}")
+
+    @property
+    def losses(self) -> dict[str, float]:
+        """The integrals that are not sources [J]."""
+        return {k: v for k, v in self.integrals.items() if k not in self.sources}
 
     @property
     def residual_J(self) -> float:
         """Unexplained energy [J] (see the class docstring)."""
-        return (self.electrical_in_J + self.emf_mismatch_J + self.lift_work_J
-                - self.copper_loss_J - self.damper_loss_J - self.contact_loss_J
-                - self.friction_loss_J
-                - self.magnetic_change_J - self.kinetic_change_J - self.gravity_change_J
-                - self.spring_change_J)
+        residual = 0.0
+        for name in self.sources:
+            residual += self.integrals[name]
+        residual += self.lift_work_J
+        for value in (*self.losses.values(), *self.changes.values()):
+            residual -= value
+        return residual
 
     def to_dict(self) -> dict[str, float]:
         """All terms and the residual, in J."""
-        terms = {name: getattr(self, name) for name in self.__dataclass_fields__}
-        return {**terms, "residual_J": self.residual_J}
+        return {**self.integrals, **self.changes, "lift_work_J": self.lift_work_J,
+                "residual_J": self.residual_J}
+
+    def _label(self, name: str) -> str:
+        if name in self.labels:
+            return self.labels[name]
+        for suffix in ("_change_J", "_loss_J", "_in_J", "_J"):
+            if name.endswith(suffix):
+                return name[:-len(suffix)].replace("_", " ")
+        return name.replace("_", " ")
 
     def report(self) -> str:
         """The books as one equation [J], every term shown so that it adds up: the energy
-        that came in (electrical, and any Kf - Kb mismatch or lift) equals the losses plus the
-        change of the stored energies plus the residual."""
-        sources = [f"electrical {self.electrical_in_J:.3f}"]
-        if self.emf_mismatch_J:
-            sources.append(f"Kf - Kb mismatch {self.emf_mismatch_J:.3f}")
+        that came in (the first source always, the others and any lift where not zero)
+        equals the losses (where not zero) plus the change of the stored energies plus the
+        residual."""
+        def terms(values: Mapping[str, float], keep_first: bool = False) -> list[str]:
+            return [f"{self._label(k)} {v:.3f}" for i, (k, v) in enumerate(values.items())
+                    if v or (keep_first and i == 0)]
+
+        sources = terms({k: self.integrals[k] for k in self.sources}, keep_first=True)
         if self.lift_work_J:
             sources.append(f"lift {self.lift_work_J:.3f}")
-        stored = (self.kinetic_change_J + self.gravity_change_J + self.spring_change_J
-                  + self.magnetic_change_J)
-        drawn = self.electrical_in_J
+        drawn = sum(self.integrals[k] for k in self.sources)
         share = f"{abs(self.residual_J) / drawn:.1e} of the input" if drawn > 1e-9 else "no input"
-        return (f"energy [J]: {' + '.join(sources)} = copper {self.copper_loss_J:.3f} + damper "
-                f"{self.damper_loss_J:.3f} + contacts {self.contact_loss_J:.3f}"
-                + (f" + friction {self.friction_loss_J:.3f}" if self.friction_loss_J else "")
-                + " + stored "
-                f"change {stored:.3f} (kinetic {self.kinetic_change_J:.3f}, gravity "
-                f"{self.gravity_change_J:.3f}, spring {self.spring_change_J:.3f}, magnetic "
-                f"{self.magnetic_change_J:.3f}) + residual {self.residual_J:.1e} ({share})")
+        changes = ", ".join(f"{self._label(k)} {v:.3f}" for k, v in self.changes.items())
+        return (f"energy [J]: {' + '.join(sources)} = {' + '.join(terms(self.losses))} + stored "
+                f"change {sum(self.changes.values()):.3f} ({changes}) + residual "
+                f"{self.residual_J:.1e} ({share})")
 
 
 @dataclass(frozen=True)
@@ -423,16 +454,19 @@ def simulate(
     ends = run.param_table[:, run.param_index[[0, -1]]]
     (stored,) = solver.stored_energy(x_all[:, [0, -1]], ends)
     change = stored[:, 1] - stored[:, 0]
+    system = solver.system
     energy = EnergyAudit(
-        **{name: float(v) for name, v in zip(QUAD_NAMES, x_all[len(STATE_NAMES):, -1])},
-        **{f"{name}_change_J": float(v) for name, v in zip(STORED_ENERGY_NAMES, change)},
-        lift_work_J=float(run.lift_work_J))
+        {name: float(v) for name, v in zip(system.integral_names, x_all[system.n_state:, -1])},
+        system.energy_sources,
+        {f"{name}_change_J": float(v) for name, v in zip(system.stored_energies, change)},
+        float(run.lift_work_J), dict(system.labels))
     stats = SolverStats(solver.engine, settings.method, settings.rtol, settings.atol,
                         solver.steps - steps0, solver.calls - calls0, len(run.events),
                         time.perf_counter() - started)
     signals = Signals(solver.signal_names, lambda: solver.signals(run),
-                      {name: x_all[len(STATE_NAMES) + i] for i, name in enumerate(QUAD_NAMES)})
-    return SimulationResult(model, duration, run.time_s, x_all[:len(STATE_NAMES)].T, signals,
+                      {name: x_all[system.integral_index(name)]
+                       for name in system.integral_names})
+    return SimulationResult(model, duration, run.time_s, x_all[:system.n_state].T, signals,
                             run.events, energy, stats, run.branches)
 
 

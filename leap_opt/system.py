@@ -38,8 +38,20 @@ from .errors import InputError
 
 
 class DescriptionError(InputError):
-    """A hybrid system's declaration is inconsistent (the message names the system and the
-    item)."""
+    """A hybrid system's declaration is inconsistent: ``system: item: what is wrong``.
+
+    Parameters
+    ----------
+    system : str
+        The system's name.
+    item : str
+        What is at fault (``flow``, ``guard 'apex'``, ``reset 'impact'``).
+    problem : str
+        What is wrong with it.
+    """
+
+    def __init__(self, system: str, item: str, problem: str) -> None:
+        super().__init__(system, item, problem)
 
 
 @dataclass(frozen=True, eq=False)
@@ -75,13 +87,16 @@ class Section:
         The states kept as the section's coordinates.
     equal : mapping of str to str
         States fixed by the section, each equal to a coordinate there (at a foot apex the
-        stroke's rate equals the torso's). A state in neither (a cyclic one, such as a
-        forward position) is carried along and not solved for.
+        stroke's rate equals the torso's).
+    cyclic : tuple of str
+        States carried along and not solved for (a forward position). Every state in none
+        of these is zero on the section (a bouncing mass's speed at its apex).
     """
 
     guard: str
     coordinates: tuple[str, ...]
     equal: Mapping[str, str] = field(default_factory=dict)
+    cyclic: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -150,6 +165,9 @@ class HybridSystem:
         Poincaré sections by name.
     algebraic : AlgebraicForm or None
         The flow's DAE form for IDAS, if the system has one.
+    labels : mapping of str to str
+        People's words for names (of integrals and stored energies) in reports, where the
+        name less its unit is not the word (``contact_loss_J``: "contacts").
     """
 
     name: str
@@ -170,9 +188,10 @@ class HybridSystem:
     resets: Mapping[str, ca.SX] = field(default_factory=dict)
     sections: Mapping[str, Section] = field(default_factory=dict)
     algebraic: AlgebraicForm | None = None
+    labels: Mapping[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        for name in ("stored_energies", "outputs", "resets", "sections"):
+        for name in ("stored_energies", "outputs", "resets", "sections", "labels"):
             object.__setattr__(self, name, MappingProxyType(dict(getattr(self, name))))
         self._check()
 
@@ -201,7 +220,8 @@ class HybridSystem:
         """The DAE form of ``xe`` (for IDAS; :attr:`algebraic` must be given)."""
         a = self.algebraic
         if a is None:
-            raise DescriptionError(f"{self.name}: no algebraic form declared (IDAS needs one)")
+            raise DescriptionError(self.name, "algebraic form",
+                                   "none declared (IDAS needs one)")
         return {"x": self.xe, "z": a.z, "p": self.p, "ode": a.flow, "alg": a.residual}
 
     def guard_vector(self, controller_guards: ca.SX) -> ca.SX:
@@ -239,14 +259,14 @@ class HybridSystem:
         try:
             return names.index(name)
         except ValueError:
-            raise DescriptionError(f"{self.name}: no {kind} named {name!r} (its {kind}s: "
+            raise DescriptionError(self.name, kind, f"none named {name!r} (its {kind}s: "
                                    f"{', '.join(names)})") from None
 
     # --- checks when built ------------------------------------------------------------------
 
     def _check(self) -> None:
         def fail(item: str, problem: str) -> None:
-            raise DescriptionError(f"{self.name}: {item} {problem}")
+            raise DescriptionError(self.name, item, problem)
 
         def column(item: str, expr: ca.SX, rows: int) -> None:
             if expr.shape != (rows, 1):
@@ -302,7 +322,9 @@ class HybridSystem:
         for name, section in self.sections.items():
             if section.guard not in guard_names:
                 fail(f"section {name!r}", f"names the unknown guard {section.guard!r}")
-            for state in (*section.coordinates, *section.equal, *section.equal.values()):
+            named_states = (*section.coordinates, *section.equal, *section.equal.values(),
+                            *section.cyclic)
+            for state in named_states:
                 if state not in self.state_names:
                     fail(f"section {name!r}", f"names the unknown state {state!r}")
         if self.algebraic is not None:
