@@ -11,7 +11,7 @@ import re
 import pytest
 
 from leap_opt import load_model, sweep
-from leap_opt import orbit as orbit_module
+from leap_opt.orbit import search as orbit_search
 from leap_opt.codesign import DesignVariable, design_for_ratio, load_codesign_problem
 from leap_opt.integration import compiled_engine_problem
 from leap_opt.orbit import ORBIT_OUTCOMES, periodic_orbit
@@ -46,7 +46,7 @@ def test_a_stall_near_the_orbit_is_retried_and_says_so(model, monkeypatch):
     directly, and the message names the stall and the retry."""
     design = model.with_spring(700.0, 0.10)
     direct = periodic_orbit(design, gradient_fields=())
-    real, calls = orbit_module._newton, []
+    real, calls = orbit_search._newton, []
 
     def stalls_first(*args, **kwargs):
         calls.append(args[3])
@@ -54,7 +54,7 @@ def test_a_stall_near_the_orbit_is_retried_and_says_so(model, monkeypatch):
             return None, 6, False, "Newton stalled at a residual of 2e-06 after 6 iterations", 2e-6
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(orbit_module, "_newton", stalls_first)
+    monkeypatch.setattr(orbit_search, "_newton", stalls_first)
     retried = periodic_orbit(design, gradient_fields=())
     assert len(calls) == 2 and retried.stable
     assert retried.apex_height_m == pytest.approx(direct.apex_height_m, abs=1e-6)
@@ -66,14 +66,14 @@ def test_a_stall_near_the_orbit_is_retried_and_says_so(model, monkeypatch):
 def test_a_stall_far_from_any_orbit_is_not_retried(model, monkeypatch):
     """Period 1 at a soft spring that hops in period 2 stalls at a large residual: no retry,
     the period-2 orbit is found instead."""
-    real, calls = orbit_module._newton, []
+    real, calls = orbit_search._newton, []
 
     def counted(*args, **kwargs):
         result = real(*args, **kwargs)
         calls.append((args[-1], result[2], result[4]))
         return result
 
-    monkeypatch.setattr(orbit_module, "_newton", counted)
+    monkeypatch.setattr(orbit_search, "_newton", counted)
     orbit = periodic_orbit(model.with_spring(254.0, 0.0), periods=(1, 2), gradient_fields=())
     assert orbit.stable and orbit.hops == 2
     ones = [c for c in calls if c[0] == 1]
