@@ -86,7 +86,8 @@ def section_rows(system: HybridSystem) -> SectionRows:
 def saltation(dx: np.ndarray, dt: np.ndarray, rhs_minus: np.ndarray, rhs_plus: np.ndarray,
               reset_x: np.ndarray | None = None,
               reset_p_dp: np.ndarray | None = None) -> np.ndarray:
-    """A perturbation carried through an event: ``R_x (dx + f- dt) - f+ dt (+ R_p dp)``.
+    """A perturbation carried through an event: ``R_x (dx + f- dt) - f+ dt (+ R_p dp)``,
+    computed as ``R_x dx + (R_x f- - f+) dt (+ R_p dp)``.
 
     Parameters
     ----------
@@ -107,9 +108,10 @@ def saltation(dx: np.ndarray, dt: np.ndarray, rhs_minus: np.ndarray, rhs_plus: n
     ``S = R_x + (f+ - R_x f-) g_x / (g_x f-)``; with an identity reset,
     ``I + (f+ - f-) g_x / (g_x f-)``.
     """
-    moved = dx + np.outer(rhs_minus, dt)
-    if reset_x is not None:
-        moved = reset_x @ moved
-    if reset_p_dp is not None:
-        moved = moved + reset_p_dp
-    return moved - np.outer(rhs_plus, dt)
+    # R_x dx + (R_x f- - f+) dt: the flows' difference first, as it is nearly zero where the
+    # flow is continuous (measured: adding and subtracting f dt moved Floquet multipliers by
+    # 2e-5 relative)
+    moved, flow_minus = (dx, rhs_minus) if reset_x is None else (reset_x @ dx,
+                                                                 reset_x @ rhs_minus)
+    moved = moved + np.outer(flow_minus - rhs_plus, dt)
+    return moved if reset_p_dp is None else moved + reset_p_dp
