@@ -40,16 +40,18 @@ measurements). A stroke held by less than its breakaway force creeps at about
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from enum import IntEnum
-from functools import cached_property
+from functools import cached_property, lru_cache
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from .model import Model, field_value
+from .system import AlgebraicForm, Guard, HybridSystem, Section
+from .transitions import GuardRule
 
 
 
@@ -90,6 +92,22 @@ STORED_ENERGY_NAMES = ("kinetic", "gravity", "spring", "magnetic")
 
 #: Contact guards, in the order of :attr:`HopperDynamics.guards` (controller guards follow).
 CONTACT_NAMES = ("ground", "max_stop", "min_stop")
+
+#: The hopper's rules (:mod:`leap_opt.transitions`): the three contacts (eq (5)) toggle their
+#: flags, the ground arms the apex when it releases the foot, and the apex (the foot's top in
+#: flight) records the foot's height and disarms itself.
+LEAP_RULES = (
+    GuardRule("ground", "touchdown", "ground_contact", "lift-off",
+              links=(("apex_armed", 0.0, 1.0),)),
+    GuardRule("max_stop", "max_stop_contact", "max_stop_contact", "max_stop_release"),
+    GuardRule("min_stop", "min_stop_contact", "min_stop_contact", "min_stop_release"),
+    GuardRule("apex", "apex", links=(("apex_armed", 0.0, 0.0),), value="foot_height_m"),
+)
+#: The hopper's mode flags (parameters' names): its contacts', then the apex's.
+LEAP_FLAGS = ("ground_contact", "max_stop_contact", "min_stop_contact", "apex_armed")
+#: The hopper's resets by name, each built from its equations (none: its impacts are
+#: compliant, eq (5)).
+LEAP_RESETS: dict[str, Callable[[HopperDynamics], ca.SX]] = {}
 
 
 
@@ -184,6 +202,16 @@ class ModelShape:
     profile_nodes: int
     friction: bool
 
+    def system(self, n_controller: int) -> HybridSystem:
+        """The hopper's :class:`~leap_opt.system.HybridSystem` of this shape, with
+        ``n_controller`` controller slots (built once per process)."""
+        return _system(self, n_controller)
+
+
+@lru_cache(maxsize=32)
+def _system(shape: ModelShape, n_controller: int) -> HybridSystem:
+    return HopperDynamics(shape, n_controller).system()
+
 
 #: The model fields of the friction forces (any nonzero one needs the friction terms).
 FRICTION_FORCE_FIELDS = ("friction.stroke_breakaway_N", "friction.stroke_sliding_N",
@@ -251,7 +279,11 @@ class HopperDynamics:
         self.p = ca.SX.sym("p", len(names) + n_controller + 1)
         self._sym = {name: self.p[i] for i, name in enumerate(names)}
         self._sym["release_speed"] = self.p[-1]
-        self.controller_parameters = self.p[len(names):len(names) + n_controller]
+        self.controller_slots = slice(len(names), len(names) + n_controller)
+        self.controller_parameters = self.p[self.controller_slots]
+        #: the name of every entry of ``p``
+        self.parameter_names = (names + tuple(f"controller{i}" for i in range(n_controller))
+                                + ("release_speed",))
 
     def __getitem__(self, name: str) -> ca.SX:
         return self._sym[name]
@@ -379,11 +411,12 @@ class HopperDynamics:
                           contact_margin(vmax, q2 - s["q2_max"], v2),
                           contact_margin(vmax, s["q2_min"] - q2, -v2))
 
-    def guards(self, controller_guards: ca.SX) -> ca.SX:
-        """All zero-crossing functions: >= 0 while the mode holds, crossing to < 0 ends it.
+    def guards(self) -> tuple[Guard, ...]:
+        """The hopper's zero-crossing functions: >= 0 while the mode holds, crossing to < 0
+        ends it.
 
-        Order: the three contacts (``CONTACT_NAMES``), then ``controller_guards``, then the apex
-        guard (the foot's rate, while the apex is armed and the foot is off the ground).
+        The three contacts (``CONTACT_NAMES``; mode guards), then the apex guard (an observer:
+        the foot's rate, while the apex is armed and the foot is off the ground).
 
         A contact begins where its law starts to push and ends a little past where it stops:
         the surface must be outrun by the parameter ``release_speed`` [m/s] (the force is zero
@@ -400,7 +433,8 @@ class HopperDynamics:
                    for i, flag in enumerate(flags)]
         armed = ca.logic_and(s["apex_armed"] > 0.5, s["ground_contact"] < 0.5)
         apex = ca.if_else(armed, self.x[State.Q1_DOT] - self.x[State.Q2_DOT], 1.0)
-        return ca.vertcat(*contact, controller_guards, apex)
+        return (*(Guard(name, g) for name, g in zip(CONTACT_NAMES, contact)),
+                Guard("apex", apex, observer=True))
 
     def outputs(self) -> dict[str, ca.SX]:
         """Derived signals recorded along a trajectory (SI units)."""
@@ -418,3 +452,21 @@ class HopperDynamics:
             "max_stop_contact": self["max_stop_contact"] + 0 * self.x[State.Q1],
             "min_stop_contact": self["min_stop_contact"] + 0 * self.x[State.Q1],
         }
+
+    def system(self) -> HybridSystem:
+        """The hopper as a :class:`~leap_opt.system.HybridSystem`."""
+        stored = dict(zip(STORED_ENERGY_NAMES, ca.vertsplit(self.stored_energy)))
+        dae = self.dae_form()
+        return HybridSystem(
+            name="LEAP hopper", state_names=STATE_NAMES, x=self.x, integral_names=QUAD_NAMES,
+            integrals=self.energy, parameter_names=self.parameter_names, p=self.p,
+            flow=self.ode, integrands=self.quad, guards=self.guards(),
+            controller_slots=self.controller_slots, stored_energies=stored,
+            energy_sources=("electrical_in_J", "emf_mismatch_J"), outputs=self.outputs(),
+            height="foot_height_m", flags=LEAP_FLAGS, rules=LEAP_RULES,
+            resets={name: make(self) for name, make in LEAP_RESETS.items()},
+            sections={"apex": Section("apex", ("q1_m", "q2_m", "q1_dot_m_s", "current_A"),
+                                      {"q2_dot_m_s": "q1_dot_m_s"})},
+            algebraic=AlgebraicForm(dae["z"], dae["ode"], dae["alg"],
+                                    ca.vertcat(*self.accelerations)),
+            labels={"emf_mismatch_J": "Kf - Kb mismatch", "contact_loss_J": "contacts"})

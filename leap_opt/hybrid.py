@@ -28,10 +28,9 @@ import casadi as ca
 import numpy as np
 
 from .controllers import Controller
-from .dynamics import (CONTACT_NAMES, HopperDynamics, Mode, ModelShape, State,
-                       physical_parameters)
+from .dynamics import Mode, ModelShape, State, physical_parameters
 from .model import Model
-from .transitions import HOPPER_EVENTS, LEAP_FLAGS, hopper_transitions
+from .transitions import HOPPER_EVENTS, Transitions
 #: A guard fires below ``-FIRE_TOL``: round-off on an idle guard is not a crossing.
 FIRE_TOL = 1e-12
 _CHUNK = 512  # columns per call when evaluating signals along a trajectory
@@ -83,7 +82,7 @@ class HybridState:
     """Continuous and discrete state of the hopper at one instant.
 
     ``x`` is the integrated state (``STATE_NAMES`` then the energy integrals), ``contacts`` the
-    active contacts (``CONTACT_NAMES``), ``armed`` whether a foot apex is awaited, ``branch``
+    active contacts (the system's contact flags), ``armed`` whether a foot apex is awaited, ``branch``
     the controller's branch.
     """
 
@@ -243,24 +242,28 @@ class HybridSolver:
         # object.__new__ skips the fields the guards do not use (see leap_opt.controllers)
         self.controller_class = controller_class
         controller = object.__new__(controller_class)
-        self.dynamics = dyn = HopperDynamics(shape, controller.parameters_size)
-        self.n_state = dyn.xe.shape[0]
+        #: the hybrid system's declaration (:mod:`leap_opt.system`) with the controller's slots
+        self.system = system = shape.system(controller.parameters_size)
+        self.n_state = system.xe.shape[0]
         #: the guards' rules and the controller's law, resolved (:mod:`leap_opt.transitions`)
-        self.transitions = hopper_transitions(dyn, controller)
+        self.transitions = Transitions(system, controller)
         self.guard_names = self.transitions.guard_names
-        self.guards = dyn.guards(controller.guards(dyn.x, dyn.controller_parameters))
-        self.guard_rates = ca.jtimes(self.guards, dyn.x, dyn.ode)
-        point = ca.Function("point", [dyn.xe, dyn.p],
-                            [dyn.ode_with_energy, self.guards, self.guard_rates], ["x", "p"],
-                            ["rhs", "g", "rate"])
+        #: the system's mode guards, before the controller's
+        self.n_mode_guards = sum(not g.observer for g in system.guards)
+        self.guards = system.guard_vector(controller.guards(system.x,
+                                                            system.controller_parameters))
+        self.guard_rates = ca.jtimes(self.guards, system.x, system.flow)
+        xe, p = system.xe, system.p
+        point = ca.Function("point", [xe, p],
+                            [system.flow_with_integrals, self.guards, self.guard_rates],
+                            ["x", "p"], ["rhs", "g", "rate"])
         self.points = _Buffered(point.map("pair", "serial", 2, [1], []), ("x", "p"),
                                 ("rhs", "g", "rate"))
-        energy = ca.Function("stored_energy", [dyn.xe, dyn.p], [dyn.stored_energy], ["x", "p"],
-                             ["e"])
+        energy = ca.Function("stored_energy", [xe, p],
+                             [ca.vertcat(*system.stored_energies.values())], ["x", "p"], ["e"])
         self.stored_energy = _Buffered(energy.map(2), ("x", "p"), ("e",))
-        signals = dyn.outputs()
-        self.signal_names = tuple(signals)
-        signal_fn = ca.Function("signals", [dyn.xe, dyn.p], [ca.vertcat(*signals.values())],
+        self.signal_names = tuple(system.outputs)
+        signal_fn = ca.Function("signals", [xe, p], [ca.vertcat(*system.outputs.values())],
                                 ["x", "p"], ["s"])
         self.signal_chunk = _Buffered(signal_fn.map(_CHUNK), ("x", "p"), ("s",))
         #: how much faster than ``vmax`` a contact's surface must be outrun before the contact
@@ -288,18 +291,55 @@ class HybridSolver:
         controller's initial branch, no apex awaited."""
         branch = controller.initial_branch(model, x)
         free = HybridState(x, (False, False, False), False, branch)
-        margins = -self.at_points(x, x, self.mode_parameters(model, controller, free))[1][:3, 0]
+        margins = -self.at_points(x, x, self.mode_parameters(model, controller, free))[1][:self.n_mode_guards, 0]
         return HybridState(x, tuple(bool(m > FIRE_TOL) for m in margins), False, branch)
 
     @cached_property
     def guard_derivatives(self) -> _Buffered:
         """Right-hand side and the guards' Jacobians w.r.t. the state and the parameters."""
-        dyn = self.dynamics
-        fn = ca.Function("guard_derivatives", [dyn.xe, dyn.p],
-                         [dyn.ode_with_energy, ca.densify(ca.jacobian(self.guards, dyn.xe)),
-                          ca.densify(ca.jacobian(self.guards, dyn.p))], ["x", "p"],
+        system = self.system
+        fn = ca.Function("guard_derivatives", [system.xe, system.p],
+                         [system.flow_with_integrals,
+                          ca.densify(ca.jacobian(self.guards, system.xe)),
+                          ca.densify(ca.jacobian(self.guards, system.p))], ["x", "p"],
                          ["rhs", "gx", "gp"])
         return _Buffered(fn, ("x", "p"), ("rhs", "gx", "gp"))
+
+    @cached_property
+    def height_derivatives(self) -> _Buffered:
+        """The system's height output and its gradient w.r.t. the integrated state."""
+        system = self.system
+        height = system.outputs[system.height]
+        fn = ca.Function("height", [system.xe, system.p],
+                         [height, ca.densify(ca.jacobian(height, system.xe))], ["x", "p"],
+                         ["h", "hx"])
+        return _Buffered(fn, ("x", "p"), ("h", "hx"))
+
+    @cached_property
+    def _resets(self) -> dict[int, _Buffered]:
+        system, x_plus = self.system, {}
+        names = tuple(system.resets)
+        for i in range(len(self.guard_names)):
+            j = self.transitions.rule_reset(i)
+            if j is not None:
+                reset = ca.vertcat(system.resets[names[j]], system.integrals)
+                fn = ca.Function(f"reset_{i}", [system.xe, system.p],
+                                 [reset, ca.densify(ca.jacobian(reset, system.xe)),
+                                  ca.densify(ca.jacobian(reset, system.p))], ["x", "p"],
+                                 ["x_plus", "rx", "rp"])
+                x_plus[i] = _Buffered(fn, ("x", "p"), ("x_plus", "rx", "rp"))
+        return x_plus
+
+    def reset_derivatives(self, guard: int, x: np.ndarray,
+                          p: np.ndarray) -> tuple[np.ndarray, ...] | None:
+        """The state after guard ``guard``'s reset at ``x`` (mode ``p``), and the reset's
+        Jacobians w.r.t. the integrated state and the parameters (copies); None where the
+        guard resets nothing."""
+        fn = self._resets.get(guard)
+        if fn is None:
+            return None
+        x_plus, rx, rp = fn(x, p)
+        return x_plus[:, 0].copy(), rx.copy(), rp.copy()
 
     def signals(self, run: HybridRun) -> np.ndarray:
         """The derived signals at every recorded point of ``run``, shape (n_signals, N)."""
@@ -323,19 +363,20 @@ class HybridSolver:
         lift is applied at the apex); a controller's guard switches its branch. Then a changed
         voltage is recorded. Returns the new state and whether an apex was among them."""
         tr = self.transitions
-        flags = dict(zip(LEAP_FLAGS, (*state.contacts, state.armed)))
+        names = self.system.flags  # the contacts' flags, then the apex's
+        flags = dict(zip(names, (*state.contacts, state.armed)))
         branch = state.branch
         before = controller.voltage(model, branch)
         apex = False
 
         def mode() -> np.ndarray:  # the mode so far, for a rule's value or reset
             return self.mode_parameters(model, controller, HybridState(
-                x, tuple(flags[f] for f in LEAP_FLAGS[:-1]), flags[LEAP_FLAGS[-1]], branch))
+                x, tuple(flags[f] for f in names[:-1]), flags[names[-1]], branch))
 
         for i in crossed:
             k = tr.guard_rule[i]
             if k < 0:  # the controller's guard (a declared law's too: the controller applies it)
-                branch = controller.after_event(i - len(CONTACT_NAMES), x, branch)
+                branch = controller.after_event(i - self.n_mode_guards, x, branch)
                 continue
             rule = tr.rules[k]
             value = tr.value(k, x, mode)
@@ -356,8 +397,8 @@ class HybridSolver:
         after = controller.voltage(model, branch)
         if after != before:
             events.append(Event(float(t), "voltage_switch", after))
-        contacts = tuple(flags[f] for f in LEAP_FLAGS[:-1])
-        return HybridState(x, contacts, flags[LEAP_FLAGS[-1]], branch), apex
+        contacts = tuple(flags[f] for f in names[:-1])
+        return HybridState(x, contacts, flags[names[-1]], branch), apex
 
     def apply_clock(self, model: Model, controller: Controller, t: float, state: HybridState,
                     events: list[Event]) -> HybridState:

@@ -4,20 +4,21 @@ One table serves both engines: :meth:`leap_opt.hybrid.HybridSolver.apply_crossin
 it in Python, and :mod:`leap_opt.engines.compiled` emits it into the generated C that the
 driver reads (the driver knows no hopper: only these tables).
 
-* A :class:`GuardRule` belongs to one guard: it toggles a mode flag (an entry of the
+* A :class:`GuardRule` belongs to one guard of a hybrid system (:mod:`leap_opt.system`, whose
+  ``rules`` they are): it toggles a mode flag (an entry of the
   parameter vector, such as a contact's), records an event (one kind when the flag becomes set,
   another when it becomes clear; a flagless rule, like the apex, records its ``on`` kind), sets
   other flags as a consequence (the ground arms the apex), records an output signal as the
-  event's value, and may map the state through a declared reset ``x+ = R(x-, p)``.
+  event's value, and may map the state through one of the system's resets ``x+ = R(x-, p)``.
 * A :class:`SwitchingLaw` is a controller's law written as data (eq (6), the bang-bang law): its
   guards, where its branch sits among the controller's parameters, the next branch per guard
   and branch, and the mode entry it drives (``branch * amplitude``, the amplitude given at run
   time: the model's ``Vmax``). A controller that declares one (``law``) is applied in C.
 * :data:`EVENT_KINDS` numbers the event kinds for the C driver.
 
-:class:`Transitions` resolves the names of a rule table and a law against one solver (its
-guards, parameters, signals and resets) and fails at once, naming the item, if one is unknown
-(:class:`RuleError`).
+:class:`Transitions` resolves the names of a system's rules and a controller's law against the
+system and the controller (guards, parameters, signals, resets) and fails at once, naming the
+item, if one is unknown (:class:`RuleError`, a :class:`~leap_opt.system.DescriptionError`).
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from .dynamics import CONTACT_NAMES, QUAD_NAMES, STATE_NAMES
+from .system import DescriptionError, HybridSystem
 
 #: Every event kind, numbered in this order in the C driver's records (``lift`` is Python's).
 EVENT_KINDS = ("touchdown", "lift-off", "max_stop_contact", "max_stop_release",
@@ -38,9 +39,9 @@ EVENT_KINDS = ("touchdown", "lift-off", "max_stop_contact", "max_stop_release",
 HOPPER_EVENTS = frozenset({"touchdown", "lift-off", "apex"})
 
 
-class RuleError(ValueError):
-    """A rule or a law names a guard, flag, signal, state row or reset the solver does not
-    have, or an event kind that does not exist."""
+class RuleError(DescriptionError, ValueError):
+    """A rule or a law names a guard, flag, signal, state row or reset the system does not
+    have, or an event kind that does not exist: ``system: rule 'guard': what``."""
 
 
 @dataclass(frozen=True)
@@ -64,7 +65,7 @@ class GuardRule:
         The output signal recorded as the event's value (evaluated at the crossing, in the mode
         that ends); NaN without one.
     reset : str, optional
-        The name of a declared reset map applied to the state (None: the identity).
+        The name of one of the system's resets, applied to the state (None: the identity).
     """
 
     guard: str
@@ -125,66 +126,23 @@ class SwitchingLaw:
         return branch
 
 
-@dataclass(frozen=True)
-class Reset:
-    """A declared reset map ``x+ = R(x-, p)``: ``name`` and ``map``, which builds the new
-    integrated state from the dynamics (an SX of ``dyn.xe`` and ``dyn.p``, shaped like
-    ``dyn.xe``)."""
-
-    name: str
-    map: Callable[[Any], ca.SX]
-
-
-#: The LEAP hopper's rules: the three contacts (eq (5)) toggle their flags, the ground arms the
-#: apex when it releases the foot, and the apex (the foot's top in flight) records the foot's
-#: height and disarms itself.
-LEAP_RULES = (
-    GuardRule("ground", "touchdown", "ground_contact", "lift-off",
-              links=(("apex_armed", 0.0, 1.0),)),
-    GuardRule("max_stop", "max_stop_contact", "max_stop_contact", "max_stop_release"),
-    GuardRule("min_stop", "min_stop_contact", "min_stop_contact", "min_stop_release"),
-    GuardRule("apex", "apex", links=(("apex_armed", 0.0, 0.0),), value="foot_height_m"),
-)
-#: The LEAP hopper's reset maps (none: its impacts are compliant, eq (5)).
-LEAP_RESETS: tuple[Reset, ...] = ()
-#: The LEAP hopper's mode flags (parameters' names): its contacts', then the apex's.
-LEAP_FLAGS = ("ground_contact", "max_stop_contact", "min_stop_contact", "apex_armed")
-
 #: :attr:`Transitions.guard_rule` of a guard with no rule: Python's (a controller's) or the law's.
 PYTHON_GUARD, LAW_GUARD = -1, -2
 
 
-def _index(names: Sequence[str], name: str, what: str, item: str) -> int:
-    if name not in names:
-        raise RuleError(f"{item}: no {what} {name!r} (known: {', '.join(names)})")
-    return list(names).index(name)
-
-
-def _kind(kind: str, item: str) -> int:
-    return _index(EVENT_KINDS, kind, "event kind", item)
-
-
 class Transitions:
-    """A rule table and a controller's law resolved against one solver: indices where the
-    rules have names, and the CasADi functions of their values and resets.
+    """A hybrid system's rules and a controller's law resolved against the system and the
+    controller: indices where the rules have names, and the CasADi functions of their values
+    and resets.
 
     Parameters
     ----------
-    rules : sequence of GuardRule
-    resets : sequence of Reset
-    law : SwitchingLaw or None
-        The controller's law, or None for a controller written in Python.
-    dynamics : HopperDynamics
-        Its ``xe`` and ``p`` (with ``dynamics[name]`` the parameter ``name``), its
-        ``controller_parameters`` and ``outputs()``.
-    flag_names : sequence of str
-        The parameters that are mode flags (what a rule may toggle or link).
-    guard_names : sequence of str
-        The solver's guards, in order.
-    controller_guards : sequence of str
-        Which of them are the controller's.
-    state_names : sequence of str
-        The rows of the integrated state.
+    system : HybridSystem
+        Its guards (the controller's go between its mode guards and its observers), mode
+        flags, parameters, outputs, resets and ``rules``.
+    controller : Controller
+        Its guards' names and its ``law``, if it declares one (None: a controller written in
+        Python).
 
     Raises
     ------
@@ -192,75 +150,85 @@ class Transitions:
         If a rule or the law names something unknown (the message names the item).
     """
 
-    def __init__(self, rules: Sequence[GuardRule], resets: Sequence[Reset],
-                 law: SwitchingLaw | None, dynamics: Any, flag_names: Sequence[str],
-                 guard_names: Sequence[str], controller_guards: Sequence[str],
-                 state_names: Sequence[str]) -> None:
-        self.rules, self.law = tuple(rules), law
-        self.guard_names, self.state_names = tuple(guard_names), tuple(state_names)
-        p = dynamics.p
-        position = {p[i].name(): i for i in range(p.shape[0])}  # the parameters' rows in p
+    def __init__(self, system: HybridSystem, controller: Any) -> None:
+        law = getattr(controller, "law", None)
+        self.rules, self.law = tuple(system.rules), law
+        self.guard_names = system.guard_names(controller.guard_names)
+        self.state_names = system.state_names + system.integral_names
 
-        def parameter(name: str, item: str) -> int:
-            try:
-                return position[dynamics[name].name()]
-            except KeyError:
-                raise RuleError(f"{item}: no parameter {name!r}") from None
+        def index(names: Sequence[str], name: str, what: str, item: str) -> int:
+            if name not in names:
+                raise RuleError(system.name, item,
+                                f"no {what} {name!r} (known: {', '.join(names)})")
+            return list(names).index(name)
 
-        #: the mode flags' rows in ``p``
-        self.flag_rows = {name: parameter(name, "the mode flags") for name in flag_names}
+        def kind(name: str, item: str) -> int:
+            return index(EVENT_KINDS, name, "event kind", item)
 
         def flag(name: str, item: str) -> int:
-            return self.flag_rows[flag_names[_index(flag_names, name, "mode flag", item)]]
-        signals = dynamics.outputs()
-        reset_names = tuple(r.name for r in resets)
-        self.guard_rule = [PYTHON_GUARD] * len(guard_names)
-        self.flags, self.on, self.off, self.links, self.resets = [], [], [], [], []
+            return system.parameter_index(system.flags[index(system.flags, name, "mode flag",
+                                                              item)])
+
+        #: the mode flags' rows in ``p``
+        self.flag_rows = {name: system.parameter_index(name) for name in system.flags}
+        signals, reset_names = system.outputs, tuple(system.resets)
+        self.guard_rule = [PYTHON_GUARD] * len(self.guard_names)
+        self.flags: list[int | None] = []
+        self.on: list[int] = []
+        self.off: list[int | None] = []
+        self.links: list[tuple[tuple[int, float, float], ...]] = []
+        self.resets: list[int | None] = []
         values = []
         for k, rule in enumerate(self.rules):
             item = f"rule {rule.guard!r}"
-            g = _index(guard_names, rule.guard, "guard", item)
-            self.guard_rule[g] = k
+            self.guard_rule[index(self.guard_names, rule.guard, "guard", item)] = k
             self.flags.append(None if rule.flag is None else flag(rule.flag, item))
-            self.on.append(_kind(rule.on, item))
+            self.on.append(kind(rule.on, item))
             if (rule.flag is None) != (rule.off is None):
-                raise RuleError(f"{item}: a rule has an off kind if and only if it has a flag")
-            self.off.append(None if rule.off is None else _kind(rule.off, item))
+                raise RuleError(system.name, item,
+                                "a rule has an off kind if and only if it has a flag")
+            self.off.append(None if rule.off is None else kind(rule.off, item))
             self.links.append(tuple((flag(name, item), float(a), float(b))
                                     for name, a, b in rule.links))
-            if rule.value is not None and rule.value not in signals:
-                raise RuleError(f"{item}: no signal {rule.value!r} (known: "
-                                f"{', '.join(signals)})")
+            if rule.value is not None:
+                index(tuple(signals), rule.value, "signal", item)
             values.append(None if rule.value is None else signals[rule.value])
             self.resets.append(None if rule.reset is None
-                               else _index(reset_names, rule.reset, "reset", item))
+                               else index(reset_names, rule.reset, "reset", item))
         #: whether each rule records a value
         self.has_value = [v is not None for v in values]
-        xe = dynamics.xe
+        xe, p = system.xe, system.p
         #: the rules' values (0 for a rule without one), one row per rule, of (xe, p)
         self.values_fn = ca.Function("leap_rule_values", [xe, p], [ca.vertcat(
             *[ca.SX(0) if v is None else v for v in values]) if values else ca.SX(0, 1)])
-        #: the declared resets' new states, one column per reset, of (xe, p)
+        #: the resets' new integrated states (the integrals carried), one column per reset
         self.resets_fn = ca.Function("leap_resets", [xe, p], [ca.horzcat(
-            *[r.map(dynamics) for r in resets]) if resets else ca.SX(xe.shape[0], 0)])
+            *[ca.vertcat(system.resets[name], system.integrals) for name in reset_names])
+            if reset_names else ca.SX(xe.shape[0], 0)])
         self.law_guards: tuple[int, ...] = ()
         if law is not None:
             item = "the law"
-            self.law_guards = tuple(_index(controller_guards, g, "controller guard", item)
+            self.law_guards = tuple(index(controller.guard_names, g, "controller guard", item)
                                     for g in law.guards)
             for g in law.guards:
-                self.guard_rule[list(guard_names).index(g)] = LAW_GUARD
-            if not 0 <= law.branch_parameter < dynamics.controller_parameters.shape[0]:
-                raise RuleError(f"{item}: no controller parameter {law.branch_parameter}")
-            self.law_branch = position[dynamics.controller_parameters[
-                law.branch_parameter].name()]
-            self.law_drives = parameter(law.drives, item)
-            self.law_event = _kind(law.event, item)
-            for s in law.switches:
-                if s.guard not in law.guards:
-                    raise RuleError(f"{item}: no law guard {s.guard!r}")
-                if s.row is not None:
-                    _index(state_names, s.row, "state row", item)
+                self.guard_rule[self.guard_names.index(g)] = LAW_GUARD
+            start, stop, _ = system.controller_slots.indices(len(system.parameter_names))
+            if not 0 <= law.branch_parameter < stop - start:
+                raise RuleError(system.name, item,
+                                f"no controller parameter {law.branch_parameter}")
+            self.law_branch = start + law.branch_parameter
+            self.law_drives = index(system.parameter_names, law.drives, "parameter", item)
+            self.law_event = kind(law.event, item)
+            for switch in law.switches:
+                if switch.guard not in law.guards:
+                    raise RuleError(system.name, item, f"no law guard {switch.guard!r}")
+                if switch.row is not None:
+                    index(self.state_names, switch.row, "state row", item)
+
+    def rule_reset(self, guard: int) -> int | None:
+        """The column of :attr:`resets_fn` that guard ``guard``'s rule applies (None: none)."""
+        k = self.guard_rule[guard]
+        return None if k < 0 else self.resets[k]
 
     def value(self, k: int, x: np.ndarray, p: Callable[[], np.ndarray]) -> float:
         """The value rule ``k`` records at the state ``x`` (NaN without one); ``p()`` gives the
@@ -277,21 +245,10 @@ class Transitions:
         return np.asarray(self.resets_fn(x, p()))[:, j].copy()
 
 
-def hopper_transitions(dynamics: Any, controller: Any) -> Transitions:
-    """The LEAP hopper's rules and resets (:data:`LEAP_RULES`, :data:`LEAP_RESETS`) with the
-    guards of ``controller`` (between the contacts' and the apex's) and its ``law``, if it
-    declares one, resolved against ``dynamics``."""
-    guard_names = CONTACT_NAMES + controller.guard_names + ("apex",)
-    return Transitions(LEAP_RULES, LEAP_RESETS, getattr(controller, "law", None), dynamics,
-                       LEAP_FLAGS, guard_names, controller.guard_names,
-                       STATE_NAMES + QUAD_NAMES)
-
-
 def heard_mask(kinds: Iterable[str]) -> int:
     """The bit mask over :data:`EVENT_KINDS` of the event kinds ``kinds``."""
     return sum(1 << EVENT_KINDS.index(kind) for kind in set(kinds))
 
 
 __all__ = ["BranchSwitch", "EVENT_KINDS", "GuardRule", "HOPPER_EVENTS", "LAW_GUARD",
-           "LEAP_FLAGS", "LEAP_RESETS", "LEAP_RULES", "PYTHON_GUARD", "Reset", "RuleError",
-           "SwitchingLaw", "Transitions", "heard_mask", "hopper_transitions"]
+           "PYTHON_GUARD", "RuleError", "SwitchingLaw", "Transitions", "heard_mask"]

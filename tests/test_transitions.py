@@ -13,20 +13,35 @@ from conftest import require_compiled_engine
 import leap_opt.transitions as transitions
 from leap_opt import Integration, load_model
 from leap_opt.controllers import COMPRESS, EXTEND, OFF, BangBang, bang_bang_branch
-from leap_opt.dynamics import MODE_NAMES, PHYSICAL_NAMES, HopperDynamics, State, model_shape
+import leap_opt.dynamics as dynamics
+from leap_opt.dynamics import LEAP_RULES, MODE_NAMES, PHYSICAL_NAMES, HopperDynamics, State, \
+    model_shape
 from leap_opt.engines import ENGINE_CLASSES
 from leap_opt.engines.compiled import generate_model
 from leap_opt.servo import SampledLoop
 from leap_opt.simulation import start_state
-from leap_opt.transitions import (EVENT_KINDS, LEAP_RULES, GuardRule, Reset, RuleError,
-                                  hopper_transitions)
+from leap_opt.system import DescriptionError
+from leap_opt.transitions import EVENT_KINDS, GuardRule, RuleError
 
 SHAPE = model_shape(load_model())
 
 
 def _resolved(controller_class: type = BangBang) -> transitions.Transitions:
     controller = object.__new__(controller_class)
-    return hopper_transitions(HopperDynamics(SHAPE, controller.parameters_size), controller)
+    return transitions.Transitions(SHAPE.system(controller.parameters_size), controller)
+
+
+@pytest.fixture
+def declared(monkeypatch):
+    """Declare the hopper with other rules and resets for one test: ``declared(rules,
+    resets)`` (the hybrid systems built before and after it are the shipped ones)."""
+    def declare(rules, resets=None):
+        monkeypatch.setattr(dynamics, "LEAP_RULES", rules)
+        if resets is not None:
+            monkeypatch.setattr(dynamics, "LEAP_RESETS", resets)
+        dynamics._system.cache_clear()
+    yield declare
+    dynamics._system.cache_clear()
 
 
 def test_the_hoppers_rules_resolve_to_its_mode_flags_and_event_codes():
@@ -98,15 +113,17 @@ def test_the_generated_tables_hold_the_dimensions_and_the_law():
     (GuardRule("apex", "apex", links=(("armed", 0.0, 0.0),)), "rule 'apex': no mode flag "
                                                                 "'armed'"),
 ])
-def test_a_rule_naming_an_unknown_item_fails_when_the_solver_is_built(monkeypatch, rule, item):
-    """One message naming the rule and the item, a ``ValueError`` (``RuleError``), raised by
-    the solver's construction (the CasADi engine's: the rules are resolved before any build)."""
-    monkeypatch.setattr(transitions, "LEAP_RULES", LEAP_RULES[:3] + (rule,))
+def test_a_rule_naming_an_unknown_item_fails_when_the_solver_is_built(declared, rule, item):
+    """One message naming the system, the rule and the item, a ``ValueError`` and a
+    ``DescriptionError`` (``RuleError``), raised by the solver's construction (the CasADi
+    engine's: the rules are resolved before any build)."""
+    declared(LEAP_RULES[:3] + (rule,))
     settings = Integration(engine="casadi", rtol=1e-4, atol=1e-5)
     with pytest.raises(RuleError) as caught:
         ENGINE_CLASSES["casadi"](settings, SHAPE, BangBang)
-    assert str(caught.value).startswith(item) and "\n" not in str(caught.value)
-    assert isinstance(caught.value, ValueError)
+    assert str(caught.value).startswith("LEAP hopper: " + item)
+    assert "\n" not in str(caught.value)
+    assert isinstance(caught.value, ValueError) and isinstance(caught.value, DescriptionError)
 
 
 def test_a_law_naming_an_unknown_guard_or_row_fails():
@@ -125,18 +142,17 @@ RAISE_M = 0.005
 
 
 def _raised(dyn: HopperDynamics):
-    return dyn.xe + RAISE_M * np.eye(dyn.xe.shape[0])[:, State.Q1]
+    return dyn.x + RAISE_M * np.eye(dyn.x.shape[0])[:, State.Q1]
 
 
-def test_a_declared_reset_is_applied_alike_in_python_and_in_c(monkeypatch):
+def test_a_declared_reset_is_applied_alike_in_python_and_in_c(declared):
     """A reset declared on the apex's rule (the torso raised by 5 mm): on both engines the
     recorded state right after each apex is the crossing's state raised by exactly 5 mm, and
     the two engines' events agree (kinds exactly, times to 1e-6 s over 1.5 s at rtol 1e-8: the
     engines' agreement without a reset, test_engines.py)."""
     require_compiled_engine()
     apex = dataclasses.replace(LEAP_RULES[3], reset="raise")
-    monkeypatch.setattr(transitions, "LEAP_RULES", LEAP_RULES[:3] + (apex,))
-    monkeypatch.setattr(transitions, "LEAP_RESETS", (Reset("raise", _raised),))
+    declared(LEAP_RULES[:3] + (apex,), {"raise": _raised})
     model, controller = load_model(), BangBang()
     runs = []
     for engine in ("compiled", "casadi"):

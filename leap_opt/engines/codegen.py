@@ -10,25 +10,26 @@ from typing import Any
 
 import casadi as ca
 
-from ..dynamics import HopperDynamics, ModelShape
+from ..dynamics import ModelShape
 from ..hybrid import FIRE_TOL
-from ..transitions import Transitions, hopper_transitions
+from ..transitions import Transitions
 
 
 def generate_model(shape: ModelShape, controller_class: type) -> tuple[str, str]:
     """The C source and header the driver is built with (see the module docstring), for a
     model shape and the guards (and law) of a controller class: the model's functions, then
-    the dimensions and the transition tables (:func:`transition_tables`). The integrated state
-    is the hopper's with its energy integrals (``xe``)."""
+    the dimensions and the transition tables (:func:`transition_tables`), all from the hybrid
+    system (:mod:`leap_opt.system`). The integrated state is the system's with its integrals
+    (``xe``)."""
     controller = object.__new__(controller_class)
-    dyn = HopperDynamics(shape, controller.parameters_size)
-    xe, p, rhs = dyn.xe, dyn.p, dyn.ode_with_energy
-    guards = dyn.guards(controller.guards(dyn.x, dyn.controller_parameters))
-    transitions = hopper_transitions(dyn, controller)
+    system = shape.system(controller.parameters_size)
+    xe, p, rhs = system.xe, system.p, system.flow_with_integrals
+    guards = system.guard_vector(controller.guards(system.x, system.controller_parameters))
+    transitions = Transitions(system, controller)
     jacobian = ca.jacobian(rhs, xe)
-    # the driver's block linear solver relies on it: the energy integrals do not feed back
-    assert jacobian[:, dyn.x.shape[0]:].nnz() == 0
-    dae = dyn.dae_form()
+    # the driver's block linear solver relies on it: the integrals do not feed back
+    assert jacobian[:, system.n_state:].nnz() == 0
+    dae = system.dae_form()
     y = ca.vertcat(xe, dae["z"])
     residual = ca.vertcat(dae["ode"], dae["alg"])
     functions = [
@@ -42,7 +43,7 @@ def generate_model(shape: ModelShape, controller_class: type) -> tuple[str, str]
         ca.Function("leap_dae_jac", [y, p], [ca.densify(ca.jacobian(residual, y))]),
         ca.Function("leap_sensitivity_jac", [xe, p], [ca.densify(jacobian),
                                                       ca.densify(ca.jacobian(rhs, p))]),
-        ca.Function("leap_signals", [xe, p], [ca.vertcat(*dyn.outputs().values())]),
+        ca.Function("leap_signals", [xe, p], [ca.vertcat(*system.outputs.values())]),
         transitions.values_fn, transitions.resets_fn,
     ]
     generator = ca.CodeGenerator("leap_model", {"with_header": True})
@@ -53,7 +54,7 @@ def generate_model(shape: ModelShape, controller_class: type) -> tuple[str, str]
     z, ode = dae["z"], dae["ode"]
     seed = [next(i for i in range(ode.shape[0]) if ca.is_equal(ode[i], z[k]))
             for k in range(z.shape[0])]
-    source, header = transition_tables(transitions, dyn.x.shape[0], xe.shape[0], seed)
+    source, header = transition_tables(transitions, system.n_state, xe.shape[0], seed)
     with tempfile.TemporaryDirectory() as folder:
         generator.generate(folder + "/")
         return (Path(folder, "leap_model.c").read_text() + source,

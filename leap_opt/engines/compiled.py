@@ -32,19 +32,18 @@ from typing import Any
 import numpy as np
 
 from ..controllers import Controller
-from ..dynamics import QUAD_NAMES, STATE_NAMES, ModelShape, physical_parameters
+from ..dynamics import ModelShape, physical_parameters
 from ..errors import SolverError
 from ..hybrid import (Event, HybridRun, HybridSolver, HybridState, Lift, Segment,
                       _PendingLift)
 from ..model import Model
-from ..transitions import EVENT_KINDS, HOPPER_EVENTS, LEAP_FLAGS, heard_mask
+from ..transitions import EVENT_KINDS, HOPPER_EVENTS, heard_mask
 from .build import Built, EngineUnavailable, build_library
 from .codegen import generate_model
 
 #: What the driver's ``leap_run`` returns.
 _END, _PYTHON, _RETURN, _FULL, _ERROR, _CHATTER = 0, 1, 2, 3, -1, -2
 _ABI = 4
-_NE = len(STATE_NAMES) + len(QUAD_NAMES)  # the state and its energy integrals (the driver's NE)
 _SEGMENTS, _EVENTS = 2048, 4096  # buffer sizes per call (a full buffer returns and resumes)
 
 
@@ -139,10 +138,10 @@ class _Record:
     segments with their parameter vectors), and so does the run for what Python decides.
     They grow when a run needs more; the driver returns before it would overflow them."""
 
-    def __init__(self, n_p: int) -> None:
-        self.n_p = n_p
+    def __init__(self, n_e: int, n_p: int) -> None:
+        self.n_e, self.n_p = n_e, n_p
         self.run = _Run()
-        self.x, self.p = np.zeros(_NE), np.zeros(n_p)
+        self.x, self.p = np.zeros(n_e), np.zeros(n_p)
         self.run.x, self.run.p = _pointer(self.x), _pointer(self.p)
         self.points = self.events = self.segments = 0
         self._grow(4096, _EVENTS, _SEGMENTS)
@@ -166,7 +165,7 @@ class _Record:
         if points > self.points:
             self.points = max(points, 2 * self.points)
             self.out_t = grown(getattr(self, "out_t", None), self.points, used[0])
-            self.out_x = grown(getattr(self, "out_x", None), self.points, used[0], (_NE,))
+            self.out_x = grown(getattr(self, "out_x", None), self.points, used[0], (self.n_e,))
             self.out_seg = grown(getattr(self, "out_seg", None), self.points, used[0],
                                  dtype=np.intc)
             r.out_t, r.out_x, r.out_seg = (_pointer(a) for a in (self.out_t, self.out_x,
@@ -184,7 +183,7 @@ class _Record:
         if segments > self.segments:
             self.segments = max(segments, 2 * self.segments)
             names = ("seg_t0", "seg_t1", "seg_x0", "seg_x1", "seg_p", "seg_fired")
-            shapes = ((), (), (_NE,), (_NE,), (self.n_p,), ())
+            shapes = ((), (), (self.n_e,), (self.n_e,), (self.n_p,), ())
             for name, shape in zip(names, shapes):
                 dtype = np.longlong if name == "seg_fired" else float
                 setattr(self, name, grown(getattr(self, name, None), self.segments, used[2],
@@ -230,7 +229,7 @@ class CompiledSolver(HybridSolver):
     def __init__(self, settings: Any, shape: ModelShape, controller_class: type) -> None:
         super().__init__(settings, shape, controller_class)
         self.library, self.built = load_library(shape, controller_class)
-        self.n_p = self.dynamics.p.shape[0]
+        self.n_p = self.system.p.shape[0]
         error = ctypes.create_string_buffer(600)
         method = ("cvodes", "idas").index(settings.method)
         self.session = self.library.leap_session_new(
@@ -239,7 +238,7 @@ class CompiledSolver(HybridSolver):
         if not self.session:
             raise EngineUnavailable(error.value.decode(errors="replace"))
         weakref.finalize(self, self.library.leap_session_free, self.session)
-        self.record = _Record(self.n_p)
+        self.record = _Record(self.n_state, self.n_p)
         self.sundials_version = self.library.leap_sundials_version()
 
     @property
@@ -257,7 +256,7 @@ class CompiledSolver(HybridSolver):
         tr = self.transitions
         if tr.law is not None:
             branch = int(round(p[tr.law_branch]))
-        flags = [bool(p[tr.flag_rows[name]] > 0.5) for name in LEAP_FLAGS]
+        flags = [bool(p[tr.flag_rows[name]] > 0.5) for name in self.system.flags]
         return HybridState(x, tuple(flags[:-1]), flags[-1], branch)
 
     def run(self, model: Model, controller: Controller, start: HybridState, duration: float,
@@ -383,13 +382,14 @@ class CompiledSolver(HybridSolver):
         if self.settings.method != "cvodes":
             raise ValueError("sensitivities are computed with cvodes")
         n, m = dx.shape
-        if n not in (len(STATE_NAMES), _NE):
-            raise ValueError(f"dx has {n} rows: the state's {len(STATE_NAMES)} or {_NE}")
+        n_x, n_e = self.system.n_state, self.n_state
+        if n not in (n_x, n_e):
+            raise ValueError(f"dx has {n} rows: the state's {n_x} or {n_e}")
         x0 = np.ascontiguousarray(x0, dtype=float)
         p = np.ascontiguousarray(p, dtype=float)
         dx_t = np.ascontiguousarray(dx.T, dtype=float)
         dp_t = np.ascontiguousarray(dp.T, dtype=float)
-        xf, dxf = np.zeros(_NE), np.zeros((m, n))
+        xf, dxf = np.zeros(n_e), np.zeros((m, n))
         flag = self.library.leap_propagate(self.session, _pointer(x0), _pointer(p),
                                            float(span_s), m, n, _pointer(dx_t), _pointer(dp_t),
                                            _pointer(xf), _pointer(dxf))

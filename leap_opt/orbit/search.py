@@ -1,289 +1,25 @@
-"""Steady hopping as a periodic orbit: the apex-to-apex return map and its fixed point.
-
-A hop starts at a foot apex (the foot's vertical speed is zero) and ends at the next one. On
-that Poincaré section the state is ``s = (q1, q2, q1', I)`` (``q2' = q1'`` there). The return
-map ``P(s)`` integrates one hop with the hybrid simulator (the engine's
-:meth:`~leap_opt.hybrid.HybridSolver.run`); its Jacobians come from CVODES forward
-sensitivities over every mode of the hop, joined at each located event by the saltation rule
-(the event time moves with the perturbation, ``dt = -(dg/dx dx + dg/dp dp) / (dg/dx f-)``, and
-the state picks up ``(f- - f+) dt``), and projected onto the section at the final apex.
-Newton's method on ``P(s) = s`` gives the orbit; the eigenvalues of ``dP/ds`` are its Floquet
-multipliers, and the implicit function theorem on the fixed point gives the apex height's
-gradient with respect to every model parameter.
-
-A soft spring makes the hopper alternate a high and a low hop: past a period doubling the
-period-1 orbit is unstable and the hopper settles on a period-2 orbit, a fixed point of
-``P(P(s))``. Asked for (``periods``), the same Newton method solves for it, the two hops'
-sensitivities chained, and its steady values are the means over its hops, as a long
-simulation's average would be. Where no stable orbit of the periods asked for exists (chaos,
-no flight), the result says so and carries the long-simulation average instead, so the caller
-still gets a number.
-"""
+"""Newton's method on the return map: the periodic orbit, its retries, its gradients."""
 
 from __future__ import annotations
 
 import functools
-import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 
-from .controllers import BangBang, Controller
-from .dynamics import ENERGY_ROW, STATE_NAMES, State
-from .errors import InputError, SolverError
-from .hybrid import HybridRun, HybridSolver, HybridState, apex_segments
-from .integration import PRECISE_TOLERANCES, Integration
-from .model import Model, field_value, with_fields
-from .simulation import simulate, solver_for_model, start_state
-from .status import Status
-from .steady import is_hop
-
-#: Rows of the integrated state that form the section coordinates (q1, q2, q1', I); on the
-#: section the foot is at rest, so q2' = q1'.
-SECTION = (State.Q1, State.Q2, State.Q1_DOT, State.CURRENT)
-_S_Q1_DOT = SECTION.index(State.Q1_DOT)
-#: What a design's steady hop is, by its orbit's status: one wording for every console, CSV,
-#: plot and notebook. For any status but ``stable`` the height is a simulation average.
-ORBIT_OUTCOMES = {Status.STABLE: "stable orbit", Status.UNSTABLE: "unstable orbit",
-                  Status.NOT_CONVERGED: "orbit not converged", Status.NO_FLIGHT: "no flight"}
-_ELECTRICAL, _COPPER = ENERGY_ROW["electrical_in_J"], ENERGY_ROW["copper_loss_J"]
-
-
-@dataclass(frozen=True)
-class Orbit:
-    """A steady hop (or the honest reason there is none).
-
-    Attributes
-    ----------
-    status : Status
-        ``stable`` (a periodic orbit with all Floquet multipliers inside the unit circle),
-        ``unstable`` (an orbit that a hopper would not settle on), ``not converged`` (Newton
-        found no orbit of the periods asked for: typically a period doubling when period 2
-        was not asked for, the simulation's apexes then alternating) or ``no flight``. Only
-        ``stable`` orbits describe the steady state.
-    apex_height_m : float
-        Foot apex height (ground clearance) on the orbit [m], the mean over its hops (ground
-        bounces left out); for any other status, the long-simulation average (``simulate``'s
-        steady-state height) instead.
-    period_s : float
-        Time of one period of the orbit, all its ``hops`` [s] (NaN without an orbit); the hop
-        period is ``period_s / (hops - bounces)``.
-    stance_time_s : float
-        Time on the ground per hop over the orbit's period [s] (NaN without an orbit).
-    electrical_energy_per_hop_J, copper_loss_per_hop_J : float
-        Energy drawn from the supply and lost in the coil's resistance per hop over the
-        orbit's period [J].
-    floquet_multipliers : ndarray of complex
-        Eigenvalues of the Jacobian of the orbit's whole period's return map on the section
-        (empty without an orbit).
-    height_gradient, energy_gradient : dict of str to float
-        d(apex height)/d(field) [m per unit of the field] and d(electrical energy per
-        hop)/d(field) [J per unit] for each requested model field (of the means over the
-        orbit's hops), by the implicit function theorem on the fixed point.
-    apex_state : ndarray
-        ``STATE_NAMES`` at the apex the orbit starts from.
-    iterations : int
-        Newton iterations.
-    wall_time_s : float
-        Time to solve [s].
-    message : str
-        What happened, for people.
-    start : HybridState or None
-        The hybrid state at the orbit's apex: pass it as ``start`` to solve a neighbouring
-        design from here.
-    return_map_jacobian : ndarray or None
-        ``dP/ds`` at the orbit, of its whole period (pass it as ``start_jacobian`` with
-        ``start``).
-    field_jacobian : ndarray or None
-        ``dP/d(field)`` at the orbit, one column per gradient field (the input matrix of the
-        linearised return map, for an apex-to-apex regulator).
-    hops : int
-        Hops in one period: 1, or 2 for a period-2 orbit (a high and a low hop).
-    bounces : int
-        Of those, the ground bounces: apexes below the model's ``min_hop_clearance_m``
-        (:mod:`leap_opt.steady`). The per-hop values (height, stance, energies, gradients)
-        are per hop that clears the ground, ``hops - bounces`` of them a period.
-    """
-
-    status: Status
-    apex_height_m: float
-    period_s: float
-    stance_time_s: float
-    electrical_energy_per_hop_J: float
-    copper_loss_per_hop_J: float
-    floquet_multipliers: np.ndarray
-    height_gradient: dict[str, float]
-    energy_gradient: dict[str, float]
-    apex_state: np.ndarray
-    iterations: int
-    wall_time_s: float
-    message: str
-    start: HybridState | None
-    return_map_jacobian: np.ndarray | None
-    field_jacobian: np.ndarray | None = None
-    hops: int = 1
-    bounces: int = 0
-
-    @property
-    def stable(self) -> bool:
-        """True for a stable orbit (of one hop or of two)."""
-        return self.status == Status.STABLE
-
-    @property
-    def hop_period_s(self) -> float:
-        """Time from one hop that clears the ground to the next [s]: ``period_s`` over the
-        period's ``hops - bounces`` (NaN without a hop)."""
-        flights = self.hops - self.bounces
-        return self.period_s / flights if flights else math.nan
-
-    @property
-    def outcome(self) -> str:
-        """What the steady hop is, in words (:data:`ORBIT_OUTCOMES`): ``stable orbit``,
-        ``unstable orbit``, ``orbit not converged`` or ``no flight``."""
-        return ORBIT_OUTCOMES[self.status]
-
-
-@dataclass
-class _Hop:
-    """One hop of the return map: its run, the integrated state at the next apex, and for a
-    differentiated hop that state's derivatives with respect to ``[s, design fields]``: the
-    section coordinates (of the period's first apex, in a period of hops) and the fields. The
-    derivatives hold the hopper's state's rows, and the energy integrals' only with design
-    fields; the properties read them (None for a hop integrated without them)."""
-
-    run: HybridRun
-    end: np.ndarray
-    end_dx: np.ndarray | None
-
-    @property
-    def s_next(self) -> np.ndarray:
-        """The section coordinates at the next apex."""
-        return self.end[list(SECTION)]
-
-    @property
-    def jac_s(self) -> np.ndarray | None:
-        """dP/ds on the section (4 x 4)."""
-        return None if self.end_dx is None else self.end_dx[list(SECTION), :len(SECTION)]
-
-    @property
-    def jac_p(self) -> np.ndarray | None:
-        """dP/d(design fields) (4 x n_fields)."""
-        return None if self.end_dx is None else self.end_dx[list(SECTION), len(SECTION):]
-
-    @property
-    def height_row(self) -> np.ndarray | None:
-        """d(apex height)/d[s, design fields]."""
-        return None if self.end_dx is None else self.end_dx[State.Q1] - self.end_dx[State.Q2]
-
-    @property
-    def energy_row(self) -> np.ndarray | None:
-        """d(electrical energy integral)/d[s, design fields] (None without design fields)."""
-        if self.end_dx is None or self.end_dx.shape[0] <= _ELECTRICAL:
-            return None
-        return self.end_dx[_ELECTRICAL]
-
-
-def section_directions(n_rows: int, n_columns: int) -> np.ndarray:
-    """The first ``n_rows`` of the integrated state's perturbation at an apex with respect to
-    ``n_columns`` directions: the section coordinates, then (zeros) the design fields."""
-    dx = np.zeros((n_rows, n_columns))
-    for col, row in enumerate(SECTION):
-        dx[row, col] = 1.0
-    dx[State.Q2_DOT, _S_Q1_DOT] = 1.0  # q2' = q1' on the section
-    return dx
-
-
-def _section_state(s: np.ndarray, n_state: int) -> np.ndarray:
-    """The integrated state at an apex with section coordinates ``s`` (energies zero)."""
-    x = np.zeros(n_state)
-    x[list(SECTION)] = s
-    x[State.Q2_DOT] = s[_S_Q1_DOT]  # on the section the foot is at rest
-    return x
-
-
-def _hop(solver: HybridSolver, model: Model, controller: Controller, start: HybridState,
-         max_hop_s: float, field_models: Sequence[tuple[Model, Model, float]] | None,
-         run: HybridRun | None = None, start_dx: np.ndarray | None = None) -> _Hop:
-    """Integrate one hop from an apex (unless its ``run`` is given: one integrated from
-    ``start`` before) and, unless ``field_models`` is None, differentiate it (see the module
-    docstring): with respect to the section coordinates at ``start``, or to those of an
-    earlier apex when ``start_dx`` (``start.x``'s derivatives with respect to them and the
-    fields) is given.
-
-    ``field_models`` holds, per design field, the model with the field raised and lowered and
-    the difference of the two values: the parameter vector of every mode is differentiated
-    with respect to the field by central differences of its (algebraic) packing.
-    """
-    if run is None:  # the events and segments are what a hop is for: no output grid
-        run = solver.run(model, controller, start, max_hop_s, output_interval_s=max_hop_s,
-                         stop_at_apex=True)
-    last = run.segments[-1]
-    if not last.fired or solver.guard_names[last.fired[0]] != "apex":
-        raise NoFlight(f"no foot apex within {max_hop_s:g} s of the last one")
-    if field_models is None:
-        return _Hop(run, last.x1.copy(), None)
-    n_s, n_f = len(SECTION), len(field_models)
-    # perturbation of the integrated state w.r.t. [s (section coordinates), design fields]; of
-    # the energy integrals too only for the design fields' energy gradients (cheaper without)
-    n_rows = solver.n_state if n_f else len(STATE_NAMES)
-    dx = start_dx if start_dx is not None else section_directions(n_rows, n_s + n_f)
-    if any(not seg.fired for seg in run.segments):
-        raise ValueError("orbit sensitivities need a controller without time events")
-    mode = start
-    for seg in run.segments:
-        dp = np.zeros((seg.p.size, n_s + n_f))  # the section coordinates leave p alone
-        for col, (plus, minus, width) in enumerate(field_models, start=n_s):
-            dp[:, col] = (solver.mode_parameters(plus, controller, mode)
-                          - solver.mode_parameters(minus, controller, mode)) / width
-        _, dx = solver.propagate(seg.x0, seg.p, seg.t1 - seg.t0, dx, dp)
-        rhs_minus, g_x, g_p = (a.copy() for a in solver.guard_derivatives(seg.x1, seg.p))
-        rhs_minus, g_x = rhs_minus[:n_rows], g_x[:, :n_rows]
-        guard = seg.fired[0]
-        slope = g_x[guard] @ rhs_minus[:, 0]
-        dt = -(g_x[guard] @ dx + g_p[guard] @ dp) / slope
-        if seg is last:  # onto the section: the next apex comes earlier or later
-            dx = dx + np.outer(rhs_minus[:, 0], dt)
-        else:
-            rhs_plus = solver.guard_derivatives(seg.x1, seg.p_next)[0][:n_rows, 0]
-            dx = dx + np.outer(rhs_minus[:, 0] - rhs_plus, dt)
-        mode = seg.after
-    return _Hop(run, last.x1.copy(), dx)
-
-
-def _period(solver: HybridSolver, model: Model, controller: Controller, start: HybridState,
-            max_hop_s: float, field_models: Sequence[tuple[Model, Model, float]] | None,
-            hops: int, runs: Sequence[HybridRun] | None = None) -> list[_Hop]:
-    """``hops`` hops in a row from an apex (the ``runs`` of an earlier call reused), each
-    differentiated (unless ``field_models`` is None) with respect to the first apex's section
-    coordinates: the last one's ``s_next`` and ``jac_s`` are those of ``P`` applied ``hops``
-    times. The energy integrals run on through the period."""
-    period: list[_Hop] = []
-    dx = None
-    for i in range(hops):
-        hop = _hop(solver, model, controller, start, max_hop_s, field_models,
-                   runs[i] if runs else None, dx)
-        period.append(hop)
-        start, dx = hop.run.final, hop.end_dx
-    return period
-
-
-class NoFlight(Exception):
-    """The foot did not leave the ground (or no apex came) where a hop was expected."""
-
-
-def last_apex_state(solver: HybridSolver, model: Model, controller: Controller,
-                    duration: float) -> HybridState:
-    """The hybrid state at the last foot apex of a short simulation from the initial state
-    (``NoFlight`` if there is none)."""
-    start = solver.initial_state(model, controller, start_state(model))
-    run = solver.run(model, controller, start, duration, output_interval_s=duration)
-    apexes = apex_segments(solver, run)
-    if not apexes:
-        raise NoFlight(f"the foot never left the ground in {duration:g} s")
-    return apexes[-1].after
-
+from ..controllers import BangBang, Controller
+from ..errors import InputError, SolverError
+from ..hybrid import HybridRun, HybridSolver, HybridState
+from ..integration import PRECISE_TOLERANCES, Integration
+from ..model import Model, field_value, with_fields
+from ..simulation import simulate, solver_for_model
+from ..status import Status
+from ..steady import is_hop
+from .hops import NoFlight, _Hop, _period, last_apex_state
+from .result import Orbit
+from .section import section_rows
 
 def _newton(solver: HybridSolver, model: Model, controller: Controller, state: HybridState,
             max_hop_s: float, field_models: Sequence[tuple[Model, Model, float]], tol: float,
@@ -296,11 +32,12 @@ def _newton(solver: HybridSolver, model: Model, controller: Controller, state: H
     here; close to one, the integration's error hides it). Returns the last differentiated
     period's hops, the iterations, whether it converged, why not, and the last residual
     (``max |P(s) - s|``, inf if Newton left the hopping regime)."""
-    s = state.x[list(SECTION)].copy()
+    section = section_rows(solver.system)
+    s = section.coordinates(state.x).copy()
     jacobian = None if jacobian is None else np.array(jacobian)
     previous, period, fresh, stalls = np.inf, None, False, 0
     for iteration in range(1, max_iter + 1):
-        state = HybridState(_section_state(s, solver.n_state), state.contacts, False,
+        state = HybridState(section.state(s, state.x), state.contacts, False,
                             state.branch)
         try:
             period = _period(solver, model, controller, state, max_hop_s,
@@ -326,7 +63,7 @@ def _newton(solver: HybridSolver, model: Model, controller: Controller, state: H
                 jacobian = period[-1].jac_s
             fresh = period[-1].jac_s is not None
             previous = residual
-            s = s + np.linalg.solve(jacobian - np.eye(len(SECTION)), s - period[-1].s_next)
+            s = s + np.linalg.solve(jacobian - np.eye(s.size), s - period[-1].s_next)
             # the next period starts in the discrete state this one ended in
             final = period[-1].run.final
             state = HybridState(state.x, final.contacts, False, final.branch)
@@ -449,10 +186,11 @@ def periodic_orbit(
                      copper_loss_per_hop_J=np.nan,
                      floquet_multipliers=np.linalg.eigvals(unstable[-1].jac_s) if unstable
                      else np.zeros(0), height_gradient={}, energy_gradient={},
-                     apex_state=np.full(len(STATE_NAMES), np.nan), iterations=iterations,
+                     apex_state=np.full(solver.system.n_state, np.nan), iterations=iterations,
                      wall_time_s=time.perf_counter() - started, message=message, start=None,
                      return_map_jacobian=None)
-    last, hops, n_s = period[-1], len(period), len(SECTION)
+    last, hops = period[-1], len(period)
+    n_s = len(last.section.rows)
     # the implicit function theorem on P(s*, p) = s*: ds*/dp = (I - dP/ds)^-1 dP/dp
     ds_dp = np.linalg.solve(np.eye(n_s) - last.jac_s, last.jac_p)
 
@@ -461,23 +199,25 @@ def periodic_orbit(
 
     # the energy integrals ran on through the period; per hop is per apex that clears the
     # ground (a ground bounce is no hop: leap_opt.steady), heights averaged over those
-    heights = np.array([hop.end[State.Q1] - hop.end[State.Q2] for hop in period])
+    heights = np.array([hop.height_m for hop in period])
     cleared = is_hop(heights, model.min_hop_clearance_m)
     flights = int(cleared.sum()) or np.nan  # no hop at all: per-hop values NaN, height 0
     return Orbit(
         status=status, apex_height_m=float(heights[cleared].mean()) if cleared.any() else 0.0,
         period_s=float(sum(hop.run.t_end for hop in period)),
         stance_time_s=float(sum(_stance_time_s(hop.run) for hop in period) / flights),
-        electrical_energy_per_hop_J=float(last.end[_ELECTRICAL] / flights),
-        copper_loss_per_hop_J=float(last.end[_COPPER] / flights),
+        electrical_energy_per_hop_J=float(last.end[last.electrical_row] / flights),
+        copper_loss_per_hop_J=float(
+            last.end[solver.system.integral_index("copper_loss_J")] / flights),
         floquet_multipliers=np.linalg.eigvals(last.jac_s),
         height_gradient=total(sum(hop.height_row for hop, up in zip(period, cleared) if up)
                               / flights),
         energy_gradient={} if last.energy_row is None else total(last.energy_row / flights),
-        apex_state=last.end[:len(STATE_NAMES)].copy(), iterations=iterations,
+        apex_state=last.end[:solver.system.n_state].copy(), iterations=iterations,
         wall_time_s=time.perf_counter() - started, message=attempts[-1][1],
         start=last.run.final, return_map_jacobian=last.jac_s, field_jacobian=last.jac_p,
-        hops=hops, bounces=hops - int(cleared.sum()))
+        hops=hops, bounces=hops - int(cleared.sum()), section=last.section,
+        height_on_section=last.section.on_section(last.height_x))
 
 
 #: A Newton search that stalls within this many times its tolerance is retried (a stall is no
