@@ -130,18 +130,16 @@ def run_inputs(problem: Any, model: Any, overrides: Sequence[str]) -> dict[str, 
     """The ``inputs`` of a problem command's manifest: the files (:func:`recorded_path`), the
     ``--set`` overrides, the resolved model and problem (a :class:`~leap_opt.model.Model` and
     a :class:`~leap_opt.schema.ProblemFile`)."""
-    from .schema import to_dict
     return {"problem_file": recorded_path(problem.source),
             "model_file": recorded_path(model.source), "overrides": list(overrides),
-            "model": model.to_dict(), "problem": to_dict(problem)}
+            "model": model.to_dict(), "problem": problem.to_dict()}
 
 
 def solver_record(integration: Any, **statistics: Any) -> dict[str, Any]:
     """The ``solver`` of a manifest (and of ``--json``): the settings an
     :class:`~leap_opt.integration.Integration` ran with, its engine and tolerances resolved
     (:func:`~leap_opt.integration.prepared`), then the command's ``statistics``."""
-    from .schema import to_dict
-    settings = to_dict(integration)
+    settings = integration.to_dict()
     shadowed = sorted(set(settings) & set(statistics))
     if shadowed:
         raise ValueError(f"statistics {', '.join(shadowed)} would hide the integration's")

@@ -22,7 +22,6 @@ from matplotlib.ticker import MaxNLocator
 from .dynamics import MODE_NAMES, PHYSICAL_NAMES
 from .model import split_unit
 from .orbit import ORBIT_OUTCOMES
-from .sweep import PERIOD_2_METHOD
 from .status import Status, status_text
 
 if TYPE_CHECKING:  # the results' modules are the commands' to import, not the figures'
@@ -186,7 +185,7 @@ def _plot_curves(result: SweepResult, fig: Figure, ax: Axes) -> None:
         x = np.array([p.values[0] for p in points])
         h = np.array([p.height_m for p in points])
         line = ax.plot(x, 1000 * h, ".-", ms=3, color=colour)[0]
-        twos = [p for p in points if p.method == PERIOD_2_METHOD]
+        twos = [p for p in points if p.period_2]
         if twos:
             ax.plot([p.values[0] for p in twos], [1000 * p.height_m for p in twos], "D", ms=3.5,
                     mfc="white", color=colour)
@@ -204,7 +203,7 @@ def _plot_curves(result: SweepResult, fig: Figure, ax: Axes) -> None:
         else:
             entries.append((line, f"{label}\nno point succeeded" if label
                             else "no point succeeded"))
-    if any(p.method == PERIOD_2_METHOD for p in result.points):
+    if any(p.period_2 for p in result.points):
         entries.append((Line2D([], [], ls="none", marker="D", ms=3.5, mfc="white", color="0.3"),
                         "period-2 orbits: the mean\nof a high and a low hop"))
     if any(p.status != "ok" for p in result.points):

@@ -117,6 +117,10 @@ class Config:
         for f in dataclasses.fields(self):  # type: ignore[arg-type]
             _check_constraints(getattr(self, f.name), f.metadata, f.name)
 
+    def to_dict(self) -> dict[str, Any]:
+        """The object in the file schema (:func:`to_dict`): what its file would hold."""
+        return to_dict(self)
+
 
 @dataclasses.dataclass(frozen=True)
 class ProblemFile(Config):

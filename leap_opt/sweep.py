@@ -370,6 +370,12 @@ class SweepPoint:
     method: str
     wall_time_s: float
 
+    @property
+    def period_2(self) -> bool:
+        """Whether its steady hop is a period-2 orbit (:data:`PERIOD_2_METHOD`): a high and a
+        low hop."""
+        return self.method == PERIOD_2_METHOD
+
 
 @dataclass(frozen=True)
 class SweepResult:
