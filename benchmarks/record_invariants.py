@@ -7,9 +7,11 @@ Usage::
 Runs the cases of ``tests/test_invariants.py`` (its ``GROUPS``: simulate, orbit, sweep, codesign,
 optimal_hop, comparison, calibration) with the code of this checkout and writes
 ``tests/data/invariants/<group>.json``: sorted keys, floats as ``repr`` gives them, the values
-under the engine that ran (``engines.<engine>.values``) with the commit (``git rev-parse
-HEAD``), the date and the Python they were recorded with. Another engine's values in an
-existing file are kept. The compiled engine needs Python >= 3.12 (or ``$SUNDIALS_DIR``).
+under the engine that ran and the environment (``engines.<engine>.<environment>.values``: the
+Python and library versions the last digits depend on), with the commit (``git rev-parse
+HEAD``), the date and the Python they were recorded with. Another engine's or environment's
+values in an existing file are kept. The compiled engine needs Python >= 3.12 (or
+``$SUNDIALS_DIR``).
 
 Run it deliberately, never from the tests, and only where a number is *meant* to change (say
 so in the commit): the files are what proves that a rewrite changed no number
@@ -74,7 +76,7 @@ def record(group: str, engine: str) -> Path:
     data = json.loads(path.read_text()) if path.exists() else {"group": group, "engines": {}}
     started = time.perf_counter()
     values = invariants.plain(invariants.GROUPS[group][0](engine))
-    data["engines"][engine] = {
+    data["engines"].setdefault(engine, {})[invariants.environment(engine)] = {
         "commit": commit(), "recorded": datetime.date.today().isoformat(),
         "python": platform.python_version(), "values": values}
     path.parent.mkdir(parents=True, exist_ok=True)
