@@ -30,7 +30,8 @@ import numpy as np
 import pytest
 from conftest import MODELS, PROBLEMS, require_compiled_engine
 
-from leap_opt import Integration, load_model, simulate
+from leap_opt import Integration, SimulationResult, load_model, simulate
+from leap_opt.controllers import Controller
 from leap_opt.dynamics import STATE_NAMES
 from leap_opt.model import Model, with_fields
 from leap_opt.orbit import periodic_orbit
@@ -99,7 +100,7 @@ def shipped_models() -> dict[str, Model]:
             "hardware": load_model(MODELS / "leap_hardware.yaml")}
 
 
-def run_numbers(run) -> dict[str, Any]:
+def run_numbers(run: SimulationResult) -> dict[str, Any]:
     """What a simulation is held to: the steady values, the hop count and bounces, every event
     (kind, time, value), the final state and the energy books."""
     return {"engine": run.solver.engine, "method": run.solver.method,
@@ -115,7 +116,7 @@ def run_numbers(run) -> dict[str, Any]:
             "energy_J": run.energy.to_dict()}
 
 
-def registry_controller(name: str, model: Model):
+def registry_controller(name: str, model: Model) -> tuple[Controller, tuple[float, float]]:
     """The controller ``name`` as ``compare-controllers`` designs it (the default comparison
     problem's sample rate and sensors) and the tolerances it runs at there."""
     from leap_opt.comparison import load_comparison_problem
