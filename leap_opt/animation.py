@@ -28,7 +28,7 @@ from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 from matplotlib.patches import Polygon, Rectangle
 
-from .simulation import contact_phase
+from .steady import contact_phase
 
 if TYPE_CHECKING:
     from .simulation import SimulationResult
@@ -196,7 +196,7 @@ class _Hopper:
 
 def _readout(time_s: float, phase: str, foot_mm: float, torso_mm: float,
              current_A: float) -> str:
-    """A frame's numbers: time [s], phase (:func:`~leap_opt.simulation.contact_phase`), foot
+    """A frame's numbers: time [s], phase (:func:`~leap_opt.steady.contact_phase`), foot
     and torso heights [mm], coil current [A]."""
     return (f"t = {time_s:6.3f} s   {phase}\n"
             f"foot q1 - q2 = {foot_mm:6.1f} mm\ntorso q1     = {torso_mm:6.1f} mm\n"

@@ -21,8 +21,7 @@ from matplotlib.ticker import MaxNLocator
 
 from .dynamics import MODE_NAMES, PHYSICAL_NAMES
 from .model import split_unit
-from .orbit import ORBIT_OUTCOMES
-from .status import Status, status_text
+from .status import ORBIT_OUTCOMES, Status, status_text
 
 if TYPE_CHECKING:  # the results' modules are the commands' to import, not the figures'
     from .calibration import Calibration

@@ -24,7 +24,7 @@ from .hybrid import Event, HybridSolver, Lift
 from .integration import SIMULATION_TOLERANCES, Integration, solver_for
 from .io import RunFolder, chosen_frame
 from .model import Model
-from .steady import is_hop, steady_hops, whole_periods
+from .steady import contact_phase, is_hop, steady_hops, whole_periods
 
 if TYPE_CHECKING:  # matplotlib and pandas are imported where they are used
     import pandas as pd
@@ -190,18 +190,6 @@ class Signals(Mapping[str, np.ndarray]):
         return f"Signals({', '.join(self)})"
 
 
-def contact_phase(ground_contact: np.ndarray, foot_height_m: np.ndarray) -> np.ndarray:
-    """The phase of each point of a run, from its ground-contact flag and foot height [m].
-
-    ``stance`` where the ground holds the foot; ``release`` where the contact has ended but the
-    foot is still below the ground's rest level (it rises faster than the compliant ground
-    relaxes behind it: for a few ms after each lift-off, down to about -2 mm on the shipped
-    model); ``flight`` above the ground.
-    """
-    return np.where(np.asarray(ground_contact) > 0.5, "stance",
-                    np.where(np.asarray(foot_height_m) < 0, "release", "flight")).astype(object)
-
-
 @dataclass(frozen=True)
 class SimulationResult:
     """A simulated run of the hopper.
@@ -251,7 +239,7 @@ class SimulationResult:
         object.__setattr__(self, "apex_heights_m", heights)
 
     def mode_labels(self) -> list[str]:
-        """Per recorded point: :func:`contact_phase` (``stance``, ``release`` or ``flight``),
+        """Per recorded point: :func:`~leap_opt.steady.contact_phase` (``stance``, ``release`` or ``flight``),
         plus ``+max_stop``/``+min_stop``."""
         base = contact_phase(self.signals["ground_contact"], self.states[:, 0] - self.states[:, 1])
         base = base + np.where(self.signals["max_stop_contact"] > 0.5, "+max_stop", "")
@@ -471,4 +459,4 @@ def simulate(
 
 
 __all__ = ["Event", "EnergyAudit", "Lift", "Signals", "SimulationResult", "SolverStats",
-           "contact_phase", "simulate", "solver_for_model", "start_state", "STATE_NAMES"]
+           "simulate", "solver_for_model", "start_state", "STATE_NAMES"]

@@ -48,9 +48,15 @@ class Status(StrEnum):
         return self not in (Status.INFEASIBLE, Status.FAILED)
 
 
+#: What a design's steady hop is, by its orbit's status: one wording for every console, CSV,
+#: plot and notebook. For any status but ``stable`` the height is a simulation average.
+ORBIT_OUTCOMES = {Status.STABLE: "stable orbit", Status.UNSTABLE: "unstable orbit",
+                  Status.NOT_CONVERGED: "orbit not converged", Status.NO_FLIGHT: "no flight"}
+
+
 def status_text(status: Status, message: str) -> str:
     """``status: message`` (or the status alone), for one-line reports."""
     return f"{status}: {message}" if message else str(status)
 
 
-__all__ = ["Status", "status_text"]
+__all__ = ["ORBIT_OUTCOMES", "Status", "status_text"]

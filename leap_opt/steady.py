@@ -77,4 +77,17 @@ def whole_periods(indices: np.ndarray, period: int, *, intervals: bool = False) 
     return indices[count % period:] if count > 0 else indices
 
 
-__all__ = ["MIN_HOP_CLEARANCE_M", "hop_period", "is_hop", "steady_hops", "whole_periods"]
+def contact_phase(ground_contact: np.ndarray, foot_height_m: np.ndarray) -> np.ndarray:
+    """The phase of each point of a run, from its ground-contact flag and foot height [m].
+
+    ``stance`` where the ground holds the foot; ``release`` where the contact has ended but the
+    foot is still below the ground's rest level (it rises faster than the compliant ground
+    relaxes behind it: for a few ms after each lift-off, down to about -2 mm on the shipped
+    model); ``flight`` above the ground.
+    """
+    return np.where(np.asarray(ground_contact) > 0.5, "stance",
+                    np.where(np.asarray(foot_height_m) < 0, "release", "flight")).astype(object)
+
+
+__all__ = ["MIN_HOP_CLEARANCE_M", "contact_phase", "hop_period", "is_hop", "steady_hops",
+           "whole_periods"]

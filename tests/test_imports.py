@@ -130,29 +130,11 @@ def shortest_loop(graph: dict[str, set[str]], component: list[str]) -> list[str]
     raise ValueError(f"{start} is in no loop of {component}")
 
 
-#: The imports that still close a loop, each cut by a move in a module this test's change left
-#: to its owner: remove an entry with the move (the test fails while it stays past its use).
-KNOWN_LOOP_EDGES = {
-    # ORBIT_OUTCOMES, words by Status, to leap_opt.status (plots reads them for a legend;
-    # simulation draws with plots)
-    ("leap_opt.plots", "leap_opt.orbit"),
-    # contact_phase, a function of the contact flag and foot height, below simulation (which
-    # animates with animation)
-    ("leap_opt.animation", "leap_opt.simulation"),
-}
-
-
 def test_no_module_imports_itself_through_others():
     graph = import_graph()
-    cut = {name: {t for t in targets if (name, t) not in KNOWN_LOOP_EDGES}
-           for name, targets in graph.items()}
-    found = cycles(cut)
+    found = cycles(graph)
     assert not found, "import loops: " + "; ".join(
-        f"{{{', '.join(c)}}}, e.g. {' -> '.join(shortest_loop(cut, c))}" for c in found)
-    looped = {module for component in cycles(graph) for module in component}
-    stale = [edge for edge in KNOWN_LOOP_EDGES if not (edge[1] in graph[edge[0]]
-                                                       and set(edge) <= looped)]
-    assert not stale, f"no longer closing a loop (remove from KNOWN_LOOP_EDGES): {stale}"
+        f"{{{', '.join(c)}}}, e.g. {' -> '.join(shortest_loop(graph, c))}" for c in found)
 
 
 def test_the_graph_sees_imports_in_functions_but_not_for_type_checking():

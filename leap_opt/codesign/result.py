@@ -11,8 +11,7 @@ from typing import TYPE_CHECKING, Any, overload
 from ..integration import Integration
 from ..io import RunFolder, chosen_frame
 from ..model import Model, split_unit
-from ..orbit import ORBIT_OUTCOMES
-from ..status import Status, status_text
+from ..status import ORBIT_OUTCOMES, Status, status_text
 from .problem import CodesignProblem
 if TYPE_CHECKING:  # pandas is imported where it is used
     import pandas as pd

@@ -21,7 +21,8 @@ still gets a number.
 """
 
 from .hops import NoFlight, last_apex_state
-from .result import ORBIT_OUTCOMES, Orbit
+from ..status import ORBIT_OUTCOMES
+from .result import Orbit
 from .search import RETRY_TIGHTENING, STALL_RETRY_FACTOR, periodic_orbit
 from .section import SECTION_NAME, SectionRows, saltation, section_rows
 

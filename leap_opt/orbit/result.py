@@ -8,14 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..hybrid import HybridState
-from ..status import Status
+from ..status import ORBIT_OUTCOMES, Status
 from .section import SectionRows
-
-#: What a design's steady hop is, by its orbit's status: one wording for every console, CSV,
-#: plot and notebook. For any status but ``stable`` the height is a simulation average.
-ORBIT_OUTCOMES = {Status.STABLE: "stable orbit", Status.UNSTABLE: "unstable orbit",
-                  Status.NOT_CONVERGED: "orbit not converged", Status.NO_FLIGHT: "no flight"}
-
 
 @dataclass(frozen=True)
 class Orbit:
