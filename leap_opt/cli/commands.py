@@ -16,7 +16,7 @@ from ..io import StudyFolder, recorded_path, run_inputs, solver_record
 from ..model import DAMPING_FIELDS, load_model, load_problem_model
 from ..ocp import INTEGRATORS as OCP_INTEGRATORS
 from ..ocp import OBJECTIVES as OCP_OBJECTIVES
-from ..ocp import load_optimal_hop_problem, optimal_hop
+from ..ocp import Intervals, load_optimal_hop_problem, optimal_hop
 from ..pool import default_workers, require_dask
 from ..registry import (CODESIGN_LAWS, CONTROLLER_NAMES, CONTROLLERS, controller_entry,
                         controllers_help)
@@ -242,12 +242,6 @@ CODESIGN = Command(
     add_arguments=_codesign_arguments, load=_load_codesign, run=_run_codesign)
 
 
-
-def _shipped_intervals() -> int:
-    """The shipped optimal-hop problem's intervals in total (stance actuation only)."""
-    intervals = load_optimal_hop_problem()[0].intervals
-    return intervals.stance + intervals.flight_up
-
 def _optimize_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of ``optimize``: the problem's optimal-control settings and the
     hybrid simulator's."""
@@ -260,8 +254,8 @@ def _optimize_arguments(parser: argparse.ArgumentParser) -> None:
                         "bang-bang orbit's)")
     parser.add_argument("--intervals", type=positive_int, default=None, metavar="N",
                         help="shooting intervals in total, shared among the phases as in the "
-                        "problem (default: the problem's; the shipped problem's "
-                        f"{_shipped_intervals()})")
+                        "problem (default: the problem's, else "
+                        f"{Intervals().stance + Intervals().flight_up})")
     parser.add_argument("--flight-actuation", action="store_true",
                         help="let the voltage act in flight too (default: stance only)")
     parser.add_argument("--integrator", choices=OCP_INTEGRATORS, default=None,
