@@ -291,7 +291,8 @@ class HybridSolver:
         controller's initial branch, no apex awaited."""
         branch = controller.initial_branch(model, x)
         free = HybridState(x, (False, False, False), False, branch)
-        margins = -self.at_points(x, x, self.mode_parameters(model, controller, free))[1][:self.n_mode_guards, 0]
+        guards = self.at_points(x, x, self.mode_parameters(model, controller, free))[1]
+        margins = -guards[:self.n_mode_guards, 0]
         return HybridState(x, tuple(bool(m > FIRE_TOL) for m in margins), False, branch)
 
     @cached_property

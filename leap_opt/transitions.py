@@ -165,12 +165,12 @@ class Transitions:
         def kind(name: str, item: str) -> int:
             return index(EVENT_KINDS, name, "event kind", item)
 
-        def flag(name: str, item: str) -> int:
-            return system.parameter_index(system.flags[index(system.flags, name, "mode flag",
-                                                              item)])
-
         #: the mode flags' rows in ``p``
         self.flag_rows = {name: system.parameter_index(name) for name in system.flags}
+
+        def flag(name: str, item: str) -> int:
+            index(system.flags, name, "mode flag", item)
+            return self.flag_rows[name]
         signals, reset_names = system.outputs, tuple(system.resets)
         self.guard_rule = [PYTHON_GUARD] * len(self.guard_names)
         self.flags: list[int | None] = []
