@@ -15,6 +15,12 @@ output is integrated exactly. A branch changes
 The guards may depend on the branch only through :meth:`Controller.parameters`, never on the
 controller instance, so one built integrator serves every instance of a controller class.
 
+A controller reads the hopper's states by name: its guards take the hybrid system's
+declaration (:class:`~leap_opt.system.HybridSystem`), and its callbacks receive the states it
+names in ``reads``, in that order (the whole integrated state if it names none). The paper's
+law reads the stroke ``q2_m`` and its rate ``q2_dot_m_s``: any hopper whose system names its
+coil's stroke so can hop with it.
+
 Two optional class attributes let the compiled engine (:mod:`leap_opt.engines.compiled`) stay
 in C: ``hopper_events``, the hopper events a controller hears (a ``frozenset`` of
 ``touchdown``, ``lift-off`` and ``apex``; all of them when it does not say), and ``law``, a
@@ -28,16 +34,20 @@ from __future__ import annotations
 import math
 from collections.abc import Hashable, Sequence
 from dataclasses import dataclass
-from typing import ClassVar, Protocol
+from typing import TYPE_CHECKING, ClassVar, Protocol
 
 import casadi as ca
 import numpy as np
 
-from .dynamics import STATE_NAMES, State
 from .model import Model
 from .transitions import BranchSwitch, SwitchingLaw
 
+if TYPE_CHECKING:
+    from .system import HybridSystem
+
 OFF, COMPRESS, EXTEND = 0, -1, 1
+#: What the paper's law reads: the coil's stroke [m] and its rate [m/s], by their names.
+STROKE = ("q2_m", "q2_dot_m_s")
 
 
 class Controller(Protocol):
@@ -49,15 +59,19 @@ class Controller(Protocol):
     parameters_size: ClassVar[int]
     #: One name per guard returned by :meth:`guards`.
     guard_names: ClassVar[tuple[str, ...]]
+    #: The states (names) the callbacks receive as ``x``, in this order; None (or absent):
+    #: the whole integrated state.
+    reads: ClassVar[tuple[str, ...] | None]
 
-    def guards(self, x: ca.SX, p: ca.SX) -> ca.SX:
-        """Zero-crossing functions of the state ``x`` and the controller parameters ``p``."""
+    def guards(self, system: HybridSystem, p: ca.SX) -> ca.SX:
+        """Zero-crossing functions of the system's state and the controller parameters
+        ``p``."""
 
     def initial_branch(self, model: Model, x: np.ndarray) -> Hashable:
-        """The branch at the initial state."""
+        """The branch at the initial state (``x``: what it reads of it)."""
 
     def after_event(self, index: int, x: np.ndarray, branch: Hashable) -> Hashable:
-        """The branch after guard ``index`` crossed at state ``x``."""
+        """The branch after guard ``index`` crossed at state ``x`` (what it reads of it)."""
 
     def next_time_event(self, branch: Hashable) -> float:
         """Simulation time [s] at which ``branch`` ends by the clock (``math.inf`` if never)."""
@@ -93,6 +107,36 @@ class StateEventController:
                            branch: Hashable) -> Hashable:
         """The branch is kept."""
         return branch
+
+
+@dataclass(frozen=True)
+class Passive(StateEventController):
+    """No control: the input held at zero (a passive hopper, or a system without an input)."""
+
+    name: ClassVar[str] = "passive"
+    parameters_size: ClassVar[int] = 0
+    guard_names: ClassVar[tuple[str, ...]] = ()
+    reads: ClassVar[tuple[str, ...]] = ()
+
+    def guards(self, system: HybridSystem, p: ca.SX) -> ca.SX:
+        """None."""
+        return ca.SX(0, 1)
+
+    def initial_branch(self, model: Model, x: np.ndarray) -> int:
+        """The one branch."""
+        return 0
+
+    def after_event(self, index: int, x: np.ndarray, branch: int) -> int:
+        """Unreachable (no guards)."""
+        return branch
+
+    def voltage(self, model: Model, branch: int) -> float:
+        """Zero [V]."""
+        return 0.0
+
+    def parameters(self, model: Model, branch: int) -> tuple[float, ...]:
+        """None."""
+        return ()
 
 
 def bang_bang_branch(model: Model, q2_m: float, rate_m_s: float) -> int:
@@ -133,23 +177,25 @@ class BangBang(StateEventController):
     law: ClassVar[SwitchingLaw] = BANG_BANG_LAW
     #: deaf to the hopper's events (:class:`StateEventController`)
     hopper_events: ClassVar[frozenset[str]] = frozenset()
+    #: the stroke [m] and its rate [m/s]
+    reads: ClassVar[tuple[str, ...]] = STROKE
 
-    def guards(self, x: ca.SX, p: ca.SX) -> ca.SX:
+    def guards(self, system: HybridSystem, p: ca.SX) -> ca.SX:
         """[threshold guard, stroke-rate guard]; ``p = [q2_thresh, branch]``."""
-        q2, v2 = x[State.Q2], x[State.Q2_DOT]
+        q2, v2 = (system.x[system.state_index(name)] for name in self.reads)
         threshold, branch = p[0], p[1]
         off = ca.fabs(branch) < 0.5
         return ca.vertcat(ca.if_else(off, q2 - threshold, threshold - q2),
                           ca.if_else(off, 1.0, branch * v2))
 
     def initial_branch(self, model: Model, x: np.ndarray) -> int:
-        """Eq (6) evaluated at the state ``x``."""
-        return bang_bang_branch(model, float(x[State.Q2]), float(x[State.Q2_DOT]))
+        """Eq (6) evaluated at the stroke and its rate ``x``."""
+        return bang_bang_branch(model, float(x[0]), float(x[1]))
 
     def after_event(self, index: int, x: np.ndarray, branch: int) -> int:
         """The branch after guard ``index`` (0 threshold, 1 stroke reversal) crossed at ``x``,
         by :data:`BANG_BANG_LAW`."""
-        return self.law.next_branch(self.guard_names[index], x, branch, STATE_NAMES)
+        return self.law.next_branch(self.guard_names[index], x, branch, self.reads)
 
     def voltage(self, model: Model, branch: int) -> float:
         """Coil voltage [V] of a branch."""
@@ -184,6 +230,7 @@ class VoltageProfile:
     name: ClassVar[str] = "profile"
     parameters_size: ClassVar[int] = 0
     guard_names: ClassVar[tuple[str, ...]] = ()
+    reads: ClassVar[tuple[str, ...]] = ()
     durations_s: tuple[tuple[float, ...], ...]
     voltages_V: tuple[tuple[float, ...], ...]
 
@@ -202,7 +249,7 @@ class VoltageProfile:
         return cls(tuple(tuple(max(0.0, float(x)) for x in d) for d in durations_s),
                    tuple(tuple(map(float, v)) for v in voltages_V))
 
-    def guards(self, x: ca.SX, p: ca.SX) -> ca.SX:
+    def guards(self, system: HybridSystem, p: ca.SX) -> ca.SX:
         """None: the profile switches by the clock and on the hopper's events."""
         return ca.SX(0, 1)
 

@@ -4,10 +4,11 @@ State ``x = [q1, q2, q1', q2', I]``: torso height [m], stroke [m], their rates [
 current [A]. Foot height ``y = q1 - q2``. All model values enter as *parameters* ``p`` (nothing is
 baked into the expressions), so one built integrator serves any stiffness, damping or mass.
 
-The hybrid system's discrete state is a :class:`Mode`: which of the three contacts (ground, the
-extended stop ``q2 = max``, the bottom stop ``q2 = min``) is active, the voltage applied, whether
-the next foot apex is still to be recorded, and the controller's own parameters. Within one mode
-the right-hand side is smooth; the mode changes at located zero crossings of :attr:`guards`.
+The hybrid system's mode is which of the three contacts (ground, the extended stop
+``q2 = max``, the bottom stop ``q2 = min``) is active, whether the next foot apex is still to be
+recorded (the mode flags), the voltage applied and the controller's own parameters, all
+entries of ``p``. Within one mode the right-hand side is smooth; the mode changes at located
+zero crossings of :attr:`HopperDynamics.guards`.
 
 Sign conventions and the paper's erratum
 -----------------------------------------
@@ -49,6 +50,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from .hopper import Hopper, register
 from .model import Model, field_value
 from .system import AlgebraicForm, Guard, HybridSystem, Section
 from .transitions import GuardRule
@@ -110,37 +112,6 @@ LEAP_FLAGS = ("ground_contact", "max_stop_contact", "min_stop_contact", "apex_ar
 LEAP_RESETS: dict[str, Callable[[HopperDynamics], ca.SX]] = {}
 
 
-
-
-@dataclass(frozen=True)
-class Mode:
-    """Discrete state of the hybrid system.
-
-    Attributes
-    ----------
-    ground_contact, max_stop_contact, min_stop_contact : bool
-        Which contact laws are active.
-    voltage_V : float
-        Coil voltage held over the mode [V].
-    apex_armed : bool
-        True after a lift-off until the foot apex has been recorded.
-    controller : tuple of float
-        The controller's parameters in the guard expressions (for the bang-bang law: the
-        flight threshold [m] and the branch, -1 compress / 0 off / +1 extend).
-    """
-
-    ground_contact: bool
-    max_stop_contact: bool
-    min_stop_contact: bool
-    voltage_V: float
-    apex_armed: bool
-    controller: tuple[float, ...]
-
-    def values(self) -> list[float]:
-        """The mode part of the parameter vector."""
-        return [float(self.ground_contact), float(self.max_stop_contact),
-                float(self.min_stop_contact), self.voltage_V, float(self.apex_armed),
-                *self.controller]
 
 
 #: The model field behind each entry of ``PHYSICAL_NAMES`` (``b`` is derived from the spring,
@@ -207,6 +178,10 @@ class ModelShape:
         ``n_controller`` controller slots (built once per process)."""
         return _system(self, n_controller)
 
+    def parameters(self, model: Model) -> np.ndarray:
+        """``model``'s entries of the parameter vector (:func:`physical_parameters`)."""
+        return physical_parameters(model)
+
 
 @lru_cache(maxsize=32)
 def _system(shape: ModelShape, n_controller: int) -> HybridSystem:
@@ -224,6 +199,14 @@ def model_shape(model: Model, gradient_fields: tuple[str, ...] | list[str] = ())
     friction = (any(field_value(model, path) for path in FRICTION_FORCE_FIELDS)
                 or any(path.startswith("friction.") for path in gradient_fields))
     return ModelShape(len(model.coil.force_constant_profile), friction)
+
+
+def start_state(model: Model) -> np.ndarray:
+    """The integrated state at the model's initial conditions: torso height and stroke, all
+    rates, the current and the energy integrals zero."""
+    x = np.zeros(len(STATE_NAMES) + len(QUAD_NAMES))
+    x[:2] = model.initial.torso_height_m, model.initial.stroke_m
+    return x
 
 
 def contact_force(kg: ca.SX, vmax: ca.SX, d: ca.SX, d_rate: ca.SX) -> ca.SX:
@@ -461,7 +444,8 @@ class HopperDynamics:
             name="LEAP hopper", state_names=STATE_NAMES, x=self.x, integral_names=QUAD_NAMES,
             integrals=self.energy, parameter_names=self.parameter_names, p=self.p,
             flow=self.ode, integrands=self.quad, guards=self.guards(),
-            controller_slots=self.controller_slots, stored_energies=stored,
+            controller_slots=self.controller_slots,
+            model_slots=slice(0, len(PHYSICAL_NAMES) + self.n_profile), stored_energies=stored,
             energy_sources=("electrical_in_J", "emf_mismatch_J"), outputs=self.outputs(),
             height="foot_height_m", flags=LEAP_FLAGS, rules=LEAP_RULES,
             resets={name: make(self) for name, make in LEAP_RESETS.items()},
@@ -469,4 +453,9 @@ class HopperDynamics:
                                       {"q2_dot_m_s": "q1_dot_m_s"})},
             algebraic=AlgebraicForm(dae["z"], dae["ode"], dae["alg"],
                                     ca.vertcat(*self.accelerations)),
-            labels={"emf_mismatch_J": "Kf - Kb mismatch", "contact_loss_J": "contacts"})
+            labels={"emf_mismatch_J": "Kf - Kb mismatch", "contact_loss_J": "contacts"},
+            input="voltage_V", release_speed="release_speed", lifted=("q1_m",))
+
+
+#: The LEAP vertical hopper as a kind of hopper (:mod:`leap_opt.hopper`).
+LEAP = register(Hopper("LEAP vertical hopper", Model, model_shape, start_state))

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Hashable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import Any, Callable, NamedTuple
 
@@ -28,8 +28,7 @@ import casadi as ca
 import numpy as np
 
 from .controllers import Controller
-from .dynamics import Mode, ModelShape, State, physical_parameters
-from .model import Model
+from .hopper import Shape
 from .transitions import HOPPER_EVENTS, Transitions
 #: A guard fires below ``-FIRE_TOL``: round-off on an idle guard is not a crossing.
 FIRE_TOL = 1e-12
@@ -79,16 +78,21 @@ class Lift:
 
 @dataclass(frozen=True)
 class HybridState:
-    """Continuous and discrete state of the hopper at one instant.
+    """Continuous and discrete state of a hybrid system at one instant.
 
-    ``x`` is the integrated state (``STATE_NAMES`` then the energy integrals), ``contacts`` the
-    active contacts (the system's contact flags), ``armed`` whether a foot apex is awaited, ``branch``
-    the controller's branch.
+    Attributes
+    ----------
+    x : ndarray
+        The integrated state (the system's states, then its integrals).
+    flags : tuple of bool
+        The mode flags, in the order of the system's ``flags`` (the LEAP hopper's: its three
+        contacts, then whether a foot apex is awaited).
+    branch : Hashable
+        The controller's branch.
     """
 
     x: np.ndarray
-    contacts: tuple[bool, bool, bool]
-    armed: bool
+    flags: tuple[bool, ...]
     branch: Hashable
 
 
@@ -158,17 +162,6 @@ class HybridRun:
         return self.make_segments()
 
 
-def mode_parameters(model: Model, controller: Controller, state: HybridState,
-                    release_speed: float, physical: np.ndarray | None = None) -> np.ndarray:
-    """The integrator's parameter vector for ``model`` in the mode of ``state``
-    (``physical``: ``physical_parameters(model)``, if already at hand)."""
-    mode = Mode(*state.contacts, controller.voltage(model, state.branch), state.armed,
-                controller.parameters(model, state.branch))
-    if physical is None:
-        physical = physical_parameters(model)
-    return np.concatenate([physical, mode.values(), [release_speed]])
-
-
 class _Buffered:
     """Evaluate a CasADi Function in place on preallocated NumPy arrays.
 
@@ -204,29 +197,34 @@ class _Buffered:
 class _PendingLift:
     """A :class:`Lift` not yet applied, and the work it did once it was."""
 
-    def __init__(self, model: Model, lift: Lift | None) -> None:
-        self.lift = lift
-        self.weight_N = (model.torso_mass_kg + model.foot_mass_kg) * model.gravity_m_s2
+    def __init__(self, solver: HybridSolver, lift: Lift | None) -> None:
+        self.solver, self.lift = solver, lift
         self.work_J = 0.0
 
     def due(self, t: float) -> bool:
         """Whether an apex at ``t`` is the one to lift at."""
         return self.lift is not None and t >= self.lift.after_s
 
-    def apply(self, t: float, x: np.ndarray, events: list[Event]) -> np.ndarray:
-        """The state lifted at the apex ``t`` (a copy), with its event recorded."""
-        raised = self.lift.height_m - (x[State.Q1] - x[State.Q2])
-        x = x.copy()
-        x[State.Q1] += raised
-        self.work_J += self.weight_N * raised
+    def apply(self, t: float, x: np.ndarray, p: np.ndarray, events: list[Event]) -> np.ndarray:
+        """The state lifted at the apex ``t`` (a copy; mode ``p``), with its event recorded:
+        the system's lifted states rise until its height is the lift's; the work is the
+        stored energy gained."""
+        solver = self.solver
+        raised = self.lift.height_m - float(solver.height_derivatives(x, p)[0][0, 0])
+        lifted = x.copy()
+        lifted[solver.lifted_rows] += raised
+        before, after = solver.stored_energy(np.column_stack([x, lifted]),
+                                              np.column_stack([p, p]))[0].sum(axis=0)
+        self.work_J += after - before
         events.append(Event(float(t), "lift", self.lift.height_m))
         self.lift = None
-        return x
+        return lifted
 
 
 class HybridSolver:
     """An engine's solver for one :class:`~leap_opt.integration.Integration`, model shape
-    (:class:`~leap_opt.dynamics.ModelShape`) and controller class (the guards depend on the
+    (:class:`~leap_opt.hopper.Shape`: the LEAP hopper's is a
+    :class:`~leap_opt.dynamics.ModelShape`) and controller class (the guards depend on the
     branch only through the controller's parameters, so one solver serves every instance of
     the class).
 
@@ -237,8 +235,8 @@ class HybridSolver:
     #: The engine's name in results and manifests.
     engine: str = ""
 
-    def __init__(self, settings: Any, shape: ModelShape, controller_class: type) -> None:
-        self.settings = settings
+    def __init__(self, settings: Any, shape: Shape, controller_class: type) -> None:
+        self.settings, self.shape = settings, shape
         # object.__new__ skips the fields the guards do not use (see leap_opt.controllers)
         self.controller_class = controller_class
         controller = object.__new__(controller_class)
@@ -250,8 +248,12 @@ class HybridSolver:
         self.guard_names = self.transitions.guard_names
         #: the system's mode guards, before the controller's
         self.n_mode_guards = sum(not g.observer for g in system.guards)
-        self.guards = system.guard_vector(controller.guards(system.x,
+        self.guards = system.guard_vector(controller.guards(system,
                                                             system.controller_parameters))
+        #: the rows of the states the controller reads (None: it reads all of ``x``)
+        reads = getattr(controller_class, "reads", None)
+        self.controller_rows = (None if reads is None
+                                else np.array([system.state_index(n) for n in reads], int))
         self.guard_rates = ca.jtimes(self.guards, system.x, system.flow)
         xe, p = system.xe, system.p
         point = ca.Function("point", [xe, p],
@@ -270,30 +272,56 @@ class HybridSolver:
         #: ends [m/s] (see :meth:`leap_opt.dynamics.HopperDynamics.guards`): twice the
         #: integrator's error bound on a speed of 1 m/s, above its noise and far below vmax
         self.release_speed = 2 * (settings.rtol * 1.0 + settings.atol)
+        #: the parameter vector's parts: the model's values, the flags' rows, the input's row
+        #: (None without one), the controller's slots; the release speed preset
+        self._template = np.zeros(system.p.numel())
+        if system.release_speed is not None:
+            self._template[system.parameter_index(system.release_speed)] = self.release_speed
+        self._flag_rows = np.array([system.parameter_index(f) for f in system.flags], int)
+        self._input_row = None if system.input is None else system.parameter_index(system.input)
+        #: the states a :class:`Lift` raises
+        self.lifted_rows = np.array([system.state_index(n) for n in system.lifted], int)
         self.calls = 0
 
     # --- what every engine shares --------------------------------------------------------
 
-    def mode_parameters(self, model: Model, controller: Controller, state: HybridState,
-                        physical: np.ndarray | None = None) -> np.ndarray:
-        """The parameter vector of ``state``'s mode (:func:`mode_parameters`) for this
-        solver's release speed."""
-        return mode_parameters(model, controller, state, self.release_speed, physical)
+    def mode_parameters(self, model: Any, controller: Controller, state: HybridState,
+                        values: np.ndarray | None = None) -> np.ndarray:
+        """The parameter vector of ``state``'s mode: the model's values (``values``, the
+        shape's ``parameters(model)``, if at hand), the flags, the controller's voltage and
+        parameters, the release speed (see :class:`~leap_opt.system.HybridSystem`)."""
+        system = self.system
+        p = self._template.copy()
+        p[system.model_slots] = self.shape.parameters(model) if values is None else values
+        p[self._flag_rows] = state.flags
+        if self._input_row is not None:
+            p[self._input_row] = controller.voltage(model, state.branch)
+        p[system.controller_slots] = controller.parameters(model, state.branch)
+        return p
+
+    def sensed(self, x: np.ndarray) -> np.ndarray:
+        """What the controller reads of the integrated state ``x`` (its ``reads``)."""
+        return x if self.controller_rows is None else x[self.controller_rows]
 
     def at_points(self, a: np.ndarray, b: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, ...]:
         """Right-hand side, guards and guard rates at two states (columns; copies)."""
         rhs, g, rate = self.points(np.column_stack([a, b]), p)
         return rhs.copy(), g.copy(), rate.copy()
 
-    def initial_state(self, model: Model, controller: Controller,
+    def initial_state(self, model: Any, controller: Controller,
                       x: np.ndarray) -> HybridState:
-        """The discrete state at ``x``: contacts active where their law pushes, the
-        controller's initial branch, no apex awaited."""
-        branch = controller.initial_branch(model, x)
-        free = HybridState(x, (False, False, False), False, branch)
+        """The discrete state at ``x``: the controller's initial branch; each mode guard's
+        flag set where the guard is crossed with every flag clear (a contact whose law
+        pushes), the other flags clear (no apex awaited)."""
+        branch = controller.initial_branch(model, self.sensed(x))
+        free = HybridState(x, (False,) * len(self.system.flags), branch)
         guards = self.at_points(x, x, self.mode_parameters(model, controller, free))[1]
-        margins = -guards[:self.n_mode_guards, 0]
-        return HybridState(x, tuple(bool(m > FIRE_TOL) for m in margins), False, branch)
+        flags = dict.fromkeys(self.system.flags, False)
+        for rule in self.transitions.rules:
+            g = self.transitions.guard_names.index(rule.guard)
+            if g < self.n_mode_guards and rule.flag is not None:
+                flags[rule.flag] = bool(-guards[g, 0] > FIRE_TOL)
+        return HybridState(x, tuple(flags.values()), branch)
 
     @cached_property
     def guard_derivatives(self) -> _Buffered:
@@ -323,7 +351,7 @@ class HybridSolver:
         for i in range(len(self.guard_names)):
             j = self.transitions.rule_reset(i)
             if j is not None:
-                reset = ca.vertcat(system.resets[names[j]], system.integrals)
+                reset = system.integrated_reset(names[j])
                 fn = ca.Function(f"reset_{i}", [system.xe, system.p],
                                  [reset, ca.densify(ca.jacobian(reset, system.xe)),
                                   ca.densify(ca.jacobian(reset, system.p))], ["x", "p"],
@@ -354,7 +382,7 @@ class HybridSolver:
             out[:, start:stop] = values[:, :stop - start]
         return out
 
-    def apply_crossings(self, model: Model, controller: Controller, t: float, x: np.ndarray,
+    def apply_crossings(self, model: Any, controller: Controller, t: float, x: np.ndarray,
                         crossed: tuple[int, ...], state: HybridState, events: list[Event],
                         lift: _PendingLift) -> tuple[HybridState, bool]:
         """The hybrid state after the guards ``crossed`` fired at ``t`` (state ``x``), in guard
@@ -364,20 +392,19 @@ class HybridSolver:
         lift is applied at the apex); a controller's guard switches its branch. Then a changed
         voltage is recorded. Returns the new state and whether an apex was among them."""
         tr = self.transitions
-        names = self.system.flags  # the contacts' flags, then the apex's
-        flags = dict(zip(names, (*state.contacts, state.armed)))
+        flags = dict(zip(self.system.flags, state.flags))
         branch = state.branch
         before = controller.voltage(model, branch)
         apex = False
 
         def mode() -> np.ndarray:  # the mode so far, for a rule's value or reset
-            return self.mode_parameters(model, controller, HybridState(
-                x, tuple(flags[f] for f in names[:-1]), flags[names[-1]], branch))
+            return self.mode_parameters(model, controller,
+                                        HybridState(x, tuple(flags.values()), branch))
 
         for i in crossed:
             k = tr.guard_rule[i]
             if k < 0:  # the controller's guard (a declared law's too: the controller applies it)
-                branch = controller.after_event(i - self.n_mode_guards, x, branch)
+                branch = controller.after_event(i - self.n_mode_guards, self.sensed(x), branch)
                 continue
             rule = tr.rules[k]
             value = tr.value(k, x, mode)
@@ -392,28 +419,27 @@ class HybridSolver:
             if kind == "apex":
                 apex = True
                 if lift.due(t):
-                    x = lift.apply(t, x, events)
+                    x = lift.apply(t, x, mode(), events)
             if kind in HOPPER_EVENTS:
-                branch = controller.after_hopper_event(kind, float(t), x, branch)
+                branch = controller.after_hopper_event(kind, float(t), self.sensed(x), branch)
         after = controller.voltage(model, branch)
         if after != before:
             events.append(Event(float(t), "voltage_switch", after))
-        contacts = tuple(flags[f] for f in names[:-1])
-        return HybridState(x, contacts, flags[names[-1]], branch), apex
+        return HybridState(x, tuple(flags.values()), branch), apex
 
-    def apply_clock(self, model: Model, controller: Controller, t: float, state: HybridState,
+    def apply_clock(self, model: Any, controller: Controller, t: float, state: HybridState,
                     events: list[Event]) -> HybridState:
         """The hybrid state after the controller's time event at ``t``."""
         before = controller.voltage(model, state.branch)
-        branch = controller.after_time_event(t, state.x, state.branch)
+        branch = controller.after_time_event(t, self.sensed(state.x), state.branch)
         after = controller.voltage(model, branch)
         if after != before:
             events.append(Event(float(t), "voltage_switch", after))
-        return HybridState(state.x, state.contacts, state.armed, branch)
+        return replace(state, branch=branch)
 
     # --- what each engine implements -----------------------------------------------------
 
-    def run(self, model: Model, controller: Controller, start: HybridState, duration: float,
+    def run(self, model: Any, controller: Controller, start: HybridState, duration: float,
             *, output_interval_s: float = 1e-3, stop_at_apex: bool = False,
             lift: Lift | None = None) -> HybridRun:
         """Integrate from ``start`` (at time 0) for ``duration`` seconds, or to the first foot
@@ -439,8 +465,9 @@ class HybridSolver:
 
 def apex_segments(solver: HybridSolver, run: HybridRun) -> list[Segment]:
     """The segments of ``run`` that ended at a foot apex, in time order."""
-    return [s for s in run.segments if s.fired and solver.guard_names[s.fired[0]] == "apex"]
+    apex = solver.transitions.apex_guard
+    return [s for s in run.segments if s.fired and s.fired[0] == apex]
 
 
-__all__ = ["Event", "HybridRun", "HybridSolver", "HybridState", "Lift",
-           "Segment", "apex_segments", "mode_parameters"]
+__all__ = ["Event", "HybridRun", "HybridSolver", "HybridState", "Lift", "Segment",
+           "apex_segments"]

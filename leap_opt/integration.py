@@ -37,7 +37,7 @@ from .errors import InputError
 from .schema import Config, check
 
 if TYPE_CHECKING:
-    from .dynamics import ModelShape
+    from .hopper import Shape
     from .hybrid import HybridSolver
 
 ENGINES = ("auto", "compiled", "casadi")
@@ -164,9 +164,9 @@ def resolve_engine(settings: Integration) -> str:
     return "compiled" if problem is None else _unavailable(settings, problem)
 
 
-def solver_for(settings: Integration, shape: ModelShape, controller_class: type) -> HybridSolver:
+def solver_for(settings: Integration, shape: Shape, controller_class: type) -> HybridSolver:
     """The solver of ``settings`` (tolerances resolved) for a model shape
-    (:func:`~leap_opt.dynamics.model_shape`) and a controller class: built once per process
+    (:func:`~leap_opt.hopper.shape_of`) and a controller class: built once per process
     and reused by every call. A compiled engine that fails to build falls back as one that is
     missing (:func:`resolve_engine`)."""
     from .engines.build import EngineUnavailable
@@ -185,7 +185,7 @@ def solver_for(settings: Integration, shape: ModelShape, controller_class: type)
     return _solver(dataclasses.replace(settings, engine=engine), shape, controller_class)
 
 
-def prepared(settings: Integration, tolerances: tuple[float, float], shape: ModelShape,
+def prepared(settings: Integration, tolerances: tuple[float, float], shape: Shape,
              controller_class: type) -> Integration:
     """``settings`` as they will run a job: unset tolerances from the job's ``tolerances``
     and the engine that builds (the solver is built here, so that worker processes started
@@ -196,7 +196,7 @@ def prepared(settings: Integration, tolerances: tuple[float, float], shape: Mode
 
 
 @lru_cache(maxsize=16)
-def _solver(settings: Integration, shape: ModelShape, controller_class: type) -> HybridSolver:
+def _solver(settings: Integration, shape: Shape, controller_class: type) -> HybridSolver:
     from .engines import ENGINE_CLASSES
     return ENGINE_CLASSES[settings.engine](settings, shape, controller_class)
 

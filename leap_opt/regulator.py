@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from collections.abc import Hashable
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import casadi as ca
 import numpy as np
@@ -27,9 +27,13 @@ from scipy.optimize import brentq
 
 from .controllers import BangBang, StateEventController
 from .errors import InfeasibleError
+from .hopper import shape_of
 from .model import Model, with_fields
 from .integration import Integration
 from .orbit import periodic_orbit
+
+if TYPE_CHECKING:
+    from .system import HybridSystem
 
 _VOLTAGE_FIELD = "coil.max_voltage_V"
 
@@ -52,19 +56,22 @@ class ApexRegulator(StateEventController):
     #: the section coordinates' rows in the state, and the apex height's gradient in them
     section_rows: tuple[int, ...]
     height_row: tuple[float, ...]
+    #: the rows of what the bang-bang law reads (:data:`~leap_opt.controllers.STROKE`)
+    law_rows: tuple[int, ...]
 
-    def guards(self, x: ca.SX, p: ca.SX) -> ca.SX:
+    def guards(self, system: HybridSystem, p: ca.SX) -> ca.SX:
         """The bang-bang law's guards."""
-        return BangBang().guards(x, p)
+        return BangBang().guards(system, p)
 
     def initial_branch(self, model: Model, x: np.ndarray) -> Hashable:
         """Eq (6) at ``x``, the nominal voltage, no error summed yet."""
-        return (BangBang().initial_branch(model, x), self.nominal_voltage_V, 0.0)
+        return (BangBang().initial_branch(model, x[list(self.law_rows)]),
+                self.nominal_voltage_V, 0.0)
 
     def after_event(self, index: int, x: np.ndarray, branch: Hashable) -> Hashable:
         """The bang-bang law's switch; the hop's voltage is kept."""
         law, volts, integral = branch
-        return (BangBang().after_event(index, x, law), volts, integral)
+        return (BangBang().after_event(index, x[list(self.law_rows)], law), volts, integral)
 
     def after_hopper_event(self, kind: str, time_s: float, x: np.ndarray,
                            branch: Hashable) -> Hashable:
@@ -146,5 +153,8 @@ def design_apex_regulator(model: Model, requested_height_m: float,
     gains, _, _ = control.dlqr(a_aug, b_aug, q, [[voltage_weight]])
     rows = orbit.section.rows
     section = tuple(float(orbit.apex_state[i]) for i in rows)
+    system = shape_of(model).system(BangBang.parameters_size)
+    law_rows = tuple(system.state_index(name) for name in BangBang.reads)
     return ApexRegulator(requested_height_m, float(nominal), supply, section,
-                         tuple(map(float, np.ravel(gains))), rows, tuple(map(float, height_row)))
+                         tuple(map(float, np.ravel(gains))), rows, tuple(map(float, height_row)),
+                         law_rows)

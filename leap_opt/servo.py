@@ -35,12 +35,13 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import casadi as ca
 import numpy as np
 
-from .controllers import bang_bang_branch
-from .dynamics import State
+from .controllers import STROKE, bang_bang_branch
 from .model import Model
 
 if TYPE_CHECKING:
     import control
+
+    from .system import HybridSystem
 
 # python-control (and the scipy.signal it loads) takes about half a second to import: it is
 # imported where a design or a frequency response needs it, not by every command at start-up.
@@ -294,6 +295,9 @@ class SampledLoop:
     parameters_size: ClassVar[int] = 0
     guard_names: ClassVar[tuple[str, ...]] = ()
     hopper_events: ClassVar[frozenset[str]] = frozenset()
+    #: what the sensors measure: the stroke [m], its rate [m/s] (the exact rate, for the first
+    #: sample and without an encoder) and the coil current [A]
+    reads: ClassVar[tuple[str, ...]] = (*STROKE, "current_A")
     model: Model
     sample_rate_hz: float = 1000.0
     sensors: Sensors = Sensors()
@@ -309,13 +313,13 @@ class SampledLoop:
         """The sample period [s]."""
         return 1.0 / self.sample_rate_hz
 
-    def guards(self, x: ca.SX, p: ca.SX) -> ca.SX:
+    def guards(self, system: HybridSystem, p: ca.SX) -> ca.SX:
         """None: the loop acts on the clock."""
         return ca.SX(0, 1)
 
     def initial_branch(self, model: Model, x: np.ndarray) -> Hashable:
         """Sample 0 is taken at ``phase_s`` (by the first time event; at once for 0)."""
-        return (-1, 0.0, (0.0, 0.0), self.sensors.stroke(float(x[State.Q2])), 0.0)
+        return (-1, 0.0, (0.0, 0.0), self.sensors.stroke(float(x[0])), 0.0)
 
     def after_event(self, index: int, x: np.ndarray, branch: Hashable) -> Hashable:
         """Unreachable (no guards)."""
@@ -329,9 +333,9 @@ class SampledLoop:
         """Sample, run the law, hold the new voltage."""
         sample, _, state, previous, _ = branch
         sample += 1
-        q2 = self.sensors.stroke(float(x[State.Q2]))
+        q2 = self.sensors.stroke(float(x[0]))
         exact_rate = self.sensors.stroke_resolution_m == 0.0 or sample == 0
-        rate = float(x[State.Q2_DOT]) if exact_rate else (q2 - previous) / self.period_s
+        rate = float(x[1]) if exact_rate else (q2 - previous) / self.period_s
 
         direction = bang_bang_branch(self.model, q2, rate)
         vmax = self.model.coil.max_voltage_V
@@ -340,7 +344,7 @@ class SampledLoop:
         force = direction * self.servo.force_constant_N_A * vmax / self.servo.resistance_ohm
         current_ref = self.servo.current_reference(force, rate) if direction else 0.0
         emf = self.servo.force_constant_N_A * rate
-        measured = self.sensors.current(float(x[State.CURRENT]), sample)
+        measured = self.sensors.current(float(x[2]), sample)
         volts, state = self.servo.voltage(current_ref, measured, emf, state)
         return (sample, volts, state, q2, float(force))
 

@@ -19,7 +19,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .controllers import BangBang, Controller
-from .dynamics import QUAD_NAMES, STATE_NAMES, model_shape
+from .dynamics import STATE_NAMES
+from .hopper import shape_of, start_state
 from .hybrid import Event, HybridSolver, Lift
 from .integration import SIMULATION_TOLERANCES, Integration, solver_for
 from .io import RunFolder, chosen_frame
@@ -203,8 +204,8 @@ class SimulationResult:
     time_s : ndarray, shape (N,)
         Times of the recorded points [s]: at least one in every ``output_interval_s``, every
         event, and the end.
-    states : ndarray, shape (N, 5)
-        ``STATE_NAMES`` at those times (SI units).
+    states : ndarray, shape (N, n_state)
+        The system's states at those times (SI units), named by ``state_names``.
     signals : mapping of str to ndarray
         Derived signals (foot height, ground force, coil force, voltage, ...) and the energy
         integrals from the start (``electrical_in_J``, ``copper_loss_J``, ...), SI units; the
@@ -217,6 +218,10 @@ class SimulationResult:
         Integrator statistics.
     branches : list of (float, Hashable)
         The controller's branches, each with the time [s] from which it held.
+    state_names : tuple of str
+        The names of the columns of ``states`` (the LEAP hopper's by default).
+    height : str
+        The signal that is a hop's height (the foot's clearance) [m].
     """
 
     model: Model
@@ -228,6 +233,8 @@ class SimulationResult:
     energy: EnergyAudit
     solver: SolverStats
     branches: list[tuple[float, Hashable]] = field(default_factory=list)
+    state_names: tuple[str, ...] = STATE_NAMES
+    height: str = "foot_height_m"
     apex_times_s: np.ndarray = field(init=False)
     apex_heights_m: np.ndarray = field(init=False)
 
@@ -239,11 +246,16 @@ class SimulationResult:
         object.__setattr__(self, "apex_heights_m", heights)
 
     def mode_labels(self) -> list[str]:
-        """Per recorded point: :func:`~leap_opt.steady.contact_phase` (``stance``, ``release`` or ``flight``),
-        plus ``+max_stop``/``+min_stop``."""
-        base = contact_phase(self.signals["ground_contact"], self.states[:, 0] - self.states[:, 1])
-        base = base + np.where(self.signals["max_stop_contact"] > 0.5, "+max_stop", "")
-        base = base + np.where(self.signals["min_stop_contact"] > 0.5, "+min_stop", "")
+        """Per recorded point: :func:`~leap_opt.steady.contact_phase` (``stance``, ``release``
+        or ``flight``, by the ``ground_contact`` signal and the height), plus ``+name`` for
+        every other contact signal ``name_contact`` that is set (the LEAP hopper's
+        ``+max_stop``/``+min_stop``)."""
+        signals = self.signals
+        base = contact_phase(signals["ground_contact"], signals[self.height])
+        for name in signals:
+            if name.endswith("_contact") and name != "ground_contact":
+                label = "+" + name.removesuffix("_contact")
+                base = base + np.where(signals[name] > 0.5, label, "")
         return list(base)
 
     @property
@@ -299,7 +311,7 @@ class SimulationResult:
         the signals (forces, voltage, contact flags, the energy integrals from the start) and
         ``mode`` (:meth:`mode_labels`)."""
         columns: dict[str, Any] = {"time_s": self.time_s}
-        columns.update({name: self.states[:, i] for i, name in enumerate(STATE_NAMES)})
+        columns.update({name: self.states[:, i] for i, name in enumerate(self.state_names)})
         columns.update(self.signals)
         columns["mode"] = self.mode_labels()
         return columns
@@ -377,15 +389,7 @@ def solver_for_model(model: Model, controller: Controller, integration: Integrat
     """The solver of ``integration`` (tolerances resolved) for ``model``'s shape (with
     friction terms wherever derivatives by friction fields are wanted) and the controller's
     class (:func:`~leap_opt.integration.solver_for`)."""
-    return solver_for(integration, model_shape(model, tuple(gradient_fields)), type(controller))
-
-
-def start_state(model: Model) -> np.ndarray:
-    """The integrated state at the model's initial conditions: torso height and stroke, all
-    rates, the current and the energy integrals zero."""
-    x = np.zeros(len(STATE_NAMES) + len(QUAD_NAMES))
-    x[:2] = model.initial.torso_height_m, model.initial.stroke_m
-    return x
+    return solver_for(integration, shape_of(model, gradient_fields), type(controller))
 
 
 def simulate(
@@ -455,7 +459,8 @@ def simulate(
                       {name: x_all[system.integral_index(name)]
                        for name in system.integral_names})
     return SimulationResult(model, duration, run.time_s, x_all[:system.n_state].T, signals,
-                            run.events, energy, stats, run.branches)
+                            run.events, energy, stats, run.branches, system.state_names,
+                            system.height)
 
 
 __all__ = ["Event", "EnergyAudit", "Lift", "Signals", "SimulationResult", "SolverStats",

@@ -41,7 +41,7 @@ from .errors import InputError, Interrupted, LeapOptError
 from .hybrid import HybridState
 from .integration import PRECISE_TOLERANCES, SIMULATION_TOLERANCES, Integration, prepared
 from .io import StudyFolder, data_frame, shipped_file, to_json
-from .dynamics import model_shape
+from .hopper import shape_of
 from .model import Model, check_number_field, field_value, model_from_dict, with_fields
 from .orbit import Orbit, periodic_orbit
 from .pool import default_workers, run_tasks
@@ -513,13 +513,12 @@ def _predicted_start(solved: list[tuple[tuple[float, ...], Orbit]],
     if len(solved) < 2 or solved[-2][0][1:] != values[1:] or key_b[1:] != values[1:]:
         return b.start
     key_a, a = solved[-2]
-    same = (a.hops, a.start.contacts, a.start.branch) == (b.hops, b.start.contacts,
-                                                          b.start.branch)
+    same = (a.hops, a.start.flags, a.start.branch) == (b.hops, b.start.flags, b.start.branch)
     if not same or key_b[0] == key_a[0]:
         return b.start
     step = (values[0] - key_b[0]) / (key_b[0] - key_a[0])
     x = b.start.x + step * (b.start.x - a.start.x)
-    return HybridState(x, b.start.contacts, b.start.armed, b.start.branch)
+    return replace(b.start, x=x)
 
 
 def run_batch(model: Model, problem: SweepProblem,
@@ -608,7 +607,7 @@ def sweep_integration(problem: SweepProblem, model: Model) -> Integration:
     """How ``problem``'s points integrate, engine and tolerances resolved (the solver is
     built here, before any worker starts)."""
     tolerances = PRECISE_TOLERANCES if problem.method == "orbit" else SIMULATION_TOLERANCES
-    return prepared(problem.integrator, tolerances, model_shape(model), BangBang)
+    return prepared(problem.integrator, tolerances, shape_of(model), BangBang)
 
 
 def run_sweep(problem: SweepProblem, model: Model, *, workers: int | None = None,

@@ -7,9 +7,11 @@ vector ``p``, each entry named:
 * the **states** and their smooth **flow** ``x' = f(x, p)``; the **integrals** (the energy
   audit's path integrals, integrated as extra states after ``x``) and their integrands;
   optionally an index-1 **algebraic form** of the same flow for IDAS;
-* the **parameters**: model values, the mode's entries (contact flags, the input, an apex
-  flag), the controller's slots and the integration's own entries, in one vector, so that one
-  built integrator serves every model of a shape and every mode;
+* the **parameters**: the model's values (``model_slots``), the mode's entries (its flags and
+  the **input**, the coil voltage), the controller's slots and the integration's own entry (the
+  contacts' ``release_speed``), in one vector, so that one built integrator serves every model
+  of a shape and every mode: the engines fill each part by these names
+  (:meth:`leap_opt.hybrid.HybridSolver.mode_parameters`);
 * the **guards**: ``g(x, p) >= 0`` while the mode holds, crossing to ``< 0`` where it must
   change (one root direction for all). *Mode* guards (contacts) come first, then the
   controller's guards (:meth:`HybridSystem.guard_vector` puts them there), then *observer*
@@ -31,7 +33,7 @@ built: an inconsistent dimension, an unknown name or a reset of the wrong size r
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from types import MappingProxyType
 from typing import TYPE_CHECKING
@@ -157,10 +159,14 @@ class HybridSystem:
         Mode guards, then observers (the controller's guards go between them).
     controller_slots : slice
         Where in ``p`` the controller's parameters are.
+    model_slots : slice
+        Where in ``p`` the model's values are (the hopper's ``parameters(model)``).
     stored_energies : mapping of str to casadi.SX
         Energies [J] whose changes the audit books.
     energy_sources : tuple of str
-        The integrals that bring energy in; every other integral is a loss.
+        The integrals that bring energy in; every other integral is a loss. The first is the
+        energy a hop draws, which studies report per hop (the LEAP hopper's electrical
+        input).
     outputs : mapping of str to casadi.SX
         Named signals (SI units) in ``x`` and ``p``.
     height : str
@@ -170,15 +176,29 @@ class HybridSystem:
     rules : tuple of GuardRule
         What firing each of the system's guards does (:mod:`leap_opt.transitions`).
     resets : mapping of str to casadi.SX
-        ``x+ = R(x-, p)`` by name, each as many rows as ``x`` (the integrals carry on); a rule
-        without one keeps ``x``.
+        ``x+ = R(x-, p)`` by name, each as many rows as ``x`` (the integrals carry on), or as
+        ``xe`` (the integrals too: an impact books the work it does); a rule without one
+        keeps ``x``.
     sections : mapping of str to Section
         Poincaré sections by name.
     algebraic : AlgebraicForm or None
-        The flow's DAE form for IDAS, if the system has one.
+        The flow's DAE form for IDAS, if the system has one (without one IDAS integrates the
+        flow itself: :attr:`algebraic_form`).
     labels : mapping of str to str
         People's words for names (of integrals and stored energies) in reports, where the
         name less its unit is not the word (``contact_loss_J``: "contacts").
+    input : str or None
+        The parameter a controller sets (its ``voltage``: the coil voltage [V]); None for a
+        system without one.
+    release_speed : str or None
+        The parameter the engines set to their contact release speed [m/s]
+        (:attr:`leap_opt.hybrid.HybridSolver.release_speed`), if the guards use one.
+    lifted : tuple of str
+        The states a :class:`~leap_opt.hybrid.Lift` raises (the absolute heights: a lift moves
+        the whole hopper up).
+
+    Every entry of ``p`` is a model value, a flag, the input, a controller slot or the
+    release speed, and only one of them.
     """
 
     name: str
@@ -192,6 +212,7 @@ class HybridSystem:
     integrands: ca.SX
     guards: tuple[Guard, ...]
     controller_slots: slice
+    model_slots: slice
     stored_energies: Mapping[str, ca.SX]
     energy_sources: tuple[str, ...]
     outputs: Mapping[str, ca.SX]
@@ -202,8 +223,20 @@ class HybridSystem:
     sections: Mapping[str, Section] = field(default_factory=dict)
     algebraic: AlgebraicForm | None = None
     labels: Mapping[str, str] = field(default_factory=dict)
+    input: str | None = None
+    release_speed: str | None = None
+    lifted: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
+        # every expression dense (a structural zero, such as an integrand declared SX(1, 1),
+        # would leave a hole in the engines' dense buffers and the generated C's outputs)
+        dense = {name: ca.densify(getattr(self, name)) for name in ("flow", "integrands")}
+        dense["guards"] = tuple(replace(g, expression=ca.densify(g.expression))
+                                for g in self.guards)
+        for name in ("stored_energies", "outputs", "resets"):
+            dense[name] = {k: ca.densify(v) for k, v in getattr(self, name).items()}
+        for name, value in dense.items():
+            object.__setattr__(self, name, value)
         for name in ("stored_energies", "outputs", "resets", "sections", "labels"):
             object.__setattr__(self, name, MappingProxyType(dict(getattr(self, name))))
         self._check()
@@ -229,20 +262,33 @@ class HybridSystem:
         """The ODE form of ``xe`` (for CVODES)."""
         return {"x": self.xe, "p": self.p, "ode": self.flow_with_integrals}
 
+    @cached_property
+    def algebraic_form(self) -> AlgebraicForm:
+        """:attr:`algebraic`, or without one the flow itself as a DAE with no algebraic
+        variables (IDAS integrates either)."""
+        if self.algebraic is not None:
+            return self.algebraic
+        empty = ca.SX(0, 1)
+        return AlgebraicForm(empty, self.flow_with_integrals, empty, empty)
+
     def dae_form(self) -> dict[str, ca.SX]:
-        """The DAE form of ``xe`` (for IDAS; :attr:`algebraic` must be given)."""
-        a = self.algebraic
-        if a is None:
-            raise DescriptionError(self.name, "algebraic form",
-                                   "none declared (IDAS needs one)")
+        """The DAE form of ``xe`` (for IDAS: :attr:`algebraic_form`)."""
+        a = self.algebraic_form
         return {"x": self.xe, "z": a.z, "p": self.p, "ode": a.flow, "alg": a.residual}
+
+    def integrated_reset(self, name: str) -> ca.SX:
+        """The reset ``name`` of the integrated state ``xe`` (the integrals carried where the
+        reset does not map them)."""
+        reset = self.resets[name]
+        return reset if reset.shape[0] == self.xe.shape[0] else ca.vertcat(reset,
+                                                                           self.integrals)
 
     def guard_vector(self, controller_guards: ca.SX) -> ca.SX:
         """Every guard in the order the engines index them: the mode guards, the controller's
         ``controller_guards``, the observers."""
         modes = [g.expression for g in self.guards if not g.observer]
         observers = [g.expression for g in self.guards if g.observer]
-        return ca.vertcat(*modes, controller_guards, *observers)
+        return ca.densify(ca.vertcat(*modes, controller_guards, *observers))
 
     def guard_names(self, controller_guard_names: tuple[str, ...]) -> tuple[str, ...]:
         """The names of :meth:`guard_vector`'s rows."""
@@ -314,20 +360,51 @@ class HybridSystem:
             closed(f"guard {guard.name!r}", guard.expression)
         if len(set(guard_names)) != len(guard_names):
             fail("guards", f"repeat a name: {', '.join(guard_names)}")
-        start, stop, _ = self.controller_slots.indices(len(self.parameter_names))
-        if not 0 <= start <= stop <= len(self.parameter_names):
-            fail("controller slots", f"{self.controller_slots} lie outside p")
-        for flag in self.flags:
-            if flag not in self.parameter_names:
-                fail("mode flags", f"{flag!r} is not a parameter")
+        n_p = len(self.parameter_names)
+        owner: dict[int, str] = {}
+
+        def own(item: str, rows: range) -> None:
+            for row in rows:
+                if row in owner:
+                    fail(item, f"parameter {self.parameter_names[row]!r} is already "
+                               f"{owner[row]}")
+                owner[row] = item
+
+        for item, part in (("controller slots", self.controller_slots),
+                           ("model slots", self.model_slots)):
+            start, stop, step = part.start or 0, part.stop, part.step or 1
+            if stop is None or step != 1 or not 0 <= start <= stop <= n_p:
+                fail(item, f"{part} is not a range of p's {n_p} entries")
+            own(item, range(start, stop))
+        for item, names in (("mode flags", self.flags),
+                            ("input", () if self.input is None else (self.input,)),
+                            ("release speed",
+                             () if self.release_speed is None else (self.release_speed,))):
+            for name in names:
+                if name not in self.parameter_names:
+                    fail(item, f"{name!r} is not a parameter")
+                row = self.parameter_names.index(name)
+                own(item, range(row, row + 1))
+        loose = [name for row, name in enumerate(self.parameter_names) if row not in owner]
+        if loose:
+            fail("parameters", f"{', '.join(loose)} are neither model values, flags, the "
+                               f"input, controller slots nor the release speed")
+        for state in self.lifted:
+            if state not in self.state_names:
+                fail("lifted states", f"{state!r} is not a state")
         for name, reset in self.resets.items():
-            column(f"reset {name!r}", reset, self.n_state)
+            if reset.shape not in ((self.n_state, 1), (self.xe.shape[0], 1)):
+                fail(f"reset {name!r}", f"has shape {reset.shape}, expected "
+                                        f"({self.n_state}, 1), or ({self.xe.shape[0]}, 1) "
+                                        f"with the integrals")
             closed(f"reset {name!r}", reset)
         for name, energy in self.stored_energies.items():
             column(f"stored energy {name!r}", energy, 1)
         for name, signal in self.outputs.items():
             column(f"output {name!r}", signal, 1)
             closed(f"output {name!r}", signal)
+        if not self.energy_sources:
+            fail("energy sources", "none named (the first is the energy a hop draws)")
         for source in self.energy_sources:
             if source not in self.integral_names:
                 fail("energy source", f"{source!r} is not an integral")

@@ -39,7 +39,7 @@ from __future__ import annotations
 
 from collections.abc import Hashable
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import casadi as ca
 import numpy as np
@@ -48,6 +48,9 @@ from .controllers import HOP_PHASES, VoltageProfile
 from .dynamics import STATE_NAMES, model_shape, physical_parameters
 from .model import Model
 from .ocp import OptimalHop, interval_function, with_design
+
+if TYPE_CHECKING:
+    from .system import HybridSystem
 
 _STANCE = HOP_PHASES.index("stance")
 _N = len(STATE_NAMES)
@@ -75,12 +78,14 @@ class ProfileTracker:
     name: ClassVar[str] = "tracking"
     parameters_size: ClassVar[int] = 0
     guard_names: ClassVar[tuple[str, ...]] = ()
+    #: the optimal hop's states, on which the gains act
+    reads: ClassVar[tuple[str, ...]] = STATE_NAMES
     profile: VoltageProfile
     stance_nodes: np.ndarray = field(repr=False)
     gains: np.ndarray = field(repr=False)
     max_voltage_V: float
 
-    def guards(self, x: ca.SX, p: ca.SX) -> ca.SX:
+    def guards(self, system: HybridSystem, p: ca.SX) -> ca.SX:
         """None: the tracker acts on the clock and on the hopper's events."""
         return ca.SX(0, 1)
 
@@ -121,7 +126,7 @@ class ProfileTracker:
         phase, interval, _ = branch
         volts = self.profile.interval_voltage(branch)
         if phase == _STANCE and interval < self.gains.shape[0]:
-            error = np.asarray(x[:_N], dtype=float) - self.stance_nodes[:, interval]
+            error = np.asarray(x, dtype=float) - self.stance_nodes[:, interval]
             volts = float(np.clip(volts - self.gains[interval] @ error, -self.max_voltage_V,
                                   self.max_voltage_V))
         return (*branch, volts)

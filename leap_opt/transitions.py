@@ -14,7 +14,8 @@ driver reads (the driver knows no hopper: only these tables).
   guards, where its branch sits among the controller's parameters, the next branch per guard
   and branch, and the mode entry it drives (``branch * amplitude``, the amplitude given at run
   time: the model's ``Vmax``). A controller that declares one (``law``) is applied in C.
-* :data:`EVENT_KINDS` numbers the event kinds for the C driver.
+* :attr:`Transitions.event_kinds` numbers the event kinds for the C driver: the rules' own,
+  then those the engines record themselves (:data:`ENGINE_EVENTS`).
 
 :class:`Transitions` resolves the names of a system's rules and a controller's law against the
 system and the controller (guards, parameters, signals, resets) and fails at once, naming the
@@ -32,9 +33,8 @@ import numpy as np
 
 from .system import DescriptionError, HybridSystem
 
-#: Every event kind, numbered in this order in the C driver's records (``lift`` is Python's).
-EVENT_KINDS = ("touchdown", "lift-off", "max_stop_contact", "max_stop_release",
-               "min_stop_contact", "min_stop_release", "voltage_switch", "apex", "lift")
+#: The event kinds every run may record besides its rules': a changed input, a lift.
+ENGINE_EVENTS = ("voltage_switch", "lift")
 #: The events a controller may hear (:meth:`~leap_opt.controllers.Controller.after_hopper_event`).
 HOPPER_EVENTS = frozenset({"touchdown", "lift-off", "apex"})
 
@@ -162,8 +162,13 @@ class Transitions:
                                 f"no {what} {name!r} (known: {', '.join(names)})")
             return list(names).index(name)
 
+        kinds = [k for rule in self.rules for k in (rule.on, rule.off) if k is not None]
+        #: every event kind a run of the system may record, as the C driver numbers them
+        self.event_kinds = tuple(dict.fromkeys(
+            (*kinds, *ENGINE_EVENTS, *(() if law is None else (law.event,)))))
+
         def kind(name: str, item: str) -> int:
-            return index(EVENT_KINDS, name, "event kind", item)
+            return index(self.event_kinds, name, "event kind", item)
 
         #: the mode flags' rows in ``p``
         self.flag_rows = {name: system.parameter_index(name) for name in system.flags}
@@ -195,6 +200,12 @@ class Transitions:
             values.append(None if rule.value is None else signals[rule.value])
             self.resets.append(None if rule.reset is None
                                else index(reset_names, rule.reset, "reset", item))
+        apex = [rule.guard for rule in self.rules if rule.on == "apex"]
+        if len(apex) != 1:
+            raise RuleError(system.name, "rules", f"{len(apex)} rules record an 'apex' (one "
+                            f"must: a hop's top, by which runs count hops and orbits return)")
+        #: the guard whose rule records a hop's apex
+        self.apex_guard = self.guard_names.index(apex[0])
         #: whether each rule records a value
         self.has_value = [v is not None for v in values]
         xe, p = system.xe, system.p
@@ -203,7 +214,7 @@ class Transitions:
             *[ca.SX(0) if v is None else v for v in values]) if values else ca.SX(0, 1)])
         #: the resets' new integrated states (the integrals carried), one column per reset
         self.resets_fn = ca.Function("leap_resets", [xe, p], [ca.horzcat(
-            *[ca.vertcat(system.resets[name], system.integrals) for name in reset_names])
+            *[system.integrated_reset(name) for name in reset_names])
             if reset_names else ca.SX(xe.shape[0], 0)])
         self.law_guards: tuple[int, ...] = ()
         if law is not None:
@@ -245,10 +256,12 @@ class Transitions:
         return np.asarray(self.resets_fn(x, p()))[:, j].copy()
 
 
-def heard_mask(kinds: Iterable[str]) -> int:
-    """The bit mask over :data:`EVENT_KINDS` of the event kinds ``kinds``."""
-    return sum(1 << EVENT_KINDS.index(kind) for kind in set(kinds))
+    def heard_mask(self, kinds: Iterable[str]) -> int:
+        """The bit mask over :attr:`event_kinds` of those among ``kinds`` (the system may not
+        record them all)."""
+        return sum(1 << self.event_kinds.index(kind) for kind in set(kinds)
+                   if kind in self.event_kinds)
 
 
-__all__ = ["BranchSwitch", "EVENT_KINDS", "GuardRule", "HOPPER_EVENTS", "LAW_GUARD",
-           "PYTHON_GUARD", "RuleError", "SwitchingLaw", "Transitions", "heard_mask"]
+__all__ = ["BranchSwitch", "ENGINE_EVENTS", "GuardRule", "HOPPER_EVENTS", "LAW_GUARD",
+           "PYTHON_GUARD", "RuleError", "SwitchingLaw", "Transitions"]

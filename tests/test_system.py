@@ -32,7 +32,7 @@ def bouncing_mass(**changes: object) -> HybridSystem:
         integral_names=("work_J",), integrals=energy, parameter_names=("g", "e"), p=p,
         flow=ca.vertcat(speed, -g), integrands=ca.SX(1, 1),
         guards=(Guard("impact", height), Guard("apex", speed, observer=True)),
-        controller_slots=slice(2, 2),
+        controller_slots=slice(2, 2), model_slots=slice(0, 2),
         stored_energies={"kinetic": 0.5 * speed**2, "gravity": g * height},
         energy_sources=("work_J",), outputs={"height_m": height}, height="height_m",
         rules=(GuardRule("impact", "touchdown", reset="bounce"),
@@ -56,7 +56,8 @@ def test_a_consistent_declaration_builds():
 @pytest.mark.parametrize("changes, message", [
     ({"flow": ca.vertcat(ca.SX.sym("v"))}, "flow: has shape (1, 1), expected (2, 1)"),
     ({"guards": (Guard("", ca.SX.sym("x", 2)[0]),)}, "a guard: has no name"),
-    ({"resets": {"bounce": ca.SX.zeros(3, 1)}}, "reset 'bounce': has shape (3, 1)"),
+    ({"resets": {"bounce": ca.SX.zeros(4, 1)}},
+     "reset 'bounce': has shape (4, 1), expected (2, 1), or (3, 1) with the integrals"),
     ({"flags": ("in_contact",)}, "mode flags: 'in_contact' is not a parameter"),
     ({"sections": {"apex": Section("apex", ("altitude_m",))}},
      "section 'apex': names the unknown state 'altitude_m'"),

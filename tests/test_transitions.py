@@ -21,7 +21,7 @@ from leap_opt.engines.compiled import generate_model
 from leap_opt.servo import SampledLoop
 from leap_opt.simulation import start_state
 from leap_opt.system import DescriptionError
-from leap_opt.transitions import EVENT_KINDS, GuardRule, RuleError
+from leap_opt.transitions import ENGINE_EVENTS, GuardRule, RuleError
 
 SHAPE = model_shape(load_model())
 
@@ -56,8 +56,13 @@ def test_the_hoppers_rules_resolve_to_its_mode_flags_and_event_codes():
     assert tr.guard_rule == [0, 1, 2, transitions.LAW_GUARD, transitions.LAW_GUARD, 3]
     assert tr.flags == [row["ground_contact"], row["max_stop_contact"], row["min_stop_contact"],
                         None]
-    assert [EVENT_KINDS[k] for k in tr.on] == ["touchdown", "max_stop_contact",
-                                               "min_stop_contact", "apex"]
+    assert [tr.event_kinds[k] for k in tr.on] == ["touchdown", "max_stop_contact",
+                                                  "min_stop_contact", "apex"]
+    assert [tr.event_kinds[k] for k in tr.off[:3]] == ["lift-off", "max_stop_release",
+                                                       "min_stop_release"]
+    # the rules' kinds, then what the engines record themselves
+    assert tr.event_kinds[-len(ENGINE_EVENTS):] == ENGINE_EVENTS
+    assert tr.event_kinds[tr.law_event] == "voltage_switch"
     assert tr.links[0] == ((row["apex_armed"], 0.0, 1.0),)
     assert tr.links[3] == ((row["apex_armed"], 0.0, 0.0),)
     assert tr.law_branch == mode0 + len(MODE_NAMES) + 1 and tr.law_drives == row["voltage_V"]
@@ -73,8 +78,8 @@ def test_the_bang_bang_law_as_data_is_eq_6(q2_m, rate_m_s):
     """The law's table gives eq (6)'s branch (:func:`bang_bang_branch`, written out apart) on
     each side of the threshold, and the reversal swaps compression and extension."""
     model = load_model()
-    x = np.zeros(5)
-    x[State.Q2], x[State.Q2_DOT] = q2_m, rate_m_s
+    x = np.array([q2_m, rate_m_s])  # what the law reads: the stroke and its rate
+    assert BangBang.reads == ("q2_m", "q2_dot_m_s")
     law = BangBang()
     expected = bang_bang_branch(model, q2_m, rate_m_s)
     below = q2_m < model.controller.flight_threshold_m
@@ -108,7 +113,7 @@ def test_the_generated_tables_hold_the_dimensions_and_the_law():
     (GuardRule("ground", "touchdown", "k"), "rule 'ground': no mode flag 'k'"),
     (GuardRule("apex", "apex", value="knee_angle"), "rule 'apex': no signal 'knee_angle'"),
     (GuardRule("apex", "apex", reset="impact"), "rule 'apex': no reset 'impact'"),
-    (GuardRule("apex", "peak"), "rule 'apex': no event kind 'peak'"),
+    (GuardRule("apex", "peak"), "rules: 0 rules record an 'apex'"),
     (GuardRule("ground", "touchdown", "ground_contact"), "rule 'ground': a rule has an off kind"),
     (GuardRule("apex", "apex", links=(("armed", 0.0, 0.0),)), "rule 'apex': no mode flag "
                                                                 "'armed'"),

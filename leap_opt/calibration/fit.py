@@ -12,7 +12,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from ..controllers import BangBang
-from ..dynamics import model_shape
+from ..hopper import shape_of
 from ..errors import InputError
 from ..integration import PRECISE_TOLERANCES, prepared
 from ..model import Model, field_value, split_unit
@@ -96,7 +96,7 @@ def calibrate(problem: CalibrationProblem, model: Model, *, problem_path: str | 
                 raise InputError(source, f"fields[{i}]", f"the bound {bound:g} is not a valid "
                                  f"model ({exc.field}: {exc.message})") from None
     integration = prepared(problem.integrator, PRECISE_TOLERANCES,
-                           model_shape(start_model, paths), BangBang)
+                           shape_of(start_model, paths), BangBang)
     data = [read_measurements(d, problem, f"data[{i}]") for i, d in enumerate(problem.data)]
     for i, m in enumerate(data):
         if m.dataset.kind == "force_sensor" and m.dataset.sensor_gain_A_V is None \

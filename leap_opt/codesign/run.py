@@ -9,7 +9,7 @@ import time
 import numpy as np
 
 from ..controllers import BangBang
-from ..dynamics import model_shape
+from ..hopper import shape_of
 from ..errors import LeapOptError
 from ..integration import PRECISE_TOLERANCES, prepared
 from ..model import Model, with_fields
@@ -71,7 +71,7 @@ def run_codesign(problem: CodesignProblem, model: Model, *,
     workers = min(workers or default_workers(), len(problem.damping_ratios))
     # built here, once, rather than in every worker
     integration = prepared(problem.integrator, PRECISE_TOLERANCES,
-                           model_shape(model, [v.path for v in problem.design]), BangBang)
+                           shape_of(model, [v.path for v in problem.design]), BangBang)
     results = run_tasks(solve, [(problem, model, z) for z in problem.damping_ratios],
                         workers=workers)
     if problem.controller == "optimal":

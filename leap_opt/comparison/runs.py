@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from ..controllers import BangBang, Controller
-from ..dynamics import model_shape
+from ..hopper import shape_of
 from ..errors import InfeasibleError, SolverError
 from ..integration import SIMULATION_TOLERANCES, Integration, prepared
 from ..model import Model
@@ -129,7 +129,7 @@ def compare_controllers(problem: ComparisonProblem, model: Model, *,
             continue
         designed[name] = (controller, report, time.perf_counter() - began)
 
-    shape = model_shape(model)
+    shape = shape_of(model)
     integration = prepared(problem.integrator, SIMULATION_TOLERANCES, shape, BangBang)
     # each controller's runs: its own default tolerances where the problem leaves them unset
     # (the solvers are built here rather than in every worker)

@@ -35,6 +35,7 @@ back") whenever an output interval spans more than one step, and IDAS ignores th
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from functools import cached_property
 from typing import Any
 
@@ -42,25 +43,24 @@ import casadi as ca
 import numpy as np
 
 from ..controllers import Controller
-from ..dynamics import STATE_NAMES, ModelShape
 from ..errors import SolverError, interruptible
 from ..hybrid import (FIRE_TOL, HybridRun, HybridSolver, HybridState, Lift, Segment, _Buffered,
                       _PendingLift)
-from ..model import Model
+from ..hopper import Shape
 
 
-def tolerance_scale(n: int) -> float:
+def tolerance_scale(n_state: int, n: int) -> float:
     """What the tolerances are multiplied by for an integrator of ``n`` components, so that
-    they hold for the hopper's five states as the compiled engine's do (its driver's
+    they hold for the system's ``n_state`` states as the compiled engine's do (its driver's
     ``tolerance_scale``).
 
     SUNDIALS's error test is a root-mean-square norm over all ``n`` components; the energy
     integrals (their errors small against rtol times their size) and IDAS's masked
-    accelerations would loosen the test on the state by ``sqrt(n / 5)``. Scaling both
-    tolerances by ``sqrt(5 / n)`` keeps the state's share of the norm that of a five-state
-    integrator's.
+    accelerations would loosen the test on the state by ``sqrt(n / n_state)``. Scaling both
+    tolerances by ``sqrt(n_state / n)`` keeps the state's share of the norm that of an
+    integrator of the states alone (for the LEAP hopper: five).
     """
-    return math.sqrt(len(STATE_NAMES) / n)
+    return math.sqrt(n_state / n)
 
 
 #: The share of the asked absolute tolerance this engine integrates to. At the same scaled
@@ -77,7 +77,7 @@ class CasadiSolver(HybridSolver):
 
     engine = "casadi"
 
-    def __init__(self, settings: Any, shape: ModelShape, controller_class: type) -> None:
+    def __init__(self, settings: Any, shape: Shape, controller_class: type) -> None:
         super().__init__(settings, shape, controller_class)
         system, n = self.system, settings.window_points
         values = ca.Function("guard_values", [system.xe, system.p], [self.guards], ["x", "p"],
@@ -95,12 +95,14 @@ class CasadiSolver(HybridSolver):
             dae = system.dae_form()
             inputs = ("x0", "p", "z0")
             # the accelerations jump at impacts: keep them out of the error test; z0 is given
-            # consistent (from the explicit form), so IDACalcIC is not needed
-            opts.update(suppress_algebraic=True, calc_ic=False)
+            # consistent (from the explicit form), so IDACalcIC is not needed, but for a
+            # system without algebraic variables it gives IDAS the consistent rates
+            opts.update(suppress_algebraic=True, calc_ic=system.algebraic is None)
             self.accelerations = _Buffered(
-                ca.Function("a", [system.xe, system.p], [system.algebraic.explicit],
+                ca.Function("a", [system.xe, system.p], [system.algebraic_form.explicit],
                             ["x", "p"], ["a"]), ("x", "p"), ("a",))
-        scale = tolerance_scale(dae["x"].numel() + (dae["z"].numel() if "z" in dae else 0))
+        scale = tolerance_scale(system.n_state,
+                                dae["x"].numel() + (dae["z"].numel() if "z" in dae else 0))
         opts.update(abstol=scale * ATOL_SHARE * settings.atol, reltol=scale * settings.rtol)
         # time is scaled by the last parameter, so that one built integrator serves windows of
         # any length; its points sit at equal fractions of the window
@@ -159,7 +161,7 @@ class CasadiSolver(HybridSolver):
         return xf.copy(), jac_x[:n, :n] @ dx + jac_p[:n, :p.size] @ dp
 
     @interruptible("a CasADi integrator")
-    def run(self, model: Model, controller: Controller, start: HybridState, duration: float,
+    def run(self, model: Any, controller: Controller, start: HybridState, duration: float,
             *, output_interval_s: float = 1e-3, stop_at_apex: bool = False,
             lift: Lift | None = None) -> HybridRun:
         """See :meth:`HybridSolver.run` and the module docstring."""
@@ -175,7 +177,7 @@ class CasadiSolver(HybridSolver):
         segments: list[Segment] = []
         t_start, x_start = t, x
         span, refine = shortest, None
-        pending = _PendingLift(model, lift)
+        pending = _PendingLift(self, lift)
 
         switch_at = controller.next_time_event(state.branch)
         held = False  # whether the clock instant at t left the mode as it was
@@ -204,9 +206,7 @@ class CasadiSolver(HybridSolver):
                     break
                 record.add(grid[taken:j + 1], xs[:, taken:j + 1], p, always=True)
                 taken, x, t = j + 1, xs[:, j], switch_at
-                state = self.apply_clock(model, controller, t,
-                                         HybridState(x, state.contacts, state.armed,
-                                                     state.branch), events)
+                state = self.apply_clock(model, controller, t, replace(state, x=x), events)
                 switch_at = controller.next_time_event(state.branch)
                 periodic = math.isclose(switch_at - t, t - last_clock, rel_tol=1e-9)
                 last_clock = t
@@ -251,7 +251,7 @@ class CasadiSolver(HybridSolver):
             span = shortest
             if apex and stop_at_apex:
                 break
-        final = HybridState(x, state.contacts, state.armed, state.branch)
+        final = replace(state, x=x)
         if not segments or segments[-1].t1 < t:
             segments.append(Segment(t_start, x_start, p, float(t), x, (), final, p))
         times, states, table, index = record.arrays()

@@ -24,7 +24,7 @@ def generate_model(shape: ModelShape, controller_class: type) -> tuple[str, str]
     controller = object.__new__(controller_class)
     system = shape.system(controller.parameters_size)
     xe, p, rhs = system.xe, system.p, system.flow_with_integrals
-    guards = system.guard_vector(controller.guards(system.x, system.controller_parameters))
+    guards = system.guard_vector(controller.guards(system, system.controller_parameters))
     transitions = Transitions(system, controller)
     jacobian = ca.jacobian(rhs, xe)
     # the driver's block linear solver relies on it: the integrals do not feed back

@@ -27,17 +27,17 @@ import bisect
 import ctypes
 import math
 import weakref
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
 from ..controllers import Controller
-from ..dynamics import ModelShape, physical_parameters
 from ..errors import SolverError
 from ..hybrid import (Event, HybridRun, HybridSolver, HybridState, Lift, Segment,
                       _PendingLift)
-from ..model import Model
-from ..transitions import EVENT_KINDS, HOPPER_EVENTS, heard_mask
+from ..hopper import Shape
+from ..transitions import HOPPER_EVENTS
 from .build import Built, EngineUnavailable, build_library
 from .codegen import generate_model
 
@@ -110,7 +110,7 @@ def _load(built: Built) -> ctypes.CDLL:
     return library
 
 
-def load_library(shape: ModelShape, controller_class: type) -> tuple[ctypes.CDLL, Built]:
+def load_library(shape: Shape, controller_class: type) -> tuple[ctypes.CDLL, Built]:
     """The engine library for a model shape, built first if the cache has none. A cached copy
     that cannot be loaded is removed and built once more.
 
@@ -138,8 +138,10 @@ class _Record:
     segments with their parameter vectors), and so does the run for what Python decides.
     They grow when a run needs more; the driver returns before it would overflow them."""
 
-    def __init__(self, n_e: int, n_p: int) -> None:
+    def __init__(self, n_e: int, n_p: int, kinds: tuple[str, ...]) -> None:
         self.n_e, self.n_p = n_e, n_p
+        #: the event kinds by the driver's codes (:attr:`Transitions.event_kinds`)
+        self.kinds = kinds
         self.run = _Run()
         self.x, self.p = np.zeros(n_e), np.zeros(n_p)
         self.run.x, self.run.p = _pointer(self.x), _pointer(self.p)
@@ -209,14 +211,14 @@ class _Record:
         self._grow(0, r.n_ev + len(events), 0)
         for e in events:
             self.ev_t[r.n_ev] = e.time_s
-            self.ev_kind[r.n_ev] = EVENT_KINDS.index(e.kind)
+            self.ev_kind[r.n_ev] = self.kinds.index(e.kind)
             self.ev_value[r.n_ev] = e.value
             r.n_ev += 1
 
     def event_list(self) -> list[Event]:
         """Every event, in order."""
         n = self.run.n_ev
-        kinds = [EVENT_KINDS[k] for k in self.ev_kind[:n].tolist()]
+        kinds = [self.kinds[k] for k in self.ev_kind[:n].tolist()]
         return [Event(t, kind, v) for t, kind, v in zip(self.ev_t[:n].tolist(), kinds,
                                                         self.ev_value[:n].tolist())]
 
@@ -226,7 +228,7 @@ class CompiledSolver(HybridSolver):
 
     engine = "compiled"
 
-    def __init__(self, settings: Any, shape: ModelShape, controller_class: type) -> None:
+    def __init__(self, settings: Any, shape: Shape, controller_class: type) -> None:
         super().__init__(settings, shape, controller_class)
         self.library, self.built = load_library(shape, controller_class)
         self.n_p = self.system.p.shape[0]
@@ -238,7 +240,7 @@ class CompiledSolver(HybridSolver):
         if not self.session:
             raise EngineUnavailable(error.value.decode(errors="replace"))
         weakref.finalize(self, self.library.leap_session_free, self.session)
-        self.record = _Record(self.n_state, self.n_p)
+        self.record = _Record(self.n_state, self.n_p, self.transitions.event_kinds)
         self.sundials_version = self.library.leap_sundials_version()
 
     @property
@@ -256,25 +258,27 @@ class CompiledSolver(HybridSolver):
         tr = self.transitions
         if tr.law is not None:
             branch = int(round(p[tr.law_branch]))
-        flags = [bool(p[tr.flag_rows[name]] > 0.5) for name in self.system.flags]
-        return HybridState(x, tuple(flags[:-1]), flags[-1], branch)
+        return HybridState(x, tuple(bool(p[tr.flag_rows[name]] > 0.5)
+                                    for name in self.system.flags), branch)
 
-    def run(self, model: Model, controller: Controller, start: HybridState, duration: float,
+    def run(self, model: Any, controller: Controller, start: HybridState, duration: float,
             *, output_interval_s: float = 1e-3, stop_at_apex: bool = False,
             lift: Lift | None = None) -> HybridRun:
         """See :meth:`HybridSolver.run` and the module docstring."""
         heard = getattr(controller, "hopper_events", HOPPER_EVENTS)
-        physical = physical_parameters(model)
+        physical = self.shape.parameters(model)
         record = self.record
         record.start()
         r = record.run
-        r.out_dt, r.hear = output_interval_s, heard_mask(heard)
-        r.law_amplitude = model.coil.max_voltage_V  # the law drives voltage_V: branch x Vmax
-        r.return_guard = self.guard_names.index("apex")
+        r.out_dt, r.hear = output_interval_s, self.transitions.heard_mask(heard)
+        # a declared law's voltage is its branch times an amplitude (for eq (6): Vmax)
+        r.law_amplitude = controller.voltage(model, 1) if self.transitions.law is not None \
+            else 0.0
+        r.return_guard = self.transitions.apex_guard
         r.max_events = self.settings.max_events
         state = start
         x, p = start.x.astype(float), self.mode_parameters(model, controller, start, physical)
-        pending = _PendingLift(model, lift)
+        pending = _PendingLift(self, lift)
         t = 0.0
         extra = [p]  # the parameter vectors of the points Python records (rows -1, -2, ...)
         record.add_point(t, x, -1)
@@ -308,8 +312,7 @@ class CompiledSolver(HybridSolver):
                 state, apex = self.apply_crossings(model, controller, t, x, crossed, state,
                                                    decided, pending)
             elif status == _RETURN and pending.due(t):
-                state = HybridState(pending.apply(t, x, decided), state.contacts, state.armed,
-                                    state.branch)
+                state = replace(state, x=pending.apply(t, x, p, decided))
             elif status == _END and t >= switch_at * (1 - 1e-15):
                 state = self.apply_clock(model, controller, t, state, decided)
                 if r.resume and np.array_equal(

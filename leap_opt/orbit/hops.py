@@ -11,7 +11,7 @@ import numpy as np
 from ..controllers import Controller
 from ..hybrid import HybridRun, HybridSolver, HybridState, apex_segments
 from ..model import Model
-from ..simulation import start_state
+from ..hopper import start_state
 from .section import SectionRows, saltation, section_rows
 
 @dataclass
@@ -28,7 +28,7 @@ class _Hop:
     section: SectionRows
     height_m: float
     height_x: np.ndarray  # d(height)/d(integrated state) at the end
-    electrical_row: int  # the electrical energy integral's row
+    drawn_row: int  # the row of the energy drawn (the system's first energy source)
 
     @property
     def s_next(self) -> np.ndarray:
@@ -56,10 +56,10 @@ class _Hop:
 
     @property
     def energy_row(self) -> np.ndarray | None:
-        """d(electrical energy integral)/d[s, design fields] (None without design fields)."""
-        if self.end_dx is None or self.end_dx.shape[0] <= self.electrical_row:
+        """d(energy drawn)/d[s, design fields] (None without design fields)."""
+        if self.end_dx is None or self.end_dx.shape[0] <= self.drawn_row:
             return None
-        return self.end_dx[self.electrical_row]
+        return self.end_dx[self.drawn_row]
 
 
 def _hop(solver: HybridSolver, model: Model, controller: Controller, start: HybridState,
@@ -79,7 +79,7 @@ def _hop(solver: HybridSolver, model: Model, controller: Controller, start: Hybr
         run = solver.run(model, controller, start, max_hop_s, output_interval_s=max_hop_s,
                          stop_at_apex=True)
     last = run.segments[-1]
-    if not last.fired or solver.guard_names[last.fired[0]] != "apex":
+    if not last.fired or last.fired[0] != solver.transitions.apex_guard:
         raise NoFlight(f"no foot apex within {max_hop_s:g} s of the last one")
     if field_models is None:
         return _make_hop(solver, run, last.x1.copy(), None)
@@ -123,7 +123,7 @@ def _make_hop(solver: HybridSolver, run: HybridRun, end: np.ndarray,
     height, height_x = solver.height_derivatives(end, run.segments[-1].p)
     system = solver.system
     return _Hop(run, end, end_dx, section_rows(system), float(height[0, 0]),
-                height_x[0].copy(), system.integral_index("electrical_in_J"))
+                height_x[0].copy(), system.integral_index(system.energy_sources[0]))
 
 
 def _period(solver: HybridSolver, model: Model, controller: Controller, start: HybridState,

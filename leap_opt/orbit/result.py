@@ -32,14 +32,15 @@ class Orbit:
         period is ``period_s / (hops - bounces)``.
     stance_time_s : float
         Time on the ground per hop over the orbit's period [s] (NaN without an orbit).
-    electrical_energy_per_hop_J, copper_loss_per_hop_J : float
-        Energy drawn from the supply and lost in the coil's resistance per hop over the
-        orbit's period [J].
+    integrals_per_hop : dict of str to float
+        Every integral of the hybrid system (the energy audit's terms) per hop over the
+        orbit's period [J] (NaN without an orbit); the first energy source is the energy
+        drawn (:attr:`energy_per_hop_J`; for the LEAP hopper ``electrical_in_J``).
     floquet_multipliers : ndarray of complex
         Eigenvalues of the Jacobian of the orbit's whole period's return map on the section
         (empty without an orbit).
     height_gradient, energy_gradient : dict of str to float
-        d(apex height)/d(field) [m per unit of the field] and d(electrical energy per
+        d(apex height)/d(field) [m per unit of the field] and d(energy drawn per
         hop)/d(field) [J per unit] for each requested model field (of the means over the
         orbit's hops), by the implicit function theorem on the fixed point.
     apex_state : ndarray
@@ -76,8 +77,7 @@ class Orbit:
     apex_height_m: float
     period_s: float
     stance_time_s: float
-    electrical_energy_per_hop_J: float
-    copper_loss_per_hop_J: float
+    integrals_per_hop: dict[str, float]
     floquet_multipliers: np.ndarray
     height_gradient: dict[str, float]
     energy_gradient: dict[str, float]
@@ -92,6 +92,21 @@ class Orbit:
     bounces: int = 0
     section: SectionRows | None = None
     height_on_section: np.ndarray | None = None
+
+    @property
+    def energy_per_hop_J(self) -> float:
+        """The energy drawn per hop [J]: the system's first energy source's."""
+        return next(iter(self.integrals_per_hop.values()))
+
+    @property
+    def electrical_energy_per_hop_J(self) -> float:
+        """The LEAP hopper's energy drawn from the supply per hop [J]."""
+        return self.integrals_per_hop["electrical_in_J"]
+
+    @property
+    def copper_loss_per_hop_J(self) -> float:
+        """The LEAP hopper's energy lost in the coil's resistance per hop [J]."""
+        return self.integrals_per_hop["copper_loss_J"]
 
     @property
     def stable(self) -> bool:

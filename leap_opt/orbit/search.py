@@ -16,6 +16,7 @@ from ..integration import PRECISE_TOLERANCES, Integration
 from ..model import Model, field_value, with_fields
 from ..simulation import simulate, solver_for_model
 from ..status import Status
+from ..system import HybridSystem
 from ..steady import is_hop
 from .hops import NoFlight, _Hop, _period, last_apex_state
 from .result import Orbit
@@ -37,8 +38,7 @@ def _newton(solver: HybridSolver, model: Model, controller: Controller, state: H
     jacobian = None if jacobian is None else np.array(jacobian)
     previous, period, fresh, stalls = np.inf, None, False, 0
     for iteration in range(1, max_iter + 1):
-        state = HybridState(section.state(s, state.x), state.contacts, False,
-                            state.branch)
+        state = replace(state, x=section.state(s, state.x))
         try:
             period = _period(solver, model, controller, state, max_hop_s,
                              field_models if jacobian is None else None, hops)
@@ -64,9 +64,8 @@ def _newton(solver: HybridSolver, model: Model, controller: Controller, state: H
             fresh = period[-1].jac_s is not None
             previous = residual
             s = s + np.linalg.solve(jacobian - np.eye(s.size), s - period[-1].s_next)
-            # the next period starts in the discrete state this one ended in
-            final = period[-1].run.final
-            state = HybridState(state.x, final.contacts, False, final.branch)
+            # the next period starts in the discrete state this one ended in (at the section)
+            state = replace(period[-1].run.final, x=state.x)
         except (NoFlight, SolverError, np.linalg.LinAlgError) as exc:
             return None, iteration, False, f"Newton left the hopping regime: {exc}", np.inf
     return (period, max_iter, False, f"Newton did not converge in {max_iter} iterations",
@@ -182,8 +181,8 @@ def periodic_orbit(
         unstable = attempts[found.index(Status.UNSTABLE)][2] if Status.UNSTABLE in found \
             else None
         return Orbit(status=status, apex_height_m=fallback.steady_state_height_m,
-                     period_s=np.nan, stance_time_s=np.nan, electrical_energy_per_hop_J=np.nan,
-                     copper_loss_per_hop_J=np.nan,
+                     period_s=np.nan, stance_time_s=np.nan,
+                     integrals_per_hop=dict.fromkeys(_integrals(solver.system), np.nan),
                      floquet_multipliers=np.linalg.eigvals(unstable[-1].jac_s) if unstable
                      else np.zeros(0), height_gradient={}, energy_gradient={},
                      apex_state=np.full(solver.system.n_state, np.nan), iterations=iterations,
@@ -206,9 +205,8 @@ def periodic_orbit(
         status=status, apex_height_m=float(heights[cleared].mean()) if cleared.any() else 0.0,
         period_s=float(sum(hop.run.t_end for hop in period)),
         stance_time_s=float(sum(_stance_time_s(hop.run) for hop in period) / flights),
-        electrical_energy_per_hop_J=float(last.end[last.electrical_row] / flights),
-        copper_loss_per_hop_J=float(
-            last.end[solver.system.integral_index("copper_loss_J")] / flights),
+        integrals_per_hop={name: float(last.end[solver.system.integral_index(name)] / flights)
+                           for name in _integrals(solver.system)},
         floquet_multipliers=np.linalg.eigvals(last.jac_s),
         height_gradient=total(sum(hop.height_row for hop, up in zip(period, cleared) if up)
                               / flights),
@@ -273,6 +271,12 @@ def _attempt(solver: HybridSolver, model: Model, controller: Controller,
     status = Status.STABLE if largest < 1 else Status.UNSTABLE
     return (status, f"period-{hops} orbit, largest |Floquet multiplier| {largest:.3g}{retried}",
             period, iterations)
+
+
+def _integrals(system: HybridSystem) -> tuple[str, ...]:
+    """The system's integrals, the energy drawn (its first source) first."""
+    drawn = system.energy_sources[0]
+    return (drawn, *(name for name in system.integral_names if name != drawn))
 
 
 def _stance_time_s(run: HybridRun) -> float:
