@@ -263,13 +263,14 @@ def animate(result: SimulationResult, path: str | Path | None = None, *, fps: fl
     times = frame_times(result, fps=fps, speed=speed, seconds=seconds, start_s=start_s,
                         stop_s=stop_s)
     t = result.time_s
-    torso_mm, stroke_mm = (1000.0 * np.interp(times, t, result.states[:, i]) for i in (0, 1))
-    foot_mm = torso_mm - stroke_mm
-    current_A = np.interp(times, t, result.states[:, 4])
+    torso_mm = 1000.0 * np.interp(times, t, result.state("q1_m"))
+    foot_mm = 1000.0 * np.interp(times, t, result.signals[result.height])
+    current = result.state("current_A")
+    current_A = np.interp(times, t, current)
     phase = contact_phase(result.signals["ground_contact"][np.searchsorted(t, times, "right") - 1],
                           foot_mm)
     shown = (t >= times[0]) & (t <= times[-1])
-    limit_A = float(np.abs(result.states[shown, 4]).max(initial=np.abs(current_A).max())) or 1.0
+    limit_A = float(np.abs(current[shown]).max(initial=np.abs(current_A).max())) or 1.0
 
     m = result.model
     size = 1000.0 * (m.stroke.max_m - m.stroke.min_m)  # the parts' sizes scale with the stroke

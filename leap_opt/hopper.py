@@ -17,12 +17,20 @@ vector (the mode's flags, the input, the controller's slots) is the hybrid state
 controller's. Every kind is registered (:func:`register`) when its module is imported; the
 LEAP vertical hopper is registered by :mod:`leap_opt.dynamics`, which ``import leap_opt``
 brings in.
+
+A model file of another kind names it by a top-level key ``hopper: module:NAME``: the kind
+``NAME`` of the Python module ``module``, found beside the model file or on the path
+(:func:`kind_from_file`); a file without the key is the LEAP hopper's. A model of such a kind
+writes the key back (:func:`file_key`), so its manifests and copies load as it.
 """
 
 from __future__ import annotations
 
+import importlib
+import sys
 from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
@@ -67,6 +75,8 @@ class Hopper:
 
 
 _HOPPERS: dict[type, Hopper] = {}
+#: The ``hopper:`` key of each kind loaded from a model file, by its model class.
+_FILE_KEYS: dict[type, str] = {}
 
 
 def register(hopper: Hopper) -> Hopper:
@@ -90,6 +100,42 @@ def hopper_of(model: Any) -> Hopper:
                     f"leap_opt.hopper.register")
 
 
+def kind_from_file(key: str, folder: Path) -> Hopper:
+    """The kind a model file's ``hopper: module:NAME`` names: ``NAME`` in ``module``,
+    imported from the file's ``folder`` (put on the path, for the worker processes too) or
+    from the path.
+
+    Raises
+    ------
+    ValueError
+        If the key is not ``module:NAME``, the module cannot be imported, or ``NAME`` is no
+        :class:`Hopper` (the message says which).
+    """
+    module_name, _, name = key.partition(":")
+    if not module_name or not name:
+        raise ValueError(f"{key!r} must be module:NAME (a kind of hopper NAME defined in the "
+                         f"Python module beside the model file, or on the path)")
+    if str(folder) not in sys.path:
+        sys.path.append(str(folder))
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise ValueError(f"cannot import {module_name!r} (from {folder} or the path): "
+                         f"{exc}") from None
+    kind = getattr(module, name, None)
+    if not isinstance(kind, Hopper):
+        raise ValueError(f"{module_name}.{name} is not a kind of hopper "
+                         f"(leap_opt.hopper.Hopper)")
+    _FILE_KEYS[kind.model_class] = key
+    return kind
+
+
+def file_key(model: Any) -> str | None:
+    """The ``hopper:`` key ``model``'s file gives its kind (None for the LEAP hopper's, and
+    for a kind never read from a file)."""
+    return _FILE_KEYS.get(type(model))
+
+
 def shape_of(model: Any, gradient_fields: Sequence[str] = ()) -> Shape:
     """The shape of ``model``'s equations (with the terms derivatives by ``gradient_fields``
     need)."""
@@ -101,4 +147,5 @@ def start_state(model: Any) -> np.ndarray:
     return hopper_of(model).start(model)
 
 
-__all__ = ["Hopper", "Shape", "hopper_of", "register", "shape_of", "start_state"]
+__all__ = ["Hopper", "Shape", "file_key", "hopper_of", "kind_from_file", "register", "shape_of",
+           "start_state"]

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any, Protocol, Sequence
 
 from .errors import InputError
+from .hopper import file_key, kind_from_file
 from .io import read_yaml, shipped_file
 from .schema import INTERNAL, Config, apply_overrides, build, check, field_type, to_dict
 from .steady import MIN_HOP_CLEARANCE_M
@@ -182,8 +183,10 @@ class Model(Config):
                                                           * self.torso_mass_kg)
 
     def to_dict(self) -> dict[str, Any]:
-        """The model in the file schema (what ``load_model`` reads)."""
-        return to_dict(self)
+        """The model in the file schema (what ``load_model`` reads), with the ``hopper:``
+        key of a kind read from a model file (:mod:`leap_opt.hopper`)."""
+        key = file_key(self)
+        return to_dict(self) if key is None else {"hopper": key, **to_dict(self)}
 
     @property
     def label(self) -> str:
@@ -215,11 +218,13 @@ def field_value(model: Model, path: str) -> Any:
     return value
 
 
-def check_number_field(path: str, source: str, where: str) -> None:
+def check_number_field(path: str, source: str, where: str,
+                       model_class: type = Model) -> None:
     """``InputError`` naming ``source`` and the problem entry ``where`` unless ``path`` is a
-    number field of the model schema (what a study, a design or a fit can vary)."""
+    number field of the model schema (``model_class``'s: what a study, a design or a fit can
+    vary)."""
     try:
-        kind = field_type(Model, path, source)
+        kind = field_type(model_class, path, source)
     except InputError as exc:
         raise InputError(source, where, f"{path}: {exc.message}") from None
     if kind is not float:
@@ -227,10 +232,17 @@ def check_number_field(path: str, source: str, where: str) -> None:
 
 
 def with_fields(model: Model, values: dict[str, float]) -> Model:
-    """``model`` with the fields at the given dotted paths set (validated like a model file)."""
+    """``model`` with the fields at the given dotted paths set (validated like a model file
+    of its kind)."""
     overrides = [f"{path}={float(value)!r}" for path, value in values.items()]
-    changed = model_from_dict(apply_overrides(Model, model.to_dict(), overrides))
-    return replace(changed, source=model.source)
+    cls = type(model)
+    changed = model_from_dict(apply_overrides(cls, to_dict(model), overrides), model_class=cls)
+    return _with_source(changed, getattr(model, "source", ""))
+
+
+def _with_source(model: Model, source: str) -> Model:
+    """``model`` knowing the file it came from, if its kind keeps that (a ``source`` field)."""
+    return replace(model, source=source) if hasattr(model, "source") else model
 
 
 @lru_cache(maxsize=1)
@@ -272,16 +284,28 @@ def _value_text(value: Any) -> str:
 
 
 def model_from_dict(data: dict[str, Any], source: str = "<model>",
-                    overrides: Sequence[str] = ()) -> Model:
+                    overrides: Sequence[str] = (), model_class: type | None = None,
+                    folder: Path | None = None) -> Model:
     """Validate a model given as a dictionary, after applying ``PATH=VALUE`` overrides.
 
-    An error in an overridden field names ``--set`` as its source; any other error, once
-    overrides are applied, names the file *with* the overrides (they may have caused it).
+    The model is of the kind its ``hopper:`` key names (:func:`leap_opt.hopper.kind_from_file`,
+    found beside ``folder``, by default the working directory), else of ``model_class``, else
+    the LEAP hopper's :class:`Model`. An error in an overridden field names ``--set`` as its
+    source; any other error, once overrides are applied, names the file *with* the overrides
+    (they may have caused it).
     """
-    data = apply_overrides(Model, data, overrides)
+    data = dict(data)
+    key = data.pop("hopper", None)
+    if key is not None:
+        try:
+            model_class = kind_from_file(str(key), folder or Path.cwd()).model_class
+        except ValueError as exc:
+            raise InputError(source, "hopper", str(exc)) from None
+    model_class = model_class or Model
+    data = apply_overrides(model_class, data, overrides)
     overridden = {item.partition("=")[0].strip() for item in overrides}
     try:
-        return build(Model, data, source)
+        return build(model_class, data, source)
     except InputError as exc:
         if any(exc.field == p or exc.field.startswith((p + ".", p + "[")) for p in overridden):
             raise InputError("--set", exc.field, exc.message) from None
@@ -297,7 +321,9 @@ def load_model(path: str | Path | None = None, overrides: Sequence[str] = ()) ->
     Parameters
     ----------
     path : str or Path, optional
-        A model YAML file; the shipped default (``models/leap_table1.yaml``) when omitted.
+        A model YAML file; the shipped default (``models/leap_table1.yaml``) when omitted. A
+        file with a top-level ``hopper: module:NAME`` holds a model of that kind of hopper
+        (:mod:`leap_opt.hopper`; the module is looked for beside the file first).
     overrides : sequence of str
         ``PATH=VALUE`` items such as ``spring.stiffness_N_m=600``; values are YAML.
 
@@ -310,8 +336,9 @@ def load_model(path: str | Path | None = None, overrides: Sequence[str] = ()) ->
     path = Path(path) if given else DEFAULT_MODEL
     # name a file as a user in the repository would
     source = os.path.relpath(path) if path.resolve().is_relative_to(Path.cwd()) else str(path)
-    model = model_from_dict(read_yaml(path), str(path) if given else source, overrides)
-    return replace(model, source=source)
+    model = model_from_dict(read_yaml(path), str(path) if given else source, overrides,
+                            folder=path.resolve().parent)
+    return _with_source(model, source)
 
 
 class NamesModelFile(Protocol):

@@ -245,6 +245,18 @@ class SimulationResult:
         object.__setattr__(self, "apex_times_s", times)
         object.__setattr__(self, "apex_heights_m", heights)
 
+    def state(self, name: str) -> np.ndarray:
+        """The state ``name`` (one of :attr:`state_names`) at every recorded time (SI units).
+
+        Raises
+        ------
+        KeyError
+            If the run's system has no state of that name (the message lists its states).
+        """
+        if name not in self.state_names:
+            raise KeyError(f"no state {name!r} (the run's: {', '.join(self.state_names)})")
+        return self.states[:, self.state_names.index(name)]
+
     def mode_labels(self) -> list[str]:
         """Per recorded point: :func:`~leap_opt.steady.contact_phase` (``stance``, ``release``
         or ``flight``, by the ``ground_contact`` signal and the height), plus ``+name`` for

@@ -298,12 +298,14 @@ def study_model(problem: SweepProblem, model: Model) -> Model:
     from)."""
     if not problem.model_overrides:
         return model
-    overridden = model_from_dict(model.to_dict(), "<model>", problem.model_overrides)
+    overridden = model_from_dict(model.to_dict(), "<model>", problem.model_overrides,
+                                 model_class=type(model))
     return replace(overridden, source=model.source)
 
 
-def check_fields(problem: SweepProblem, source: str) -> None:
-    """Every field the problem sets is a number field of the model, none is also among its
+def check_fields(problem: SweepProblem, source: str, model_class: type = Model) -> None:
+    """Every field the problem sets is a number field of the model (of ``model_class``, the
+    schema of the study's model), none is also among its
     ``model_overrides``, and every value of a grid axis lies in its field's domain (the bound
     the model schema gives it: a stiffness > 0, say); ``InputError`` naming ``source`` and the
     entry otherwise, before any work. Random samples that fall outside a domain are not
@@ -315,13 +317,13 @@ def check_fields(problem: SweepProblem, source: str) -> None:
     where = "samples.fields" if problem.samples is not None else "axes"
     offset = 0 if problem.samples is not None or problem.stiffness_N_m is None else 2
     for i, path in enumerate(problem.fields):
-        check_number_field(path, source, f"{where}[{i - offset}].path")
+        check_number_field(path, source, f"{where}[{i - offset}].path", model_class)
     for i, axis in enumerate(problem.axes):
         given = ({f"values[{j}]": v for j, v in enumerate(axis.values)}
                  if axis.values is not None else {"start": axis.start, "stop": axis.stop})
         for entry, value in given.items():  # a range's values lie between its ends
             try:
-                check_field_value(Model, axis.path, value)
+                check_field_value(model_class, axis.path, value)
             except ValueError as exc:
                 raise InputError(source, f"axes[{i}].{entry}", str(exc)) from None
 

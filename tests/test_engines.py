@@ -8,6 +8,7 @@ they must tell the same story, event by event.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import shutil
 import subprocess
@@ -119,7 +120,7 @@ def test_a_cvodes_failure_is_a_solver_error_not_a_crash(engine):
     x = start_state(model)
     start = solver.initial_state(model, controller, x)
     x[2] = np.nan
-    start = type(start)(x, start.contacts, start.armed, start.branch)
+    start = dataclasses.replace(start, x=x)
     with pytest.raises(SolverError, match="cvodes failed: .*CV_"):
         solver.run(model, controller, start, 0.1)
 

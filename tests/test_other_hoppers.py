@@ -1,7 +1,7 @@
 """Hoppers other than the LEAP leg run through the library unchanged: a kicked bouncing ball
 (tests/bouncing_ball.py, a rigid impact: a non-identity reset) simulated on both engines
 against its closed form, its energy books closed, its periodic orbit and Floquet multiplier
-against the analytic ones."""
+against the analytic ones; its model files name its kind."""
 
 from __future__ import annotations
 
@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 from bouncing_ball import BALL, BouncingBall
 
-from leap_opt import Integration, Lift, simulate
+from leap_opt import InputError, Integration, Lift, load_model, simulate
 from leap_opt.controllers import Passive
-from leap_opt.hopper import hopper_of
+from leap_opt.hopper import file_key, hopper_of
+from leap_opt.model import with_fields
 from leap_opt.orbit import periodic_orbit
 
 TIGHT = dict(rtol=1e-10, atol=1e-12)
@@ -91,3 +92,31 @@ def test_the_balls_periodic_orbit_and_multiplier_are_the_analytic_ones(engine):
                                            rel=1e-6)
     assert orbit.floquet_multipliers.shape == (1,)
     assert abs(orbit.floquet_multipliers[0]) == pytest.approx(ball.restitution, rel=1e-6)
+
+
+def test_a_model_file_names_its_kind_and_keeps_it(tmp_path):
+    """``hopper: module:NAME`` makes a model file load as that kind (the module found beside
+    the file); its copies (``with_fields``) and its dictionary keep the kind."""
+    (tmp_path / "my_ball.py").write_text("from bouncing_ball import BALL\n")
+    path = tmp_path / "ball.yaml"
+    path.write_text("hopper: my_ball:BALL\nname: my ball\nrestitution: 0.6\n")
+    ball = load_model(path)
+    assert type(ball) is BouncingBall and ball.restitution == 0.6
+    assert file_key(ball) == "my_ball:BALL"
+    softer = with_fields(ball, {"restitution": 0.5})
+    assert type(softer) is BouncingBall and softer.restitution == 0.5
+    assert hopper_of(softer) is BALL
+
+
+@pytest.mark.parametrize("key, message", [
+    ("BALL", "'BALL' must be module:NAME"),
+    ("no_such_module:BALL", "cannot import 'no_such_module'"),
+    ("bouncing_ball:BouncingBall", "bouncing_ball.BouncingBall is not a kind of hopper"),
+])
+def test_a_wrong_kind_is_one_line_naming_the_file_and_the_key(tmp_path, key, message):
+    path = tmp_path / "ball.yaml"
+    path.write_text(f"hopper: {key}\n")
+    with pytest.raises(InputError) as raised:
+        load_model(path)
+    assert raised.value.field == "hopper" and message in str(raised.value)
+    assert str(path) in str(raised.value) and "\n" not in str(raised.value)

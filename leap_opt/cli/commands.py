@@ -133,7 +133,8 @@ def _load_sweep(args: argparse.Namespace) -> Job:
     problem = _replaced(problem, method=args.method or problem.method,
                         integrator=_integration(problem.integrator, args),
                         scheduler=args.scheduler or problem.scheduler)
-    check_fields(problem, problem.source)
+    job = _problem_job(problem, args)
+    check_fields(problem, problem.source, type(job.model))
     varied = set(problem.fields)
     if varied & set(DAMPING_FIELDS):
         varied |= set(DAMPING_FIELDS)
@@ -144,7 +145,7 @@ def _load_sweep(args: argparse.Namespace) -> Job:
         require_dask()
     if args.resume is not None:
         StudyFolder.reopen(args.resume)
-    return _problem_job(problem, args)
+    return job
 
 
 def _run_sweep(job: Job, args: argparse.Namespace, bar: Bar) -> Outcome:

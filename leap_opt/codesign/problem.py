@@ -85,7 +85,7 @@ def check_design(problem: CodesignProblem, model: Model, source: str) -> None:
         where = f"design[{i}]"
         if variable.path in DAMPING_FIELDS:
             raise InputError(source, f"{where}.path", "the damping is set by damping_ratios")
-        check_number_field(variable.path, source, f"{where}.path")
+        check_number_field(variable.path, source, f"{where}.path", type(model))
         if problem.controller == "optimal" and variable.path not in DESIGNABLE_FIELDS:
             raise InputError(source, f"{where}.path", f"{variable.path} does not enter the "
                              f"optimal-control problem (it designs {', '.join(DESIGNABLE_FIELDS)})")

@@ -11,7 +11,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..controllers import Controller
-from ..dynamics import State
 from ..servo import SampledLoop
 from ..simulation import SimulationResult
 
@@ -95,7 +94,7 @@ def run_metrics(result: SimulationResult, controller: Controller) -> RunMetrics:
     def per_hop(name: str) -> float:
         return float(signals[name][i1] - signals[name][i0]) / hops
 
-    current = result.states[:, State.CURRENT]
+    current = result.state("current_A")
     magnetic = 0.5 * model.coil.inductance_H * (current[i1] ** 2 - current[i0] ** 2) / hops
     energy, copper = per_hop("electrical_in_J"), per_hop("copper_loss_J")
     work = energy + per_hop("emf_mismatch_J") - copper - magnetic
