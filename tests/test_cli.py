@@ -10,9 +10,10 @@ from pathlib import Path
 
 import pytest
 
-from leap_opt import SolverError, cli, sweep
+from leap_opt import SolverError, cli
 from leap_opt.cli import commands
 from leap_opt.integration import PRECISE_TOLERANCES, Integration, resolve_engine
+from leap_opt.sweep import run as sweep_run
 from conftest import MODELS, error_lines
 
 LEAP_OPT = Path(sys.executable).with_name("leap-opt")
@@ -101,7 +102,7 @@ def test_existing_out_is_refused_before_any_work(monkeypatch, capsys, tmp_path, 
         raise AssertionError("the work started although --out exists")
 
     monkeypatch.setattr(commands, "simulate", must_not_run)
-    monkeypatch.setattr(sweep, "run_sweep", must_not_run)
+    monkeypatch.setattr(sweep_run, "run_sweep", must_not_run)
     (tmp_path / "taken").mkdir()
     assert cli.main([command, "--out", str(tmp_path / "taken")]) == 2
     assert "refusing to overwrite" in capsys.readouterr().err

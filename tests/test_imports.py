@@ -138,12 +138,12 @@ def test_no_module_imports_itself_through_others():
 
 
 def test_the_graph_sees_imports_in_functions_but_not_for_type_checking():
-    """The graph of the package as it is: an import inside a method is an edge (``sweep``
-    draws with ``plots`` in ``SweepResult.write``), one for annotations alone is not
+    """The graph of the package as it is: an import inside a function is an edge (``sweep``'s
+    ``run_study`` draws with ``plots``), one for annotations alone is not
     (``simulation`` names ``animation.HopAnimation`` in ``TYPE_CHECKING``, and imports
     ``animate`` in a method), the packages on the way are; and loops are found."""
     graph = import_graph()
-    assert "leap_opt.plots" in graph["leap_opt.sweep"]
+    assert "leap_opt.plots" in graph["leap_opt.sweep.run"]
     assert "leap_opt.simulation" not in graph["leap_opt.plots"]  # annotations only
     assert {"leap_opt.engines", "leap_opt.engines.build"} <= graph["leap_opt.integration"]
     assert "leap_opt" not in graph["leap_opt.pool"]  # its own package ran before it

@@ -10,13 +10,14 @@ import re
 
 import pytest
 
-from leap_opt import load_model, sweep
+from leap_opt import load_model
 from leap_opt.orbit import search as orbit_search
 from leap_opt.codesign import DesignVariable, design_for_ratio, load_codesign_problem
 from leap_opt.integration import compiled_engine_problem
 from leap_opt.orbit import ORBIT_OUTCOMES, periodic_orbit
 from leap_opt.status import Status
 from leap_opt.sweep import Axis, SweepProblem, run_sweep
+from leap_opt.sweep import run as sweep_run
 
 
 @pytest.fixture(scope="module")
@@ -84,7 +85,7 @@ def test_a_sweeps_fallback_says_why_in_the_table_and_the_console(model, monkeypa
     """An orbit point that falls back to the simulation: ``method`` names the orbit's outcome
     in the shared words, ``message`` the solver's reason, and the console counts it by that
     outcome."""
-    monkeypatch.setattr(sweep, "periodic_orbit", functools.partial(periodic_orbit, max_iter=1))
+    monkeypatch.setattr(sweep_run, "periodic_orbit", functools.partial(periodic_orbit, max_iter=1))
     axes = (Axis("spring.stiffness_N_m", values=(700.0,)),)
     result = run_sweep(SweepProblem("fallback", axes=axes, method="orbit", duration_s=3.0),
                        model, workers=1)

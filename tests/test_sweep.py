@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from conftest import PROBLEMS, error_lines
 
-from leap_opt import InputError, SolverError, load_model, sweep
+from leap_opt import InputError, SolverError, load_model
 from leap_opt.integration import compiled_engine_problem
 from leap_opt.model import with_fields
 from leap_opt.orbit import periodic_orbit
@@ -26,6 +26,7 @@ from leap_opt.schema import build
 from leap_opt.status import Status
 from leap_opt.sweep import (Axis, Samples, StiffnessGrid, SweepProblem, Uncertain,
                             load_sweep_problem, run_sweep)
+from leap_opt.sweep import run as sweep_run
 
 LEAP_OPT = Path(sys.executable).with_name("leap-opt")
 
@@ -107,14 +108,14 @@ def test_sampled_distributions_have_their_moments():
 
 
 def test_a_failing_point_is_recorded_and_the_sweep_goes_on(monkeypatch):
-    real = sweep.simulate
+    real = sweep_run.simulate
 
     def flaky(model, **kwargs):
         if model.spring.stiffness_N_m == 700:
             raise SolverError('cvodes failed: "CV_CONV_FAILURE"')
         return real(model, **kwargs)
 
-    monkeypatch.setattr(sweep, "simulate", flaky)
+    monkeypatch.setattr(sweep_run, "simulate", flaky)
     problem = fig4(StiffnessGrid(600, 800, 3), (0.1,), duration_s=1.0)
     result = run_sweep(problem, load_model(), workers=1)
     assert result.column("spring.stiffness_N_m").tolist() == [600, 700, 800]
