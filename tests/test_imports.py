@@ -144,13 +144,23 @@ def test_the_graph_sees_imports_in_functions_but_not_for_type_checking():
     ``animate`` in a method), the packages on the way are; and loops are found."""
     graph = import_graph()
     assert "leap_opt.plots" in graph["leap_opt.sweep.run"]
-    assert "leap_opt.simulation" not in graph["leap_opt.plots"]  # annotations only
+    assert "leap_opt.simulation" not in graph["leap_opt.plots.simulation"]  # annotations only
     assert {"leap_opt.engines", "leap_opt.engines.build"} <= graph["leap_opt.integration"]
     assert "leap_opt" not in graph["leap_opt.pool"]  # its own package ran before it
     loop = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}, "e": set()}
     assert cycles(loop) == [["a", "b", "c"]] and shortest_loop(loop, ["a", "b", "c"]) == [
         "a", "b", "c", "a"]
     assert cycles({"a": {"b"}, "b": set()}) == []
+
+
+def test_the_figures_import_no_algorithm_at_run_time():
+    """The figures draw the results they are given: at run time ``plots``'s modules import each
+    other and the names of the model, its equations and the statuses alone (the results'
+    modules only for annotations)."""
+    graph = import_graph()
+    plots = {name for name in graph if name.split(".")[:2] == ["leap_opt", "plots"]}
+    allowed = plots | {"leap_opt.model", "leap_opt.dynamics", "leap_opt.status"}
+    assert {name: graph[name] - allowed for name in plots if graph[name] - allowed} == {}
 
 
 def test_every_module_imports_in_a_fresh_interpreter():
