@@ -74,6 +74,20 @@ def test_optimize_png_legend_under_the_panels_and_a_failed_solve_not_called_opti
 
 
 @pytest.mark.slow
+def test_optimize_png_draws_the_voltages_the_runs_applied(hop, drawn, tmp_path):
+    """The replay's voltages are the profile's (or 0 V, the locked ascent), the bang-bang
+    hop's are -Vmax, 0 and +Vmax: the row read from the runs' parameter vectors is the
+    voltage's, not a neighbouring parameter's."""
+    plot_optimal_hop(hop, load_model(), tmp_path / "optimize.png")
+    lines = {line.get_label(): line.get_ydata() for line in drawn[-1].axes[0].get_lines()}
+    vmax = load_model().coil.max_voltage_V
+    assert {-vmax, vmax} <= set(lines["bang-bang orbit"]) <= {-vmax, 0.0, vmax}
+    profile = np.concatenate([*(phase.voltages_V for phase in hop.phases), [0.0]])
+    assert np.isin(lines["optimal, replayed"], profile).all()
+    assert np.unique(lines["optimal, replayed"]).size > 3  # the profile's steps, not a constant
+
+
+@pytest.mark.slow
 def test_sweep_png_of_samples_draws_the_quantiles_as_the_legend_says(drawn, tmp_path):
     problem, _ = load_sweep_problem(DEFAULT_PROBLEM.with_name("monte_carlo.yaml"))
     small = dataclasses.replace(

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from matplotlib.figure import Figure
 
-from ..dynamics import MODE_NAMES, PHYSICAL_NAMES
+from ..dynamics import model_shape
 
 if TYPE_CHECKING:  # the results' modules are the commands' to import, not the figures'
     from ..model import Model
@@ -28,8 +28,11 @@ def plot_optimal_hop(hop: OptimalHop, model: Model, path: Path) -> None:
                   else f"IPOPT's last iterate ({hop.status}: not a solution)")
     curves = [("prediction", optimal["time_s"], optimal["voltage_V"],
                np.vstack([optimal[k] for k in ("q1_m", "q2_m", "current_A")]), "steps-post")]
-    n_profile = len(model.coil.force_constant_profile)
-    v_row = len(PHYSICAL_NAMES) + n_profile + MODE_NAMES.index("voltage_V")
+    # the voltage's row in the replay's parameter vector, by name from the hopper's declaration
+    # with the profile's controller slots (none); the bang-bang hop's is the same, the mode's
+    # entries coming before any controller's
+    system = model_shape(model).system(hop.controller().parameters_size)
+    v_row = system.parameter_index("voltage_V")
     for kind, run in (("replay", hop.replay.run if hop.replay else None),
                       ("bang-bang", hop.bang_bang_hop)):
         if run is None:
