@@ -11,8 +11,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..dynamics import (MODE_NAMES, PHYSICAL_NAMES, STATE_NAMES, State, model_shape,
-                        physical_parameters)
+from ..controllers import BangBang
+from ..dynamics import STATE_NAMES, State, model_shape, physical_parameters
 from ..errors import interruptible
 from ..hybrid import HybridRun
 from ..model import Model, field_value
@@ -62,7 +62,6 @@ class _Transcription:
         self.v_max_ground = get("ground.max_relaxation_speed_m_s")
         self.vmax = get("coil.max_voltage_V")
         self.shape = model_shape(model)
-        self.n_profile = self.shape.profile_nodes
         self.height = _HEIGHT_SCALE * opti.variable()
         opti.subject_to(self.height >= 0)
         self.phases: dict[str, dict[str, Any]] = {}
@@ -190,7 +189,8 @@ class _Transcription:
                   "flight_up": (liftoff, lock)}
         for path, variable in self.design.items():
             opti.set_initial(variable, float(field_value(self.model, path)))
-        v_row = len(PHYSICAL_NAMES) + self.n_profile + MODE_NAMES.index("voltage_V")
+        # the voltage's row in the bang-bang hop's parameter vector, by name
+        v_row = self.shape.system(BangBang.parameters_size).parameter_index("voltage_V")
         origin = 0.0 if self.problem.flight_actuation else touchdown  # energies count from here
         base = np.array([np.interp(origin, times, row)
                          for row in states[len(STATE_NAMES):]])
