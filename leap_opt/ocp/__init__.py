@@ -22,7 +22,7 @@ IPOPT crawl or stall (their force law is only continuous, and the leg *rests* on
 stop in flight, right at the kink). So the stops are state constraints (the stroke stays within
 ``[min, max]`` at every node) with a plastic impact where the leg must hit the extended stop,
 and the ground is the exact compliant law in stance, where it is smooth. The answer is judged
-by the full hybrid simulator (:func:`replay`).
+by the full hybrid simulator (:func:`~leap_opt.ocp.solve.replay`).
 
 Each phase is split into intervals with one voltage each (``|V| <= Vmax``); the stance grid is
 graded towards touchdown, where the landing transient lasts about a millisecond, and towards
@@ -37,7 +37,8 @@ The package's modules, one concern each (this package exports their public names
 :mod:`~leap_opt.ocp.intervals` one shooting interval's map (Rosenbrock or CVODES);
 :mod:`~leap_opt.ocp.transcription` the multiple-shooting NLP, its initial guess and the IPOPT
 solve; :mod:`~leap_opt.ocp.result` the optimal hop, its phases and replay;
-:mod:`~leap_opt.ocp.solve` :func:`optimal_hop` and :func:`replay`.
+:mod:`~leap_opt.ocp.solve` :func:`~leap_opt.ocp.solve.optimal_hop` (from the bang-bang orbit's
+hop) and :func:`~leap_opt.ocp.solve.replay`.
 """
 
 from __future__ import annotations
