@@ -33,13 +33,14 @@ def plot_optimal_hop(hop: OptimalHop, model: Model, path: Path) -> None:
     # entries coming before any controller's
     system = model_shape(model).system(hop.controller().parameters_size)
     v_row = system.parameter_index("voltage_V")
+    drawn = [system.state_index(name) for name in ("q1_m", "q2_m", "current_A")]
     for kind, run in (("replay", hop.replay.run if hop.replay else None),
                       ("bang-bang", hop.bang_bang_hop)):
         if run is None:
             continue
         t, x, p = run.time_s, run.states, run.params
         first = t <= (hop.period_s if kind == "replay" else t[-1])
-        curves.append((kind, t[first], p[v_row, first], x[[0, 1, 4]][:, first], "default"))
+        curves.append((kind, t[first], p[v_row, first], x[drawn][:, first], "default"))
     looks = {"prediction": (prediction, "C0", 2.4, "-"),  # broad, the replay over it
              "replay": ("optimal, replayed" if hop.success else "last iterate, replayed", "C1",
                         1.0, "--"),
