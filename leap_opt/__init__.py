@@ -14,6 +14,7 @@ from importlib import metadata as _metadata
 
 from .calibration import Calibration, calibrate, load_calibration_problem
 from .controllers import BangBang
+from .dynamics import LEAP  # the LEAP vertical hopper: the kind a model file is by default
 from .errors import InfeasibleError, InputError, LeapOptError, SolverError
 from .integration import Integration
 from .model import Model, load_model, load_problem_model, model_from_dict
@@ -28,7 +29,7 @@ except _metadata.PackageNotFoundError:  # running from a source tree that is not
 
 __all__ = [
     "BangBang", "Calibration", "EnergyAudit", "Event", "InfeasibleError", "InputError",
-    "Integration", "LeapOptError", "Lift", "Model", "SimulationResult", "SolverError",
+    "Integration", "LEAP", "LeapOptError", "Lift", "Model", "SimulationResult", "SolverError",
     "Status", "StiffnessGrid", "SweepProblem", "SweepResult", "calibrate",
     "load_calibration_problem", "load_model", "load_problem_model", "load_sweep_problem",
     "model_from_dict", "run_sweep", "simulate", "__version__",

@@ -19,7 +19,6 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .controllers import BangBang, Controller
-from .dynamics import STATE_NAMES
 from .hopper import shape_of, start_state
 from .hybrid import Event, HybridSolver, Lift
 from .integration import SIMULATION_TOLERANCES, Integration, solver_for
@@ -219,7 +218,7 @@ class SimulationResult:
     branches : list of (float, Hashable)
         The controller's branches, each with the time [s] from which it held.
     state_names : tuple of str
-        The names of the columns of ``states`` (the LEAP hopper's by default).
+        The names of the columns of ``states``.
     height : str
         The signal that is a hop's height (the foot's clearance) [m].
     """
@@ -233,7 +232,7 @@ class SimulationResult:
     energy: EnergyAudit
     solver: SolverStats
     branches: list[tuple[float, Hashable]] = field(default_factory=list)
-    state_names: tuple[str, ...] = STATE_NAMES
+    state_names: tuple[str, ...] = ()
     height: str = "foot_height_m"
     apex_times_s: np.ndarray = field(init=False)
     apex_heights_m: np.ndarray = field(init=False)
@@ -476,4 +475,4 @@ def simulate(
 
 
 __all__ = ["Event", "EnergyAudit", "Lift", "Signals", "SimulationResult", "SolverStats",
-           "simulate", "solver_for_model", "start_state", "STATE_NAMES"]
+           "simulate", "solver_for_model", "start_state"]

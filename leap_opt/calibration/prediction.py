@@ -129,8 +129,9 @@ class Block:
         run = simulate(model, duration=float(t[-1]) + 1e-3, integration=self.integration)
         keep = np.r_[np.diff(run.time_s) > 0, True]
         time_s = run.time_s[keep]
-        traces = {"torso_height_m": run.states[keep, 0], "stroke_m": run.states[keep, 1],
-                  "current_A": run.states[keep, 4], "voltage_V": run.signals["voltage_V"][keep]}
+        traces = {"torso_height_m": run.state("q1_m")[keep], "stroke_m": run.state("q2_m")[keep],
+                  "current_A": run.state("current_A")[keep],
+                  "voltage_V": run.signals["voltage_V"][keep]}
         names = [q for q in TRAJECTORY_SIGNALS if q in c]
         measured = np.concatenate([c[q] for q in names])
         modelled = np.concatenate([np.interp(t, time_s, traces[q]) for q in names])

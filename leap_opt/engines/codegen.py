@@ -10,12 +10,12 @@ from typing import Any
 
 import casadi as ca
 
-from ..dynamics import ModelShape
+from ..hopper import Shape
 from ..hybrid import FIRE_TOL
 from ..transitions import Transitions
 
 
-def generate_model(shape: ModelShape, controller_class: type) -> tuple[str, str]:
+def generate_model(shape: Shape, controller_class: type) -> tuple[str, str]:
     """The C source and header the driver is built with (see the module docstring), for a
     model shape and the guards (and law) of a controller class: the model's functions, then
     the dimensions and the transition tables (:func:`transition_tables`), all from the hybrid
