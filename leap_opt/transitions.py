@@ -186,7 +186,10 @@ class Transitions:
         values = []
         for k, rule in enumerate(self.rules):
             item = f"rule {rule.guard!r}"
-            self.guard_rule[index(self.guard_names, rule.guard, "guard", item)] = k
+            g = index(self.guard_names, rule.guard, "guard", item)
+            if self.guard_rule[g] != PYTHON_GUARD:
+                raise RuleError(system.name, item, "is the guard's second rule (one a guard)")
+            self.guard_rule[g] = k
             self.flags.append(None if rule.flag is None else flag(rule.flag, item))
             self.on.append(kind(rule.on, item))
             if (rule.flag is None) != (rule.off is None):
@@ -200,6 +203,10 @@ class Transitions:
             values.append(None if rule.value is None else signals[rule.value])
             self.resets.append(None if rule.reset is None
                                else index(reset_names, rule.reset, "reset", item))
+        for guard in system.guards:
+            if self.guard_rule[self.guard_names.index(guard.name)] == PYTHON_GUARD:
+                raise RuleError(system.name, f"guard {guard.name!r}",
+                                "has no rule (what its crossing does: a GuardRule)")
         apex = [rule.guard for rule in self.rules if rule.on == "apex"]
         if len(apex) != 1:
             raise RuleError(system.name, "rules", f"{len(apex)} rules record an 'apex' (one "

@@ -114,6 +114,8 @@ def test_the_generated_tables_hold_the_dimensions_and_the_law():
     (GuardRule("apex", "apex", value="knee_angle"), "rule 'apex': no signal 'knee_angle'"),
     (GuardRule("apex", "apex", reset="impact"), "rule 'apex': no reset 'impact'"),
     (GuardRule("apex", "peak"), "rules: 0 rules record an 'apex'"),
+    (GuardRule("ground", "touchdown", "ground_contact", "lift-off"),
+     "rule 'ground': is the guard's second rule"),
     (GuardRule("ground", "touchdown", "ground_contact"), "rule 'ground': a rule has an off kind"),
     (GuardRule("apex", "apex", links=(("armed", 0.0, 0.0),)), "rule 'apex': no mode flag "
                                                                 "'armed'"),
@@ -129,6 +131,14 @@ def test_a_rule_naming_an_unknown_item_fails_when_the_solver_is_built(declared, 
     assert str(caught.value).startswith("LEAP hopper: " + item)
     assert "\n" not in str(caught.value)
     assert isinstance(caught.value, ValueError) and isinstance(caught.value, DescriptionError)
+
+
+def test_a_guard_without_a_rule_fails_when_the_solver_is_built(declared):
+    """Every guard of the system says what its crossing does (the apex's rule left out)."""
+    declared(LEAP_RULES[:3])
+    with pytest.raises(RuleError, match="^LEAP hopper: guard 'apex': has no rule"):
+        ENGINE_CLASSES["casadi"](Integration(engine="casadi", rtol=1e-4, atol=1e-5), SHAPE,
+                                 BangBang)
 
 
 def test_a_law_naming_an_unknown_guard_or_row_fails():
