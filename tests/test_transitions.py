@@ -114,8 +114,6 @@ def test_the_generated_tables_hold_the_dimensions_and_the_law():
     (GuardRule("apex", "apex", value="knee_angle"), "rule 'apex': no signal 'knee_angle'"),
     (GuardRule("apex", "apex", reset="impact"), "rule 'apex': no reset 'impact'"),
     (GuardRule("apex", "peak"), "rules: 0 rules record an 'apex'"),
-    (GuardRule("ground", "touchdown", "ground_contact", "lift-off"),
-     "rule 'ground': is the guard's second rule"),
     (GuardRule("ground", "touchdown", "ground_contact"), "rule 'ground': a rule has an off kind"),
     (GuardRule("apex", "apex", links=(("armed", 0.0, 0.0),)), "rule 'apex': no mode flag "
                                                                 "'armed'"),
@@ -124,7 +122,9 @@ def test_a_rule_naming_an_unknown_item_fails_when_the_solver_is_built(declared, 
     """One message naming the system, the rule and the item, a ``ValueError`` and a
     ``DescriptionError`` (``RuleError``), raised by the solver's construction (the CasADi
     engine's: the rules are resolved before any build)."""
-    declared(LEAP_RULES[:3] + (rule,))
+    # in place of the rule of the same guard (of the apex's, for a guard the hopper lacks)
+    guard = rule.guard if rule.guard in {r.guard for r in LEAP_RULES} else "apex"
+    declared(tuple(rule if r.guard == guard else r for r in LEAP_RULES))
     settings = Integration(engine="casadi", rtol=1e-4, atol=1e-5)
     with pytest.raises(RuleError) as caught:
         ENGINE_CLASSES["casadi"](settings, SHAPE, BangBang)
@@ -133,10 +133,14 @@ def test_a_rule_naming_an_unknown_item_fails_when_the_solver_is_built(declared, 
     assert isinstance(caught.value, ValueError) and isinstance(caught.value, DescriptionError)
 
 
-def test_a_guard_without_a_rule_fails_when_the_solver_is_built(declared):
-    """Every guard of the system says what its crossing does (the apex's rule left out)."""
-    declared(LEAP_RULES[:3])
-    with pytest.raises(RuleError, match="^LEAP hopper: guard 'apex': has no rule"):
+@pytest.mark.parametrize("rules, message", [
+    (LEAP_RULES[:3], "guard 'apex': has no rule"),
+    (LEAP_RULES + LEAP_RULES[:1], "rule 'ground': is the guard's second rule"),
+])
+def test_every_guard_has_one_rule(declared, rules, message):
+    """Every guard of the system says what its crossing does, once."""
+    declared(rules)
+    with pytest.raises(RuleError, match="^LEAP hopper: " + message):
         ENGINE_CLASSES["casadi"](Integration(engine="casadi", rtol=1e-4, atol=1e-5), SHAPE,
                                  BangBang)
 
