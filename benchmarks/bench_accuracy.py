@@ -136,7 +136,7 @@ def check_simulate(engine: str, quick: bool) -> list[Check]:
 
 def check_sweep(engine: str, quick: bool) -> list[Check]:
     """A stiffness row of the Fig. 4 sweep at 10 % damping: each point and the best one."""
-    from leap_opt.sweep import Axis, SweepProblem, run_sweep
+    from leap_opt.studies.sweep import Axis, SweepProblem, run_sweep
     stiffness = (500, 690, 900) if quick else (300, 500, 600, 690, 771, 900, 1200)
     problem = SweepProblem("accuracy row", axes=(
         Axis("spring.stiffness_N_m", values=stiffness),
@@ -158,7 +158,7 @@ def check_sweep(engine: str, quick: bool) -> list[Check]:
 def check_orbit(engine: str, quick: bool) -> list[Check]:
     """The periodic orbit's height and leading Floquet multiplier (default model, and a
     period-2 spring)."""
-    from leap_opt.orbit import periodic_orbit
+    from leap_opt.analysis.orbit import periodic_orbit
     models = {"default model": (leap_opt.load_model(), (1,))}
     if not quick:
         models["250 N/m, period 2"] = (
@@ -178,7 +178,7 @@ def check_orbit(engine: str, quick: bool) -> list[Check]:
 
 def check_codesign(engine: str, quick: bool) -> list[Check]:
     """The spring co-design's optimum at 10 % damping and its height."""
-    from leap_opt.codesign import load_codesign_problem, run_codesign
+    from leap_opt.studies.codesign import load_codesign_problem, run_codesign
     problem, _ = load_codesign_problem()
     problem = dataclasses.replace(problem, damping_ratios=(0.1,))
     model = leap_opt.load_model()
@@ -201,7 +201,7 @@ def check_optimize(engine: str, quick: bool) -> list[Check]:
     against twice the intervals and substeps with tight ones. The height objective does not
     price energy (equally high profiles draw different energies), so the highest hop's energy
     is held to the tight simulator's for the same profile."""
-    from leap_opt.ocp import load_optimal_hop_problem, optimal_hop, replay
+    from leap_opt.optimal import load_optimal_hop_problem, optimal_hop, replay
     problem, _ = load_optimal_hop_problem()
     model = leap_opt.load_model()
 
@@ -241,7 +241,7 @@ def _mean_spread(default: Any, reference: Any) -> tuple[float, float]:
 def check_comparison(engine: str, quick: bool, markdown: list[str] | None = None
                      ) -> list[Check]:
     """Every row of the controller comparison."""
-    from leap_opt.comparison import compare_controllers, load_comparison_problem
+    from leap_opt.studies.comparison import compare_controllers, load_comparison_problem
     problem, path = load_comparison_problem()
     if quick:
         problem = dataclasses.replace(problem, controllers=("bang-bang", "sampled-bang-bang"))
@@ -314,7 +314,7 @@ def comparison_table(comparison: Any) -> list[str]:
 
 def check_calibrate(engine: str, quick: bool) -> list[Check]:
     """The hardware fit's estimates, each against its standard error."""
-    from leap_opt.calibration import calibrate, load_calibration_problem
+    from leap_opt.studies.calibration import calibrate, load_calibration_problem
     problem, path = load_calibration_problem(ROOT / "problems/calibrate_hardware.yaml")
     problem = dataclasses.replace(problem, profile=None)
     model = leap_opt.load_model()

@@ -49,11 +49,11 @@ import numpy as np
 import bench_common  # benchmarks/ is the script's folder, first on sys.path
 from bench_common import timed
 import leap_opt
-from leap_opt.codesign import (CodesignProblem, CodesignResult, check_design,
-                               load_codesign_problem, run_codesign)
-from leap_opt.orbit import periodic_orbit
-from leap_opt.integration import forget_solvers
-from leap_opt.pool import default_workers
+from leap_opt.studies.codesign import (CodesignProblem, CodesignResult, check_design,
+                                       load_codesign_problem, run_codesign)
+from leap_opt.analysis.orbit import periodic_orbit
+from leap_opt.engines.integration import forget_solvers
+from leap_opt.studies.pool import default_workers
 
 DURATION_S = 10.0          # the paper's trial length
 HALF_RANGE_N_M = 100.0     # the paper-approach bracket: k* +- this

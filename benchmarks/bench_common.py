@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import leap_opt
-from leap_opt.integration import compiled_engine_problem
+from leap_opt.engines.integration import compiled_engine_problem
 
 
 def timed(fn: Callable[..., Any], *args: Any, **kwargs: Any) -> tuple[float, Any]:

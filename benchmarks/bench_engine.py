@@ -43,8 +43,8 @@ import bench_common  # benchmarks/ is the script's folder, first on sys.path
 from bench_common import timed
 import leap_opt
 from leap_opt import Integration
-from leap_opt.integration import SIMULATION_TOLERANCES, compiled_engine_problem
-from leap_opt.sweep import load_sweep_problem
+from leap_opt.engines.integration import SIMULATION_TOLERANCES, compiled_engine_problem
+from leap_opt.studies.sweep import load_sweep_problem
 
 RTOL, ATOL = SIMULATION_TOLERANCES
 LEAP_OPT = Path(sys.executable).with_name("leap-opt")
@@ -91,8 +91,8 @@ def bench_trial(repeats: int, engines: list[str]) -> dict[str, Any]:
 def bench_build() -> dict[str, Any]:
     """(b): generating and building the library into an empty cache, in a fresh process."""
     script = ("import time\nt = time.perf_counter()\n"
-              "from leap_opt.controllers import BangBang\n"
-              "from leap_opt.dynamics import ModelShape\n"
+              "from leap_opt.control.controllers import BangBang\n"
+              "from leap_opt.hoppers.leap.dynamics import ModelShape\n"
               "from leap_opt.engines.compiled import generate_model\n"
               "from leap_opt.engines.build import build_library\n"
               "source, header = generate_model(ModelShape(10, friction=False), BangBang)\n"

@@ -30,8 +30,8 @@ import bench_common
 from bench_common import timed
 import leap_opt
 from leap_opt import Integration
-from leap_opt.integration import SIMULATION_TOLERANCES
-from leap_opt.model import with_fields
+from leap_opt.engines.integration import SIMULATION_TOLERANCES
+from leap_opt.hoppers.leap.model import with_fields
 
 RTOL, ATOL = SIMULATION_TOLERANCES
 FRICTION = {"friction.stroke_breakaway_N": 0.349, "friction.stroke_sliding_N": 0.349,

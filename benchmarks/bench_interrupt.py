@@ -30,7 +30,7 @@ from pathlib import Path
 import yaml
 
 import bench_common  # benchmarks/ is the script's folder, first on sys.path
-from leap_opt.integration import compiled_engine_problem
+from leap_opt.engines.integration import compiled_engine_problem
 
 LEAP_OPT = Path(sys.executable).with_name("leap-opt")
 MODEL = Path(__file__).resolve().parent.parent / "models" / "leap_table1.yaml"

@@ -1,4 +1,4 @@
-"""Benchmark the optimal hop (``leap_opt.ocp.optimal_hop``) against a plain scipy optimiser.
+"""Benchmark the optimal hop (``leap_opt.optimal.optimal_hop``) against a plain scipy optimiser.
 
 Usage::
 
@@ -87,10 +87,10 @@ from scipy.optimize import minimize
 import bench_common  # benchmarks/ is the script's folder, first on sys.path
 from bench_common import timed
 import leap_opt
-from leap_opt.controllers import VoltageProfile
-from leap_opt.model import Model, with_fields
-from leap_opt.ocp import OptimalHop, OptimalHopProblem, load_optimal_hop_problem, optimal_hop
-from leap_opt.orbit import Orbit
+from leap_opt.control.controllers import VoltageProfile
+from leap_opt.hoppers.leap.model import Model, with_fields
+from leap_opt.optimal import OptimalHop, OptimalHopProblem, load_optimal_hop_problem, optimal_hop
+from leap_opt.analysis.orbit import Orbit
 
 STIFFNESS_N_M, DAMPING_RATIO = 680.0, 0.1
 WARM_TARGET_S = 1.0            # the issue's target: IPOPT within 1 s (set for N = 100)
@@ -111,7 +111,7 @@ COLD_CALL = """
 import json, time
 started = time.perf_counter()
 from leap_opt import load_model
-from leap_opt.ocp import load_optimal_hop_problem, optimal_hop
+from leap_opt.optimal import load_optimal_hop_problem, optimal_hop
 imported = time.perf_counter()
 model = load_model().with_spring({stiffness!r}, {ratio!r})
 problem, _ = load_optimal_hop_problem()

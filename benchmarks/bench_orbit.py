@@ -33,11 +33,11 @@ import numpy as np
 import bench_common  # benchmarks/ is the script's folder, first on sys.path
 import leap_opt
 from leap_opt import Integration
-from leap_opt.controllers import BangBang
-from leap_opt.dynamics import STATE_NAMES
-from leap_opt.integration import PRECISE_TOLERANCES
-from leap_opt.orbit import periodic_orbit, section_rows
-from leap_opt.simulation import solver_for_model
+from leap_opt.control.controllers import BangBang
+from leap_opt.hoppers.leap.dynamics import STATE_NAMES
+from leap_opt.engines.integration import PRECISE_TOLERANCES
+from leap_opt.analysis.orbit import periodic_orbit, section_rows
+from leap_opt.analysis.simulation import solver_for_model
 
 
 class _Clock:

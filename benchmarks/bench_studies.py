@@ -38,11 +38,11 @@ import scipy_baseline as baseline  # benchmarks/ is the script's folder, first o
 
 import bench_common  # benchmarks/ is the script's folder, first on sys.path
 import leap_opt
-from leap_opt.integration import SIMULATION_TOLERANCES
+from leap_opt.engines.integration import SIMULATION_TOLERANCES
 from leap_opt.io import shipped_file
-from leap_opt.model import with_fields
-from leap_opt.pool import default_workers
-from leap_opt.sweep import load_sweep_problem, study_model
+from leap_opt.hoppers.leap.model import with_fields
+from leap_opt.studies.pool import default_workers
+from leap_opt.studies.sweep import load_sweep_problem, study_model
 
 LEAP_OPT = Path(sys.executable).with_name("leap-opt")
 STUDIES = ("stiffness_voltage.yaml", "monte_carlo.yaml")

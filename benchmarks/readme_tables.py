@@ -23,7 +23,7 @@ from pathlib import Path
 
 from bench_accuracy import COMMANDS, ROOT, comparison_table  # benchmarks/: first on sys.path
 import leap_opt
-from leap_opt.comparison import compare_controllers, load_comparison_problem
+from leap_opt.studies.comparison import compare_controllers, load_comparison_problem
 
 README = ROOT / "README.md"
 

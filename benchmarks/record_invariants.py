@@ -36,7 +36,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 import test_invariants as invariants  # noqa: E402  (the cases live with the test)
 
 from leap_opt.errors import InputError  # noqa: E402
-from leap_opt.integration import Integration, resolve_engine  # noqa: E402
+from leap_opt.engines.integration import Integration, resolve_engine  # noqa: E402
 
 
 def commit() -> str:

@@ -2,7 +2,7 @@
 if-switches, integrated by ``scipy.integrate.solve_ivp`` (LSODA) with a 1 kHz output grid.
 
 This is how one would write the paper's model without leap-opt; the benchmark measures leap-opt
-against it in the same run. Written independently of ``leap_opt.dynamics`` on purpose.
+against it in the same run. Written independently of ``leap_opt.hoppers.leap.dynamics`` on purpose.
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from leap_opt.model import Model
+from leap_opt.hoppers.leap.model import Model
 
 
 def rhs_factory(model: Model):

@@ -12,15 +12,16 @@ The public surface::
 
 from importlib import metadata as _metadata
 
-from .calibration import Calibration, calibrate, load_calibration_problem
-from .controllers import BangBang
-from .dynamics import LEAP  # the LEAP vertical hopper: the kind a model file is by default
+from .analysis.simulation import EnergyAudit, Event, Lift, SimulationResult, simulate
+from .control.controllers import BangBang
+from .engines.integration import Integration
 from .errors import InfeasibleError, InputError, LeapOptError, SolverError
-from .integration import Integration
-from .model import Model, load_model, load_problem_model, model_from_dict
-from .simulation import EnergyAudit, Event, Lift, SimulationResult, simulate
+# the LEAP vertical hopper: the kind a model file is by default
+from .hoppers.leap.dynamics import LEAP
+from .hoppers.leap.model import Model, load_model, load_problem_model, model_from_dict
 from .status import Status
-from .sweep import StiffnessGrid, SweepProblem, SweepResult, load_sweep_problem, run_sweep
+from .studies.calibration import Calibration, calibrate, load_calibration_problem
+from .studies.sweep import StiffnessGrid, SweepProblem, SweepResult, load_sweep_problem, run_sweep
 
 try:
     __version__ = _metadata.version("leap-opt")

@@ -128,8 +128,8 @@ def recorded_path(path: str | Path) -> str | None:
 
 def run_inputs(problem: Any, model: Any, overrides: Sequence[str]) -> dict[str, Any]:
     """The ``inputs`` of a problem command's manifest: the files (:func:`recorded_path`), the
-    ``--set`` overrides, the resolved model and problem (a :class:`~leap_opt.model.Model` and
-    a :class:`~leap_opt.schema.ProblemFile`)."""
+    ``--set`` overrides, the resolved model and problem (a
+    :class:`~leap_opt.hoppers.leap.model.Model` and a :class:`~leap_opt.schema.ProblemFile`)."""
     return {"problem_file": recorded_path(problem.source),
             "model_file": recorded_path(model.source), "overrides": list(overrides),
             "model": model.to_dict(), "problem": problem.to_dict()}
@@ -137,8 +137,8 @@ def run_inputs(problem: Any, model: Any, overrides: Sequence[str]) -> dict[str, 
 
 def solver_record(integration: Any, **statistics: Any) -> dict[str, Any]:
     """The ``solver`` of a manifest (and of ``--json``): the settings an
-    :class:`~leap_opt.integration.Integration` ran with, its engine and tolerances resolved
-    (:func:`~leap_opt.integration.prepared`), then the command's ``statistics``."""
+    :class:`~leap_opt.engines.integration.Integration` ran with, its engine and tolerances resolved
+    (:func:`~leap_opt.engines.integration.prepared`), then the command's ``statistics``."""
     settings = integration.to_dict()
     shadowed = sorted(set(settings) & set(statistics))
     if shadowed:

@@ -38,8 +38,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import leap_opt
-from leap_opt.dynamics import STATE_NAMES
-from leap_opt.sweep import StiffnessGrid, SweepProblem, run_sweep
+from leap_opt.hoppers.leap.dynamics import STATE_NAMES
+from leap_opt.studies.sweep import StiffnessGrid, SweepProblem, run_sweep
 
 QUICK = os.environ.get("LEAP_OPT_QUICK", "") == "1"
 DURATION_S = 3.0 if QUICK else 10.0  # the paper's trials last 10 s

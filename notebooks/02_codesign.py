@@ -48,11 +48,11 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import leap_opt
-from leap_opt.codesign import (DesignVariable, check_design, design_for_ratio,
-                               load_codesign_problem)
-from leap_opt.model import with_fields
-from leap_opt.orbit import ORBIT_OUTCOMES, periodic_orbit
-from leap_opt.sweep import StiffnessGrid, SweepProblem, run_sweep
+from leap_opt.studies.codesign import (DesignVariable, check_design, design_for_ratio,
+                                       load_codesign_problem)
+from leap_opt.hoppers.leap.model import with_fields
+from leap_opt.analysis.orbit import ORBIT_OUTCOMES, periodic_orbit
+from leap_opt.studies.sweep import StiffnessGrid, SweepProblem, run_sweep
 
 QUICK = os.environ.get("LEAP_OPT_QUICK", "") == "1"
 DURATION_S = 3.0 if QUICK else 10.0  # the paper's trials last 10 s

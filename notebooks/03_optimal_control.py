@@ -16,7 +16,7 @@
 #
 # The paper drives the coil with a bang-bang law (eq. 6): `0 V` while the stroke is above the
 # flight threshold, `-Vmax` while the leg compresses, `+Vmax` while it extends. Is that the best
-# a 22.2-V supply can do for this leg? `leap_opt.ocp.optimal_hop` answers it as an
+# a 22.2-V supply can do for this leg? `leap_opt.optimal.optimal_hop` answers it as an
 # optimal-control problem: one steady hop, apex to apex, transcribed by multiple shooting
 # (touchdown, stance on the compliant ground, the free leg after lift-off, a plastic impact on
 # the extended stop, the locked ascent), with one voltage per shooting interval, periodicity as
@@ -46,9 +46,9 @@ import numpy as np
 
 import leap_opt
 from leap_opt import load_model
-from leap_opt.codesign import DesignVariable, design_for_ratio, load_codesign_problem
-from leap_opt.dynamics import MODE_NAMES, PHYSICAL_NAMES
-from leap_opt.ocp import load_optimal_hop_problem, optimal_hop
+from leap_opt.studies.codesign import DesignVariable, design_for_ratio, load_codesign_problem
+from leap_opt.hoppers.leap.dynamics import MODE_NAMES, PHYSICAL_NAMES
+from leap_opt.optimal import load_optimal_hop_problem, optimal_hop
 
 QUICK = os.environ.get("LEAP_OPT_QUICK", "") == "1"
 REPLAY_HOPS = 2 if QUICK else None  # None: the problem's replay_hops

@@ -40,9 +40,9 @@ import numpy as np
 
 import leap_opt
 from leap_opt import load_model, simulate
-from leap_opt.comparison import compare_controllers, load_comparison_problem
-from leap_opt.plots import plot_comparison
-from leap_opt.servo import SampledLoop, Sensors, design_current_servo
+from leap_opt.studies.comparison import compare_controllers, load_comparison_problem
+from leap_opt.viz.plots import plot_comparison
+from leap_opt.control.servo import SampledLoop, Sensors, design_current_servo
 
 QUICK = os.environ.get("LEAP_OPT_QUICK", "") == "1"
 NOTEBOOK_STARTED = time.perf_counter()

@@ -37,9 +37,9 @@ import numpy as np
 
 import leap_opt
 from leap_opt import Integration, calibrate, load_model, simulate
-from leap_opt.calibration import CalibrationProblem, Dataset, FittedField, Noise
-from leap_opt.model import with_fields
-from leap_opt.orbit import periodic_orbit
+from leap_opt.studies.calibration import CalibrationProblem, Dataset, FittedField, Noise
+from leap_opt.hoppers.leap.model import with_fields
+from leap_opt.analysis.orbit import periodic_orbit
 
 QUICK = os.environ.get("LEAP_OPT_QUICK", "") == "1"
 ROOT = Path(leap_opt.__file__).resolve().parent.parent

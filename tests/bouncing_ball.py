@@ -20,10 +20,10 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from leap_opt.hopper import Hopper, register
+from leap_opt.core.hopper import Hopper, register
 from leap_opt.schema import Config, check
-from leap_opt.system import Guard, HybridSystem, Section
-from leap_opt.transitions import GuardRule
+from leap_opt.core.system import Guard, HybridSystem, Section
+from leap_opt.core.transitions import GuardRule
 
 
 @dataclass(frozen=True)

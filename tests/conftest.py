@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from leap_opt.integration import compiled_engine_problem
+from leap_opt.engines.integration import compiled_engine_problem
 
 ROOT = Path(__file__).resolve().parent.parent
 MODELS = ROOT / "models"

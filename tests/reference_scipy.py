@@ -1,8 +1,9 @@
 """An independent oracle: the LEAP hopper's hybrid model in plain ``scipy.integrate.solve_ivp``.
 
 Written from the equations (DESIGN-NOTES section 1, the paper's eqs (1)-(6) with the erratum in
-eq (4)), not from ``leap_opt.dynamics`` or ``leap_opt.simulation``: only ``leap_opt.model.Model`` is
-used, to read the parameters. The tests compare leap-opt against it.
+eq (4)), not from ``leap_opt.hoppers.leap.dynamics`` or ``leap_opt.analysis.simulation``: only
+``leap_opt.hoppers.leap.model.Model`` is used, to read the parameters. The tests compare leap-opt
+against it.
 
 State ``x = [q1, q2, q1', q2', I]``: torso height, stroke, their rates, coil current (SI units).
 Foot height ``y = q1 - q2``.
@@ -54,7 +55,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from leap_opt.model import Model
+from leap_opt.hoppers.leap.model import Model
 
 OFF, COMPRESS, EXTEND = 0, -1, 1
 CONTACTS = ("ground", "max_stop", "min_stop")

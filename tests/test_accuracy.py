@@ -11,10 +11,10 @@ import pytest
 from conftest import require_compiled_engine
 
 from leap_opt import Integration, load_model, simulate
-from leap_opt.comparison import (RunMetrics, compare_controllers, load_comparison_problem,
-                                 phase_mean, sample_phases, simulation_count)
-from leap_opt.integration import PRECISE_TOLERANCES, SIMULATION_TOLERANCES
-from leap_opt.servo import SampledLoop, Sensors
+from leap_opt.studies.comparison import (RunMetrics, compare_controllers, load_comparison_problem,
+                                         phase_mean, sample_phases, simulation_count)
+from leap_opt.engines.integration import PRECISE_TOLERANCES, SIMULATION_TOLERANCES
+from leap_opt.control.servo import SampledLoop, Sensors
 
 TIGHT = {"rtol": 1e-9, "atol": 1e-11}
 

@@ -14,7 +14,7 @@ import pytest
 from PIL import Image, ImageSequence
 
 from leap_opt import load_model, simulate
-from leap_opt.animation import animate, current_colour, frame_times
+from leap_opt.viz.animation import animate, current_colour, frame_times
 
 LEAP_OPT = Path(sys.executable).with_name("leap-opt")
 
@@ -146,7 +146,7 @@ def test_a_foot_below_the_ground_after_lift_off_is_in_release_not_in_flight(resu
     """The contact ends while the foot is still below the ground's rest level (the compliant
     ground relaxing behind it): those points are ``release`` in ``trajectory.csv`` and the
     animation, ``flight`` only above the ground, ``stance`` exactly where the ground holds."""
-    from leap_opt.animation import _readout
+    from leap_opt.viz.animation import _readout
 
     phase = np.array([label.split("+")[0] for label in result.mode_labels()])
     foot = result.states[:, 0] - result.states[:, 1]

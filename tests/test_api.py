@@ -16,15 +16,15 @@ import numpy as np
 import pytest
 
 from leap_opt import InputError, Status, load_model, simulate
-from leap_opt.codesign import CONTROLLERS as CODESIGN_CONTROLLERS
-from leap_opt.comparison import ComparisonProblem
-from leap_opt.controllers import VoltageProfile
-from leap_opt.dynamics import QUAD_NAMES, STATE_NAMES
+from leap_opt.studies.codesign import CONTROLLERS as CODESIGN_CONTROLLERS
+from leap_opt.studies.comparison import ComparisonProblem
+from leap_opt.control.controllers import VoltageProfile
+from leap_opt.hoppers.leap.dynamics import QUAD_NAMES, STATE_NAMES
 from leap_opt.io import RunFolder, to_json
-from leap_opt.model import with_fields
-from leap_opt.registry import (CODESIGN_LAWS, CONTROLLER_NAMES, CONTROLLERS, controller_entry,
-                               controllers_help)
-from leap_opt.sweep import StiffnessGrid, SweepProblem, run_sweep
+from leap_opt.hoppers.leap.model import with_fields
+from leap_opt.control.registry import (CODESIGN_LAWS, CONTROLLER_NAMES, CONTROLLERS,
+                                       controller_entry, controllers_help)
+from leap_opt.studies.sweep import StiffnessGrid, SweepProblem, run_sweep
 
 LEAP_OPT = Path(sys.executable).with_name("leap-opt")
 

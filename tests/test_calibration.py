@@ -19,13 +19,14 @@ from conftest import require_compiled_engine
 from reference_scipy import simulate_reference
 
 from leap_opt import load_model, load_problem_model, simulate
-from leap_opt.calibration import (CalibrationProblem, Dataset, FittedField, Noise, calibrate,
-                                  load_calibration_problem, parabolic_profile, with_values)
+from leap_opt.studies.calibration import (CalibrationProblem, Dataset, FittedField, Noise,
+                                          calibrate, load_calibration_problem, parabolic_profile,
+                                          with_values)
 from leap_opt.cli import main
-from leap_opt.codesign import load_codesign_problem, run_codesign
-from leap_opt.integration import Integration
-from leap_opt.model import with_fields
-from leap_opt.orbit import periodic_orbit
+from leap_opt.studies.codesign import load_codesign_problem, run_codesign
+from leap_opt.engines.integration import Integration
+from leap_opt.hoppers.leap.model import with_fields
+from leap_opt.analysis.orbit import periodic_orbit
 
 ROOT = Path(__file__).resolve().parent.parent
 GAIN_A_V = 1 / 0.185  # a 185 mV/A Hall sensor

@@ -12,8 +12,8 @@ import pytest
 
 from leap_opt import SolverError, cli
 from leap_opt.cli import commands
-from leap_opt.integration import PRECISE_TOLERANCES, Integration, resolve_engine
-from leap_opt.sweep import run as sweep_run
+from leap_opt.engines.integration import PRECISE_TOLERANCES, Integration, resolve_engine
+from leap_opt.studies.sweep import run as sweep_run
 from conftest import MODELS, error_lines
 
 LEAP_OPT = Path(sys.executable).with_name("leap-opt")

@@ -15,11 +15,11 @@ from conftest import error_lines
 from reference_scipy import simulate_reference
 
 from leap_opt import load_model
-from leap_opt.codesign import (DesignVariable, design_for_ratio, load_codesign_problem,
-                               run_codesign)
-from leap_opt.orbit import periodic_orbit
+from leap_opt.studies.codesign import (DesignVariable, design_for_ratio, load_codesign_problem,
+                                       run_codesign)
+from leap_opt.analysis.orbit import periodic_orbit
 from leap_opt.status import Status
-from leap_opt.sweep import StiffnessGrid, SweepProblem, run_sweep
+from leap_opt.studies.sweep import StiffnessGrid, SweepProblem, run_sweep
 
 LEAP_OPT = Path(sys.executable).with_name("leap-opt")
 STIFFNESS = DesignVariable("spring.stiffness_N_m", 200.0, 3000.0, 1.0)

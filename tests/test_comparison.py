@@ -1,5 +1,5 @@
-"""The controller comparison (``leap_opt.comparison``, ``leap-opt compare-controllers``): the
-bang-bang row against ``simulate`` and the periodic orbit, the optimal rows against it, the
+"""The controller comparison (``leap_opt.studies.comparison``, ``leap-opt compare-controllers``):
+the bang-bang row against ``simulate`` and the periodic orbit, the optimal rows against it, the
 current figures against the trajectory, failures listed while the rest run, and bad input."""
 
 from __future__ import annotations
@@ -13,11 +13,11 @@ import pytest
 from conftest import error_lines
 
 from leap_opt import load_model, simulate
-from leap_opt.comparison import (compare_controllers, load_comparison_problem, mismatch_cases,
-                                 recovery_hops)
-from leap_opt.registry import CONTROLLER_NAMES
+from leap_opt.studies.comparison import (compare_controllers, load_comparison_problem,
+                                         mismatch_cases, recovery_hops)
+from leap_opt.control.registry import CONTROLLER_NAMES
 from leap_opt.status import Status
-from leap_opt.orbit import periodic_orbit
+from leap_opt.analysis.orbit import periodic_orbit
 from test_cli import run
 
 DURATION = 3.0
@@ -88,8 +88,8 @@ def test_optimal_rows_hop_higher_than_bang_bang(rows):
 @pytest.mark.slow
 def test_current_figures_agree_with_the_trajectory(model):
     result = simulate(model, duration=DURATION, output_interval_s=1e-5)
-    from leap_opt.comparison import run_metrics
-    from leap_opt.controllers import BangBang
+    from leap_opt.studies.comparison import run_metrics
+    from leap_opt.control.controllers import BangBang
     metrics = run_metrics(result, BangBang())
     late = result.apex_times_s[result.apex_times_s > DURATION / 2]
     shown = (result.time_s >= late[0]) & (result.time_s <= late[-1])

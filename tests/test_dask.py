@@ -16,8 +16,8 @@ import pytest
 from conftest import MODELS, error_lines
 
 from leap_opt import load_model
-from leap_opt.integration import compiled_engine_problem
-from leap_opt.sweep import Axis, SweepProblem, run_sweep
+from leap_opt.engines.integration import compiled_engine_problem
+from leap_opt.studies.sweep import Axis, SweepProblem, run_sweep
 
 if os.environ.get("CI") != "true":  # CI installs the test extra, Dask included: never skipped
     pytest.importorskip("distributed")

@@ -1,9 +1,9 @@
 """The compiled engine against the CasADi engine, and how the compiled one fails.
 
-The two engines share the equations (:mod:`leap_opt.dynamics`) and the rules at a mode change
-(:mod:`leap_opt.hybrid`), but nothing of their integration: CVODES/IDAS (6 or 7) with their own root
-finding in C against CasADi's integrators with events located in Python. At tight tolerances
-they must tell the same story, event by event.
+The two engines share the equations (:mod:`leap_opt.hoppers.leap.dynamics`) and the rules at a mode
+change (:mod:`leap_opt.core.hybrid`), but nothing of their integration: CVODES/IDAS (6 or 7) with
+their own root finding in C against CasADi's integrators with events located in Python. At tight
+tolerances they must tell the same story, event by event.
 """
 
 from __future__ import annotations
@@ -21,12 +21,12 @@ import pytest
 from conftest import COMPILED_REQUIRED, MODELS, require_compiled_engine
 from reference_scipy import force_constant
 
-import leap_opt.integration as integration
+import leap_opt.engines.integration as integration
 from leap_opt import Integration, InputError, SolverError, load_model, simulate
-from leap_opt.controllers import BangBang
-from leap_opt.dynamics import STATE_NAMES, model_shape
+from leap_opt.control.controllers import BangBang
+from leap_opt.hoppers.leap.dynamics import STATE_NAMES, model_shape
 from leap_opt.engines import build
-from leap_opt.simulation import solver_for_model, start_state
+from leap_opt.analysis.simulation import solver_for_model, start_state
 
 TIGHT = dict(rtol=1e-8, atol=1e-10)
 POINTS = [(300.0, 0.0), (600.0, 0.10), (771.0, 0.10), (1100.0, 0.05), (1600.0, 0.0),

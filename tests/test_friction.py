@@ -1,7 +1,7 @@
 """Friction oracles: stiction, sliding, the rail's work, two integrators and the scipy reference.
 
-Each test checks the friction law of :mod:`leap_opt.dynamics` against something it did not
-compute itself: closed-form mechanics of a stroke held or pushed on a fixed body, the drop time
+Each test checks the friction law of :mod:`leap_opt.hoppers.leap.dynamics` against something it did
+not compute itself: closed-form mechanics of a stroke held or pushed on a fixed body, the drop time
 of a hopper braked by its rail, the rail's work counted from the trajectory, IDAS, the
 independent scipy implementation (``reference_scipy.py``) and the limit of the regularisation.
 """
@@ -16,9 +16,9 @@ import pytest
 from reference_scipy import simulate_reference
 
 from leap_opt import load_model, simulate
-from leap_opt.controllers import VoltageProfile
-from leap_opt.integration import Integration
-from leap_opt.model import with_fields
+from leap_opt.control.controllers import VoltageProfile
+from leap_opt.engines.integration import Integration
+from leap_opt.hoppers.leap.model import with_fields
 
 CONSTANT_KF = Path(__file__).resolve().parent.parent / "models" / "leap_table1_constant_kf.yaml"
 TIGHT = {"rtol": 1e-7, "atol": 1e-9}  # integration settings of the closed-form checks

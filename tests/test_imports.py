@@ -1,4 +1,6 @@
-"""No import loop among leap_opt's modules at run time (issue 21, item 5).
+"""No import loop among leap_opt's modules at run time, and dependencies that run one way
+(issue 21, item 5): the description (``core``) imports nothing above it, the figures (``viz``)
+no algorithm.
 
 The graph is read from the sources with :mod:`ast`: every ``import`` and ``from ... import``
 of a leap_opt module, at the top of a module or inside a function (which runs when the function
@@ -143,24 +145,47 @@ def test_the_graph_sees_imports_in_functions_but_not_for_type_checking():
     (``simulation`` names ``animation.HopAnimation`` in ``TYPE_CHECKING``, and imports
     ``animate`` in a method), the packages on the way are; and loops are found."""
     graph = import_graph()
-    assert "leap_opt.plots" in graph["leap_opt.sweep.run"]
-    assert "leap_opt.simulation" not in graph["leap_opt.plots.simulation"]  # annotations only
-    assert {"leap_opt.engines", "leap_opt.engines.build"} <= graph["leap_opt.integration"]
-    assert "leap_opt" not in graph["leap_opt.pool"]  # its own package ran before it
+    assert "leap_opt.viz.plots" in graph["leap_opt.studies.sweep.run"]
+    # annotations only
+    assert "leap_opt.analysis.simulation" not in graph["leap_opt.viz.plots.simulation"]
+    assert {"leap_opt.studies", "leap_opt.studies.sweep"} <= graph["leap_opt.cli.commands"]
+    assert "leap_opt.engines.build" in graph["leap_opt.engines.integration"]
+    assert "leap_opt" not in graph["leap_opt.studies.pool"]  # its own package ran before it
     loop = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}, "e": set()}
     assert cycles(loop) == [["a", "b", "c"]] and shortest_loop(loop, ["a", "b", "c"]) == [
         "a", "b", "c", "a"]
     assert cycles({"a": {"b"}, "b": set()}) == []
 
 
-def test_the_figures_import_no_algorithm_at_run_time():
-    """The figures draw the results they are given: at run time ``plots``'s modules import each
-    other and the names of the model, its equations and the statuses alone (the results'
-    modules only for annotations)."""
+def subpackage(graph: dict[str, set[str]], name: str) -> set[str]:
+    """The modules of ``leap_opt.<name>`` (it and everything under it)."""
+    return {module for module in graph if f"{module}.".startswith(f"leap_opt.{name}.")}
+
+
+def test_the_description_imports_nothing_above_it_at_run_time():
+    """``core`` (the hybrid system, its rules, kinds of hopper, the engines' interface) imports
+    no engine, analysis, controller, optimal control, study, figure or the command line: only
+    itself and the shared infrastructure (``errors`` and the like)."""
     graph = import_graph()
-    plots = {name for name in graph if name.split(".")[:2] == ["leap_opt", "plots"]}
-    allowed = plots | {"leap_opt.model", "leap_opt.dynamics", "leap_opt.status"}
-    assert {name: graph[name] - allowed for name in plots if graph[name] - allowed} == {}
+    above = set().union(*(subpackage(graph, name) for name in (
+        "engines", "analysis", "control", "optimal", "studies", "viz", "cli")))
+    assert above and subpackage(graph, "core")
+    assert {name: graph[name] & above for name in subpackage(graph, "core")
+            if graph[name] & above} == {}
+
+
+def test_the_figures_import_no_algorithm_at_run_time():
+    """The figures draw the results they are given: at run time ``viz``'s modules import each
+    other and the names of the model, its equations and the statuses alone (the results'
+    modules only for annotations). One exception is known: the animation reads each frame's phase with
+    :func:`leap_opt.analysis.steady.contact_phase`."""
+    graph = import_graph()
+    viz = subpackage(graph, "viz")
+    assert {"leap_opt.viz.plots", "leap_opt.viz.plots.simulation", "leap_opt.viz.animation"} <= viz
+    allowed = viz | {"leap_opt.hoppers", "leap_opt.hoppers.leap", "leap_opt.hoppers.leap.model",
+                     "leap_opt.hoppers.leap.dynamics", "leap_opt.status"}
+    known = {"leap_opt.viz.animation": {"leap_opt.analysis", "leap_opt.analysis.steady"}}
+    assert {name: graph[name] - allowed for name in viz if graph[name] - allowed} == known
 
 
 def test_every_module_imports_in_a_fresh_interpreter():

@@ -36,13 +36,13 @@ SHIPPED_PROBLEMS = {
 READ_EVERY_PROBLEM = """
 import json, sys
 from leap_opt import load_problem_model
-from leap_opt.calibration import load_calibration_problem, read_measurements
-from leap_opt.codesign import check_design, load_codesign_problem
-from leap_opt.comparison import load_comparison_problem
+from leap_opt.studies.calibration import load_calibration_problem, read_measurements
+from leap_opt.studies.codesign import check_design, load_codesign_problem
+from leap_opt.studies.comparison import load_comparison_problem
 from leap_opt.io import shipped_file
-from leap_opt.ocp import load_optimal_hop_problem
-from leap_opt.registry import DesignContext
-from leap_opt.sweep import check_fields, load_sweep_problem
+from leap_opt.optimal import load_optimal_hop_problem
+from leap_opt.control.registry import DesignContext
+from leap_opt.studies.sweep import check_fields, load_sweep_problem
 
 def calibrate(problem, model):
     for i, dataset in enumerate(problem.data):

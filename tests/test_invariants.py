@@ -31,11 +31,11 @@ import pytest
 from conftest import MODELS, PROBLEMS, require_compiled_engine
 
 from leap_opt import Integration, SimulationResult, load_model, simulate
-from leap_opt.controllers import Controller
-from leap_opt.dynamics import STATE_NAMES
-from leap_opt.model import Model, with_fields
-from leap_opt.orbit import periodic_orbit
-from leap_opt.sweep import StiffnessGrid, SweepProblem, run_sweep
+from leap_opt.control.controllers import Controller
+from leap_opt.hoppers.leap.dynamics import STATE_NAMES
+from leap_opt.hoppers.leap.model import Model, with_fields
+from leap_opt.analysis.orbit import periodic_orbit
+from leap_opt.studies.sweep import StiffnessGrid, SweepProblem, run_sweep
 
 DATA = Path(__file__).resolve().parent / "data" / "invariants"
 #: Relative and absolute (SI units) tolerances of a recorded number.
@@ -119,8 +119,8 @@ def run_numbers(run: SimulationResult) -> dict[str, Any]:
 def registry_controller(name: str, model: Model) -> tuple[Controller, tuple[float, float]]:
     """The controller ``name`` as ``compare-controllers`` designs it (the default comparison
     problem's sample rate and sensors) and the tolerances it runs at there."""
-    from leap_opt.comparison import load_comparison_problem
-    from leap_opt.registry import CONTROLLERS, DesignContext
+    from leap_opt.studies.comparison import load_comparison_problem
+    from leap_opt.control.registry import CONTROLLERS, DesignContext
     problem, path = load_comparison_problem()
     entry = CONTROLLERS[name]
     controller, _ = entry.design(DesignContext(problem, path, model))
@@ -170,7 +170,7 @@ def sweep_group(engine: str) -> dict[str, Any]:
 def codesign_group(engine: str) -> dict[str, Any]:
     """The shipped co-design (``problems/codesign.yaml``) at 10 % damping alone: the optimal
     stiffness, its height and its 5 % range as ``codesign`` prints them."""
-    from leap_opt.codesign import load_codesign_problem, run_codesign
+    from leap_opt.studies.codesign import load_codesign_problem, run_codesign
     problem, _ = load_codesign_problem(PROBLEMS / "codesign.yaml")
     problem = dataclasses.replace(problem, damping_ratios=(0.10,),
                                   integrator=Integration(engine=engine))
@@ -185,7 +185,7 @@ def optimal_hop_group(engine: str) -> dict[str, Any]:
     """The height-optimal hop of Table I with its transcription written out (20 + 95 + 5
     intervals, 4 Rosenbrock substeps each): status, the objective (the apex height), energy and
     phases as ``optimize`` prints them."""
-    from leap_opt.ocp import Intervals, load_optimal_hop_problem, optimal_hop
+    from leap_opt.optimal import Intervals, load_optimal_hop_problem, optimal_hop
     problem, _ = load_optimal_hop_problem(PROBLEMS / "optimal_hop.yaml")
     problem = dataclasses.replace(
         problem, objective="height", intervals=Intervals(flight_down=20, stance=95, flight_up=5),
@@ -205,7 +205,7 @@ def comparison_group(engine: str) -> dict[str, Any]:
     """The shipped comparison (``problems/compare_controllers.yaml``) cut to three controllers
     (bang-bang, the current servo, the apex regulator), 3-s runs and 2 sample phases: every
     column of its table as ``compare-controllers`` prints it."""
-    from leap_opt.comparison import compare_controllers, load_comparison_problem
+    from leap_opt.studies.comparison import compare_controllers, load_comparison_problem
     problem, path = load_comparison_problem(PROBLEMS / "compare_controllers.yaml")
     problem = dataclasses.replace(
         problem, controllers=("bang-bang", "servo-bang-bang", "apex-regulator"),
@@ -235,7 +235,7 @@ def calibration_group(engine: str) -> dict[str, Any]:
     the rail's friction, which refits the model per value and leaves the estimates as they
     are): every estimate, its standard error and its 95 % interval as ``calibrate`` prints
     them."""
-    from leap_opt.calibration import calibrate, load_calibration_problem
+    from leap_opt.studies.calibration import calibrate, load_calibration_problem
     problem, path = load_calibration_problem(PROBLEMS / "calibrate_hardware.yaml")
     problem = dataclasses.replace(problem, profile=None, integrator=dataclasses.replace(
         problem.integrator, engine=engine))

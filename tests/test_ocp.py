@@ -1,4 +1,4 @@
-"""The optimal hop (``leap_opt.ocp``), judged by oracles that do not share its formulation:
+"""The optimal hop (``leap_opt.optimal``), judged by oracles that do not share its formulation:
 the full hybrid simulator (replay), the bang-bang orbit (a feasible input), CVODES against the
 Rosenbrock intervals, and refinement."""
 
@@ -12,15 +12,15 @@ import pytest
 import reference_scipy
 from scipy.integrate import solve_ivp
 
-from leap_opt.codesign import DesignVariable
-from leap_opt.controllers import VoltageProfile
-from leap_opt.dynamics import model_shape, physical_parameters
-from leap_opt.model import load_model
+from leap_opt.studies.codesign import DesignVariable
+from leap_opt.control.controllers import VoltageProfile
+from leap_opt.hoppers.leap.dynamics import model_shape, physical_parameters
+from leap_opt.hoppers.leap.model import load_model
 from leap_opt.errors import InputError
-from leap_opt.ocp import (DESIGNABLE_FIELDS, Intervals, OptimalHopProblem, interval_function,
-                          load_optimal_hop_problem, optimal_hop)
-from leap_opt.integration import Integration
-from leap_opt.simulation import solver_for_model, start_state
+from leap_opt.optimal import (DESIGNABLE_FIELDS, Intervals, OptimalHopProblem, interval_function,
+                              load_optimal_hop_problem, optimal_hop)
+from leap_opt.engines.integration import Integration
+from leap_opt.analysis.simulation import solver_for_model, start_state
 
 STIFFNESS, RATIO = 680.0, 0.1
 #: A coarser grid than the default, for the tests that do not test the transcription itself

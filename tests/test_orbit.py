@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from leap_opt import Integration, load_model, simulate
-from leap_opt.orbit import periodic_orbit
-from leap_opt.sweep import StiffnessGrid, SweepProblem, run_sweep
+from leap_opt.analysis.orbit import periodic_orbit
+from leap_opt.studies.sweep import StiffnessGrid, SweepProblem, run_sweep
 
 
 @pytest.fixture(scope="module")

@@ -11,13 +11,13 @@ import re
 import pytest
 
 from leap_opt import load_model
-from leap_opt.orbit import search as orbit_search
-from leap_opt.codesign import DesignVariable, design_for_ratio, load_codesign_problem
-from leap_opt.integration import compiled_engine_problem
-from leap_opt.orbit import ORBIT_OUTCOMES, periodic_orbit
+from leap_opt.analysis.orbit import search as orbit_search
+from leap_opt.studies.codesign import DesignVariable, design_for_ratio, load_codesign_problem
+from leap_opt.engines.integration import compiled_engine_problem
+from leap_opt.analysis.orbit import ORBIT_OUTCOMES, periodic_orbit
 from leap_opt.status import Status
-from leap_opt.sweep import Axis, SweepProblem, run_sweep
-from leap_opt.sweep import run as sweep_run
+from leap_opt.studies.sweep import Axis, SweepProblem, run_sweep
+from leap_opt.studies.sweep import run as sweep_run
 
 
 @pytest.fixture(scope="module")

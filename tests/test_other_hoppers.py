@@ -12,10 +12,10 @@ import pytest
 from bouncing_ball import BALL, BouncingBall
 
 from leap_opt import InputError, Integration, Lift, load_model, simulate
-from leap_opt.controllers import Passive
-from leap_opt.hopper import file_key, hopper_of
-from leap_opt.model import with_fields
-from leap_opt.orbit import periodic_orbit
+from leap_opt.control.controllers import Passive
+from leap_opt.core.hopper import file_key, hopper_of
+from leap_opt.hoppers.leap.model import with_fields
+from leap_opt.analysis.orbit import periodic_orbit
 
 TIGHT = dict(rtol=1e-10, atol=1e-12)
 

@@ -16,8 +16,8 @@ import pytest
 from reference_scipy import simulate_reference
 
 from leap_opt import Lift, SolverError, load_model, model_from_dict, simulate
-from leap_opt.integration import Integration
-from leap_opt.orbit import periodic_orbit
+from leap_opt.engines.integration import Integration
+from leap_opt.analysis.orbit import periodic_orbit
 
 MODELS = Path(__file__).resolve().parent.parent / "models"
 MODEL_FILES = {"bell_kf": MODELS / "leap_table1.yaml",

@@ -11,10 +11,10 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from leap_opt import load_model, run_sweep
-from leap_opt.ocp import load_optimal_hop_problem, optimal_hop
-from leap_opt.plots import plot_optimal_hop, plot_sweep
+from leap_opt.optimal import load_optimal_hop_problem, optimal_hop
+from leap_opt.viz.plots import plot_optimal_hop, plot_sweep
 from leap_opt.status import Status
-from leap_opt.sweep import DEFAULT_PROBLEM, load_sweep_problem
+from leap_opt.studies.sweep import DEFAULT_PROBLEM, load_sweep_problem
 
 
 @pytest.fixture

@@ -1,5 +1,5 @@
-"""The apex-height regulator (``leap_opt.regulator``): LQR on the exact linearised return map,
-judged in the hybrid simulator from a disturbed start and on a mismatched model."""
+"""The apex-height regulator (``leap_opt.control.regulator``): LQR on the exact linearised return
+map, judged in the hybrid simulator from a disturbed start and on a mismatched model."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from leap_opt import load_model, simulate
-from leap_opt.model import with_fields
-from leap_opt.orbit import periodic_orbit
-from leap_opt.regulator import design_apex_regulator
+from leap_opt.hoppers.leap.model import with_fields
+from leap_opt.analysis.orbit import periodic_orbit
+from leap_opt.control.regulator import design_apex_regulator
 
 REQUESTED = 0.035  # m; the bang-bang law hops 37.1 mm on the default model
 

@@ -1,6 +1,6 @@
-"""The current servo and the sampled loop (``leap_opt.servo``): the plant against an analytic
-zero-order hold and the closed loop's poles, settling and integral action, step tracking with a
-wrong resistance, the encoder's counts, and the sampled bang-bang law against the continuous
+"""The current servo and the sampled loop (``leap_opt.control.servo``): the plant against an
+analytic zero-order hold and the closed loop's poles, settling and integral action, step tracking
+with a wrong resistance, the encoder's counts, and the sampled bang-bang law against the continuous
 one."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from leap_opt import Integration, load_model, simulate
-from leap_opt.servo import SampledLoop, Sensors, design_current_servo
+from leap_opt.control.servo import SampledLoop, Sensors, design_current_servo
 
 
 @pytest.fixture(scope="module")

@@ -1,5 +1,5 @@
-"""The steady hop read from apexes (leap_opt.steady): ground bounces are no hops, and steady
-values average whole periods; one definition for simulations, sweeps and orbits."""
+"""The steady hop read from apexes (leap_opt.analysis.steady): ground bounces are no hops, and
+steady values average whole periods; one definition for simulations, sweeps and orbits."""
 
 from __future__ import annotations
 
@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from leap_opt import Integration, load_model, simulate
-from leap_opt.model import with_fields
-from leap_opt.orbit import periodic_orbit
-from leap_opt.steady import MIN_HOP_CLEARANCE_M, hop_period, steady_hops, whole_periods
-from leap_opt.sweep import Axis, SweepProblem, run_sweep
+from leap_opt.hoppers.leap.model import with_fields
+from leap_opt.analysis.orbit import periodic_orbit
+from leap_opt.analysis.steady import MIN_HOP_CLEARANCE_M, hop_period, steady_hops, whole_periods
+from leap_opt.studies.sweep import Axis, SweepProblem, run_sweep
 from conftest import MODELS
 
 
@@ -90,8 +90,8 @@ def test_a_ground_bounce_is_counted_as_such_not_as_a_hop(constant_kf_300):
 def test_a_period_two_points_simulated_height_is_its_orbits(k):
     """Default model, no damping: the hopper alternates two hops (period 2). The 10-s sweep's
     height averages whole periods, so it is the period-2 orbit's mean (measured 0.01 and
-    0.02 % apart on the compiled engine; an odd count of alternating hops is off by up to 3.3 %), and so is a tight
-    40-s simulation's."""
+    0.02 % apart on the compiled engine; an odd count of alternating hops is off by up to 3.3 %),
+    and so is a tight 40-s simulation's."""
     model = load_model()
     axes = (Axis("spring.stiffness_N_m", values=(k,)),)
     (simulated,) = run_sweep(SweepProblem("p2", axes=axes), model.with_spring(k, 0.0),

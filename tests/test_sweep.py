@@ -18,15 +18,15 @@ import pytest
 from conftest import PROBLEMS, error_lines
 
 from leap_opt import InputError, SolverError, load_model
-from leap_opt.integration import compiled_engine_problem
-from leap_opt.model import with_fields
-from leap_opt.orbit import periodic_orbit
+from leap_opt.engines.integration import compiled_engine_problem
+from leap_opt.hoppers.leap.model import with_fields
+from leap_opt.analysis.orbit import periodic_orbit
 from leap_opt.errors import Interrupted
 from leap_opt.schema import build
 from leap_opt.status import Status
-from leap_opt.sweep import (Axis, Samples, StiffnessGrid, SweepProblem, Uncertain,
-                            load_sweep_problem, run_sweep)
-from leap_opt.sweep import run as sweep_run
+from leap_opt.studies.sweep import (Axis, Samples, StiffnessGrid, SweepProblem, Uncertain,
+                                    load_sweep_problem, run_sweep)
+from leap_opt.studies.sweep import run as sweep_run
 
 LEAP_OPT = Path(sys.executable).with_name("leap-opt")
 

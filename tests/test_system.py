@@ -1,4 +1,4 @@
-"""The hybrid-system declaration (leap_opt.system): what it checks when built, what the LEAP
+"""The hybrid-system declaration (leap_opt.core.system): what it checks when built, what the LEAP
 hopper declares, and the saltation rule through a reset against the exact flow of a bouncing
 mass (closed form, so the oracle shares nothing with the code under test)."""
 
@@ -10,12 +10,12 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from leap_opt.controllers import BangBang
-from leap_opt.dynamics import CONTACT_NAMES, STATE_NAMES, ModelShape, model_shape
-from leap_opt.model import load_model
-from leap_opt.orbit import SectionRows, saltation
-from leap_opt.system import DescriptionError, Guard, HybridSystem, Section
-from leap_opt.transitions import GuardRule
+from leap_opt.control.controllers import BangBang
+from leap_opt.hoppers.leap.dynamics import CONTACT_NAMES, STATE_NAMES, ModelShape, model_shape
+from leap_opt.hoppers.leap.model import load_model
+from leap_opt.analysis.orbit import SectionRows, saltation
+from leap_opt.core.system import DescriptionError, Guard, HybridSystem, Section
+from leap_opt.core.transitions import GuardRule
 
 G = 9.81
 

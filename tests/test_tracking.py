@@ -1,4 +1,4 @@
-"""Tracking an optimal hop (``leap_opt.tracking``): the linearisation against finite
+"""Tracking an optimal hop (``leap_opt.control.tracking``): the linearisation against finite
 differences, the Riccati recursion against python-control's ``dlqr``, the tracker on its own
 model against the open-loop replay, and a mismatch it corrects."""
 
@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 
 from leap_opt import Integration, load_model, simulate
-from leap_opt.dynamics import model_shape, physical_parameters
-from leap_opt.model import with_fields
-from leap_opt.ocp import interval_function, optimal_hop
+from leap_opt.hoppers.leap.dynamics import model_shape, physical_parameters
+from leap_opt.hoppers.leap.model import with_fields
+from leap_opt.optimal import interval_function, optimal_hop
 from leap_opt.status import Status
-from leap_opt.tracking import (design_profile_tracker, finite_horizon_lqr,
-                               stance_linearisation)
+from leap_opt.control.tracking import (design_profile_tracker, finite_horizon_lqr,
+                                       stance_linearisation)
 
 
 @pytest.fixture(scope="module")

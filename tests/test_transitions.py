@@ -1,4 +1,4 @@
-"""The transition rules as data (leap_opt.transitions): the hopper's table resolved, the
+"""The transition rules as data (leap_opt.core.transitions): the hopper's table resolved, the
 bang-bang law as data against eq (6), bad rules refused when the solver is built, and a
 declared reset applied alike by the Python rules and the C driver's."""
 
@@ -10,18 +10,18 @@ import numpy as np
 import pytest
 from conftest import require_compiled_engine
 
-import leap_opt.transitions as transitions
+import leap_opt.core.transitions as transitions
 from leap_opt import Integration, load_model
-from leap_opt.controllers import COMPRESS, EXTEND, OFF, BangBang, bang_bang_branch
-import leap_opt.dynamics as dynamics
-from leap_opt.dynamics import LEAP_RULES, MODE_NAMES, PHYSICAL_NAMES, HopperDynamics, State, \
-    model_shape
+from leap_opt.control.controllers import COMPRESS, EXTEND, OFF, BangBang, bang_bang_branch
+import leap_opt.hoppers.leap.dynamics as dynamics
+from leap_opt.hoppers.leap.dynamics import LEAP_RULES, MODE_NAMES, PHYSICAL_NAMES, HopperDynamics, \
+    State, model_shape
 from leap_opt.engines import ENGINE_CLASSES
 from leap_opt.engines.compiled import generate_model
-from leap_opt.servo import SampledLoop
-from leap_opt.simulation import start_state
-from leap_opt.system import DescriptionError
-from leap_opt.transitions import ENGINE_EVENTS, GuardRule, RuleError
+from leap_opt.control.servo import SampledLoop
+from leap_opt.analysis.simulation import start_state
+from leap_opt.core.system import DescriptionError
+from leap_opt.core.transitions import ENGINE_EVENTS, GuardRule, RuleError
 
 SHAPE = model_shape(load_model())
 
@@ -46,8 +46,8 @@ def declared(monkeypatch):
 
 def test_the_hoppers_rules_resolve_to_its_mode_flags_and_event_codes():
     """Each contact's guard toggles its own flag of ``MODE_NAMES`` (rows counted from the
-    parameter layout of leap_opt.dynamics), the ground arms the apex when it releases, the apex
-    disarms it and records the foot height; the law's guards are the law's."""
+    parameter layout of leap_opt.hoppers.leap.dynamics), the ground arms the apex when it releases,
+    the apex disarms it and records the foot height; the law's guards are the law's."""
     tr = _resolved()
     mode0 = len(PHYSICAL_NAMES) + SHAPE.profile_nodes
     row = {name: mode0 + i for i, name in enumerate(MODE_NAMES)}

@@ -9,21 +9,21 @@ import dataclasses
 from pathlib import Path
 from typing import Any, Sequence
 
-from ..comparison import compare_controllers, load_comparison_problem, simulation_count
+from ..studies.comparison import compare_controllers, load_comparison_problem, simulation_count
 from ..errors import InputError
-from ..integration import ENGINES, METHODS, SIMULATION_TOLERANCES, Integration
+from ..engines.integration import ENGINES, METHODS, SIMULATION_TOLERANCES, Integration
 from ..io import StudyFolder, recorded_path, run_inputs, solver_record
-from ..model import DAMPING_FIELDS, load_model, load_problem_model
-from ..ocp import INTEGRATORS as OCP_INTEGRATORS
-from ..ocp import OBJECTIVES as OCP_OBJECTIVES
-from ..ocp import Intervals, load_optimal_hop_problem, optimal_hop
-from ..pool import default_workers, require_dask
-from ..registry import (CODESIGN_LAWS, CONTROLLER_NAMES, CONTROLLERS, controller_entry,
-                        controllers_help)
-from ..simulation import simulate
+from ..hoppers.leap.model import DAMPING_FIELDS, load_model, load_problem_model
+from ..optimal import INTEGRATORS as OCP_INTEGRATORS
+from ..optimal import OBJECTIVES as OCP_OBJECTIVES
+from ..optimal import Intervals, load_optimal_hop_problem, optimal_hop
+from ..studies.pool import default_workers, require_dask
+from ..control.registry import (CODESIGN_LAWS, CONTROLLER_NAMES, CONTROLLERS, controller_entry,
+                                controllers_help)
+from ..analysis.simulation import simulate
 from ..status import status_text
-from ..sweep import METHODS as SWEEP_METHODS
-from ..sweep import check_fields, load_sweep_problem, run_study
+from ..studies.sweep import METHODS as SWEEP_METHODS
+from ..studies.sweep import check_fields, load_sweep_problem, run_study
 from .parser import (integration_options, model_options, output_options, positive_float,
                      positive_int, problem_options)
 from .runner import Bar, Command, Job, Outcome
@@ -202,7 +202,7 @@ def _load_codesign(args: argparse.Namespace) -> Job:
     """The co-design problem with the command line's changes; ``--set`` may not set
     the damping or a design variable."""
     # here, not at the top: scipy.optimize takes 0.2 s to import, which no other command needs
-    from ..codesign import check_design, load_codesign_problem
+    from ..studies.codesign import check_design, load_codesign_problem
 
     problem, _ = load_codesign_problem(args.problem)
     if args.controller is not None:
@@ -219,7 +219,7 @@ def _load_codesign(args: argparse.Namespace) -> Job:
 
 def _run_codesign(job: Job, args: argparse.Namespace, bar: Bar) -> Outcome:
     """The co-design per damping ratio; failed if one has no design."""
-    from ..codesign import run_codesign  # (see _load_codesign)
+    from ..studies.codesign import run_codesign  # (see _load_codesign)
 
     codesign = run_codesign(job.settings, job.model, workers=args.workers)
     solver = solver_record(codesign.integration, algorithm="periodic orbits (Newton, CVODES "
@@ -402,7 +402,7 @@ def _calibrate_arguments(parser: argparse.ArgumentParser) -> None:
 def _load_calibrate(args: argparse.Namespace) -> Job:
     """The calibration problem with the command line's changes; ``--set`` may not
     set a fitted field."""
-    from ..calibration import load_calibration_problem  # (see _load_codesign)
+    from ..studies.calibration import load_calibration_problem  # (see _load_codesign)
 
     problem, _ = load_calibration_problem(args.problem)
     problem = _replaced(problem, integrator=_integration(problem.integrator, args))
@@ -413,7 +413,7 @@ def _load_calibrate(args: argparse.Namespace) -> Job:
 
 def _run_calibrate(job: Job, args: argparse.Namespace, bar: Bar) -> Outcome:
     """The fit, its progress in evaluations; failed unless it converged."""
-    from ..calibration import calibrate  # (see _load_codesign)
+    from ..studies.calibration import calibrate  # (see _load_codesign)
 
     result = calibrate(job.settings, job.model, progress=bar.update)
     solver = solver_record(result.integration, algorithm="least squares (trust region "

@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Iterable, NoReturn, Sequence
 
 from .. import __version__
-from ..integration import ENGINES
+from ..engines.integration import ENGINES
 
 if TYPE_CHECKING:
     from .runner import Command

@@ -16,7 +16,7 @@ from typing import Any, Callable
 from tqdm import tqdm
 
 from ..io import RunFolder, StudyFolder, to_json
-from ..model import Model
+from ..hoppers.leap.model import Model
 
 
 @dataclass(frozen=True)
@@ -30,7 +30,7 @@ class Job:
         The model to run on.
     settings : Any
         What the command runs: its problem (a :class:`~leap_opt.schema.ProblemFile`), or the
-        :class:`~leap_opt.integration.Integration` of ``simulate``.
+        :class:`~leap_opt.engines.integration.Integration` of ``simulate``.
     inputs : dict
         The manifest's ``inputs``.
     total : int, optional

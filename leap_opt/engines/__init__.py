@@ -1,7 +1,9 @@
-"""The engines that integrate the hopper, each a :class:`~leap_opt.hybrid.HybridSolver`:
+"""The engines that integrate the hopper, each a :class:`~leap_opt.core.hybrid.HybridSolver`:
 :mod:`~leap_opt.engines.compiled` (CVODES / IDAS root finding in C) and
 :mod:`~leap_opt.engines.casadi_engine` (CasADi's integrators, events located in Python).
-:mod:`leap_opt.integration` chooses between them; a third engine is one more class here."""
+How to integrate (:class:`~leap_opt.engines.integration.Integration`) and the choice between
+them (:func:`~leap_opt.engines.integration.solver_for`) are :mod:`~leap_opt.engines.integration`'s;
+a third engine is one more class here."""
 
 from .casadi_engine import CasadiSolver
 from .compiled import CompiledSolver

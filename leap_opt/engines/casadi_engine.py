@@ -14,11 +14,11 @@ smooth mode at a time:
    point where a guard is negative, down to ``event_time_tol_s``. The state just *after* the
    crossing starts the next mode, so the new mode's guards start non-negative and cannot fire
    again at once.
-4. Apply the transition (:meth:`~leap_opt.hybrid.HybridSolver.apply_crossings`) and continue
+4. Apply the transition (:meth:`~leap_opt.core.hybrid.HybridSolver.apply_crossings`) and continue
    from the event.
 
-A controller's clock (:meth:`~leap_opt.controllers.Controller.next_time_event`) ends a window
-exactly at its time, except after a clock instant that left the mode as it was, of a periodic
+A controller's clock (:meth:`~leap_opt.control.controllers.Controller.next_time_event`) ends a
+window exactly at its time, except after a clock instant that left the mode as it was, of a periodic
 clock (a sampled loop holding its voltage): that window spans whole sample periods, its sample
 instants among its points, and the integrator goes on through every instant that holds the mode
 again; only one that changes it ends the window there, and the rest of the window is dropped.
@@ -42,11 +42,11 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..controllers import Controller
+from ..control.controllers import Controller
 from ..errors import SolverError, interruptible
-from ..hybrid import (FIRE_TOL, HybridRun, HybridSolver, HybridState, Lift, Segment, _Buffered,
-                      _PendingLift)
-from ..hopper import Shape
+from ..core.hybrid import (FIRE_TOL, HybridRun, HybridSolver, HybridState, Lift, Segment, _Buffered,
+                           _PendingLift)
+from ..core.hopper import Shape
 
 
 def tolerance_scale(n_state: int, n: int) -> float:

@@ -9,12 +9,12 @@ runs SUNDIALS on them; :mod:`leap_opt.engines.build` finds SUNDIALS and a compil
 library in a per-user cache.
 
 The driver knows no hopper: the generated code gives it, beside the model's functions, the
-dimensions and the transition tables of :mod:`leap_opt.transitions` (the guards' rules, their
+dimensions and the transition tables of :mod:`leap_opt.core.transitions` (the guards' rules, their
 event codes, links, values and resets, and the controller's switching law). The hot path stays
 in C: contacts, apexes and a declared law's switches (a controller with a ``law``, such as the
 bang-bang law) never return to Python. Any other controller is called back, through the same
-:class:`~leap_opt.controllers.Controller` protocol, at its own guards, at its clock times, and
-at the hopper events it hears (``hopper_events``, a bit mask over the event codes for the
+:class:`~leap_opt.control.controllers.Controller` protocol, at its own guards, at its clock times,
+and at the hopper events it hears (``hopper_events``, a bit mask over the event codes for the
 driver; all three when it does not say).
 
 The recorded trajectory holds the points of the output grid (multiples of
@@ -32,12 +32,11 @@ from typing import Any
 
 import numpy as np
 
-from ..controllers import Controller
+from ..control.controllers import Controller
 from ..errors import SolverError
-from ..hybrid import (Event, HybridRun, HybridSolver, HybridState, Lift, Segment,
-                      _PendingLift)
-from ..hopper import Shape
-from ..transitions import HOPPER_EVENTS
+from ..core.hybrid import (Event, HybridRun, HybridSolver, HybridState, Lift, Segment, _PendingLift)
+from ..core.hopper import Shape
+from ..core.transitions import HOPPER_EVENTS
 from .build import Built, EngineUnavailable, build_library
 from .codegen import generate_model
 

@@ -1,0 +1,216 @@
+"""Tracking an optimal hop: time-varying LQR along the optimal stance trajectory.
+
+An optimal voltage profile (:mod:`leap_opt.optimal`) played open loop assumes the hop starts where
+the optimiser said and the model is right. :class:`ProfileTracker` plays the same profile
+against each phase's clock and, in stance, corrects it at every shooting node ``k`` from the
+state measured there:
+
+``V_k = V*_k - K_k (x(t_k) - x*_k)``, clipped to ``[-Vmax, Vmax]``,
+
+with ``x = (q1, q2, q1', q2', I)``, ``x*_k`` and ``V*_k`` the optimal nodes and voltages, and
+``t_k`` counted from touchdown as in the optimiser. The gains come from the backward Riccati
+recursion of the finite-horizon discrete LQR on the optimiser's own interval maps, linearised
+along the optimal stance (``A_k = dx_{k+1}/dx_k``, ``B_k = dx_{k+1}/dV_k``, exact CasADi
+derivatives): the loop acts at the optimiser's nodes, 95 per stance by default, 0.04 to 2 ms
+apart (graded towards touchdown and lift-off), about as often as a 1 kHz loop.
+
+The costs weigh, lightly, the scaled state error at every node (``state_scale``) and the
+voltage correction (``voltage_scale``), and, most, the error of the apex height that the
+lift-off state predicts (``c . dx`` with ``c`` the gradient of the locked ballistic ascent's
+apex, ``q1 - q2 + v^2 / 2g`` with ``v`` the momentum-weighted velocity after the stop impact,
+at the optimal lift-off; scale ``height_scale_m``). Why the height and not the whole state: with
+a wrong model the optimal time-indexed trajectory cannot be followed, and a tracker that pulls
+every state towards it (tight ``state_scale``) hopped *lower* than the open-loop profile with
+m1 or Kf off by 20 %; weighing the predicted apex about halves the open-loop profile's height
+error over the six mismatches the comparison runs (on the default model a mean of 4.9 mm
+against 9.1 mm; where the supply saturates, Kf -20 %, it gains little). Past the last node (a
+stance that lasts longer than the optimal one) the last voltage is held without correction;
+the flights are open loop, like the profile.
+
+The tracker feeds back the full state, which the hardware's encoders and current sensor give up
+to quantisation and differentiation noise; no observer is modelled.
+
+When the optimal profile sits at ``+-Vmax`` (most of a height-optimal stance does), the
+saturation leaves the correction no room in one direction: the tracker is then little better
+than the open-loop replay, which the comparison (:mod:`leap_opt.studies.comparison`) shows.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Hashable
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, ClassVar
+
+import casadi as ca
+import numpy as np
+
+from .controllers import HOP_PHASES, VoltageProfile
+from ..hoppers.leap.dynamics import STATE_NAMES, model_shape, physical_parameters
+from ..hoppers.leap.model import Model
+from ..optimal import OptimalHop, interval_function, with_design
+
+if TYPE_CHECKING:
+    from ..core.system import HybridSystem
+
+_STANCE = HOP_PHASES.index("stance")
+_N = len(STATE_NAMES)
+
+
+@dataclass(frozen=True, eq=False)
+class ProfileTracker:
+    """An optimal profile with time-varying LQR feedback in stance (see the module docstring).
+
+    The branch is ``(phase, interval, phase start time [s], voltage [V])``, the first three as
+    in :class:`~leap_opt.control.controllers.VoltageProfile`.
+
+    Attributes
+    ----------
+    profile : VoltageProfile
+        The optimal hop's open-loop profile.
+    stance_nodes : ndarray, shape (5, n + 1)
+        The optimal stance states at its nodes (SI units).
+    gains : ndarray, shape (n, 5)
+        ``K_k`` per stance interval [V per SI unit of each state].
+    max_voltage_V : float
+        The supply [V].
+    """
+
+    name: ClassVar[str] = "tracking"
+    parameters_size: ClassVar[int] = 0
+    guard_names: ClassVar[tuple[str, ...]] = ()
+    #: the optimal hop's states, on which the gains act
+    reads: ClassVar[tuple[str, ...]] = STATE_NAMES
+    profile: VoltageProfile
+    stance_nodes: np.ndarray = field(repr=False)
+    gains: np.ndarray = field(repr=False)
+    max_voltage_V: float
+
+    def guards(self, system: HybridSystem, p: ca.SX) -> ca.SX:
+        """None: the tracker acts on the clock and on the hopper's events."""
+        return ca.SX(0, 1)
+
+    def initial_branch(self, model: Model, x: np.ndarray) -> Hashable:
+        """The profile's first branch (a run starts at an apex)."""
+        return self._with_voltage(self.profile.initial_branch(model, x), x)
+
+    def after_event(self, index: int, x: np.ndarray, branch: Hashable) -> Hashable:
+        """Unreachable (no guards)."""
+        return branch
+
+    def next_time_event(self, branch: Hashable) -> float:
+        """The profile's next interval boundary."""
+        return self.profile.next_time_event(branch[:3])
+
+    def after_time_event(self, time_s: float, x: np.ndarray, branch: Hashable) -> Hashable:
+        """The next interval, with its corrected voltage."""
+        return self._with_voltage(self.profile.after_time_event(time_s, x, branch[:3]), x)
+
+    def after_hopper_event(self, kind: str, time_s: float, x: np.ndarray,
+                           branch: Hashable) -> Hashable:
+        """A new phase at the hopper's events, as the profile; a correction at touchdown."""
+        profile_branch = self.profile.after_hopper_event(kind, time_s, x, branch[:3])
+        if profile_branch == branch[:3]:
+            return branch
+        return self._with_voltage(profile_branch, x)
+
+    def voltage(self, model: Model, branch: Hashable) -> float:
+        """The held voltage [V]."""
+        return branch[3]
+
+    def parameters(self, model: Model, branch: Hashable) -> tuple[float, ...]:
+        """None."""
+        return ()
+
+    def _with_voltage(self, branch: tuple, x: np.ndarray) -> tuple:
+        """``branch`` with its voltage: the profile's, corrected at a stance node."""
+        phase, interval, _ = branch
+        volts = self.profile.interval_voltage(branch)
+        if phase == _STANCE and interval < self.gains.shape[0]:
+            error = np.asarray(x, dtype=float) - self.stance_nodes[:, interval]
+            volts = float(np.clip(volts - self.gains[interval] @ error, -self.max_voltage_V,
+                                  self.max_voltage_V))
+        return (*branch, volts)
+
+
+def stance_linearisation(model: Model, hop: OptimalHop) -> tuple[np.ndarray, np.ndarray]:
+    """``A_k`` (shape (n, 5, 5)) and ``B_k`` (shape (n, 5)) of the optimal stance's interval
+    maps, by exact derivatives of the optimiser's interval integrator."""
+    stance = next(p for p in hop.phases if p.name == "stance")
+    design_model = with_design(model, hop.design)
+    step = interval_function(model_shape(design_model), True,
+                             hop.solver["integrator"], hop.solver["substeps"])
+    n_state = step.size1_in(0)  # the hopper's state, then the interval's energy integrals
+    x0, u, h = ca.MX.sym("x0", n_state), ca.MX.sym("u"), ca.MX.sym("h")
+    p = ca.MX.sym("p", step.size1_in(3))
+    xf = step(x0, u, h, p)[:_N]
+    jacobians = ca.Function("stance_jacobians", [x0, u, h, p],
+                            [ca.jacobian(xf, x0)[:, :_N], ca.jacobian(xf, u)])
+    n = stance.durations_s.size
+    starts = np.vstack([stance.nodes[:, :-1], np.zeros((n_state - _N, n))])
+    a, b = jacobians.map(n)(starts, stance.voltages_V[None, :], stance.durations_s[None, :],
+                            np.repeat(physical_parameters(design_model)[:, None], n, axis=1))
+    a = np.asarray(a).reshape(_N, n, _N).transpose(1, 0, 2)
+    return a, np.asarray(b).T
+
+
+def design_profile_tracker(model: Model, hop: OptimalHop,
+                           state_scale: tuple[float, ...] = (1e-2, 1e-2, 1.0, 1.0, 10.0),
+                           voltage_scale: float = 5.0,
+                           height_scale_m: float = 1e-4) -> ProfileTracker:
+    """The time-varying LQR tracker of an optimal hop.
+
+    Parameters
+    ----------
+    model : Model
+        The design model (the one ``hop`` was solved for, before its design values).
+    hop : OptimalHop
+        A successful optimal hop.
+    state_scale : tuple of float
+        The state error counted as one unit of cost at a node, per state [m, m, m/s, m/s, A].
+    voltage_scale : float
+        The voltage correction counted as one unit of cost at a node [V].
+    height_scale_m : float
+        The error of the apex height predicted at lift-off counted as one unit of cost [m].
+
+    Raises
+    ------
+    ValueError
+        If ``hop`` did not succeed.
+    """
+    if not hop.success:
+        raise ValueError(f"the optimal hop did not succeed ({hop.status}): nothing to track")
+    a, b = stance_linearisation(model, hop)
+    stance = next(p for p in hop.phases if p.name == "stance")
+    design_model = with_design(model, hop.design)
+    height = apex_height_gradient(design_model, stance.nodes[:, -1])
+    q = np.diag(1.0 / np.asarray(state_scale, dtype=float) ** 2)
+    gains = finite_horizon_lqr(a, b, q, 1.0 / voltage_scale ** 2,
+                               q + np.outer(height, height) / height_scale_m ** 2)
+    return ProfileTracker(hop.controller(), stance.nodes.copy(), gains,
+                          design_model.coil.max_voltage_V)
+
+
+def finite_horizon_lqr(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: float,
+                       terminal: np.ndarray) -> np.ndarray:
+    """Gains ``K_k`` (shape (n, m)) of the discrete LQR with one input over ``n`` steps of
+    ``x_{k+1} = A_k x_k + B_k u_k`` (``a`` shape (n, m, m), ``b`` shape (n, m)), stage cost
+    ``x' Q x + r u^2`` and terminal cost ``x_n' terminal x_n``, by the backward Riccati
+    recursion; ``u_k = -K_k x_k``."""
+    riccati = np.asarray(terminal, dtype=float)
+    gains = np.empty(b.shape)
+    for k in range(a.shape[0] - 1, -1, -1):  # K_k, then the cost-to-go at step k
+        bp = b[k] @ riccati
+        gains[k] = bp @ a[k] / (r + bp @ b[k])
+        riccati = q + a[k].T @ riccati @ (a[k] - np.outer(b[k], gains[k]))
+        riccati = 0.5 * (riccati + riccati.T)
+    return gains
+
+
+def apex_height_gradient(model: Model, liftoff: np.ndarray) -> np.ndarray:
+    """The gradient of the apex foot clearance [m] with respect to the lift-off state
+    ``(q1, q2, q1', q2', I)``, taking the leg as locked on its stop at once: a plastic impact
+    (momentum kept) then a ballistic ascent."""
+    m1, m2, g = model.torso_mass_kg, model.foot_mass_kg, model.gravity_m_s2
+    v1, v2 = liftoff[2], liftoff[3]
+    ascent = (m1 * v1 + m2 * (v1 - v2)) / (m1 + m2)
+    return np.array([1.0, -1.0, ascent / g, -ascent / g * m2 / (m1 + m2), 0.0])

@@ -1,0 +1,5 @@
+"""The description: the hybrid system as a declaration (:mod:`~leap_opt.core.system`), its
+transition rules as data (:mod:`~leap_opt.core.transitions`), kinds of hopper
+(:mod:`~leap_opt.core.hopper`) and the hybrid state with the engines' interface
+(:mod:`~leap_opt.core.hybrid`). It imports nothing above it (engines, analyses, controllers,
+studies, figures, the command line)."""

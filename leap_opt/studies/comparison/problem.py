@@ -1,0 +1,90 @@
+"""A controller comparison's problem file: the controllers, runs, sensors, mismatch and
+disturbance, and the mismatched models it names (see :mod:`leap_opt.studies.comparison`)."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ...engines.integration import Integration
+from ...io import shipped_file
+from ...hoppers.leap.model import Model, field_value, with_fields
+from ...control.registry import CONTROLLER_NAMES
+from ...schema import Config, ProblemFile, check, read_config
+from ...control.servo import STROKE_COUNTS_PER_M, Sensors
+
+#: The shipped default problem.
+DEFAULT_PROBLEM = shipped_file("problems", "compare_controllers.yaml")
+#: Mismatched parameters: short name -> model field.
+MISMATCH_FIELDS = {"m1": "torso_mass_kg", "b": "spring.damping_N_s_m",
+                   "Kf": "coil.force_constant_N_A"}
+
+
+@dataclass(frozen=True)
+class SensorSettings(Config):
+    """The sampled loops' sensors: the stroke encoder with the paper's 4724 counts/m
+    (``encoder`` false: exact stroke and rate), quadrature, and the current sensor's Gaussian
+    noise (standard deviation) and bias [A], seeded."""
+
+    encoder: bool = True
+    quadrature: bool = True
+    current_noise_A: float = field(default=0.0, metadata=check(ge=0))
+    current_bias_A: float = 0.0
+    seed: int = 0
+
+    def sensors(self) -> Sensors:
+        """The :class:`~leap_opt.control.servo.Sensors` these settings describe."""
+        return Sensors(STROKE_COUNTS_PER_M if self.encoder else None, self.quadrature,
+                       self.current_noise_A, self.current_bias_A, self.seed)
+
+
+@dataclass(frozen=True)
+class ComparisonProblem(ProblemFile):
+    """A controller comparison (``problems/compare_controllers.yaml``; see
+    :mod:`leap_opt.studies.comparison`). ``requested_height_m`` is the apex regulator's height (by
+    default :data:`REGULATOR_HEIGHT_SHARE` of the bang-bang orbit's); ``optimal_problem`` an
+    optimal-hop problem file relative to this one (the shipped one when null); ``integrator``
+    how the runs integrate (the designs' orbits use its engine with their own tolerances);
+    ``sample_phases`` how many nominal runs a sampled loop gets, its samples shifted by equal
+    fractions of a period (:func:`~leap_opt.studies.comparison.runs.sample_phases`); ``model`` a
+    model file relative to this one (``--model`` overrides it)."""
+
+    name: str
+    controllers: tuple[str, ...] = field(default=CONTROLLER_NAMES,
+                                         metadata=check(choices=CONTROLLER_NAMES, min_len=1))
+    duration_s: float = field(default=5.0, metadata=check(gt=0))
+    sample_rate_hz: float = field(default=1000.0, metadata=check(gt=0))
+    sensors: SensorSettings = field(default_factory=SensorSettings)
+    requested_height_m: float | None = field(default=None, metadata=check(gt=0))
+    optimal_problem: str | None = None
+    mismatch: float = field(default=0.2, metadata=check(gt=0, lt=1))
+    drop_factor: float = field(default=2.0, metadata=check(gt=1))
+    recovery_tolerance: float = field(default=0.05, metadata=check(gt=0, lt=1))
+    sample_phases: int = field(default=8, metadata=check(ge=1))
+    integrator: Integration = field(default_factory=Integration)
+    model: str | None = None
+
+
+def load_comparison_problem(path: str | Path | None = None) -> tuple[ComparisonProblem, Path]:
+    """Read and validate a comparison problem (the shipped default when ``path`` is None)."""
+    return read_config(ComparisonProblem, path, DEFAULT_PROBLEM)
+
+
+
+def mismatch_changes(share: float) -> dict[str, tuple[str, float]]:
+    """The mismatch cases by name (``m1-20%``, ...): the field of :data:`MISMATCH_FIELDS` each
+    changes and its factor, ``1 -+ share``."""
+    return {f"{short}{sign}{100 * share:g}%": (path, factor)
+            for short, path in MISMATCH_FIELDS.items()
+            for sign, factor in (("-", 1 - share), ("+", 1 + share))}
+
+
+def mismatch_cases(model: Model, share: float) -> dict[str, Model]:
+    """The mismatched models by case name (:func:`mismatch_changes`), the damping held at its
+    nominal value in N s/m (a heavier torso does not change the spring's damper)."""
+    base = dataclasses.replace(model, spring=dataclasses.replace(
+        model.spring, damping_ratio=None, damping_N_s_m=model.damping_N_s_m))
+    return {case: with_fields(base, {path: field_value(base, path) * factor})
+            for case, (path, factor) in mismatch_changes(share).items()}
+
