@@ -177,8 +177,8 @@ def test_the_description_imports_nothing_above_it_at_run_time():
 def test_the_figures_import_no_algorithm_at_run_time():
     """The figures draw the results they are given: at run time ``viz``'s modules import each
     other and the names of the model, its equations and the statuses alone (the results'
-    modules only for annotations). One exception is known: the animation reads each frame's phase with
-    :func:`leap_opt.analysis.steady.contact_phase`."""
+    modules only for annotations). One exception is known: the animation reads each frame's phase
+    with :func:`leap_opt.analysis.steady.contact_phase`."""
     graph = import_graph()
     viz = subpackage(graph, "viz")
     assert {"leap_opt.viz.plots", "leap_opt.viz.plots.simulation", "leap_opt.viz.animation"} <= viz
