@@ -4,9 +4,12 @@ and the README's imports of the old paths work."""
 
 from __future__ import annotations
 
+import ast
 import importlib
+import re
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -94,3 +97,38 @@ def test_old_paths_first_load_no_module_twice():
     assert done.returncode == 0, done.stderr
     most, count = map(int, done.stdout.split())
     assert most == 1 and count > len(OLD_TO_NEW)
+
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "leap_opt"
+OLD_PATH = re.compile(r"leap_opt[./](%s)\b" % "|".join(
+    sorted({old.partition(".")[0] for old in OLD_TO_NEW}, key=len, reverse=True)))
+
+
+def test_the_package_imports_itself_by_its_new_paths():
+    """A relative import inside ``leap_opt`` names a module or package that exists as a file
+    (an old path would still import, through the table, and hide the stale name)."""
+    stale = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        parts = path.relative_to(ROOT).with_suffix("").parts
+        package = parts[:-1]
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.ImportFrom) and node.level:
+                base = [*package[:len(package) - node.level + 1], *(node.module or "").split(".")]
+                target = ROOT.joinpath(*[part for part in base if part])
+                if not (target.with_suffix(".py").is_file() or (target / "__init__.py").is_file()):
+                    stale.append(f"{path.relative_to(ROOT)}:{node.lineno}")
+    assert stale == []
+
+
+def test_the_repositorys_code_and_docs_use_the_new_paths():
+    """No ``leap_opt.<old>`` or ``leap_opt/<old>`` in the package, tests, benchmarks,
+    notebooks, models, docs or the README (this file and the table aside: users' code only)."""
+    files = [*PACKAGE.rglob("*.py"), *(ROOT / "tests").rglob("*.py"),
+             *(ROOT / "benchmarks").rglob("*.py"), *(ROOT / "notebooks").rglob("*.py"),
+             *(ROOT / "models").rglob("*.py"), *(ROOT / "docs").rglob("*.md"),
+             *(ROOT / "docs").rglob("*.rst"), *(ROOT / "docs").rglob("*.py")]
+    found = [f"{path.relative_to(ROOT)}:{n}: {line.strip()}"
+             for path in files if path not in (Path(__file__).resolve(), PACKAGE / "__init__.py")
+             for n, line in enumerate(path.read_text().splitlines(), 1) if OLD_PATH.search(line)]
+    assert found == []
