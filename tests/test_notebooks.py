@@ -77,6 +77,30 @@ assert best["hardware (fitted)"][1] < best["default (Table I)"][1], best
 assert 550 <= best["hardware (fitted)"][0] <= 700, best
 assert abs(best["hardware (fitted)"][1] - 0.035) < 0.003, best
 """,
+    "06_your_own_hopper": """
+# the books close, and the engines (where both run) record the same apexes
+assert abs(audit["residual_J"]) < 1e-3 * audit["electrical_in_J"], audit
+assert len(runs) == 1 or engines_apart_m < 1e-8, engines_apart_m
+# a stable orbit, every multiplier inside the unit circle, at the simulation's height
+assert orbit.stable and np.all(np.abs(orbit.floquet_multipliers) < 1), orbit
+assert abs(orbit.apex_height_m - run.apex_heights_m[-1]) < 1e-4
+assert sweep.failures == 0
+# the best springs: the series leg's near 1000 N/m, LEAP's near 680 N/m
+assert series_best.status == "optimal" and 800 < series_best.design[K] < 1300, series_best
+assert leap_best.status == "optimal" and 600 < leap_best.design[K] < 800, leap_best
+# LEAP hops higher (about 41 mm against 33) on a third of the energy (6 J against 19)
+assert 40 < parallel["height_mm"] < 42.5 and 32.5 < series["height_mm"] < 34.5, hops
+assert 5.5 < parallel["drawn_J"] < 7 and 17 < series["drawn_J"] < 20, hops
+# the series leg's centre of mass rises some 13 mm (LEAP's 44) in a shorter flight
+assert 12 < series["rise_mm"] < 14.5 and 42 < parallel["rise_mm"] < 46, hops
+assert series["flight_s"] < 0.6 * parallel["flight_s"], hops
+# its coil is seldom off and burns copper in flight; its stance is the longer
+assert series["coil_off_s"] < 0.02 < parallel["coil_off_s"], hops
+assert series["copper_flight_J"] > 3 > 0.1 > parallel["copper_flight_J"], hops
+assert series["stance_s"] > 1.5 * parallel["stance_s"], hops
+# the two legs' coil does about the same work a hop (some 1 J)
+assert 0.8 < parallel["coil_work_J"] < 1.1 and 1.0 < series["coil_work_J"] < 1.4, hops
+""",
 }
 
 if os.environ.get("CI") != "true":  # CI installs the test extra: there they must run
