@@ -16,7 +16,6 @@ from scipy.integrate import solve_ivp
 
 from leap_opt import Integration, simulate
 from leap_opt.codesign import CodesignProblem, DesignVariable, design_for_ratio
-from leap_opt.controllers import Passive
 from leap_opt.hopper import hopper_of
 from leap_opt.io import read_yaml
 from leap_opt.orbit import periodic_orbit
