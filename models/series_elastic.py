@@ -6,9 +6,10 @@ The leg
 The coil's moving part, a *slider* of mass ``ms`` [kg], travels against the torso (mass ``m1``,
 height ``q1`` [m]) over the stroke ``q2`` [m] (the slider's depth below the torso, between the
 hard stops ``q2_min`` and ``q2_max``), and the foot (mass ``m2``) hangs from the slider on the
-*series spring* (stiffness ``k`` [N/m], rest length ``l0`` [m], damping ``b`` [N s/m]). There
-is no parallel spring. ``q3`` [m] is the foot's depth below the torso, so the foot is at
-``y = q1 - q3``, the slider at ``q1 - q2`` and the spring's length is ``s = q3 - q2``.
+*series spring* (stiffness ``k`` [N/m], rest length ``l0`` [m], damping ``b`` [N s/m]; linear,
+with no solid length: nothing stops it closing). There is no parallel spring. ``q3`` [m] is the
+foot's depth below the torso, so the foot is at ``y = q1 - q3``, the slider at ``q1 - q2`` and
+the spring's length is ``s = q3 - q2``.
 
 Its equations (forces positive when they push the upper body up and the lower one down):
 

@@ -13,7 +13,10 @@ gravity_m_s2: 9.81
 spring:                       # the series spring, between slider and foot
   stiffness_N_m: 771
   damping_ratio: 0.10         # b = ratio * 2 sqrt(k m1), as LEAP's
-  rest_length_m: 0.03
+  # the model's spring is linear with no solid length: 0.12 m leaves room for the 72 mm that
+  # the first landing from 0.1 m compresses it (40 mm a steady hop; a spring below some
+  # 400 N/m would close in that landing, which the model does not stop)
+  rest_length_m: 0.12
 coil:
   resistance_ohm: 10.0
   inductance_H: 0.0032
@@ -25,6 +28,6 @@ stroke: {min_m: 0.0, max_m: 0.0635}
 ground: {stiffness_N_m: 14300.0, max_relaxation_speed_m_s: 0.01}
 controller: {flight_threshold_m: 0.0585}
 # the slider at the extended stop, the foot hanging at rest about 0.1 m above the ground
-# (0.1975 - 0.0635 stroke - 0.03 rest length - 4 mm sag under the foot's weight)
-initial: {torso_height_m: 0.1975, stroke_m: 0.0635}
+# (0.2875 - 0.0635 stroke - 0.12 rest length - 4 mm sag under the foot's weight)
+initial: {torso_height_m: 0.2875, stroke_m: 0.0635}
 min_hop_clearance_m: 0.00025
