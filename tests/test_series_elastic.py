@@ -57,6 +57,15 @@ def test_the_energy_books_close(engine, model):
     assert abs(audit.residual_J) < 1e-3 * audit.electrical_in_J, audit
 
 
+def test_a_constant_back_emf_books_its_mismatch_with_the_coils_input(model):
+    """``coil.back_emf_V_s_m`` given: Kb is that constant, the Kf - Kb work is a source, and
+    the books still close."""
+    constant = replace(model, coil=replace(model.coil, back_emf_V_s_m=4.0))
+    audit = simulate(constant, duration=1.0, integration=TIGHT).energy
+    assert abs(audit.emf_mismatch_J) > 0.1
+    assert abs(audit.residual_J) < 1e-6 * audit.electrical_in_J, audit
+
+
 def test_the_centre_of_mass_falls_freely_until_touchdown(model):
     """Analytic limit: before the foot lands no outside force but gravity acts, so whatever
     the coil, the stops and the series spring do inside the leg (the spring's sag recoils, the
