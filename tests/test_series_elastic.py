@@ -14,12 +14,12 @@ import pytest
 from conftest import MODELS, require_compiled_engine
 from scipy.integrate import solve_ivp
 
-from leap_opt import Integration, simulate
+from leap_opt import Integration, load_model, simulate
 from leap_opt.codesign import CodesignProblem, DesignVariable, design_for_ratio
+from leap_opt.errors import InputError
 from leap_opt.hopper import hopper_of
-from leap_opt.io import read_yaml
+from leap_opt.model import model_from_dict
 from leap_opt.orbit import periodic_orbit
-from leap_opt.schema import build
 from leap_opt.sweep import StiffnessGrid, SweepProblem, run_sweep
 
 sys.path.insert(0, str(MODELS))
@@ -31,20 +31,28 @@ TIGHT = Integration(rtol=1e-10, atol=1e-12)
 
 @pytest.fixture(scope="module")
 def model() -> SeriesElastic:
-    """The shipped series-elastic model (its file less the ``hopper:`` key, which names the
-    kind this module registers)."""
-    data = read_yaml(MODEL_FILE)
-    assert data.pop("hopper") == "series_elastic:SERIES_ELASTIC"
-    return build(SeriesElastic, data, str(MODEL_FILE))
+    """The shipped series-elastic model, read as the kind its file names."""
+    return load_model(MODEL_FILE)
 
 
-def test_the_model_is_a_leap_model_of_its_own_kind(model):
-    assert hopper_of(model) is SERIES_ELASTIC
+def test_the_model_file_names_its_kind_and_a_copy_keeps_it(model):
+    assert hopper_of(model) is SERIES_ELASTIC and isinstance(model, SeriesElastic)
+    assert model.to_dict()["hopper"] == "series_elastic:SERIES_ELASTIC"
+    assert model_from_dict(model.to_dict()) == model
+
+
+def test_the_model_is_leaps_with_a_slider_and_refuses_what_it_does_not_model(model):
     assert model.slider_mass_kg == 0.1 and model.spring.stiffness_N_m == 771
     with pytest.raises(ValueError, match="friction.stroke_sliding_N: the series-elastic"):
         replace(model, friction=replace(model.friction, stroke_sliding_N=0.3))
     with pytest.raises(ValueError, match="initial.torso_height_m: puts the foot"):
         replace(model, initial=replace(model.initial, torso_height_m=0.09))
+    # through the model file: one line naming the source and the field
+    for item, field in (("slider_mass_kg=-1", "slider_mass_kg"),
+                        ("friction.rail_sliding_N=0.5", "friction.rail_sliding_N")):
+        with pytest.raises(InputError) as error:
+            load_model(MODEL_FILE, [item])
+        assert error.value.source == "--set" and error.value.field == field
 
 
 def test_the_energy_books_close(engine, model):
