@@ -30,9 +30,7 @@
 
 # %%
 # %matplotlib inline
-import importlib
 import os
-import sys
 from pathlib import Path
 
 import matplotlib.pyplot as plt
@@ -41,10 +39,9 @@ import numpy as np
 import leap_opt
 from leap_opt import Integration, load_model, simulate
 from leap_opt.codesign import CodesignProblem, DesignVariable, design_for_ratio
+from leap_opt.hopper import hopper_of
 from leap_opt.integration import compiled_engine_problem
-from leap_opt.io import read_yaml
 from leap_opt.orbit import periodic_orbit
-from leap_opt.schema import build
 from leap_opt.sweep import StiffnessGrid, SweepProblem, run_sweep
 
 QUICK = os.environ.get("LEAP_OPT_QUICK", "") == "1"
@@ -85,16 +82,14 @@ print((ROOT / "models" / "series_elastic.py").read_text())
 # * **the start** and `register(Hopper(...))`: the kind is found from the model's class.
 #
 # Its model file is LEAP's Table I with the series spring and the slider; its first line
-# names the kind (`hopper: series_elastic:SERIES_ELASTIC`, a module beside the file and the
-# object in it):
+# names the kind (`hopper: series_elastic:SERIES_ELASTIC`: the module beside the file and the
+# kind in it), so `load_model` and every command (`--model models/series_elastic.yaml`) read
+# it as that kind:
 
 # %%
 print(MODEL_FILE.read_text())
-data = read_yaml(MODEL_FILE)
-module_name, _, object_name = data.pop("hopper").partition(":")
-sys.path.insert(0, str(MODEL_FILE.parent))
-kind = getattr(importlib.import_module(module_name), object_name)
-model = build(kind.model_class, data, str(MODEL_FILE))
+model = load_model(MODEL_FILE)
+kind = hopper_of(model)
 print(f"{kind.name}: {type(model).__name__}, slider {1000 * model.slider_mass_kg:g} g, "
       f"series spring {model.spring.stiffness_N_m:g} N/m")
 
