@@ -276,7 +276,8 @@ plt.show()
 #   straight into the stroke that throws the torso up. In the series leg the coil acts
 #   between the torso and the slider, and the foot feels only the series spring: the coil's
 #   work (about as much as LEAP's, some 1 J a hop) first moves the slider and strains the
-#   spring, which gives it back on its own clock, and a slider at a stop passes no work on.
+#   spring, which gives it back on its own clock; and while the slider sits on a stop the
+#   coil does no work at all (`q2' = 0`), its current only heats the copper.
 # * **The coil's work against the slider and the stops.** The bang-bang law tells flight
 #   from stance by the coil's stroke. In LEAP the parallel spring extends the stroke in flight
 #   and the coil rests; in the series leg the stroke is the slider's, held against the bottom
