@@ -6,6 +6,7 @@ co-design of its series spring."""
 
 from __future__ import annotations
 
+import json
 import sys
 from dataclasses import replace
 
@@ -14,7 +15,7 @@ import pytest
 from conftest import MODELS, require_compiled_engine
 from scipy.integrate import solve_ivp
 
-from leap_opt import Integration, load_model, simulate
+from leap_opt import Integration, cli, load_model, simulate
 from leap_opt.codesign import CodesignProblem, DesignVariable, design_for_ratio
 from leap_opt.errors import InputError
 from leap_opt.hopper import hopper_of
@@ -208,3 +209,23 @@ def test_a_codesign_of_the_series_spring(model):
     for k in (300.0, 771.0, 3000.0):
         orbit = periodic_orbit(model.with_spring(k, 0.1), gradient_fields=())
         assert design.height_m >= orbit.apex_height_m - 1e-6, k
+
+
+def test_the_commands_run_on_its_model_file(tmp_path, capsys, write_yaml):
+    """``simulate`` and ``sweep`` with ``--model models/series_elastic.yaml``: the tidy CSV
+    has the leg's own columns and the manifest names the kind's file key."""
+    out = tmp_path / "run"
+    assert cli.main(["simulate", "--model", str(MODEL_FILE), "--duration", "0.8", "--no-plot",
+                     "--out", str(out), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["hops"] >= 1
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["inputs"]["model"]["hopper"] == "series_elastic:SERIES_ELASTIC"
+    header = (out / "trajectory.csv").read_text().splitlines()[0].split(",")
+    assert {"q3_m", "q3_dot_m_s", "slider_height_m", "spring_force_N"} <= set(header)
+    problem = write_yaml({"name": "series sweep", "stiffness_N_m": {"start": 600, "stop": 1200,
+                                                                   "points": 2},
+                          "damping_ratios": [0.1], "duration_s": 0.8})
+    assert cli.main(["sweep", "--model", str(MODEL_FILE), "--problem", str(problem),
+                     "--workers", "1", "--out", str(tmp_path / "sweep")]) == 0
+    assert "series-elastic hopper" in capsys.readouterr().out
