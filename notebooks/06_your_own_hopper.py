@@ -183,6 +183,20 @@ def codesign(hopper, top_N_m: float):
 series_best = codesign(model, 5000.0)
 print(series_best)
 
+# %%
+fig, ax = plt.subplots(figsize=(8, 4))
+ax.plot(sweep.column(K), 1000 * sweep.column("height_m"), "o-", label="sweep: trials from the drop")
+orbits = sorted((x[0], height) for x, height, stable in series_best.points if stable)
+ax.plot(*zip(*[(k, 1000 * h) for k, h in orbits]), ".", color="C1",
+        label="co-design: stable orbits")
+ax.plot(series_best.design[K], 1000 * series_best.height_m, "*", ms=14, color="C3",
+        label=f"best {series_best.design[K]:.0f} N/m, {1000 * series_best.height_m:.1f} mm")
+ax.set_xlabel("series spring stiffness [N/m]")
+ax.set_ylabel("steady hop height (foot clearance) [mm]")
+ax.grid(alpha=0.3)
+ax.legend(fontsize=8)
+plt.show()
+
 # %% [markdown]
 # ## 5. Which leg hops higher on the same coil and supply?
 #
