@@ -122,13 +122,27 @@ def test_a_rule_naming_an_unknown_item_fails_when_the_solver_is_built(declared, 
     """One message naming the system, the rule and the item, a ``ValueError`` and a
     ``DescriptionError`` (``RuleError``), raised by the solver's construction (the CasADi
     engine's: the rules are resolved before any build)."""
-    declared(LEAP_RULES[:3] + (rule,))
+    # in place of the rule of the same guard (of the apex's, for a guard the hopper lacks)
+    guard = rule.guard if rule.guard in {r.guard for r in LEAP_RULES} else "apex"
+    declared(tuple(rule if r.guard == guard else r for r in LEAP_RULES))
     settings = Integration(engine="casadi", rtol=1e-4, atol=1e-5)
     with pytest.raises(RuleError) as caught:
         ENGINE_CLASSES["casadi"](settings, SHAPE, BangBang)
     assert str(caught.value).startswith("LEAP hopper: " + item)
     assert "\n" not in str(caught.value)
     assert isinstance(caught.value, ValueError) and isinstance(caught.value, DescriptionError)
+
+
+@pytest.mark.parametrize("rules, message", [
+    (LEAP_RULES[:3], "guard 'apex': has no rule"),
+    (LEAP_RULES + LEAP_RULES[:1], "rule 'ground': is the guard's second rule"),
+])
+def test_every_guard_has_one_rule(declared, rules, message):
+    """Every guard of the system says what its crossing does, once."""
+    declared(rules)
+    with pytest.raises(RuleError, match="^LEAP hopper: " + message):
+        ENGINE_CLASSES["casadi"](Integration(engine="casadi", rtol=1e-4, atol=1e-5), SHAPE,
+                                 BangBang)
 
 
 def test_a_law_naming_an_unknown_guard_or_row_fails():
