@@ -12,8 +12,9 @@ from typing import Any
 import numpy as np
 
 from ..controllers import BangBang
-from ..dynamics import STATE_NAMES, model_shape
+from ..dynamics import LEAP, STATE_NAMES, model_shape
 from ..errors import InputError
+from ..hopper import hopper_of
 from ..hybrid import HybridRun, apex_segments
 from ..integration import PRECISE_TOLERANCES, Integration, prepared
 from ..model import Model
@@ -72,7 +73,19 @@ def optimal_hop(model: Model, problem: OptimalHopProblem | None = None, *,
     -------
     OptimalHop
         With the bang-bang orbit it started from and, if the solve succeeded, the replay.
+
+    Raises
+    ------
+    InputError
+        If ``model`` is of another kind of hopper than the LEAP hopper, whose phases and
+        equations the transcription is written for (naming the model's file and its
+        ``hopper`` key), or a design field cannot be designed.
     """
+    kind = hopper_of(model)
+    if kind is not LEAP:
+        raise InputError(getattr(model, "source", "") or "the model", "hopper",
+                         f"the optimal hop is transcribed for the {LEAP.name}'s phases and "
+                         f"equations, not the {kind.name}'s")
     problem = problem or OptimalHopProblem(name="optimal hop")
     for i, variable in enumerate(design):
         if variable.path not in DESIGNABLE_FIELDS:

@@ -25,9 +25,8 @@ def plot_simulation(result: SimulationResult, path: Path, zoom_s: float = 1.0) -
     for col, (lo, hi) in enumerate([(t[0], t[-1]), (start, t[-1])]):
         top, bottom = axes[0, col], axes[1, col]
         shown = (t >= lo) & (t <= hi)
-        top.plot(t[shown], 1000 * result.states[shown, 0], label="torso height $q_1$")
-        top.plot(t[shown], 1000 * result.signals["foot_height_m"][shown],
-                 label="foot height $q_1 - q_2$")
+        top.plot(t[shown], 1000 * result.state("q1_m")[shown], label="torso height $q_1$")
+        top.plot(t[shown], 1000 * result.signals[result.height][shown], label="foot height")
         apex = (result.apex_times_s >= lo) & (result.apex_times_s <= hi)
         if apex.any():
             top.plot(result.apex_times_s[apex], 1000 * result.apex_heights_m[apex], "v", ms=4,
