@@ -458,7 +458,7 @@ class HybridSolver:
         the perturbations ``dx`` (columns, of the start state) and ``dp`` (columns, of the
         parameters) move it: ``(dx(span)/dx0) dx + (dx(span)/dp) dp`` (CVODES forward
         sensitivities). ``dx`` has a row per integrated state (``n_state``), or one per
-        ``STATE_NAMES`` for the hopper's state alone: the energy integrals' derivatives are
+        state of the system alone (``system.n_state``): the energy integrals' derivatives are
         then not computed (cheaper; the end state's energy integrals may be NaN)."""
         raise NotImplementedError
 

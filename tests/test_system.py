@@ -68,6 +68,13 @@ def test_a_consistent_declaration_builds():
     ({"state_names": ("height_m", "height_m")}, "states: repeat a name"),
     ({"outputs": {"height_m": ca.SX.sym("stray")}},
      "output 'height_m': uses symbols that are neither states nor parameters: stray"),
+    ({"model_slots": slice(0, 1)},
+     "parameters: e are neither model values, flags, the input, controller slots nor the "
+     "release speed"),
+    ({"flags": ("g",)}, "mode flags: parameter 'g' is already model slots"),
+    ({"input": "voltage_V"}, "input: 'voltage_V' is not a parameter"),
+    ({"lifted": ("altitude_m",)}, "lifted states: 'altitude_m' is not a state"),
+    ({"energy_sources": ()}, "energy sources: none named"),
 ])
 def test_an_inconsistent_declaration_names_the_system_and_the_item(changes, message):
     with pytest.raises(DescriptionError) as raised:
