@@ -122,12 +122,14 @@ def test_the_package_imports_itself_by_its_new_paths():
 
 
 def test_the_repositorys_code_and_docs_use_the_new_paths():
-    """No ``leap_opt.<old>`` or ``leap_opt/<old>`` in the package, tests, benchmarks,
-    notebooks, models, docs or the README (this file and the table aside: users' code only)."""
+    """No ``leap_opt.<old>`` or ``leap_opt/<old>`` in the package (its C driver too), tests,
+    benchmarks, notebooks, models or docs (this file and the table aside: the old paths are for
+    users' code only)."""
     files = [*PACKAGE.rglob("*.py"), *(ROOT / "tests").rglob("*.py"),
              *(ROOT / "benchmarks").rglob("*.py"), *(ROOT / "notebooks").rglob("*.py"),
              *(ROOT / "models").rglob("*.py"), *(ROOT / "docs").rglob("*.md"),
-             *(ROOT / "docs").rglob("*.rst"), *(ROOT / "docs").rglob("*.py")]
+             *(ROOT / "docs").rglob("*.rst"), *(ROOT / "docs").rglob("*.py"),
+             *PACKAGE.rglob("*.[ch]")]
     found = [f"{path.relative_to(ROOT)}:{n}: {line.strip()}"
              for path in files if path not in (Path(__file__).resolve(), PACKAGE / "__init__.py")
              for n, line in enumerate(path.read_text().splitlines(), 1) if OLD_PATH.search(line)]

@@ -3,7 +3,7 @@
  *
  * The driver integrates a hybrid system with SUNDIALS CVODES (ODE form) or IDAS (DAE form) and
  * their own root finding. It knows no hopper: the generated leap_model.h gives the dimensions
- * (LEAP_NS, LEAP_NE, LEAP_NZ) and the transition tables (leap_opt/transitions.py, emitted by
+ * (LEAP_NS, LEAP_NE, LEAP_NZ) and the transition tables (leap_opt/core/transitions.py, emitted by
  * leap_opt/engines/compiled.py), leap_model.c the model's functions (CasADi's code for one
  * model shape and one controller class; every model value is a parameter, so one build serves
  * every model of that shape). Its parts: callbacks.c (the integrators' right-hand sides,

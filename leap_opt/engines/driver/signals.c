@@ -2,8 +2,9 @@
 
 #include "driver.h"
 
-/* The derived signals (leap_opt.dynamics.HopperDynamics.outputs) at n points: rows of x (NE
- * each) in force with the rows index[i] of table (np each); rows of out (n_signals each). */
+/* The derived signals (leap_opt.hoppers.leap.dynamics.HopperDynamics.outputs) at n points:
+ * rows of x (NE each) in force with the rows index[i] of table (np each); rows of out
+ * (n_signals each). */
 LEAP_API int leap_signals_at(Session* s, int n, const double* x, const int* index,
                              const double* table, double* out)
 {
