@@ -134,3 +134,11 @@ def test_the_repositorys_code_and_docs_use_the_new_paths():
              for path in files if path not in (Path(__file__).resolve(), PACKAGE / "__init__.py")
              for n, line in enumerate(path.read_text().splitlines(), 1) if OLD_PATH.search(line)]
     assert found == []
+
+
+def test_the_leap_hopper_package_exports_its_kind_model_and_loader():
+    import leap_opt
+    from leap_opt.hoppers.leap import LEAP, Model, load_model
+
+    assert (LEAP, Model, load_model) == (leap_opt.LEAP, leap_opt.Model, leap_opt.load_model)
+    assert isinstance(load_model(), Model)
