@@ -111,7 +111,8 @@ def test_a_model_file_names_its_kind_and_keeps_it(tmp_path):
 @pytest.mark.parametrize("key, message", [
     ("BALL", "'BALL' must be module:NAME"),
     ("no_such_module:BALL", "cannot import 'no_such_module'"),
-    ("bouncing_ball:BouncingBall", "bouncing_ball.BouncingBall is not a kind of hopper"),
+    ("bouncing_ball:BouncingBall", "bouncing_ball:BouncingBall is not a kind of hopper"),
+    ("bouncing_ball:BALLS", "the module 'bouncing_ball' ("),
 ])
 def test_a_wrong_kind_is_one_line_naming_the_file_and_the_key(tmp_path, key, message):
     path = tmp_path / "ball.yaml"

@@ -122,10 +122,11 @@ def kind_from_file(key: str, folder: Path) -> Hopper:
     except ImportError as exc:
         raise ValueError(f"cannot import {module_name!r} (from {folder} or the path): "
                          f"{exc}") from None
-    kind = getattr(module, name, None)
+    if not hasattr(module, name):
+        raise ValueError(f"the module {module_name!r} ({module.__file__}) has no {name!r}")
+    kind = getattr(module, name)
     if not isinstance(kind, Hopper):
-        raise ValueError(f"{module_name}.{name} is not a kind of hopper "
-                         f"(leap_opt.core.hopper.Hopper)")
+        raise ValueError(f"{key} is not a kind of hopper (a leap_opt.core.hopper.Hopper)")
     _FILE_KEYS[kind.model_class] = key
     return kind
 

@@ -197,7 +197,9 @@ class Codesign(Sequence[CodesignResult]):
 
         width = max(16, *(len(p) for p in paths))
         lines = [f"{problem.name}: {self.model.label}, objective {problem.objective}, {laws}, "
-                 f"{len(problem.damping_ratios)} damping ratios in {self.wall_time_s:.1f} s",
+                 f"{len(problem.damping_ratios)} damping "
+                 f"ratio{'s' if len(problem.damping_ratios) != 1 else ''} in "
+                 f"{self.wall_time_s:.1f} s",
                  "  damping  law        " + "  ".join(f"{p:>{width}}" for p in paths)
                  + "  height [mm]      within 5 % of best   evals  status"]
         for r in self.results:

@@ -157,7 +157,8 @@ class SweepResult:
         (heights in mm)."""
         problem = self.problem
         lines = [f"{problem.name}: {self.model.label}, {len(self.points)} points on "
-                 f"{self.workers} workers in {self.wall_time_s:.1f} s ({self.failures} failed)"]
+                 f"{self.workers} worker{'s' if self.workers != 1 else ''} in "
+                 f"{self.wall_time_s:.1f} s ({self.failures} failed)"]
         if problem.method == "orbit":
             ok = [p.method for p in self.points if p.status == Status.OK]
             simulated = collections.Counter(m[len("simulate ("):-1] for m in ok
