@@ -318,11 +318,11 @@ class HybridSolver:
         branch = controller.initial_branch(model, self.sensed(x))
         free = HybridState(x, (False,) * len(self.system.flags), branch)
         guards = self.at_points(x, x, self.mode_parameters(model, controller, free))[1]
-        flags = dict.fromkeys(self.system.flags, False)
-        for rule in self.transitions.rules:
-            g = self.transitions.guard_names.index(rule.guard)
-            if g < self.n_mode_guards and rule.flag is not None:
-                flags[rule.flag] = bool(-guards[g, 0] > FIRE_TOL)
+        tr, flags = self.transitions, dict.fromkeys(self.system.flags, False)
+        for g in range(self.n_mode_guards):  # every system guard has its rule
+            flag = tr.rules[tr.guard_rule[g]].flag
+            if flag is not None:
+                flags[flag] = bool(-guards[g, 0] > FIRE_TOL)
         return HybridState(x, tuple(flags.values()), branch)
 
     @cached_property

@@ -42,7 +42,7 @@ HOPPER_EVENTS = frozenset({"touchdown", "lift-off", "apex"})
 
 class RuleError(DescriptionError, ValueError):
     """A rule or a law names a guard, flag, signal, state row or reset the system does not
-    have, or an event kind that does not exist: ``system: rule 'guard': what``."""
+    have, a guard has no rule or two, or no rule records the apex: ``system: item: what``."""
 
 
 @dataclass(frozen=True)
