@@ -4,11 +4,13 @@
 succeed and ``InfeasibleError`` that the problem has no solution (exit status 1). They carry
 enough context to name the file and field at fault. ``Interrupted`` is Ctrl-C once the work is
 stopped (exit status 130); :func:`interruptible` keeps a Ctrl-C that a compiled solver would
-otherwise swallow.
+otherwise swallow, and :func:`first_interrupt_only` one that would land where Python can only
+print it.
 """
 
 from __future__ import annotations
 
+import _thread
 import io
 import os
 import signal
@@ -135,3 +137,49 @@ def _swallowed(solver: str) -> None:
     """Report to :data:`SOLVER_MARKER`, if set, that ``solver`` swallowed a Ctrl-C."""
     if SOLVER_MARKER:
         _mark(f"{solver} swallowed the interrupt: raised again")
+
+
+#: How long after a Ctrl-C lands where Python can only print it :func:`first_interrupt_only`
+#: raises it again (s): long enough for the garbage collector's callbacks to end.
+REDELIVERY_DELAY_S = 0.05
+
+
+@contextmanager
+def first_interrupt_only() -> Iterator[None]:
+    """A block in which the first Ctrl-C raises ``KeyboardInterrupt`` and later ones are
+    ignored: while a pool stops, a second Ctrl-C must neither hang it nor print a traceback.
+
+    A ``KeyboardInterrupt`` that lands where Python can only print it (``Exception ignored
+    in ...``: a garbage-collector callback, such as the one Dask's in-process scheduler
+    installs, or a ``__del__``) is not printed but raised again once the main thread goes
+    on, so that the first Ctrl-C is neither lost nor shown as a traceback. Only in the main
+    thread and where SIGINT is handled (elsewhere the block is left alone); the handlers are
+    restored when it ends."""
+    if threading.current_thread() is not threading.main_thread() or \
+            not callable(signal.getsignal(signal.SIGINT)):
+        yield
+        return
+    raised = False
+
+    def once(signum: int, frame: FrameType | None) -> None:
+        nonlocal raised
+        if not raised:
+            raised = True
+            raise KeyboardInterrupt
+
+    def redeliver(unraisable: sys.UnraisableHookArgs) -> None:
+        nonlocal raised
+        if unraisable.exc_type is not None and \
+                issubclass(unraisable.exc_type, KeyboardInterrupt):
+            raised = False  # not taken: again, from a timer, once the main thread goes on
+            threading.Timer(REDELIVERY_DELAY_S, _thread.interrupt_main).start()
+        else:
+            hook(unraisable)
+
+    previous, hook = signal.signal(signal.SIGINT, once), sys.unraisablehook
+    sys.unraisablehook = redeliver
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        sys.unraisablehook = hook

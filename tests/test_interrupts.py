@@ -4,6 +4,7 @@ line, never reporting a solver failure."""
 
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import subprocess
@@ -16,7 +17,7 @@ import pytest
 from conftest import error_lines
 
 from leap_opt import errors
-from leap_opt.errors import interruptible
+from leap_opt.errors import first_interrupt_only, interruptible
 
 LEAP_OPT = Path(sys.executable).with_name("leap-opt")
 
@@ -79,6 +80,49 @@ def test_outside_the_main_thread_it_changes_nothing():
     thread.start()
     thread.join()
     assert found == [signal.default_int_handler]
+
+
+def test_after_the_first_interrupt_later_ones_are_ignored():
+    with first_interrupt_only():
+        with pytest.raises(KeyboardInterrupt):
+            signal.raise_signal(signal.SIGINT)
+        signal.raise_signal(signal.SIGINT)  # the pool is stopping: changes nothing
+        signal.raise_signal(signal.SIGINT)
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+
+
+def test_an_interrupt_landing_in_a_gc_callback_is_raised_again_not_printed(capfd):
+    """Dask's in-process scheduler installs a garbage-collector callback; a Ctrl-C taken
+    inside it would be printed as ``Exception ignored in ...`` with a traceback, and lost."""
+    def callback(phase: str, info: dict) -> None:
+        gc.callbacks.remove(callback)
+        raise KeyboardInterrupt  # as the handler would, had the signal come here
+
+    hook = sys.unraisablehook
+    with pytest.raises(KeyboardInterrupt):
+        with first_interrupt_only():
+            gc.callbacks.append(callback)
+            gc.collect()
+            time.sleep(1.0)  # the handler runs here
+    assert callback not in gc.callbacks
+    assert "Traceback" not in capfd.readouterr().err
+    assert sys.unraisablehook is hook
+
+
+def test_an_unraisable_error_other_than_an_interrupt_is_still_reported():
+    reported = []
+
+    class Noisy:
+        def __del__(self) -> None:
+            raise ValueError("in __del__")
+
+    previous, sys.unraisablehook = sys.unraisablehook, reported.append
+    try:
+        with first_interrupt_only():
+            Noisy()
+    finally:
+        sys.unraisablehook = previous
+    assert [type(r.exc_value) for r in reported] == [ValueError]
 
 
 def _interrupt(args: list[str], tmp_path: Path, inside: str) -> tuple[

@@ -34,7 +34,7 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
-from ..errors import InputError, Interrupted
+from ..errors import InputError, Interrupted, first_interrupt_only
 
 #: How long a study waits for a first worker to join a Dask scheduler, in seconds.
 WORKER_WAIT_S = 30.0
@@ -267,19 +267,16 @@ def run_tasks(fn: Callable[..., Any], tasks: Sequence[tuple[Any, ...]], *, worke
     pool = executor(workers, scheduler)
     if on_start is not None:
         on_start(pool.workers)
-    try:
-        for index, value in pool.run(fn, tasks):
-            deliver(index, value)
-    except KeyboardInterrupt:
-        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C waits
+    with first_interrupt_only():  # a second Ctrl-C waits for the workers to stop
         try:
+            for index, value in pool.run(fn, tasks):
+                deliver(index, value)
+        except KeyboardInterrupt:
             pool.stop()
-        finally:
-            signal.signal(signal.SIGINT, previous)
-        raise Interrupted("interrupted") from None
-    except BaseException:
-        pool.stop()
-        raise
+            raise Interrupted("interrupted") from None
+        except BaseException:
+            pool.stop()
+            raise
     pool.close()
     return results
 
