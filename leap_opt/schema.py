@@ -197,7 +197,8 @@ def read_config(cls: type[T], path: str | Path | None, default: Path) -> tuple[T
     return config, path
 
 
-def build(cls: type[T], data: Any, source: str, path: str = "") -> T:
+def build(cls: type[T], data: Any, source: str, path: str = "",
+          taken: tuple[str, ...] = ()) -> T:
     """Build the configuration dataclass ``cls`` from a nested dictionary.
 
     Parameters
@@ -210,6 +211,9 @@ def build(cls: type[T], data: Any, source: str, path: str = "") -> T:
         The file (or ``--set``) named in error messages.
     path : str
         Dotted prefix of ``data`` inside the whole document.
+    taken : tuple of str
+        Keys the caller has already taken out of ``data`` (a model file's ``hopper``): offered,
+        like the fields, to an unknown key close to one.
 
     Raises
     ------
@@ -222,7 +226,7 @@ def build(cls: type[T], data: Any, source: str, path: str = "") -> T:
     for key in data:
         if key not in fields:
             raise InputError(source, _join(path, str(key)),
-                             "unknown field" + _did_you_mean(str(key), fields))
+                             "unknown field" + _did_you_mean(str(key), [*fields, *taken]))
     hints = _type_hints(cls)
     values = {}
     for name, f in fields.items():

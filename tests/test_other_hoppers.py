@@ -121,3 +121,10 @@ def test_a_wrong_kind_is_one_line_naming_the_file_and_the_key(tmp_path, key, mes
         load_model(path)
     assert raised.value.field == "hopper" and message in str(raised.value)
     assert str(path) in str(raised.value) and "\n" not in str(raised.value)
+
+
+def test_a_misspelt_kind_key_is_offered_the_right_one(tmp_path):
+    path = tmp_path / "ball.yaml"
+    path.write_text("hoper: bouncing_ball:BALL\nname: my ball\n")
+    with pytest.raises(InputError, match="hoper: unknown field; did you mean 'hopper'"):
+        load_model(path)

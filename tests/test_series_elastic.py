@@ -241,3 +241,18 @@ def test_the_optimal_hop_refuses_another_kind(tmp_path, capsys):
              if not line.startswith("leap-opt: using the CasADi engine")]
     assert len(lines) == 1 and "series_elastic.yaml" in lines[0] and "hopper" in lines[0]
     assert "LEAP vertical hopper" in lines[0]
+
+
+def test_compare_controllers_refuses_the_optimal_ones_and_names_the_others(tmp_path, capsys):
+    """The default comparison includes the optimal controllers: refused before any design
+    runs, with the ``--controllers`` that would compare the rest."""
+    status = cli.main(["compare-controllers", "--model", str(MODEL_FILE),
+                       "--out", str(tmp_path / "c")])
+    assert status == 2
+    lines = [line for line in capsys.readouterr().err.strip().splitlines()
+             if not line.startswith("leap-opt: using the CasADi engine")]
+    assert len(lines) == 1 and "series_elastic.yaml: hopper:" in lines[0]
+    assert lines[0].endswith("(which optimal-replay, optimal-tracking need; the others: "
+                             "--controllers bang-bang,sampled-bang-bang,servo-bang-bang,"
+                             "apex-regulator)")
+    assert not (tmp_path / "c").exists()

@@ -76,8 +76,13 @@ class DesignContext:
         self.integration = Integration(engine=problem.integrator.engine)
         self._hop: OptimalHop | None = None
         self._ocp_problem = None
-        if any("optimal_problem" in CONTROLLERS[name].options for name in problem.controllers):
-            from ..optimal import load_optimal_hop_problem
+        optimal = [n for n in problem.controllers if "optimal_problem" in CONTROLLERS[n].options]
+        if optimal:
+            from ..optimal import load_optimal_hop_problem, require_transcription
+            others = [n for n in problem.controllers if n not in optimal]
+            need = "needs" if len(optimal) == 1 else "need"
+            rest = f"; the others: --controllers {','.join(others)}" if others else ""
+            require_transcription(model, f" (which {', '.join(optimal)} {need}{rest})")
             located = problem if problem_path is None else dataclasses.replace(
                 problem, source=str(problem_path))
             path = problem.optimal_problem

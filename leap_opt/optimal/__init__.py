@@ -47,8 +47,9 @@ from .intervals import interval_function
 from .problem import (DEFAULT_PROBLEM, DESIGNABLE_FIELDS, HESSIANS, INTEGRATORS, OBJECTIVES,
                       Intervals, Limits, OptimalHopProblem, load_optimal_hop_problem)
 from .result import OptimalHop, Phase, Replay, with_design
-from .solve import optimal_hop, replay
+from .solve import optimal_hop, replay, require_transcription
 
 __all__ = ["OBJECTIVES", "INTEGRATORS", "HESSIANS", "DEFAULT_PROBLEM", "DESIGNABLE_FIELDS",
            "Intervals", "Limits", "OptimalHopProblem", "load_optimal_hop_problem", "Phase",
-           "Replay", "OptimalHop", "interval_function", "optimal_hop", "with_design", "replay"]
+           "Replay", "OptimalHop", "interval_function", "optimal_hop", "require_transcription", "with_design",
+           "replay"]

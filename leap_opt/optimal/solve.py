@@ -47,6 +47,22 @@ _STATUS = {"Solve_Succeeded": Status.OPTIMAL, "Solved_To_Acceptable_Level": Stat
            "Infeasible_Problem_Detected": Status.INFEASIBLE}
 
 
+def require_transcription(model: Model, hint: str = "") -> None:
+    """Refuse a model of a kind of hopper the optimal hop is not transcribed for (all but the
+    LEAP hopper's, whose phases and equations :mod:`leap_opt.optimal` is written on).
+
+    Raises
+    ------
+    InputError
+        Naming the model's file and its ``hopper`` key, followed by ``hint``.
+    """
+    kind = hopper_of(model)
+    if kind is not LEAP:
+        raise InputError(getattr(model, "source", "") or "the model", "hopper",
+                         f"the optimal hop is transcribed for the {LEAP.name}'s phases and "
+                         f"equations, not the {kind.name}'s{hint}")
+
+
 def optimal_hop(model: Model, problem: OptimalHopProblem | None = None, *,
                 design: Sequence[Any] = (), replay_hops: int | None = None,
                 start: OptimalHop | None = None) -> OptimalHop:
@@ -77,15 +93,10 @@ def optimal_hop(model: Model, problem: OptimalHopProblem | None = None, *,
     Raises
     ------
     InputError
-        If ``model`` is of another kind of hopper than the LEAP hopper, whose phases and
-        equations the transcription is written for (naming the model's file and its
-        ``hopper`` key), or a design field cannot be designed.
+        If ``model`` is of another kind of hopper than the LEAP hopper
+        (:func:`require_transcription`), or a design field cannot be designed.
     """
-    kind = hopper_of(model)
-    if kind is not LEAP:
-        raise InputError(getattr(model, "source", "") or "the model", "hopper",
-                         f"the optimal hop is transcribed for the {LEAP.name}'s phases and "
-                         f"equations, not the {kind.name}'s")
+    require_transcription(model)
     problem = problem or OptimalHopProblem(name="optimal hop")
     for i, variable in enumerate(design):
         if variable.path not in DESIGNABLE_FIELDS:

@@ -305,7 +305,7 @@ def model_from_dict(data: dict[str, Any], source: str = "<model>",
     data = apply_overrides(model_class, data, overrides)
     overridden = {item.partition("=")[0].strip() for item in overrides}
     try:
-        return build(model_class, data, source)
+        return build(model_class, data, source, taken=("hopper",))
     except InputError as exc:
         if any(exc.field == p or exc.field.startswith((p + ".", p + "[")) for p in overridden):
             raise InputError("--set", exc.field, exc.message) from None
