@@ -1,6 +1,6 @@
 """No import loop among leap_opt's modules at run time, and dependencies that run one way
-(issue 21, item 5): the description (``core``) imports nothing above it, the figures (``viz``)
-no algorithm.
+(issue 21, item 5): from the command line down to the description (:data:`LAYERS`); the
+description (``core``) imports nothing above it, the figures (``viz``) no algorithm.
 
 The graph is read from the sources with :mod:`ast`: every ``import`` and ``from ... import``
 of a leap_opt module, at the top of a module or inside a function (which runs when the function
@@ -177,15 +177,54 @@ def test_the_description_imports_nothing_above_it_at_run_time():
 def test_the_figures_import_no_algorithm_at_run_time():
     """The figures draw the results they are given: at run time ``viz``'s modules import each
     other and the names of the model, its equations and the statuses alone (the results'
-    modules only for annotations). One exception is known: the animation reads each frame's phase
-    with :func:`leap_opt.analysis.steady.contact_phase`."""
+    modules only for annotations; a frame's phase is the result's own
+    :meth:`~leap_opt.analysis.simulation.SimulationResult.phase_at`)."""
     graph = import_graph()
     viz = subpackage(graph, "viz")
     assert {"leap_opt.viz.plots", "leap_opt.viz.plots.simulation", "leap_opt.viz.animation"} <= viz
     allowed = viz | {"leap_opt.hoppers", "leap_opt.hoppers.leap", "leap_opt.hoppers.leap.model",
                      "leap_opt.hoppers.leap.dynamics", "leap_opt.status"}
-    known = {"leap_opt.viz.animation": {"leap_opt.analysis", "leap_opt.analysis.steady"}}
-    assert {name: graph[name] - allowed for name in viz if graph[name] - allowed} == known
+    assert {name: graph[name] - allowed for name in viz if graph[name] - allowed} == {}
+
+
+#: leap_opt's layers, from the bottom: a module imports at run time from its own layer and
+#: those below it only. A module is in the layer of the longest name here that it is or is
+#: under. ``control`` spans three: the laws the engines run (``controllers``, and the package,
+#: whose ``__init__`` imports nothing) lie below the engines; the servo and the apex regulator
+#: are designed on simulations and orbits; the tracker and the registry on the optimal hop.
+LAYERS = (
+    ("leap_opt.errors", "leap_opt.io", "leap_opt.schema", "leap_opt.status"),
+    ("leap_opt.core",),
+    ("leap_opt.hoppers",),
+    ("leap_opt.viz",),
+    ("leap_opt.control", "leap_opt.control.controllers"),
+    ("leap_opt.engines",),
+    ("leap_opt.analysis",),
+    ("leap_opt.control.servo", "leap_opt.control.regulator"),
+    ("leap_opt.optimal",),
+    ("leap_opt.control.tracking", "leap_opt.control.registry"),
+    ("leap_opt.studies",),
+    ("leap_opt.cli",),
+)
+
+
+def layer(module: str) -> int | None:
+    """The index in :data:`LAYERS` of ``module``'s layer (None for the package's
+    ``__init__``, which gathers the public names, and ``__main__``)."""
+    found = [(len(name), i) for i, names in enumerate(LAYERS) for name in names
+             if module == name or module.startswith(name + ".")]
+    return max(found)[1] if found else None
+
+
+def test_dependencies_run_one_way_from_the_command_line_down_to_the_description():
+    graph = import_graph()
+    assert {name for name in graph if layer(name) is None} == {"leap_opt", "leap_opt.__main__"}
+    upward = {f"{name} -> {target}" for name, targets in graph.items() for target in targets
+              if layer(name) is not None and layer(target) is not None
+              and layer(target) > layer(name)}
+    assert not upward, sorted(upward)
+    assert layer("leap_opt.control.controllers") < layer("leap_opt.engines.compiled") < layer(
+        "leap_opt.control.regulator") < layer("leap_opt.control.registry")
 
 
 def test_every_module_imports_in_a_fresh_interpreter():

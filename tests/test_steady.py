@@ -9,7 +9,8 @@ import pytest
 from leap_opt import Integration, load_model, simulate
 from leap_opt.hoppers.leap.model import with_fields
 from leap_opt.analysis.orbit import periodic_orbit
-from leap_opt.analysis.steady import MIN_HOP_CLEARANCE_M, hop_period, steady_hops, whole_periods
+from leap_opt.analysis.steady import hop_period, steady_hops, whole_periods
+from leap_opt.core.hopper import MIN_HOP_CLEARANCE_M
 from leap_opt.studies.sweep import Axis, SweepProblem, run_sweep
 from conftest import MODELS
 

@@ -256,6 +256,15 @@ class SimulationResult:
             raise KeyError(f"no state {name!r} (the run's: {', '.join(self.state_names)})")
         return self.states[:, self.state_names.index(name)]
 
+    def phase_at(self, times_s: np.ndarray) -> np.ndarray:
+        """The :func:`~leap_opt.analysis.steady.contact_phase` at each of ``times_s`` [s]: by
+        the ground contact at the last recorded point at or before it, and the height
+        interpolated there."""
+        t = self.time_s
+        held = np.clip(np.searchsorted(t, times_s, "right") - 1, 0, len(t) - 1)
+        return contact_phase(self.signals["ground_contact"][held],
+                             np.interp(times_s, t, self.signals[self.height]))
+
     def mode_labels(self) -> list[str]:
         """Per recorded point: :func:`~leap_opt.analysis.steady.contact_phase` (``stance``,
         ``release`` or ``flight``, by the ``ground_contact`` signal and the height), plus ``+name``

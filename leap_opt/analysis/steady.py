@@ -3,14 +3,14 @@ value averages. One definition for every simulated height (``simulate``, ``sweep
 orbits' fallback, ``compare-controllers``) and every orbit's.
 
 **Hops and ground bounces.** A lift-off whose foot apex clears the ground by less than the
-model's ``min_hop_clearance_m`` (:data:`MIN_HOP_CLEARANCE_M`, 0.25 mm, by default: under one
-count of the paper's rail encoder read in quadrature, 1 / (4 x 788 counts/m) = 0.32 mm) is a
-*ground bounce*: the foot barely leaves the compliant ground, and the rail encoder would not see
-it. (The default lies between the low apexes of Fig. 4's period-2 points, 0.28-0.45 mm where
-they are hops, 0.12-0.19 mm where they are bounces, so that integration error does not move a
-point from one side to the other.) A bounce is counted and reported as such, and no steady value
-averages it: a soft spring whose apexes alternate 14.8 mm and 0.005 mm hops 14.8 mm, with a
-bounce between hops.
+model's ``min_hop_clearance_m`` (:data:`~leap_opt.core.hopper.MIN_HOP_CLEARANCE_M`, 0.25 mm,
+by default: under one count of the paper's rail encoder read in quadrature, 1 / (4 x 788
+counts/m) = 0.32 mm) is a *ground bounce*: the foot barely leaves the compliant ground, and the
+rail encoder would not see it. (The default lies between the low apexes of Fig. 4's period-2
+points, 0.28-0.45 mm where they are hops, 0.12-0.19 mm where they are bounces, so that
+integration error does not move a point from one side to the other.) A bounce is counted and
+reported as such, and no steady value averages it: a soft spring whose apexes alternate 14.8 mm
+and 0.005 mm hops 14.8 mm, with a bounce between hops.
 
 **Whole periods.** The steady values are taken over the hops of a run's second half, in whole
 periods of the hops' pattern: where their apexes alternate high and low (a period-2 hop: the
@@ -24,9 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-#: Default of the model's ``min_hop_clearance_m`` [m]: a lift-off whose apex clears the
-#: ground by less is a ground bounce, not a hop.
-MIN_HOP_CLEARANCE_M = 2.5e-4
+from ..core.hopper import MIN_HOP_CLEARANCE_M
 
 
 def is_hop(heights_m: np.ndarray, min_clearance_m: float) -> np.ndarray:
@@ -89,5 +87,4 @@ def contact_phase(ground_contact: np.ndarray, foot_height_m: np.ndarray) -> np.n
                     np.where(np.asarray(foot_height_m) < 0, "release", "flight")).astype(object)
 
 
-__all__ = ["MIN_HOP_CLEARANCE_M", "contact_phase", "hop_period", "is_hop", "steady_hops",
-           "whole_periods"]
+__all__ = ["contact_phase", "hop_period", "is_hop", "steady_hops", "whole_periods"]

@@ -1,19 +1,22 @@
 """Controllers that decide the coil voltage.
 
 The hybrid simulator (:mod:`leap_opt.analysis.simulation`) uses a controller through the
-:class:`Controller` protocol. A controller's discrete state is its *branch* (any hashable
-value); the voltage is held constant while a branch holds, so a law with piecewise-constant
-output is integrated exactly. A branch changes
+:class:`~leap_opt.core.controller.Controller` protocol (kept with the description: the engines
+call it). A controller's discrete state is its *branch* (any hashable value); the voltage is
+held constant while a branch holds, so a law with piecewise-constant output is integrated
+exactly. A branch changes
 
 * at a crossing of one of the controller's state guards (CasADi expressions, >= 0 while the
   branch holds): the paper's bang-bang law switches on the stroke and its rate;
-* at a time the branch names (:meth:`Controller.next_time_event`): a voltage profile played
-  against the clock, or a sampled loop with zero-order hold at its sample instants;
+* at a time the branch names (:meth:`~leap_opt.core.controller.Controller.next_time_event`):
+  a voltage profile played against the clock, or a sampled loop with zero-order hold at its
+  sample instants;
 * at the hopper's own events (touchdown, lift-off, foot apex), which the simulator reports to
-  :meth:`Controller.after_hopper_event`.
+  :meth:`~leap_opt.core.controller.Controller.after_hopper_event`.
 
-The guards may depend on the branch only through :meth:`Controller.parameters`, never on the
-controller instance, so one built integrator serves every instance of a controller class.
+The guards may depend on the branch only through
+:meth:`~leap_opt.core.controller.Controller.parameters`, never on the controller instance, so
+one built integrator serves every instance of a controller class.
 
 A controller reads the hopper's states by name: its guards take the hybrid system's
 declaration (:class:`~leap_opt.core.system.HybridSystem`), and its callbacks receive the states it
@@ -34,12 +37,13 @@ from __future__ import annotations
 import math
 from collections.abc import Hashable, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, ClassVar, Protocol
+from typing import TYPE_CHECKING, ClassVar
 
 import casadi as ca
 import numpy as np
 
 from ..hoppers.leap.model import Model
+from ..core.controller import Controller, StateEventController
 from ..core.transitions import BranchSwitch, SwitchingLaw
 
 if TYPE_CHECKING:
@@ -48,65 +52,6 @@ if TYPE_CHECKING:
 OFF, COMPRESS, EXTEND = 0, -1, 1
 #: What the paper's law reads: the coil's stroke [m] and its rate [m/s], by their names.
 STROKE = ("q2_m", "q2_dot_m_s")
-
-
-class Controller(Protocol):
-    """What the simulator needs of a controller (see the module docstring)."""
-
-    #: Name in results and manifests.
-    name: ClassVar[str]
-    #: How many values :meth:`parameters` returns (appended to the integrator's parameters).
-    parameters_size: ClassVar[int]
-    #: One name per guard returned by :meth:`guards`.
-    guard_names: ClassVar[tuple[str, ...]]
-    #: The states (names) the callbacks receive as ``x``, in this order; None (or absent):
-    #: the whole integrated state.
-    reads: ClassVar[tuple[str, ...] | None]
-
-    def guards(self, system: HybridSystem, p: ca.SX) -> ca.SX:
-        """Zero-crossing functions of the system's state and the controller parameters
-        ``p``."""
-
-    def initial_branch(self, model: Model, x: np.ndarray) -> Hashable:
-        """The branch at the initial state (``x``: what it reads of it)."""
-
-    def after_event(self, index: int, x: np.ndarray, branch: Hashable) -> Hashable:
-        """The branch after guard ``index`` crossed at state ``x`` (what it reads of it)."""
-
-    def next_time_event(self, branch: Hashable) -> float:
-        """Simulation time [s] at which ``branch`` ends by the clock (``math.inf`` if never)."""
-
-    def after_time_event(self, time_s: float, x: np.ndarray, branch: Hashable) -> Hashable:
-        """The branch after the time event of ``branch``, at state ``x``."""
-
-    def after_hopper_event(self, kind: str, time_s: float, x: np.ndarray,
-                           branch: Hashable) -> Hashable:
-        """The branch after a ``touchdown``, ``lift-off`` or ``apex`` at ``time_s``, where the
-        state is ``x``."""
-
-    def voltage(self, model: Model, branch: Hashable) -> float:
-        """The coil voltage [V] held while ``branch`` holds."""
-
-    def parameters(self, model: Model, branch: Hashable) -> tuple[float, ...]:
-        """The values of ``p`` in :meth:`guards` while ``branch`` holds."""
-
-
-class StateEventController:
-    """Defaults for a controller that switches on its state guards only (no clock, and deaf
-    to the hopper's events)."""
-
-    def next_time_event(self, branch: Hashable) -> float:
-        """Never: the branch ends by a guard crossing."""
-        return math.inf
-
-    def after_time_event(self, time_s: float, x: np.ndarray, branch: Hashable) -> Hashable:
-        """Unreachable (no time events); the branch is kept."""
-        return branch
-
-    def after_hopper_event(self, kind: str, time_s: float, x: np.ndarray,
-                           branch: Hashable) -> Hashable:
-        """The branch is kept."""
-        return branch
 
 
 @dataclass(frozen=True)
@@ -295,3 +240,7 @@ class VoltageProfile:
     def parameters(self, model: Model, branch: Hashable) -> tuple[float, ...]:
         """None."""
         return ()
+
+
+__all__ = ["OFF", "COMPRESS", "EXTEND", "STROKE", "BANG_BANG_LAW", "HOP_PHASES", "Controller",
+           "StateEventController", "Passive", "BangBang", "VoltageProfile", "bang_bang_branch"]

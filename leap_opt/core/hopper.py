@@ -38,6 +38,11 @@ import numpy as np
 if TYPE_CHECKING:
     from .system import HybridSystem
 
+#: Default of a model's ``min_hop_clearance_m`` [m], whatever its kind: a lift-off whose apex
+#: clears the ground by less is a ground bounce, not a hop (why 0.25 mm:
+#: :mod:`leap_opt.analysis.steady`, which counts hops by it).
+MIN_HOP_CLEARANCE_M = 2.5e-4
+
 
 class Shape(Hashable, Protocol):
     """What a kind of hopper's equations are built for (see the module docstring)."""
@@ -148,5 +153,5 @@ def start_state(model: Any) -> np.ndarray:
     return hopper_of(model).start(model)
 
 
-__all__ = ["Hopper", "Shape", "file_key", "hopper_of", "kind_from_file", "register", "shape_of",
-           "start_state"]
+__all__ = ["MIN_HOP_CLEARANCE_M", "Hopper", "Shape", "file_key", "hopper_of", "kind_from_file",
+           "register", "shape_of", "start_state"]

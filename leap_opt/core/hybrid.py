@@ -5,7 +5,7 @@ awaited, and the controller's branch; with the model it gives the parameter vect
 mode (:func:`mode_parameters`), in which the right-hand side is smooth. A mode ends where one of
 its guards (:attr:`HybridSolver.guard_names`: the three contacts, the controller's guards, the
 apex) crosses from >= 0 to < 0, or where the controller's clock says
-(:meth:`~leap_opt.control.controllers.Controller.next_time_event`). What happens there is data
+(:meth:`~leap_opt.core.controller.Controller.next_time_event`). What happens there is data
 (:mod:`leap_opt.core.transitions`: the guards' rules, a controller's declared law), which
 :meth:`HybridSolver.apply_crossings` interprets in Python and the compiled engine in C (it
 calls back here for everything else).
@@ -30,8 +30,8 @@ import numpy as np
 from .hopper import Shape
 from .transitions import HOPPER_EVENTS, Transitions
 
-if TYPE_CHECKING:  # annotations alone: the description imports no controller
-    from ..control.controllers import Controller
+if TYPE_CHECKING:
+    from .controller import Controller
 #: A guard fires below ``-FIRE_TOL``: round-off on an idle guard is not a crossing.
 FIRE_TOL = 1e-12
 _CHUNK = 512  # columns per call when evaluating signals along a trajectory

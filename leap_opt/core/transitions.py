@@ -36,7 +36,7 @@ from .system import DescriptionError, HybridSystem
 #: The event kinds every run may record besides its rules': a changed input, a lift.
 ENGINE_EVENTS = ("voltage_switch", "lift")
 #: The events a controller may hear
-#: (:meth:`~leap_opt.control.controllers.Controller.after_hopper_event`).
+#: (:meth:`~leap_opt.core.controller.Controller.after_hopper_event`).
 HOPPER_EVENTS = frozenset({"touchdown", "lift-off", "apex"})
 
 

@@ -17,7 +17,7 @@ smooth mode at a time:
 4. Apply the transition (:meth:`~leap_opt.core.hybrid.HybridSolver.apply_crossings`) and continue
    from the event.
 
-A controller's clock (:meth:`~leap_opt.control.controllers.Controller.next_time_event`) ends a
+A controller's clock (:meth:`~leap_opt.core.controller.Controller.next_time_event`) ends a
 window exactly at its time, except after a clock instant that left the mode as it was, of a periodic
 clock (a sampled loop holding its voltage): that window spans whole sample periods, its sample
 instants among its points, and the integrator goes on through every instant that holds the mode
@@ -42,7 +42,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..control.controllers import Controller
+from ..core.controller import Controller
 from ..errors import SolverError, interruptible
 from ..core.hybrid import (FIRE_TOL, HybridRun, HybridSolver, HybridState, Lift, Segment, _Buffered,
                            _PendingLift)

@@ -13,7 +13,7 @@ dimensions and the transition tables of :mod:`leap_opt.core.transitions` (the gu
 event codes, links, values and resets, and the controller's switching law). The hot path stays
 in C: contacts, apexes and a declared law's switches (a controller with a ``law``, such as the
 bang-bang law) never return to Python. Any other controller is called back, through the same
-:class:`~leap_opt.control.controllers.Controller` protocol, at its own guards, at its clock times,
+:class:`~leap_opt.core.controller.Controller` protocol, at its own guards, at its clock times,
 and at the hopper events it hears (``hopper_events``, a bit mask over the event codes for the
 driver; all three when it does not say).
 
@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from ..control.controllers import Controller
+from ..core.controller import Controller
 from ..errors import SolverError
 from ..core.hybrid import (Event, HybridRun, HybridSolver, HybridState, Lift, Segment, _PendingLift)
 from ..core.hopper import Shape

@@ -28,7 +28,6 @@ from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 from matplotlib.patches import Polygon, Rectangle
 
-from ..analysis.steady import contact_phase
 
 if TYPE_CHECKING:
     from ..analysis.simulation import SimulationResult
@@ -267,8 +266,7 @@ def animate(result: SimulationResult, path: str | Path | None = None, *, fps: fl
     foot_mm = 1000.0 * np.interp(times, t, result.signals[result.height])
     current = result.state("current_A")
     current_A = np.interp(times, t, current)
-    phase = contact_phase(result.signals["ground_contact"][np.searchsorted(t, times, "right") - 1],
-                          foot_mm)
+    phase = result.phase_at(times)
     shown = (t >= times[0]) & (t <= times[-1])
     limit_A = float(np.abs(current[shown]).max(initial=np.abs(current_A).max())) or 1.0
 

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ...control.controllers import Controller
+from ...core.controller import Controller
 from ...core.hybrid import HybridRun, HybridSolver, HybridState, apex_segments
 from ...hoppers.leap.model import Model
 from ...core.hopper import start_state

@@ -15,10 +15,9 @@ from pathlib import Path
 from typing import Any, Protocol, Sequence
 
 from ...errors import InputError
-from ...core.hopper import file_key, kind_from_file
+from ...core.hopper import MIN_HOP_CLEARANCE_M, file_key, kind_from_file
 from ...io import read_yaml, shipped_file
 from ...schema import INTERNAL, Config, apply_overrides, build, check, field_type, to_dict
-from ...analysis.steady import MIN_HOP_CLEARANCE_M
 
 #: The model used when none is named: Table I of the paper with an assumed bell-shaped Kf(q2).
 DEFAULT_MODEL = shipped_file("models", "leap_table1.yaml")
