@@ -60,7 +60,7 @@ from .control.controllers import BangBang
 from .engines.integration import Integration
 from .errors import InfeasibleError, InputError, LeapOptError, SolverError
 # the LEAP vertical hopper: the kind a model file is by default
-from .hoppers.leap.dynamics import LEAP
+from .hoppers.leap import LEAP
 from .hoppers.leap.model import Model, load_model, load_problem_model, model_from_dict
 from .status import Status
 from .studies.calibration import Calibration, calibrate, load_calibration_problem

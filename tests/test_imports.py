@@ -234,3 +234,16 @@ def test_every_module_imports_in_a_fresh_interpreter():
     code = "import importlib\nfor name in %r:\n    importlib.import_module(name)\n" % names
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
+
+
+def test_the_optimal_hop_names_no_hopper():
+    """``optimal`` shoots the phases of a kind's plan (:mod:`leap_opt.core.hop_plan`): at run
+    time it imports no hopper's equations or plan, only the model files' generic helpers
+    (``field_value``, ``with_fields``)."""
+    graph = import_graph()
+    optimal = subpackage(graph, "optimal")
+    assert {"leap_opt.optimal.transcription", "leap_opt.optimal.intervals"} <= optimal
+    hoppers = subpackage(graph, "hoppers") - {"leap_opt.hoppers", "leap_opt.hoppers.leap",
+                                              "leap_opt.hoppers.leap.model"}
+    assert {"leap_opt.hoppers.leap.dynamics", "leap_opt.hoppers.leap.hop_plan"} <= hoppers
+    assert {name: graph[name] & hoppers for name in optimal if graph[name] & hoppers} == {}

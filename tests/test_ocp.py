@@ -14,10 +14,11 @@ from scipy.integrate import solve_ivp
 
 from leap_opt.studies.codesign import DesignVariable
 from leap_opt.control.controllers import VoltageProfile
-from leap_opt.hoppers.leap.dynamics import model_shape, physical_parameters
+from leap_opt.hoppers.leap.dynamics import physical_parameters
+from leap_opt.hoppers.leap.hop_plan import PLAN
 from leap_opt.hoppers.leap.model import load_model
 from leap_opt.errors import InputError
-from leap_opt.optimal import (DESIGNABLE_FIELDS, Intervals, OptimalHopProblem, interval_function,
+from leap_opt.optimal import (Intervals, OptimalHopProblem, phase_interval,
                               load_optimal_hop_problem, optimal_hop)
 from leap_opt.engines.integration import Integration
 from leap_opt.analysis.simulation import solver_for_model, start_state
@@ -134,10 +135,10 @@ def test_rosenbrock_interval_converges_to_cvodes(model, x0):
     """One 5-ms stance interval at -Vmax: the Rosenbrock end state approaches CVODES's (tight
     tolerances) at least at first order in the step, down to sub-micrometre stroke errors."""
     p = physical_parameters(model)
-    n = model_shape(model)
-    reference = np.array(interval_function(n, True, "cvodes", 1)(x0, -22.2, 5e-3, p)).ravel()
+    reference = np.array(phase_interval(model, "stance", "cvodes", 1)(x0, -22.2, 5e-3,
+                                                                       p)).ravel()
     scale = np.array([1e-3, 1e-3, 1.0, 1.0, 1.0, 1.0, 1.0])  # mm, m/s, A, J
-    errors = [np.abs((np.array(interval_function(n, True, "rosenbrock", substeps)(
+    errors = [np.abs((np.array(phase_interval(model, "stance", "rosenbrock", substeps)(
         x0, -22.2, 5e-3, p)).ravel() - reference) / scale).max() for substeps in (4, 16, 64)]
     assert errors[0] < 0.5
     assert errors[1] < errors[0] / 4 and errors[2] < errors[1] / 4
@@ -163,9 +164,9 @@ def test_interval_energies_agree_with_their_integrands(model, x0, bound):
 
     exact = solve_ivp(with_energies, (0.0, 5e-3), x0, method="Radau", rtol=1e-11,
                       atol=1e-13).y[5:, -1]
-    p, n = physical_parameters(model), model_shape(model)
-    errors = {(integrator, substeps): np.abs(np.array(interval_function(
-        n, True, integrator, substeps)(x0, volts, 5e-3, p)).ravel()[5:] - exact).max()
+    p = physical_parameters(model)
+    errors = {(integrator, substeps): np.abs(np.array(phase_interval(
+        model, "stance", integrator, substeps)(x0, volts, 5e-3, p)).ravel()[5:] - exact).max()
         for integrator, substeps in (("rosenbrock", 4), ("rosenbrock", 16), ("cvodes", 1))}
     assert errors["rosenbrock", 4] < bound
     assert errors["rosenbrock", 16] < errors["rosenbrock", 4] / 2
@@ -227,7 +228,7 @@ def test_design_of_a_field_without_effect_is_refused(model, problem):
     assert (error.value.source, error.value.field) == ("<design>", "design[0].path")
     assert error.value.message == (
         "controller.flight_threshold_m cannot be designed with the optimal controller (choose "
-        f"from {', '.join(DESIGNABLE_FIELDS)})")
+        f"from {', '.join(PLAN.designable)})")
 
 
 def test_problem_defaults_are_the_shipped_file():

@@ -231,16 +231,16 @@ def test_the_commands_run_on_its_model_file(tmp_path, capsys, write_yaml):
     assert "series-elastic hopper" in capsys.readouterr().out
 
 
-def test_the_optimal_hop_refuses_another_kind(tmp_path, capsys):
-    """The optimal-control transcription is the LEAP hopper's: ``optimize`` on the series leg
-    is bad input, one line naming the model file and its ``hopper`` key (it used to solve
-    LEAP's equations with the series leg's values)."""
+def test_the_optimal_hop_refuses_a_kind_without_a_plan(tmp_path, capsys):
+    """The series leg declares no plan of an optimal hop (its phases and their conditions):
+    ``optimize`` on it is bad input, one line naming the model file and its ``hopper`` key (it
+    once solved LEAP's equations with the series leg's values)."""
     status = cli.main(["optimize", "--model", str(MODEL_FILE), "--out", str(tmp_path / "o")])
     assert status == 2
     lines = [line for line in capsys.readouterr().err.strip().splitlines()
              if not line.startswith("leap-opt: using the CasADi engine")]
     assert len(lines) == 1 and "series_elastic.yaml" in lines[0] and "hopper" in lines[0]
-    assert "LEAP vertical hopper" in lines[0]
+    assert "the series-elastic hopper has no plan of an optimal hop" in lines[0]
 
 
 def test_compare_controllers_refuses_the_optimal_ones_and_names_the_others(tmp_path, capsys):

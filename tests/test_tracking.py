@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from leap_opt import Integration, load_model, simulate
-from leap_opt.hoppers.leap.dynamics import model_shape, physical_parameters
+from leap_opt.hoppers.leap.dynamics import physical_parameters
 from leap_opt.hoppers.leap.model import with_fields
-from leap_opt.optimal import interval_function, optimal_hop
+from leap_opt.optimal import optimal_hop, phase_interval
 from leap_opt.status import Status
 from leap_opt.control.tracking import (design_profile_tracker, finite_horizon_lqr,
                                        stance_linearisation)
@@ -36,8 +36,7 @@ def from_apex(model, hop, **fields):
 def test_linearisation_matches_finite_differences(model, hop):
     a, b = stance_linearisation(model, hop)
     stance = next(p for p in hop.phases if p.name == "stance")
-    step = interval_function(model_shape(model), True, "rosenbrock",
-                             hop.solver["substeps"])
+    step = phase_interval(model, "stance", "rosenbrock", hop.solver["substeps"])
     p = physical_parameters(model)
     # small steps: the last interval ends near the extended stop, where Kf(q2) is clamped
     scales = np.array([1e-7, 1e-7, 1e-6, 1e-6, 1e-5])

@@ -24,8 +24,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..core.hopper import MIN_HOP_CLEARANCE_M
-
 
 def is_hop(heights_m: np.ndarray, min_clearance_m: float) -> np.ndarray:
     """Per apex: True for a hop (foot apex height >= ``min_clearance_m`` [m]), False for a

@@ -45,9 +45,10 @@ import casadi as ca
 import numpy as np
 
 from .controllers import HOP_PHASES, VoltageProfile
-from ..hoppers.leap.dynamics import STATE_NAMES, model_shape, physical_parameters
+from ..core.hopper import shape_of
+from ..hoppers.leap.dynamics import STATE_NAMES
 from ..hoppers.leap.model import Model
-from ..optimal import OptimalHop, interval_function, with_design
+from ..optimal import OptimalHop, phase_interval, with_design
 
 if TYPE_CHECKING:
     from ..core.system import HybridSystem
@@ -137,8 +138,8 @@ def stance_linearisation(model: Model, hop: OptimalHop) -> tuple[np.ndarray, np.
     maps, by exact derivatives of the optimiser's interval integrator."""
     stance = next(p for p in hop.phases if p.name == "stance")
     design_model = with_design(model, hop.design)
-    step = interval_function(model_shape(design_model), True,
-                             hop.solver["integrator"], hop.solver["substeps"])
+    step = phase_interval(design_model, "stance", hop.solver["integrator"],
+                          hop.solver["substeps"])
     n_state = step.size1_in(0)  # the hopper's state, then the interval's energy integrals
     x0, u, h = ca.MX.sym("x0", n_state), ca.MX.sym("u"), ca.MX.sym("h")
     p = ca.MX.sym("p", step.size1_in(3))
@@ -148,7 +149,8 @@ def stance_linearisation(model: Model, hop: OptimalHop) -> tuple[np.ndarray, np.
     n = stance.durations_s.size
     starts = np.vstack([stance.nodes[:, :-1], np.zeros((n_state - _N, n))])
     a, b = jacobians.map(n)(starts, stance.voltages_V[None, :], stance.durations_s[None, :],
-                            np.repeat(physical_parameters(design_model)[:, None], n, axis=1))
+                            np.repeat(shape_of(design_model).parameters(design_model)[:, None], n,
+                                      axis=1))
     a = np.asarray(a).reshape(_N, n, _N).transpose(1, 0, 2)
     return a, np.asarray(b).T
 

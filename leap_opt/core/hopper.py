@@ -15,7 +15,7 @@ The start is the integrated state (the states, then the integrals at zero) at th
 initial conditions. The engines need nothing else of a model: the rest of the parameter
 vector (the mode's flags, the input, the controller's slots) is the hybrid state's and the
 controller's. Every kind is registered (:func:`register`) when its module is imported; the
-LEAP vertical hopper is registered by :mod:`leap_opt.hoppers.leap.dynamics`, which ``import
+LEAP vertical hopper is registered by :mod:`leap_opt.hoppers.leap`, which ``import
 leap_opt`` brings in.
 
 A model file of another kind names it by a top-level key ``hopper: module:NAME``: the kind
@@ -36,6 +36,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 
 if TYPE_CHECKING:
+    from .hop_plan import HopPlan
     from .system import HybridSystem
 
 #: Default of a model's ``min_hop_clearance_m`` [m], whatever its kind: a lift-off whose apex
@@ -71,12 +72,16 @@ class Hopper:
         vanish at the model's values but not their derivatives).
     start : callable
         ``start(model)``: the integrated state at the model's initial conditions.
+    optimal_hop : HopPlan, optional
+        Its plan of an optimal hop (:class:`~leap_opt.core.hop_plan.HopPlan`: the phases shot
+        and the closed-form pieces); None: the kind has no optimal hop.
     """
 
     name: str
     model_class: type
     shape: Callable[[Any, tuple[str, ...]], Shape]
     start: Callable[[Any], np.ndarray]
+    optimal_hop: HopPlan | None = None
 
 
 _HOPPERS: dict[type, Hopper] = {}

@@ -9,7 +9,6 @@ from pathlib import Path
 
 import numpy as np
 
-from ..hoppers.leap.dynamics import PARAMETER_FIELDS
 from ..engines.integration import Integration
 from ..io import shipped_file
 from ..schema import Config, ProblemFile, check, read_config
@@ -19,8 +18,6 @@ INTEGRATORS = ("rosenbrock", "cvodes")
 HESSIANS = ("exact", "limited-memory")
 #: The shipped default problem.
 DEFAULT_PROBLEM = shipped_file("problems", "optimal_hop.yaml")
-#: Fields a joint co-design may make decision variables of the optimal-control problem.
-DESIGNABLE_FIELDS = (*PARAMETER_FIELDS, "coil.max_voltage_V")
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..control.controllers import HOP_PHASES, VoltageProfile
-from ..hoppers.leap.dynamics import STATE_NAMES, State
+from ..core.hopper import hopper_of, shape_of
 from ..core.hybrid import HybridRun
 from ..engines.integration import Integration
 from ..io import RunFolder, data_frame
@@ -26,8 +26,8 @@ if TYPE_CHECKING:  # pandas is imported where it is used
 @dataclass(frozen=True)
 class Phase:
     """One phase of an optimal hop: its intervals' start times [s, from the apex], lengths [s]
-    and voltages [V], and the states at its nodes (``nodes``: rows ``q1, q2, q1', q2', I``,
-    one column per interval boundary, first and last included)."""
+    and voltages [V], and the states at its nodes (``nodes``: one row per state of the
+    hopper's declaration, one column per interval boundary, first and last included)."""
 
     name: str
     start_s: float
@@ -76,10 +76,10 @@ class OptimalHop:
     period_s : float
         Apex to apex [s].
     phases : list of Phase
-        The integrated phases (``flight_down`` only with flight actuation).
+        The shot phases (for the LEAP hopper ``flight_down`` only with flight actuation).
     durations_s : dict of str to float
-        Every phase's length, closed-form ones included (``flight_down``, ``stance``,
-        ``flight_up``, ``locked_ascent``).
+        Every phase's length in the order of the hop, closed-form ones included (the LEAP
+        hopper's ``flight_down``, ``stance``, ``flight_up``, ``locked_ascent``).
     design : dict of str to float
         Values of the designed model fields (empty without a design).
     solver : dict
@@ -114,43 +114,33 @@ class OptimalHop:
     model: Model | None = field(default=None, repr=False)
 
     def trajectory(self, model: Model | None = None, points: int = 40) -> dict[str, np.ndarray]:
-        """The hop apex to apex [s from the apex]: the integrated phases at their nodes, the
-        closed-form flights at ``points`` times each. Columns ``time_s``, ``phase``,
-        ``voltage_V`` (the voltage from that time on), ``STATE_NAMES`` and ``foot_height_m``.
-        ``model`` is the one solved (by default :attr:`model`).
+        """The hop apex to apex [s from the apex]: the shot phases at their nodes, the
+        closed-form ones (:meth:`~leap_opt.core.hop_plan.HopPlan.closed_form`) at ``points``
+        times each. Columns ``time_s``, ``phase``, ``voltage_V`` (the voltage from that time
+        on), the declaration's states and ``foot_height_m``. ``model`` is the one solved (by
+        default :attr:`model`).
         """
         design_model = with_design(model or self.model, self.design)
-        g, q_max = design_model.gravity_m_s2, design_model.stroke.max_m
+        plan = hopper_of(design_model).optimal_hop
+        closed = plan.closed_form(self, design_model, points)
+        shot = {p.name: p for p in self.phases}
         rows: list[tuple[np.ndarray, str, np.ndarray, np.ndarray]] = []
-
-        def ballistic(t0: float, duration: float, y0: float, v0: float, name: str) -> None:
-            tau = np.linspace(0.0, duration, points)
-            states = np.zeros((len(STATE_NAMES), points))
-            states[State.Q2] = q_max
-            states[State.Q1] = q_max + y0 + v0 * tau - 0.5 * g * tau ** 2
-            # the locked leg: q2 at its stop, q2' = 0, no current
-            states[State.Q1_DOT] = v0 - g * tau
-            rows.append((t0 + tau, name, np.zeros(points), states))
-
-        phases = {p.name: p for p in self.phases}
-        if "flight_down" not in phases:
-            ballistic(0.0, self.durations_s["flight_down"], self.height_m, 0.0, "flight_down")
-        for phase in self.phases:
-            voltages = np.append(phase.voltages_V, 0.0)
-            rows.append((phase.node_times_s, phase.name, voltages, phase.nodes))
-        lock = self.phases[-1]
-        q1, q2, v1, v2, _ = lock.nodes[:, -1]
-        m1, m2 = design_model.torso_mass_kg, design_model.foot_mass_kg
-        ascent = (m1 * v1 + m2 * (v1 - v2)) / (m1 + m2)
-        ballistic(lock.node_times_s[-1], self.durations_s["locked_ascent"], q1 - q2,
-                  ascent, "locked_ascent")
+        for name in self.durations_s:
+            if name in shot:
+                phase = shot[name]
+                rows.append((phase.node_times_s, name, np.append(phase.voltages_V, 0.0),
+                             phase.nodes))
+            else:
+                times, states = closed[name]
+                rows.append((times, name, np.zeros(times.size), states))
         columns: dict[str, Any] = {
             "time_s": np.concatenate([r[0] for r in rows]),
             "phase": np.concatenate([np.full(r[0].size, r[1], dtype=object) for r in rows]),
             "voltage_V": np.concatenate([r[2] for r in rows])}
         states = np.column_stack([r[3] for r in rows])
-        columns.update({name: states[i] for i, name in enumerate(STATE_NAMES)})
-        columns["foot_height_m"] = states[State.Q1] - states[State.Q2]
+        names = shape_of(design_model).system(0).state_names
+        columns.update({name: states[i] for i, name in enumerate(names)})
+        columns["foot_height_m"] = plan.height(states)
         return columns
 
     @property
@@ -160,7 +150,8 @@ class OptimalHop:
 
     def controller(self) -> VoltageProfile:
         """The profile as a controller for the simulator: per phase, against the time since
-        the phase began (the locked ascent and, without flight actuation, the flights at 0 V).
+        the phase began (after the last shot phase, and in the phases not shot, 0 V: for the
+        LEAP hopper the locked ascent and, without flight actuation, the fall).
         """
         by_name = {p.name: p for p in self.phases}
         durations, voltages = [], []
@@ -169,7 +160,7 @@ class OptimalHop:
             if phase is None:
                 durations.append((math.inf,))
                 voltages.append((0.0,))
-            elif name == "flight_up":  # then the locked ascent, unpowered
+            elif phase is self.phases[-1]:  # then on to the apex, unpowered
                 durations.append((*phase.durations_s, math.inf))
                 voltages.append((*phase.voltages_V, 0.0))
             else:
@@ -238,11 +229,8 @@ class OptimalHop:
             if abs(error) > 2:
                 lines.append("  the replay disagrees with the prediction by more than 2 %: too "
                              "few intervals, or an open-loop orbit that drifts off")
-        d = self.durations_s
-        free_leg = (f"free leg {d['flight_up']:.4f}" if d["flight_up"] > 1e-6
-                    else "no free leg (lift-off on the extended stop)")
-        lines.append(f"  period {self.period_s:.4f} s: fall {d['flight_down']:.4f}, stance "
-                     f"{d['stance']:.4f}, {free_leg}, locked ascent {d['locked_ascent']:.4f} s")
+        plan = hopper_of(model).optimal_hop
+        lines.append(f"  period {self.period_s:.4f} s: {plan.period_line(self.durations_s)}")
         return "\n".join(lines)
 
     def write(self, folder: RunFolder) -> None:

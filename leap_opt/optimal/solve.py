@@ -13,18 +13,17 @@ import numpy as np
 
 from ..analysis.orbit import NoFlight, Orbit, last_apex_state, periodic_orbit
 from ..control.controllers import BangBang
-from ..core.hopper import hopper_of
+from ..core.hopper import hopper_of, shape_of
 from ..core.hybrid import HybridRun, apex_segments
 from ..engines.integration import PRECISE_TOLERANCES, Integration, prepared
 from ..errors import InputError
-from ..hoppers.leap.dynamics import LEAP, STATE_NAMES, model_shape
 from ..hoppers.leap.model import Model
 from ..schema import to_dict
-from ..analysis.simulation import solver_for_model, start_state
+from ..analysis.simulation import solver_for_model
 from ..status import Status
-from .problem import DESIGNABLE_FIELDS, OptimalHopProblem
+from .problem import OptimalHopProblem
 from .result import OptimalHop, Replay, with_design
-from .transcription import _Transcription
+from .transcription import Transcription
 
 
 def _bang_bang_hop(model: Model, integration: Integration) -> tuple[Orbit, HybridRun]:
@@ -48,8 +47,9 @@ _STATUS = {"Solve_Succeeded": Status.OPTIMAL, "Solved_To_Acceptable_Level": Stat
 
 
 def require_transcription(model: Model, hint: str = "") -> None:
-    """Refuse a model of a kind of hopper the optimal hop is not transcribed for (all but the
-    LEAP hopper's, whose phases and equations :mod:`leap_opt.optimal` is written on).
+    """Refuse a model of a kind of hopper without a plan of an optimal hop (its
+    ``optimal_hop``, :mod:`leap_opt.core.hop_plan`: the phases to shoot and the closed-form
+    pieces, which the declaration alone does not give).
 
     Raises
     ------
@@ -57,10 +57,10 @@ def require_transcription(model: Model, hint: str = "") -> None:
         Naming the model's file and its ``hopper`` key, followed by ``hint``.
     """
     kind = hopper_of(model)
-    if kind is not LEAP:
+    if kind.optimal_hop is None:
         raise InputError(getattr(model, "source", "") or "the model", "hopper",
-                         f"the optimal hop is transcribed for the {LEAP.name}'s phases and "
-                         f"equations, not the {kind.name}'s{hint}")
+                         f"the {kind.name} has no plan of an optimal hop (its phases and their "
+                         f"conditions: leap_opt.core.hop_plan){hint}")
 
 
 def optimal_hop(model: Model, problem: OptimalHopProblem | None = None, *,
@@ -76,7 +76,8 @@ def optimal_hop(model: Model, problem: OptimalHopProblem | None = None, *,
         Objective, intervals, integrator and limits; the shipped defaults when omitted.
     design : sequence of DesignVariable
         Model fields to optimise together with the profile (a joint co-design), each within its
-        bounds; they must be among :data:`~leap_opt.optimal.problem.DESIGNABLE_FIELDS`.
+        bounds; they must be among the plan's ``designable`` fields
+        (:class:`~leap_opt.core.hop_plan.HopPlan`).
     replay_hops : int, optional
         Hops of the open-loop replay (:func:`replay`); ``problem.replay_hops`` by default, 0 for
         none.
@@ -93,21 +94,22 @@ def optimal_hop(model: Model, problem: OptimalHopProblem | None = None, *,
     Raises
     ------
     InputError
-        If ``model`` is of another kind of hopper than the LEAP hopper
-        (:func:`require_transcription`), or a design field cannot be designed.
+        If ``model``'s kind has no plan of an optimal hop (:func:`require_transcription`), or
+        a design field is none of the plan's ``designable`` ones.
     """
     require_transcription(model)
     problem = problem or OptimalHopProblem(name="optimal hop")
+    designable = hopper_of(model).optimal_hop.designable
     for i, variable in enumerate(design):
-        if variable.path not in DESIGNABLE_FIELDS:
+        if variable.path not in designable:
             raise InputError("<design>", f"design[{i}].path",
                              f"{variable.path} cannot be designed with the optimal controller "
-                             f"(choose from {', '.join(DESIGNABLE_FIELDS)})")
+                             f"(choose from {', '.join(designable)})")
     started = time.perf_counter()
-    simulator = prepared(problem.simulator, PRECISE_TOLERANCES, model_shape(model), BangBang)
+    simulator = prepared(problem.simulator, PRECISE_TOLERANCES, shape_of(model), BangBang)
     orbit, run = _bang_bang_hop(model, simulator)
     required = problem.required_height_m or orbit.apex_height_m
-    nlp = _Transcription(model, problem, required, design)
+    nlp = Transcription(model, problem, required, design)
     nlp.guess(run)
     warm = start is not None and start.warm_start is not None
     if warm:
@@ -155,14 +157,14 @@ def replay(model: Model, hop: OptimalHop, hops: int = 10,
     controller = hop.controller()
     settings = (integration or Integration()).with_tolerances(PRECISE_TOLERANCES)
     solver = solver_for_model(model, controller, settings)
-    x = start_state(model)
-    x[:2] = hop.height_m + model.stroke.max_m, model.stroke.max_m
-    start = solver.initial_state(model, controller, x)
+    plan = hopper_of(model).optimal_hop
+    start = solver.initial_state(model, controller, plan.apex_state(model, hop.height_m))
     run = solver.run(model, controller, start, hops * hop.period_s * 1.5 + 0.5,
                      output_interval_s=2e-4)
     apexes = np.array([e.value for e in run.events if e.kind == "apex"][:hops])
     first_apex = next(iter(apex_segments(solver, run)), None)
-    energy = float(first_apex.x1[len(STATE_NAMES)]) if first_apex else math.nan
+    supplied = solver.system.integral_index(plan.supplied)
+    energy = float(first_apex.x1[supplied]) if first_apex else math.nan
     steady = apexes.size == hops and np.all(np.abs(apexes - hop.height_m) <= 0.02 * hop.height_m)
     if steady:
         return Replay(mode="open loop", height_m=float(apexes[hops // 2:].mean()),

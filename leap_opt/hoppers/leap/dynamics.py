@@ -50,7 +50,6 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ...core.hopper import Hopper, register
 from .model import Model, field_value
 from ...core.system import AlgebraicForm, Guard, HybridSystem, Section
 from ...core.transitions import GuardRule
@@ -184,8 +183,15 @@ class ModelShape:
 
 
 @lru_cache(maxsize=32)
+def dynamics(shape: ModelShape, n_controller: int) -> HopperDynamics:
+    """The equations of ``shape`` with ``n_controller`` controller slots, built once per
+    process: their symbols are those of :meth:`ModelShape.system`'s system."""
+    return HopperDynamics(shape, n_controller)
+
+
+@lru_cache(maxsize=32)
 def _system(shape: ModelShape, n_controller: int) -> HybridSystem:
-    return HopperDynamics(shape, n_controller).system()
+    return dynamics(shape, n_controller).system()
 
 
 #: The model fields of the friction forces (any nonzero one needs the friction terms).
@@ -455,7 +461,3 @@ class HopperDynamics:
                                     ca.vertcat(*self.accelerations)),
             labels={"emf_mismatch_J": "Kf - Kb mismatch", "contact_loss_J": "contacts"},
             input="voltage_V", release_speed="release_speed", lifted=("q1_m",))
-
-
-#: The LEAP vertical hopper as a kind of hopper (:mod:`leap_opt.core.hopper`).
-LEAP = register(Hopper("LEAP vertical hopper", Model, model_shape, start_state))

@@ -10,7 +10,8 @@ from ...errors import InputError
 from ...engines.integration import Integration
 from ...io import shipped_file
 from ...hoppers.leap.model import DAMPING_FIELDS, Model, check_number_field, with_fields
-from ...optimal import DESIGNABLE_FIELDS
+from ...core.hopper import hopper_of
+from ...optimal import require_transcription
 from ...control.registry import CODESIGN_LAWS
 from ...schema import Config, ProblemFile, check, read_config
 
@@ -86,9 +87,12 @@ def check_design(problem: CodesignProblem, model: Model, source: str) -> None:
         if variable.path in DAMPING_FIELDS:
             raise InputError(source, f"{where}.path", "the damping is set by damping_ratios")
         check_number_field(variable.path, source, f"{where}.path", type(model))
-        if problem.controller == "optimal" and variable.path not in DESIGNABLE_FIELDS:
-            raise InputError(source, f"{where}.path", f"{variable.path} does not enter the "
-                             f"optimal-control problem (it designs {', '.join(DESIGNABLE_FIELDS)})")
+        if problem.controller == "optimal":
+            require_transcription(model)
+            designable = hopper_of(model).optimal_hop.designable
+            if variable.path not in designable:
+                raise InputError(source, f"{where}.path", f"{variable.path} does not enter the "
+                                 f"optimal-control problem (it designs {', '.join(designable)})")
         for bound in ("min", "max"):
             try:
                 with_fields(model, {variable.path: getattr(variable, bound)})
