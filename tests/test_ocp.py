@@ -107,9 +107,14 @@ def test_energy_optimal_hop_at_the_bang_bang_height(model, problem, highest):
     assert abs(hop.replay.height_m / hop.height_m - 1) < 5e-3  # measured 0.09 %
 
 
-def test_limits_hold(model, problem):
-    limited = dataclasses.replace(problem, intervals=COARSE, limits=dataclasses.replace(
-        problem.limits, peak_current_A=1.5, rms_current_A=1.0, slew_rate_V_s=20000.0))
+@pytest.mark.parametrize("flight_actuation", [False, True], ids=["stance only", "in flight too"])
+def test_limits_hold(model, problem, flight_actuation):
+    """Every limit holds; the RMS current over the whole period, whether the fall is in closed
+    form or shot (a shot fall was once counted twice in the limit's period)."""
+    limited = dataclasses.replace(problem, intervals=COARSE, flight_actuation=flight_actuation,
+                                  limits=dataclasses.replace(problem.limits, peak_current_A=1.5,
+                                                             rms_current_A=1.0,
+                                                             slew_rate_V_s=20000.0))
     hop = optimal_hop(model, limited, replay_hops=0)
     assert hop.success, hop.message
     rms = math.sqrt(hop.copper_loss_per_hop_J / (model.coil.resistance_ohm * hop.period_s))
