@@ -154,9 +154,13 @@ def first_interrupt_only() -> Iterator[None]:
     installs, or a ``__del__``) is not printed but raised again once the main thread goes
     on, so that the first Ctrl-C is neither lost nor shown as a traceback. Only in the main
     thread and where SIGINT is handled (elsewhere the block is left alone); the handlers are
-    restored when it ends."""
-    if threading.current_thread() is not threading.main_thread() or \
-            not callable(signal.getsignal(signal.SIGINT)):
+    restored when it ends. Within another such block it changes nothing: the outer block's
+    first Ctrl-C is the one (the command line holds one around a whole command, so that a
+    second Ctrl-C during a study's clean-up, after its pool's block has ended, is ignored too).
+    """
+    handler = signal.getsignal(signal.SIGINT)
+    if threading.current_thread() is not threading.main_thread() or not callable(handler) \
+            or getattr(handler, "first_interrupt_only", False):
         yield
         return
     raised = False
@@ -176,6 +180,7 @@ def first_interrupt_only() -> Iterator[None]:
         else:
             hook(unraisable)
 
+    once.first_interrupt_only = True  # type: ignore[attr-defined]
     previous, hook = signal.signal(signal.SIGINT, once), sys.unraisablehook
     sys.unraisablehook = redeliver
     try:

@@ -91,6 +91,19 @@ def test_after_the_first_interrupt_later_ones_are_ignored():
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
 
 
+def test_within_another_block_the_outer_ones_first_interrupt_is_the_one():
+    """As under the command line's block: the pool's block has raised the first Ctrl-C and
+    ended; a second one during the study's clean-up, after it, changes nothing."""
+    with first_interrupt_only():
+        handler = signal.getsignal(signal.SIGINT)
+        with pytest.raises(KeyboardInterrupt):
+            with first_interrupt_only():
+                assert signal.getsignal(signal.SIGINT) is handler  # left alone
+                signal.raise_signal(signal.SIGINT)
+        signal.raise_signal(signal.SIGINT)  # the clean-up goes on
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
 def test_an_interrupt_landing_in_a_gc_callback_is_raised_again_not_printed(capfd):
     """Dask's in-process scheduler installs a garbage-collector callback; a Ctrl-C taken
     inside it would be printed as ``Exception ignored in ...`` with a traceback, and lost."""

@@ -16,7 +16,7 @@ import os
 import sys
 from typing import Sequence
 
-from ..errors import Interrupted, LeapOptError
+from ..errors import Interrupted, LeapOptError, first_interrupt_only
 from .commands import COMMANDS
 from .parser import build_parser
 from .runner import execute
@@ -42,9 +42,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    """The command; its errors as one line on stderr and an exit status."""
+    """The command; its errors as one line on stderr and an exit status. The first Ctrl-C
+    stops it; a second one, while it stops, changes nothing."""
     try:
-        return execute(COMMANDS[args.command], args)
+        with first_interrupt_only():
+            return execute(COMMANDS[args.command], args)
     except LeapOptError as exc:
         print(str(exc), file=sys.stderr)
         return exc.exit_status

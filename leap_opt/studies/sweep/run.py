@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import math
-import signal
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import replace
@@ -16,7 +15,7 @@ import numpy as np
 
 from ...control.controllers import BangBang
 from ...core.hopper import shape_of
-from ...errors import InputError, Interrupted, LeapOptError
+from ...errors import InputError, Interrupted, LeapOptError, first_interrupt_only
 from ...core.hybrid import HybridState
 from ...engines.integration import PRECISE_TOLERANCES, SIMULATION_TOLERANCES, Integration, prepared
 from ...io import StudyFolder, to_json
@@ -261,17 +260,17 @@ def run_study(problem: SweepProblem, model: Model, inputs: dict[str, Any], *,
             progress(len(points), total)
 
 
-    try:
-        result = run_sweep(problem, model, workers=workers, done=done, on_points=keep)
-    except Interrupted:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C changes nothing now
-        kept = len(folder.read_csv("sweep.csv"))
-        folder.write_manifest("sweep", inputs, solver, status="incomplete")
-        raise Interrupted(f"interrupted: kept {kept} of {total} points in {folder.path}; "
-                          f"the same command with --resume {folder.path} goes on") from None
-    except BaseException:  # it could not start (no Dask, no scheduler): no empty folder
-        folder.abandon()
-        raise
+    with first_interrupt_only():  # a second Ctrl-C does not stop the folder's clean-up
+        try:
+            result = run_sweep(problem, model, workers=workers, done=done, on_points=keep)
+        except Interrupted:
+            kept = len(folder.read_csv("sweep.csv"))
+            folder.write_manifest("sweep", inputs, solver, status="incomplete")
+            raise Interrupted(f"interrupted: kept {kept} of {total} points in {folder.path}; "
+                              f"the same command with --resume {folder.path} goes on") from None
+        except BaseException:  # it could not start (no Dask, no scheduler): no empty folder
+            folder.abandon()
+            raise
     folder.write_csv("sweep.csv", sweep_rows(problem, result.points))  # in study order
     from ...viz.plots import plot_sweep
     plot_sweep(result, folder.file("sweep.png"))
