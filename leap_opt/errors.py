@@ -145,7 +145,7 @@ REDELIVERY_DELAY_S = 0.05
 
 
 @contextmanager
-def first_interrupt_only() -> Iterator[None]:
+def first_interrupt_only(then_ignore: bool = False) -> Iterator[None]:
     """A block in which the first Ctrl-C raises ``KeyboardInterrupt`` and later ones are
     ignored: while a pool stops, a second Ctrl-C must neither hang it nor print a traceback.
 
@@ -157,6 +157,9 @@ def first_interrupt_only() -> Iterator[None]:
     restored when it ends. Within another such block it changes nothing: the outer block's
     first Ctrl-C is the one (the command line holds one around a whole command, so that a
     second Ctrl-C during a study's clean-up, after its pool's block has ended, is ignored too).
+    With ``then_ignore``, SIGINT stays ignored after a block that took a Ctrl-C: for a process
+    that is about to exit (the ``leap-opt`` command), which a second Ctrl-C would otherwise kill
+    while Python finalises, after the handlers are reset.
     """
     handler = signal.getsignal(signal.SIGINT)
     if threading.current_thread() is not threading.main_thread() or not callable(handler) \
@@ -186,5 +189,5 @@ def first_interrupt_only() -> Iterator[None]:
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        signal.signal(signal.SIGINT, signal.SIG_IGN if then_ignore and raised else previous)
         sys.unraisablehook = hook

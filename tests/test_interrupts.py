@@ -104,6 +104,21 @@ def test_within_another_block_the_outer_ones_first_interrupt_is_the_one():
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
+def test_a_process_about_to_exit_keeps_ignoring_the_interrupt():
+    """``then_ignore`` (the ``leap-opt`` command's block): a second Ctrl-C after the block,
+    while Python finalises, must not kill the process that is exiting with status 130."""
+    try:
+        with first_interrupt_only(then_ignore=True):
+            with pytest.raises(KeyboardInterrupt):
+                signal.raise_signal(signal.SIGINT)
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    with first_interrupt_only(then_ignore=True):  # without a Ctrl-C: the handler restored
+        pass
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
 def test_an_interrupt_landing_in_a_gc_callback_is_raised_again_not_printed(capfd):
     """Dask's in-process scheduler installs a garbage-collector callback; a Ctrl-C taken
     inside it would be printed as ``Exception ignored in ...`` with a traceback, and lost."""

@@ -30,10 +30,12 @@ BROKEN_PIPE_STATUS = 141
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``leap-opt``; returns the exit status (130 after Ctrl-C, 141 when the reader of its
-    output went away, without a word, as Unix tools do)."""
+    output went away, without a word, as Unix tools do). Without ``argv`` it is this process's
+    command (the ``leap-opt`` script, ``python -m leap_opt``): after a Ctrl-C it ignores
+    further ones until the process has exited."""
     try:
         try:
-            return _run(build_parser(COMMANDS.values()).parse_args(argv))
+            return _run(build_parser(COMMANDS.values()).parse_args(argv), exiting=argv is None)
         finally:
             sys.stdout.flush()  # a closed pipe fails here, not as Python exits
     except BrokenPipeError:
@@ -41,11 +43,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         return BROKEN_PIPE_STATUS
 
 
-def _run(args: argparse.Namespace) -> int:
+def _run(args: argparse.Namespace, exiting: bool = False) -> int:
     """The command; its errors as one line on stderr and an exit status. The first Ctrl-C
-    stops it; a second one, while it stops, changes nothing."""
+    stops it; a second one, while it stops (and, ``exiting``, until the process ends), changes
+    nothing."""
     try:
-        with first_interrupt_only():
+        with first_interrupt_only(then_ignore=exiting):
             return execute(COMMANDS[args.command], args)
     except LeapOptError as exc:
         print(str(exc), file=sys.stderr)
