@@ -201,3 +201,16 @@ def test_cli_names_the_problem_file_and_field(tmp_path, write_yaml):
     proc = run("compare-controllers", "--problem", str(problem), cwd=tmp_path)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert error_lines(proc.stderr) == [f"{problem}: sample_rate_hz: must be > 0, got -5"]
+
+
+@pytest.mark.parametrize("height_m, status", [(0.03, Status.OK), (0.0, Status.NO_FLIGHT),
+                                              (math.nan, Status.NO_FLIGHT)])
+def test_a_controller_that_stops_the_hopper_is_no_flight_not_ok(height_m, status):
+    """A nominal run without a steady hop (the apex regulator on the series-elastic leg: one
+    apex, then none) is reported as such, with what the run gave, not as ``ok``."""
+    from leap_opt.studies.comparison.metrics import RunMetrics
+    from leap_opt.studies.comparison.runs import _row
+    nominal = RunMetrics(height_m, *[math.nan] * 7, np.array([0.5]), np.array([0.022]))
+    row = _row("apex-regulator", {}, 0.1, {("apex-regulator", "nominal"): nominal}, [])
+    assert row.status == status and row.nominal is nominal and row.status.has_result
+    assert row.message == ("" if status == Status.OK else "the nominal run has no steady hop")

@@ -27,8 +27,10 @@ class ControllerComparison:
     name : str
         A controller of the registry (:data:`~leap_opt.control.registry.CONTROLLERS`).
     status : Status
-        ``ok``; ``failed`` for a design or a nominal run that failed, ``infeasible`` for a
-        requested height out of reach (then there are no numbers).
+        ``ok``; ``no flight`` for a nominal run without a steady hop (the controller stops
+        the hopper: its numbers are what the run gave); ``failed`` for a design or a nominal
+        run that failed, ``infeasible`` for a requested height out of reach (then there are
+        no numbers).
     message : str
         Why, for a status other than ``ok``.
     nominal : RunMetrics or None
@@ -191,6 +193,8 @@ class Comparison:
                          f"{n.energy_per_hop_J:7.2f} {n.copper_loss_per_hop_J:7.2f} "
                          f"{n.mechanical_work_per_hop_J:6.2f} {100 * n.efficiency:5.1f} "
                          f"{n.peak_current_A:6.2f} {n.rms_current_A:6.2f}  {error}  {hops:>8}")
+            if row.status != Status.OK:
+                lines.append(f"  {'':17}  {status_text(row.status, row.message)}")
         own = self.integration.rtol, self.integration.atol
         lines += [f"  {row.name} runs at rtol {row.tolerances[0]:g}, atol {row.tolerances[1]:g}"
                   for row in self.rows if row.tolerances and row.tolerances != own]

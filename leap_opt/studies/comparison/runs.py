@@ -195,6 +195,9 @@ def _row(name: str, report: dict[str, Any], design_time: float,
     drop = results.get((name, "drop"))
     recovery = drop if isinstance(drop, DropRun) else None
     hops = recovery.recovery_hops if recovery is not None else None
-    return ControllerComparison(name=name, status=Status.OK, nominal=nominal,
-                                robustness=robustness, recovery_hops=hops, recovery=recovery,
-                                design=report, notes=notes, wall_time_s=design_time)
+    hopping = nominal.height_m > 0  # (NaN or 0 without steady hops)
+    return ControllerComparison(
+        name=name, status=Status.OK if hopping else Status.NO_FLIGHT,
+        message="" if hopping else "the nominal run has no steady hop", nominal=nominal,
+        robustness=robustness, recovery_hops=hops, recovery=recovery, design=report,
+        notes=notes, wall_time_s=design_time)
