@@ -10,7 +10,6 @@ print it.
 
 from __future__ import annotations
 
-import _thread
 import io
 import os
 import signal
@@ -107,12 +106,15 @@ def interruptible(solver: str) -> Iterator[None]:
     stderr = sys.stderr
 
     def note(signum: int, frame: FrameType | None) -> None:
-        noted.append(True)
-        if SOLVER_MARKER and frame is not None:
-            _mark(f"interrupted inside {solver} in {frame.f_globals.get('__name__')}."
-                  f"{frame.f_code.co_name}")
-        sys.stderr = io.StringIO()  # the solver's warnings as it unwinds: not for the user
-        previous(signum, frame)
+        try:
+            previous(signum, frame)
+        except KeyboardInterrupt:  # (not a Ctrl-C that a first_interrupt_only block ignores)
+            noted.append(True)
+            if SOLVER_MARKER and frame is not None:
+                _mark(f"interrupted inside {solver} in {frame.f_globals.get('__name__')}."
+                      f"{frame.f_code.co_name}")
+            sys.stderr = io.StringIO()  # the solver's warnings as it unwinds: not for the user
+            raise
 
     signal.signal(signal.SIGINT, note)
     if SOLVER_MARKER and solver not in _marked:
@@ -134,14 +136,59 @@ def interruptible(solver: str) -> Iterator[None]:
 
 
 def _swallowed(solver: str) -> None:
-    """Report to :data:`SOLVER_MARKER`, if set, that ``solver`` swallowed a Ctrl-C."""
+    """A solver swallowed a Ctrl-C, which :func:`interruptible` raises again: a
+    :func:`first_interrupt_only` block counts it as taken; report to :data:`SOLVER_MARKER`,
+    if set."""
+    if _first is not None:
+        _first.taken()
     if SOLVER_MARKER:
         _mark(f"{solver} swallowed the interrupt: raised again")
 
 
+
 #: How long after a Ctrl-C lands where Python can only print it :func:`first_interrupt_only`
-#: raises it again (s): long enough for the garbage collector's callbacks to end.
+#: delivers it again (s): long enough for the garbage collector's callbacks to end.
 REDELIVERY_DELAY_S = 0.05
+
+
+class _FirstInterrupt:
+    """The state of the outermost :func:`first_interrupt_only` block: whether its Ctrl-C has
+    been raised, and the redelivery of one that was not taken."""
+
+    def __init__(self) -> None:
+        self.raised = False
+        self.active = True
+        self.timer: threading.Timer | None = None
+
+    def handle(self, signum: int, frame: FrameType | None) -> None:
+        """The SIGINT handler: the first Ctrl-C raises, later ones are ignored."""
+        if not self.raised:
+            self.taken()
+            raise KeyboardInterrupt
+
+    def taken(self) -> None:
+        """A ``KeyboardInterrupt`` is on its way: later Ctrl-Cs are ignored and a redelivery
+        due is called off."""
+        self.raised = True
+        if self.timer is not None:
+            self.timer.cancel()
+            self.timer = None
+
+    def dropped(self) -> None:
+        """The ``KeyboardInterrupt`` was dropped where Python can only print it: deliver the
+        signal again, as a real one (it wakes a blocking wait), once the main thread goes on."""
+        self.raised = False
+        self.timer = threading.Timer(REDELIVERY_DELAY_S, self._deliver)
+        self.timer.daemon = True
+        self.timer.start()
+
+    def _deliver(self) -> None:
+        if self.active and not self.raised:
+            signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)
+
+
+#: The outermost :func:`first_interrupt_only` block running, if any.
+_first: _FirstInterrupt | None = None
 
 
 @contextmanager
@@ -151,43 +198,42 @@ def first_interrupt_only(then_ignore: bool = False) -> Iterator[None]:
 
     A ``KeyboardInterrupt`` that lands where Python can only print it (``Exception ignored
     in ...``: a garbage-collector callback, such as the one Dask's in-process scheduler
-    installs, or a ``__del__``) is not printed but raised again once the main thread goes
-    on, so that the first Ctrl-C is neither lost nor shown as a traceback. Only in the main
-    thread and where SIGINT is handled (elsewhere the block is left alone); the handlers are
-    restored when it ends. Within another such block it changes nothing: the outer block's
-    first Ctrl-C is the one (the command line holds one around a whole command, so that a
-    second Ctrl-C during a study's clean-up, after its pool's block has ended, is ignored too).
-    With ``then_ignore``, SIGINT stays ignored after a block that took a Ctrl-C: for a process
-    that is about to exit (the ``leap-opt`` command), which a second Ctrl-C would otherwise kill
-    while Python finalises, after the handlers are reset.
+    installs, or a ``__del__``) is not printed; the signal is sent again 50 ms later, so that
+    the first Ctrl-C is neither lost nor shown as a traceback (an :func:`interruptible` solver
+    that raises the interrupt itself calls that off). If the block ends before it, the block
+    raises the interrupt as it ends. Only in the main thread and where SIGINT is handled
+    (elsewhere the block is left alone); the handlers are restored when it ends. Within
+    another such block it changes nothing: the outer block's first Ctrl-C is the one (the
+    command line holds one around a whole command, so that a second Ctrl-C during a study's
+    clean-up, after its pool's block has ended, is ignored too). With ``then_ignore``, SIGINT
+    stays ignored after a block that took a Ctrl-C: for a process that is about to exit (the
+    ``leap-opt`` command), which a second Ctrl-C would otherwise kill while Python finalises,
+    after the handlers are reset.
     """
-    handler = signal.getsignal(signal.SIGINT)
-    if threading.current_thread() is not threading.main_thread() or not callable(handler) \
-            or getattr(handler, "first_interrupt_only", False):
+    global _first
+    if threading.current_thread() is not threading.main_thread() or _first is not None \
+            or not callable(signal.getsignal(signal.SIGINT)):
         yield
         return
-    raised = False
+    block = _first = _FirstInterrupt()
 
-    def once(signum: int, frame: FrameType | None) -> None:
-        nonlocal raised
-        if not raised:
-            raised = True
-            raise KeyboardInterrupt
-
-    def redeliver(unraisable: sys.UnraisableHookArgs) -> None:
-        nonlocal raised
-        if unraisable.exc_type is not None and \
-                issubclass(unraisable.exc_type, KeyboardInterrupt):
-            raised = False  # not taken: again, from a timer, once the main thread goes on
-            threading.Timer(REDELIVERY_DELAY_S, _thread.interrupt_main).start()
+    def unraisable(args: sys.UnraisableHookArgs) -> None:
+        if args.exc_type is not None and issubclass(args.exc_type, KeyboardInterrupt):
+            block.dropped()
         else:
-            hook(unraisable)
+            hook(args)
 
-    once.first_interrupt_only = True  # type: ignore[attr-defined]
-    previous, hook = signal.signal(signal.SIGINT, once), sys.unraisablehook
-    sys.unraisablehook = redeliver
+    previous, hook = signal.signal(signal.SIGINT, block.handle), sys.unraisablehook
+    sys.unraisablehook = unraisable
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, signal.SIG_IGN if then_ignore and raised else previous)
+        block.active, _first = False, None
+        due = block.timer is not None
+        if due:
+            block.timer.cancel()
+        signal.signal(signal.SIGINT, signal.SIG_IGN if then_ignore and (block.raised or due)
+                      else previous)
         sys.unraisablehook = hook
+    if due:  # the body ended before the dropped Ctrl-C came again
+        raise KeyboardInterrupt

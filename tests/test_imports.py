@@ -239,7 +239,8 @@ def test_every_module_imports_in_a_fresh_interpreter():
 def test_the_optimal_hop_names_no_hopper():
     """``optimal`` shoots the phases of a kind's plan (:mod:`leap_opt.core.hop_plan`): at run
     time it imports no hopper's equations or plan, only the model files' generic helpers
-    (``field_value``, ``with_fields``)."""
+    (``field_value``, ``with_fields``). (Their package's ``__init__``, which registers the LEAP
+    kind with its plan, runs along: every LEAP model is of a registered kind.)"""
     graph = import_graph()
     optimal = subpackage(graph, "optimal")
     assert {"leap_opt.optimal.transcription", "leap_opt.optimal.intervals"} <= optimal

@@ -119,22 +119,47 @@ def test_a_process_about_to_exit_keeps_ignoring_the_interrupt():
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
-def test_an_interrupt_landing_in_a_gc_callback_is_raised_again_not_printed(capfd):
-    """Dask's in-process scheduler installs a garbage-collector callback; a Ctrl-C taken
-    inside it would be printed as ``Exception ignored in ...`` with a traceback, and lost."""
+def _ctrl_c_in_a_gc_callback() -> None:
+    """A Ctrl-C taken inside a garbage-collector callback, as one can be in Dask's in-process
+    scheduler: the handler's ``KeyboardInterrupt`` is dropped ("Exception ignored in ...")."""
     def callback(phase: str, info: dict) -> None:
         gc.callbacks.remove(callback)
-        raise KeyboardInterrupt  # as the handler would, had the signal come here
+        signal.raise_signal(signal.SIGINT)  # the handler runs here, inside the callback
 
+    gc.callbacks.append(callback)
+    gc.collect()
+
+
+def test_an_interrupt_dropped_in_a_gc_callback_comes_again_at_once_not_printed(capfd):
+    """Delivered again as a real signal, 50 ms later: it wakes a blocking wait, and nothing is
+    printed."""
     hook = sys.unraisablehook
+    started = time.monotonic()
     with pytest.raises(KeyboardInterrupt):
         with first_interrupt_only():
-            gc.callbacks.append(callback)
-            gc.collect()
-            time.sleep(1.0)  # the handler runs here
-    assert callback not in gc.callbacks
+            _ctrl_c_in_a_gc_callback()  # (a large heap's collection may outlast the 50 ms)
+            threading.Event().wait(5.0)  # blocked: only a signal wakes it
+    assert time.monotonic() - started < 2.0
     assert "Traceback" not in capfd.readouterr().err
     assert sys.unraisablehook is hook
+
+
+def test_an_interrupt_dropped_just_before_the_block_ends_is_raised_as_it_ends():
+    with pytest.raises(KeyboardInterrupt):
+        with first_interrupt_only():
+            _ctrl_c_in_a_gc_callback()
+    time.sleep(0.2)  # and it does not come once more, later
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_a_solver_that_raises_a_dropped_interrupt_itself_calls_the_redelivery_off():
+    """Dropped inside an :func:`interruptible` solver, which raises it again as it ends: that
+    is the one Ctrl-C, and the clean-up after it is not interrupted a second time."""
+    with first_interrupt_only():
+        with pytest.raises(KeyboardInterrupt):
+            with interruptible("a solver"):
+                _ctrl_c_in_a_gc_callback()
+        time.sleep(0.2)  # the clean-up
 
 
 def test_an_unraisable_error_other_than_an_interrupt_is_still_reported():

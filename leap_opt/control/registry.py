@@ -81,8 +81,8 @@ class DesignContext:
             from ..optimal import load_optimal_hop_problem, require_transcription
             others = [n for n in problem.controllers if n not in optimal]
             need = "needs" if len(optimal) == 1 else "need"
-            rest = f"; the others: --controllers {','.join(others)}" if others else ""
-            require_transcription(model, f" (which {', '.join(optimal)} {need}{rest})")
+            rest = f"; compare the others with --controllers {','.join(others)}" if others else ""
+            require_transcription(model, f", which {' and '.join(optimal)} {need}{rest}")
             located = problem if problem_path is None else dataclasses.replace(
                 problem, source=str(problem_path))
             path = problem.optimal_problem

@@ -20,7 +20,8 @@ declaration does not say about an optimal hop:
 
 Periodicity closes the hop: the apex the plan closes at is the height it began from. The
 shot phases are named after :data:`leap_opt.control.controllers.HOP_PHASES` (the replay plays
-each against the time since its hopper event); the last holds 0 V to the apex. A kind without a
+each against the time since its hopper event; the transcription refuses other names); the last
+holds 0 V to the apex. A kind without a
 plan has no optimal hop (:func:`leap_opt.optimal.solve.require_transcription`).
 """
 
@@ -86,9 +87,9 @@ class Closing:
 
 class HopPlan(Protocol):
     """A kind of hopper's plan of an optimal hop (see the module docstring). ``nlp`` is the
-    transcription: its ``opti`` (``casadi.Opti``), ``problem``, ``height`` (the apex height
-    variable [m]), ``field(path)`` (a model field's value or design variable) and ``own`` (a
-    dict for the plan's variables)."""
+    transcription: its ``opti`` (``casadi.Opti``), ``problem``, ``model``, ``height`` (the apex
+    height variable [m]), ``field(path)`` (a model field's value or design variable) and
+    ``own`` (a dict for the plan's variables)."""
 
     #: The scale of each state in the problem's variables (SI units), by the declaration's
     #: state names; the energies' scale is 1 J.
@@ -101,10 +102,12 @@ class HopPlan(Protocol):
     #: The declared stored energy of the coil's field [J], against which the copper loss is
     #: balanced.
     magnetic: str
-    #: The model field bounding the input (``|V| <= Vmax``).
+    #: The model fields bounding the input (``|V| <= Vmax``) and giving the coil's resistance
+    #: [ohm] (for the RMS-current limit).
     max_input: str
-    #: The model fields a joint co-design may make decision variables of the problem (those
-    #: :meth:`parameters` takes from the design).
+    resistance: str
+    #: The model fields a joint co-design may make decision variables of the problem (each
+    #: enters it through :meth:`parameters` or ``nlp.field``).
     designable: tuple[str, ...]
 
     def phases(self, flight_actuation: bool) -> tuple[ShootingPhase, ...]:

@@ -28,7 +28,7 @@ def _rosenbrock_interval(rhs: ca.Function, n: int, substeps: int) -> ca.Function
 
     The two integrals after the ``n`` states do not feed back, so the Jacobian of the
     whole state is block lower triangular and ROS2's stages of the integrals follow from the
-    five states' by a product, without a larger solve. Integrated so, and not by a quadrature
+    states' by a product, without a larger solve. Integrated so, and not by a quadrature
     rule on the steps' ends, a linear integrand keeps ROS2's exact balance (that rule misses the
     current's transients after every voltage step: 10 to 100 times the error of one interval,
     0.3 % of the energy per hop at 95 stance intervals)."""
@@ -127,7 +127,18 @@ def interval_function(plan: HopPlan, shape: Shape, mode: tuple[tuple[str, float]
 
 def phase_interval(model: Any, phase: str, integrator: str, substeps: int) -> ca.Function:
     """:func:`interval_function` of the phase named ``phase`` of the plan of ``model``'s kind
-    of hopper (with its parameter entries: ``shape_of(model).parameters(model)``)."""
+    of hopper (with its parameter entries: ``shape_of(model).parameters(model)``).
+
+    Raises
+    ------
+    ValueError
+        If the kind has no plan, or its plan no such phase.
+    """
     plan = hopper_of(model).optimal_hop
-    mode = next(p.mode for p in plan.phases(flight_actuation=True) if p.name == phase)
-    return interval_function(plan, shape_of(model), mode, integrator, substeps)
+    if plan is None:
+        raise ValueError(f"the {hopper_of(model).name} has no plan of an optimal hop")
+    modes = {p.name: p.mode for p in plan.phases(flight_actuation=True)}
+    if phase not in modes:
+        raise ValueError(f"the {hopper_of(model).name}'s plan has no phase {phase!r} (it has "
+                         f"{', '.join(modes)})")
+    return interval_function(plan, shape_of(model), modes[phase], integrator, substeps)

@@ -60,7 +60,7 @@ def require_transcription(model: Model, hint: str = "") -> None:
     if kind.optimal_hop is None:
         raise InputError(getattr(model, "source", "") or "the model", "hopper",
                          f"the {kind.name} has no plan of an optimal hop (its phases and their "
-                         f"conditions: leap_opt.core.hop_plan){hint}")
+                         f"conditions, leap_opt.core.hop_plan){hint}")
 
 
 def optimal_hop(model: Model, problem: OptimalHopProblem | None = None, *,

@@ -11,7 +11,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..control.controllers import BangBang
+from ..control.controllers import HOP_PHASES, BangBang
 from ..core.hop_plan import HopPlan, ShootingPhase
 from ..core.hopper import hopper_of, shape_of
 from ..core.hybrid import HybridRun
@@ -64,9 +64,14 @@ class Transcription:
         self.height = _HEIGHT_SCALE * opti.variable()
         opti.subject_to(self.height >= 0)
         self.phases: dict[str, dict[str, Any]] = {}
+        shot = self.plan.phases(problem.flight_actuation)
+        unplayable = [p.name for p in shot if p.name not in HOP_PHASES]
+        if unplayable:
+            raise ValueError(f"{hopper_of(model).name}'s plan shoots {', '.join(unplayable)}: "
+                             f"a replay plays only {', '.join(HOP_PHASES)}")
         opening = self.plan.begin(self)
         end = opening.state
-        for phase in self.plan.phases(problem.flight_actuation):
+        for phase in shot:
             end = self._phase(phase, end)
         closing = self.plan.finish(self, end)
         opti.subject_to((closing.apex_height - self.height) / _HEIGHT_SCALE == 0)  # periodic
@@ -137,7 +142,7 @@ class Transcription:
                                                      * ca.DM(ph["fractions"][1:]).T)
                 opti.subject_to(opti.bounded(-most, dv, most))
         if limits.rms_current_A is not None:
-            resistance = self.field("coil.resistance_ohm")
+            resistance = self.field(self.plan.resistance)
             opti.subject_to(self.copper_loss <= resistance * limits.rms_current_A ** 2
                             * self.period)
 

@@ -264,18 +264,21 @@ def run_tasks(fn: Callable[..., Any], tasks: Sequence[tuple[Any, ...]], *, worke
         except KeyboardInterrupt:
             raise Interrupted("interrupted") from None
         return results
-    pool = executor(workers, scheduler)
-    if on_start is not None:
-        on_start(pool.workers)
+    pool: LocalPool | DaskPool | None = None
     with first_interrupt_only():  # a second Ctrl-C waits for the workers to stop
         try:
+            pool = executor(workers, scheduler)  # (a local cluster takes seconds to start)
+            if on_start is not None:
+                on_start(pool.workers)
             for index, value in pool.run(fn, tasks):
                 deliver(index, value)
         except KeyboardInterrupt:
-            pool.stop()
+            if pool is not None:
+                pool.stop()
             raise Interrupted("interrupted") from None
         except BaseException:
-            pool.stop()
+            if pool is not None:
+                pool.stop()
             raise
     pool.close()
     return results

@@ -28,7 +28,6 @@ from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 from matplotlib.patches import Polygon, Rectangle
 
-
 if TYPE_CHECKING:
     from ..analysis.simulation import SimulationResult
 

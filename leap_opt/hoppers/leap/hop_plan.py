@@ -34,9 +34,10 @@ import casadi as ca
 import numpy as np
 
 from ...core.hop_plan import Closing, Opening, ShootingPhase
+from ...core.hopper import hopper_of
 from ...core.hybrid import HybridRun
 from .dynamics import (PARAMETER_FIELDS, STATE_NAMES, ModelShape, State, dynamics,
-                       physical_parameters, start_state)
+                       physical_parameters)
 from .model import Model
 
 #: The stroke's scale in the problem's constraints [m].
@@ -57,7 +58,7 @@ class LeapHopPlan:
                                          "q2_dot_m_s": 1.0, "current_A": 1.0}
     current, supplied, copper, magnetic = "current_A", "electrical_in_J", "copper_loss_J", \
         "magnetic"
-    max_input = "coil.max_voltage_V"
+    max_input, resistance = "coil.max_voltage_V", "coil.resistance_ohm"
     designable = (*PARAMETER_FIELDS, "coil.max_voltage_V")
 
     def phases(self, flight_actuation: bool) -> tuple[ShootingPhase, ...]:
@@ -147,8 +148,9 @@ class LeapHopPlan:
                                  math.sqrt(2 * nlp.model.gravity_m_s2 * apex_height))
 
     def apex_state(self, model: Model, height_m: float) -> np.ndarray:
-        """At rest on the extended stop, ``height_m`` above the ground."""
-        x = start_state(model)
+        """At rest on the extended stop, ``height_m`` above the ground (the rest of the state
+        as its kind starts it)."""
+        x = hopper_of(model).start(model)
         x[:2] = height_m + model.stroke.max_m, model.stroke.max_m
         return x
 

@@ -82,17 +82,18 @@ def load_codesign_problem(path: str | Path | None = None) -> tuple[CodesignProbl
 def check_design(problem: CodesignProblem, model: Model, source: str) -> None:
     """Every design path names a number field of the model, and both bounds give a valid
     model; ``InputError`` naming ``source`` and the design entry otherwise."""
+    designable = ()
+    if problem.controller == "optimal":
+        require_transcription(model)
+        designable = hopper_of(model).optimal_hop.designable
     for i, variable in enumerate(problem.design):
         where = f"design[{i}]"
         if variable.path in DAMPING_FIELDS:
             raise InputError(source, f"{where}.path", "the damping is set by damping_ratios")
         check_number_field(variable.path, source, f"{where}.path", type(model))
-        if problem.controller == "optimal":
-            require_transcription(model)
-            designable = hopper_of(model).optimal_hop.designable
-            if variable.path not in designable:
-                raise InputError(source, f"{where}.path", f"{variable.path} does not enter the "
-                                 f"optimal-control problem (it designs {', '.join(designable)})")
+        if problem.controller == "optimal" and variable.path not in designable:
+            raise InputError(source, f"{where}.path", f"{variable.path} does not enter the "
+                             f"optimal-control problem (it designs {', '.join(designable)})")
         for bound in ("min", "max"):
             try:
                 with_fields(model, {variable.path: getattr(variable, bound)})
