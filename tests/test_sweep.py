@@ -314,8 +314,9 @@ def _wait_for_rows(folder: Path, proc: subprocess.Popen, at_least: int) -> int:
 @pytest.fixture(scope="module")
 def slow_enough() -> int:
     """Points for a study of a few seconds on this machine's engine (the compiled one does a
-    10-s trial in ~15 ms, the CasADi one in ~0.3 s)."""
-    return 600 if compiled_engine_problem() is None else 40
+    10-s trial in ~15 ms, the CasADi one in 0.3 to 0.8 s: on two workers 600 points last ~5 s,
+    20 points 3 to 8 s; stopped after 8 rows, either is in the middle of its work)."""
+    return 600 if compiled_engine_problem() is None else 20
 
 
 @pytest.mark.slow
