@@ -143,7 +143,8 @@ def test_recovery_counts_the_hops_until_the_apex_stays_within_tolerance(heights,
 def test_cli_writes_the_comparison(tmp_path, write_yaml):
     problem = write_yaml({"name": "short", "model": str(load_comparison_problem()[1].parent
                                                         / "../models/leap_table1.yaml"),
-                          "controllers": ["bang-bang", "servo-bang-bang"], "duration_s": 1.5})
+                          "controllers": ["bang-bang", "servo-bang-bang"], "duration_s": 1.5,
+                          "sample_phases": 1})  # the files and fields, not the phases' means
     out = tmp_path / "cmp"
     proc = run("compare-controllers", "--problem", str(problem), "--out", str(out), "--json",
                "--workers", "1", cwd=tmp_path)
