@@ -26,7 +26,8 @@
 #    servo-driven forms, the apex-height regulator, and the optimal profile open loop and with
 #    time-varying LQR, on the nominal model, with the model 20 % off, and after a drop.
 #
-# Set `LEAP_OPT_QUICK=1` to run a shortened comparison (shorter runs), as CI does.
+# Set `LEAP_OPT_QUICK=1` to run a shortened comparison (shorter runs, two sample phases), as CI
+# does.
 
 # %%
 import dataclasses
@@ -201,7 +202,7 @@ for name, loop in flight_runs.items():
 # %%
 problem, problem_path = load_comparison_problem()
 if QUICK:
-    problem = dataclasses.replace(problem, duration_s=2.5)
+    problem = dataclasses.replace(problem, duration_s=2.5, sample_phases=2)
 started = time.perf_counter()
 comparison = compare_controllers(problem, model, problem_path=problem_path, workers=2)
 print(f"{len(comparison.rows)} controllers in {time.perf_counter() - started:.1f} s")
