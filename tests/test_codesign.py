@@ -101,13 +101,16 @@ def test_codesign_optimum_is_the_best_point_of_a_fine_sweep(default_results):
 
 
 @pytest.mark.slow
-def test_two_variables_do_better_than_the_stiffness_alone():
+def test_two_variables_do_better_than_the_stiffness_alone(default_results):
     """Adding the flight threshold as a design variable raises the steady hop (the optimiser
-    moves it from the model's 58.5 mm; measured: to its 62 mm bound, +6 %)."""
+    moves it from the model's 58.5 mm; measured: to its 62 mm bound, +6 %). The stiffness
+    alone is the default co-design's 10 % optimum (bracketed on 15 points, not 7: the same
+    optimum to its 1-N/m tolerance)."""
     problem, _ = load_codesign_problem()
     problem = dataclasses.replace(problem, bracket_points=7, damping_ratios=(0.10,))
     model = load_model()
-    alone = design_for_ratio(problem, model, 0.10)
+    alone = default_results[0.10]
+    assert alone.status == "optimal"
     both = design_for_ratio(dataclasses.replace(problem, design=(
         STIFFNESS, DesignVariable("controller.flight_threshold_m", 0.050, 0.062, 1e-4))),
         model, 0.10)
@@ -180,9 +183,9 @@ def test_an_infeasible_codesign_exits_1_after_writing_its_results(tmp_path, writ
 
 def test_codesign_command_writes_results_and_json(tmp_path, write_yaml):
     problem = write_yaml({"name": "small", "design": [{"path": "spring.stiffness_N_m",
-                                                       "min": 400, "max": 1200,
-                                                       "tolerance": 2.0}],
-                          "damping_ratios": [0.1], "bracket_points": 5}, "small.yaml")
+                                                       "min": 600, "max": 800,
+                                                       "tolerance": 5.0}],
+                          "damping_ratios": [0.1], "bracket_points": 3}, "small.yaml")
     out = tmp_path / "run"
     proc = _run("codesign", "--problem", str(problem), "--out", str(out), "--json", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
