@@ -31,7 +31,9 @@ def model():
 @pytest.fixture(scope="module")
 def comparison(model):
     problem, path = load_comparison_problem()
-    problem = dataclasses.replace(problem, duration_s=DURATION)
+    # two sample phases, not the file's eight: the sampled rows are still means over phases
+    # (that the mean and range are the phases' is test_accuracy's to check, on three)
+    problem = dataclasses.replace(problem, duration_s=DURATION, sample_phases=2)
     return compare_controllers(problem, model, problem_path=path, workers=2)
 
 
