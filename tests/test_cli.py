@@ -233,9 +233,11 @@ def test_optimize_writes_profile_manifest_plot_and_json(tmp_path):
 
 
 def test_optimize_unreachable_height_exits_1_after_writing(tmp_path):
+    """What an infeasible solve writes and prints (60 shooting intervals, not the problem's
+    167: the path, not the profile, is checked; IPOPT's verdict is the same, in half the time)."""
     out = tmp_path / "run"
-    proc = run("optimize", "--objective", "energy", "--target-height", "0.5", "--out", str(out),
-               cwd=tmp_path)
+    proc = run("optimize", "--objective", "energy", "--target-height", "0.5", "--intervals",
+               "60", "--out", str(out), cwd=tmp_path)
     line = _one_line_error(proc, 1)
     assert line == "infeasible: no hop reaches 500.00 mm"  # in the summary's unit
     assert "required apex height 500.00 mm" in proc.stdout
