@@ -22,7 +22,6 @@ from leap_opt.status import Status
 from leap_opt.studies.sweep import StiffnessGrid, SweepProblem, run_sweep
 
 LEAP_OPT = Path(sys.executable).with_name("leap-opt")
-STIFFNESS = DesignVariable("spring.stiffness_N_m", 200.0, 3000.0, 1.0)
 
 
 @pytest.fixture(scope="module")
@@ -104,16 +103,17 @@ def test_codesign_optimum_is_the_best_point_of_a_fine_sweep(default_results):
 def test_two_variables_do_better_than_the_stiffness_alone(default_results):
     """Adding the flight threshold as a design variable raises the steady hop (the optimiser
     moves it from the model's 58.5 mm; measured: to its 62 mm bound, +6 %). The stiffness
-    alone is the default co-design's 10 % optimum (bracketed on 15 points, not 7: the same
-    optimum to its 1-N/m tolerance)."""
+    alone is the default co-design's 10 % optimum over 200..3000 N/m; the two-variable search
+    brackets the stiffness over 400..1200 N/m on 5 points (its optimum is near 700 N/m:
+    measured the same 43.72 mm and 702 N/m as over 200..3000 N/m on 7 points, in 2/3 the time)."""
     problem, _ = load_codesign_problem()
-    problem = dataclasses.replace(problem, bracket_points=7, damping_ratios=(0.10,))
+    problem = dataclasses.replace(problem, bracket_points=5, damping_ratios=(0.10,))
     model = load_model()
     alone = default_results[0.10]
     assert alone.status == "optimal"
     both = design_for_ratio(dataclasses.replace(problem, design=(
-        STIFFNESS, DesignVariable("controller.flight_threshold_m", 0.050, 0.062, 1e-4))),
-        model, 0.10)
+        DesignVariable("spring.stiffness_N_m", 400.0, 1200.0, 1.0),
+        DesignVariable("controller.flight_threshold_m", 0.050, 0.062, 1e-4))), model, 0.10)
     assert both.status == "optimal"
     assert both.height_m > alone.height_m + 1e-3
     assert abs(both.design["controller.flight_threshold_m"]
