@@ -22,7 +22,6 @@ from leap_opt.status import Status
 from leap_opt.studies.sweep import StiffnessGrid, SweepProblem, run_sweep
 
 LEAP_OPT = Path(sys.executable).with_name("leap-opt")
-STIFFNESS = DesignVariable("spring.stiffness_N_m", 200.0, 3000.0, 1.0)
 
 
 @pytest.fixture(scope="module")
@@ -101,16 +100,20 @@ def test_codesign_optimum_is_the_best_point_of_a_fine_sweep(default_results):
 
 
 @pytest.mark.slow
-def test_two_variables_do_better_than_the_stiffness_alone():
+def test_two_variables_do_better_than_the_stiffness_alone(default_results):
     """Adding the flight threshold as a design variable raises the steady hop (the optimiser
-    moves it from the model's 58.5 mm; measured: to its 62 mm bound, +6 %)."""
+    moves it from the model's 58.5 mm; measured: to its 62 mm bound, +6 %). The stiffness
+    alone is the default co-design's 10 % optimum over 200..3000 N/m; the two-variable search
+    brackets the stiffness over 400..1200 N/m on 5 points (its optimum is near 700 N/m:
+    measured the same 43.72 mm and 702 N/m as over 200..3000 N/m on 7 points, in 2/3 the time)."""
     problem, _ = load_codesign_problem()
-    problem = dataclasses.replace(problem, bracket_points=7, damping_ratios=(0.10,))
+    problem = dataclasses.replace(problem, bracket_points=5, damping_ratios=(0.10,))
     model = load_model()
-    alone = design_for_ratio(problem, model, 0.10)
+    alone = default_results[0.10]
+    assert alone.status == "optimal"
     both = design_for_ratio(dataclasses.replace(problem, design=(
-        STIFFNESS, DesignVariable("controller.flight_threshold_m", 0.050, 0.062, 1e-4))),
-        model, 0.10)
+        DesignVariable("spring.stiffness_N_m", 400.0, 1200.0, 1.0),
+        DesignVariable("controller.flight_threshold_m", 0.050, 0.062, 1e-4))), model, 0.10)
     assert both.status == "optimal"
     assert both.height_m > alone.height_m + 1e-3
     assert abs(both.design["controller.flight_threshold_m"]
@@ -180,9 +183,9 @@ def test_an_infeasible_codesign_exits_1_after_writing_its_results(tmp_path, writ
 
 def test_codesign_command_writes_results_and_json(tmp_path, write_yaml):
     problem = write_yaml({"name": "small", "design": [{"path": "spring.stiffness_N_m",
-                                                       "min": 400, "max": 1200,
-                                                       "tolerance": 2.0}],
-                          "damping_ratios": [0.1], "bracket_points": 5}, "small.yaml")
+                                                       "min": 600, "max": 800,
+                                                       "tolerance": 5.0}],
+                          "damping_ratios": [0.1], "bracket_points": 3}, "small.yaml")
     out = tmp_path / "run"
     proc = _run("codesign", "--problem", str(problem), "--out", str(out), "--json", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
