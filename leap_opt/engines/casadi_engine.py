@@ -170,7 +170,8 @@ class CasadiSolver(HybridSolver):
         longest, shortest = n * settings.max_scan_interval_s, n * 1e-6
         state = start
         x = state.x
-        p = self.mode_parameters(model, controller, state)
+        physical = self.shape.parameters(model)  # the model's entries, the same all run long
+        p = self.mode_parameters(model, controller, state, physical)
         t = 0.0
         record = _Trajectory(x, p, output_interval_s)
         events: list = []
@@ -210,7 +211,7 @@ class CasadiSolver(HybridSolver):
                 switch_at = controller.next_time_event(state.branch)
                 periodic = math.isclose(switch_at - t, t - last_clock, rel_tol=1e-9)
                 last_clock = t
-                p_next = self.mode_parameters(model, controller, state)
+                p_next = self.mode_parameters(model, controller, state, physical)
                 held = bool(np.array_equal(p_next, p))
                 segments.append(Segment(t_start, x_start, p, float(t), x, (), state, p_next))
                 t_start, x_start, p = float(t), x, p_next
@@ -244,7 +245,7 @@ class CasadiSolver(HybridSolver):
                 raise SolverError(f"more than {settings.max_events} events by t = {t:.6g} s "
                                   f"(chattering between modes?)")
             switch_at = controller.next_time_event(state.branch)
-            p_next = self.mode_parameters(model, controller, state)
+            p_next = self.mode_parameters(model, controller, state, physical)
             segments.append(Segment(t_start, x_start, p, float(t), x1, crossed, state, p_next))
             t_start, x_start, p = float(t), x, p_next
             record.add(np.array([t]), x[:, None], p, always=True)
