@@ -47,6 +47,7 @@ import numpy as np
 from .controllers import HOP_PHASES, VoltageProfile
 from ..core.hopper import shape_of
 from ..hoppers.leap.dynamics import STATE_NAMES
+from ..hoppers.leap.hop_plan import locked_ascent_speed
 from ..hoppers.leap.model import Model
 from ..optimal import OptimalHop, phase_interval, with_design
 
@@ -214,5 +215,5 @@ def apex_height_gradient(model: Model, liftoff: np.ndarray) -> np.ndarray:
     (momentum kept) then a ballistic ascent."""
     m1, m2, g = model.torso_mass_kg, model.foot_mass_kg, model.gravity_m_s2
     v1, v2 = liftoff[2], liftoff[3]
-    ascent = (m1 * v1 + m2 * (v1 - v2)) / (m1 + m2)
+    ascent = locked_ascent_speed(m1, m2, v1, v2)
     return np.array([1.0, -1.0, ascent / g, -ascent / g * m2 / (m1 + m2), 0.0])

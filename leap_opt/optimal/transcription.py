@@ -206,8 +206,7 @@ class Transcription:
             if ph is None:  # closed form
                 clock += durations[name]
                 continue
-            duration = max(0.0, durations[name])  # an empty phase: -0 round-off
-            durations[name] = float(duration)
+            duration = durations[name] = max(0.0, durations[name])  # empty: -0 round-off
             nodes = np.column_stack([np.asarray(value(ph["start"])).reshape(-1, 1),
                                      np.asarray(value(ph["x"])).reshape(self.scale.size, -1)])
             volts = np.atleast_1d(np.asarray(value(ph["voltage"]), dtype=float)).ravel()

@@ -44,6 +44,13 @@ from .model import Model
 _STROKE_SCALE = 0.01
 
 
+def locked_ascent_speed(m1: Any, m2: Any, v1: Any, v2: Any) -> Any:
+    """The torso's and foot's common velocity [m/s] after the plastic impact on the extended
+    stop (momentum kept), from the torso's rate ``v1`` and the stroke's ``v2`` before it (masses
+    [kg]; numbers or CasADi expressions)."""
+    return (m1 * v1 + m2 * (v1 - v2)) / (m1 + m2)
+
+
 def _event_time(run: HybridRun, kind: str, after: float = -1.0, last: bool = False) -> float:
     times = [e.time_s for e in run.events if e.kind == kind and e.time_s > after]
     if not times:
@@ -124,7 +131,7 @@ class LeapHopPlan:
         copper."""
         q1, q2, v1, v2, current = (end[i] for i in State)
         m1, m2, g = (nlp.field(f) for f in ("torso_mass_kg", "foot_mass_kg", "gravity_m_s2"))
-        ascent = (m1 * v1 + m2 * (v1 - v2)) / (m1 + m2)
+        ascent = locked_ascent_speed(m1, m2, v1, v2)
         nlp.opti.subject_to(ascent >= 0)
         return Closing(apex_height=q1 - q2 + ascent ** 2 / (2 * g),
                        after=("locked_ascent", ascent / g),
@@ -178,8 +185,7 @@ class LeapHopPlan:
             pieces["flight_down"] = ballistic(0.0, d["flight_down"], hop.height_m, 0.0)
         lock = hop.phases[-1]
         q1, q2, v1, v2, _ = lock.nodes[:, -1]
-        m1, m2 = model.torso_mass_kg, model.foot_mass_kg
-        ascent = (m1 * v1 + m2 * (v1 - v2)) / (m1 + m2)
+        ascent = locked_ascent_speed(model.torso_mass_kg, model.foot_mass_kg, v1, v2)
         pieces["locked_ascent"] = ballistic(lock.node_times_s[-1], d["locked_ascent"], q1 - q2,
                                             ascent)
         return pieces
