@@ -236,13 +236,14 @@ def test_every_module_imports_in_a_fresh_interpreter():
     assert done.returncode == 0, done.stderr
 
 
-def test_the_optimal_hop_names_no_hopper():
-    """``optimal`` shoots the phases of a kind's plan (:mod:`leap_opt.core.hop_plan`): at run
-    time it imports no hopper's equations or plan, only the model files' generic helpers
-    (``field_value``, ``with_fields``). (Their package's ``__init__``, which registers the LEAP
-    kind with its plan, runs along: every LEAP model is of a registered kind.)"""
+def test_the_optimal_hop_and_its_tracker_name_no_hopper():
+    """``optimal`` shoots the phases of a kind's plan (:mod:`leap_opt.core.hop_plan`), and the
+    tracker linearises them and closes the hop as the plan does: at run time neither imports a
+    hopper's equations or plan, only the model files' generic helpers (``field_value``,
+    ``with_fields``). (Their package's ``__init__``, which registers the LEAP kind with its
+    plan, runs along: every LEAP model is of a registered kind.)"""
     graph = import_graph()
-    optimal = subpackage(graph, "optimal")
+    optimal = subpackage(graph, "optimal") | {"leap_opt.control.tracking"}
     assert {"leap_opt.optimal.transcription", "leap_opt.optimal.intervals"} <= optimal
     hoppers = subpackage(graph, "hoppers") - {"leap_opt.hoppers", "leap_opt.hoppers.leap",
                                               "leap_opt.hoppers.leap.model"}

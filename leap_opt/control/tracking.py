@@ -7,7 +7,8 @@ state measured there:
 
 ``V_k = V*_k - K_k (x(t_k) - x*_k)``, clipped to ``[-Vmax, Vmax]``,
 
-with ``x = (q1, q2, q1', q2', I)``, ``x*_k`` and ``V*_k`` the optimal nodes and voltages, and
+with ``x`` the declaration's states (the LEAP leg's ``(q1, q2, q1', q2', I)``), ``x*_k`` and
+``V*_k`` the optimal nodes and voltages, and
 ``t_k`` counted from touchdown as in the optimiser. The gains come from the backward Riccati
 recursion of the finite-horizon discrete LQR on the optimiser's own interval maps, linearised
 along the optimal stance (``A_k = dx_{k+1}/dx_k``, ``B_k = dx_{k+1}/dV_k``, exact CasADi
@@ -16,9 +17,10 @@ apart (graded towards touchdown and lift-off), about as often as a 1 kHz loop.
 
 The costs weigh, lightly, the scaled state error at every node (``state_scale``) and the
 voltage correction (``voltage_scale``), and, most, the error of the apex height that the
-lift-off state predicts (``c . dx`` with ``c`` the gradient of the locked ballistic ascent's
-apex, ``q1 - q2 + v^2 / 2g`` with ``v`` the momentum-weighted velocity after the stop impact,
-at the optimal lift-off; scale ``height_scale_m``). Why the height and not the whole state: with
+lift-off state predicts (``c . dx`` with ``c`` the gradient of the apex that the kind's plan
+closes the hop at, from the optimal lift-off; for the LEAP leg the locked ballistic ascent's
+apex, ``q1 - q2 + v^2 / 2g`` with ``v`` the momentum-weighted velocity after the stop impact;
+scale ``height_scale_m``). Why the height and not the whole state: with
 a wrong model the optimal time-indexed trajectory cannot be followed, and a tracker that pulls
 every state towards it (tight ``state_scale``) hopped *lower* than the open-loop profile with
 m1 or Kf off by 20 %; weighing the predicted apex about halves the open-loop profile's height
@@ -37,7 +39,7 @@ than the open-loop replay, which the comparison (:mod:`leap_opt.studies.comparis
 
 from __future__ import annotations
 
-from collections.abc import Hashable
+from collections.abc import Hashable, Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, ClassVar
 
@@ -45,17 +47,14 @@ import casadi as ca
 import numpy as np
 
 from .controllers import HOP_PHASES, VoltageProfile
-from ..core.hopper import shape_of
-from ..hoppers.leap.dynamics import STATE_NAMES
-from ..hoppers.leap.hop_plan import locked_ascent_speed
-from ..hoppers.leap.model import Model
+from ..core.hopper import hopper_of, shape_of
+from ..hoppers.leap.model import Model, field_value
 from ..optimal import OptimalHop, phase_interval, with_design
 
 if TYPE_CHECKING:
     from ..core.system import HybridSystem
 
 _STANCE = HOP_PHASES.index("stance")
-_N = len(STATE_NAMES)
 
 
 @dataclass(frozen=True, eq=False)
@@ -69,9 +68,9 @@ class ProfileTracker:
     ----------
     profile : VoltageProfile
         The optimal hop's open-loop profile.
-    stance_nodes : ndarray, shape (5, n + 1)
-        The optimal stance states at its nodes (SI units).
-    gains : ndarray, shape (n, 5)
+    stance_nodes : ndarray, shape (n_x, n + 1)
+        The optimal stance states at its nodes (SI units; the declaration's states).
+    gains : ndarray, shape (n, n_x)
         ``K_k`` per stance interval [V per SI unit of each state].
     max_voltage_V : float
         The supply [V].
@@ -80,8 +79,9 @@ class ProfileTracker:
     name: ClassVar[str] = "tracking"
     parameters_size: ClassVar[int] = 0
     guard_names: ClassVar[tuple[str, ...]] = ()
-    #: the optimal hop's states, on which the gains act
-    reads: ClassVar[tuple[str, ...]] = STATE_NAMES
+    #: the whole integrated state, whose first rows are the hopper's states (on which the
+    #: gains act), whatever the kind
+    reads: ClassVar[None] = None
     profile: VoltageProfile
     stance_nodes: np.ndarray = field(repr=False)
     gains: np.ndarray = field(repr=False)
@@ -128,36 +128,39 @@ class ProfileTracker:
         phase, interval, _ = branch
         volts = self.profile.interval_voltage(branch)
         if phase == _STANCE and interval < self.gains.shape[0]:
-            error = np.asarray(x, dtype=float) - self.stance_nodes[:, interval]
+            nodes = self.stance_nodes[:, interval]
+            error = np.asarray(x[:nodes.size], dtype=float) - nodes
             volts = float(np.clip(volts - self.gains[interval] @ error, -self.max_voltage_V,
                                   self.max_voltage_V))
         return (*branch, volts)
 
 
 def stance_linearisation(model: Model, hop: OptimalHop) -> tuple[np.ndarray, np.ndarray]:
-    """``A_k`` (shape (n, 5, 5)) and ``B_k`` (shape (n, 5)) of the optimal stance's interval
-    maps, by exact derivatives of the optimiser's interval integrator."""
+    """``A_k`` (shape (n, n_x, n_x)) and ``B_k`` (shape (n, n_x)) of the optimal stance's
+    interval maps, by exact derivatives of the optimiser's interval integrator (``n_x``: the
+    declaration's states)."""
     stance = next(p for p in hop.phases if p.name == "stance")
     design_model = with_design(model, hop.design)
     step = phase_interval(design_model, "stance", hop.solver["integrator"],
                           hop.solver["substeps"])
+    n_x = shape_of(design_model).system(0).n_state
     n_state = step.size1_in(0)  # the hopper's state, then the interval's energy integrals
     x0, u, h = ca.MX.sym("x0", n_state), ca.MX.sym("u"), ca.MX.sym("h")
     p = ca.MX.sym("p", step.size1_in(3))
-    xf = step(x0, u, h, p)[:_N]
+    xf = step(x0, u, h, p)[:n_x]
     jacobians = ca.Function("stance_jacobians", [x0, u, h, p],
-                            [ca.jacobian(xf, x0)[:, :_N], ca.jacobian(xf, u)])
+                            [ca.jacobian(xf, x0)[:, :n_x], ca.jacobian(xf, u)])
     n = stance.durations_s.size
-    starts = np.vstack([stance.nodes[:, :-1], np.zeros((n_state - _N, n))])
+    starts = np.vstack([stance.nodes[:, :-1], np.zeros((n_state - n_x, n))])
     a, b = jacobians.map(n)(starts, stance.voltages_V[None, :], stance.durations_s[None, :],
                             np.repeat(shape_of(design_model).parameters(design_model)[:, None], n,
                                       axis=1))
-    a = np.asarray(a).reshape(_N, n, _N).transpose(1, 0, 2)
+    a = np.asarray(a).reshape(n_x, n, n_x).transpose(1, 0, 2)
     return a, np.asarray(b).T
 
 
 def design_profile_tracker(model: Model, hop: OptimalHop,
-                           state_scale: tuple[float, ...] = (1e-2, 1e-2, 1.0, 1.0, 10.0),
+                           state_scale: Mapping[str, float] | None = None,
                            voltage_scale: float = 5.0,
                            height_scale_m: float = 1e-4) -> ProfileTracker:
     """The time-varying LQR tracker of an optimal hop.
@@ -168,8 +171,10 @@ def design_profile_tracker(model: Model, hop: OptimalHop,
         The design model (the one ``hop`` was solved for, before its design values).
     hop : OptimalHop
         A successful optimal hop.
-    state_scale : tuple of float
-        The state error counted as one unit of cost at a node, per state [m, m, m/s, m/s, A].
+    state_scale : mapping of str to float, optional
+        The state error counted as one unit of cost at a node, by the declaration's state
+        names [SI units]; by default the plan's
+        :attr:`~leap_opt.core.hop_plan.HopPlan.tracking_scales`.
     voltage_scale : float
         The voltage correction counted as one unit of cost at a node [V].
     height_scale_m : float
@@ -185,12 +190,15 @@ def design_profile_tracker(model: Model, hop: OptimalHop,
     a, b = stance_linearisation(model, hop)
     stance = next(p for p in hop.phases if p.name == "stance")
     design_model = with_design(model, hop.design)
+    plan = hopper_of(model).optimal_hop
+    scales = plan.tracking_scales if state_scale is None else state_scale
+    names = shape_of(design_model).system(0).state_names
     height = apex_height_gradient(design_model, stance.nodes[:, -1])
-    q = np.diag(1.0 / np.asarray(state_scale, dtype=float) ** 2)
+    q = np.diag(1.0 / np.array([scales[name] for name in names], dtype=float) ** 2)
     gains = finite_horizon_lqr(a, b, q, 1.0 / voltage_scale ** 2,
                                q + np.outer(height, height) / height_scale_m ** 2)
     return ProfileTracker(hop.controller(), stance.nodes.copy(), gains,
-                          design_model.coil.max_voltage_V)
+                          float(field_value(design_model, plan.max_input)))
 
 
 def finite_horizon_lqr(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: float,
@@ -209,11 +217,27 @@ def finite_horizon_lqr(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: float,
     return gains
 
 
-def apex_height_gradient(model: Model, liftoff: np.ndarray) -> np.ndarray:
-    """The gradient of the apex foot clearance [m] with respect to the lift-off state
-    ``(q1, q2, q1', q2', I)``, taking the leg as locked on its stop at once: a plastic impact
-    (momentum kept) then a ballistic ascent."""
-    m1, m2, g = model.torso_mass_kg, model.foot_mass_kg, model.gravity_m_s2
-    v1, v2 = liftoff[2], liftoff[3]
-    ascent = locked_ascent_speed(m1, m2, v1, v2)
-    return np.array([1.0, -1.0, ascent / g, -ascent / g * m2 / (m1 + m2), 0.0])
+def apex_height_gradient(model: Model, end: np.ndarray) -> np.ndarray:
+    """The gradient of the apex height [m] with respect to the state ``end`` (the
+    declaration's states), the hop closed from there as the kind's plan closes it after its
+    last shot phase (:meth:`~leap_opt.core.hop_plan.HopPlan.finish`, the model's fields as
+    numbers). The tracker takes it at lift-off: for the LEAP leg, the leg locked on its stop
+    at once, a plastic impact (momentum kept) then a ballistic ascent."""
+    probe = _FieldsProbe(model)
+    state = probe.opti.variable(end.size)
+    apex = hopper_of(model).optimal_hop.finish(probe, state).apex_height
+    gradient = ca.Function("apex_height_gradient", [state], [ca.gradient(apex, state)])
+    return np.asarray(gradient(end), dtype=float).ravel()
+
+
+class _FieldsProbe:
+    """What a plan's :meth:`~leap_opt.core.hop_plan.HopPlan.finish` reads of the
+    transcription, for a closing outside it: a scratch ``opti`` (its constraints are dropped)
+    and the model's fields as numbers."""
+
+    def __init__(self, model: Model) -> None:
+        self.model, self.opti, self.own = model, ca.Opti(), {}
+
+    def field(self, path: str) -> float:
+        """The model's value at ``path``."""
+        return float(field_value(self.model, path))

@@ -94,6 +94,9 @@ class HopPlan(Protocol):
     #: The scale of each state in the problem's variables (SI units), by the declaration's
     #: state names; the energies' scale is 1 J.
     state_scales: Mapping[str, float]
+    #: The state error counted as one unit of cost at a node by the optimal hop's tracker
+    #: (:func:`~leap_opt.control.tracking.design_profile_tracker`), by state name [SI units].
+    tracking_scales: Mapping[str, float]
     #: The state a peak-current limit bounds [A].
     current: str
     #: The declared integrals of the energy the supply delivers and of the copper loss [J].

@@ -63,6 +63,8 @@ class LeapHopPlan:
 
     state_scales: Mapping[str, float] = {"q1_m": 0.01, "q2_m": 0.01, "q1_dot_m_s": 1.0,
                                          "q2_dot_m_s": 1.0, "current_A": 1.0}
+    #: the states' scales, but the current error counts one unit of cost at 10 A
+    tracking_scales: Mapping[str, float] = {**state_scales, "current_A": 10.0}
     current, supplied, copper, magnetic = "current_A", "electrical_in_J", "copper_loss_J", \
         "magnetic"
     max_input, resistance = "coil.max_voltage_V", "coil.resistance_ohm"
