@@ -195,10 +195,11 @@ class _Hopper:
 def _readout(time_s: float, phase: str, foot_mm: float, torso_mm: float,
              current_A: float) -> str:
     """A frame's numbers: time [s], phase (:func:`~leap_opt.analysis.steady.contact_phase`), foot
-    and torso heights [mm], coil current [A]."""
+    height (the declared height: the LEAP leg's ``q1 - q2``, the series leg's ``q1 - q3``) and
+    torso height [mm], coil current [A]."""
     return (f"t = {time_s:6.3f} s   {phase}\n"
-            f"foot q1 - q2 = {foot_mm:6.1f} mm\ntorso q1     = {torso_mm:6.1f} mm\n"
-            f"coil I       = {round(current_A, 2) + 0.0:+5.2f} A")
+            f"foot height = {foot_mm:6.1f} mm\ntorso q1    = {torso_mm:6.1f} mm\n"
+            f"coil I      = {round(current_A, 2) + 0.0:+5.2f} A")
 
 
 def _frame_figure(x_mm: tuple[float, float], y_mm: tuple[float, float], dpi: float,
