@@ -63,8 +63,27 @@ from .errors import InfeasibleError, InputError, LeapOptError, SolverError
 from .hoppers.leap import LEAP
 from .hoppers.leap.model import Model, load_model, load_problem_model, model_from_dict
 from .status import Status
-from .studies.calibration import Calibration, calibrate, load_calibration_problem
-from .studies.sweep import StiffnessGrid, SweepProblem, SweepResult, load_sweep_problem, run_sweep
+
+#: The studies' names, imported at first use (``leap_opt.run_sweep``, ``from leap_opt import
+#: calibrate``), so that ``import leap_opt`` loads only the simulator: by their modules.
+_STUDIES = {
+    **dict.fromkeys(("Calibration", "calibrate", "load_calibration_problem"),
+                    "studies.calibration"),
+    **dict.fromkeys(("StiffnessGrid", "SweepProblem", "SweepResult", "load_sweep_problem",
+                     "run_sweep"), "studies.sweep")}
+
+
+def __getattr__(name: str):
+    if name in _STUDIES:
+        value = getattr(importlib.import_module(f"{__name__}.{_STUDIES[name]}"), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_STUDIES})
+
 
 try:
     __version__ = _metadata.version("leap-opt")
