@@ -1,0 +1,135 @@
+"""Compare this tree's work with an earlier commit's in instructions, not seconds: each workload
+run once per tree under valgrind's callgrind, which counts the instructions executed, the same
+on a busy machine as on an idle one (the wall-clock comparison, ``bench_versions.py``, is only
+as good as the machine is quiet).
+
+Usage::
+
+    python benchmarks/bench_instructions.py REV [--workloads trial,sweep,...] [--json FILE]
+
+``REV`` is checked out into a temporary git worktree (removed at the end); each workload runs
+``python`` with ``PYTHONPATH`` set to either tree (the same interpreter, packages and SUNDIALS)
+under ``valgrind --tool=callgrind``. Printed per workload and tree, in millions of
+instructions: the whole process, its imports (``PyImport_ImportModuleLevelObject``, inclusive:
+the modules' code as they load), the rest (the work), and inside the rest what ran in C through
+ctypes (``ffi_call``, inclusive: the compiled engine); then this tree's against ``REV``'s.
+
+The workloads (all on the compiled engine, all in one process): ``trial``, the 10-s trial of
+``bench_engine.py``; ``sweep``, ``leap-opt sweep`` (the Fig. 4 sweep, 303 trials);
+``orbit``, ``leap-opt sweep --method orbit``; ``codesign``, ``leap-opt codesign``; the commands
+with ``--workers 1``, so that every point runs in the measured process. Under callgrind a
+workload runs some 50 times slower than natively (the sweep: about 10 minutes).
+
+What instruction counts do not see: cache misses, branch mispredictions and memory traffic, and
+the worker processes' start-up in a pool. Needs valgrind (Debian: ``apt install valgrind``).
+This is a benchmark, not a test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+HERE = Path(__file__).resolve().parent.parent
+#: The 10-s trial, through the public API both trees share.
+TRIAL = ("from leap_opt import Integration, load_model, simulate\n"
+         "simulate(load_model(), duration=10.0, integration=Integration(engine='compiled'))\n")
+#: Each workload's arguments to ``python`` (``{out}``: a new folder for a command's results).
+WORKLOADS = {
+    "trial": ["-c", TRIAL],
+    "sweep": ["-m", "leap_opt", "sweep", "--workers", "1", "--engine", "compiled",
+              "--out", "{out}"],
+    "orbit": ["-m", "leap_opt", "sweep", "--method", "orbit", "--workers", "1", "--engine",
+              "compiled", "--out", "{out}"],
+    "codesign": ["-m", "leap_opt", "codesign", "--workers", "1", "--engine", "compiled",
+                 "--out", "{out}"],
+}
+#: The functions whose inclusive counts are reported, by a pattern of callgrind_annotate's
+#: lines (the outermost entry: its recursive entries carry a ``'2`` suffix).
+PARTS = {"imports": r":PyImport_ImportModuleLevelObject \[", "ctypes C": r":ffi_call \["}
+#: How much more work this tree may do and still count as the same speed.
+WITHIN = 0.05
+
+
+def count(tree: Path, args: list[str], scratch: Path, label: str) -> dict[str, float]:
+    """Instructions [millions] of one workload on ``tree``: the whole process and each of
+    :data:`PARTS`, and the work (the whole less the imports)."""
+    out = scratch / f"{label}.callgrind"
+    folder = scratch / f"{label}-results"
+    shutil.rmtree(folder, ignore_errors=True)
+    command = ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", sys.executable,
+               *(a.replace("{out}", str(folder)) for a in args)]
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    subprocess.run(command, env=env, check=True, stdout=subprocess.DEVNULL,
+                   stderr=subprocess.DEVNULL, cwd=scratch)
+    annotated = subprocess.run(["callgrind_annotate", "--inclusive=yes", str(out)],
+                               check=True, capture_output=True, text=True).stdout
+    total = re.search(r"([\d,]+) \(100\.0+%\)\s+PROGRAM TOTALS", annotated)
+    if total is None:
+        raise RuntimeError(f"no program total in callgrind_annotate's output for {label}")
+    counts = {"whole": _millions(total.group(1))}
+    for name, pattern in PARTS.items():
+        line = next((entry for entry in annotated.splitlines() if re.search(pattern, entry)),
+                    None)
+        counts[name] = 0.0 if line is None else _millions(line.split()[0])
+    counts["work"] = counts["whole"] - counts["imports"]
+    return counts
+
+
+def _millions(text: str) -> float:
+    return int(text.replace(",", "")) / 1e6
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("rev", help="the earlier commit to compare with")
+    parser.add_argument("--workloads", default="trial,sweep,orbit,codesign",
+                        help=f"comma-separated, of {', '.join(WORKLOADS)} (default: all)")
+    parser.add_argument("--json", type=Path, metavar="FILE", help="also write the numbers here")
+    args = parser.parse_args()
+    chosen = args.workloads.split(",")
+    unknown = [w for w in chosen if w not in WORKLOADS]
+    if unknown or shutil.which("valgrind") is None:
+        parser.error(f"unknown workload {unknown[0]!r}" if unknown else "valgrind not found")
+    report: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory() as scratch_name:
+        scratch = Path(scratch_name)
+        before = scratch / "before"
+        subprocess.run(["git", "-C", str(HERE), "worktree", "add", "--detach", "-q",
+                        str(before), args.rev], check=True)
+        try:
+            for workload in chosen:
+                report[workload] = {label: count(tree, WORKLOADS[workload], scratch,
+                                                 f"{workload}-{label}")
+                                    for label, tree in (("before", before), ("now", HERE))}
+                print(f"{workload} done", flush=True)
+        finally:
+            subprocess.run(["git", "-C", str(HERE), "worktree", "remove", "--force",
+                            str(before)], check=True)
+    print(f"\nmillions of instructions, {args.rev} (before) and this tree (now); the work "
+          f"within {100 * WITHIN:g} % or not:")
+    print(f"  {'workload':9} {'part':9} {'before':>9} {'now':>9} {'now/before':>10}")
+    for workload, trees in report.items():
+        old, new = trees["before"], trees["now"]
+        for part in ("whole", "imports", "work", "ctypes C"):
+            ratio = f"x{new[part] / old[part]:.3f}" if old[part] else "-"
+            verdict = ""
+            if part == "work":
+                verdict = "within" if new[part] / old[part] <= 1 + WITHIN else "MORE WORK"
+            print(f"  {workload if part == 'whole' else '':9} {part:9} {old[part]:9,.0f} "
+                  f"{new[part]:9,.0f} {ratio:>10} {verdict}")
+    if args.json:
+        args.json.write_text(json.dumps({"rev": args.rev, "millions": report}, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
