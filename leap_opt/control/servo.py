@@ -21,21 +21,23 @@ error a wrong resistance leaves in the feed-forward (the coil heats up in use).
 :class:`SampledLoop` runs an outer law (the paper's bang-bang voltage law, or the same law as
 force commands through the servo) at the sample instants of the simulator's clock, on
 measurements from :class:`Sensors` (encoder quantisation with the paper's counts, quadrature,
-current-sensor noise and bias, seeded), and holds its voltage until the next sample.
+current-sensor noise and bias, seeded; :mod:`leap_opt.control.sensors`), and holds its voltage
+until the next sample. Its law is :class:`SampledLaw`, which also runs on the board's integer
+readings (:class:`BoardLoop`, and the C law :mod:`leap_opt.embedded` exports).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Hashable
-from dataclasses import dataclass
-from functools import lru_cache
-from typing import TYPE_CHECKING, Any, ClassVar
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol
 
 import casadi as ca
 import numpy as np
 
 from .controllers import STROKE, bang_bang_branch
+from .sensors import STROKE_COUNTS_PER_M, CurrentAdc, Sensors
 from ..hoppers.leap.model import Model
 
 if TYPE_CHECKING:
@@ -48,10 +50,6 @@ if TYPE_CHECKING:
 
 #: Table II: average breakaway stiction of the bearing [N], compressing and extending.
 STICTION_N = (-0.34, 0.35)
-#: The paper's stroke encoder before quadrature [counts/m]. (Its rail encoder, 788 counts/m,
-#: is not modelled: the sampled loops read only the stroke and the current; the apex regulator
-#: and the profile tracker read the exact state.)
-STROKE_COUNTS_PER_M = 4724.0
 
 
 @dataclass(frozen=True)
@@ -228,56 +226,99 @@ def design_current_servo(model: Model, sample_rate_hz: float = 1000.0,
                         np.asarray(riccati), stiction_feedforward)
 
 
-@dataclass(frozen=True)
-class Sensors:
-    """Measurements at a sample: quantised stroke, and current with noise and bias.
+#: The board law's state: the previous sample's counter reading (None before the first) and the
+#: servo's (the summed current error and the reference model's current [A]).
+LawState = tuple[int | None, tuple[float, float]]
 
-    ``stroke_counts_per_m`` None means an exact stroke; the stroke rate is then exact too, else
-    the difference of two quantised samples over the period. The current noise is Gaussian,
-    a function of ``seed`` and the sample index, so a run is repeatable.
+
+def signed_counts(counts: int, bits: int) -> int:
+    """``counts`` modulo ``2**bits`` as a two's-complement number of ``bits`` bits."""
+    counts %= 2**bits
+    return counts - 2**bits if counts >= 2 ** (bits - 1) else counts
+
+
+@dataclass(frozen=True)
+class SampledLaw:
+    """The sampled loops' law, once: eq (6) on the sampled stroke and its rate, as a voltage
+    (``servo`` None) or as a force command through the :class:`CurrentServo`.
+
+    :meth:`command` takes the readings in SI units (the simulator's :class:`SampledLoop`);
+    :meth:`step` takes the integers the board reads (the encoder's counter, the ADC's code)
+    and decodes them as :attr:`sensors` declare, then calls :meth:`command`: the stroke and the
+    rate (the difference of two samples' counts over the period, 0 at the first sample after
+    :meth:`reset`) are read modulo the counter's wrap-around (as two's-complement numbers of
+    its bits); an ADC code beyond the rails is read as the rail. The flight threshold is
+    :attr:`threshold_counts`. An exported C law is called as :meth:`step` is.
     """
 
-    stroke_counts_per_m: float | None = STROKE_COUNTS_PER_M
-    quadrature: bool = True
-    current_noise_A: float = 0.0
-    current_bias_A: float = 0.0
-    seed: int = 0
-
-    @classmethod
-    def perfect(cls) -> Sensors:
-        """Exact stroke, stroke rate and current."""
-        return cls(stroke_counts_per_m=None)
+    model: Model
+    sample_rate_hz: float
+    sensors: Sensors
+    servo: CurrentServo | None = None
 
     @property
-    def stroke_resolution_m(self) -> float:
-        """One count [m] (0 for an exact stroke)."""
-        if self.stroke_counts_per_m is None:
-            return 0.0
-        return 1.0 / (self.stroke_counts_per_m * (4 if self.quadrature else 1))
+    def period_s(self) -> float:
+        """The sample period [s]."""
+        return 1.0 / self.sample_rate_hz
 
-    def stroke(self, q2_m: float) -> float:
-        """The stroke as the encoder reads it [m]: whole counts, rounded down."""
-        step = self.stroke_resolution_m
-        return q2_m if step == 0.0 else math.floor(q2_m / step) * step
+    def command(self, q2_m: float, rate_m_s: float, current_A: float,
+                servo_state: tuple[float, float]) -> tuple[float, float, tuple[float, float]]:
+        """The voltage [V], the force command [N] (0 without a servo) and the servo's next
+        state, at a stroke ``q2_m`` [m] moving at ``rate_m_s`` [m/s] with the coil current
+        measured as ``current_A`` [A]."""
+        direction = bang_bang_branch(self.model, q2_m, rate_m_s)
+        vmax = self.model.coil.max_voltage_V
+        if self.servo is None:
+            return direction * vmax, 0.0, servo_state
+        force = direction * self.servo.force_constant_N_A * vmax / self.servo.resistance_ohm
+        current_ref = self.servo.current_reference(force, rate_m_s) if direction else 0.0
+        emf = self.servo.force_constant_N_A * rate_m_s
+        volts, servo_state = self.servo.voltage(current_ref, current_A, emf, servo_state)
+        return volts, float(force), servo_state
 
-    def current(self, current_A: float, sample: int) -> float:
-        """The current as the sensor reads it at sample ``sample`` [A]."""
-        noise = 0.0
-        if self.current_noise_A > 0:
-            block, index = divmod(sample, _NOISE_BLOCK)
-            noise = self.current_noise_A * float(_unit_noise(self.seed, block)[index])
-        return current_A + self.current_bias_A + noise
+    @property
+    def threshold_counts(self) -> int:
+        """The flight threshold in counts: the stroke is above it (eq (6): off) exactly when
+        its counts exceed this number, the most counts whose stroke is not above it."""
+        step = self.sensors.stroke_resolution_m
+        threshold = self.model.controller.flight_threshold_m
+        counts = math.floor(threshold / step)
+        while counts * step > threshold:
+            counts -= 1
+        while (counts + 1) * step <= threshold:
+            counts += 1
+        return counts
+
+    def reset(self) -> LawState:
+        """The state at power-up: no sample yet, the servo at rest."""
+        return (None, (0.0, 0.0))
+
+    def step(self, state: LawState, encoder_counts: int,
+             adc_code: int) -> tuple[float, LawState]:
+        """One sample on the board's readings: the voltage [V] and the next state.
+        ``adc_code`` is read only by the servo (which needs :attr:`Sensors.adc`)."""
+        previous, servo_state = state
+        sensors, bits = self.sensors, self.sensors.encoder_bits
+        step = sensors.stroke_resolution_m
+        q2 = signed_counts(encoder_counts - sensors.encoder_zero_counts, bits) * step
+        moved = 0 if previous is None else signed_counts(encoder_counts - previous, bits)
+        rate = moved * step / self.period_s
+        current = 0.0
+        if self.servo is not None:
+            assert sensors.adc is not None, "the servo reads the current through an ADC"
+            current = sensors.adc.current(min(max(adc_code, 0), sensors.adc.max_code))
+        volts, _, servo_state = self.command(q2, rate, current, servo_state)
+        return volts, (encoder_counts % 2**bits, servo_state)
 
 
-_NOISE_BLOCK = 1024
+class BoardLaw(Protocol):
+    """A law on the board's readings: :class:`SampledLaw`, or an exported C law."""
 
+    def reset(self) -> Hashable:
+        """The state at power-up."""
 
-@lru_cache(maxsize=64)
-def _unit_noise(seed: int, block: int) -> np.ndarray:
-    """Standard normal draws for the samples ``block * _NOISE_BLOCK`` onwards: a function of
-    the seed and the sample alone (a run is repeatable, whatever else was drawn before), drawn
-    a block at a time (a generator per sample cost 30 us, more than a sample's integration)."""
-    return np.random.default_rng([seed, block]).standard_normal(_NOISE_BLOCK)
+    def step(self, state: Any, encoder_counts: int, adc_code: int) -> tuple[float, Any]:
+        """The voltage [V] for one sample, and the next state."""
 
 
 @dataclass(frozen=True)
@@ -303,10 +344,14 @@ class SampledLoop:
     sensors: Sensors = Sensors()
     servo: CurrentServo | None = None
     phase_s: float = 0.0
+    #: the law it runs (made from the fields above)
+    law: SampledLaw = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.phase_s < self.period_s:
             raise ValueError(f"phase_s must be in [0, {self.period_s:g}) s, got {self.phase_s}")
+        object.__setattr__(self, "law", SampledLaw(self.model, self.sample_rate_hz,
+                                                   self.sensors, self.servo))
 
     @property
     def period_s(self) -> float:
@@ -336,17 +381,9 @@ class SampledLoop:
         q2 = self.sensors.stroke(float(x[0]))
         exact_rate = self.sensors.stroke_resolution_m == 0.0 or sample == 0
         rate = float(x[1]) if exact_rate else (q2 - previous) / self.period_s
-
-        direction = bang_bang_branch(self.model, q2, rate)
-        vmax = self.model.coil.max_voltage_V
-        if self.servo is None:
-            return (sample, direction * vmax, state, q2, 0.0)
-        force = direction * self.servo.force_constant_N_A * vmax / self.servo.resistance_ohm
-        current_ref = self.servo.current_reference(force, rate) if direction else 0.0
-        emf = self.servo.force_constant_N_A * rate
-        measured = self.sensors.current(float(x[2]), sample)
-        volts, state = self.servo.voltage(current_ref, measured, emf, state)
-        return (sample, volts, state, q2, float(force))
+        current = 0.0 if self.servo is None else self.sensors.current(float(x[2]), sample)
+        volts, force, state = self.law.command(q2, rate, current, state)
+        return (sample, volts, state, q2, force)
 
     def after_hopper_event(self, kind: str, time_s: float, x: np.ndarray,
                            branch: Hashable) -> Hashable:
@@ -364,3 +401,47 @@ class SampledLoop:
     def parameters(self, model: Model, branch: Hashable) -> tuple[float, ...]:
         """None."""
         return ()
+
+
+@dataclass(frozen=True)
+class BoardLoop(SampledLoop):
+    """The sampled loop as the board runs it: at each sample the encoder's counter and the
+    ADC's code (:meth:`Sensors.encoder_counts`, :meth:`Sensors.adc_code`; 0 without a servo)
+    go to ``board_law``'s ``step`` (by default the Python :class:`SampledLaw`; an exported C
+    law has the same ``reset`` and ``step``). The sensors need an encoder, and an ADC for the
+    servo. The branch is ``(sample, voltage [V], law state, measured stroke [m], 0)`` (the
+    board's law gives no force command).
+    """
+
+    name: ClassVar[str] = "board"
+    board_law: BoardLaw | None = None
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.sensors.stroke_resolution_m == 0.0:
+            raise ValueError("the board reads an encoder: sensors.stroke_counts_per_m is None")
+        if self.servo is not None and self.sensors.adc is None:
+            raise ValueError("the board's servo reads the current through an ADC: sensors.adc "
+                             "is None")
+        if self.board_law is None:
+            object.__setattr__(self, "board_law", self.law)
+
+    def initial_branch(self, model: Model, x: np.ndarray) -> Hashable:
+        """Sample 0 is taken at ``phase_s``; the law's state is its :meth:`reset`."""
+        assert self.board_law is not None
+        return (-1, 0.0, self.board_law.reset(), self.sensors.stroke(float(x[0])), 0.0)
+
+    def after_time_event(self, time_s: float, x: np.ndarray, branch: Hashable) -> Hashable:
+        """Read the counter and the ADC, run the board's law, hold the new voltage."""
+        assert self.board_law is not None
+        sample, _, state, _, _ = branch
+        sample += 1
+        counts = self.sensors.encoder_counts(float(x[0]))
+        code = 0 if self.servo is None else self.sensors.adc_code(float(x[2]), sample)
+        volts, state = self.board_law.step(state, counts, code)
+        return (sample, float(volts), state, self.sensors.stroke(float(x[0])), 0.0)
+
+
+__all__ = ["BoardLaw", "BoardLoop", "CurrentAdc", "CurrentServo", "LawState", "STICTION_N",
+           "STROKE_COUNTS_PER_M", "SampledLaw", "SampledLoop", "Sensors", "design_current_servo",
+           "signed_counts"]
