@@ -135,6 +135,9 @@ class ControllerEntry:
         The (rtol, atol) the comparison's runs of it take where its problem leaves them
         unset: those of simulations, unless its numbers need tighter ones to hold their
         digits (``benchmarks/bench_accuracy.py`` measures them).
+    not_exportable : str or None
+        Why ``leap-opt export`` cannot write it as C for the board (one line); None if it can
+        (its design is a :class:`~leap_opt.control.servo.SampledLoop`).
     """
 
     name: str
@@ -143,6 +146,7 @@ class ControllerEntry:
     design: Factory
     codesign_as: str | None = None
     tolerances: tuple[float, float] = SIMULATION_TOLERANCES
+    not_exportable: str | None = None
 
 
 def _bang_bang(context: DesignContext) -> tuple[Controller, dict[str, Any]]:
@@ -197,7 +201,9 @@ def _tracking(context: DesignContext) -> tuple[Controller, dict[str, Any]]:
 #: Every controller, by name, in the order comparisons list them.
 CONTROLLERS: dict[str, ControllerEntry] = {entry.name: entry for entry in (
     ControllerEntry("bang-bang", "the paper's bang-bang voltage law, eq (6), in continuous time",
-                    (), _bang_bang, codesign_as="bang-bang"),
+                    (), _bang_bang, codesign_as="bang-bang",
+                    not_exportable="a continuous-time law (its switches are located events); "
+                    "export sampled-bang-bang, its sampled form"),
     # a quantised decision: at the simulations' tolerances one run is another member of the
     # spread over sample phases than the tight run (the mean of eight 0.17 % low); at these
     # each phase's run is the tight one's but for a rare count (the mean 0.02 % off), at no
@@ -210,18 +216,25 @@ CONTROLLERS: dict[str, ControllerEntry] = {entry.name: entry for entry in (
                     "(python-control)", ("sample_rate_hz", "sensors"), _servo),
     ControllerEntry("apex-regulator", "the bang-bang switches with the voltage set per hop by "
                     "LQR on the return map, to hold an apex height", ("requested_height_m",),
-                    _regulator),
+                    _regulator, not_exportable="it reads the exact state at the apex, which "
+                    "the board's encoder and current sensor do not give (not done yet)"),
     # an open loop: its steady height drifts with the integration error of ~1500 intervals
     # in 5 s (each a new voltage, so a restart), 0.26 % low at the simulations' tolerances
     # against 0.001 % at these, for 2.4 times the steps (33,000 against 13,500 a 5-s run)
     ControllerEntry("optimal-replay", "the height-optimal voltage profile (IPOPT) played open "
                     "loop", ("optimal_problem",), _replay, codesign_as="optimal",
-                    tolerances=PRECISE_TOLERANCES),
+                    tolerances=PRECISE_TOLERANCES,
+                    not_exportable="an open-loop voltage profile, a time table the export does "
+                    "not write (not done yet)"),
     ControllerEntry("optimal-tracking", "the optimal profile with time-varying LQR along its "
-                    "stance", ("optimal_problem",), _tracking),
+                    "stance", ("optimal_problem",), _tracking,
+                    not_exportable="it reads the exact state along its gain tables, which the "
+                    "board's sensors do not give (not done yet)"),
 )}
 #: The controllers' names, in the registry's order.
 CONTROLLER_NAMES = tuple(CONTROLLERS)
+#: The controllers ``leap-opt export`` can write as C, in the registry's order.
+EXPORTABLE = tuple(name for name, entry in CONTROLLERS.items() if entry.not_exportable is None)
 #: The co-design's voltage laws (its ``controller:`` values), from the registry.
 CODESIGN_LAWS = {entry.codesign_as: entry for entry in CONTROLLERS.values()
                  if entry.codesign_as is not None}
@@ -242,5 +255,5 @@ def controllers_help() -> str:
     return "; ".join(f"{entry.name}: {entry.description}" for entry in CONTROLLERS.values())
 
 
-__all__ = ["CODESIGN_LAWS", "CONTROLLERS", "CONTROLLER_NAMES", "ControllerEntry",
+__all__ = ["CODESIGN_LAWS", "CONTROLLERS", "CONTROLLER_NAMES", "ControllerEntry", "EXPORTABLE",
            "DesignContext", "REGULATOR_HEIGHT_SHARE", "controller_entry", "controllers_help"]

@@ -1,0 +1,208 @@
+"""The float32 C99 library of an :class:`~leap_opt.embedded.design.ExportDesign`: a header
+(the API, the sample rate, the sensor scalings, the limits) and a source (the constants with
+their provenance, the law of :class:`~leap_opt.control.servo.SampledLaw`, line for line).
+
+The code needs only ``<stdint.h>``: no libm, no allocation, no globals (the constants are
+``static const``), one caller-owned state struct. Every binary operator of the step is written
+with spaces around it, so that :func:`leap_opt.embedded.count.operations` can count them.
+"""
+
+from __future__ import annotations
+
+import json
+
+from .design import ExportDesign
+
+
+def _float(value: float) -> str:
+    """A float32 literal that rounds from the float64 ``value`` (17 digits, ``f`` suffix)."""
+    text = repr(float(value))
+    if "e" not in text and "." not in text:
+        text += ".0"
+    return text + "f"
+
+
+def _literal(ctype: str, value: float | int) -> str:
+    if ctype == "float":
+        return _float(float(value))
+    return f"{int(value)}u" if ctype.startswith("uint") else str(int(value))
+
+
+def _provenance(design: ExportDesign) -> str:
+    """The comment block: model file and hash, design inputs, version, date."""
+    p = design.provenance
+    inputs = json.dumps(p.design_inputs, sort_keys=True, indent=1).replace("*/", "* /")
+    lines = [f"controller:   {p.controller} (float32)",
+             f"model file:   {p.model_file}",
+             f"model sha256: {p.model_sha256 or '(no file)'}",
+             f"leap-opt:     {p.version}",
+             f"exported:     {p.date}",
+             "design inputs:", *inputs.splitlines()]
+    return "/*\n" + "".join(f" * {line}".rstrip() + "\n" for line in lines) + " */\n"
+
+
+def header(design: ExportDesign) -> str:
+    """``<prefix>_controller.h``."""
+    pre, up = design.prefix, design.prefix.upper()
+    law, sensors = design.law, design.law.sensors
+    guard = f"{up}_CONTROLLER_H"
+    fields = "".join(f"    {ctype} {name};  /* {what} */\n"
+                     for ctype, name, what in design.state_fields())
+    adc = sensors.adc
+    current = ("/* No current sensor: the law is the bang-bang voltage, adc_code is not read. */"
+               if law.servo is None or adc is None else
+               f"/* Current sensor into a {adc.bits}-bit ADC, unipolar 0 to {adc.full_scale_V:g} "
+               f"V: {adc.sensitivity_V_A:g} V/A,\n   {adc.zero_current_V:g} V at zero current "
+               f"(codes above {adc.max_code} are read as {adc.max_code}). */\n"
+               f"#define {up}_ADC_BITS {adc.bits}\n"
+               f"#define {up}_ADC_SENSITIVITY_V_A {_float(adc.sensitivity_V_A)}\n"
+               f"#define {up}_ADC_ZERO_CURRENT_V {_float(adc.zero_current_V)}\n"
+               f"#define {up}_ADC_FULL_SCALE_V {_float(adc.full_scale_V)}")
+    return f"""\
+{_provenance(design)}
+#ifndef {guard}
+#define {guard}
+
+#include <stdint.h>
+
+/* The law of leap-opt's {design.provenance.controller}, designed for this sample rate: call
+   {pre}_step once per sample, at this rate, from a timer interrupt. */
+#define {up}_SAMPLE_RATE_HZ {_float(law.sample_rate_hz)}
+
+/* Stroke encoder: {sensors.stroke_counts_per_m:g} counts/m{' x4 quadrature' if sensors.quadrature
+    else ''} ({1e3 * sensors.stroke_resolution_m:.6g} mm a count), a
+   {sensors.encoder_bits}-bit counter that wraps, reading {sensors.encoder_zero_counts} at zero \
+stroke. */
+#define {up}_ENCODER_BITS {sensors.encoder_bits}
+#define {up}_ENCODER_COUNTS_PER_M {_float(1.0 / sensors.stroke_resolution_m)}
+
+{current}
+
+/* Output: +-{up}_VOLTS_MAX_V at the driver, duty = round(V / VOLTS_MAX * PWM_TOP). */
+#define {up}_VOLTS_MAX_V {_float(design.volts_max)}
+#define {up}_PWM_TOP {design.pwm_top}
+
+/* The caller owns the state: no globals, no allocation. */
+typedef struct {{
+{fields}}} {pre}_state;
+
+typedef struct {{
+    float volts;    /* the command [V], within +-{up}_VOLTS_MAX_V */
+    int32_t duty;   /* the same as a PWM duty [counts], within +-{up}_PWM_TOP */
+}} {pre}_command;
+
+/* Once at power-up: every field, the counters too. */
+void {pre}_init({pre}_state *state);
+/* Before a new run: forgets the previous sample and the integral (keeps the counters). */
+void {pre}_reset({pre}_state *state);
+/* One sample: the encoder's counter (its low {up}_ENCODER_BITS bits are read) and the
+   ADC's code; returns the command to hold until the next sample. */
+{pre}_command {pre}_step({pre}_state *state, uint32_t encoder_counts, uint16_t adc_code);
+
+#endif /* {guard} */
+"""
+
+
+_SERVO_STEP = """\
+    if (direction != 0) {
+        float force = (float)direction * FORCE_MAX;
+        if (moved < 0) {
+            force = force - STICTION_COMPRESS;
+        } else if (moved > 0) {
+            force = force - STICTION_EXTEND;
+        }
+        current_ref = force * INV_FORCE_CONSTANT;
+    }
+    code = adc_code > ADC_MAX_CODE ? ADC_MAX_CODE : adc_code;
+    current = (float)code * AMPS_PER_CODE - ZERO_AMPS;
+    emf = FORCE_CONSTANT * rate;
+    error = current - state->model_current;
+    feedforward = RESISTANCE * current_ref + emf;
+    unsaturated = feedforward - GAIN_ERROR * error - GAIN_INTEGRAL * state->integral;
+    volts = clamp_volts(unsaturated);
+    if (volts == unsaturated) {
+        state->integral = state->integral + error;
+    } else {
+        saturated = 1;
+    }
+    /* the nominal coil's response to the voltage applied, less its back-EMF */
+    state->model_current = MODEL_POLE * state->model_current
+        + MODEL_GAIN * (clamp_volts(feedforward) - emf);
+"""
+
+
+def source(design: ExportDesign) -> str:
+    """``<prefix>_controller.c``."""
+    pre = design.prefix
+    constants = "".join(f"static const {ctype} {name} = {_literal(ctype, value)};"
+                        f"  /* {what} */\n"
+                        for name, (ctype, value, what) in design.constants().items())
+    servo = design.law.servo is not None
+    declarations = ("    float current_ref = 0.0f, current, emf, error, feedforward, "
+                    "unsaturated;\n    uint16_t code;\n" if servo else "")
+    body = _SERVO_STEP if servo else "    volts = (float)direction * VOLTS_MAX;\n"
+    clamp = ("static float clamp_volts(float v)\n{\n    return v > VOLTS_MAX ? VOLTS_MAX : "
+             "(v < -VOLTS_MAX ? -VOLTS_MAX : v);\n}\n\n" if servo else "")
+    integral = ("    state->integral = 0.0f;\n    state->model_current = 0.0f;\n"
+                if servo else "")
+    return f"""\
+{_provenance(design)}
+#include "{pre}_controller.h"
+
+{constants}
+/* (a - b) modulo the counter's bits, as a two's-complement number (no signed overflow) */
+static int32_t counts_between(uint32_t a, uint32_t b)
+{{
+    uint32_t d = (a - b) & ENCODER_MASK;
+    if (d & ENCODER_SIGN) {{
+        return (int32_t)(d - ENCODER_SIGN) - (int32_t)(ENCODER_SIGN - 1u) - 1;
+    }}
+    return (int32_t)d;
+}}
+
+{clamp}void {pre}_reset({pre}_state *state)
+{{
+    state->primed = 0u;
+    state->previous_counts = 0u;
+{integral}}}
+
+void {pre}_init({pre}_state *state)
+{{
+    state->samples = 0u;
+    state->saturated = 0u;
+    {pre}_reset(state);
+}}
+
+{pre}_command {pre}_step({pre}_state *state, uint32_t encoder_counts, uint16_t adc_code)
+{{
+    {pre}_command out;
+    int32_t stroke = counts_between(encoder_counts, ENCODER_ZERO);
+    int32_t moved = state->primed ? counts_between(encoder_counts, state->previous_counts) : 0;
+    float rate = (float)moved * RATE_PER_COUNT;
+    int32_t direction = stroke > THRESHOLD_COUNTS ? 0 : (moved < 0 ? -1 : 1);
+    float volts, scaled;
+    int32_t saturated = 0;
+{declarations}
+    (void)rate;
+    (void)adc_code;
+{body}
+    state->previous_counts = encoder_counts & ENCODER_MASK;
+    state->primed = 1u;
+    if (state->samples < 0xFFFFFFFFu) {{
+        state->samples = state->samples + 1u;
+    }}
+    if (saturated && state->saturated < 0xFFFFFFFFu) {{
+        state->saturated = state->saturated + 1u;
+    }}
+    scaled = (volts < 0.0f ? -volts : volts) * DUTY_PER_VOLT + 0.5f;
+    out.duty = scaled > (float)PWM_TOP ? PWM_TOP : (int32_t)scaled;
+    if (volts < 0.0f) {{
+        out.duty = -out.duty;
+    }}
+    out.volts = volts;
+    return out;
+}}
+"""
+
+
+__all__ = ["header", "source"]

@@ -1,0 +1,70 @@
+"""What a step costs, counted from the generated code: the operators in the source of the step
+function, each helper's counted once per call, every branch counted (an upper bound of one
+step's work), and the bytes of the state and of the constants."""
+
+from __future__ import annotations
+
+import re
+
+from .design import ExportDesign
+
+#: The sizes of the C types the exports use [bytes].
+SIZES = {"uint16_t": 2, "uint32_t": 4, "int32_t": 4, "float": 4}
+#: Operator kinds, by the patterns that find them in code written with spaces around every
+#: binary operator (a unary minus is written against its operand).
+_KINDS = {
+    "multiplies": r" \* ",
+    "divides": r" / ",
+    "adds": r" [+-] |(?<=[ (?:])-(?=[A-Za-z(])",
+    "compares": r" (?:[<>]=?|[=!]=) ",
+    "bitwise": r" [&|^] ",
+    "conversions": r"\((?:float|int32_t|uint32_t)\)",
+    "table_reads": r"\w\[",
+}
+
+
+def _strip_comments(code: str) -> str:
+    return re.sub(r"/\*.*?\*/", " ", code, flags=re.S)
+
+
+def function_body(code: str, name: str) -> str:
+    """The body of the C function ``name`` (between its outermost braces)."""
+    match = re.search(rf"\b{name}\([^;{{]*\)\s*\{{", code)
+    if match is None:
+        raise ValueError(f"no function {name} in the code")
+    depth, start = 1, match.end()
+    for index in range(start, len(code)):
+        depth += {"{": 1, "}": -1}.get(code[index], 0)
+        if depth == 0:
+            return code[start:index]
+    raise ValueError(f"function {name} is not closed")
+
+
+def _count(body: str) -> dict[str, int]:
+    return {kind: len(re.findall(pattern, body)) for kind, pattern in _KINDS.items()}
+
+
+#: The source's static helpers, counted per call.
+HELPERS = ("counts_between", "clamp_volts")
+
+
+def operations(code: str, prefix: str, helpers: tuple[str, ...] = HELPERS) -> dict[str, int]:
+    """Operators of ``<prefix>_step`` by kind, with those of each helper it calls, per call."""
+    code = _strip_comments(code)
+    body = function_body(code, f"{prefix}_step")
+    total = _count(body)
+    for helper in helpers:
+        calls = len(re.findall(rf"\b{helper}\(", body))
+        if calls:
+            for kind, n in _count(function_body(code, helper)).items():
+                total[kind] += calls * n
+    return total
+
+
+def memory(design: ExportDesign) -> dict[str, int]:
+    """Bytes of the state struct and of the constants."""
+    return {"state_bytes": sum(SIZES[ctype] for ctype, _, _ in design.state_fields()),
+            "constant_bytes": sum(SIZES[ctype] for ctype, _, _ in design.constants().values())}
+
+
+__all__ = ["HELPERS", "SIZES", "function_body", "memory", "operations"]

@@ -1,0 +1,171 @@
+"""What an exported controller bakes in: the constants of a :class:`~leap_opt.control.servo.
+SampledLaw` in the board's units (counts, ADC codes, volts, PWM counts), the output scaling and
+the provenance, gathered once so that the C source, the header, the manifest and the summary
+all read the same numbers."""
+
+from __future__ import annotations
+
+import hashlib
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from ..control.servo import STICTION_N, SampledLaw
+
+#: The numeric variants an export can write (the fixed-point one is not done yet).
+VARIANTS = ("float32",)
+#: The PWM counts of a full-scale duty by default (a 1000-count period).
+DEFAULT_PWM_TOP = 1000
+_IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+
+
+@dataclass(frozen=True)
+class Provenance:
+    """Where an export's constants came from (its comment block and manifest).
+
+    Attributes
+    ----------
+    model_file : str
+        The model file, as recorded (a path, or ``built in``).
+    model_sha256 : str
+        The SHA-256 of its bytes ("" if there is no file).
+    controller : str
+        The registry's name of the design.
+    version : str
+        leap-opt's version.
+    date : str
+        When the export was made (ISO 8601, UTC).
+    design_inputs : dict
+        What the design read besides the model (sample rate, sensors, the servo's figures).
+    """
+
+    model_file: str
+    model_sha256: str
+    controller: str
+    version: str
+    date: str
+    design_inputs: dict[str, Any]
+
+
+def file_sha256(path: str | Path | None) -> str:
+    """The SHA-256 of a file's bytes, "" for None."""
+    return "" if path is None else hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+@dataclass(frozen=True)
+class ExportDesign:
+    """An exportable law with its output scaling and provenance.
+
+    Parameters
+    ----------
+    law : SampledLaw
+        The law (an encoder is needed, and an ADC for the servo).
+    provenance : Provenance
+        Its comment block.
+    prefix : str
+        The C identifiers' prefix (``leap`` gives ``leap_step``, ``LEAP_SAMPLE_RATE_HZ``).
+    pwm_top : int
+        The PWM counts of a full-scale duty: ``duty = round(V / Vmax * pwm_top)``.
+    """
+
+    law: SampledLaw
+    provenance: Provenance
+    prefix: str = "leap"
+    pwm_top: int = DEFAULT_PWM_TOP
+
+    def __post_init__(self) -> None:
+        if not _IDENTIFIER.fullmatch(self.prefix):
+            raise ValueError(f"prefix: {self.prefix!r} is not a C identifier")
+        if not 1 <= self.pwm_top <= 2**30:
+            raise ValueError(f"pwm_top must be in [1, 2**30], got {self.pwm_top}")
+        sensors = self.law.sensors
+        if sensors.stroke_resolution_m == 0.0:
+            raise ValueError("sensors: the board reads an encoder (stroke_counts_per_m is None)")
+        if self.law.servo is not None and sensors.adc is None:
+            raise ValueError("sensors: the servo reads the current through an ADC (adc is None)")
+
+    @property
+    def volts_max(self) -> float:
+        """The saturation [V]."""
+        return self.law.model.coil.max_voltage_V
+
+    def duty(self, volts: float) -> int:
+        """The PWM duty of ``volts`` [V], rounded half away from zero, within +-pwm_top."""
+        scaled = abs(volts) * (self.pwm_top / self.volts_max) + 0.5
+        duty = min(int(scaled), self.pwm_top)
+        return duty if volts >= 0 else -duty
+
+    def constants(self) -> dict[str, tuple[str, float | int, str]]:
+        """The baked-in constants by C name (without the prefix): ``(C type, value, what it
+        is, with units)``. Integer ones are exact; the floats are the float64 values the
+        float32 source rounds."""
+        law, sensors = self.law, self.law.sensors
+        bits = sensors.encoder_bits
+        step = sensors.stroke_resolution_m
+        values: dict[str, tuple[str, float | int, str]] = {
+            "ENCODER_MASK": ("uint32_t", 2**bits - 1, f"the {bits}-bit counter's mask"),
+            "ENCODER_SIGN": ("uint32_t", 2 ** (bits - 1), "its sign bit"),
+            "ENCODER_ZERO": ("uint32_t", sensors.encoder_zero_counts,
+                             "the counter's reading at zero stroke [counts]"),
+            "THRESHOLD_COUNTS": ("int32_t", law.threshold_counts,
+                                 "eq (6): off above this stroke [counts]"),
+            "RATE_PER_COUNT": ("float", step / law.period_s,
+                               "one count a sample, as a stroke rate [m/s]"),
+            "VOLTS_MAX": ("float", self.volts_max, "the saturation [V]"),
+            "DUTY_PER_VOLT": ("float", self.pwm_top / self.volts_max,
+                              "the output scaling [PWM counts/V]"),
+            "PWM_TOP": ("int32_t", self.pwm_top, "a full-scale duty [PWM counts]"),
+        }
+        servo = law.servo
+        if servo is None:
+            return values
+        adc = sensors.adc
+        assert adc is not None
+        stiction = STICTION_N if servo.stiction_feedforward else (0.0, 0.0)
+        a = servo.model_pole
+        values.update({
+            "ADC_MAX_CODE": ("uint16_t", adc.max_code, "the ADC's top rail [code]"),
+            "AMPS_PER_CODE": ("float", adc.amperes_per_code, "the ADC's scaling [A/code]"),
+            "ZERO_AMPS": ("float", adc.zero_current_A,
+                          "subtracted: I = code * AMPS_PER_CODE - ZERO_AMPS [A]"),
+            "FORCE_MAX": ("float", servo.force_constant_N_A * self.volts_max
+                          / servo.resistance_ohm, "the bang-bang force Kf Vmax / R [N]"),
+            "STICTION_COMPRESS": ("float", stiction[0], "stiction fed forward, q2' < 0 [N]"),
+            "STICTION_EXTEND": ("float", stiction[1], "stiction fed forward, q2' > 0 [N]"),
+            "INV_FORCE_CONSTANT": ("float", 1.0 / servo.force_constant_N_A, "1 / Kf [A/N]"),
+            "FORCE_CONSTANT": ("float", servo.force_constant_N_A,
+                               "Kf, also the back-EMF's Kb [V s/m]"),
+            "RESISTANCE": ("float", servo.resistance_ohm, "the design coil's R [ohm]"),
+            "GAIN_ERROR": ("float", float(servo.gains[0]),
+                           "LQR gain on the current error [V/A]"),
+            "GAIN_INTEGRAL": ("float", float(servo.gains[1]),
+                              "LQR gain on its running sum [V/A]"),
+            "MODEL_POLE": ("float", a, "the reference model's pole exp(-R T / L)"),
+            "MODEL_GAIN": ("float", (1 - a) / servo.resistance_ohm,
+                           "the reference model's input gain (1 - pole) / R [A/V]"),
+        })
+        return values
+
+    def state_fields(self) -> tuple[tuple[str, str, str], ...]:
+        """The state struct's fields: ``(C type, name, what it is)``, 4 bytes each."""
+        fields = (("uint32_t", "samples", "steps since init (saturates)"),
+                  ("uint32_t", "saturated", "steps whose voltage saturated since init"),
+                  ("uint32_t", "primed", "1 once a sample has been read since reset"),
+                  ("uint32_t", "previous_counts", "the previous sample's counter"))
+        if self.law.servo is None:
+            return fields
+        return fields + (("float", "integral", "the summed current error [A]"),
+                         ("float", "model_current", "the reference model's current [A]"))
+
+    def to_dict(self) -> dict[str, Any]:
+        """The manifest's record: provenance, scalings and constants."""
+        p = self.provenance
+        return {"controller": p.controller, "prefix": self.prefix, "pwm_top": self.pwm_top,
+                "sample_rate_hz": self.law.sample_rate_hz, "model_file": p.model_file,
+                "model_sha256": p.model_sha256, "leap_opt_version": p.version, "date": p.date,
+                "design_inputs": p.design_inputs,
+                "constants": {name: value for name, (_, value, _) in self.constants().items()}}
+
+
+__all__ = ["DEFAULT_PWM_TOP", "ExportDesign", "Provenance", "VARIANTS", "file_sha256"]

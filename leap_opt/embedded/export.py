@@ -1,0 +1,208 @@
+"""An export as a result: the C library of a designed sampled loop, its cost counted from the
+code, and its check in the loop: the library compiled on the host and run in the simulator's
+sampled loop in place of the Python law, the Python law shadowing it on the very same integer
+readings at every sample (:class:`ShadowLaw`), so that the command sequences compare sample by
+sample and the hop heights of the two loops compare."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from .. import __version__
+from ..control.servo import BoardLoop, LawState, SampledLaw, SampledLoop
+from ..errors import InputError
+from ..io import recorded_path
+from .c_float import header, source
+from .count import memory, operations
+from .design import VARIANTS, ExportDesign, Provenance, file_sha256
+from .sil import CLaw, compiler
+
+if TYPE_CHECKING:
+    from ..analysis.simulation import SimulationResult
+    from ..engines.integration import Integration
+    from ..io import RunFolder
+
+
+@dataclass
+class ShadowLaw:
+    """The C law in the loop, the Python law run beside it on the same readings: ``trace``
+    holds, by sample, ``(encoder counts, ADC code, C volts, C duty, Python volts)``."""
+
+    c_law: CLaw
+    python_law: SampledLaw
+    trace: dict[int, tuple[int, int, float, int, float]] = field(default_factory=dict)
+
+    def reset(self) -> tuple[int, bytes, LawState]:
+        """Both laws' power-up states, at sample 0."""
+        return (0, self.c_law.reset(), self.python_law.reset())
+
+    def step(self, state: tuple[int, bytes, LawState], encoder_counts: int,
+             adc_code: int) -> tuple[float, tuple[int, bytes, LawState]]:
+        """Both laws on the readings; the C law's voltage [V]."""
+        sample, c_state, python_state = state
+        volts, duty, c_state = self.c_law.command(c_state, encoder_counts, adc_code)
+        python_volts, python_state = self.python_law.step(python_state, encoder_counts, adc_code)
+        self.trace[sample] = (encoder_counts, adc_code, volts, duty, python_volts)
+        return volts, (sample + 1, c_state, python_state)
+
+
+@dataclass(frozen=True)
+class Export:
+    """An exported controller: its design, its files' text, its cost and its check.
+
+    Attributes
+    ----------
+    design : ExportDesign
+        The law, its output scaling and provenance.
+    variant : str
+        The numeric variant (``float32``).
+    header, source : str
+        ``<prefix>_controller.h`` and ``.c``.
+    check : SimulationResult
+        The check run with the C law in the loop.
+    reference : SimulationResult
+        The same run with the Python law.
+    trace : dict
+        :attr:`ShadowLaw.trace` of the check run.
+    """
+
+    design: ExportDesign
+    variant: str
+    header: str
+    source: str
+    check: SimulationResult
+    reference: SimulationResult
+    trace: dict[int, tuple[int, int, float, int, float]]
+
+    @property
+    def operations(self) -> dict[str, int]:
+        """Operators per step by kind (:func:`~leap_opt.embedded.count.operations`)."""
+        return operations(self.source, self.design.prefix)
+
+    @property
+    def largest_command_difference_V(self) -> float:
+        """The largest difference of the C and the Python command on the same readings [V]."""
+        return max(abs(row[2] - row[4]) for row in self.trace.values())
+
+    def summary(self) -> dict[str, Any]:
+        """The ``--json`` object (and the manifest's results)."""
+        height, reference = (r.steady_state_height_m for r in (self.check, self.reference))
+        return {"controller": self.design.provenance.controller, "variant": self.variant,
+                "prefix": self.design.prefix, "sample_rate_hz": self.design.law.sample_rate_hz,
+                "operations_per_step": self.operations, **memory(self.design),
+                "check_duration_s": self.check.duration_s, "check_samples": len(self.trace),
+                "largest_command_difference_V": self.largest_command_difference_V,
+                "steady_height_c_m": height, "steady_height_python_m": reference,
+                "steady_height_difference": height / reference - 1}
+
+    def report(self) -> str:
+        """The human summary."""
+        s = self.summary()
+        ops = ", ".join(f"{n} {kind}" for kind, n in s["operations_per_step"].items() if n)
+        return "\n".join([
+            f"export {s['controller']} ({s['variant']}) at {s['sample_rate_hz']:g} Hz as "
+            f"{s['prefix']}_controller.h/.c",
+            f"  per step (counted in the code, every branch): {ops}",
+            f"  state {s['state_bytes']} bytes, constants {s['constant_bytes']} bytes",
+            f"  checked in the loop for {s['check_duration_s']:g} s ({s['check_samples']} "
+            f"samples): C and Python commands within "
+            f"{s['largest_command_difference_V']:.2g} V on the same readings; steady height "
+            f"{1e3 * s['steady_height_c_m']:.3f} mm (C) against "
+            f"{1e3 * s['steady_height_python_m']:.3f} mm (Python), "
+            f"{100 * s['steady_height_difference']:+.3f} %"])
+
+    def write(self, run: RunFolder) -> None:
+        """The library, its constants, the check's samples and its figure."""
+        from ..viz.plots.export import plot_export
+        prefix = self.design.prefix
+        run.write_text(f"{prefix}_controller.h", self.header)
+        run.write_text(f"{prefix}_controller.c", self.source)
+        constants = self.design.constants()
+        run.write_csv("constants.csv", {
+            "name": list(constants), "c_type": [c[0] for c in constants.values()],
+            "value": [c[1] for c in constants.values()],
+            "description_with_unit": [c[2] for c in constants.values()]})
+        samples = sorted(self.trace)
+        period = 1.0 / self.design.law.sample_rate_hz
+        rows = [self.trace[k] for k in samples]
+        run.write_csv("check.csv", {
+            "sample": samples, "time_s": [k * period for k in samples],
+            "encoder_counts": [r[0] for r in rows], "adc_code": [r[1] for r in rows],
+            "command_c_V": [r[2] for r in rows], "duty_c_counts": [r[3] for r in rows],
+            "command_python_V": [r[4] for r in rows]})
+        plot_export(self, run.file("export.png"))
+
+
+def export_controller(loop: SampledLoop, controller: str, *, sample_rate_hz: float,
+                      variant: str = "float32", prefix: str = "leap", pwm_top: int = 1000,
+                      design_inputs: dict[str, Any] | None = None,
+                      integration: Integration | None = None, check_duration_s: float = 2.0,
+                      date: str | None = None) -> Export:
+    """Export the law of ``loop`` as C and check it in the loop.
+
+    Parameters
+    ----------
+    loop : SampledLoop
+        The designed loop (the registry's ``sampled-bang-bang`` or ``servo-bang-bang``); its
+        sensors need an encoder, and an ADC for the servo.
+    controller : str
+        Its name in the registry (for the provenance).
+    sample_rate_hz : float
+        The rate the board will run it at [Hz]: it must be the design's.
+    variant : str
+        One of :data:`~leap_opt.embedded.design.VARIANTS`.
+    prefix, pwm_top
+        See :class:`~leap_opt.embedded.design.ExportDesign`.
+    design_inputs : dict, optional
+        What the design read, for the provenance.
+    integration : Integration, optional
+        How the check runs integrate (the simulations' defaults).
+    check_duration_s : float
+        The check runs' length [s].
+    date : str, optional
+        The provenance's date (ISO 8601; now, by default).
+
+    Raises
+    ------
+    InputError
+        An unknown variant, a sample rate that is not the design's, a bad prefix or scaling,
+        sensors the board cannot have; ``RuntimeError`` without a C compiler or if it fails.
+    """
+    if variant not in VARIANTS:
+        raise InputError("--variant", "", f"unknown variant {variant!r} (choose from "
+                         f"{', '.join(VARIANTS)}; fixed-point is not done yet)")
+    if sample_rate_hz != loop.sample_rate_hz:
+        raise InputError("--sample-rate", "", f"{sample_rate_hz:g} Hz is not the rate the design "
+                         f"was made for ({loop.sample_rate_hz:g} Hz; design at that rate)")
+    model = loop.model
+    source_path = model.source if str(model.source) else None
+    provenance = Provenance(
+        recorded_path(model.source) or "built in (no file)", file_sha256(source_path),
+        controller, __version__,
+        date or _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        dict(design_inputs or {}))
+    try:
+        design = ExportDesign(loop.law, provenance, prefix, pwm_top)
+    except ValueError as exc:
+        field_name, _, message = str(exc).partition(": ")
+        raise InputError("export", field_name, message) from None
+    if compiler() is None:
+        raise RuntimeError("no C compiler to check the export with (set CC or install cc)")
+    from ..analysis.simulation import simulate
+    with tempfile.TemporaryDirectory(prefix="leap-export-") as folder:
+        shadow = ShadowLaw(CLaw(design, Path(folder)), loop.law)
+        board = BoardLoop(model, loop.sample_rate_hz, loop.sensors, loop.servo, loop.phase_s,
+                          board_law=shadow)
+        check = simulate(model, board, duration=check_duration_s, integration=integration)
+    reference = simulate(model, BoardLoop(model, loop.sample_rate_hz, loop.sensors, loop.servo,
+                                          loop.phase_s), duration=check_duration_s,
+                         integration=integration)
+    return Export(design, variant, header(design), source(design), check, reference,
+                  shadow.trace)
+
+
+__all__ = ["Export", "ShadowLaw", "export_controller"]
