@@ -6,6 +6,8 @@ undefined-behaviour sanitizer, and ``leap-opt export``."""
 from __future__ import annotations
 
 import math
+import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,6 +15,13 @@ import pytest
 from leap_opt import Integration, load_model, simulate
 from leap_opt.control.servo import (BoardLoop, CurrentAdc, SampledLaw, SampledLoop, Sensors,
                                     design_current_servo, signed_counts)
+from leap_opt.embedded.design import ExportDesign, Provenance
+from leap_opt.embedded.export import export_controller
+from leap_opt.embedded.sil import C_FLAGS, CLaw, compile_c, compiler, write_library
+
+needs_cc = pytest.mark.skipif(compiler() is None, reason="no C compiler (cc) on this machine")
+#: float32's unit roundoff
+ROUNDOFF = 2.0**-24
 
 #: The board's sensors in these tests: the paper's encoder on a 16-bit counter that powered up
 #: 536 counts below its wrap (the stroke's 1200 counts cross it), the ADC, the current noise.
@@ -115,3 +124,156 @@ def test_the_board_loop_hops_as_the_sampled_loop(model, servo, with_servo):
     assert board.steady_state_height_m == pytest.approx(height, rel=1e-4)
     np.testing.assert_array_equal(plain.apex_heights_m, board.apex_heights_m)
     assert math.isfinite(height) and height > 0.02
+
+
+def _design(model, servo, sensors=BOARD, prefix="leap"):
+    law = SampledLaw(model, 1000.0, sensors, servo)
+    return ExportDesign(law, Provenance("test", "", "test", "0", "2026-01-01", {}), prefix)
+
+
+@needs_cc
+@pytest.mark.parametrize("with_servo", [False, pytest.param(True, marks=pytest.mark.slow)],
+                         ids=["sampled", "servo"])
+def test_float32_c_law_commands_as_the_python_law_and_hops_as_high(model, servo, with_servo):
+    """5 s with the C law in the simulator's loop and the Python law beside it on the very same
+    integers: every command within what float32 rounding explains, and the steady height
+    within 0.1 % of the Python law's own loop.
+
+    The bound: a few roundings of the largest voltage at each step, plus the integral's
+    rounding carried forward (the C sum rounds at every sample, relative to its size and to
+    the current error's and the reference model's, times its gain); computed from the Python
+    law's own states on the trace. One different decision (a saturation, a direction) would
+    be a volt or more; the measured differences are 7.6e-7 V (22.2 V in float32) and 3.3e-4 V
+    after 5 s (the integral's drift; the bound there 2e-3 V)."""
+    loop = SampledLoop(model, 1000.0, BOARD, servo if with_servo else None)
+    export = export_controller(loop, "test", sample_rate_hz=1000.0, integration=CASADI,
+                               check_duration_s=5.0)
+    law, trace = export.design.law, export.trace
+    assert sorted(trace) == list(range(5001))
+    state, carried, vmax = law.reset(), 0.0, model.coil.max_voltage_V
+    for sample in sorted(trace):
+        counts, code, c_volts, duty, python_volts = trace[sample]
+        integral, model_current = state[1]
+        error = law.sensors.adc.current(code) - model_current
+        volts, state = law.step(state, counts, code)
+        assert volts == python_volts  # the shadow is the Python law
+        if with_servo:
+            carried += ROUNDOFF * (abs(integral) + 4 * abs(error) + 4 * abs(model_current))
+        bound = 64 * ROUNDOFF * vmax + servo.gains[1] * carried
+        assert abs(c_volts - python_volts) <= bound, sample
+        assert duty == export.design.duty(c_volts)
+    assert export.check.steady_state_height_m == pytest.approx(
+        export.reference.steady_state_height_m, rel=1e-3)
+
+
+def _driver(design) -> str:
+    """A C program that drives ``step`` over every input's range (the counter around and
+    across its wrap, in steps and in jumps; every ADC code of the uint16 input) and fails if a
+    command leaves its limits or disagrees in sign with its duty."""
+    p, up = design.prefix, design.prefix.upper()
+    return f"""
+#include <stdio.h>
+#include "{p}_controller.h"
+static int check({p}_command c)
+{{
+    if (!(c.volts <= {up}_VOLTS_MAX_V && c.volts >= -{up}_VOLTS_MAX_V)) return 1;
+    if (c.duty > {up}_PWM_TOP || c.duty < -{up}_PWM_TOP) return 1;
+    if ((c.volts > 0.0f && c.duty < 0) || (c.volts < 0.0f && c.duty > 0)) return 1;
+    return 0;
+}}
+int main(void)
+{{
+    {p}_state s;
+    uint32_t counts = 0u, stride;
+    unsigned long bad = 0, steps = 0;
+    uint32_t code;
+    {p}_init(&s);
+    for (stride = 1u; stride != 0u && stride < 0x80000000u; stride *= 3u) {{
+        for (code = 0u; code <= 0xFFFFu; code += 257u) {{
+            counts += stride;
+            bad += check({p}_step(&s, counts, (uint16_t)code));
+            bad += check({p}_step(&s, counts - 2u * stride, (uint16_t)(0xFFFFu - code)));
+            steps += 2;
+        }}
+    }}
+    for (counts = 0xFFFFFFFFu - 5000u; counts != 5000u; counts++) {{
+        bad += check({p}_step(&s, counts, (uint16_t)(counts & 0xFFFFu)));
+        steps++;
+    }}
+    printf("%lu %lu %lu\\n", steps, bad, (unsigned long)s.saturated);
+    return bad != 0;
+}}
+"""
+
+
+@needs_cc
+@pytest.mark.parametrize("bits", [16, 32])
+def test_every_input_across_its_range_under_the_undefined_behaviour_sanitizer(
+        model, servo, tmp_path, bits):
+    """Both laws, compiled with the project's flags and -fsanitize=undefined (a fault stops
+    the program), driven across the counter's wrap (16- and 32-bit counters) and every ADC
+    code: no undefined behaviour, every command within +-Vmax and +-PWM_TOP."""
+    sensors = Sensors(adc=CurrentAdc(), encoder_bits=bits, encoder_zero_counts=2**bits - 100)
+    for law_servo, prefix in ((None, "bb"), (servo, "sv")):
+        design = _design(model, law_servo, sensors, prefix)
+        _, c = write_library(design, tmp_path)
+        driver = tmp_path / f"{prefix}_driver.c"
+        driver.write_text(_driver(design))
+        try:
+            program = compile_c([c, driver], tmp_path / f"{prefix}_driver", shared=False,
+                                sanitize=True)
+        except RuntimeError as exc:
+            if "sanitize" in str(exc):
+                pytest.skip(f"the compiler has no undefined-behaviour sanitizer: {exc}")
+            raise
+        done = subprocess.run([str(program)], capture_output=True, text=True, timeout=60)
+        assert done.returncode == 0 and "runtime error" not in done.stderr, done.stderr
+        steps, bad, _ = map(int, done.stdout.split())
+        assert steps > 10000 and bad == 0
+
+
+@needs_cc
+def test_at_the_counter_wrap_and_the_adc_rails_the_output_saturates_never_wraps(
+        model, servo, tmp_path):
+    """Through ctypes, against the Python law on the same integers: a stroke moving down
+    through the 16-bit counter's wrap reads as moving down (compression: a negative command);
+    the ADC stuck at either rail (and a code beyond the 12 bits) drives the servo's output to
+    the opposite limit and holds it there, the duty at its full scale, never wrapping to the
+    other sign; the saturated samples are counted."""
+    c_law = CLaw(_design(model, servo), tmp_path)
+    law = _design(model, servo).law
+    vmax, adc = model.coil.max_voltage_V, CurrentAdc()
+    zero = BOARD.encoder_zero_counts
+
+    def run(readings):
+        c_state, state = c_law.reset(), law.reset()
+        for counts, code in readings:
+            volts, duty, c_state = c_law.command(c_state, counts % 2**16, code)
+            python_volts, state = law.step(state, counts % 2**16, code)
+            assert abs(volts - python_volts) <= 1e-4 * vmax
+            assert abs(volts) <= vmax * (1 + ROUNDOFF) and abs(duty) <= 1000
+            assert duty == 0 or (duty > 0) == (volts > 0)
+        return volts, duty, c_law.counters(c_state)
+
+    coil_current = adc.code(-vmax / servo.resistance_ohm)
+    descent = [(zero + stroke, coil_current) for stroke in range(600, 500, -3)]
+    assert any((zero + stroke) % 2**16 > 60000 for stroke in range(600, 500, -3))  # wrapped
+    assert run(descent)[0] < 0
+    for code, limit in ((0, vmax), (adc.max_code, -vmax), (0xFFFF, -vmax)):
+        volts, duty, counters = run([(zero + 400, adc.code(0.0))] + [(zero + 400, code)] * 50)
+        assert volts == pytest.approx(limit, rel=1e-6) and duty == math.copysign(1000, limit)
+        assert counters == {"samples": 51, "saturated": pytest.approx(48, abs=3)}
+
+
+@needs_cc
+def test_the_header_alone_compiles_as_strict_c99(model, servo, tmp_path):
+    """The header is self-contained: a file that includes only it compiles with the flags
+    (-std=c99 -Wall -Wextra -Werror -pedantic)."""
+    assert {"-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"} <= set(C_FLAGS)
+    write_library(_design(model, servo), tmp_path)
+    user = tmp_path / "user.c"
+    user.write_text('#include "leap_controller.h"\nint use(void);\nint use(void) '
+                    '{ leap_state s; leap_init(&s); return (int)leap_step(&s, 0u, 0u).duty; }\n')
+    done = subprocess.run([compiler(), *C_FLAGS, "-c", str(user), "-o",
+                           str(tmp_path / "user.o")], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
