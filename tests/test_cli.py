@@ -303,6 +303,8 @@ SMALL_RUNS = {
                                                 "max": 9, "start": 2}],
                    "data": [{"kind": "force_sensor", "file": "f.csv", "sd": {"force_N": 0.05},
                              "sensor_gain_A_V": 5.4}]}, []),
+    "export": ({"name": "e", "controllers": ["sampled-bang-bang"]},
+               ["--controller", "sampled-bang-bang", "--check-duration", "0.5"]),
 }
 
 

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from leap_opt import Integration, load_model, simulate
+from leap_opt.errors import SolverError
 from leap_opt.control.servo import (BoardLoop, CurrentAdc, SampledLaw, SampledLoop, Sensors,
                                     design_current_servo, signed_counts)
 from leap_opt.embedded.design import ExportDesign, Provenance
@@ -222,7 +223,7 @@ def test_every_input_across_its_range_under_the_undefined_behaviour_sanitizer(
         try:
             program = compile_c([c, driver], tmp_path / f"{prefix}_driver", shared=False,
                                 sanitize=True)
-        except RuntimeError as exc:
+        except SolverError as exc:
             if "sanitize" in str(exc):
                 pytest.skip(f"the compiler has no undefined-behaviour sanitizer: {exc}")
             raise
@@ -277,3 +278,85 @@ def test_the_header_alone_compiles_as_strict_c99(model, servo, tmp_path):
     done = subprocess.run([compiler(), *C_FLAGS, "-c", str(user), "-o",
                            str(tmp_path / "user.o")], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
+
+
+def test_operations_are_counted_from_the_code_with_helpers_per_call():
+    """On a hand-counted function: the step's own operators and its helper's twice (two
+    calls); comments do not count; the pointer's star and arrow are no operators."""
+    from leap_opt.embedded.count import operations
+    code = """
+    static float helper(float v) { return v * 2.0f + 1.0f; }  /* a * b + c */
+    float p_step(p_state *state, uint32_t c, uint16_t a)
+    {
+        float x = (float)c * K - state->x;  /* not: 3 * 4 / 5 */
+        if (x < 0.0f) { x = -x; }
+        return helper(x) / helper(x + 1.0f);
+    }
+    """
+    counted = operations(code, "p", helpers=("helper",))
+    assert counted == {"multiplies": 1 + 2, "divides": 1, "adds": 1 + 1 + 1 + 2,
+                       "compares": 1, "bitwise": 0, "conversions": 1, "table_reads": 0}
+
+
+def _export(*args):
+    from leap_opt import cli
+    return cli.main(["export", "--engine", "casadi", "--check-duration", "1", *args])
+
+
+@needs_cc
+def test_export_command_writes_the_library_its_check_and_a_manifest(capsys, tmp_path):
+    """``leap-opt export --json``: the .h/.c, the constants, the check's samples, the figure
+    and the manifest in a new folder; the counts it prints are the code's (recounted from the
+    file written), the state's bytes the compiler's own sizeof; the provenance names the
+    model file by its hash; an existing folder is refused."""
+    import hashlib
+    import json
+
+    from leap_opt.embedded.count import operations
+    out = tmp_path / "run"
+    assert _export("--controller", "sampled-bang-bang", "--prefix", "hop", "--json",
+                   "--out", str(out)) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        ["hop_controller.h", "hop_controller.c", "constants.csv", "check.csv", "export.png",
+         "manifest.json"])
+    source = (out / "hop_controller.c").read_text()
+    assert summary["operations_per_step"] == operations(source, "hop")
+    assert summary["operations_per_step"]["divides"] == 0
+    assert summary["check_samples"] == 1001
+    assert abs(summary["steady_height_difference"]) < 1e-3
+    model_file = Path(load_model().source)
+    assert hashlib.sha256(model_file.read_bytes()).hexdigest() in source
+    assert "#define HOP_SAMPLE_RATE_HZ 1000.0f" in (out / "hop_controller.h").read_text()
+    sizes = tmp_path / "sizes.c"
+    sizes.write_text('#include <stdio.h>\n#include "hop_controller.h"\nint main(void)\n'
+                     '{ printf("%u", (unsigned)sizeof(hop_state)); return 0; }\n')
+    program = compile_c([sizes], tmp_path / "sizes", shared=False, include=out)
+    program_out = subprocess.run([str(program)], capture_output=True, text=True)
+    assert int(program_out.stdout) == summary["state_bytes"] == 16
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["results"]["controller"] == "sampled-bang-bang"
+    assert manifest["inputs"]["prefix"] == "hop"
+    assert _export("--controller", "sampled-bang-bang", "--out", str(out)) == 2
+    assert "refusing to overwrite" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("args, line", [
+    (["--controller", "apex-regulator"], "--controller: apex-regulator is not exportable: it "
+     "reads the exact state"),
+    (["--controller", "optimal-tracking"], "--controller: optimal-tracking is not exportable"),
+    (["--controller", "bang-bang"], "--controller: bang-bang is not exportable: a "
+     "continuous-time law"),
+    (["--controller", "pid"], "--controller: unknown controller 'pid'"),
+    (["--sample-rate", "500"], "--sample-rate: 500 Hz is not the rate the design was made for "
+     "(1000 Hz"),
+    (["--variant", "fixed"], "--variant: unknown variant 'fixed' (choose from float32"),
+    (["--prefix", "2fast"], "export: prefix: '2fast' is not a C identifier"),
+])
+def test_export_refuses_bad_input_in_one_line(capsys, tmp_path, args, line):
+    from conftest import error_lines
+    out = tmp_path / "run"
+    assert _export(*args, "--out", str(out)) == 2
+    lines = error_lines(capsys.readouterr().err)
+    assert len(lines) == 1 and lines[0].startswith(line), lines
+    assert not out.exists()

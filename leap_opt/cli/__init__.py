@@ -1,5 +1,5 @@
 """The ``leap-opt`` command line: ``simulate``, ``sweep``, ``codesign``, ``optimize``,
-``compare-controllers`` and ``calibrate``.
+``compare-controllers``, ``calibrate`` and ``export``.
 
 Every command prints a short human summary (or one JSON object with ``--json``) and writes a run
 folder under ``results/`` (CSV, ``manifest.json``, a plot). Bad input prints one line naming the

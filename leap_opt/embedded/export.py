@@ -19,7 +19,7 @@ from ..io import recorded_path
 from .c_float import header, source
 from .count import memory, operations
 from .design import VARIANTS, ExportDesign, Provenance, file_sha256
-from .sil import CLaw, compiler
+from .sil import CLaw
 
 if TYPE_CHECKING:
     from ..analysis.simulation import SimulationResult
@@ -170,14 +170,16 @@ def export_controller(loop: SampledLoop, controller: str, *, sample_rate_hz: flo
     ------
     InputError
         An unknown variant, a sample rate that is not the design's, a bad prefix or scaling,
-        sensors the board cannot have; ``RuntimeError`` without a C compiler or if it fails.
+        sensors the board cannot have; :class:`~leap_opt.errors.SolverError` without a C
+        compiler or if it fails.
     """
     if variant not in VARIANTS:
         raise InputError("--variant", "", f"unknown variant {variant!r} (choose from "
                          f"{', '.join(VARIANTS)}; fixed-point is not done yet)")
     if sample_rate_hz != loop.sample_rate_hz:
-        raise InputError("--sample-rate", "", f"{sample_rate_hz:g} Hz is not the rate the design "
-                         f"was made for ({loop.sample_rate_hz:g} Hz; design at that rate)")
+        raise InputError("--sample-rate", "", f"{sample_rate_hz:g} Hz is not the rate the "
+                         f"design was made for ({loop.sample_rate_hz:g} Hz; on the command line "
+                         "the problem's sample_rate_hz: design at the board's rate there)")
     model = loop.model
     source_path = model.source if str(model.source) else None
     provenance = Provenance(
@@ -190,8 +192,6 @@ def export_controller(loop: SampledLoop, controller: str, *, sample_rate_hz: flo
     except ValueError as exc:
         field_name, _, message = str(exc).partition(": ")
         raise InputError("export", field_name, message) from None
-    if compiler() is None:
-        raise RuntimeError("no C compiler to check the export with (set CC or install cc)")
     from ..analysis.simulation import simulate
     with tempfile.TemporaryDirectory(prefix="leap-export-") as folder:
         shadow = ShadowLaw(CLaw(design, Path(folder)), loop.law)

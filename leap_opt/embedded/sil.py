@@ -12,6 +12,7 @@ import shutil
 import subprocess
 from pathlib import Path
 
+from ..errors import SolverError
 from .design import ExportDesign
 
 #: The flags the library must compile with, warnings as errors.
@@ -37,18 +38,20 @@ def write_library(design: ExportDesign, folder: Path) -> tuple[Path, Path]:
 
 
 def compile_c(sources: list[Path], output: Path, *, shared: bool = True,
-              sanitize: bool = False) -> Path:
+              sanitize: bool = False, include: Path | None = None) -> Path:
     """Compile ``sources`` with :data:`C_FLAGS` into a shared library (or, ``shared`` False,
-    a program) at ``output``; ``RuntimeError`` with the compiler's messages if it fails."""
+    a program) at ``output``, headers looked for in ``include`` too; :class:`~leap_opt.errors.SolverError` with the compiler's
+    messages if it fails or there is none."""
     cc = compiler()
     if cc is None:
-        raise RuntimeError("no C compiler (set CC or install cc)")
+        raise SolverError("no C compiler to build the export with (set CC or install cc)")
     flags = [*C_FLAGS, *(SANITIZE_FLAGS if sanitize else ()),
-             *(("-shared", "-fPIC") if shared else ())]
+             *(("-shared", "-fPIC") if shared else ()),
+             *(("-I", str(include)) if include is not None else ())]
     done = subprocess.run([cc, *flags, *map(str, sources), "-o", str(output)],
                           capture_output=True, text=True)
     if done.returncode != 0:
-        raise RuntimeError(f"{cc} failed: {done.stderr.strip()}")
+        raise SolverError(f"{cc} failed: {' '.join(done.stderr.split())}")
     return output
 
 

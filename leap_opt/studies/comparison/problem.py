@@ -12,7 +12,7 @@ from ...io import shipped_file
 from ...hoppers.leap.model import Model, field_value, with_fields
 from ...control.registry import CONTROLLER_NAMES
 from ...schema import Config, ProblemFile, check, read_config
-from ...control.servo import STROKE_COUNTS_PER_M, Sensors
+from ...control.sensors import STROKE_COUNTS_PER_M, CurrentAdc, Sensors
 
 #: The shipped default problem.
 DEFAULT_PROBLEM = shipped_file("problems", "compare_controllers.yaml")
@@ -22,21 +22,44 @@ MISMATCH_FIELDS = {"m1": "torso_mass_kg", "b": "spring.damping_N_s_m",
 
 
 @dataclass(frozen=True)
+class AdcSettings(Config):
+    """The current sensor into its ADC, as the board reads it
+    (:class:`~leap_opt.control.sensors.CurrentAdc`; by default an ACS712-05B into a 12-bit
+    ADS1015 read over 0 to 4.096 V)."""
+
+    sensitivity_V_A: float = field(default=0.185, metadata=check(gt=0))
+    zero_current_V: float = field(default=2.5, metadata=check(ge=0))
+    full_scale_V: float = field(default=4.096, metadata=check(gt=0))
+    bits: int = field(default=12, metadata=check(ge=2, le=16))
+
+
+@dataclass(frozen=True)
 class SensorSettings(Config):
     """The sampled loops' sensors: the stroke encoder with the paper's 4724 counts/m
     (``encoder`` false: exact stroke and rate), quadrature, and the current sensor's Gaussian
-    noise (standard deviation) and bias [A], seeded."""
+    noise (standard deviation) and bias [A], seeded; ``adc`` the current sensor's ADC (null:
+    the current is read in amperes); the board's encoder counter's bits and its reading at zero
+    stroke (for ``leap-opt export``)."""
 
     encoder: bool = True
     quadrature: bool = True
     current_noise_A: float = field(default=0.0, metadata=check(ge=0))
     current_bias_A: float = 0.0
     seed: int = 0
+    adc: AdcSettings | None = None
+    encoder_bits: int = field(default=32, metadata=check(ge=8, le=32))
+    encoder_zero_counts: int = field(default=0, metadata=check(ge=0))
 
     def sensors(self) -> Sensors:
-        """The :class:`~leap_opt.control.servo.Sensors` these settings describe."""
+        """The :class:`~leap_opt.control.sensors.Sensors` these settings describe
+        (``ValueError`` for an ADC whose zero-current voltage is off its scale, or a counter's
+        zero beyond its bits)."""
+        adc = None if self.adc is None else CurrentAdc(
+            self.adc.sensitivity_V_A, self.adc.zero_current_V, self.adc.full_scale_V,
+            self.adc.bits)
         return Sensors(STROKE_COUNTS_PER_M if self.encoder else None, self.quadrature,
-                       self.current_noise_A, self.current_bias_A, self.seed)
+                       self.current_noise_A, self.current_bias_A, self.seed, adc,
+                       self.encoder_bits, self.encoder_zero_counts)
 
 
 @dataclass(frozen=True)
