@@ -40,8 +40,9 @@ def write_library(design: ExportDesign, folder: Path) -> tuple[Path, Path]:
 def compile_c(sources: list[Path], output: Path, *, shared: bool = True,
               sanitize: bool = False, include: Path | None = None) -> Path:
     """Compile ``sources`` with :data:`C_FLAGS` into a shared library (or, ``shared`` False,
-    a program) at ``output``, headers looked for in ``include`` too; :class:`~leap_opt.errors.SolverError` with the compiler's
-    messages if it fails or there is none."""
+    a program) at ``output``, headers looked for in ``include`` too;
+    :class:`~leap_opt.errors.SolverError` with the compiler's messages if it fails or there is
+    none."""
     cc = compiler()
     if cc is None:
         raise SolverError("no C compiler to build the export with (set CC or install cc)")
