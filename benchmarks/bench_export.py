@@ -1,0 +1,84 @@
+"""The host's nanoseconds per step of the exported C laws (``leap-opt export``): a benchmark, not
+a test.
+
+Usage::
+
+    python benchmarks/bench_export.py [--steps N] [--repeats R]
+
+For ``sampled-bang-bang`` and ``servo-bang-bang`` (the default model, the paper's encoder, the
+default ADC) it writes the float32 library, compiles it with the export's flags (-O2) together
+with a C timing loop, and runs ``step`` N times (default 10 million) on readings that sweep the
+stroke through stance and flight and the ADC through its codes, R times (default 5). It prints
+the median nanoseconds per step and the range; what they mean on the board is the operation
+counts' (``leap-opt export`` prints them), not these host numbers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import subprocess
+import tempfile
+from pathlib import Path
+
+from leap_opt import load_model
+from leap_opt.control.servo import CurrentAdc, SampledLaw, Sensors, design_current_servo
+from leap_opt.embedded.count import operations
+from leap_opt.embedded.c_float import source
+from leap_opt.embedded.design import ExportDesign, Provenance
+from leap_opt.embedded.sil import compile_c, write_library
+
+TIMER = r"""
+#define _POSIX_C_SOURCE 199309L
+#include <stdio.h>
+#include <stdlib.h>
+#include <time.h>
+#include "leap_controller.h"
+int main(int argc, char **argv)
+{
+    long steps = atol(argv[1]), k;
+    leap_state s;
+    struct timespec t0, t1;
+    volatile float sink = 0.0f;
+    (void)argc;
+    leap_init(&s);
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    for (k = 0; k < steps; k++) {
+        long phase = k % 400;  /* down and up through 1200 counts, and the ADC across codes */
+        uint32_t counts = (uint32_t)(phase < 200 ? 1200 - 6 * phase : 6 * phase - 1200);
+        sink += leap_step(&s, counts, (uint16_t)(2089 + (k * 7) % 823)).volts;
+    }
+    clock_gettime(CLOCK_MONOTONIC, &t1);
+    printf("%.3f\n", ((t1.tv_sec - t0.tv_sec) * 1e9 + (t1.tv_nsec - t0.tv_nsec)) / steps);
+    return sink == 12345.0f;
+}
+"""
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--steps", type=int, default=10_000_000)
+    parser.add_argument("--repeats", type=int, default=5)
+    args = parser.parse_args()
+    model = load_model()
+    sensors = Sensors(adc=CurrentAdc())
+    for name, servo in (("sampled-bang-bang", None),
+                        ("servo-bang-bang", design_current_servo(model))):
+        design = ExportDesign(SampledLaw(model, 1000.0, sensors, servo),
+                              Provenance("benchmark", "", name, "", "", {}))
+        with tempfile.TemporaryDirectory() as folder:
+            _, c = write_library(design, Path(folder))
+            timer = Path(folder) / "timer.c"
+            timer.write_text(TIMER)
+            program = compile_c([c, timer], Path(folder) / "timer", shared=False)
+            times = [float(subprocess.run([str(program), str(args.steps)], capture_output=True,
+                                          text=True, check=True).stdout)
+                     for _ in range(args.repeats)]
+        ops = operations(source(design), design.prefix)
+        print(f"{name}: {statistics.median(times):.1f} ns a step (median of {args.repeats}; "
+              f"{min(times):.1f} to {max(times):.1f}); counted: "
+              + ", ".join(f"{n} {kind}" for kind, n in ops.items() if n))
+
+
+if __name__ == "__main__":
+    main()
