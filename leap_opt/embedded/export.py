@@ -106,13 +106,13 @@ class Export:
         return "\n".join([
             f"export {s['controller']} ({s['variant']}) at {s['sample_rate_hz']:g} Hz as "
             f"{s['prefix']}_controller.h/.c",
-            f"  per step (counted in the code, every branch): {ops}",
+            f"  per step, counted in the code: {ops}",
             f"  state {s['state_bytes']} bytes, constants {s['constant_bytes']} bytes",
             f"  checked in the loop for {s['check_duration_s']:g} s ({s['check_samples']} "
-            f"samples): C and Python commands within "
-            f"{s['largest_command_difference_V']:.2g} V on the same readings; steady height "
-            f"{1e3 * s['steady_height_c_m']:.3f} mm (C) against "
-            f"{1e3 * s['steady_height_python_m']:.3f} mm (Python), "
+            f"samples): C and Python within {s['largest_command_difference_V']:.2g} V on the "
+            "same readings",
+            f"  steady height {1e3 * s['steady_height_c_m']:.3f} mm (C) against "
+            f"{1e3 * s['steady_height_python_m']:.3f} mm (Python): "
             f"{100 * s['steady_height_difference']:+.3f} %"])
 
     def write(self, run: RunFolder) -> None:
