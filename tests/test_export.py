@@ -16,6 +16,7 @@ from leap_opt import Integration, load_model, simulate
 from leap_opt.errors import SolverError
 from leap_opt.control.servo import (BoardLoop, CurrentAdc, SampledLaw, SampledLoop, Sensors,
                                     design_current_servo, signed_counts)
+from leap_opt.embedded.c_fixed import FixedFormat
 from leap_opt.embedded.design import ExportDesign, Provenance
 from leap_opt.embedded.export import export_controller
 from leap_opt.embedded.sil import C_FLAGS, CLaw, compile_c, compiler, write_library
@@ -127,9 +128,10 @@ def test_the_board_loop_hops_as_the_sampled_loop(model, servo, with_servo):
     assert math.isfinite(height) and height > 0.02
 
 
-def _design(model, servo, sensors=BOARD, prefix="leap"):
+def _design(model, servo, sensors=BOARD, prefix="leap", variant="float32"):
     law = SampledLaw(model, 1000.0, sensors, servo)
-    return ExportDesign(law, Provenance("test", "", "test", "0", "2026-01-01", {}), prefix)
+    return ExportDesign(law, Provenance("test", "", "test", "0", "2026-01-01", {}), prefix,
+                        variant=variant)
 
 
 @needs_cc
@@ -172,12 +174,14 @@ def _driver(design) -> str:
     across its wrap, in steps and in jumps; every ADC code of the uint16 input) and fails if a
     command leaves its limits or disagrees in sign with its duty."""
     p, up = design.prefix, design.prefix.upper()
+    limit = (f"{up}_VOLTS_MAX_V" if design.variant == "float32" else
+             f"(int32_t)({up}_VOLTS_MAX_V * (1L << {up}_VOLTS_FRAC_BITS) + 1)")
     return f"""
 #include <stdio.h>
 #include "{p}_controller.h"
 static int check({p}_command c)
 {{
-    if (!(c.volts <= {up}_VOLTS_MAX_V && c.volts >= -{up}_VOLTS_MAX_V)) return 1;
+    if (!(c.volts <= {limit} && c.volts >= -{limit})) return 1;
     if (c.duty > {up}_PWM_TOP || c.duty < -{up}_PWM_TOP) return 1;
     if ((c.volts > 0.0f && c.duty < 0) || (c.volts < 0.0f && c.duty > 0)) return 1;
     return 0;
@@ -207,17 +211,25 @@ int main(void)
 """
 
 
+def _fixed(design):
+    """Fixed-point formats from a typical run's ranges (27 counts a sample, an integral of
+    1 A, the reference model's 2.2 A: a 5-s run's), as the export takes them from its own."""
+    return FixedFormat.choose(design, 27, 1.0, 2.2)
+
+
 @needs_cc
+@pytest.mark.parametrize("variant", ["float32", "fixed"])
 @pytest.mark.parametrize("bits", [16, 32])
 def test_every_input_across_its_range_under_the_undefined_behaviour_sanitizer(
-        model, servo, tmp_path, bits):
-    """Both laws, compiled with the project's flags and -fsanitize=undefined (a fault stops
-    the program), driven across the counter's wrap (16- and 32-bit counters) and every ADC
-    code: no undefined behaviour, every command within +-Vmax and +-PWM_TOP."""
+        model, servo, tmp_path, bits, variant):
+    """Both laws in both variants, compiled with the project's flags and -fsanitize=undefined
+    (a fault stops the program), driven across the counter's wrap (16- and 32-bit counters)
+    and every ADC code: no undefined behaviour, every command within +-Vmax and +-PWM_TOP."""
     sensors = Sensors(adc=CurrentAdc(), encoder_bits=bits, encoder_zero_counts=2**bits - 100)
     for law_servo, prefix in ((None, "bb"), (servo, "sv")):
-        design = _design(model, law_servo, sensors, prefix)
-        _, c = write_library(design, tmp_path)
+        design = _design(model, law_servo, sensors, prefix, variant)
+        fixed = _fixed(design) if variant == "fixed" else None
+        _, c = write_library(design, tmp_path, fixed)
         driver = tmp_path / f"{prefix}_driver.c"
         driver.write_text(_driver(design))
         try:
@@ -234,15 +246,17 @@ def test_every_input_across_its_range_under_the_undefined_behaviour_sanitizer(
 
 
 @needs_cc
+@pytest.mark.parametrize("variant", ["float32", "fixed"])
 def test_at_the_counter_wrap_and_the_adc_rails_the_output_saturates_never_wraps(
-        model, servo, tmp_path):
+        model, servo, tmp_path, variant):
     """Through ctypes, against the Python law on the same integers: a stroke moving down
     through the 16-bit counter's wrap reads as moving down (compression: a negative command);
     the ADC stuck at either rail (and a code beyond the 12 bits) drives the servo's output to
     the opposite limit and holds it there, the duty at its full scale, never wrapping to the
     other sign; the saturated samples are counted."""
-    c_law = CLaw(_design(model, servo), tmp_path)
-    law = _design(model, servo).law
+    design = _design(model, servo, variant=variant)
+    c_law = CLaw(design, tmp_path, _fixed(design) if variant == "fixed" else None)
+    law = design.law
     vmax, adc = model.coil.max_voltage_V, CurrentAdc()
     zero = BOARD.encoder_zero_counts
 
@@ -350,7 +364,7 @@ def test_export_command_writes_the_library_its_check_and_a_manifest(capsys, tmp_
     (["--controller", "pid"], "--controller: unknown controller 'pid'"),
     (["--sample-rate", "500"], "--sample-rate: 500 Hz is not the rate the design was made for "
      "(1000 Hz"),
-    (["--variant", "fixed"], "--variant: unknown variant 'fixed' (choose from float32"),
+    (["--variant", "q15"], "--variant: unknown variant 'q15' (choose from float32, fixed)"),
     (["--prefix", "2fast"], "export: prefix: '2fast' is not a C identifier"),
 ])
 def test_export_refuses_bad_input_in_one_line(capsys, tmp_path, args, line):
@@ -360,3 +374,57 @@ def test_export_refuses_bad_input_in_one_line(capsys, tmp_path, args, line):
     lines = error_lines(capsys.readouterr().err)
     assert len(lines) == 1 and lines[0].startswith(line), lines
     assert not out.exists()
+
+
+@needs_cc
+@pytest.mark.parametrize("with_servo", [False, pytest.param(True, marks=pytest.mark.slow)],
+                         ids=["sampled", "servo"])
+def test_fixed_point_law_within_its_stated_bound_and_hops_within_half_a_percent(
+        model, servo, with_servo):
+    """5 s with the integer-only law in the loop, the Python law beside it on the same
+    readings: every command within the bound the export states from its Q formats
+    (``c0 + c1 n`` volts at sample n), the steady height within 0.5 % of the Python law's own
+    loop. Measured: 1.2e-8 V (bang-bang; bound 1.5e-8 V), 2.4e-5 V (servo; bound at 5 s 2.4e-3
+    V), heights 0.000 % and -0.18 % off (a sampled loop's spread over sample phases is some
+    0.3 %)."""
+    loop = SampledLoop(model, 1000.0, BOARD, servo if with_servo else None)
+    export = export_controller(loop, "test", sample_rate_hz=1000.0, variant="fixed",
+                               integration=CASADI, check_duration_s=5.0)
+    c0, c1 = export.fixed.command_error_bound_V(export.design)
+    assert c0 < 1e-4 and c1 < 1e-5  # the bound says something
+    assert sorted(export.trace) == list(range(5001))
+    for sample, (_, _, c_volts, duty, python_volts) in export.trace.items():
+        assert abs(c_volts - python_volts) <= c0 + c1 * sample, sample
+        assert abs(duty - export.design.duty(c_volts)) <= 1
+    assert export.check.steady_state_height_m == pytest.approx(
+        export.reference.steady_state_height_m, rel=5e-3)
+
+
+@needs_cc
+@pytest.mark.skipif(__import__("platform").machine() not in ("x86_64", "AMD64"),
+                    reason="-mgeneral-regs-only is the x86-64 compiler's")
+def test_the_fixed_point_source_uses_no_floating_point(model, servo, tmp_path):
+    """The fixed-point source compiles with -mgeneral-regs-only (any float or double in it
+    would be a compile error: no floating-point register may be used), and says no float."""
+    design = _design(model, servo, variant="fixed")
+    _, c = write_library(design, tmp_path, _fixed(design))
+    assert "float" not in c.read_text().split('#include "leap_controller.h"')[1]
+    done = subprocess.run([compiler(), *C_FLAGS, "-mgeneral-regs-only", "-c", str(c), "-o",
+                           str(tmp_path / "fixed.o")], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+
+
+@needs_cc
+def test_export_command_fixed_variant_states_its_formats_and_bound(capsys, tmp_path):
+    """``--variant fixed``: the summary gives the Q formats, the margin, the ranges and the
+    command-error bound, and the check stayed within it."""
+    import json
+    assert _export("--variant", "fixed", "--json", "--out", str(tmp_path / "run")) == 0
+    summary = json.loads(capsys.readouterr().out)
+    fixed = summary["fixed_point"]
+    assert summary["variant"] == "fixed" and fixed["margin"] == 4.0
+    assert 16 <= fixed["volts_frac_bits"] <= 30 and 16 <= fixed["amperes_frac_bits"] <= 30
+    bound = fixed["command_error_bound_V"]
+    assert summary["largest_command_difference_V"] <= bound["per_run"] + bound["per_sample"] * (
+        summary["check_samples"] - 1)
+    assert abs(summary["steady_height_difference"]) < 5e-3

@@ -448,7 +448,9 @@ def _export_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the rate the board will run the law at: it must be the rate "
                         "the design is made for, the problem's sample_rate_hz (default: that)")
     parser.add_argument("--variant", default="float32", metavar="NAME",
-                        help="the numbers of the C code: float32 (fixed-point: not done yet)")
+                        help="the numbers of the C code: float32, or fixed (integer only, Q "
+                        "formats from the ranges the check's Python run observed, times 4; "
+                        "for a core without a floating-point unit) (default: float32)")
     parser.add_argument("--prefix", default="leap", metavar="NAME",
                         help="the C names' prefix: NAME_controller.h/.c, NAME_step (default: "
                         "leap)")
@@ -513,7 +515,8 @@ EXPORT = Command(
     "export", help="a sampled controller as a C99 library for the board, checked in the loop",
     description="Design a sampled controller (sampled-bang-bang, servo-bang-bang) on the model "
     "with the problem's sample rate and sensors, write it as a self-contained C99 library "
-    "(float32; init, reset and step on the encoder's counts and the ADC's code, returning "
+    "(float32 or integer-only fixed point; init, reset and step on the encoder's counts and "
+    "the ADC's code, returning "
     "volts and a PWM duty) with its provenance, count its operations and bytes, and check it: "
     "compiled with the system compiler and run in the simulator's sampled loop in place of "
     "the Python law, which runs beside it on the same readings.",

@@ -4,6 +4,7 @@ to run it in the simulator's loop.
 
 - :mod:`~leap_opt.embedded.design`: the constants an export bakes in, with their provenance;
 - :mod:`~leap_opt.embedded.c_float`: the float32 header and source;
+- :mod:`~leap_opt.embedded.c_fixed`: the integer-only source, its Q formats and error bound;
 - :mod:`~leap_opt.embedded.count`: operations per step and bytes, counted from the code;
 - :mod:`~leap_opt.embedded.sil`: the library compiled on the host and loaded as a law;
 - :mod:`~leap_opt.embedded.export`: an export as a result (files, manifest, summary).

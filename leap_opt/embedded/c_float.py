@@ -32,7 +32,7 @@ def _provenance(design: ExportDesign) -> str:
     """The comment block: model file and hash, design inputs, version, date."""
     p = design.provenance
     inputs = json.dumps(p.design_inputs, sort_keys=True, indent=1).replace("*/", "* /")
-    lines = [f"controller:   {p.controller} (float32)",
+    lines = [f"controller:   {p.controller} ({design.variant})",
              f"model file:   {p.model_file}",
              f"model sha256: {p.model_sha256 or '(no file)'}",
              f"leap-opt:     {p.version}",
@@ -41,13 +41,26 @@ def _provenance(design: ExportDesign) -> str:
     return "/*\n" + "".join(f" * {line}".rstrip() + "\n" for line in lines) + " */\n"
 
 
-def header(design: ExportDesign) -> str:
-    """``<prefix>_controller.h``."""
+def header(design: ExportDesign, fixed: dict[str, int] | None = None) -> str:
+    """``<prefix>_controller.h``; ``fixed`` (the fixed-point variant's fractional bits of
+    the voltages and the currents, ``{"volts": Fv, "amperes": Fi}``) makes the command's
+    voltage and the state's currents ``int32_t`` in those Q formats."""
     pre, up = design.prefix, design.prefix.upper()
     law, sensors = design.law, design.law.sensors
     guard = f"{up}_CONTROLLER_H"
-    fields = "".join(f"    {ctype} {name};  /* {what} */\n"
-                     for ctype, name, what in design.state_fields())
+    fields = "".join(
+        f"    {ctype} {name};  /* {what} */\n" if fixed is None or ctype != "float" else
+        f"    int32_t {name};  /* {what}, Q{31 - fixed['amperes']}.{fixed['amperes']} */\n"
+        for ctype, name, what in design.state_fields())
+    if fixed is None:
+        volts = f"    float volts;    /* the command [V], within +-{up}_VOLTS_MAX_V */"
+        formats = ""
+    else:
+        volts = (f"    int32_t volts;  /* the command [V] times 2^{up}_VOLTS_FRAC_BITS, within "
+                 f"+-{up}_VOLTS_MAX_V */")
+        formats = (f"\n/* Fixed point: voltages have {fixed['volts']} fractional bits, currents "
+                   f"{fixed['amperes']}. */\n#define {up}_VOLTS_FRAC_BITS {fixed['volts']}\n"
+                   f"#define {up}_AMPERES_FRAC_BITS {fixed['amperes']}\n")
     adc = sensors.adc
     current = ("/* No current sensor: the law is the bang-bang voltage, adc_code is not read. */"
                if law.servo is None or adc is None else
@@ -81,13 +94,13 @@ stroke. */
 /* Output: +-{up}_VOLTS_MAX_V at the driver, duty = round(V / VOLTS_MAX * PWM_TOP). */
 #define {up}_VOLTS_MAX_V {_float(design.volts_max)}
 #define {up}_PWM_TOP {design.pwm_top}
-
+{formats}
 /* The caller owns the state: no globals, no allocation. */
 typedef struct {{
 {fields}}} {pre}_state;
 
 typedef struct {{
-    float volts;    /* the command [V], within +-{up}_VOLTS_MAX_V */
+{volts}
     int32_t duty;   /* the same as a PWM duty [counts], within +-{up}_PWM_TOP */
 }} {pre}_command;
 

@@ -9,7 +9,7 @@ import re
 from .design import ExportDesign
 
 #: The sizes of the C types the exports use [bytes].
-SIZES = {"uint16_t": 2, "uint32_t": 4, "int32_t": 4, "float": 4}
+SIZES = {"uint16_t": 2, "uint32_t": 4, "int32_t": 4, "float": 4, "unsigned": 4}
 #: Operator kinds, by the patterns that find them in code written with spaces around every
 #: binary operator (a unary minus is written against its operand).
 _KINDS = {
@@ -18,7 +18,7 @@ _KINDS = {
     "adds": r" [+-] |(?<=[ (?:])-(?=[A-Za-z(])",
     "compares": r" (?:[<>]=?|[=!]=) ",
     "bitwise": r" [&|^] ",
-    "conversions": r"\((?:float|int32_t|uint32_t)\)",
+    "conversions": r"\((?:float|u?int(?:16|32|64)_t)\)",
     "table_reads": r"\w\[",
 }
 
@@ -44,27 +44,33 @@ def _count(body: str) -> dict[str, int]:
     return {kind: len(re.findall(pattern, body)) for kind, pattern in _KINDS.items()}
 
 
-#: The source's static helpers, counted per call.
-HELPERS = ("counts_between", "clamp_volts")
+#: The sources' static helpers, counted per call.
+HELPERS = ("counts_between", "clamp_volts", "sat32", "mul_q")
 
 
 def operations(code: str, prefix: str, helpers: tuple[str, ...] = HELPERS) -> dict[str, int]:
-    """Operators of ``<prefix>_step`` by kind, with those of each helper it calls, per call."""
+    """Operators of ``<prefix>_step`` by kind, with those of each helper it calls (and those
+    the helper calls), per call."""
     code = _strip_comments(code)
-    body = function_body(code, f"{prefix}_step")
-    total = _count(body)
-    for helper in helpers:
-        calls = len(re.findall(rf"\b{helper}\(", body))
-        if calls:
-            for kind, n in _count(function_body(code, helper)).items():
-                total[kind] += calls * n
-    return total
+    present = [h for h in helpers if re.search(rf"\b{h}\([^;{{]*\)\s*\{{", code)]
+
+    def cost(body: str) -> dict[str, int]:
+        total = _count(body)
+        for helper in present:
+            calls = len(re.findall(rf"\b{helper}\(", body))
+            if calls:
+                for kind, n in cost(function_body(code, helper)).items():
+                    total[kind] += calls * n
+        return total
+
+    return cost(function_body(code, f"{prefix}_step"))
 
 
-def memory(design: ExportDesign) -> dict[str, int]:
-    """Bytes of the state struct and of the constants."""
+def memory(code: str, design: ExportDesign) -> dict[str, int]:
+    """Bytes of the state struct and of the constants the source declares."""
+    constants = re.findall(r"^static const (\w+) ", _strip_comments(code), flags=re.M)
     return {"state_bytes": sum(SIZES[ctype] for ctype, _, _ in design.state_fields()),
-            "constant_bytes": sum(SIZES[ctype] for ctype, _, _ in design.constants().values())}
+            "constant_bytes": sum(SIZES[ctype] for ctype in constants)}
 
 
 __all__ = ["HELPERS", "SIZES", "function_body", "memory", "operations"]

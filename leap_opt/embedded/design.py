@@ -13,8 +13,8 @@ from typing import Any
 
 from ..control.servo import STICTION_N, SampledLaw
 
-#: The numeric variants an export can write (the fixed-point one is not done yet).
-VARIANTS = ("float32",)
+#: The numeric variants an export can write: float32, and integer-only fixed point.
+VARIANTS = ("float32", "fixed")
 #: The PWM counts of a full-scale duty by default (a 1000-count period).
 DEFAULT_PWM_TOP = 1000
 _IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
@@ -67,16 +67,22 @@ class ExportDesign:
         The C identifiers' prefix (``leap`` gives ``leap_step``, ``LEAP_SAMPLE_RATE_HZ``).
     pwm_top : int
         The PWM counts of a full-scale duty: ``duty = round(V / Vmax * pwm_top)``.
+    variant : str
+        One of :data:`VARIANTS`.
     """
 
     law: SampledLaw
     provenance: Provenance
     prefix: str = "leap"
     pwm_top: int = DEFAULT_PWM_TOP
+    variant: str = "float32"
 
     def __post_init__(self) -> None:
         if not _IDENTIFIER.fullmatch(self.prefix):
             raise ValueError(f"prefix: {self.prefix!r} is not a C identifier")
+        if self.variant not in VARIANTS:
+            raise ValueError(f"variant: unknown variant {self.variant!r} (choose from "
+                             f"{', '.join(VARIANTS)})")
         if not 1 <= self.pwm_top <= 2**30:
             raise ValueError(f"pwm_top must be in [1, 2**30], got {self.pwm_top}")
         sensors = self.law.sensors

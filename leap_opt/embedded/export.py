@@ -13,18 +13,47 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from .. import __version__
-from ..control.servo import BoardLoop, LawState, SampledLaw, SampledLoop
+from ..control.servo import BoardLoop, LawState, SampledLaw, SampledLoop, signed_counts
 from ..errors import InputError
 from ..io import recorded_path
-from .c_float import header, source
+from .c_fixed import MARGIN, FixedFormat
 from .count import memory, operations
 from .design import VARIANTS, ExportDesign, Provenance, file_sha256
-from .sil import CLaw
+from .sil import CLaw, library
 
 if TYPE_CHECKING:
     from ..analysis.simulation import SimulationResult
     from ..engines.integration import Integration
     from ..io import RunFolder
+
+
+@dataclass
+class Recorder:
+    """A law that records, by sample, ``(encoder counts, ADC code, volts, next state)``."""
+
+    law: SampledLaw
+    trace: dict[int, tuple[int, int, float, LawState]] = field(default_factory=dict)
+
+    def reset(self) -> tuple[int, LawState]:
+        """The law's power-up state, at sample 0."""
+        return (0, self.law.reset())
+
+    def step(self, state: tuple[int, LawState], encoder_counts: int,
+             adc_code: int) -> tuple[float, tuple[int, LawState]]:
+        """The law on the readings, recorded."""
+        sample, law_state = state
+        volts, law_state = self.law.step(law_state, encoder_counts, adc_code)
+        self.trace[sample] = (encoder_counts, adc_code, volts, law_state)
+        return volts, (sample + 1, law_state)
+
+    def fixed_format(self, design: ExportDesign) -> FixedFormat:
+        """The fixed-point formats from the ranges recorded."""
+        bits = design.law.sensors.encoder_bits
+        rows = [self.trace[k] for k in sorted(self.trace)]
+        moved = max((abs(signed_counts(b[0] - a[0], bits)) for a, b in zip(rows, rows[1:])),
+                    default=1)
+        return FixedFormat.choose(design, moved, max(abs(r[3][1][0]) for r in rows),
+                                  max(abs(r[3][1][1]) for r in rows))
 
 
 @dataclass
@@ -59,7 +88,9 @@ class Export:
     design : ExportDesign
         The law, its output scaling and provenance.
     variant : str
-        The numeric variant (``float32``).
+        The numeric variant (``float32`` or ``fixed``).
+    fixed : FixedFormat or None
+        The fixed-point variant's formats and bound.
     header, source : str
         ``<prefix>_controller.h`` and ``.c``.
     check : SimulationResult
@@ -72,6 +103,7 @@ class Export:
 
     design: ExportDesign
     variant: str
+    fixed: FixedFormat | None
     header: str
     source: str
     check: SimulationResult
@@ -93,11 +125,19 @@ class Export:
         height, reference = (r.steady_state_height_m for r in (self.check, self.reference))
         return {"controller": self.design.provenance.controller, "variant": self.variant,
                 "prefix": self.design.prefix, "sample_rate_hz": self.design.law.sample_rate_hz,
-                "operations_per_step": self.operations, **memory(self.design),
+                "operations_per_step": self.operations, **memory(self.source, self.design),
                 "check_duration_s": self.check.duration_s, "check_samples": len(self.trace),
                 "largest_command_difference_V": self.largest_command_difference_V,
                 "steady_height_c_m": height, "steady_height_python_m": reference,
-                "steady_height_difference": height / reference - 1}
+                "steady_height_difference": height / reference - 1,
+                **({} if self.fixed is None else {
+                    "fixed_point": {"volts_frac_bits": self.fixed.volts_frac,
+                                    "amperes_frac_bits": self.fixed.amperes_frac,
+                                    "moved_max_counts": self.fixed.moved_max,
+                                    "margin": MARGIN, "ranges": self.fixed.bounds,
+                                    "command_error_bound_V": dict(zip(
+                                        ("per_run", "per_sample"),
+                                        self.fixed.command_error_bound_V(self.design)))}})}
 
     def report(self) -> str:
         """The human summary."""
@@ -175,7 +215,7 @@ def export_controller(loop: SampledLoop, controller: str, *, sample_rate_hz: flo
     """
     if variant not in VARIANTS:
         raise InputError("--variant", "", f"unknown variant {variant!r} (choose from "
-                         f"{', '.join(VARIANTS)}; fixed-point is not done yet)")
+                         f"{', '.join(VARIANTS)})")
     if sample_rate_hz != loop.sample_rate_hz:
         raise InputError("--sample-rate", "", f"{sample_rate_hz:g} Hz is not the rate the "
                          f"design was made for ({loop.sample_rate_hz:g} Hz; on the command line "
@@ -188,21 +228,25 @@ def export_controller(loop: SampledLoop, controller: str, *, sample_rate_hz: flo
         date or _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         dict(design_inputs or {}))
     try:
-        design = ExportDesign(loop.law, provenance, prefix, pwm_top)
+        design = ExportDesign(loop.law, provenance, prefix, pwm_top, variant)
     except ValueError as exc:
         field_name, _, message = str(exc).partition(": ")
         raise InputError("export", field_name, message) from None
     from ..analysis.simulation import simulate
+
+    def run(law: Any) -> SimulationResult:
+        return simulate(model, BoardLoop(model, loop.sample_rate_hz, loop.sensors, loop.servo,
+                                         loop.phase_s, board_law=law),
+                        duration=check_duration_s, integration=integration)
+
+    recorder = Recorder(loop.law)
+    reference = run(recorder)
+    fixed = recorder.fixed_format(design) if variant == "fixed" else None
     with tempfile.TemporaryDirectory(prefix="leap-export-") as folder:
-        shadow = ShadowLaw(CLaw(design, Path(folder)), loop.law)
-        board = BoardLoop(model, loop.sample_rate_hz, loop.sensors, loop.servo, loop.phase_s,
-                          board_law=shadow)
-        check = simulate(model, board, duration=check_duration_s, integration=integration)
-    reference = simulate(model, BoardLoop(model, loop.sample_rate_hz, loop.sensors, loop.servo,
-                                          loop.phase_s), duration=check_duration_s,
-                         integration=integration)
-    return Export(design, variant, header(design), source(design), check, reference,
-                  shadow.trace)
+        shadow = ShadowLaw(CLaw(design, Path(folder), fixed), loop.law)
+        check = run(shadow)
+    header, source = library(design, fixed)
+    return Export(design, variant, fixed, header, source, check, reference, shadow.trace)
 
 
-__all__ = ["Export", "ShadowLaw", "export_controller"]
+__all__ = ["Export", "Recorder", "ShadowLaw", "export_controller"]

@@ -12,8 +12,13 @@ import shutil
 import subprocess
 from pathlib import Path
 
+from typing import TYPE_CHECKING
+
 from ..errors import SolverError
 from .design import ExportDesign
+
+if TYPE_CHECKING:
+    from .c_fixed import FixedFormat
 
 #: The flags the library must compile with, warnings as errors.
 C_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2")
@@ -26,14 +31,25 @@ def compiler() -> str | None:
     return shutil.which(os.environ.get("CC", "cc"))
 
 
-def write_library(design: ExportDesign, folder: Path) -> tuple[Path, Path]:
-    """Write ``<prefix>_controller.h`` and ``.c`` into ``folder``; their paths."""
-    from .c_float import header, source
+def library(design: ExportDesign, fixed: FixedFormat | None = None) -> tuple[str, str]:
+    """The header's and the source's text: float32, or fixed point in ``fixed``'s formats."""
+    if fixed is None:
+        from . import c_float
+        return c_float.header(design), c_float.source(design)
+    from . import c_fixed
+    return c_fixed.header(design, fixed), c_fixed.source(design, fixed)
+
+
+def write_library(design: ExportDesign, folder: Path,
+                  fixed: FixedFormat | None = None) -> tuple[Path, Path]:
+    """Write ``<prefix>_controller.h`` and ``.c`` into ``folder`` (:func:`library`); their
+    paths."""
     folder.mkdir(parents=True, exist_ok=True)
     h = folder / f"{design.prefix}_controller.h"
     c = folder / f"{design.prefix}_controller.c"
-    h.write_text(header(design))
-    c.write_text(source(design))
+    header, source = library(design, fixed)
+    h.write_text(header)
+    c.write_text(source)
     return h, c
 
 
@@ -67,18 +83,24 @@ class CLaw:
         What to export.
     folder : Path
         Where the sources and the library are written.
+    fixed : FixedFormat, optional
+        The fixed-point variant's formats (None: float32).
     """
 
-    def __init__(self, design: ExportDesign, folder: Path) -> None:
-        _, c = write_library(design, folder)
-        library = compile_c([c], folder / f"lib{design.prefix}_controller.so")
-        self._lib = ctypes.CDLL(str(library))
-        kinds = {"uint32_t": ctypes.c_uint32, "float": ctypes.c_float}
+    def __init__(self, design: ExportDesign, folder: Path,
+                 fixed: FixedFormat | None = None) -> None:
+        _, c = write_library(design, folder, fixed)
+        shared = compile_c([c], folder / f"lib{design.prefix}_controller.so")
+        self._lib = ctypes.CDLL(str(shared))
+        number = ctypes.c_float if fixed is None else ctypes.c_int32
+        kinds = {"uint32_t": ctypes.c_uint32, "float": number}
         self._State = type("State", (ctypes.Structure,), {"_fields_": [
             (name, kinds[ctype]) for ctype, name, _ in design.state_fields()]})
+        #: volts a unit of the command's voltage
+        self.volts_per_unit = 1.0 if fixed is None else 2.0**-fixed.volts_frac
 
         class Command(ctypes.Structure):
-            _fields_ = [("volts", ctypes.c_float), ("duty", ctypes.c_int32)]
+            _fields_ = [("volts", number), ("duty", ctypes.c_int32)]
 
         pointer = ctypes.POINTER(self._State)
         self._init = getattr(self._lib, f"{design.prefix}_init")
@@ -99,7 +121,7 @@ class CLaw:
         """One ``step``: the voltage [V], the PWM duty and the next state."""
         struct = self._State.from_buffer_copy(state)
         out = self._step(ctypes.byref(struct), encoder_counts, adc_code)
-        return float(out.volts), int(out.duty), bytes(struct)
+        return float(out.volts) * self.volts_per_unit, int(out.duty), bytes(struct)
 
     def step(self, state: bytes, encoder_counts: int, adc_code: int) -> tuple[float, bytes]:
         """One ``step``: the voltage [V] and the next state."""
@@ -112,4 +134,5 @@ class CLaw:
         return {"samples": int(struct.samples), "saturated": int(struct.saturated)}
 
 
-__all__ = ["CLaw", "C_FLAGS", "SANITIZE_FLAGS", "compile_c", "compiler", "write_library"]
+__all__ = ["CLaw", "C_FLAGS", "SANITIZE_FLAGS", "compile_c", "compiler", "library",
+           "write_library"]
