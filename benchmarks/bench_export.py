@@ -6,7 +6,8 @@ Usage::
     python benchmarks/bench_export.py [--steps N] [--repeats R]
 
 For ``sampled-bang-bang`` and ``servo-bang-bang`` (the default model, the paper's encoder, the
-default ADC) it writes the float32 library, compiles it with the export's flags (-O2) together
+default ADC), float32 and fixed point (the formats of a typical 5-s run's ranges), it writes
+the library, compiles it with the export's flags (-O2) together
 with a C timing loop, and runs ``step`` N times (default 10 million) on readings that sweep the
 stroke through stance and flight and the ADC through its codes, R times (default 5). It prints
 the median nanoseconds per step and the range; what they mean on the board is the operation
@@ -24,9 +25,9 @@ from pathlib import Path
 from leap_opt import load_model
 from leap_opt.control.servo import CurrentAdc, SampledLaw, Sensors, design_current_servo
 from leap_opt.embedded.count import operations
-from leap_opt.embedded.c_float import source
-from leap_opt.embedded.design import ExportDesign, Provenance
-from leap_opt.embedded.sil import compile_c, write_library
+from leap_opt.embedded.c_fixed import FixedFormat
+from leap_opt.embedded.design import VARIANTS, ExportDesign, Provenance
+from leap_opt.embedded.sil import compile_c, library, write_library
 
 TIMER = r"""
 #define _POSIX_C_SOURCE 199309L
@@ -46,7 +47,7 @@ int main(int argc, char **argv)
     for (k = 0; k < steps; k++) {
         long phase = k % 400;  /* down and up through 1200 counts, and the ADC across codes */
         uint32_t counts = (uint32_t)(phase < 200 ? 1200 - 6 * phase : 6 * phase - 1200);
-        sink += leap_step(&s, counts, (uint16_t)(2089 + (k * 7) % 823)).volts;
+        sink += (float)leap_step(&s, counts, (uint16_t)(2089 + (k * 7) % 823)).duty;
     }
     clock_gettime(CLOCK_MONOTONIC, &t1);
     printf("%.3f\n", ((t1.tv_sec - t0.tv_sec) * 1e9 + (t1.tv_nsec - t0.tv_nsec)) / steps);
@@ -62,20 +63,21 @@ def main() -> None:
     args = parser.parse_args()
     model = load_model()
     sensors = Sensors(adc=CurrentAdc())
-    for name, servo in (("sampled-bang-bang", None),
-                        ("servo-bang-bang", design_current_servo(model))):
+    laws = (("sampled-bang-bang", None), ("servo-bang-bang", design_current_servo(model)))
+    for (name, servo), variant in ((law, v) for law in laws for v in VARIANTS):
         design = ExportDesign(SampledLaw(model, 1000.0, sensors, servo),
-                              Provenance("benchmark", "", name, "", "", {}))
+                              Provenance("benchmark", "", name, "", "", {}), variant=variant)
+        fixed = FixedFormat.choose(design, 27, 1.0, 2.2) if variant == "fixed" else None
         with tempfile.TemporaryDirectory() as folder:
-            _, c = write_library(design, Path(folder))
+            _, c = write_library(design, Path(folder), fixed)
             timer = Path(folder) / "timer.c"
             timer.write_text(TIMER)
             program = compile_c([c, timer], Path(folder) / "timer", shared=False)
             times = [float(subprocess.run([str(program), str(args.steps)], capture_output=True,
                                           text=True, check=True).stdout)
                      for _ in range(args.repeats)]
-        ops = operations(source(design), design.prefix)
-        print(f"{name}: {statistics.median(times):.1f} ns a step (median of {args.repeats}; "
+        ops = operations(library(design, fixed)[1], design.prefix)
+        print(f"{name} ({variant}): {statistics.median(times):.1f} ns a step (median of {args.repeats}; "
               f"{min(times):.1f} to {max(times):.1f}); counted: "
               + ", ".join(f"{n} {kind}" for kind, n in ops.items() if n))
 

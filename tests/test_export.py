@@ -108,7 +108,8 @@ def test_without_an_adc_the_loop_reads_as_before_and_with_one_through_its_codes(
     assert Sensors(current_bias_A=0.003).current(1.0, 0) == 1.003
 
 
-@pytest.mark.parametrize("with_servo", [False, True], ids=["sampled", "servo"])
+@pytest.mark.parametrize("with_servo", [False, pytest.param(True, marks=pytest.mark.slow)],
+                         ids=["sampled", "servo"])
 def test_the_board_loop_hops_as_the_sampled_loop(model, servo, with_servo):
     """The loop on the board's integers (the counter wrapping within the stroke) hops as the
     simulator's sampled loop on the same sensors: they differ only at the first sample (the
