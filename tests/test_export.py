@@ -429,3 +429,20 @@ def test_export_command_fixed_variant_states_its_formats_and_bound(capsys, tmp_p
     assert summary["largest_command_difference_V"] <= bound["per_run"] + bound["per_sample"] * (
         summary["check_samples"] - 1)
     assert abs(summary["steady_height_difference"]) < 5e-3
+
+
+@pytest.mark.parametrize("sensors, line", [
+    ({"adc": {"zero_current_V": 5.0}}, "sensors.adc.zero_current_V: must be below "
+     "full_scale_V (4.096 V), got 5"),
+    ({"encoder_bits": 16, "encoder_zero_counts": 70000}, "sensors.encoder_zero_counts: must be "
+     "below 2**encoder_bits (65536), got 70000"),
+    ({"adc": {"bits": 20}}, "sensors.adc.bits: must be <= 16, got 20"),
+])
+def test_the_board_sensors_are_checked_when_the_problem_is_read(capsys, tmp_path, write_yaml,
+                                                                sensors, line):
+    """An ADC whose zero-current voltage is off its scale, a counter's zero beyond its bits:
+    the problem file and the field, one line, exit 2, before any work."""
+    problem = write_yaml({"name": "e", "sensors": sensors})
+    assert _export("--problem", str(problem), "--out", str(tmp_path / "run")) == 2
+    err = capsys.readouterr().err
+    assert err == f"{problem}: {line}\n"

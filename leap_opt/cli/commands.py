@@ -490,10 +490,7 @@ def _run_export(job: Job, args: argparse.Namespace, bar: Bar) -> Outcome:
     from ..embedded.export import export_controller
 
     problem, entry = job.settings, CONTROLLERS[args.controller]
-    try:
-        sensors = problem.sensors.sensors()
-    except ValueError as exc:
-        raise InputError(str(problem.source), "sensors", str(exc)) from None
+    sensors = problem.sensors.sensors()
     loop, figures = entry.design(DesignContext(problem, None, job.model))
     assert isinstance(loop, SampledLoop), f"{entry.name} is marked exportable"
     if loop.servo is not None and sensors.adc is None:

@@ -155,6 +155,20 @@ class Export:
             f"{1e3 * s['steady_height_python_m']:.3f} mm (Python): "
             f"{100 * s['steady_height_difference']:+.3f} %"])
 
+    def check_columns(self) -> dict[str, list[Any]]:
+        """The check's samples as columns (``check.csv``): the readings, the stroke they
+        stand for [mm], both commands [V] and the C duty."""
+        samples = sorted(self.trace)
+        rows = [self.trace[k] for k in samples]
+        sensors, period = self.design.law.sensors, 1.0 / self.design.law.sample_rate_hz
+        return {
+            "sample": samples, "time_s": [k * period for k in samples],
+            "encoder_counts": [r[0] for r in rows], "adc_code": [r[1] for r in rows],
+            "stroke_read_mm": [1e3 * sensors.stroke_resolution_m * signed_counts(
+                r[0] - sensors.encoder_zero_counts, sensors.encoder_bits) for r in rows],
+            "command_c_V": [r[2] for r in rows], "duty_c_counts": [r[3] for r in rows],
+            "command_python_V": [r[4] for r in rows]}
+
     def write(self, run: RunFolder) -> None:
         """The library, its constants, the check's samples and its figure."""
         from ..viz.plots.export import plot_export
@@ -166,14 +180,7 @@ class Export:
             "name": list(constants), "c_type": [c[0] for c in constants.values()],
             "value": [c[1] for c in constants.values()],
             "description_with_unit": [c[2] for c in constants.values()]})
-        samples = sorted(self.trace)
-        period = 1.0 / self.design.law.sample_rate_hz
-        rows = [self.trace[k] for k in samples]
-        run.write_csv("check.csv", {
-            "sample": samples, "time_s": [k * period for k in samples],
-            "encoder_counts": [r[0] for r in rows], "adc_code": [r[1] for r in rows],
-            "command_c_V": [r[2] for r in rows], "duty_c_counts": [r[3] for r in rows],
-            "command_python_V": [r[4] for r in rows]})
+        run.write_csv("check.csv", self.check_columns())
         plot_export(self, run.file("export.png"))
 
 

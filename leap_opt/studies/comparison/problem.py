@@ -32,6 +32,12 @@ class AdcSettings(Config):
     full_scale_V: float = field(default=4.096, metadata=check(gt=0))
     bits: int = field(default=12, metadata=check(ge=2, le=16))
 
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.zero_current_V >= self.full_scale_V:
+            raise ValueError(f"zero_current_V: must be below full_scale_V "
+                             f"({self.full_scale_V:g} V), got {self.zero_current_V:g}")
+
 
 @dataclass(frozen=True)
 class SensorSettings(Config):
@@ -50,10 +56,14 @@ class SensorSettings(Config):
     encoder_bits: int = field(default=32, metadata=check(ge=8, le=32))
     encoder_zero_counts: int = field(default=0, metadata=check(ge=0))
 
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.encoder_zero_counts >= 2**self.encoder_bits:
+            raise ValueError(f"encoder_zero_counts: must be below 2**encoder_bits "
+                             f"({2**self.encoder_bits}), got {self.encoder_zero_counts}")
+
     def sensors(self) -> Sensors:
-        """The :class:`~leap_opt.control.sensors.Sensors` these settings describe
-        (``ValueError`` for an ADC whose zero-current voltage is off its scale, or a counter's
-        zero beyond its bits)."""
+        """The :class:`~leap_opt.control.sensors.Sensors` these settings describe."""
         adc = None if self.adc is None else CurrentAdc(
             self.adc.sensitivity_V_A, self.adc.zero_current_V, self.adc.full_scale_V,
             self.adc.bits)

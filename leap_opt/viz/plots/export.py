@@ -18,24 +18,21 @@ def plot_export(export: Export, path: Path) -> None:
     command [V] of the C law (in the loop) and of the Python law beside it, and the absolute
     difference of the two [V] on a log scale (zeros drawn at the axis' floor)."""
     design = export.design
-    samples = np.array(sorted(export.trace))
-    rows = np.array([export.trace[k] for k in samples], dtype=float)
-    sensors = design.law.sensors
-    time_s = samples / design.law.sample_rate_hz
-    stroke = np.array([((int(c) - sensors.encoder_zero_counts + 2 ** (sensors.encoder_bits - 1))
-                        % 2**sensors.encoder_bits) - 2 ** (sensors.encoder_bits - 1)
-                       for c in rows[:, 0]]) * sensors.stroke_resolution_m
+    columns = {name: np.asarray(values, dtype=float)
+               for name, values in export.check_columns().items()}
+    time_s = columns["time_s"]
     fig = Figure(figsize=(10, 7), layout="constrained")
     top, middle, bottom = fig.subplots(3, 1, sharex=True)
-    top.step(time_s, 1e3 * stroke, where="post", lw=0.8, label="stroke read")
+    top.step(time_s, columns["stroke_read_mm"], where="post", lw=0.8, label="stroke read")
     top.axhline(1e3 * design.law.model.controller.flight_threshold_m, color="C3", lw=0.8,
                 ls="--", label="flight threshold")
     top.set_ylabel("stroke [mm]")
-    middle.step(time_s, rows[:, 2], where="post", lw=0.9, label="C law (in the loop)")
-    middle.step(time_s, rows[:, 4], where="post", lw=0.9, ls="--",
+    middle.step(time_s, columns["command_c_V"], where="post", lw=0.9,
+                label="C law (in the loop)")
+    middle.step(time_s, columns["command_python_V"], where="post", lw=0.9, ls="--",
                 label="Python law (same readings)")
     middle.set_ylabel("command [V]")
-    difference = np.abs(rows[:, 2] - rows[:, 4])
+    difference = np.abs(columns["command_c_V"] - columns["command_python_V"])
     floor = 1e-9
     bottom.semilogy(time_s, np.maximum(difference, floor), ".", ms=2, color="C2")
     bottom.set_ylim(floor / 2, max(1e-3, 2 * difference.max()))
@@ -49,4 +46,9 @@ def plot_export(export: Export, path: Path) -> None:
     top.set_title(f"{p.controller} exported as C ({export.variant}, {design.prefix}_controller),"
                   f" checked in the simulator's {design.law.sample_rate_hz:g}-Hz loop",
                   fontsize=10)
+    if export.fixed is not None:
+        c0, c1 = export.fixed.command_error_bound_V(design)
+        bottom.plot(time_s, c0 + c1 * np.arange(time_s.size), color="C3", lw=0.8,
+                    label="the stated bound")
+        bottom.legend(loc="upper left", bbox_to_anchor=(1.01, 1), fontsize=8)
     fig.savefig(path, dpi=110)
