@@ -77,8 +77,8 @@ def main() -> None:
                                           text=True, check=True).stdout)
                      for _ in range(args.repeats)]
         ops = operations(library(design, fixed)[1], design.prefix)
-        print(f"{name} ({variant}): {statistics.median(times):.1f} ns a step (median of {args.repeats}; "
-              f"{min(times):.1f} to {max(times):.1f}); counted: "
+        print(f"{name} ({variant}): {statistics.median(times):.1f} ns a step (median of "
+              f"{args.repeats}; {min(times):.1f} to {max(times):.1f}); counted: "
               + ", ".join(f"{n} {kind}" for kind, n in ops.items() if n))
 
 
