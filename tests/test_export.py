@@ -446,3 +446,29 @@ def test_the_board_sensors_are_checked_when_the_problem_is_read(capsys, tmp_path
     assert _export("--problem", str(problem), "--out", str(tmp_path / "run")) == 2
     err = capsys.readouterr().err
     assert err == f"{problem}: {line}\n"
+
+
+@needs_cc
+@pytest.mark.parametrize("with_servo", [False, pytest.param(True, marks=pytest.mark.slow)],
+                         ids=["sampled", "servo"])
+def test_fixed_point_law_recovers_from_the_drop_within_a_hop_of_the_python_law(
+        model, servo, tmp_path, with_servo):
+    """The comparison's disturbance: after 3 s of hopping the leg is lifted to 80 mm (about
+    twice its steady height) and falls; the integer-only law in the loop recovers (every later
+    apex within 5 % of its steady height) within one hop of the Python law. Measured: 3 hops
+    each, both laws."""
+    from leap_opt import Lift
+    from leap_opt.studies.comparison.metrics import recovery_hops
+    loop_servo = servo if with_servo else None
+    design = _design(model, loop_servo, variant="fixed")
+    c_law = CLaw(design, tmp_path, _fixed(design))
+    recovered = []
+    for law in (design.law, c_law):
+        result = simulate(model, BoardLoop(model, 1000.0, BOARD, loop_servo, board_law=law),
+                          duration=6.0, integration=CASADI, lift=Lift(3.0, 0.08))
+        lifted = next(e.time_s for e in result.events if e.kind == "lift")
+        before = result.apex_heights_m[(result.apex_times_s > 1.5)
+                                       & (result.apex_times_s < lifted)]
+        after = result.apex_heights_m[result.apex_times_s > lifted]
+        recovered.append(recovery_hops(after, float(before.mean()), 0.05))
+    assert None not in recovered and abs(recovered[0] - recovered[1]) <= 1, recovered
