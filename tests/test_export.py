@@ -472,3 +472,19 @@ def test_fixed_point_law_recovers_from_the_drop_within_a_hop_of_the_python_law(
         after = result.apex_heights_m[result.apex_times_s > lifted]
         recovered.append(recovery_hops(after, float(before.mean()), 0.05))
     assert None not in recovered and abs(recovered[0] - recovered[1]) <= 1, recovered
+
+
+@needs_cc
+def test_a_sensor_scaling_that_overflows_the_fixed_formats_is_refused(capsys, tmp_path,
+                                                                      write_yaml):
+    """An ADC whose codes span a million amperes (1 uV/A) leaves the fixed variant's currents
+    no fractional bits worth having: one line naming it, exit 2, no folder."""
+    problem = write_yaml({"name": "e", "sensors": {"adc": {"sensitivity_V_A": 1e-6}}})
+    out = tmp_path / "run"
+    assert _export("--problem", str(problem), "--variant", "fixed", "--out", str(out)) == 2
+    from conftest import error_lines
+    lines = error_lines(capsys.readouterr().err)
+    assert len(lines) == 1 and lines[0].startswith(
+        "export: sensors: the currents reach 1e+07 A (the ADC's range"), lines
+    assert "fractional bits in an int32_t (the fixed variant needs 8)" in lines[0]
+    assert not out.exists()

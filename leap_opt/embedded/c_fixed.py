@@ -30,6 +30,8 @@ from .design import ExportDesign
 
 #: The margin on the observed ranges.
 MARGIN = 4.0
+#: The fewest fractional bits a signal class may be left with (about 0.4 % of a unit).
+MIN_FRAC_BITS = 8
 
 
 def _frac_bits(bound: float) -> int:
@@ -89,6 +91,12 @@ class FixedFormat:
         amperes = max(current + model, reference, integral)
         volts = float(feedforward + servo.gains[0] * (current + model)
                       + servo.gains[1] * integral)
+        for what, bound, unit in (("currents", amperes, "A"), ("voltages", volts, "V")):
+            if _frac_bits(bound) < MIN_FRAC_BITS:
+                raise ValueError(f"sensors: the {what} reach {bound:.3g} {unit} (the ADC's "
+                                 "range, the observed ones times the margin), which leaves "
+                                 f"{_frac_bits(bound)} fractional bits in an int32_t (the fixed "
+                                 f"variant needs {MIN_FRAC_BITS})")
         return cls(_frac_bits(volts), _frac_bits(amperes), moved,
                    {"volts_V": volts, "amperes_A": amperes, "emf_V": emf,
                     "current_A": current, "model_current_A": model, "integral_A": integral,
@@ -291,4 +299,4 @@ void {pre}_init({pre}_state *state)
 """
 
 
-__all__ = ["FixedFormat", "MARGIN", "Scaled", "header", "source"]
+__all__ = ["FixedFormat", "MARGIN", "MIN_FRAC_BITS", "Scaled", "header", "source"]

@@ -217,7 +217,8 @@ def export_controller(loop: SampledLoop, controller: str, *, sample_rate_hz: flo
     ------
     InputError
         An unknown variant, a sample rate that is not the design's, a bad prefix or scaling,
-        sensors the board cannot have; :class:`~leap_opt.errors.SolverError` without a C
+        sensors the board cannot have or whose ranges leave the fixed variant too few
+        fractional bits; :class:`~leap_opt.errors.SolverError` without a C
         compiler or if it fails.
     """
     if variant not in VARIANTS:
@@ -248,7 +249,11 @@ def export_controller(loop: SampledLoop, controller: str, *, sample_rate_hz: flo
 
     recorder = Recorder(loop.law)
     reference = run(recorder)
-    fixed = recorder.fixed_format(design) if variant == "fixed" else None
+    try:
+        fixed = recorder.fixed_format(design) if variant == "fixed" else None
+    except ValueError as exc:
+        field_name, _, message = str(exc).partition(": ")
+        raise InputError("export", field_name, message) from None
     with tempfile.TemporaryDirectory(prefix="leap-export-") as folder:
         shadow = ShadowLaw(CLaw(design, Path(folder), fixed), loop.law)
         check = run(shadow)
