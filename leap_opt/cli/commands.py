@@ -315,6 +315,13 @@ OPTIMIZE = Command(
     add_arguments=_optimize_arguments, load=_load_optimize, run=_run_optimize)
 
 
+def _own_tolerances(names: Sequence[str]) -> str:
+    """The tolerances' help note: the controllers of ``names`` whose runs take their own."""
+    own = [f"{e.name} at {e.tolerances[0]:g} / {e.tolerances[1]:g}"
+           for e in (CONTROLLERS[n] for n in names) if e.tolerances != SIMULATION_TOLERANCES]
+    return f" ({', '.join(own)} unless given)" if own else ""
+
+
 def _compare_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of ``compare-controllers``: the problem, the controllers, their
     settings, the workers."""
@@ -329,9 +336,7 @@ def _compare_arguments(parser: argparse.ArgumentParser) -> None:
                         "90 %% of the bang-bang orbit's)")
     parser.add_argument("--workers", type=positive_int, default=None, metavar="N",
                         help="worker processes for the simulations (default: all cores)")
-    own = [f"{e.name} at {e.tolerances[0]:g} / {e.tolerances[1]:g}" for e in CONTROLLERS.values()
-           if e.tolerances != SIMULATION_TOLERANCES]
-    integration_options(parser, problem=True, note=f" ({', '.join(own)} unless given)")
+    integration_options(parser, problem=True, note=_own_tolerances(CONTROLLER_NAMES))
     output_options(parser)
 
 
@@ -460,7 +465,7 @@ def _export_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--check-duration", type=positive_float, default=2.0, metavar="S",
                         help="the check: seconds simulated with the C law in the loop, the "
                         "Python law beside it (default: 2)")
-    integration_options(parser, problem=True)
+    integration_options(parser, problem=True, note=_own_tolerances(EXPORTABLE))
     output_options(parser)
 
 

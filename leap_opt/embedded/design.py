@@ -164,14 +164,5 @@ class ExportDesign:
         return fields + (("float", "integral", "the summed current error [A]"),
                          ("float", "model_current", "the reference model's current [A]"))
 
-    def to_dict(self) -> dict[str, Any]:
-        """The manifest's record: provenance, scalings and constants."""
-        p = self.provenance
-        return {"controller": p.controller, "prefix": self.prefix, "pwm_top": self.pwm_top,
-                "sample_rate_hz": self.law.sample_rate_hz, "model_file": p.model_file,
-                "model_sha256": p.model_sha256, "leap_opt_version": p.version, "date": p.date,
-                "design_inputs": p.design_inputs,
-                "constants": {name: value for name, (_, value, _) in self.constants().items()}}
-
 
 __all__ = ["DEFAULT_PWM_TOP", "ExportDesign", "Provenance", "VARIANTS", "file_sha256"]
