@@ -15,10 +15,11 @@ the modules' code as they load), the rest (the work), and inside the rest what r
 ctypes (``ffi_call``, inclusive: the compiled engine); then this tree's against ``REV``'s.
 
 The workloads (all on the compiled engine, all in one process): ``trial``, the 10-s trial of
-``bench_engine.py``; ``sweep``, ``leap-opt sweep`` (the Fig. 4 sweep, 303 trials);
-``orbit``, ``leap-opt sweep --method orbit``; ``codesign``, ``leap-opt codesign``; the commands
+``bench_engine.py``; ``sweep``, ``leap-opt sweep``; ``orbit``, ``leap-opt sweep --method
+orbit``; ``codesign``, ``leap-opt codesign`` (``problems/codesign.yaml``); the commands
 with ``--workers 1``, so that every point runs in the measured process. Under callgrind a
-workload runs some 50 times slower than natively (the sweep: about 10 minutes).
+workload runs some 50 times slower than natively: the sweeps take every tenth stiffness of
+the Fig. 4 grid (33 trials; :data:`SMALL_SWEEP`).
 
 What instruction counts do not see: cache misses, branch mispredictions and memory traffic, and
 the worker processes' start-up in a pool. Needs valgrind (Debian: ``apt install valgrind``).
@@ -42,16 +43,25 @@ HERE = Path(__file__).resolve().parent.parent
 #: The 10-s trial, through the public API both trees share.
 TRIAL = ("from leap_opt import Integration, load_model, simulate\n"
          "simulate(load_model(), duration=10.0, integration=Integration(engine='compiled'))\n")
-#: Each workload's arguments to ``python`` (``{out}``: a new folder for a command's results).
+#: The Fig. 4 sweep on every tenth stiffness of its grid (33 points, not 303): the same
+#: trials, sampled across the grid (``{model}``: the tree's Table I model file).
+SMALL_SWEEP = """name: Fig. 4 stiffness sweep, every tenth stiffness
+model: {model}
+stiffness_N_m: {{start: 200, stop: 2000, points: 11}}
+damping_ratios: [0.0, 0.05, 0.10]
+duration_s: 10.0
+integrator: cvodes
+"""
+#: Each workload's arguments to ``python`` (``{out}``: a new folder for a command's results,
+#: ``{sweep}``: the small sweep's problem file, ``{tree}``: the tree).
 WORKLOADS = {
     "trial": ["-c", TRIAL],
-    "sweep": ["-m", "leap_opt", "sweep", "--workers", "1", "--engine", "compiled",
-              "--out", "{out}"],
-    "orbit": ["-m", "leap_opt", "sweep", "--method", "orbit", "--workers", "1", "--engine",
-              "compiled", "--out", "{out}"],
-    "codesign": ["-m", "leap_opt", "codesign", "--workers", "1", "--engine", "compiled",
-                 "--out", "{out}"],
+    "sweep": ["-m", "leap_opt", "sweep", "--problem", "{sweep}"],
+    "orbit": ["-m", "leap_opt", "sweep", "--problem", "{sweep}", "--method", "orbit"],
+    "codesign": ["-m", "leap_opt", "codesign", "--problem", "{tree}/problems/codesign.yaml"],
 }
+#: What every command workload adds: one process, the compiled engine, a new results folder.
+COMMAND_OPTIONS = ["--workers", "1", "--engine", "compiled", "--out", "{out}"]
 #: The functions whose inclusive counts are reported, by a pattern of callgrind_annotate's
 #: lines (the outermost entry: its recursive entries carry a ``'2`` suffix).
 PARTS = {"imports": r":PyImport_ImportModuleLevelObject \[", "ctypes C": r":ffi_call \["}
@@ -65,11 +75,20 @@ def count(tree: Path, args: list[str], scratch: Path, label: str) -> dict[str, f
     out = scratch / f"{label}.callgrind"
     folder = scratch / f"{label}-results"
     shutil.rmtree(folder, ignore_errors=True)
+    sweep = scratch / f"{label}-sweep.yaml"
+    sweep.write_text(SMALL_SWEEP.format(model=tree / "models" / "leap_table1.yaml"))
+    if args[0] == "-m":
+        args = [*args, *COMMAND_OPTIONS]
+    fill = {"{out}": folder, "{sweep}": sweep, "{tree}": tree}
+    for key, value in fill.items():
+        args = [a.replace(key, str(value)) for a in args]
     command = ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", sys.executable,
-               *(a.replace("{out}", str(folder)) for a in args)]
+               *args]
     env = dict(os.environ, PYTHONPATH=str(tree))
-    subprocess.run(command, env=env, check=True, stdout=subprocess.DEVNULL,
-                   stderr=subprocess.DEVNULL, cwd=scratch)
+    run = subprocess.run(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                         text=True, cwd=scratch)
+    if run.returncode != 0:
+        raise RuntimeError(f"{label} failed (exit {run.returncode}):\n{run.stderr[-2000:]}")
     annotated = subprocess.run(["callgrind_annotate", "--inclusive=yes", str(out)],
                                check=True, capture_output=True, text=True).stdout
     total = re.search(r"([\d,]+) \(100\.0+%\)\s+PROGRAM TOTALS", annotated)
