@@ -142,3 +142,22 @@ def test_the_leap_hopper_package_exports_its_kind_model_and_loader():
 
     assert (LEAP, Model, load_model) == (leap_opt.LEAP, leap_opt.Model, leap_opt.load_model)
     assert isinstance(load_model(), Model)
+
+
+def test_every_module_has_its_page_in_the_api_reference():
+    """Each public module of the package has a page in ``docs/api`` that renders it, listed in
+    the reference's index; no page names a module that is gone."""
+    root = Path(__file__).resolve().parent.parent
+    package = root / "leap_opt"
+    modules = set()
+    for path in package.rglob("*.py"):
+        parts = path.relative_to(root).with_suffix("").parts
+        parts = parts[:-1] if parts[-1] == "__init__" else parts
+        if not parts[-1].startswith("_"):
+            modules.add(".".join(parts))
+    api = root / "docs" / "api"
+    pages = {page.stem: page.read_text() for page in api.glob("leap_opt*.rst")}
+    assert sorted(modules - set(pages)) == [] and sorted(set(pages) - modules) == []
+    assert all(f".. automodule:: {name}\n" in text for name, text in pages.items())
+    listed = set(re.findall(r"^   (leap_opt[\w.]*)$", (api / "index.rst").read_text(), re.M))
+    assert listed == modules

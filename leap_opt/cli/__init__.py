@@ -5,8 +5,10 @@ Every command prints a short human summary (or one JSON object with ``--json``) 
 folder under ``results/`` (CSV, ``manifest.json``, a plot). Bad input prints one line naming the
 file and field and exits with status 2; a solver failure prints its reason and exits with 1.
 
-The commands are declared in :mod:`~leap_opt.cli.commands` and run by
-:mod:`~leap_opt.cli.runner`; :mod:`~leap_opt.cli.parser` builds the argument parser from them.
+The commands are declared in :mod:`~leap_opt.cli.commands` (``export`` in
+:mod:`~leap_opt.cli.export`; what they share between loading and running in
+:mod:`~leap_opt.cli.jobs`) and run by :mod:`~leap_opt.cli.runner`; :mod:`~leap_opt.cli.parser`
+builds the argument parser from them.
 """
 
 from __future__ import annotations

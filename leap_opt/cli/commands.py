@@ -7,59 +7,28 @@ from __future__ import annotations
 import argparse
 import dataclasses
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 from ..studies.comparison import compare_controllers, load_comparison_problem, simulation_count
 from ..errors import InputError
-from ..engines.integration import ENGINES, METHODS, SIMULATION_TOLERANCES, Integration
-from ..io import StudyFolder, recorded_path, run_inputs, solver_record
-from ..hoppers.leap.model import DAMPING_FIELDS, load_model, load_problem_model
+from ..engines.integration import ENGINES, METHODS, Integration
+from ..io import StudyFolder, recorded_path, solver_record
+from ..hoppers.leap.model import DAMPING_FIELDS, load_model
 from ..optimal import INTEGRATORS as OCP_INTEGRATORS
 from ..optimal import OBJECTIVES as OCP_OBJECTIVES
 from ..optimal import Intervals, load_optimal_hop_problem, optimal_hop
 from ..studies.pool import default_workers, require_dask
-from ..control.registry import (CODESIGN_LAWS, CONTROLLER_NAMES, CONTROLLERS, EXPORTABLE,
+from ..control.registry import (CODESIGN_LAWS, CONTROLLER_NAMES, CONTROLLERS,
                                 controller_entry, controllers_help)
 from ..analysis.simulation import simulate
 from ..status import status_text
 from ..studies.sweep import METHODS as SWEEP_METHODS
 from ..studies.sweep import check_fields, load_sweep_problem, run_study
-from ..embedded.sil import C_FLAGS
 from .parser import (integration_options, model_options, output_options, positive_float,
                      positive_int, problem_options)
+from .export import EXPORT
+from .jobs import integration_from, own_tolerances, problem_job, refuse_overrides, replaced
 from .runner import Bar, Command, Job, Outcome
-
-
-def _integration(settings: Integration, args: argparse.Namespace) -> Integration:
-    """``settings`` with the command line's ``--engine``, ``--rtol``, ``--atol`` (and
-    ``--integrator`` where the command has it) applied."""
-    return settings.with_options(engine=args.engine, rtol=args.rtol, atol=args.atol,
-                                 method=getattr(args, "integrator", None))
-
-
-def _replaced(problem: Any, **changes: Any) -> Any:
-    """``problem`` with the command line's changes, validated like the file (``InputError``
-    naming the field)."""
-    try:
-        return dataclasses.replace(problem, **changes)
-    except ValueError as exc:
-        field, _, message = str(exc).partition(": ")
-        raise InputError("command line", field, message) from None
-
-
-def _refuse_overrides(overrides: Sequence[str], fields: Sequence[str], why: str) -> None:
-    """``InputError`` for a ``--set`` of a field the command sets itself (it would be lost)."""
-    for item in overrides:
-        path = item.partition("=")[0].strip()
-        if path in fields:
-            raise InputError("--set", path, why)
-
-
-def _problem_job(problem: Any, args: argparse.Namespace, total: int | None = None) -> Job:
-    """The job of a command that reads a problem file: its model (the problem's, or
-    ``--model``, with ``--set``) and the manifest's inputs."""
-    model = load_problem_model(problem, path=args.model, overrides=args.set)
-    return Job(model, problem, run_inputs(problem, model, args.set), total)
 
 
 def _simulate_arguments(parser: argparse.ArgumentParser) -> None:
@@ -82,7 +51,7 @@ def _simulate_arguments(parser: argparse.ArgumentParser) -> None:
 def _load_simulate(args: argparse.Namespace) -> Job:
     """The model (with ``--set``) and the integration settings."""
     model = load_model(args.model, args.set)
-    integration = _integration(Integration(), args)
+    integration = integration_from(Integration(), args)
     inputs = {"model_file": recorded_path(model.source), "overrides": args.set,
               "model": model.to_dict(), "duration_s": args.duration}
     return Job(model, integration, inputs)
@@ -131,15 +100,15 @@ def _load_sweep(args: argparse.Namespace) -> Job:
     """The sweep problem with the command line's changes, its fields and ``--set``
     checked, a Dask and the ``--resume`` folder looked for before any work."""
     problem, _ = load_sweep_problem(args.problem)
-    problem = _replaced(problem, method=args.method or problem.method,
-                        integrator=_integration(problem.integrator, args),
+    problem = replaced(problem, method=args.method or problem.method,
+                        integrator=integration_from(problem.integrator, args),
                         scheduler=args.scheduler or problem.scheduler)
-    job = _problem_job(problem, args)
+    job = problem_job(problem, args)
     check_fields(problem, problem.source, type(job.model))
     varied = set(problem.fields)
     if varied & set(DAMPING_FIELDS):
         varied |= set(DAMPING_FIELDS)
-    _refuse_overrides(args.set, sorted(varied), "is what the sweep varies; change the problem "
+    refuse_overrides(args.set, sorted(varied), "is what the sweep varies; change the problem "
                       "file's axes or samples instead")
     # before the engine is chosen (and says so): a missing Dask, a folder that is no study's
     if problem.scheduler:
@@ -208,12 +177,12 @@ def _load_codesign(args: argparse.Namespace) -> Job:
     problem, _ = load_codesign_problem(args.problem)
     if args.controller is not None:
         problem = dataclasses.replace(problem, controller=args.controller)
-    problem = _replaced(problem, integrator=_integration(problem.integrator, args))
-    _refuse_overrides(args.set, DAMPING_FIELDS,
+    problem = replaced(problem, integrator=integration_from(problem.integrator, args))
+    refuse_overrides(args.set, DAMPING_FIELDS,
                       "the damping is set by the problem's damping_ratios")
-    _refuse_overrides(args.set, [v.path for v in problem.design], "is a design variable: the "
+    refuse_overrides(args.set, [v.path for v in problem.design], "is a design variable: the "
                       "co-design chooses it within the problem's bounds (change them there)")
-    job = _problem_job(problem, args)
+    job = problem_job(problem, args)
     check_design(problem, job.model, problem.source)
     return job
 
@@ -284,7 +253,7 @@ def _load_optimize(args: argparse.Namespace) -> Job:
             changes[name] = value
     if args.flight_actuation:
         changes["flight_actuation"] = True
-    changes["simulator"] = _integration(problem.simulator, args)
+    changes["simulator"] = integration_from(problem.simulator, args)
     problem = dataclasses.replace(problem, **changes)
     if args.intervals is not None:
         try:
@@ -296,7 +265,7 @@ def _load_optimize(args: argparse.Namespace) -> Job:
     if problem.objective == "height" and args.target_height is not None:
         raise InputError("--target-height", "objective", "a target height needs an energy "
                          "objective (--objective energy or copper_loss)")
-    return _problem_job(problem, args)
+    return problem_job(problem, args)
 
 
 def _run_optimize(job: Job, args: argparse.Namespace, bar: Bar) -> Outcome:
@@ -315,13 +284,6 @@ OPTIMIZE = Command(
     add_arguments=_optimize_arguments, load=_load_optimize, run=_run_optimize)
 
 
-def _own_tolerances(names: Sequence[str]) -> str:
-    """The tolerances' help note: the controllers of ``names`` whose runs take their own."""
-    own = [f"{e.name} at {e.tolerances[0]:g} / {e.tolerances[1]:g}"
-           for e in (CONTROLLERS[n] for n in names) if e.tolerances != SIMULATION_TOLERANCES]
-    return f" ({', '.join(own)} unless given)" if own else ""
-
-
 def _compare_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of ``compare-controllers``: the problem, the controllers, their
     settings, the workers."""
@@ -336,7 +298,7 @@ def _compare_arguments(parser: argparse.ArgumentParser) -> None:
                         "90 %% of the bang-bang orbit's)")
     parser.add_argument("--workers", type=positive_int, default=None, metavar="N",
                         help="worker processes for the simulations (default: all cores)")
-    integration_options(parser, problem=True, note=_own_tolerances(CONTROLLER_NAMES))
+    integration_options(parser, problem=True, note=own_tolerances(CONTROLLER_NAMES))
     output_options(parser)
 
 
@@ -358,15 +320,15 @@ def _load_compare(args: argparse.Namespace) -> Job:
         changes["sample_rate_hz"] = args.sample_rate
     if args.target_height is not None:
         changes["requested_height_m"] = args.target_height
-    changes["integrator"] = _integration(problem.integrator, args)
-    problem = _replaced(problem, **changes)
+    changes["integrator"] = integration_from(problem.integrator, args)
+    problem = replaced(problem, **changes)
     for option, value, field in (("--sample-rate", args.sample_rate, "sample_rate_hz"),
                                  ("--target-height", args.target_height, "requested_height_m")):
         needs = [name for name in CONTROLLER_NAMES if field in CONTROLLERS[name].options]
         if value is not None and not set(needs) & set(problem.controllers):
             raise InputError(option, "", f"no controller compared uses it (it is for "
                              f"{' and '.join(needs)})")
-    return _problem_job(problem, args, total=simulation_count(problem))
+    return problem_job(problem, args, total=simulation_count(problem))
 
 
 def _run_compare(job: Job, args: argparse.Namespace, bar: Bar) -> Outcome:
@@ -411,10 +373,10 @@ def _load_calibrate(args: argparse.Namespace) -> Job:
     from ..studies.calibration import load_calibration_problem  # (see _load_codesign)
 
     problem, _ = load_calibration_problem(args.problem)
-    problem = _replaced(problem, integrator=_integration(problem.integrator, args))
-    _refuse_overrides(args.set, [f.path for f in problem.fields], "is fitted: the calibration "
+    problem = replaced(problem, integrator=integration_from(problem.integrator, args))
+    refuse_overrides(args.set, [f.path for f in problem.fields], "is fitted: the calibration "
                       "chooses it within the problem's bounds (change them there)")
-    return _problem_job(problem, args)
+    return problem_job(problem, args)
 
 
 def _run_calibrate(job: Job, args: argparse.Namespace, bar: Bar) -> Outcome:
@@ -440,89 +402,6 @@ CALIBRATE = Command(
     add_arguments=_calibrate_arguments, load=_load_calibrate, run=_run_calibrate,
     progress=("calibrate", "evaluation"))
 
-
-def _export_arguments(parser: argparse.ArgumentParser) -> None:
-    """The options of ``export``: the problem (the design's sample rate and sensors), the
-    controller, the board's rate, the variant, the C names and output scaling, the check."""
-    problem_options(parser, "comparison", "compare_controllers.yaml",
-                    "; the problem's sample_rate_hz and sensors are the design's")
-    parser.add_argument("--controller", default="servo-bang-bang", metavar="NAME",
-                        help=f"the design to export: {' or '.join(EXPORTABLE)} (the others "
-                        "say why not; default: servo-bang-bang)")
-    parser.add_argument("--sample-rate", type=positive_float, default=None, metavar="HZ",
-                        help="the rate the board will run the law at: it must be the rate "
-                        "the design is made for, the problem's sample_rate_hz (default: that)")
-    parser.add_argument("--variant", default="float32", metavar="NAME",
-                        help="the numbers of the C code: float32, or fixed (integer only, Q "
-                        "formats from the ranges the check's Python run observed, times 4; "
-                        "for a core without a floating-point unit) (default: float32)")
-    parser.add_argument("--prefix", default="leap", metavar="NAME",
-                        help="the C names' prefix: NAME_controller.h/.c, NAME_step (default: "
-                        "leap)")
-    parser.add_argument("--pwm-top", type=positive_int, default=1000, metavar="N",
-                        help="PWM counts of a full-scale duty: duty = round(V / Vmax * N) "
-                        "(default: 1000)")
-    parser.add_argument("--check-duration", type=positive_float, default=2.0, metavar="S",
-                        help="the check: seconds simulated with the C law in the loop, the "
-                        "Python law beside it (default: 2)")
-    integration_options(parser, problem=True, note=_own_tolerances(EXPORTABLE))
-    output_options(parser)
-
-
-def _load_export(args: argparse.Namespace) -> Job:
-    """The comparison problem (its sample rate and sensors), the controller checked
-    exportable; the manifest's inputs."""
-    problem, _ = load_comparison_problem(args.problem)
-    entry = controller_entry(args.controller, "--controller")
-    if entry.not_exportable is not None:
-        raise InputError("--controller", "", f"{entry.name} is not exportable: "
-                         f"{entry.not_exportable}")
-    problem = _replaced(problem, controllers=(entry.name,),
-                        integrator=_integration(problem.integrator, args))
-    job = _problem_job(problem, args)
-    return dataclasses.replace(job, inputs={**job.inputs, "controller": entry.name,
-                                            "sample_rate_hz": args.sample_rate,
-                                            "variant": args.variant, "prefix": args.prefix,
-                                            "pwm_top": args.pwm_top,
-                                            "check_duration_s": args.check_duration})
-
-
-def _run_export(job: Job, args: argparse.Namespace, bar: Bar) -> Outcome:
-    """The design, its C library and its check in the loop."""
-    from ..control.registry import DesignContext
-    from ..control.sensors import CurrentAdc
-    from ..control.servo import SampledLoop
-    from ..embedded.export import export_controller
-
-    problem, entry = job.settings, CONTROLLERS[args.controller]
-    sensors = problem.sensors.sensors()
-    loop, figures = entry.design(DesignContext(problem, None, job.model))
-    assert isinstance(loop, SampledLoop), f"{entry.name} is marked exportable"
-    if loop.servo is not None and sensors.adc is None:
-        sensors = dataclasses.replace(sensors, adc=CurrentAdc())  # the default ADC
-    loop = SampledLoop(job.model, loop.sample_rate_hz, sensors, loop.servo)
-    rate = problem.sample_rate_hz if args.sample_rate is None else args.sample_rate
-    export = export_controller(
-        loop, entry.name, sample_rate_hz=rate, variant=args.variant, prefix=args.prefix,
-        pwm_top=args.pwm_top, check_duration_s=args.check_duration,
-        integration=problem.integrator.with_tolerances(entry.tolerances),
-        design_inputs={"problem_file": recorded_path(problem.source),
-                       "sample_rate_hz": loop.sample_rate_hz,
-                       "sensors": dataclasses.asdict(sensors), "design": figures})
-    solver = {**export.check.solver.to_dict(), "compiler_flags": list(C_FLAGS)}
-    return Outcome(export.summary(), export.report(), solver, export.write, results=True)
-
-
-EXPORT = Command(
-    "export", help="a sampled controller as a C99 library for the board, checked in the loop",
-    description="Design a sampled controller (sampled-bang-bang, servo-bang-bang) on the model "
-    "with the problem's sample rate and sensors, write it as a self-contained C99 library "
-    "(float32 or integer-only fixed point; init, reset and step on the encoder's counts and "
-    "the ADC's code, returning "
-    "volts and a PWM duty) with its provenance, count its operations and bytes, and check it: "
-    "compiled with the system compiler and run in the simulator's sampled loop in place of "
-    "the Python law, which runs beside it on the same readings.",
-    add_arguments=_export_arguments, load=_load_export, run=_run_export)
 
 #: Every command by name, in the order ``leap-opt --help`` lists them.
 COMMANDS: dict[str, Command] = {command.name: command for command in (
