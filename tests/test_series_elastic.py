@@ -231,6 +231,27 @@ def test_the_commands_run_on_its_model_file(tmp_path, capsys, write_yaml):
     assert "series-elastic hopper" in capsys.readouterr().out
 
 
+def test_the_retracted_stop_carries_the_torso_not_the_coil(model):
+    """Why the series leg has no plan of an optimal hop yet (docs/design.md, "Optimal
+    control"): over a steady hop (apex to apex, the torso's rate back to itself) the torso's
+    momentum balance, ``<coil> + <stop> = m1 g`` (time averages [N]), closes, and the stop
+    carries the weight: the coil's steady most, ``Kf Vmax / R``, is below ``m1 g``, so a plan
+    with the stops only as bounds (the LEAP plan's) has no hop but the null one."""
+    result = simulate(model, duration=4.0, integration=TIGHT, output_interval_s=1e-4)
+    start, end = [e.time_s for e in result.events if e.kind == "apex"][-2:]
+    hop = (result.time_s >= start) & (result.time_s <= end)
+    t = result.time_s[hop]
+    coil, stop = (np.trapezoid(result.signals[name][hop], t) / (end - start)
+                  for name in ("coil_force_N", "stop_force_N"))
+    weight = model.torso_mass_kg * model.gravity_m_s2
+    rate = result.states[hop, result.state_names.index("q1_dot_m_s")]
+    assert abs(rate[-1] - rate[0]) < 1e-4  # a steady hop
+    assert coil + stop == pytest.approx(weight, rel=1e-2)  # measured 0.3 % (the sampling)
+    assert (model.coil.force_constant_N_A * model.coil.max_voltage_V
+            / model.coil.resistance_ohm) < weight
+    assert stop > 0.95 * weight and abs(coil) < 0.05 * weight  # measured 11.65 and -0.46 N
+
+
 def test_the_optimal_hop_refuses_a_kind_without_a_plan(tmp_path, capsys):
     """The series leg declares no plan of an optimal hop (its phases and their conditions):
     ``optimize`` on it is bad input, one line naming the model file and its ``hopper`` key (it
