@@ -176,13 +176,15 @@ def test_the_description_imports_nothing_above_it_at_run_time():
 
 def test_the_figures_import_no_algorithm_at_run_time():
     """The figures draw the results they are given: at run time ``viz``'s modules import each
-    other and the names of the model, its equations and the statuses alone (the results'
+    other and the names of the model, its kind (``core.hopper``: its declaration and plan, by
+    which a figure reads states by name), its equations and the statuses alone (the results'
     modules only for annotations; a frame's phase is the result's own
     :meth:`~leap_opt.analysis.simulation.SimulationResult.phase_at`)."""
     graph = import_graph()
     viz = subpackage(graph, "viz")
     assert {"leap_opt.viz.plots", "leap_opt.viz.plots.simulation", "leap_opt.viz.animation"} <= viz
-    allowed = viz | {"leap_opt.hoppers", "leap_opt.hoppers.leap", "leap_opt.hoppers.leap.model",
+    allowed = viz | {"leap_opt.core", "leap_opt.core.hopper", "leap_opt.hoppers",
+                     "leap_opt.hoppers.leap", "leap_opt.hoppers.leap.model",
                      "leap_opt.hoppers.leap.dynamics", "leap_opt.status"}
     assert {name: graph[name] - allowed for name in viz if graph[name] - allowed} == {}
 
