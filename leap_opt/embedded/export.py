@@ -150,10 +150,19 @@ class Export:
             f"  state {s['state_bytes']} bytes, constants {s['constant_bytes']} bytes",
             f"  checked in the loop for {s['check_duration_s']:g} s ({s['check_samples']} "
             f"samples): C and Python within {s['largest_command_difference_V']:.2g} V on the "
-            "same readings",
+            f"same readings{self._bound_note(s)}",
             f"  steady height {1e3 * s['steady_height_c_m']:.3f} mm (C) against "
             f"{1e3 * s['steady_height_python_m']:.3f} mm (Python): "
             f"{100 * s['steady_height_difference']:+.3f} %"])
+
+    @staticmethod
+    def _bound_note(summary: dict[str, Any]) -> str:
+        """The fixed variant's stated bound at the check's last sample, for the summary."""
+        if "fixed_point" not in summary:
+            return ""
+        bound = summary["fixed_point"]["command_error_bound_V"]
+        last = bound["per_run"] + bound["per_sample"] * summary["check_samples"]
+        return f" (its stated bound there: {last:.2g} V)"
 
     def check_columns(self) -> dict[str, list[Any]]:
         """The check's samples as columns (``check.csv``): the readings, the stroke they
