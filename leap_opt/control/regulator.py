@@ -17,6 +17,7 @@ sensitivities.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Hashable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, ClassVar
@@ -30,7 +31,7 @@ from ..errors import InfeasibleError
 from ..core.hopper import shape_of
 from ..hoppers.leap.model import Model, with_fields
 from ..engines.integration import Integration
-from ..analysis.orbit import periodic_orbit
+from ..analysis.orbit import Orbit, periodic_orbit
 
 if TYPE_CHECKING:
     from ..core.system import HybridSystem
@@ -123,10 +124,15 @@ def design_apex_regulator(model: Model, requested_height_m: float,
     """
     supply = model.coil.max_voltage_V
 
+    @functools.cache
+    def orbit_at(volts: float) -> Orbit:
+        # each voltage's orbit once: the checks' ends are brentq's too, its last point the
+        # root, whose orbit (with the gradient in the voltage) the gains come from
+        return periodic_orbit(with_fields(model, {_VOLTAGE_FIELD: volts}),
+                              gradient_fields=(_VOLTAGE_FIELD,), integration=integration)
+
     def height(volts: float) -> float:
-        orbit = periodic_orbit(with_fields(model, {_VOLTAGE_FIELD: volts}), gradient_fields=(),
-                               integration=integration)
-        return orbit.apex_height_m
+        return orbit_at(volts).apex_height_m
 
     highest = height(supply)
     if not requested_height_m < highest:
@@ -138,8 +144,7 @@ def design_apex_regulator(model: Model, requested_height_m: float,
         raise InfeasibleError(f"requested height {1000 * requested_height_m:.4g} mm is below "
                               f"what {lowest:g} V gives ({1000 * height(lowest):.2f} mm)")
     nominal = brentq(lambda v: height(v) - requested_height_m, lowest, supply, xtol=1e-6)
-    orbit = periodic_orbit(with_fields(model, {_VOLTAGE_FIELD: nominal}),
-                           gradient_fields=(_VOLTAGE_FIELD,), integration=integration)
+    orbit = orbit_at(nominal)
     if not orbit.stable:
         raise ValueError(f"no stable bang-bang orbit at {nominal:.4g} V: {orbit.message}")
     a, b, height_row = orbit.return_map_jacobian, orbit.field_jacobian, orbit.height_on_section
