@@ -45,7 +45,7 @@ import numpy as np
 from ..core.controller import Controller
 from ..errors import SolverError, interruptible
 from ..core.hybrid import (FIRE_TOL, HybridRun, HybridSolver, HybridState, Lift, Segment, _Buffered,
-                           _PendingLift)
+                           _PendingLift, _unrolled)
 from ..core.hopper import Shape
 
 
@@ -82,10 +82,9 @@ class CasadiSolver(HybridSolver):
         system, n = self.system, settings.window_points
         values = ca.Function("guard_values", [system.xe, system.p], [self.guards], ["x", "p"],
                              ["g"])
-        self.window_guards = _Buffered(values.map("window_guards", "serial", n, [1], []),
-                                       ("x", "p"), ("g",))
-        self.scan_guards = _Buffered(values.map("scan_guards", "serial", _SCAN_POINTS, [1], []),
-                                     ("x", "p"), ("g",))
+        self.window_guards = _Buffered(_unrolled(values, "window_guards", n), ("x", "p"), ("g",))
+        self.scan_guards = _Buffered(_unrolled(values, "scan_guards", _SCAN_POINTS), ("x", "p"),
+                                     ("g",))
         opts: dict[str, Any] = {"max_num_steps": settings.max_steps,
                                 "disable_internal_warnings": True}
         if settings.method == "cvodes":
