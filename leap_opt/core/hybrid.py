@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Hashable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from functools import cached_property
 from typing import TYPE_CHECKING, Any, Callable, NamedTuple
 
@@ -177,7 +177,8 @@ class _Buffered:
 
     Converting between ``casadi.DM`` and NumPy costs more than integrating a short window, so
     every hot function is evaluated through ``Function.buffer()``. The returned arrays are views
-    that the next call overwrites: copy what you keep.
+    that the next call overwrites: copy what you keep. An argument can also be written in place,
+    into :attr:`args`, and passed as itself (it is then not copied again).
     """
 
     def __init__(self, fn: ca.Function, inputs: tuple[str, ...], outputs: tuple[str, ...]) -> None:
@@ -198,8 +199,9 @@ class _Buffered:
 
     def __call__(self, *values: Any) -> list[np.ndarray]:
         for target, value in zip(self.args, values):
-            target[...] = value if np.shape(value) == target.shape else \
-                np.reshape(value, target.shape)
+            if value is not target:  # an argument written in place is there already
+                target[...] = value if np.shape(value) == target.shape else \
+                    np.reshape(value, target.shape)
         self._evaluate()
         return self.results
 
@@ -314,7 +316,9 @@ class HybridSolver:
 
     def at_points(self, a: np.ndarray, b: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, ...]:
         """Right-hand side, guards and guard rates at two states (columns; copies)."""
-        rhs, g, rate = self.points(np.column_stack([a, b]), p)
+        pair = self.points.args[0]  # written in place (see _Buffered)
+        pair[:, 0], pair[:, 1] = a, b
+        rhs, g, rate = self.points(pair, p)
         return rhs.copy(), g.copy(), rate.copy()
 
     def initial_state(self, model: Any, controller: Controller,
@@ -444,7 +448,7 @@ class HybridSolver:
         after = controller.voltage(model, branch)
         if after != before:
             events.append(Event(float(t), "voltage_switch", after))
-        return replace(state, branch=branch)
+        return HybridState(state.x, state.flags, branch)
 
     # --- what each engine implements -----------------------------------------------------
 

@@ -116,7 +116,9 @@ class CasadiSolver(HybridSolver):
     def run_window(self, x: np.ndarray, p: np.ndarray, span_s: float) -> tuple[np.ndarray, ...]:
         """States and guards at ``window_points`` equally spaced points of a window of
         ``span_s`` seconds (copies)."""
-        args: tuple[Any, ...] = (x, np.append(p, span_s))
+        p_span = self.window.args[1]  # written in place (see _Buffered)
+        p_span[:-1, 0], p_span[-1, 0] = p, span_s
+        args: tuple[Any, ...] = (x, p_span)
         if self.settings.method == "idas":
             args += (self.accelerations(x, p)[0],)
         try:
@@ -167,6 +169,7 @@ class CasadiSolver(HybridSolver):
         settings = self.settings
         n = settings.window_points
         longest, shortest = n * settings.max_scan_interval_s, n * 1e-6
+        ks = np.arange(1, n + 1)  # the window's points, in steps of span / n
         state = start
         x = state.x
         physical = self.shape.parameters(model)  # the model's entries, the same all run long
@@ -194,7 +197,7 @@ class CasadiSolver(HybridSolver):
             else:  # integrate a bracketed crossing again, more finely
                 span, refine = min(refine, min(duration, switch_at) - t), None
             xs, g = self.run_window(x, p, span)
-            grid = t + span * np.arange(1, n + 1) / n
+            grid = t + span * ks / n
             fired = np.nonzero((g < -FIRE_TOL).any(axis=0))[0]
             first = int(fired[0]) if fired.size else n  # the points before it cross nothing
             taken = 0  # the window's points recorded so far
@@ -206,12 +209,13 @@ class CasadiSolver(HybridSolver):
                     break
                 record.add(grid[taken:j + 1], xs[:, taken:j + 1], p, always=True)
                 taken, x, t = j + 1, xs[:, j], switch_at
-                state = self.apply_clock(model, controller, t, replace(state, x=x), events)
+                state = self.apply_clock(model, controller, t,
+                                         HybridState(x, state.flags, state.branch), events)
                 switch_at = controller.next_time_event(state.branch)
                 periodic = math.isclose(switch_at - t, t - last_clock, rel_tol=1e-9)
                 last_clock = t
                 p_next = self.mode_parameters(model, controller, state, physical)
-                held = bool(np.array_equal(p_next, p))
+                held = bool((p_next == p).all())
                 segments.append(Segment(t_start, x_start, p, float(t), x, (), state, p_next))
                 t_start, x_start, p = float(t), x, p_next
                 record.add(np.array([t]), x[:, None], p, always=True)
