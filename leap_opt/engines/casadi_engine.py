@@ -45,7 +45,7 @@ import numpy as np
 from ..core.controller import Controller
 from ..errors import SolverError, interruptible
 from ..core.hybrid import (FIRE_TOL, HybridRun, HybridSolver, HybridState, Lift, Segment, _Buffered,
-                           _PendingLift)
+                           _PendingLift, _unrolled)
 from ..core.hopper import Shape
 
 
@@ -82,10 +82,9 @@ class CasadiSolver(HybridSolver):
         system, n = self.system, settings.window_points
         values = ca.Function("guard_values", [system.xe, system.p], [self.guards], ["x", "p"],
                              ["g"])
-        self.window_guards = _Buffered(values.map("window_guards", "serial", n, [1], []),
-                                       ("x", "p"), ("g",))
-        self.scan_guards = _Buffered(values.map("scan_guards", "serial", _SCAN_POINTS, [1], []),
-                                     ("x", "p"), ("g",))
+        self.window_guards = _Buffered(_unrolled(values, "window_guards", n), ("x", "p"), ("g",))
+        self.scan_guards = _Buffered(_unrolled(values, "scan_guards", _SCAN_POINTS), ("x", "p"),
+                                     ("g",))
         opts: dict[str, Any] = {"max_num_steps": settings.max_steps,
                                 "disable_internal_warnings": True}
         if settings.method == "cvodes":
@@ -117,7 +116,9 @@ class CasadiSolver(HybridSolver):
     def run_window(self, x: np.ndarray, p: np.ndarray, span_s: float) -> tuple[np.ndarray, ...]:
         """States and guards at ``window_points`` equally spaced points of a window of
         ``span_s`` seconds (copies)."""
-        args: tuple[Any, ...] = (x, np.append(p, span_s))
+        p_span = self.window.args[1]  # written in place (see _Buffered)
+        p_span[:-1, 0], p_span[-1, 0] = p, span_s
+        args: tuple[Any, ...] = (x, p_span)
         if self.settings.method == "idas":
             args += (self.accelerations(x, p)[0],)
         try:
@@ -168,6 +169,7 @@ class CasadiSolver(HybridSolver):
         settings = self.settings
         n = settings.window_points
         longest, shortest = n * settings.max_scan_interval_s, n * 1e-6
+        ks = np.arange(1, n + 1)  # the window's points, in steps of span / n
         state = start
         x = state.x
         physical = self.shape.parameters(model)  # the model's entries, the same all run long
@@ -195,7 +197,7 @@ class CasadiSolver(HybridSolver):
             else:  # integrate a bracketed crossing again, more finely
                 span, refine = min(refine, min(duration, switch_at) - t), None
             xs, g = self.run_window(x, p, span)
-            grid = t + span * np.arange(1, n + 1) / n
+            grid = t + span * ks / n
             fired = np.nonzero((g < -FIRE_TOL).any(axis=0))[0]
             first = int(fired[0]) if fired.size else n  # the points before it cross nothing
             taken = 0  # the window's points recorded so far
@@ -207,12 +209,13 @@ class CasadiSolver(HybridSolver):
                     break
                 record.add(grid[taken:j + 1], xs[:, taken:j + 1], p, always=True)
                 taken, x, t = j + 1, xs[:, j], switch_at
-                state = self.apply_clock(model, controller, t, replace(state, x=x), events)
+                state = self.apply_clock(model, controller, t,
+                                         HybridState(x, state.flags, state.branch), events)
                 switch_at = controller.next_time_event(state.branch)
                 periodic = math.isclose(switch_at - t, t - last_clock, rel_tol=1e-9)
                 last_clock = t
                 p_next = self.mode_parameters(model, controller, state, physical)
-                held = bool(np.array_equal(p_next, p))
+                held = bool((p_next == p).all())
                 segments.append(Segment(t_start, x_start, p, float(t), x, (), state, p_next))
                 t_start, x_start, p = float(t), x, p_next
                 record.add(np.array([t]), x[:, None], p, always=True)
