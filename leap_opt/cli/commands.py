@@ -18,7 +18,7 @@ from ..optimal import INTEGRATORS as OCP_INTEGRATORS
 from ..optimal import OBJECTIVES as OCP_OBJECTIVES
 from ..optimal import Intervals, load_optimal_hop_problem, optimal_hop
 from ..studies.pool import default_workers, require_dask
-from ..control.registry import (CODESIGN_LAWS, CONTROLLER_NAMES, CONTROLLERS,
+from ..control.registry import (CODESIGN_LAWS, COMPARABLE, CONTROLLER_NAMES, CONTROLLERS,
                                 controller_entry, controllers_help)
 from ..analysis.simulation import simulate
 from ..status import status_text
@@ -290,7 +290,7 @@ def _compare_arguments(parser: argparse.ArgumentParser) -> None:
     problem_options(parser, "comparison", "compare_controllers.yaml")
     parser.add_argument("--controllers", metavar="NAME[,NAME]",
                         help="controllers to compare, comma-separated (default: the "
-                        f"problem's), from: {controllers_help()}")
+                        f"problem's), from: {controllers_help(rows=True)}")
     parser.add_argument("--sample-rate", type=positive_float, default=None, metavar="HZ",
                         help="rate of the sampled loops in Hz (default: the problem's, 1000)")
     parser.add_argument("--target-height", type=positive_float, default=None, metavar="M",
@@ -310,7 +310,7 @@ def _load_compare(args: argparse.Namespace) -> Job:
     if args.controllers is not None:
         names = tuple(n.strip() for n in args.controllers.split(",") if n.strip())
         for name in names:
-            controller_entry(name)
+            controller_entry(name, rows=True)
             if names.count(name) > 1:
                 raise InputError("--controllers", "", f"names {name!r} twice")
         if not names:
@@ -325,7 +325,8 @@ def _load_compare(args: argparse.Namespace) -> Job:
     for option, value, field in (("--sample-rate", args.sample_rate, "sample_rate_hz"),
                                  ("--target-height", args.target_height, "requested_height_m")):
         needs = [name for name in CONTROLLER_NAMES if field in CONTROLLERS[name].options]
-        if value is not None and not set(needs) & set(problem.controllers):
+        if value is not None and not any(field in COMPARABLE[name].options
+                                         for name in problem.controllers):
             raise InputError(option, "", f"no controller compared uses it (it is for "
                              f"{' and '.join(needs)})")
     return problem_job(problem, args, total=simulation_count(problem))

@@ -66,17 +66,14 @@ def _load_export(args: argparse.Namespace) -> Job:
 def _run_export(job: Job, args: argparse.Namespace, bar: Bar) -> Outcome:
     """The design, its C library and its check in the loop."""
     from ..control.registry import DesignContext
-    from ..control.sensors import CurrentAdc
     from ..control.servo import SampledLoop
-    from ..embedded.export import export_controller
+    from ..embedded.export import board_sensors, export_controller
 
     problem, entry = job.settings, CONTROLLERS[args.controller]
-    sensors = problem.sensors.sensors()
     loop, figures = entry.design(DesignContext(problem, None, job.model))
     assert isinstance(loop, SampledLoop), f"{entry.name} is marked exportable"
-    if loop.servo is not None and sensors.adc is None:
-        sensors = dataclasses.replace(sensors, adc=CurrentAdc())  # the default ADC
-    loop = SampledLoop(job.model, loop.sample_rate_hz, sensors, loop.servo)
+    loop = board_sensors(loop)
+    sensors = loop.sensors
     rate = problem.sample_rate_hz if args.sample_rate is None else args.sample_rate
     export = export_controller(
         loop, entry.name, sample_rate_hz=rate, variant=args.variant, prefix=args.prefix,

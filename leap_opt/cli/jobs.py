@@ -8,7 +8,7 @@ import argparse
 import dataclasses
 from typing import Any, Sequence
 
-from ..control.registry import CONTROLLERS
+from ..control.registry import COMPARABLE
 from ..engines.integration import SIMULATION_TOLERANCES, Integration
 from ..errors import InputError
 from ..hoppers.leap.model import load_problem_model
@@ -51,5 +51,5 @@ def problem_job(problem: Any, args: argparse.Namespace, total: int | None = None
 def own_tolerances(names: Sequence[str]) -> str:
     """The tolerances' help note: the controllers of ``names`` whose runs take their own."""
     own = [f"{e.name} at {e.tolerances[0]:g} / {e.tolerances[1]:g}"
-           for e in (CONTROLLERS[n] for n in names) if e.tolerances != SIMULATION_TOLERANCES]
+           for e in (COMPARABLE[n] for n in names) if e.tolerances != SIMULATION_TOLERANCES]
     return f" ({', '.join(own)} unless given)" if own else ""

@@ -15,6 +15,8 @@ from ..control.servo import STICTION_N, SampledLaw
 
 #: The numeric variants an export can write: float32, and integer-only fixed point.
 VARIANTS = ("float32", "fixed")
+#: Each variant's readable name (in comparison tables).
+VARIANT_LABELS = {"float32": "float32", "fixed": "fixed-point"}
 #: The PWM counts of a full-scale duty by default (a 1000-count period).
 DEFAULT_PWM_TOP = 1000
 _IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
@@ -165,4 +167,5 @@ class ExportDesign:
                          ("float", "model_current", "the reference model's current [A]"))
 
 
-__all__ = ["DEFAULT_PWM_TOP", "ExportDesign", "Provenance", "VARIANTS", "file_sha256"]
+__all__ = ["DEFAULT_PWM_TOP", "ExportDesign", "Provenance", "VARIANTS", "VARIANT_LABELS",
+           "file_sha256"]

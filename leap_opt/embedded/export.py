@@ -6,6 +6,7 @@ sample and the hop heights of the two loops compare."""
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
 import tempfile
 from dataclasses import dataclass, field
@@ -221,13 +222,77 @@ def export_controller(loop: SampledLoop, controller: str, *, sample_rate_hz: flo
         fractional bits; :class:`~leap_opt.errors.SolverError` without a C
         compiler or if it fails.
     """
-    if variant not in VARIANTS:
-        raise InputError("--variant", "", f"unknown variant {variant!r} (choose from "
-                         f"{', '.join(VARIANTS)})")
     if sample_rate_hz != loop.sample_rate_hz:
         raise InputError("--sample-rate", "", f"{sample_rate_hz:g} Hz is not the rate the "
                          f"design was made for ({loop.sample_rate_hz:g} Hz; on the command line "
                          "the problem's sample_rate_hz: design at the board's rate there)")
+    design = _export_design(loop, controller, variant, prefix, pwm_top, design_inputs, date)
+    recorder = Recorder(loop.law)
+    reference = _board_run(loop, recorder, check_duration_s, integration)
+    fixed = _fixed_format(recorder, design) if variant == "fixed" else None
+    with tempfile.TemporaryDirectory(prefix="leap-export-") as folder:
+        shadow = ShadowLaw(CLaw(design, Path(folder), fixed), loop.law)
+        check = _board_run(loop, shadow, check_duration_s, integration)
+    header, source = library(design, fixed)
+    return Export(design, variant, fixed, header, source, check, reference, shadow.trace)
+
+
+def exported_loop(loop: SampledLoop, controller: str, variant: str, *,
+                  integration: Integration | None = None,
+                  record_duration_s: float = 2.0) -> tuple[BoardLoop, dict[str, Any]]:
+    """The board's loop of ``loop`` with its law exported as C (:class:`CLaw`, compiled in
+    the process that runs it), and its design figures: a comparison's row of the export.
+
+    Parameters
+    ----------
+    loop, controller, variant, integration
+        See :func:`export_controller` (the default prefix and output scaling).
+    record_duration_s : float
+        The Python run whose ranges choose the fixed variant's formats [s].
+
+    Returns
+    -------
+    BoardLoop, dict
+        The loop (its servo's current through the default ADC where its sensors name none:
+        :func:`board_sensors`), and the variant, operations per step, bytes of state and
+        constants, and the fixed variant's Q formats and command error bound [V].
+    """
+    loop = board_sensors(loop)
+    design = _export_design(loop, controller, variant)
+    fixed = None
+    if variant == "fixed":
+        recorder = Recorder(loop.law)
+        _board_run(loop, recorder, record_duration_s, integration)
+        fixed = _fixed_format(recorder, design)
+    law = CLaw(design, fixed=fixed)
+    figures: dict[str, Any] = {"variant": variant,
+                               "operations_per_step": operations(law.source, design.prefix),
+                               **memory(law.source, design)}
+    if fixed is not None:
+        figures.update(volts_frac_bits=fixed.volts_frac, amperes_frac_bits=fixed.amperes_frac,
+                       command_error_bound_V=dict(zip(("per_run", "per_sample"),
+                                                      fixed.command_error_bound_V(design))))
+    return _board(loop, law), figures
+
+
+def board_sensors(loop: SampledLoop) -> SampledLoop:
+    """``loop`` with the sensors the board reads: the servo's current through the default
+    ADC (:class:`~leap_opt.control.sensors.CurrentAdc`) where its sensors name none."""
+    if loop.servo is None or loop.sensors.adc is not None:
+        return loop
+    from ..control.sensors import CurrentAdc
+    return dataclasses.replace(loop, sensors=dataclasses.replace(loop.sensors,
+                                                                 adc=CurrentAdc()))
+
+
+def _export_design(loop: SampledLoop, controller: str, variant: str, prefix: str = "leap",
+                   pwm_top: int = 1000, design_inputs: dict[str, Any] | None = None,
+                   date: str | None = None) -> ExportDesign:
+    """The design of :func:`export_controller`'s arguments; ``InputError`` if it cannot be
+    made."""
+    if variant not in VARIANTS:
+        raise InputError("--variant", "", f"unknown variant {variant!r} (choose from "
+                         f"{', '.join(VARIANTS)})")
     model = loop.model
     source_path = model.source if str(model.source) else None
     provenance = Provenance(
@@ -236,29 +301,34 @@ def export_controller(loop: SampledLoop, controller: str, *, sample_rate_hz: flo
         date or _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         dict(design_inputs or {}))
     try:
-        design = ExportDesign(loop.law, provenance, prefix, pwm_top, variant)
+        return ExportDesign(loop.law, provenance, prefix, pwm_top, variant)
     except ValueError as exc:
         field_name, _, message = str(exc).partition(": ")
         raise InputError("export", field_name, message) from None
-    from ..analysis.simulation import simulate
 
-    def run(law: Any) -> SimulationResult:
-        return simulate(model, BoardLoop(model, loop.sample_rate_hz, loop.sensors, loop.servo,
-                                         loop.phase_s, board_law=law),
-                        duration=check_duration_s, integration=integration)
 
-    recorder = Recorder(loop.law)
-    reference = run(recorder)
+def _fixed_format(recorder: Recorder, design: ExportDesign) -> FixedFormat:
+    """:meth:`Recorder.fixed_format`; ``InputError`` if the ranges leave too few bits."""
     try:
-        fixed = recorder.fixed_format(design) if variant == "fixed" else None
+        return recorder.fixed_format(design)
     except ValueError as exc:
         field_name, _, message = str(exc).partition(": ")
         raise InputError("export", field_name, message) from None
-    with tempfile.TemporaryDirectory(prefix="leap-export-") as folder:
-        shadow = ShadowLaw(CLaw(design, Path(folder), fixed), loop.law)
-        check = run(shadow)
-    header, source = library(design, fixed)
-    return Export(design, variant, fixed, header, source, check, reference, shadow.trace)
 
 
-__all__ = ["Export", "Recorder", "ShadowLaw", "export_controller"]
+def _board(loop: SampledLoop, law: Any) -> BoardLoop:
+    """``loop`` as the board runs it, with ``law``."""
+    return BoardLoop(loop.model, loop.sample_rate_hz, loop.sensors, loop.servo, loop.phase_s,
+                     board_law=law)
+
+
+def _board_run(loop: SampledLoop, law: Any, duration_s: float,
+               integration: Integration | None) -> SimulationResult:
+    """A run of ``loop`` on the board with ``law``."""
+    from ..analysis.simulation import simulate
+    return simulate(loop.model, _board(loop, law), duration=duration_s,
+                    integration=integration)
+
+
+__all__ = ["Export", "Recorder", "ShadowLaw", "board_sensors", "export_controller",
+           "exported_loop"]

@@ -7,12 +7,14 @@ the Python law, through the same sensor models."""
 from __future__ import annotations
 
 import ctypes
+import hashlib
+import json
 import os
 import shutil
 import subprocess
+import tempfile
 from pathlib import Path
-
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from ..errors import SolverError
 from .design import ExportDesign
@@ -54,18 +56,19 @@ def write_library(design: ExportDesign, folder: Path,
 
 
 def compile_c(sources: list[Path], output: Path, *, shared: bool = True,
-              sanitize: bool = False, include: Path | None = None) -> Path:
-    """Compile ``sources`` with :data:`C_FLAGS` into a shared library (or, ``shared`` False,
-    a program) at ``output``, headers looked for in ``include`` too;
+              sanitize: bool = False, include: Path | None = None,
+              flags: tuple[str, ...] = C_FLAGS) -> Path:
+    """Compile ``sources`` with ``flags`` (:data:`C_FLAGS`) into a shared library (or,
+    ``shared`` False, a program) at ``output``, headers looked for in ``include`` too;
     :class:`~leap_opt.errors.SolverError` with the compiler's messages if it fails or there is
     none."""
     cc = compiler()
     if cc is None:
         raise SolverError("no C compiler to build the export with (set CC or install cc)")
-    flags = [*C_FLAGS, *(SANITIZE_FLAGS if sanitize else ()),
-             *(("-shared", "-fPIC") if shared else ()),
-             *(("-I", str(include)) if include is not None else ())]
-    done = subprocess.run([cc, *flags, *map(str, sources), "-o", str(output)],
+    options = [*flags, *(SANITIZE_FLAGS if sanitize else ()),
+               *(("-shared", "-fPIC") if shared else ()),
+               *(("-I", str(include)) if include is not None else ())]
+    done = subprocess.run([cc, *options, *map(str, sources), "-o", str(output)],
                           capture_output=True, text=True)
     if done.returncode != 0:
         raise SolverError(f"{cc} failed: {' '.join(done.stderr.split())}")
@@ -73,54 +76,86 @@ def compile_c(sources: list[Path], output: Path, *, shared: bool = True,
 
 
 class CLaw:
-    """The exported law of ``design``, compiled into ``folder`` and loaded: a
+    """The exported law of ``design``, compiled and loaded: a
     :class:`~leap_opt.control.servo.BoardLaw`. Its state is the C struct's bytes (hashable,
     so that it can sit in a simulator's branch).
+
+    It carries its C text and flags, not the library: it pickles (the comparison runs it on
+    worker processes) and compiles, at its first ``reset`` or ``step`` in a process, into
+    ``folder`` or else the per-user cache (:func:`cached_library`, keyed by the text's hash).
 
     Parameters
     ----------
     design : ExportDesign
         What to export.
-    folder : Path
-        Where the sources and the library are written.
+    folder : Path, optional
+        Where the sources and the library are written (by default the cache).
     fixed : FixedFormat, optional
         The fixed-point variant's formats (None: float32).
     """
 
-    def __init__(self, design: ExportDesign, folder: Path,
+    def __init__(self, design: ExportDesign, folder: Path | None = None,
                  fixed: FixedFormat | None = None) -> None:
-        _, c = write_library(design, folder, fixed)
-        shared = compile_c([c], folder / f"lib{design.prefix}_controller.so")
-        self._lib = ctypes.CDLL(str(shared))
-        number = ctypes.c_float if fixed is None else ctypes.c_int32
-        kinds = {"uint32_t": ctypes.c_uint32, "float": number}
-        self._State = type("State", (ctypes.Structure,), {"_fields_": [
-            (name, kinds[ctype]) for ctype, name, _ in design.state_fields()]})
+        self.prefix = design.prefix
+        self.header, self.source = library(design, fixed)
+        self.flags = C_FLAGS
+        #: the state struct's fields, ``(C type, name)``
+        self.fields = tuple((ctype, name) for ctype, name, _ in design.state_fields())
+        self.fixed_point = fixed is not None
         #: volts a unit of the command's voltage
         self.volts_per_unit = 1.0 if fixed is None else 2.0**-fixed.volts_frac
+        self.folder = folder
+        self._bound: tuple[Any, Any, Any] | None = None
+        self.state_size = ctypes.sizeof(self._structs()[0])
 
-        class Command(ctypes.Structure):
-            _fields_ = [("volts", number), ("duty", ctypes.c_int32)]
+    def _structs(self) -> tuple[Any, Any]:
+        """The ctypes structures of the state and of the command."""
+        number = ctypes.c_int32 if self.fixed_point else ctypes.c_float
+        kinds = {"uint32_t": ctypes.c_uint32, "float": number}
+        state = type("State", (ctypes.Structure,), {"_fields_": [
+            (name, kinds[ctype]) for ctype, name in self.fields]})
+        command = type("Command", (ctypes.Structure,), {"_fields_": [
+            ("volts", number), ("duty", ctypes.c_int32)]})
+        return state, command
 
-        pointer = ctypes.POINTER(self._State)
-        self._init = getattr(self._lib, f"{design.prefix}_init")
-        self._init.argtypes, self._init.restype = [pointer], None
-        self._step = getattr(self._lib, f"{design.prefix}_step")
-        self._step.argtypes = [pointer, ctypes.c_uint32, ctypes.c_uint16]
-        self._step.restype = Command
-        self.state_size = ctypes.sizeof(self._State)
+    def __getstate__(self) -> dict[str, Any]:
+        """The text and flags, without the loaded library (which does not pickle)."""
+        return {**self.__dict__, "_bound": None}
+
+    def _loaded(self) -> tuple[Any, Any, Any]:
+        """``(State, init, step)`` of the library, compiled and loaded at the first call."""
+        if self._bound is None:
+            files = {f"{self.prefix}_controller.h": self.header,
+                     f"{self.prefix}_controller.c": self.source}
+            name = f"lib{self.prefix}_controller.so"
+            if self.folder is None:
+                shared = cached_library(files, name, self.flags)
+            else:
+                shared = _built(files, self.folder, name, self.flags)
+            lib = ctypes.CDLL(str(shared))
+            state, command = self._structs()
+            pointer = ctypes.POINTER(state)
+            init = getattr(lib, f"{self.prefix}_init")
+            init.argtypes, init.restype = [pointer], None
+            step = getattr(lib, f"{self.prefix}_step")
+            step.argtypes = [pointer, ctypes.c_uint32, ctypes.c_uint16]
+            step.restype = command
+            self._bound = (state, init, step)
+        return self._bound
 
     def reset(self) -> bytes:
         """The state after ``init``."""
-        state = self._State()
-        self._init(ctypes.byref(state))
+        state_type, init, _ = self._loaded()
+        state = state_type()
+        init(ctypes.byref(state))
         return bytes(state)
 
     def command(self, state: bytes, encoder_counts: int,
                 adc_code: int) -> tuple[float, int, bytes]:
         """One ``step``: the voltage [V], the PWM duty and the next state."""
-        struct = self._State.from_buffer_copy(state)
-        out = self._step(ctypes.byref(struct), encoder_counts, adc_code)
+        state_type, _, step = self._loaded()
+        struct = state_type.from_buffer_copy(state)
+        out = step(ctypes.byref(struct), encoder_counts, adc_code)
         return float(out.volts) * self.volts_per_unit, int(out.duty), bytes(struct)
 
     def step(self, state: bytes, encoder_counts: int, adc_code: int) -> tuple[float, bytes]:
@@ -130,9 +165,38 @@ class CLaw:
 
     def counters(self, state: bytes) -> dict[str, int]:
         """The state's counters: steps since init and steps that saturated."""
-        struct = self._State.from_buffer_copy(state)
+        struct = self._loaded()[0].from_buffer_copy(state)
         return {"samples": int(struct.samples), "saturated": int(struct.saturated)}
 
 
-__all__ = ["CLaw", "C_FLAGS", "SANITIZE_FLAGS", "compile_c", "compiler", "library",
+def _built(files: dict[str, str], folder: Path, name: str, flags: tuple[str, ...]) -> Path:
+    """``files`` (name: text) written and compiled with ``flags`` into ``folder / name``: in
+    a scratch folder of its own, the library renamed into place at once, so that processes
+    building the same library together neither read a half-written file nor load one."""
+    folder.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=folder, prefix=".build-") as scratch:
+        for file, text in files.items():
+            (Path(scratch) / file).write_text(text)
+        sources = [Path(scratch) / f for f in files if f.endswith(".c")]
+        built = compile_c(sources, Path(scratch) / name, flags=flags)
+        os.replace(built, folder / name)
+    return folder / name
+
+
+def cached_library(files: dict[str, str], name: str, flags: tuple[str, ...] = C_FLAGS) -> Path:
+    """The shared library of ``files`` (name: C text) compiled with ``flags``, from the per-user
+    cache (:func:`~leap_opt.engines.build.cache_root`, ``c-law/<hash>``), built there if absent
+    (:func:`_built`). The key hashes the files, the flags and the compiler's path."""
+    from ..engines.build import cache_root
+    key = hashlib.sha256(json.dumps([files, flags, compiler()]).encode()).hexdigest()[:32]
+    folder = cache_root() / "c-law" / key
+    if not (folder / name).is_file():
+        try:
+            _built(files, folder, name, flags)
+        except OSError as exc:
+            raise SolverError(f"cannot build the C law in {folder}: {exc.strerror}") from None
+    return folder / name
+
+
+__all__ = ["CLaw", "C_FLAGS", "SANITIZE_FLAGS", "cached_library", "compile_c", "compiler", "library",
            "write_library"]

@@ -10,7 +10,7 @@ from pathlib import Path
 from ...engines.integration import Integration
 from ...io import shipped_file
 from ...hoppers.leap.model import Model, field_value, with_fields
-from ...control.registry import CONTROLLER_NAMES
+from ...control.registry import COMPARABLE, CONTROLLER_NAMES
 from ...schema import Config, ProblemFile, check, read_config
 from ...control.sensors import STROKE_COUNTS_PER_M, CurrentAdc, Sensors
 
@@ -85,7 +85,8 @@ class ComparisonProblem(ProblemFile):
 
     name: str
     controllers: tuple[str, ...] = field(default=CONTROLLER_NAMES,
-                                         metadata=check(choices=CONTROLLER_NAMES, min_len=1))
+                                         metadata=check(choices=tuple(COMPARABLE),
+                                                        min_len=1))
     duration_s: float = field(default=5.0, metadata=check(gt=0))
     sample_rate_hz: float = field(default=1000.0, metadata=check(gt=0))
     sensors: SensorSettings = field(default_factory=SensorSettings)

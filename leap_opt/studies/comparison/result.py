@@ -8,6 +8,7 @@ from collections.abc import Hashable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
+from ...control.registry import COMPARABLE
 from ...engines.integration import Integration
 from ...io import RunFolder, chosen_frame
 from ...hoppers.leap.model import Model
@@ -65,6 +66,11 @@ class ControllerComparison:
     notes: dict[str, str] = field(default_factory=dict)
     wall_time_s: float = 0.0
     tolerances: tuple[float, float] | None = None
+
+    @property
+    def label(self) -> str:
+        """Its name in tables (an export's row: ``servo-bang-bang (C, fixed-point)``)."""
+        return COMPARABLE[self.name].label
 
 
 @dataclass(frozen=True)
@@ -173,43 +179,45 @@ class Comparison:
         """The human summary ``compare-controllers`` prints: the nominal table, the heights
         with the model mismatched, and the apex regulator's and servo's design figures."""
         problem, model = self.problem, self.model
+        w = max([17, *(len(row.label) for row in self.rows)])  # the names' column
         lines = [f"{problem.name}: {model.label}; k = {model.spring.stiffness_N_m:g} N/m, b = "
                  f"{model.damping_N_s_m:.3g} N s/m; {problem.duration_s:g}-s runs, sampled "
                  f"loops at {problem.sample_rate_hz:g} Hz; {self.wall_time_s:.1f} s on "
                  f"{self.workers} workers",
-                 "  controller         height  period  energy  copper  work   eff.   peak    "
-                 "rms  force err  recovery",
-                 "                       [mm]     [s]  [J/hop] [J/hop] [J/hop] [%]    [A]    "
+                 f"  {'controller':{w + 2}}height  period  energy  copper  work   eff.   peak"
+                 "    rms  force err  recovery",
+                 f"  {'':{w + 4}}[mm]     [s]  [J/hop] [J/hop] [J/hop] [%]    [A]    "
                  "[A]  [N]        [hops]"]
         for row in self.rows:
             n = row.nominal
             if n is None:
-                lines.append(f"  {row.name:17}  {status_text(row.status, row.message)}")
+                lines.append(f"  {row.label:{w}}  {status_text(row.status, row.message)}")
                 continue
             hops = "never" if row.recovery_hops is None else str(row.recovery_hops)
             error = (f"{n.force_tracking_error_N:9.2f}" if math.isfinite(
                 n.force_tracking_error_N) else f"{'-':>9}")
-            lines.append(f"  {row.name:17} {1000 * n.height_m:7.2f} {n.period_s:7.3f} "
+            lines.append(f"  {row.label:{w}} {1000 * n.height_m:7.2f} {n.period_s:7.3f} "
                          f"{n.energy_per_hop_J:7.2f} {n.copper_loss_per_hop_J:7.2f} "
                          f"{n.mechanical_work_per_hop_J:6.2f} {100 * n.efficiency:5.1f} "
                          f"{n.peak_current_A:6.2f} {n.rms_current_A:6.2f}  {error}  {hops:>8}")
             if row.status != Status.OK:
-                lines.append(f"  {'':17}  {status_text(row.status, row.message)}")
+                lines.append(f"  {'':{w}}  {status_text(row.status, row.message)}")
         own = self.integration.rtol, self.integration.atol
-        lines += [f"  {row.name} runs at rtol {row.tolerances[0]:g}, atol {row.tolerances[1]:g}"
+        lines += [f"  {row.label} runs at rtol {row.tolerances[0]:g}, atol {row.tolerances[1]:g}"
                   for row in self.rows if row.tolerances and row.tolerances != own]
         phased = [row for row in self.rows if row.nominal is not None and row.nominal.phases > 1]
         if phased:
             lines.append(f"  sampled loops: the means over {problem.sample_phases} sample phases; "
                          "one run (as with the model mismatched) may be anywhere in their range:")
-            lines.append("    " + ", ".join(f"{row.name} {1000 * row.nominal.height_min_m:.2f} "
+            lines.append("    " + ", ".join(f"{row.label} {1000 * row.nominal.height_min_m:.2f} "
                                             f"to {1000 * row.nominal.height_max_m:.2f} mm"
                                             for row in phased))
         if any(row.robustness for row in self.rows):
             lines.append("  steady height [mm] with the model mismatched (each controller keeps "
                          "its nominal design):")
-            lines.append("  controller        " + "".join(f"{case:>9}" for case in self.cases))
-            lines += [f"  {row.name:17} " + "".join(f"{1000 * row.robustness[case]:9.2f}"
+            lines.append(f"  {'controller':{w + 1}}" + "".join(f"{case:>9}"
+                                                               for case in self.cases))
+            lines += [f"  {row.label:{w}} " + "".join(f"{1000 * row.robustness[case]:9.2f}"
                                                     for case in self.cases)
                       for row in self.rows if row.robustness]
         for row in self.rows:
@@ -227,6 +235,15 @@ class Comparison:
                     f"a 2.5-N force step within 2 % after {steps['nominal']} ({steps['R+20%']} "
                     f"with R +20 %, {steps['emf_disturbance_1V']} with an unmeasured 1-V "
                     "back-EMF)")
+            elif "variant" in d:
+                ops = ", ".join(f"{n} {kind}" for kind, n in d["operations_per_step"].items()
+                                if n)
+                bound = d.get("command_error_bound_V")
+                lines.append(
+                    f"  {row.label}: {ops} a step; state {d['state_bytes']} bytes, constants "
+                    f"{d['constant_bytes']} bytes" + ("" if bound is None else
+                    f"; the command within {bound['per_run']:.2g} V + {bound['per_sample']:.2g}"
+                    " V a sample of the Python law's"))
         return "\n".join(lines)
 
     def write(self, folder: RunFolder) -> None:

@@ -16,7 +16,7 @@ from ...errors import InfeasibleError, SolverError
 from ...engines.integration import SIMULATION_TOLERANCES, Integration, prepared
 from ...hoppers.leap.model import Model
 from ..pool import run_tasks
-from ...control.registry import CONTROLLERS, DesignContext
+from ...control.registry import COMPARABLE, DesignContext
 from ...analysis.simulation import Lift, simulate
 from ...status import Status
 from ...analysis.steady import is_hop
@@ -40,7 +40,7 @@ def simulation_count(problem: ComparisonProblem) -> int:
     """The simulations :func:`compare_controllers` runs when every design succeeds: per
     controller the nominal run, one per mismatch and the drop, and ``sample_phases - 1`` more
     nominal runs for each sampled loop (a controller reading ``sample_rate_hz``)."""
-    sampled = sum("sample_rate_hz" in CONTROLLERS[name].options for name in problem.controllers)
+    sampled = sum("sample_rate_hz" in COMPARABLE[name].options for name in problem.controllers)
     runs = 2 + 2 * len(MISMATCH_FIELDS)  # nominal, each field low and high, the drop
     return runs * len(problem.controllers) + (problem.sample_phases - 1) * sampled
 
@@ -120,7 +120,7 @@ def compare_controllers(problem: ComparisonProblem, model: Model, *,
     for name in problem.controllers:
         began = time.perf_counter()
         try:
-            controller, report = CONTROLLERS[name].design(context)
+            controller, report = COMPARABLE[name].design(context)
         except InfeasibleError as exc:
             failed[name] = (Status.INFEASIBLE, str(exc))
             continue
@@ -133,7 +133,7 @@ def compare_controllers(problem: ComparisonProblem, model: Model, *,
     integration = prepared(problem.integrator, SIMULATION_TOLERANCES, shape, BangBang)
     # each controller's runs: its own default tolerances where the problem leaves them unset
     # (the solvers are built here rather than in every worker)
-    settings = {name: prepared(problem.integrator, CONTROLLERS[name].tolerances, shape,
+    settings = {name: prepared(problem.integrator, COMPARABLE[name].tolerances, shape,
                                type(controller)) for name, (controller, _, _) in designed.items()}
     runs = {"nominal": model, **cases}
     tasks = [(name, case, runs[case], designed[name][0]) for name in designed for case in runs]

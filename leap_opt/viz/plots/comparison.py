@@ -47,7 +47,7 @@ def plot_comparison(comparison: Comparison, path: Path) -> None:
         energy_ax.plot(row.nominal.energy_per_hop_J, 1000 * row.nominal.height_m, marker,
                        ms=14, mfc="none", mew=1.8, color=colour, zorder=3, clip_on=False)
         entries.append((Line2D([], [], color=colour, marker=marker, mfc="none", mew=1.8, lw=1),
-                        row.name))
+                        row.label))
         if row.robustness:
             heights = [1000 * row.robustness[case] for case in cases]
             robust_ax.bar(np.arange(len(cases)) + (i - (len(rows) - 1) / 2) * width, heights,
@@ -76,7 +76,7 @@ def plot_comparison(comparison: Comparison, path: Path) -> None:
         if row.nominal is None:  # listed, so that it does not vanish without a word
             note = textwrap.fill(status_text(row.status, row.message), 40)
             entries.append((Line2D([], [], ls="none", marker="x", color="C3"),
-                            f"{row.name}: no result\n{note}"))
+                            f"{row.label}: no result\n{note}"))
     _outside_legend(fig, entries)
     fig.suptitle(f"{problem.name}: {comparison.model.label}, k = "
                  f"{comparison.model.spring.stiffness_N_m:g} N/m", fontsize=11)
