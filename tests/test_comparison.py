@@ -4,9 +4,11 @@ current figures against the trajectory, failures listed while the rest run, and 
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -15,7 +17,7 @@ from conftest import error_lines
 from leap_opt import load_model, simulate
 from leap_opt.studies.comparison import (compare_controllers, load_comparison_problem,
                                          mismatch_cases, recovery_hops)
-from leap_opt.control.registry import CONTROLLER_NAMES
+from leap_opt.control.registry import COMPARABLE, CONTROLLER_NAMES, EXPORTED_ROWS
 from leap_opt.status import Status
 from leap_opt.analysis.orbit import periodic_orbit
 from test_cli import run
@@ -199,7 +201,7 @@ def test_cli_names_the_problem_file_and_field(tmp_path, write_yaml):
     proc = run("compare-controllers", "--problem", str(problem), cwd=tmp_path)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert error_lines(proc.stderr) == [
-        f"{problem}: controllers[1]: must be one of {', '.join(CONTROLLER_NAMES)}, got 'lqr'"]
+        f"{problem}: controllers[1]: must be one of {', '.join(COMPARABLE)}, got 'lqr'"]
     problem = write_yaml({"name": "x", "sample_rate_hz": -5}, "rate.yaml")
     proc = run("compare-controllers", "--problem", str(problem), cwd=tmp_path)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
@@ -217,3 +219,54 @@ def test_a_controller_that_stops_the_hopper_is_no_flight_not_ok(height_m, status
     row = _row("apex-regulator", {}, 0.1, {("apex-regulator", "nominal"): nominal}, [])
     assert row.status == status and row.nominal is nominal and row.status.has_result
     assert row.message == ("" if status == Status.OK else "the nominal run has no steady hop")
+
+
+@pytest.mark.slow
+def test_exported_c_variants_compare_as_rows_beside_the_python_law(tmp_path, write_yaml):
+    """``servo-bang-bang:c-fixed`` and ``:c-float32``: the servo's board loop with the exported
+    C law in it, beside the Python law on the same sensors (the ADC here, which the exported
+    rows read anyway), printed by their readable names with their cost; the C rows' nominal
+    heights within 0.5 % (fixed) and 0.1 % (float32) of the Python row's (measured on a 3-s run:
+    +0.000001 % and +0.003 %)."""
+    problem = write_yaml({"name": "rows", "duration_s": DURATION, "sample_phases": 1,
+                          "sensors": {"adc": {}}})
+    out = tmp_path / "out"
+    proc = run("compare-controllers", "--problem", str(problem), "--controllers",
+               "servo-bang-bang,servo-bang-bang:c-fixed,servo-bang-bang:c-float32",
+               "--workers", "2", "--out", str(out), cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    table = proc.stdout.splitlines()
+    for label in ("servo-bang-bang (C, fixed-point)", "servo-bang-bang (C, float32)"):
+        assert sum(line.startswith(f"  {label} ") for line in table) == 2, proc.stdout  # +robust
+        assert any(line.startswith(f"  {label}: ") and " multiplies" in line
+                   and " bytes" in line for line in table), proc.stdout
+    assert "the command within" in next(line for line in table if "(C, fixed-point):" in line)
+    with open(out / "comparison.csv", newline="") as handle:
+        heights = {row["controller"]: float(row["height_m"]) for row in csv.DictReader(handle)}
+    python = heights["servo-bang-bang"]
+    assert python > 0.03
+    assert abs(heights["servo-bang-bang:c-fixed"] / python - 1) < 5e-3, heights
+    assert abs(heights["servo-bang-bang:c-float32"] / python - 1) < 1e-3, heights
+    manifest = json.loads((out / "manifest.json").read_text())
+    design = {c["name"]: c["design"] for c in manifest["results"]["controllers"]}
+    assert design["servo-bang-bang:c-fixed"]["variant"] == "fixed"
+    assert set(design["servo-bang-bang:c-fixed"]["command_error_bound_V"]) == {"per_run",
+                                                                                "per_sample"}
+
+
+@pytest.mark.parametrize("name", ["servo-bang-bang:c-double", "bang-bang:c-fixed"])
+def test_an_unknown_exported_row_is_refused_in_one_line(tmp_path, name):
+    """A variant the export has not, a controller it cannot export: one line listing the
+    names a comparison takes, the exports' rows among them; exit 2 before any work."""
+    proc = run("compare-controllers", "--controllers", f"servo-bang-bang,{name}", cwd=tmp_path)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert error_lines(proc.stderr) == [
+        f"--controllers: unknown controller {name!r} (choose from {', '.join(COMPARABLE)})"]
+    assert {"servo-bang-bang:c-fixed", "sampled-bang-bang:c-float32"} <= set(EXPORTED_ROWS)
+
+
+def test_help_lists_the_exported_rows(tmp_path):
+    proc = run("compare-controllers", "--help", cwd=tmp_path)
+    shown = re.sub(r"-\s+", "-", " ".join(proc.stdout.split()))  # (wrapped at hyphens)
+    for row in EXPORTED_ROWS.values():
+        assert f"{row.name} ({row.label})" in shown

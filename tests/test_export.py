@@ -488,3 +488,40 @@ def test_a_sensor_scaling_that_overflows_the_fixed_formats_is_refused(capsys, tm
         "export: sensors: the currents reach 1e+07 A (the ADC's range"), lines
     assert "fractional bits in an int32_t (the fixed variant needs 8)" in lines[0]
     assert not out.exists()
+
+
+def _steps(law, readings):
+    """The law's volts over ``readings`` from its reset (in whatever process runs it)."""
+    state, volts = law.reset(), []
+    for counts, code in readings:
+        v, state = law.step(state, counts, code)
+        volts.append(v)
+    return volts
+
+
+@needs_cc
+@pytest.mark.parametrize("variant", ["float32", "fixed"])
+def test_the_c_law_pickles_and_compiles_in_a_fresh_worker_into_the_cache(
+        model, servo, tmp_path, monkeypatch, variant):
+    """The comparison runs the C law on worker processes: it pickles without its library,
+    and two fresh (spawned) workers given it at once compile it into an empty cache (the same
+    entry: neither reads the other's half-written file) and command exactly as this process's
+    copy does; the cache then holds one library and no scratch."""
+    import multiprocessing
+    import pickle
+    from concurrent.futures import ProcessPoolExecutor
+
+    monkeypatch.setenv("LEAP_OPT_CACHE", str(tmp_path / "cache"))
+    design = _design(model, servo, variant=variant)
+    c_law = CLaw(design, fixed=_fixed(design) if variant == "fixed" else None)
+    copy = pickle.loads(pickle.dumps(c_law))
+    assert copy.source == c_law.source and copy.flags == C_FLAGS
+    zero = BOARD.encoder_zero_counts
+    readings = [(zero + 600 - 3 * k, 2500 + 40 * k) for k in range(60)]
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
+        runs = list(pool.map(_steps, [c_law, c_law], [readings, readings]))
+    here = _steps(c_law, readings)
+    assert runs == [here, here] and len(set(here)) > 2
+    assert here == pytest.approx(_steps(design.law, readings), abs=1e-4 * model.coil.max_voltage_V)
+    built = list((tmp_path / "cache" / "c-law").iterdir())
+    assert len(built) == 1 and [f.name for f in built[0].iterdir()] == ["libleap_controller.so"]

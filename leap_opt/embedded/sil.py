@@ -198,5 +198,5 @@ def cached_library(files: dict[str, str], name: str, flags: tuple[str, ...] = C_
     return folder / name
 
 
-__all__ = ["CLaw", "C_FLAGS", "SANITIZE_FLAGS", "cached_library", "compile_c", "compiler", "library",
-           "write_library"]
+__all__ = ["CLaw", "C_FLAGS", "SANITIZE_FLAGS", "cached_library", "compile_c", "compiler",
+           "library", "write_library"]
