@@ -17,7 +17,8 @@ from conftest import error_lines
 from leap_opt import load_model, simulate
 from leap_opt.studies.comparison import (compare_controllers, load_comparison_problem,
                                          mismatch_cases, recovery_hops)
-from leap_opt.control.registry import COMPARABLE, CONTROLLER_NAMES, EXPORTED_ROWS
+from leap_opt.control.registry import CONTROLLER_NAMES
+from leap_opt.embedded.rows import COMPARABLE, EXPORTED_ROWS
 from leap_opt.status import Status
 from leap_opt.analysis.orbit import periodic_orbit
 from test_cli import run

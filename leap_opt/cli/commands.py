@@ -18,8 +18,8 @@ from ..optimal import INTEGRATORS as OCP_INTEGRATORS
 from ..optimal import OBJECTIVES as OCP_OBJECTIVES
 from ..optimal import Intervals, load_optimal_hop_problem, optimal_hop
 from ..studies.pool import default_workers, require_dask
-from ..control.registry import (CODESIGN_LAWS, COMPARABLE, CONTROLLER_NAMES, CONTROLLERS,
-                                controller_entry, controllers_help)
+from ..control.registry import CODESIGN_LAWS, CONTROLLER_NAMES, CONTROLLERS, controller_entry
+from ..embedded.rows import COMPARABLE, comparable_help
 from ..analysis.simulation import simulate
 from ..status import status_text
 from ..studies.sweep import METHODS as SWEEP_METHODS
@@ -290,7 +290,7 @@ def _compare_arguments(parser: argparse.ArgumentParser) -> None:
     problem_options(parser, "comparison", "compare_controllers.yaml")
     parser.add_argument("--controllers", metavar="NAME[,NAME]",
                         help="controllers to compare, comma-separated (default: the "
-                        f"problem's), from: {controllers_help(rows=True)}")
+                        f"problem's), from: {comparable_help()}")
     parser.add_argument("--sample-rate", type=positive_float, default=None, metavar="HZ",
                         help="rate of the sampled loops in Hz (default: the problem's, 1000)")
     parser.add_argument("--target-height", type=positive_float, default=None, metavar="M",
@@ -310,7 +310,7 @@ def _load_compare(args: argparse.Namespace) -> Job:
     if args.controllers is not None:
         names = tuple(n.strip() for n in args.controllers.split(",") if n.strip())
         for name in names:
-            controller_entry(name, rows=True)
+            controller_entry(name, entries=COMPARABLE)
             if names.count(name) > 1:
                 raise InputError("--controllers", "", f"names {name!r} twice")
         if not names:

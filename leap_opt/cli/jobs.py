@@ -8,7 +8,7 @@ import argparse
 import dataclasses
 from typing import Any, Sequence
 
-from ..control.registry import COMPARABLE
+from ..embedded.rows import COMPARABLE
 from ..engines.integration import SIMULATION_TOLERANCES, Integration
 from ..errors import InputError
 from ..hoppers.leap.model import load_problem_model

@@ -26,17 +26,13 @@ The designs:
 ``optimal-tracking``
     that profile with time-varying LQR along its stance (:mod:`leap_opt.control.tracking`).
 
-Each exportable controller's C variants are comparison rows too (:data:`EXPORTED_ROWS`, derived
-from :data:`EXPORTABLE` and the export's variants, none declared by hand): ``NAME:c-VARIANT``
-(``servo-bang-bang:c-fixed``) runs the controller's board loop with the exported C law in place
-of the Python one (:func:`~leap_opt.embedded.export.exported_loop`); tables show it as
-``servo-bang-bang (C, fixed-point)`` (:attr:`ControllerEntry.label`).
+Each exportable controller's C variants are comparison rows too, derived from
+:data:`EXPORTABLE` in the layer that exports (:mod:`leap_opt.embedded.rows`).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,7 +42,6 @@ import numpy as np
 
 from .controllers import BangBang, Controller
 from ..errors import InfeasibleError, InputError, SolverError
-from ..embedded.design import VARIANT_LABELS, VARIANTS
 from ..engines.integration import PRECISE_TOLERANCES, SIMULATION_TOLERANCES, Integration
 from ..hoppers.leap.model import Model
 from ..status import Status
@@ -75,17 +70,20 @@ class DesignContext:
         file the problem was read from).
     model : Model
         The nominal hopper the controllers are designed for.
+    entries : dict, optional
+        The entries the problem's controllers name (by default :data:`CONTROLLERS`; a
+        comparison's include the exports' rows).
     """
 
     def __init__(self, problem: ComparisonProblem, problem_path: Path | None,
-                 model: Model) -> None:
+                 model: Model, entries: dict[str, ControllerEntry] | None = None) -> None:
         self.problem, self.model = problem, model
         #: the designs' orbits: the runs' engine, the orbits' own tolerances
         self.integration = Integration(engine=problem.integrator.engine)
         self._hop: OptimalHop | None = None
         self._ocp_problem = None
-        optimal = [n for n in problem.controllers
-                   if "optimal_problem" in COMPARABLE[n].options]
+        known = CONTROLLERS if entries is None else entries
+        optimal = [n for n in problem.controllers if "optimal_problem" in known[n].options]
         if optimal:
             from ..optimal import load_optimal_hop_problem, require_transcription
             others = [n for n in problem.controllers if n not in optimal]
@@ -251,43 +249,16 @@ CONTROLLERS: dict[str, ControllerEntry] = {entry.name: entry for entry in (
 CONTROLLER_NAMES = tuple(CONTROLLERS)
 #: The controllers ``leap-opt export`` can write as C, in the registry's order.
 EXPORTABLE = tuple(name for name, entry in CONTROLLERS.items() if entry.not_exportable is None)
-def _exported(design: Factory, name: str, variant: str,
-              context: DesignContext) -> tuple[Controller, dict[str, Any]]:
-    """The loop ``design`` makes, its law exported as C in ``variant``; its figures and the
-    export's."""
-    from ..embedded.export import exported_loop
-    from .servo import SampledLoop
-    loop, figures = design(context)
-    assert isinstance(loop, SampledLoop)  # (what makes a controller exportable)
-    board, exported = exported_loop(loop, name, variant, integration=context.integration)
-    return board, {**figures, **exported}
-
-
-def _exported_row(entry: ControllerEntry, variant: str) -> ControllerEntry:
-    """``entry``'s export in ``variant`` as a comparison row."""
-    return ControllerEntry(
-        f"{entry.name}:c-{variant}", f"{entry.name} with its law exported as C ({variant}) "
-        "in the board's loop", entry.options,
-        functools.partial(_exported, entry.design, entry.name, variant),
-        tolerances=entry.tolerances, not_exportable="already the export",
-        label=f"{entry.name} (C, {VARIANT_LABELS[variant]})")
-
-
-#: The exportable controllers' C variants as comparison rows, by name (``NAME:c-VARIANT``).
-EXPORTED_ROWS: dict[str, ControllerEntry] = {row.name: row for row in (
-    _exported_row(CONTROLLERS[name], variant) for name in EXPORTABLE for variant in VARIANTS)}
-#: What a comparison can compare: the controllers and their exports' rows.
-COMPARABLE: dict[str, ControllerEntry] = {**CONTROLLERS, **EXPORTED_ROWS}
 #: The co-design's voltage laws (its ``controller:`` values), from the registry.
 CODESIGN_LAWS = {entry.codesign_as: entry for entry in CONTROLLERS.values()
                  if entry.codesign_as is not None}
 
 
-def controller_entry(name: str, source: str = "--controllers", *,
-                     rows: bool = False) -> ControllerEntry:
-    """The entry of ``name`` (with ``rows``, the exports' comparison rows too); ``InputError``
+def controller_entry(name: str, source: str = "--controllers",
+                     entries: dict[str, ControllerEntry] | None = None) -> ControllerEntry:
+    """The entry of ``name`` in ``entries`` (by default :data:`CONTROLLERS`); ``InputError``
     naming ``source`` and the known names otherwise."""
-    known = COMPARABLE if rows else CONTROLLERS
+    known = CONTROLLERS if entries is None else entries
     try:
         return known[name]
     except KeyError:
@@ -295,16 +266,10 @@ def controller_entry(name: str, source: str = "--controllers", *,
                          f"{', '.join(known)})") from None
 
 
-def controllers_help(rows: bool = False) -> str:
-    """One line per controller: name and description (for ``--help`` and the docs); with
-    ``rows``, the exports' comparison rows after them."""
-    text = "; ".join(f"{entry.name}: {entry.description}" for entry in CONTROLLERS.values())
-    if rows:
-        text += ("; and each exportable controller with its law exported as C: "
-                 + ", ".join(f"{row.name} ({row.label})" for row in EXPORTED_ROWS.values()))
-    return text
+def controllers_help() -> str:
+    """One line per controller: name and description (for ``--help`` and the docs)."""
+    return "; ".join(f"{entry.name}: {entry.description}" for entry in CONTROLLERS.values())
 
 
-__all__ = ["CODESIGN_LAWS", "COMPARABLE", "CONTROLLERS", "CONTROLLER_NAMES", "ControllerEntry",
-           "DesignContext", "EXPORTABLE", "EXPORTED_ROWS", "REGULATOR_HEIGHT_SHARE",
-           "controller_entry", "controllers_help"]
+__all__ = ["CODESIGN_LAWS", "CONTROLLERS", "CONTROLLER_NAMES", "ControllerEntry", "EXPORTABLE",
+           "DesignContext", "REGULATOR_HEIGHT_SHARE", "controller_entry", "controllers_help"]

@@ -8,4 +8,5 @@ to run it in the simulator's loop.
 - :mod:`~leap_opt.embedded.count`: operations per step and bytes, counted from the code;
 - :mod:`~leap_opt.embedded.sil`: the library compiled on the host and loaded as a law;
 - :mod:`~leap_opt.embedded.export`: an export as a result (files, manifest, summary).
+- :mod:`~leap_opt.embedded.rows`: the exported variants as rows of the controller comparison.
 """

@@ -10,7 +10,8 @@ from pathlib import Path
 from ...engines.integration import Integration
 from ...io import shipped_file
 from ...hoppers.leap.model import Model, field_value, with_fields
-from ...control.registry import COMPARABLE, CONTROLLER_NAMES
+from ...control.registry import CONTROLLER_NAMES
+from ...embedded.rows import COMPARABLE
 from ...schema import Config, ProblemFile, check, read_config
 from ...control.sensors import STROKE_COUNTS_PER_M, CurrentAdc, Sensors
 

@@ -8,7 +8,7 @@ from collections.abc import Hashable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-from ...control.registry import COMPARABLE
+from ...embedded.rows import COMPARABLE
 from ...engines.integration import Integration
 from ...io import RunFolder, chosen_frame
 from ...hoppers.leap.model import Model

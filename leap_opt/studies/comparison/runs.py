@@ -16,7 +16,8 @@ from ...errors import InfeasibleError, SolverError
 from ...engines.integration import SIMULATION_TOLERANCES, Integration, prepared
 from ...hoppers.leap.model import Model
 from ..pool import run_tasks
-from ...control.registry import COMPARABLE, DesignContext
+from ...control.registry import DesignContext
+from ...embedded.rows import COMPARABLE
 from ...analysis.simulation import Lift, simulate
 from ...status import Status
 from ...analysis.steady import is_hop
@@ -113,7 +114,7 @@ def compare_controllers(problem: ComparisonProblem, model: Model, *,
     Comparison
     """
     started = time.perf_counter()
-    context = DesignContext(problem, problem_path, model)
+    context = DesignContext(problem, problem_path, model, COMPARABLE)
     cases = mismatch_cases(model, problem.mismatch)
     designed: dict[str, tuple[Controller, dict[str, Any], float]] = {}
     failed: dict[str, tuple[Status, str]] = {}
