@@ -265,6 +265,7 @@ def exported_loop(loop: SampledLoop, controller: str, variant: str, *,
         _board_run(loop, recorder, record_duration_s, integration)
         fixed = _fixed_format(recorder, design)
     law = CLaw(design, fixed=fixed)
+    law.reset()  # compiled here: a compiler's failure fails the design, not every run
     figures: dict[str, Any] = {"variant": variant,
                                "operations_per_step": operations(law.source, design.prefix),
                                **memory(law.source, design)}

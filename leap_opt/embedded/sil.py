@@ -89,7 +89,7 @@ class CLaw:
     design : ExportDesign
         What to export.
     folder : Path, optional
-        Where the sources and the library are written (by default the cache).
+        Where the library is built (by default the cache).
     fixed : FixedFormat, optional
         The fixed-point variant's formats (None: float32).
     """
