@@ -25,6 +25,9 @@ The designs:
     the height-optimal profile of ``optimal_problem`` played open loop (:mod:`leap_opt.optimal`);
 ``optimal-tracking``
     that profile with time-varying LQR along its stance (:mod:`leap_opt.control.tracking`).
+
+Each exportable controller's C variants are comparison rows too, derived from
+:data:`EXPORTABLE` in the layer that exports (:mod:`leap_opt.embedded.rows`).
 """
 
 from __future__ import annotations
@@ -67,16 +70,20 @@ class DesignContext:
         file the problem was read from).
     model : Model
         The nominal hopper the controllers are designed for.
+    entries : dict, optional
+        The entries the problem's controllers name (by default :data:`CONTROLLERS`; a
+        comparison's include the exports' rows).
     """
 
     def __init__(self, problem: ComparisonProblem, problem_path: Path | None,
-                 model: Model) -> None:
+                 model: Model, entries: dict[str, ControllerEntry] | None = None) -> None:
         self.problem, self.model = problem, model
         #: the designs' orbits: the runs' engine, the orbits' own tolerances
         self.integration = Integration(engine=problem.integrator.engine)
         self._hop: OptimalHop | None = None
         self._ocp_problem = None
-        optimal = [n for n in problem.controllers if "optimal_problem" in CONTROLLERS[n].options]
+        known = CONTROLLERS if entries is None else entries
+        optimal = [n for n in problem.controllers if "optimal_problem" in known[n].options]
         if optimal:
             from ..optimal import load_optimal_hop_problem, require_transcription
             others = [n for n in problem.controllers if n not in optimal]
@@ -138,6 +145,8 @@ class ControllerEntry:
     not_exportable : str or None
         Why ``leap-opt export`` cannot write it as C for the board (one line); None if it can
         (its design is a :class:`~leap_opt.control.servo.SampledLoop`).
+    label : str
+        Its name in tables (by default ``name``).
     """
 
     name: str
@@ -147,6 +156,11 @@ class ControllerEntry:
     codesign_as: str | None = None
     tolerances: tuple[float, float] = SIMULATION_TOLERANCES
     not_exportable: str | None = None
+    label: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.label:
+            object.__setattr__(self, "label", self.name)
 
 
 def _bang_bang(context: DesignContext) -> tuple[Controller, dict[str, Any]]:
@@ -240,14 +254,16 @@ CODESIGN_LAWS = {entry.codesign_as: entry for entry in CONTROLLERS.values()
                  if entry.codesign_as is not None}
 
 
-def controller_entry(name: str, source: str = "--controllers") -> ControllerEntry:
-    """The entry of ``name``; ``InputError`` naming ``source`` and the known names
-    otherwise."""
+def controller_entry(name: str, source: str = "--controllers",
+                     entries: dict[str, ControllerEntry] | None = None) -> ControllerEntry:
+    """The entry of ``name`` in ``entries`` (by default :data:`CONTROLLERS`); ``InputError``
+    naming ``source`` and the known names otherwise."""
+    known = CONTROLLERS if entries is None else entries
     try:
-        return CONTROLLERS[name]
+        return known[name]
     except KeyError:
         raise InputError(source, "", f"unknown controller {name!r} (choose from "
-                         f"{', '.join(CONTROLLER_NAMES)})") from None
+                         f"{', '.join(known)})") from None
 
 
 def controllers_help() -> str:
