@@ -24,7 +24,7 @@ import math
 from dataclasses import dataclass
 
 from ..control.servo import STICTION_N
-from .c_float import _literal, _provenance
+from .c_float import _BOOKKEEPING, _COUNTS_BETWEEN, _lifecycle, _literal, _provenance
 from .c_float import header as _header
 from .design import ExportDesign
 
@@ -234,16 +234,7 @@ def source(design: ExportDesign, fmt: FixedFormat) -> str:
 
 """ + "\n".join(lines) + f"""
 
-/* (a - b) modulo the counter's bits, as a two's-complement number (no signed overflow) */
-static int32_t counts_between(uint32_t a, uint32_t b)
-{{
-    uint32_t d = (a - b) & ENCODER_MASK;
-    if (d & ENCODER_SIGN) {{
-        return (int32_t)(d - ENCODER_SIGN) - (int32_t)(ENCODER_SIGN - 1u) - 1;
-    }}
-    return (int32_t)d;
-}}
-
+{_COUNTS_BETWEEN}
 static int32_t sat32(int64_t x)
 {{
     return x > INT32_MAX ? INT32_MAX : (x < INT32_MIN ? INT32_MIN : (int32_t)x);
@@ -258,19 +249,7 @@ static int32_t mul_q(int32_t a, int32_t k, unsigned shift)
     return sat32(p < 0 ? -(int64_t)m : (int64_t)m);
 }}
 
-{clamp}void {pre}_reset({pre}_state *state)
-{{
-    state->primed = 0u;
-    state->previous_counts = 0u;
-{reset}}}
-
-void {pre}_init({pre}_state *state)
-{{
-    state->samples = 0u;
-    state->saturated = 0u;
-    {pre}_reset(state);
-}}
-
+{_lifecycle(pre, clamp, reset)}
 {pre}_command {pre}_step({pre}_state *state, uint32_t encoder_counts, uint16_t adc_code)
 {{
     {pre}_command out;
@@ -283,15 +262,7 @@ void {pre}_init({pre}_state *state)
     (void)adc_code;
     moved = moved > MOVED_MAX ? MOVED_MAX : (moved < -MOVED_MAX ? -MOVED_MAX : moved);
 {body}
-    state->previous_counts = encoder_counts & ENCODER_MASK;
-    state->primed = 1u;
-    if (state->samples < 0xFFFFFFFFu) {{
-        state->samples = state->samples + 1u;
-    }}
-    if (saturated && state->saturated < 0xFFFFFFFFu) {{
-        state->saturated = state->saturated + 1u;
-    }}
-    duty = mul_q(volts, DUTY_PER_VOLT, DUTY_PER_VOLT_SHIFT);
+{_BOOKKEEPING}    duty = mul_q(volts, DUTY_PER_VOLT, DUTY_PER_VOLT_SHIFT);
     out.duty = duty > PWM_TOP ? PWM_TOP : (duty < -PWM_TOP ? -PWM_TOP : duty);
     out.volts = volts;
     return out;

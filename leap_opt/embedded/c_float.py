@@ -14,6 +14,52 @@ import json
 from .design import ExportDesign
 
 
+#: The counter's difference, the same in both variants (C text).
+_COUNTS_BETWEEN = """\
+/* (a - b) modulo the counter's bits, as a two's-complement number (no signed overflow) */
+static int32_t counts_between(uint32_t a, uint32_t b)
+{
+    uint32_t d = (a - b) & ENCODER_MASK;
+    if (d & ENCODER_SIGN) {
+        return (int32_t)(d - ENCODER_SIGN) - (int32_t)(ENCODER_SIGN - 1u) - 1;
+    }
+    return (int32_t)d;
+}
+"""
+
+#: The step's last words in both variants, after its law: the sample's counter kept for the
+#: next rate, and the counts of steps and of saturated ones (C text).
+_BOOKKEEPING = """\
+    state->previous_counts = encoder_counts & ENCODER_MASK;
+    state->primed = 1u;
+    if (state->samples < 0xFFFFFFFFu) {
+        state->samples = state->samples + 1u;
+    }
+    if (saturated && state->saturated < 0xFFFFFFFFu) {
+        state->saturated = state->saturated + 1u;
+    }
+"""
+
+
+def _lifecycle(pre: str, clamp: str, reset: str) -> str:
+    """The C of ``<pre>_reset`` (forgetting the previous sample, then ``reset``: the law's own
+    state) and ``<pre>_init`` (the counts too), after ``clamp`` (a helper, or nothing)."""
+    return f"""\
+{clamp}void {pre}_reset({pre}_state *state)
+{{
+    state->primed = 0u;
+    state->previous_counts = 0u;
+{reset}}}
+
+void {pre}_init({pre}_state *state)
+{{
+    state->samples = 0u;
+    state->saturated = 0u;
+    {pre}_reset(state);
+}}
+"""
+
+
 def _float(value: float) -> str:
     """A float32 literal that rounds from the float64 ``value`` (17 digits, ``f`` suffix)."""
     text = repr(float(value))
@@ -163,29 +209,8 @@ def source(design: ExportDesign) -> str:
 #include "{pre}_controller.h"
 
 {constants}
-/* (a - b) modulo the counter's bits, as a two's-complement number (no signed overflow) */
-static int32_t counts_between(uint32_t a, uint32_t b)
-{{
-    uint32_t d = (a - b) & ENCODER_MASK;
-    if (d & ENCODER_SIGN) {{
-        return (int32_t)(d - ENCODER_SIGN) - (int32_t)(ENCODER_SIGN - 1u) - 1;
-    }}
-    return (int32_t)d;
-}}
-
-{clamp}void {pre}_reset({pre}_state *state)
-{{
-    state->primed = 0u;
-    state->previous_counts = 0u;
-{integral}}}
-
-void {pre}_init({pre}_state *state)
-{{
-    state->samples = 0u;
-    state->saturated = 0u;
-    {pre}_reset(state);
-}}
-
+{_COUNTS_BETWEEN}
+{_lifecycle(pre, clamp, integral)}
 {pre}_command {pre}_step({pre}_state *state, uint32_t encoder_counts, uint16_t adc_code)
 {{
     {pre}_command out;
@@ -199,15 +224,7 @@ void {pre}_init({pre}_state *state)
     (void)rate;
     (void)adc_code;
 {body}
-    state->previous_counts = encoder_counts & ENCODER_MASK;
-    state->primed = 1u;
-    if (state->samples < 0xFFFFFFFFu) {{
-        state->samples = state->samples + 1u;
-    }}
-    if (saturated && state->saturated < 0xFFFFFFFFu) {{
-        state->saturated = state->saturated + 1u;
-    }}
-    scaled = (volts < 0.0f ? -volts : volts) * DUTY_PER_VOLT + 0.5f;
+{_BOOKKEEPING}    scaled = (volts < 0.0f ? -volts : volts) * DUTY_PER_VOLT + 0.5f;
     out.duty = scaled > (float)PWM_TOP ? PWM_TOP : (int32_t)scaled;
     if (volts < 0.0f) {{
         out.duty = -out.duty;
