@@ -1,5 +1,5 @@
-"""What every benchmark script shares: timing one call, naming the measured source tree, and
-the common command-line options."""
+"""What every benchmark script shares: timing one call, naming the measured source tree, the
+common command-line options, and an earlier commit checked out beside this tree."""
 
 from __future__ import annotations
 
@@ -7,7 +7,8 @@ import argparse
 import platform
 import subprocess
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -57,3 +58,16 @@ def parser(description: str, repeats_help: str | None) -> argparse.ArgumentParse
     if repeats_help is not None:
         result.add_argument("--repeats", type=int, help=repeats_help)
     return result
+
+
+@contextmanager
+def checked_out(tree: Path, rev: str, folder: Path) -> Iterator[Path]:
+    """``rev`` of the repository at ``tree`` checked out into ``folder`` (a git worktree,
+    detached), removed again at the end; yields ``folder``."""
+    subprocess.run(["git", "-C", str(tree), "worktree", "add", "--detach", "-q", str(folder),
+                    rev], check=True)
+    try:
+        yield folder
+    finally:
+        subprocess.run(["git", "-C", str(tree), "worktree", "remove", "--force", str(folder)],
+                       check=True)

@@ -39,6 +39,8 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from bench_common import checked_out  # benchmarks/ is the script's folder, first on sys.path
+
 HERE = Path(__file__).resolve().parent.parent
 #: The 10-s trial, through the public API both trees share.
 TRIAL = ("from leap_opt import Integration, load_model, simulate\n"
@@ -119,20 +121,13 @@ def main() -> int:
     if unknown or shutil.which("valgrind") is None:
         parser.error(f"unknown workload {unknown[0]!r}" if unknown else "valgrind not found")
     report: dict[str, Any] = {}
-    with tempfile.TemporaryDirectory() as scratch_name:
-        scratch = Path(scratch_name)
-        before = scratch / "before"
-        subprocess.run(["git", "-C", str(HERE), "worktree", "add", "--detach", "-q",
-                        str(before), args.rev], check=True)
-        try:
-            for workload in chosen:
-                report[workload] = {label: count(tree, WORKLOADS[workload], scratch,
-                                                 f"{workload}-{label}")
-                                    for label, tree in (("before", before), ("now", HERE))}
-                print(f"{workload} done", flush=True)
-        finally:
-            subprocess.run(["git", "-C", str(HERE), "worktree", "remove", "--force",
-                            str(before)], check=True)
+    with tempfile.TemporaryDirectory() as scratch_name, \
+            checked_out(HERE, args.rev, Path(scratch_name) / "before") as before:
+        for workload in chosen:
+            report[workload] = {label: count(tree, WORKLOADS[workload], Path(scratch_name),
+                                             f"{workload}-{label}")
+                                for label, tree in (("before", before), ("now", HERE))}
+            print(f"{workload} done", flush=True)
     print(f"\nmillions of instructions, {args.rev} (before) and this tree (now); the work "
           f"within {100 * WITHIN:g} % or not:")
     print(f"  {'workload':9} {'part':9} {'before':>9} {'now':>9} {'now/before':>10}")

@@ -26,6 +26,8 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from bench_common import checked_out  # benchmarks/ is the script's folder, first on sys.path
+
 HERE = Path(__file__).resolve().parent.parent
 #: What is compared: a name, and how to read it from bench_engine.py's JSON [s].
 MEASURES = {
@@ -56,21 +58,15 @@ def main() -> int:
     parser.add_argument("--json", type=Path, metavar="FILE", help="also write the numbers here")
     args = parser.parse_args()
     values: dict[str, dict[str, list[float]]] = {"before": {}, "now": {}}
-    with tempfile.TemporaryDirectory() as scratch:
-        before = Path(scratch) / "before"
-        subprocess.run(["git", "-C", str(HERE), "worktree", "add", "--detach", "-q",
-                        str(before), args.rev], check=True)
-        try:
-            for round_ in range(args.rounds):
-                for label, tree in (("before", before), ("now", HERE)):
-                    result = run_bench(tree, args.repeats, Path(scratch) / f"{label}.json")
-                    for name, read in MEASURES.items():
-                        values[label].setdefault(name, []).append(read(result))
-                    print(f"round {round_ + 1}/{args.rounds}: {label} ({result['tree']}) done",
-                          flush=True)
-        finally:
-            subprocess.run(["git", "-C", str(HERE), "worktree", "remove", "--force",
-                            str(before)], check=True)
+    with tempfile.TemporaryDirectory() as scratch, \
+            checked_out(HERE, args.rev, Path(scratch) / "before") as before:
+        for round_ in range(args.rounds):
+            for label, tree in (("before", before), ("now", HERE)):
+                result = run_bench(tree, args.repeats, Path(scratch) / f"{label}.json")
+                for name, read in MEASURES.items():
+                    values[label].setdefault(name, []).append(read(result))
+                print(f"round {round_ + 1}/{args.rounds}: {label} ({result['tree']}) done",
+                      flush=True)
     print(f"\nmedians over {args.rounds} alternating rounds; now/before (<= {1 + WITHIN:g}: "
           f"within {100 * WITHIN:g} %):")
     report = {}
