@@ -16,10 +16,11 @@ ctypes (``ffi_call``, inclusive: the compiled engine); then this tree's against 
 
 The workloads (all on the compiled engine, all in one process): ``trial``, the 10-s trial of
 ``bench_engine.py``; ``sweep``, ``leap-opt sweep``; ``orbit``, ``leap-opt sweep --method
-orbit``; ``codesign``, ``leap-opt codesign`` (``problems/codesign.yaml``); the commands
+orbit``; ``codesign``, ``leap-opt codesign``; the commands
 with ``--workers 1``, so that every point runs in the measured process. Under callgrind a
 workload runs some 50 times slower than natively: the sweeps take every tenth stiffness of
-the Fig. 4 grid (33 trials; :data:`SMALL_SWEEP`).
+the Fig. 4 grid (33 trials; :data:`SMALL_SWEEP`), the co-design the default one's search for
+10 % damping alone (:data:`SMALL_CODESIGN`).
 
 What instruction counts do not see: cache misses, branch mispredictions and memory traffic, and
 the worker processes' start-up in a pool. Needs valgrind (Debian: ``apt install valgrind``).
@@ -54,13 +55,23 @@ damping_ratios: [0.0, 0.05, 0.10]
 duration_s: 10.0
 integrator: cvodes
 """
+#: The default co-design for 10 % damping alone (of its three ratios): the same searches.
+SMALL_CODESIGN = """name: spring co-design, 10 % damping
+model: {model}
+controller: bang-bang
+objective: height
+design:
+  - {{path: spring.stiffness_N_m, min: 200, max: 3000, tolerance: 1.0}}
+damping_ratios: [0.10]
+bracket_points: 15
+"""
 #: Each workload's arguments to ``python`` (``{out}``: a new folder for a command's results,
-#: ``{sweep}``: the small sweep's problem file, ``{tree}``: the tree).
+#: ``{sweep}`` and ``{codesign}``: the small sweep's and co-design's problem files).
 WORKLOADS = {
     "trial": ["-c", TRIAL],
     "sweep": ["-m", "leap_opt", "sweep", "--problem", "{sweep}"],
     "orbit": ["-m", "leap_opt", "sweep", "--problem", "{sweep}", "--method", "orbit"],
-    "codesign": ["-m", "leap_opt", "codesign", "--problem", "{tree}/problems/codesign.yaml"],
+    "codesign": ["-m", "leap_opt", "codesign", "--problem", "{codesign}"],
 }
 #: What every command workload adds: one process, the compiled engine, a new results folder.
 COMMAND_OPTIONS = ["--workers", "1", "--engine", "compiled", "--out", "{out}"]
@@ -77,11 +88,12 @@ def count(tree: Path, args: list[str], scratch: Path, label: str) -> dict[str, f
     out = scratch / f"{label}.callgrind"
     folder = scratch / f"{label}-results"
     shutil.rmtree(folder, ignore_errors=True)
-    sweep = scratch / f"{label}-sweep.yaml"
-    sweep.write_text(SMALL_SWEEP.format(model=tree / "models" / "leap_table1.yaml"))
+    fill: dict[str, Path] = {"{out}": folder}
+    for key, text in (("sweep", SMALL_SWEEP), ("codesign", SMALL_CODESIGN)):
+        fill[f"{{{key}}}"] = scratch / f"{label}-{key}.yaml"
+        fill[f"{{{key}}}"].write_text(text.format(model=tree / "models" / "leap_table1.yaml"))
     if args[0] == "-m":
         args = [*args, *COMMAND_OPTIONS]
-    fill = {"{out}": folder, "{sweep}": sweep, "{tree}": tree}
     for key, value in fill.items():
         args = [a.replace(key, str(value)) for a in args]
     command = ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", sys.executable,
