@@ -31,7 +31,7 @@ from __future__ import annotations
 import math
 from collections.abc import Hashable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, ClassVar, Protocol
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol, TypeAlias
 
 import casadi as ca
 import numpy as np
@@ -44,6 +44,11 @@ if TYPE_CHECKING:
     import control
 
     from ..core.system import HybridSystem
+
+    #: The board law's state (a name for annotations): the previous sample's counter reading
+    #: (None before the first) and the servo's (the summed current error and the reference
+    #: model's current [A]).
+    LawState: TypeAlias = tuple[int | None, tuple[float, float]]
 
 # python-control (and the scipy.signal it loads) takes about half a second to import: it is
 # imported where a design or a frequency response needs it, not by every command at start-up.
@@ -226,9 +231,6 @@ def design_current_servo(model: Model, sample_rate_hz: float = 1000.0,
                         np.asarray(riccati), stiction_feedforward)
 
 
-#: The board law's state: the previous sample's counter reading (None before the first) and the
-#: servo's (the summed current error and the reference model's current [A]).
-LawState = tuple[int | None, tuple[float, float]]
 
 
 def signed_counts(counts: int, bits: int) -> int:
@@ -442,6 +444,6 @@ class BoardLoop(SampledLoop):
         return (sample, float(volts), state, self.sensors.stroke(float(x[0])), 0.0)
 
 
-__all__ = ["BoardLaw", "BoardLoop", "CurrentAdc", "CurrentServo", "LawState", "STICTION_N",
+__all__ = ["BoardLaw", "BoardLoop", "CurrentAdc", "CurrentServo", "STICTION_N",
            "STROKE_COUNTS_PER_M", "SampledLaw", "SampledLoop", "Sensors", "design_current_servo",
            "signed_counts"]

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from .. import __version__
-from ..control.servo import BoardLoop, LawState, SampledLaw, SampledLoop, signed_counts
+from ..control.servo import BoardLoop, SampledLaw, SampledLoop, signed_counts
 from ..errors import InputError
 from ..io import recorded_path
 from .c_fixed import MARGIN, FixedFormat
@@ -24,6 +24,7 @@ from .sil import CLaw, library
 
 if TYPE_CHECKING:
     from ..analysis.simulation import SimulationResult
+    from ..control.servo import LawState
     from ..engines.integration import Integration
     from ..io import RunFolder
 
