@@ -504,9 +504,10 @@ def _steps(law, readings):
 def test_the_c_law_pickles_and_compiles_in_a_fresh_worker_into_the_cache(
         model, servo, tmp_path, monkeypatch, variant):
     """The comparison runs the C law on worker processes: it pickles without its library,
-    and two fresh (spawned) workers given it at once compile it into an empty cache (the same
-    entry: neither reads the other's half-written file) and command exactly as this process's
-    copy does; the cache then holds one library and no scratch."""
+    and two fresh (spawned) workers given it together compile it into an empty cache (the same
+    entry; whether their builds overlap is the scheduler's, so this does not prove the
+    atomic rename, which each build's own scratch folder does) and command exactly as this
+    process's copy does; the cache then holds one library and no scratch."""
     import multiprocessing
     import pickle
     from concurrent.futures import ProcessPoolExecutor
@@ -525,3 +526,21 @@ def test_the_c_law_pickles_and_compiles_in_a_fresh_worker_into_the_cache(
     assert here == pytest.approx(_steps(design.law, readings), abs=1e-4 * model.coil.max_voltage_V)
     built = list((tmp_path / "cache" / "c-law").iterdir())
     assert len(built) == 1 and [f.name for f in built[0].iterdir()] == ["libleap_controller.so"]
+
+
+@pytest.mark.skipif(compiler() is None, reason="no C compiler")
+def test_the_cache_keys_the_code_not_its_provenance(tmp_path):
+    """An export's provenance comment (its date changes at every export) does not make a new
+    library: the same code is the same cached file, other code another file (a process that
+    loaded one path would be given that library again for it)."""
+    from leap_opt.embedded.sil import cached_library
+
+    def library(comment: str, value: int) -> Path:
+        source = f"/* {comment} */\nint leap_value(void) {{ return {value}; }}\n"
+        return cached_library({"value.c": source}, "libvalue.so", root=tmp_path)
+
+    first = library("exported: 2026-12-22T01:00:00", 1)
+    assert library("exported: 2026-12-22T02:00:00", 1) == first
+    assert library("exported: 2026-12-22T01:00:00", 2) != first
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        {first.parent.name, library("", 2).parent.name})

@@ -50,10 +50,17 @@ class Scaled:
 
     @classmethod
     def of(cls, value: float, x_frac: int, out_frac: int) -> Scaled:
-        """The most precise integer below 2^30 (a shift of at least 1)."""
+        """``integer / 2^shift`` nearest ``value`` from ``x_frac`` to ``out_frac``
+        fractional bits, the shift between 1 and 30 and the integer below 2^30 where the value
+        allows (a value under one unit of its output keeps fewer significant bits: the stated
+        bound counts that quantisation); ``ValueError`` if it would not fit an ``int32_t``."""
         scale = 2.0 ** (out_frac - x_frac)
         shift = max(1, 30 - max(0, math.ceil(math.log2(abs(value) * scale))) if value else 1)
-        return cls(value, round(value * scale * 2**shift), shift)
+        integer = round(value * scale * 2**shift)
+        if abs(integer) >= 2**31:
+            raise ValueError(f"the constant {value!r} does not fit an int32_t from {x_frac} to "
+                             f"{out_frac} fractional bits")
+        return cls(value, integer, shift)
 
     def error(self, x_frac: int, out_frac: int) -> float:
         """``|integer / 2^shift / 2^(out - x) - value|``."""
@@ -89,8 +96,8 @@ class FixedFormat:
         integral = MARGIN * max(integral_A, current)
         feedforward = servo.resistance_ohm * reference + emf
         amperes = max(current + model, reference, integral)
-        volts = float(feedforward + servo.gains[0] * (current + model)
-                      + servo.gains[1] * integral)
+        volts = float(feedforward + abs(servo.gains[0]) * (current + model)
+                      + abs(servo.gains[1]) * integral)
         for what, bound, unit in (("currents", amperes, "A"), ("voltages", volts, "V")):
             if _frac_bits(bound) < MIN_FRAC_BITS:
                 raise ValueError(f"sensors: the {what} reach {bound:.3g} {unit} (the ADC's "
@@ -165,10 +172,10 @@ class FixedFormat:
                  + quantised("MODEL_POLE", b["model_current_A"])
                  + quantised("MODEL_GAIN", b["volts_V"])) / (1 - a)
         error = current + model
-        c0 = (feedforward + servo.gains[0] * error + 1.0 * lsb_v + 0.5 * lsb_v
+        c0 = (feedforward + abs(servo.gains[0]) * error + 1.0 * lsb_v + 0.5 * lsb_v
               + quantised("GAIN_ERROR", b["amperes_A"])
               + quantised("GAIN_INTEGRAL", b["integral_A"]) + 1e-12)
-        return (float(c0), float(servo.gains[1]) * error)
+        return (float(c0), abs(float(servo.gains[1])) * error)
 
 
 def header(design: ExportDesign, fmt: FixedFormat) -> str:

@@ -85,8 +85,8 @@ class ExportDesign:
         if self.variant not in VARIANTS:
             raise ValueError(f"variant: unknown variant {self.variant!r} (choose from "
                              f"{', '.join(VARIANTS)})")
-        if not 1 <= self.pwm_top <= 2**30:
-            raise ValueError(f"pwm_top must be in [1, 2**30], got {self.pwm_top}")
+        if not 1 <= self.pwm_top <= 2**24:  # (float32 holds every count up to 2^24)
+            raise ValueError(f"pwm_top must be in [1, 2**24], got {self.pwm_top}")
         sensors = self.law.sensors
         if sensors.stroke_resolution_m == 0.0:
             raise ValueError("sensors: the board reads an encoder (stroke_counts_per_m is None)")

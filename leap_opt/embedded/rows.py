@@ -7,7 +7,8 @@ comma-separated ``--controllers`` take as it is) and shown in tables as
 ``servo-bang-bang (C, fixed-point)``. Its design is the controller's, then its law exported
 (:func:`~leap_opt.embedded.export.exported_loop`: the fixed variant's Q formats from a Python
 run's ranges, once per comparison); its controller the board's loop with the C law in place of
-the Python one, compiled in the worker process that runs it."""
+the Python one, compiled in the design step (into the per-user cache, from which the worker
+processes that run it load it)."""
 
 from __future__ import annotations
 
@@ -18,17 +19,22 @@ from ..control.controllers import Controller
 from ..control.registry import (CONTROLLERS, EXPORTABLE, ControllerEntry, DesignContext, Factory,
                                 controllers_help)
 from ..control.servo import SampledLoop
+from ..errors import InputError
 from .design import VARIANT_LABELS, VARIANTS
 
 
 def _exported(design: Factory, name: str, variant: str,
               context: DesignContext) -> tuple[Controller, dict[str, Any]]:
     """The loop ``design`` makes, its law exported as C in ``variant``; its figures and the
-    export's."""
+    export's. ``ValueError`` if the law cannot be exported so (the row's design fails, the
+    comparison goes on)."""
     from .export import exported_loop
     loop, figures = design(context)
     assert isinstance(loop, SampledLoop), f"{name} is marked exportable"
-    board, exported = exported_loop(loop, name, variant, integration=context.integration)
+    try:
+        board, exported = exported_loop(loop, name, variant, integration=context.integration)
+    except InputError as exc:
+        raise ValueError(exc.message) from None
     return board, {**figures, **exported}
 
 

@@ -24,8 +24,10 @@ if TYPE_CHECKING:
 
 #: The flags the library must compile with, warnings as errors.
 C_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2")
-#: What the undefined-behaviour sanitizer adds (a fault stops the program).
-SANITIZE_FLAGS = ("-fsanitize=undefined", "-fno-sanitize-recover=undefined")
+#: What the undefined-behaviour sanitizer adds (a fault stops the program; GCC's leaves out the
+#: conversions of floats out of an integer's range unless asked).
+SANITIZE_FLAGS = ("-fsanitize=undefined,float-cast-overflow",
+                  "-fno-sanitize-recover=undefined,float-cast-overflow")
 
 
 def compiler() -> str | None:
@@ -82,14 +84,15 @@ class CLaw:
 
     It carries its C text and flags, not the library: it pickles (the comparison runs it on
     worker processes) and compiles, at its first ``reset`` or ``step`` in a process, into
-    ``folder`` or else the per-user cache (:func:`cached_library`, keyed by the text's hash).
+    ``folder`` or else the per-user cache (:func:`cached_library`: a subfolder keyed by the
+    code's hash, where another process finds it built).
 
     Parameters
     ----------
     design : ExportDesign
         What to export.
     folder : Path, optional
-        Where the library is built (by default the cache).
+        Where the library is built, in a subfolder per code (by default the cache).
     fixed : FixedFormat, optional
         The fixed-point variant's formats (None: float32).
     """
@@ -127,11 +130,8 @@ class CLaw:
         if self._bound is None:
             files = {f"{self.prefix}_controller.h": self.header,
                      f"{self.prefix}_controller.c": self.source}
-            name = f"lib{self.prefix}_controller.so"
-            if self.folder is None:
-                shared = cached_library(files, name, self.flags)
-            else:
-                shared = _built(files, self.folder, name, self.flags)
+            shared = cached_library(files, f"lib{self.prefix}_controller.so", self.flags,
+                                    root=self.folder)
             lib = ctypes.CDLL(str(shared))
             state, command = self._structs()
             pointer = ctypes.POINTER(state)
@@ -183,19 +183,31 @@ def _built(files: dict[str, str], folder: Path, name: str, flags: tuple[str, ...
     return folder / name
 
 
-def cached_library(files: dict[str, str], name: str, flags: tuple[str, ...] = C_FLAGS) -> Path:
-    """The shared library of ``files`` (name: C text) compiled with ``flags``, from the per-user
-    cache (:func:`~leap_opt.engines.build.cache_root`, ``c-law/<hash>``), built there if absent
-    (:func:`_built`). The key hashes the files, the flags and the compiler's path."""
+def cached_library(files: dict[str, str], name: str, flags: tuple[str, ...] = C_FLAGS,
+                   root: Path | None = None) -> Path:
+    """The shared library of ``files`` (name: C text) compiled with ``flags``, from
+    ``root / <hash>`` (by default the per-user cache's ``c-law``,
+    :func:`~leap_opt.engines.build.cache_root`), built there if absent (:func:`_built`). The
+    key hashes the files without their provenance comment (its date changes at every export,
+    the code does not), the flags and the compiler's path; a library of other code is another
+    file (a process that loaded one path is given that library again for it)."""
     from ..engines.build import cache_root
-    key = hashlib.sha256(json.dumps([files, flags, compiler()]).encode()).hexdigest()[:32]
-    folder = cache_root() / "c-law" / key
+    code = {file: _without_provenance(text) for file, text in files.items()}
+    key = hashlib.sha256(json.dumps([code, flags, compiler()]).encode()).hexdigest()[:32]
+    folder = (cache_root() / "c-law" if root is None else root) / key
     if not (folder / name).is_file():
         try:
             _built(files, folder, name, flags)
         except OSError as exc:
             raise SolverError(f"cannot build the C law in {folder}: {exc.strerror}") from None
     return folder / name
+
+
+def _without_provenance(text: str) -> str:
+    """``text`` without its leading comment block (the provenance), if it has one."""
+    if text.startswith("/*") and "*/" in text:
+        return text[text.index("*/") + 2:]
+    return text
 
 
 __all__ = ["CLaw", "C_FLAGS", "SANITIZE_FLAGS", "cached_library", "compile_c", "compiler",
