@@ -226,9 +226,15 @@ def test_a_controller_that_stops_the_hopper_is_no_flight_not_ok(height_m, status
 def test_exported_c_variants_compare_as_rows_beside_the_python_law(tmp_path, write_yaml):
     """``servo-bang-bang:c-fixed`` and ``:c-float32``: the servo's board loop with the exported
     C law in it, beside the Python law on the same sensors (the ADC here, which the exported
-    rows read anyway), printed by their readable names with their cost; the C rows' nominal
-    heights within 0.5 % (fixed) and 0.1 % (float32) of the Python row's (measured on a 3-s run:
-    +0.000001 % and +0.003 %)."""
+    rows read anyway), printed by their readable names with their cost, hopping as the Python
+    row does: their nominal heights within 1 % of its (the rows of other controllers differ by
+    some 10 %). Each row is its own closed-loop run: once a float32 rounding or a fixed-point
+    level turns one encoder count, its trajectory parts from the Python row's, and a one-phase
+    run's height is one draw of a spread over sample phases (37.77 to 37.88 mm in the default
+    comparison). Measured on a 3-s run: +0.000001 % and +0.003 % on the CasADi engine, +0.41 %
+    and +0.32 % on the compiled one. The precision oracles are ``tests/test_export.py``'s: the
+    commands on the same readings within their bounds, the heights over 5 s within 0.1 %
+    (float32) and 0.5 % (fixed)."""
     problem = write_yaml({"name": "rows", "duration_s": DURATION, "sample_phases": 1,
                           "sensors": {"adc": {}}})
     out = tmp_path / "out"
@@ -246,8 +252,8 @@ def test_exported_c_variants_compare_as_rows_beside_the_python_law(tmp_path, wri
         heights = {row["controller"]: float(row["height_m"]) for row in csv.DictReader(handle)}
     python = heights["servo-bang-bang"]
     assert python > 0.03
-    assert abs(heights["servo-bang-bang:c-fixed"] / python - 1) < 5e-3, heights
-    assert abs(heights["servo-bang-bang:c-float32"] / python - 1) < 1e-3, heights
+    for variant in ("fixed", "float32"):
+        assert abs(heights[f"servo-bang-bang:c-{variant}"] / python - 1) < 1e-2, heights
     manifest = json.loads((out / "manifest.json").read_text())
     design = {c["name"]: c["design"] for c in manifest["results"]["controllers"]}
     assert design["servo-bang-bang:c-fixed"]["variant"] == "fixed"
