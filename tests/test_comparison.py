@@ -230,9 +230,10 @@ def test_exported_c_variants_compare_as_rows_beside_the_python_law(tmp_path, wri
     row does: their nominal heights within 1 % of its (the rows of other controllers differ by
     some 10 %). Each row is its own closed-loop run: once a float32 rounding or a fixed-point
     level turns one encoder count, its trajectory parts from the Python row's, and a one-phase
-    run's height is one draw of a spread over sample phases (37.77 to 37.88 mm in the default
-    comparison). Measured on a 3-s run: +0.000001 % and +0.003 % on the CasADi engine, +0.41 %
-    and +0.32 % on the compiled one. The precision oracles are ``tests/test_export.py``'s: the
+    run's height is one draw of a spread over sample phases (this problem's Python row over four
+    phases on the compiled engine: 37.69 to 37.95 mm, 0.7 %; the means of the three rows within
+    0.08 %). Measured on a 3-s run: +0.000001 % and +0.003 % on the CasADi engine, +0.41 % and
+    +0.32 % on the compiled one. The precision oracles are ``tests/test_export.py``'s: the
     commands on the same readings within their bounds, the heights over 5 s within 0.1 %
     (float32) and 0.5 % (fixed)."""
     problem = write_yaml({"name": "rows", "duration_s": DURATION, "sample_phases": 1,
