@@ -20,7 +20,7 @@ from ..io import recorded_path
 from .c_fixed import MARGIN, FixedFormat
 from .count import memory, operations
 from .design import VARIANTS, ExportDesign, Provenance, file_sha256
-from .sil import CLaw, library
+from .sil import CLaw
 
 if TYPE_CHECKING:
     from ..analysis.simulation import SimulationResult
@@ -243,8 +243,9 @@ def export_controller(loop: SampledLoop, controller: str, *, sample_rate_hz: flo
     with tempfile.TemporaryDirectory(prefix="leap-export-") as folder:
         shadow = ShadowLaw(CLaw(design, Path(folder), fixed), loop.law)
         check = _board_run(loop, shadow, check_duration_s, integration)
-    header, source = library(design, fixed)
-    return Export(design, variant, fixed, header, source, check, reference, shadow.trace)
+    c_law = shadow.c_law  # (its text: what it compiled)
+    return Export(design, variant, fixed, c_law.header, c_law.source, check, reference,
+                  shadow.trace)
 
 
 def exported_loop(loop: SampledLoop, controller: str, variant: str, *,
@@ -314,8 +315,7 @@ def _export_design(loop: SampledLoop, controller: str, variant: str, prefix: str
     try:
         return ExportDesign(loop.law, provenance, prefix, pwm_top, variant)
     except ValueError as exc:
-        field_name, _, message = str(exc).partition(": ")
-        raise InputError("export", field_name, message) from None
+        raise _refusal(exc) from None
 
 
 def _fixed_format(recorder: Recorder, design: ExportDesign) -> FixedFormat:
@@ -323,8 +323,13 @@ def _fixed_format(recorder: Recorder, design: ExportDesign) -> FixedFormat:
     try:
         return recorder.fixed_format(design)
     except ValueError as exc:
-        field_name, _, message = str(exc).partition(": ")
-        raise InputError("export", field_name, message) from None
+        raise _refusal(exc) from None
+
+
+def _refusal(exc: ValueError) -> InputError:
+    """The export's ``InputError`` of a ``field: message`` refusal."""
+    field_name, _, message = str(exc).partition(": ")
+    return InputError("export", field_name, message)
 
 
 def _board(loop: SampledLoop, law: Any) -> BoardLoop:
