@@ -1,5 +1,6 @@
 """The apex-height regulator (``leap_opt.control.regulator``): LQR on the exact linearised return
-map, judged in the hybrid simulator from a disturbed start and on a mismatched model."""
+map, judged in the hybrid simulator from a disturbed start and on a mismatched model; and its
+board form on the stroke's and the rail's encoders at 1 kHz."""
 
 from __future__ import annotations
 
@@ -9,7 +10,11 @@ import pytest
 from leap_opt import load_model, simulate
 from leap_opt.hoppers.leap.model import with_fields
 from leap_opt.analysis.orbit import periodic_orbit
-from leap_opt.control.regulator import design_apex_regulator
+from leap_opt.core.hopper import shape_of
+from leap_opt.control.controllers import BangBang
+from leap_opt.control.regulator import design_apex_regulator, sampled_apex_regulator
+from leap_opt.control.sensors import Sensors
+from leap_opt.embedded.export import Recorder
 
 REQUESTED = 0.035  # m; the bang-bang law hops 37.1 mm on the default model
 
@@ -67,3 +72,52 @@ def test_holds_the_height_from_a_drop_and_with_a_wrong_model(model, regulator, m
 def test_unreachable_height_is_refused(model):
     with pytest.raises(ValueError, match="out of reach"):
         design_apex_regulator(model, 0.06)
+
+
+def _dropped(model):
+    """``model`` dropped from twice the requested height."""
+    return with_fields(model, {"initial.torso_height_m": model.stroke.max_m + 2 * REQUESTED})
+
+
+def test_the_section_terms_the_board_does_not_read_are_next_to_nothing(model, regulator):
+    """The board reads the torso's height and the stroke at the apex, not the torso's rate or
+    the coil's current, and takes those at the orbit's: at every foot apex of the continuous
+    regulator's run from a drop, their gains' terms are at most 1e-2 V at the first apex after
+    the drop and 1e-3 V later (measured 7.5e-3 V, then 2e-4 V and less), against the read
+    terms' 5.2 V, 2.8 V, ... (the correction they make)."""
+    result = simulate(_dropped(model), regulator, duration=5.0)
+    at_apex = np.searchsorted(result.time_s, result.apex_times_s)
+    assert np.allclose(result.time_s[at_apex], result.apex_times_s)  # the apexes are samples
+    names = ("q1_m", "q2_m", "q1_dot_m_s", "current_A")
+    system = shape_of(model).system(BangBang.parameters_size)
+    assert [system.state_index(name) for name in names] == list(regulator.section_rows)
+    section = np.array([result.state(name)[at_apex] for name in names]).T
+    terms = (section - np.array(regulator.apex_section)) * np.array(regulator.gains[:4])
+    read, unread = np.abs(terms[:, :2].sum(axis=1)), np.abs(terms[:, 2:].sum(axis=1))
+    assert unread.size >= 10 and read[0] > 1.0
+    assert unread[0] <= 1e-2 and unread[1:].max() <= 1e-3
+
+
+@pytest.mark.parametrize("dropped", [False, True], ids=["from-rest", "from-a-drop"])
+def test_the_board_regulator_holds_the_requested_height_on_its_encoders(model, regulator,
+                                                                        dropped):
+    """On the paper's encoders (the stroke's 4724 and the rail's 788 counts/m, x4 quadrature:
+    0.32 mm a rail count, 0.9 % of the height) at 1 kHz: every apex after the eighth within
+    1.5 % of the requested height and their mean within 0.4 %, from the model's start and from
+    a drop (measured: within 0.91 % and 0.89 %, means -0.10 % and +0.15 %; the continuous
+    regulator's within 0.04 %); the hop voltage is set once a hop, after the torso has risen
+    (not on the drop the run starts with: the first update follows the first lift-off)."""
+    start = _dropped(model) if dropped else model
+    loop = sampled_apex_regulator(regulator, model, 1000.0, Sensors())
+    recorder = Recorder(loop.board_law)
+    result = simulate(start, type(loop)(model, 1000.0, loop.sensors, board_law=recorder),
+                      duration=5.0)
+    late = result.apex_heights_m[8:]
+    assert late.size >= 5
+    assert np.all(np.abs(late - REQUESTED) <= 0.015 * REQUESTED), late
+    assert abs(late.mean() - REQUESTED) <= 0.004 * REQUESTED
+    states = [recorder.trace[k][4] for k in sorted(recorder.trace)]
+    updates = [k for k, (a, b) in enumerate(zip(states, states[1:]), 1) if b[4] and not a[4]]
+    lift_off = next(e.time_s for e in result.events if e.kind == "lift-off")
+    assert updates[0] * loop.period_s > lift_off
+    assert abs(len(updates) - result.apex_times_s.size) <= 1

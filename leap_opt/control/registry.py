@@ -21,6 +21,9 @@ The designs:
     the bang-bang switching with the voltage set per hop to hold ``requested_height_m``
     (:mod:`leap_opt.control.regulator`; by default :data:`REGULATOR_HEIGHT_SHARE` of the bang-bang
     orbit's height);
+``sampled-apex-regulator``
+    the same design on the board's readings at ``sample_rate_hz``: the stroke's and the rail's
+    encoders of ``sensors`` (:class:`~leap_opt.control.regulator.SampledApexLaw`);
 ``optimal-replay``
     the height-optimal profile of ``optimal_problem`` played open loop (:mod:`leap_opt.optimal`);
 ``optimal-tracking``
@@ -50,6 +53,7 @@ from ..status import Status
 if TYPE_CHECKING:
     from ..studies.comparison import ComparisonProblem
     from ..optimal import OptimalHop
+    from .regulator import ApexRegulator
 
 #: The regulator's height when the problem names none, as a share of the bang-bang orbit's.
 REGULATOR_HEIGHT_SHARE = 0.9
@@ -144,7 +148,9 @@ class ControllerEntry:
         digits (``benchmarks/bench_accuracy.py`` measures them).
     not_exportable : str or None
         Why ``leap-opt export`` cannot write it as C for the board (one line); None if it can
-        (its design is a :class:`~leap_opt.control.servo.SampledLoop`).
+        (its design is a :class:`~leap_opt.control.servo.SampledLoop` whose law the export
+        writes: a :class:`~leap_opt.control.servo.SampledLaw`, or the board's law of a
+        :class:`~leap_opt.control.servo.BoardLoop`).
     label : str
         Its name in tables (by default ``name``).
     """
@@ -181,7 +187,7 @@ def _servo(context: DesignContext) -> tuple[Controller, dict[str, Any]]:
     return loop, servo.report()
 
 
-def _regulator(context: DesignContext) -> tuple[Controller, dict[str, Any]]:
+def _regulator(context: DesignContext) -> tuple[ApexRegulator, dict[str, Any]]:
     from ..analysis.orbit import periodic_orbit
     from .regulator import design_apex_regulator
     height = context.problem.requested_height_m
@@ -192,6 +198,14 @@ def _regulator(context: DesignContext) -> tuple[Controller, dict[str, Any]]:
     return regulator, {"requested_height_m": height,
                        "nominal_voltage_V": regulator.nominal_voltage_V,
                        "gains": list(regulator.gains)}
+
+
+def _sampled_regulator(context: DesignContext) -> tuple[Controller, dict[str, Any]]:
+    from .regulator import sampled_apex_regulator
+    regulator, figures = _regulator(context)
+    problem = context.problem
+    return sampled_apex_regulator(regulator, context.model, problem.sample_rate_hz,
+                                  problem.sensors.sensors()), figures
 
 
 def _hop_figures(hop: OptimalHop) -> dict[str, Any]:
@@ -230,8 +244,11 @@ CONTROLLERS: dict[str, ControllerEntry] = {entry.name: entry for entry in (
                     "(python-control)", ("sample_rate_hz", "sensors"), _servo),
     ControllerEntry("apex-regulator", "the bang-bang switches with the voltage set per hop by "
                     "LQR on the return map, to hold an apex height", ("requested_height_m",),
-                    _regulator, not_exportable="it reads the exact state at the apex, which "
-                    "the board's encoder and current sensor do not give (not done yet)"),
+                    _regulator, not_exportable="a continuous-time law on the exact apex state; "
+                    "export sampled-apex-regulator, its form on the board's encoders"),
+    ControllerEntry("sampled-apex-regulator", "the apex regulator sampled on the stroke's and "
+                    "the rail's encoders, its apex found on the rail's counts",
+                    ("requested_height_m", "sample_rate_hz", "sensors"), _sampled_regulator),
     # an open loop: its steady height drifts with the integration error of ~1500 intervals
     # in 5 s (each a new voltage, so a restart), 0.26 % low at the simulations' tolerances
     # against 0.001 % at these, for 2.4 times the steps (33,000 against 13,500 a 5-s run)

@@ -13,6 +13,20 @@ periodic orbits), ``s`` the apex section ``(q1, q2, q1', I)`` (:mod:`leap_opt.an
 wrong model leaves no steady error). ``K`` comes from ``control.dlqr`` on the return map
 linearised at that orbit: ``A = dP/ds`` and ``B = dP/dV`` from the orbit's exact
 sensitivities.
+
+On the board (:class:`SampledApexLaw`, :func:`sampled_apex_regulator`) the regulator runs on
+what the encoders read, at the sample instants. The switching is the sampled bang-bang law's
+(the stroke's counts and their change a sample) times the hop's voltage. The apex is found on
+the rail's counter: while the stroke is above the flight threshold, the torso's highest count
+and the stroke's counts at the first and last sample of that count; the first sample a count
+below it ends the plateau, and the hop's voltage is set then, from the section's heights read
+at the plateau (each at the middle of its count, the stroke at the plateau's middle), once a
+flight and only after the torso rose (not on the drop the run starts with). The torso's apex
+follows the foot's by about a millisecond and the update by about the time the torso takes to
+fall a count (8 ms for 0.32 mm), well before the touchdown. The section's rates and currents
+are not read: they are taken at the orbit's values (the nominal orbit's apex rate q1' and
+current give the design's gains next to nothing to act on; ``tests/test_regulator.py``
+measures it).
 """
 
 from __future__ import annotations
@@ -26,7 +40,9 @@ import casadi as ca
 import numpy as np
 from scipy.optimize import brentq
 
-from .controllers import BangBang, StateEventController
+from .controllers import OFF, STROKE, BangBang, StateEventController, bang_bang_branch
+from .sensors import RAIL_READS, Sensors
+from .servo import BoardLoop, SampledLaw, signed_counts
 from ..errors import InfeasibleError
 from ..core.hopper import shape_of
 from ..hoppers.leap.model import Model, with_fields
@@ -163,3 +179,106 @@ def design_apex_regulator(model: Model, requested_height_m: float,
     return ApexRegulator(requested_height_m, float(nominal), supply, section,
                          tuple(map(float, np.ravel(gains))), rows, tuple(map(float, height_row)),
                          law_rows)
+
+
+#: The board regulator's state: the previous sample's stroke counter (None before the first),
+#: the hop's voltage [V], the summed height error [m], the apex plateau so far (the torso's
+#: highest count, the stroke's counts at its first and last sample, whether the torso rose to
+#: it) or None outside a flight, and whether this flight's voltage is set.
+ApexLawState = tuple[int | None, float, float, tuple[int, int, int, bool] | None, bool]
+
+
+@dataclass(frozen=True)
+class SampledApexLaw(SampledLaw):
+    """The apex regulator on the board's readings (see the module docstring): the sampled
+    bang-bang law (its :class:`~leap_opt.control.servo.SampledLaw` fields, no servo) times the
+    hop's voltage, set once a flight from the apex the rail's and the stroke's counters read.
+
+    ``section_reads`` are the positions in the regulator's section of the torso's height (read
+    by the rail's encoder) and of the stroke (by the stroke's); the other coordinates are taken
+    at the orbit's apex. Build it with :func:`sampled_apex_regulator`.
+    """
+
+    regulator: ApexRegulator | None = None
+    section_reads: tuple[int, int] = (0, 1)
+
+    def __post_init__(self) -> None:
+        if self.regulator is None or self.servo is not None:
+            raise ValueError("the sampled apex regulator needs a regulator and no servo")
+        if self.sensors.stroke_resolution_m == 0.0 or self.sensors.rail_resolution_m == 0.0:
+            raise ValueError("sensors: the sampled apex regulator reads the stroke's and the "
+                             "rail's encoders (stroke_counts_per_m, rail_counts_per_m)")
+
+    def reset(self) -> ApexLawState:
+        """At power-up: no sample yet, the nominal voltage, no error summed, no flight."""
+        assert self.regulator is not None
+        return (None, self.regulator.nominal_voltage_V, 0.0, None, False)
+
+    def section_heights(self, top: int, first: int, last: int) -> tuple[float, float]:
+        """The torso's height and the stroke [m] an apex plateau reads: the rail's top count
+        and the mean of the stroke's counts at its first and last sample, each at the middle
+        of its count (an encoder's count stands for the heights up to the next)."""
+        s = self.sensors
+        return ((top + 0.5) * s.rail_resolution_m,
+                (0.5 * (first + last) + 0.5) * s.stroke_resolution_m)
+
+    def hop_voltage(self, top: int, first: int, last: int,
+                    integral_m: float) -> tuple[float, float]:
+        """The next hop's voltage [V] (within ``[0, Vmax]``) and the next summed height
+        error [m], from an apex plateau (:meth:`section_heights`)."""
+        regulator = self.regulator
+        assert regulator is not None
+        deviation = np.zeros(len(regulator.section_rows))
+        heights = self.section_heights(top, first, last)
+        for position, height in zip(self.section_reads, heights):
+            deviation[position] = height - regulator.apex_section[position]
+        gains, n_s = np.array(regulator.gains), len(regulator.section_rows)
+        volts = (regulator.nominal_voltage_V - float(gains[:n_s] @ deviation)
+                 - gains[n_s] * integral_m)
+        integral_m += float(np.array(regulator.height_row) @ deviation)
+        return float(min(max(volts, 0.0), regulator.max_voltage_V)), integral_m
+
+    def step(self, state: ApexLawState, encoder_counts: int, adc_code: int,
+             rail_counts: int = 0) -> tuple[float, ApexLawState]:
+        """One sample on the board's readings (``adc_code`` is not read): the voltage [V] and
+        the next state."""
+        previous, volts, integral, apex, done = state
+        sensors, step = self.sensors, self.sensors.stroke_resolution_m
+        stroke, moved = self.stroke_reading(previous, encoder_counts)
+        direction = bang_bang_branch(self.model, stroke * step, moved * step / self.period_s)
+        if direction != OFF:
+            apex, done = None, False
+        else:
+            top = signed_counts(rail_counts - sensors.rail_zero_counts, sensors.rail_bits)
+            if apex is None or top > apex[0]:
+                apex = (top, stroke, stroke, apex is not None)
+            elif top == apex[0]:
+                apex = (top, apex[1], stroke, apex[3])
+            elif apex[3] and not done:
+                volts, integral = self.hop_voltage(*apex[:3], integral)
+                done = True
+        counter = encoder_counts % 2**sensors.encoder_bits
+        return direction * volts, (counter, volts, integral, apex, done)
+
+
+def sampled_apex_regulator(regulator: ApexRegulator, model: Model, sample_rate_hz: float,
+                           sensors: Sensors) -> BoardLoop:
+    """The regulator as the board runs it, at ``sample_rate_hz`` [Hz] on ``sensors`` (an
+    encoder on the stroke and one on the rail): the board's loop of its
+    :class:`SampledApexLaw`.
+
+    Raises
+    ------
+    ValueError
+        If the sensors lack an encoder, or the regulator's section has no torso height or no
+        stroke.
+    """
+    system = shape_of(model).system(BangBang.parameters_size)
+    rows = list(regulator.section_rows)
+    try:
+        reads = tuple(rows.index(system.state_index(name)) for name in (RAIL_READS, STROKE[0]))
+    except ValueError:
+        raise ValueError(f"the regulator's section has no {RAIL_READS} or {STROKE[0]}, "
+                         "which the board's encoders read") from None
+    law = SampledApexLaw(model, sample_rate_hz, sensors, None, regulator, reads)
+    return BoardLoop(model, sample_rate_hz, sensors, board_law=law)

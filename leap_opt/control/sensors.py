@@ -5,7 +5,10 @@ counts/m, x4 with quadrature) and the coil current with Gaussian noise and a bia
 board sees integers: :meth:`Sensors.encoder_counts` is the hardware counter (it wraps at
 ``encoder_bits``, its zero wherever it was at power-up, ``encoder_zero_counts``) and, with a
 :class:`CurrentAdc`, :meth:`Sensors.adc_code` is the ADC's code of the current sensor's voltage
-(an Allegro ACS712 into a TI ADS1015 by default), clipped at its rails.
+(an Allegro ACS712 into a TI ADS1015 by default), clipped at its rails. The rail's encoder
+(the torso's height on the paper's test rail, 788 counts/m) is a counter of the same kind,
+:meth:`Sensors.rail_counts`, read by the laws that need the height (the sampled apex
+regulator).
 """
 
 from __future__ import annotations
@@ -16,10 +19,12 @@ from functools import lru_cache
 
 import numpy as np
 
-#: The paper's stroke encoder before quadrature [counts/m]. (Its rail encoder, 788 counts/m,
-#: is not modelled: the sampled loops read only the stroke and the current; the apex regulator
-#: and the profile tracker read the exact state.)
+#: The paper's stroke encoder before quadrature [counts/m].
 STROKE_COUNTS_PER_M = 4724.0
+#: The paper's rail encoder before quadrature [counts/m]: the torso's height on the test rail.
+RAIL_COUNTS_PER_M = 788.0
+#: The state the rail encoder reads: the torso's height [m].
+RAIL_READS = "q1_m"
 
 
 @dataclass(frozen=True)
@@ -83,7 +88,10 @@ class Sensors:
     a function of ``seed`` and the sample index, so a run is repeatable. ``adc`` None reads
     the current in amperes; else through the ADC's codes. ``encoder_bits`` and
     ``encoder_zero_counts`` describe the board's counter (what :meth:`encoder_counts` reads);
-    the simulated loop's stroke does not depend on them.
+    the simulated loop's stroke does not depend on them. ``rail_counts_per_m`` (None: no rail
+    encoder), ``rail_bits`` and ``rail_zero_counts`` describe the rail's encoder and counter
+    (:meth:`rail_counts`; x4 with ``quadrature`` too); only the laws that read the height read
+    it.
     """
 
     stroke_counts_per_m: float | None = STROKE_COUNTS_PER_M
@@ -94,13 +102,19 @@ class Sensors:
     adc: CurrentAdc | None = None
     encoder_bits: int = 32
     encoder_zero_counts: int = 0
+    rail_counts_per_m: float | None = RAIL_COUNTS_PER_M
+    rail_bits: int = 32
+    rail_zero_counts: int = 0
 
     def __post_init__(self) -> None:
-        if not 8 <= self.encoder_bits <= 32:
-            raise ValueError(f"encoder_bits must be in [8, 32], got {self.encoder_bits}")
-        if not 0 <= self.encoder_zero_counts < 2**self.encoder_bits:
-            raise ValueError(f"encoder_zero_counts must be in [0, 2**{self.encoder_bits}), got "
-                             f"{self.encoder_zero_counts}")
+        for name in ("encoder", "rail"):
+            bits, zero = getattr(self, f"{name}_bits"), getattr(self, f"{name}_zero_counts")
+            if not 8 <= bits <= 32:
+                raise ValueError(f"{name}_bits must be in [8, 32], got {bits}")
+            if not 0 <= zero < 2**bits:
+                raise ValueError(f"{name}_zero_counts must be in [0, 2**{bits}), got {zero}")
+        if self.rail_counts_per_m is not None and not self.rail_counts_per_m > 0:
+            raise ValueError(f"rail_counts_per_m must be > 0, got {self.rail_counts_per_m}")
 
     @classmethod
     def perfect(cls) -> Sensors:
@@ -130,6 +144,22 @@ class Sensors:
         """The board's counter at stroke ``q2_m`` [m]: :meth:`stroke_counts` from
         ``encoder_zero_counts``, modulo ``2**encoder_bits`` (it wraps)."""
         return (self.encoder_zero_counts + self.stroke_counts(q2_m)) % 2**self.encoder_bits
+
+    @property
+    def rail_resolution_m(self) -> float:
+        """One count of the rail's encoder [m] (0 without one)."""
+        if self.rail_counts_per_m is None:
+            return 0.0
+        return 1.0 / (self.rail_counts_per_m * (4 if self.quadrature else 1))
+
+    def rail_counts(self, q1_m: float) -> int:
+        """The board's rail counter at the torso height ``q1_m`` [m]: whole counts from the
+        height's zero, rounded down, from ``rail_zero_counts``, modulo ``2**rail_bits``
+        (a rail encoder is needed)."""
+        step = self.rail_resolution_m
+        if step == 0.0:
+            raise ValueError("these sensors have no rail encoder (rail_counts_per_m is None)")
+        return (self.rail_zero_counts + math.floor(q1_m / step)) % 2**self.rail_bits
 
     def measured_current(self, current_A: float, sample: int) -> float:
         """The current sensor's output at sample ``sample`` [A]: with noise and bias, before
@@ -165,4 +195,5 @@ def _unit_noise(seed: int, block: int) -> np.ndarray:
     return np.random.default_rng([seed, block]).standard_normal(_NOISE_BLOCK)
 
 
-__all__ = ["CurrentAdc", "STROKE_COUNTS_PER_M", "Sensors"]
+__all__ = ["CurrentAdc", "RAIL_COUNTS_PER_M", "RAIL_READS", "STROKE_COUNTS_PER_M",
+           "Sensors"]

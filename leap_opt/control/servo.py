@@ -37,7 +37,7 @@ import casadi as ca
 import numpy as np
 
 from .controllers import STROKE, bang_bang_branch
-from .sensors import STROKE_COUNTS_PER_M, CurrentAdc, Sensors
+from .sensors import RAIL_READS, STROKE_COUNTS_PER_M, CurrentAdc, Sensors
 from ..hoppers.leap.model import Model
 
 if TYPE_CHECKING:
@@ -295,16 +295,23 @@ class SampledLaw:
         """The state at power-up: no sample yet, the servo at rest."""
         return (None, (0.0, 0.0))
 
-    def step(self, state: LawState, encoder_counts: int,
-             adc_code: int) -> tuple[float, LawState]:
+    def stroke_reading(self, previous: int | None, encoder_counts: int) -> tuple[int, int]:
+        """The stroke [counts from its zero] and its change since the ``previous`` sample's
+        counter reading [counts] (0 without one), both through the counter's wrap-around."""
+        sensors, bits = self.sensors, self.sensors.encoder_bits
+        moved = 0 if previous is None else signed_counts(encoder_counts - previous, bits)
+        return signed_counts(encoder_counts - sensors.encoder_zero_counts, bits), moved
+
+    def step(self, state: LawState, encoder_counts: int, adc_code: int,
+             rail_counts: int = 0) -> tuple[float, LawState]:
         """One sample on the board's readings: the voltage [V] and the next state.
-        ``adc_code`` is read only by the servo (which needs :attr:`Sensors.adc`)."""
+        ``adc_code`` is read only by the servo (which needs :attr:`Sensors.adc`),
+        ``rail_counts`` by none of these laws."""
         previous, servo_state = state
         sensors, bits = self.sensors, self.sensors.encoder_bits
         step = sensors.stroke_resolution_m
-        q2 = signed_counts(encoder_counts - sensors.encoder_zero_counts, bits) * step
-        moved = 0 if previous is None else signed_counts(encoder_counts - previous, bits)
-        rate = moved * step / self.period_s
+        stroke, moved = self.stroke_reading(previous, encoder_counts)
+        q2, rate = stroke * step, moved * step / self.period_s
         current = 0.0
         if self.servo is not None:
             assert sensors.adc is not None, "the servo reads the current through an ADC"
@@ -319,8 +326,10 @@ class BoardLaw(Protocol):
     def reset(self) -> Hashable:
         """The state at power-up."""
 
-    def step(self, state: Any, encoder_counts: int, adc_code: int) -> tuple[float, Any]:
-        """The voltage [V] for one sample, and the next state."""
+    def step(self, state: Any, encoder_counts: int, adc_code: int,
+             rail_counts: int = 0) -> tuple[float, Any]:
+        """The voltage [V] for one sample, and the next state: the stroke's counter, the ADC's
+        code and the rail's counter (each law reads the ones it needs)."""
 
 
 @dataclass(frozen=True)
@@ -410,12 +419,15 @@ class BoardLoop(SampledLoop):
     """The sampled loop as the board runs it: at each sample the encoder's counter and the
     ADC's code (:meth:`Sensors.encoder_counts`, :meth:`Sensors.adc_code`; 0 without a servo)
     go to ``board_law``'s ``step`` (by default the Python :class:`SampledLaw`; an exported C
-    law has the same ``reset`` and ``step``). The sensors need an encoder, and an ADC for the
-    servo. The branch is ``(sample, voltage [V], law state, measured stroke [m], 0)`` (the
-    board's law gives no force command).
+    law has the same ``reset`` and ``step``), with the rail's counter
+    (:meth:`Sensors.rail_counts`; 0 without a rail encoder). The sensors need an encoder, and
+    an ADC for the servo. The branch is ``(sample, voltage [V], law state, measured stroke [m],
+    0)`` (the board's law gives no force command).
     """
 
     name: ClassVar[str] = "board"
+    #: what the board's sensors read: the stroke, its rate, the current, the torso's height
+    reads: ClassVar[tuple[str, ...]] = (*SampledLoop.reads, RAIL_READS)
     board_law: BoardLaw | None = None
 
     def __post_init__(self) -> None:
@@ -440,7 +452,9 @@ class BoardLoop(SampledLoop):
         sample += 1
         counts = self.sensors.encoder_counts(float(x[0]))
         code = 0 if self.servo is None else self.sensors.adc_code(float(x[2]), sample)
-        volts, state = self.board_law.step(state, counts, code)
+        rail = (self.sensors.rail_counts(float(x[3])) if self.sensors.rail_resolution_m
+                else 0)
+        volts, state = self.board_law.step(state, counts, code, rail)
         return (sample, float(volts), state, self.sensors.stroke(float(x[0])), 0.0)
 
 

@@ -13,7 +13,7 @@ from ...hoppers.leap.model import Model, field_value, with_fields
 from ...control.registry import CONTROLLER_NAMES
 from ...embedded.rows import COMPARABLE
 from ...schema import Config, ProblemFile, check, read_config
-from ...control.sensors import STROKE_COUNTS_PER_M, CurrentAdc, Sensors
+from ...control.sensors import RAIL_COUNTS_PER_M, STROKE_COUNTS_PER_M, CurrentAdc, Sensors
 
 #: The shipped default problem.
 DEFAULT_PROBLEM = shipped_file("problems", "compare_controllers.yaml")
@@ -46,7 +46,9 @@ class SensorSettings(Config):
     (``encoder`` false: exact stroke and rate), quadrature, and the current sensor's Gaussian
     noise (standard deviation) and bias [A], seeded; ``adc`` the current sensor's ADC (null:
     the current is read in amperes); the board's encoder counter's bits and its reading at zero
-    stroke (for ``leap-opt export``)."""
+    stroke (for ``leap-opt export``); the rail's encoder, with the paper's 788 counts/m
+    (``rail_encoder`` false: none; x4 with ``quadrature``), its counter's bits and its reading
+    at zero height (read by the sampled apex regulator only)."""
 
     encoder: bool = True
     quadrature: bool = True
@@ -56,12 +58,17 @@ class SensorSettings(Config):
     adc: AdcSettings | None = None
     encoder_bits: int = field(default=32, metadata=check(ge=8, le=32))
     encoder_zero_counts: int = field(default=0, metadata=check(ge=0))
+    rail_encoder: bool = True
+    rail_bits: int = field(default=32, metadata=check(ge=8, le=32))
+    rail_zero_counts: int = field(default=0, metadata=check(ge=0))
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if self.encoder_zero_counts >= 2**self.encoder_bits:
-            raise ValueError(f"encoder_zero_counts: must be below 2**encoder_bits "
-                             f"({2**self.encoder_bits}), got {self.encoder_zero_counts}")
+        for name in ("encoder", "rail"):
+            bits, zero = getattr(self, f"{name}_bits"), getattr(self, f"{name}_zero_counts")
+            if zero >= 2**bits:
+                raise ValueError(f"{name}_zero_counts: must be below 2**{name}_bits "
+                                 f"({2**bits}), got {zero}")
 
     def sensors(self) -> Sensors:
         """The :class:`~leap_opt.control.sensors.Sensors` these settings describe."""
@@ -70,7 +77,9 @@ class SensorSettings(Config):
             self.adc.bits)
         return Sensors(STROKE_COUNTS_PER_M if self.encoder else None, self.quadrature,
                        self.current_noise_A, self.current_bias_A, self.seed, adc,
-                       self.encoder_bits, self.encoder_zero_counts)
+                       self.encoder_bits, self.encoder_zero_counts,
+                       RAIL_COUNTS_PER_M if self.rail_encoder else None, self.rail_bits,
+                       self.rail_zero_counts)
 
 
 @dataclass(frozen=True)
