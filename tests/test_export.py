@@ -1,7 +1,8 @@
-"""Controllers exported as C (issue 22): the board's readings (the encoder's wrapping counter,
-the current sensor's ADC codes), the law on them, the exported float32 library against the
-Python law in the simulator's loop (software in the loop), its edges under the
-undefined-behaviour sanitizer, and ``leap-opt export``."""
+"""Controllers exported as C (issue 22): the board's readings (the encoders' wrapping counters,
+the current sensor's ADC codes), the laws on them (the sampled bang-bang law, the current
+servo, the apex regulator), the exported libraries against the Python laws in the simulator's
+loop (software in the loop), their edges under the undefined-behaviour sanitizer, and
+``leap-opt export``."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ import pytest
 
 from leap_opt import Integration, load_model, simulate
 from leap_opt.errors import SolverError
+from leap_opt.control.regulator import design_apex_regulator, sampled_apex_regulator
 from leap_opt.control.servo import (BoardLoop, CurrentAdc, SampledLaw, SampledLoop, Sensors,
                                     design_current_servo, signed_counts)
 from leap_opt.embedded.c_fixed import FixedFormat
@@ -29,7 +31,13 @@ ROUNDOFF = 2.0**-24
 #: 536 counts below its wrap (the stroke's 1200 counts cross it), the ADC, the current noise.
 BOARD = Sensors(adc=CurrentAdc(), current_noise_A=0.01, encoder_bits=16,
                 encoder_zero_counts=65000)
+#: The regulator's: the same stroke encoder, and the rail's on a 16-bit counter that powered up
+#: 300 counts below its wrap (the torso's 190 to 410 counts in flight cross it).
+RAIL_BOARD = Sensors(encoder_bits=16, encoder_zero_counts=65000, rail_bits=16,
+                     rail_zero_counts=2**16 - 300)
 CASADI = Integration(engine="casadi")
+#: The regulator's requested height [m] (the bang-bang law hops 37.1 mm on the default model).
+REQUESTED = 0.035
 
 
 @pytest.fixture(scope="module")
@@ -40,6 +48,13 @@ def model():
 @pytest.fixture(scope="module")
 def servo(model):
     return design_current_servo(model)
+
+
+@pytest.fixture(scope="module")
+def regulator_loop(model):
+    """The apex regulator's board loop on :data:`RAIL_BOARD`."""
+    return sampled_apex_regulator(design_apex_regulator(model, REQUESTED), model, 1000.0,
+                                  RAIL_BOARD)
 
 
 def test_adc_codes_round_trip_and_clip_at_the_rails():
@@ -156,7 +171,7 @@ def test_float32_c_law_commands_as_the_python_law_and_hops_as_high(model, servo,
     assert sorted(trace) == list(range(5001))
     state, carried, vmax = law.reset(), 0.0, model.coil.max_voltage_V
     for sample in sorted(trace):
-        counts, code, c_volts, duty, python_volts = trace[sample]
+        counts, code, _, c_volts, duty, python_volts, _ = trace[sample]
         integral, model_current = state[1]
         error = law.sensors.adc.current(code) - model_current
         volts, state = law.step(state, counts, code)
@@ -171,10 +186,16 @@ def test_float32_c_law_commands_as_the_python_law_and_hops_as_high(model, servo,
 
 
 def _driver(design) -> str:
-    """A C program that drives ``step`` over every input's range (the counter around and
-    across its wrap, in steps and in jumps; every ADC code of the uint16 input) and fails if a
-    command leaves its limits or disagrees in sign with its duty."""
+    """A C program that drives ``step`` over every input's range (the counters around and
+    across their wraps, in steps and in jumps; every ADC code of the uint16 input; flights in
+    which the rail's counter rises and falls at every part of its range, the apex regulator's
+    update with them) and fails if a command leaves its limits or disagrees in sign with its
+    duty."""
     p, up = design.prefix, design.prefix.upper()
+    sensors = design.law.sensors
+    # the stroke's counter in flight (above the threshold) and in stance
+    flight = (sensors.encoder_zero_counts + design.law.threshold_counts + 50) % 2**32
+    stance = (sensors.encoder_zero_counts + 10) % 2**32
     limit = (f"{up}_VOLTS_MAX_V" if design.variant == "float32" else
              f"(int32_t)({up}_VOLTS_MAX_V * (1L << {up}_VOLTS_FRAC_BITS) + 1)")
     return f"""
@@ -197,14 +218,26 @@ int main(void)
     for (stride = 1u; stride != 0u && stride < 0x80000000u; stride *= 3u) {{
         for (code = 0u; code <= 0xFFFFu; code += 257u) {{
             counts += stride;
-            bad += check({p}_step(&s, counts, (uint16_t)code));
-            bad += check({p}_step(&s, counts - 2u * stride, (uint16_t)(0xFFFFu - code)));
+            bad += check({p}_step(&s, counts, (uint16_t)code, counts * 7u));
+            bad += check({p}_step(&s, counts - 2u * stride, (uint16_t)(0xFFFFu - code),
+                                  0u - counts));
             steps += 2;
         }}
     }}
     for (counts = 0xFFFFFFFFu - 5000u; counts != 5000u; counts++) {{
-        bad += check({p}_step(&s, counts, (uint16_t)(counts & 0xFFFFu)));
+        bad += check({p}_step(&s, counts, (uint16_t)(counts & 0xFFFFu), counts));
         steps++;
+    }}
+    for (stride = 1u; stride != 0u && stride < 0x80000000u; stride *= 5u) {{
+        uint32_t base = stride * 0x9E3779B9u, k;
+        for (k = 0u; k < 8u; k++) {{
+            bad += check({p}_step(&s, {stance}u + k, 2048u, base));
+        }}
+        for (k = 0u; k < 400u; k++) {{
+            uint32_t rail = base + (k < 200u ? k : 400u - k) * stride;
+            bad += check({p}_step(&s, {flight}u + (k & 1u), 2048u, rail));
+        }}
+        steps += 408;
     }}
     printf("%lu %lu %lu\\n", steps, bad, (unsigned long)s.saturated);
     return bad != 0;
@@ -212,9 +245,19 @@ int main(void)
 """
 
 
+def _regulator_design(model, regulator, sensors=RAIL_BOARD, prefix="leap", variant="float32"):
+    law = sampled_apex_regulator(regulator, model, 1000.0, sensors).board_law
+    return ExportDesign(law, Provenance("test", "", "test", "0", "2026-01-01", {}), prefix,
+                        variant=variant)
+
+
 def _fixed(design):
-    """Fixed-point formats from a typical run's ranges (27 counts a sample, an integral of
-    1 A, the reference model's 2.2 A: a 5-s run's), as the export takes them from its own."""
+    """Fixed-point formats from a typical run's ranges (27 counts a sample; an integral of
+    1 A, the reference model's 2.2 A: a 5-s run's; the regulator's 515 rail counts at an apex,
+    2422 stroke counts summed over a plateau's ends, 22 V summed), as the export takes them
+    from its own."""
+    if design.regulator is not None:
+        return FixedFormat.choose_apex(design, 27, 515, 2422, 22.0)
     return FixedFormat.choose(design, 27, 1.0, 2.2)
 
 
@@ -222,13 +265,18 @@ def _fixed(design):
 @pytest.mark.parametrize("variant", ["float32", "fixed"])
 @pytest.mark.parametrize("bits", [16, 32])
 def test_every_input_across_its_range_under_the_undefined_behaviour_sanitizer(
-        model, servo, tmp_path, bits, variant):
-    """Both laws in both variants, compiled with the project's flags and -fsanitize=undefined
-    (a fault stops the program), driven across the counter's wrap (16- and 32-bit counters)
-    and every ADC code: no undefined behaviour, every command within +-Vmax and +-PWM_TOP."""
-    sensors = Sensors(adc=CurrentAdc(), encoder_bits=bits, encoder_zero_counts=2**bits - 100)
-    for law_servo, prefix in ((None, "bb"), (servo, "sv")):
-        design = _design(model, law_servo, sensors, prefix, variant)
+        model, servo, regulator_loop, tmp_path, bits, variant):
+    """The three laws in both variants, compiled with the project's flags and
+    -fsanitize=undefined (a fault stops the program), driven across the counters' wraps (16-
+    and 32-bit counters), every ADC code and the rail's whole range: no undefined behaviour,
+    every command within +-Vmax and +-PWM_TOP."""
+    sensors = Sensors(adc=CurrentAdc(), encoder_bits=bits, encoder_zero_counts=2**bits - 100,
+                      rail_bits=bits, rail_zero_counts=2**bits - 300)
+    regulator = regulator_loop.board_law.regulator
+    for law_servo, prefix in ((None, "bb"), (servo, "sv"), (regulator, "ar")):
+        design = (_regulator_design(model, regulator, sensors, prefix, variant)
+                  if law_servo is regulator else _design(model, law_servo, sensors, prefix,
+                                                         variant))
         fixed = _fixed(design) if variant == "fixed" else None
         _, c = write_library(design, tmp_path, fixed)
         driver = tmp_path / f"{prefix}_driver.c"
@@ -282,6 +330,35 @@ def test_at_the_counter_wrap_and_the_adc_rails_the_output_saturates_never_wraps(
 
 
 @needs_cc
+@pytest.mark.parametrize("variant", ["float32", "fixed"])
+def test_a_rail_reading_at_either_end_of_its_counter_saturates_the_hop_never_wraps(
+        model, regulator_loop, tmp_path, variant):
+    """Through ctypes, against the Python law on the same integers: a flight whose apex the
+    rail's 32-bit counter reads at the top of its signed range (the torso 680 km up) sets the
+    hop's voltage to 0 V, one at the bottom (680 km down) to the full supply, never the other
+    way round by a wrap in the products or the sums; the saturations are counted, one apex
+    each."""
+    sensors = Sensors(encoder_bits=16, encoder_zero_counts=65000)
+    design = _regulator_design(model, regulator_loop.board_law.regulator, sensors,
+                               variant=variant)
+    c_law = CLaw(design, tmp_path, _fixed(design) if variant == "fixed" else None)
+    law, vmax, zero = design.law, model.coil.max_voltage_V, sensors.encoder_zero_counts
+    stance, flight = zero + 400, zero + law.threshold_counts + 100
+    for apex, magnitude in ((2**31 - 1, 0.0), (2**31 + 2, vmax)):
+        rails = [apex - 2, apex - 1, apex, apex, apex - 1]
+        readings = ([(stance, 0)] * 3 + [(flight + k, rail) for k, rail in enumerate(rails)]
+                    + [(stance, 0)] * 3)
+        c_state, state = c_law.reset(), law.reset()
+        for counts, rail in readings:
+            volts, duty, c_state = c_law.command(c_state, counts % 2**16, 0, rail % 2**32)
+            python_volts, state = law.step(state, counts % 2**16, 0, rail % 2**32)
+            assert abs(volts - python_volts) <= 1e-6 * vmax
+        assert abs(volts) == pytest.approx(magnitude, abs=1e-6 * vmax)
+        assert abs(duty) == round(1000 * magnitude / vmax)
+        assert c_law.counters(c_state) == {"samples": 11, "saturated": 1, "apexes": 1}
+
+
+@needs_cc
 def test_the_header_alone_compiles_as_strict_c99(model, servo, tmp_path):
     """The header is self-contained: a file that includes only it compiles with the flags
     (-std=c99 -Wall -Wextra -Werror -pedantic)."""
@@ -289,7 +366,8 @@ def test_the_header_alone_compiles_as_strict_c99(model, servo, tmp_path):
     write_library(_design(model, servo), tmp_path)
     user = tmp_path / "user.c"
     user.write_text('#include "leap_controller.h"\nint use(void);\nint use(void) '
-                    '{ leap_state s; leap_init(&s); return (int)leap_step(&s, 0u, 0u).duty; }\n')
+                    '{ leap_state s; leap_init(&s); return (int)leap_step(&s, 0u, 0u, 0u).duty; }'
+                    '\n')
     done = subprocess.run([compiler(), *C_FLAGS, "-c", str(user), "-o",
                            str(tmp_path / "user.o")], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
@@ -357,8 +435,8 @@ def test_export_command_writes_the_library_its_check_and_a_manifest(capsys, tmp_
 
 
 @pytest.mark.parametrize("args, line", [
-    (["--controller", "apex-regulator"], "--controller: apex-regulator is not exportable: it "
-     "reads the exact state"),
+    (["--controller", "apex-regulator"], "--controller: apex-regulator is not exportable: a "
+     "continuous-time law on the exact apex state; export sampled-apex-regulator"),
     (["--controller", "optimal-tracking"], "--controller: optimal-tracking is not exportable"),
     (["--controller", "bang-bang"], "--controller: bang-bang is not exportable: a "
      "continuous-time law"),
@@ -394,8 +472,9 @@ def test_fixed_point_law_within_its_stated_bound_and_hops_within_half_a_percent(
     c0, c1 = export.fixed.command_error_bound_V(export.design)
     assert c0 < 1e-4 and c1 < 1e-5  # the bound says something
     assert sorted(export.trace) == list(range(5001))
-    for sample, (_, _, c_volts, duty, python_volts) in export.trace.items():
-        assert abs(c_volts - python_volts) <= c0 + c1 * sample, sample
+    for sample, (_, _, _, c_volts, duty, python_volts, n) in export.trace.items():
+        assert n == sample + 1
+        assert abs(c_volts - python_volts) <= c0 + c1 * n, sample
         assert abs(duty - export.design.duty(c_volts)) <= 1
     assert export.check.steady_state_height_m == pytest.approx(
         export.reference.steady_state_height_m, rel=5e-3)
@@ -449,22 +528,25 @@ def test_the_board_sensors_are_checked_when_the_problem_is_read(capsys, tmp_path
 
 
 @needs_cc
-@pytest.mark.parametrize("with_servo", [False, pytest.param(True, marks=pytest.mark.slow)],
-                         ids=["sampled", "servo"])
+@pytest.mark.parametrize("law", ["sampled", pytest.param("servo", marks=pytest.mark.slow),
+                                 pytest.param("regulator", marks=pytest.mark.slow)])
 def test_fixed_point_law_recovers_from_the_drop_within_a_hop_of_the_python_law(
-        model, servo, tmp_path, with_servo):
+        model, servo, regulator_loop, tmp_path, law):
     """The comparison's disturbance: after 3 s of hopping the leg is lifted to 80 mm (about
     twice its steady height) and falls; the integer-only law in the loop recovers (every later
     apex within 5 % of its steady height) within one hop of the Python law. Measured: 3 hops
-    each, both laws."""
+    each for the bang-bang law and the servo, 4 for the regulator, both laws."""
     from leap_opt import Lift
     from leap_opt.studies.comparison.metrics import recovery_hops
-    loop_servo = servo if with_servo else None
-    design = _design(model, loop_servo, variant="fixed")
+    loop_servo = servo if law == "servo" else None
+    sensors = RAIL_BOARD if law == "regulator" else BOARD
+    design = (_regulator_design(model, regulator_loop.board_law.regulator)
+              if law == "regulator" else _design(model, loop_servo, variant="fixed"))
     c_law = CLaw(design, tmp_path, _fixed(design))
     recovered = []
-    for law in (design.law, c_law):
-        result = simulate(model, BoardLoop(model, 1000.0, BOARD, loop_servo, board_law=law),
+    for board_law in (design.law, c_law):
+        result = simulate(model, BoardLoop(model, 1000.0, sensors, loop_servo,
+                                           board_law=board_law),
                           duration=6.0, integration=CASADI, lift=Lift(3.0, 0.08))
         lifted = next(e.time_s for e in result.events if e.kind == "lift")
         before = result.apex_heights_m[(result.apex_times_s > 1.5)
@@ -472,6 +554,77 @@ def test_fixed_point_law_recovers_from_the_drop_within_a_hop_of_the_python_law(
         after = result.apex_heights_m[result.apex_times_s > lifted]
         recovered.append(recovery_hops(after, float(before.mean()), 0.05))
     assert None not in recovered and abs(recovered[0] - recovered[1]) <= 1, recovered
+
+
+def _float32_apex_bound(law, trace):
+    """What float32 rounding explains of the regulator's commands at each sample of ``trace``
+    (:attr:`ShadowLaw.trace`) [V], from the Python law's own states: the hop's voltage is
+    computed once an apex, in some ten operations on the section's heights (each a count times
+    its step, less the orbit's) and the summed error, each rounding relative to the largest
+    term; 8 roundings of each term bound it. The summed error's rounding is carried forward
+    (8 roundings of its terms an apex) times its gain."""
+    regulator = law.regulator
+    height, stroke = law.section_reads
+    gains, rows = np.abs(regulator.gains), np.abs(regulator.height_row)
+    apex = np.abs(regulator.apex_section)
+    state, carried = law.reset(), 0.0
+    bound = 8 * ROUNDOFF * regulator.nominal_voltage_V
+    bounds = []
+    for sample in sorted(trace):
+        counts, code, rail, *_ = trace[sample]
+        before = state
+        _, state = law.step(state, counts, code, rail)
+        if state[4] and not before[4]:  # the hop's voltage set at this sample
+            heights = np.maximum(np.abs(law.section_heights(*state[3][:3])),
+                                 (apex[height], apex[stroke]))
+            integral = abs(before[2])
+            bound = 8 * ROUNDOFF * (regulator.nominal_voltage_V + gains[height] * heights[0]
+                                    + gains[stroke] * heights[1] + gains[-1] * integral)
+            bound += gains[-1] * carried
+            carried += 8 * ROUNDOFF * (rows[height] * heights[0] + rows[stroke] * heights[1]
+                                       + integral)
+        bounds.append(bound)
+    return bounds
+
+
+@needs_cc
+@pytest.mark.parametrize("variant", ["float32", "fixed"])
+def test_the_apex_regulator_exported_commands_as_the_python_law_and_holds_the_height(
+        regulator_loop, variant):
+    """The board's apex regulator (its rail's and stroke's counters both wrapping in flight)
+    exported, 5 s in the simulator's loop with the Python law beside it on the same readings:
+    every command within what float32 rounding explains (float32; measured 4.3e-6 V, the
+    rounding of a 69-V term) or within the bound the export states (fixed, ``c0 + c1 m`` at
+    ``m`` apexes; measured 2.0e-6 V against 1.2e-5 V at the end), the steady height within
+    0.1 % (float32) or 0.5 % (fixed) of the Python law's own loop, and the hop's voltage set
+    at every apex, in C as in Python."""
+    export = export_controller(regulator_loop, "test", sample_rate_hz=1000.0, variant=variant,
+                               integration=CASADI, check_duration_s=5.0)
+    law, trace = export.design.law, export.trace
+    assert sorted(trace) == list(range(5001))
+    rails = [row[2] for row in trace.values()]
+    assert min(rails) < 100 and max(rails) > 2**16 - 100  # the rail's counter wrapped
+    if variant == "float32":
+        bounds = _float32_apex_bound(law, trace)
+    else:
+        c0, c1 = export.fixed.command_error_bound_V(export.design)
+        assert c0 < 1e-4 and c1 < 1e-5  # the bound says something
+        bounds = export.bounds()
+    for sample, bound in zip(sorted(trace), bounds):
+        _, _, _, c_volts, duty, python_volts, _ = trace[sample]
+        assert abs(c_volts - python_volts) <= bound, sample
+        assert abs(duty - export.design.duty(c_volts)) <= (0 if variant == "float32" else 1)
+    updates, state = 0, law.reset()
+    for sample in sorted(trace):  # the C state's count of apexes is the Python law's
+        counts, code, rail, *_, c_apexes = trace[sample]
+        done = state[4]
+        _, state = law.step(state, counts, code, rail)
+        updates += state[4] and not done
+        assert c_apexes == updates, sample
+    assert updates >= 12
+    assert export.check.steady_state_height_m == pytest.approx(
+        export.reference.steady_state_height_m, rel=1e-3 if variant == "float32" else 5e-3)
+    assert export.check.steady_state_height_m == pytest.approx(REQUESTED, rel=0.01)
 
 
 @needs_cc

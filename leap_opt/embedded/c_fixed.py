@@ -8,7 +8,8 @@ bound with a bit to spare, the bound taken from the ranges a simulation observed
 from the sensors' own ranges (every ADC code). Every product is an ``int64_t`` rounded half
 away from zero to its format and saturated to ``int32_t`` (``mul_q``); every sum is
 saturated; there is no division at run time (the constants are the designer's, divided
-beforehand). A stroke change beyond the observed range times the margin saturates there.
+beforehand). The servo's stroke change a sample beyond the observed range times the margin
+saturates there.
 
 The bound (:meth:`FixedFormat.command_error_bound_V`): against the float64 law on the same
 readings, the command differs by at most ``c0 + c1 n`` volts ``n`` samples after reset, ``c0``
@@ -16,6 +17,16 @@ the roundings and the constants' quantisation of one sample carried through the 
 reference model's error summed as its pole contracts it), ``c1`` the integral gain times one
 sample's current error (the integral sums it), as long as both laws take the same decisions
 (the direction, a saturation) and the stroke change stays in range.
+
+The apex regulator's fixed form folds its section's heights into its constants: with ``top``
+the rail's count at the apex and ``pair`` the sum of the stroke's counts at the plateau's first
+and last sample, the hop's voltage is ``APEX_VOLTS - VOLTS_PER_TOP top - VOLTS_PER_PAIR pair -
+W`` and the summed height error, kept in volts as ``W`` (the gain on it times the sum), grows
+by ``SUM_PER_TOP top + SUM_PER_PAIR pair + SUM_AT_ZERO`` at each apex. The only decisions are
+the integer ones (the direction, the apex), which both laws share, and the clamp, which is
+1-Lipschitz; so the command's error is within ``c0 + c1 m`` volts ``m`` apexes after init,
+``c0`` the roundings and quantisation of one hop's voltage and ``c1`` those of one update of
+``W``, as long as ``top`` and ``pair`` stay in the observed ranges times the margin.
 """
 
 from __future__ import annotations
@@ -24,7 +35,8 @@ import math
 from dataclasses import dataclass
 
 from ..control.servo import STICTION_N
-from .c_float import _BOOKKEEPING, _COUNTS_BETWEEN, _lifecycle, _literal, _provenance
+from .c_float import (_APEX_SEARCH, _BOOKKEEPING, _COUNTS_BETWEEN, _apex_reset, _lifecycle,
+                      _literal, _provenance, _signature, _unread)
 from .c_float import header as _header
 from .design import ExportDesign
 
@@ -51,11 +63,12 @@ class Scaled:
     @classmethod
     def of(cls, value: float, x_frac: int, out_frac: int) -> Scaled:
         """``integer / 2^shift`` nearest ``value`` from ``x_frac`` to ``out_frac``
-        fractional bits, the shift between 1 and 30 and the integer below 2^30 where the value
-        allows (a value under one unit of its output keeps fewer significant bits: the stated
-        bound counts that quantisation); ``ValueError`` if it would not fit an ``int32_t``."""
+        fractional bits: the integer just below 2^30 (30 significant bits), the shift between
+        1 and 62 (a value under 2^-32 of its output's unit keeps fewer: the stated bound
+        counts that quantisation); ``ValueError`` if it would not fit an ``int32_t``."""
         scale = 2.0 ** (out_frac - x_frac)
-        shift = max(1, 30 - max(0, math.ceil(math.log2(abs(value) * scale))) if value else 1)
+        shift = (min(62, max(1, 30 - math.ceil(math.log2(abs(value) * scale)))) if value
+                 else 1)
         integer = round(value * scale * 2**shift)
         if abs(integer) >= 2**31:
             raise ValueError(f"the constant {value!r} does not fit an int32_t from {x_frac} to "
@@ -109,10 +122,35 @@ class FixedFormat:
                     "current_A": current, "model_current_A": model, "integral_A": integral,
                     "feedforward_V": feedforward})
 
+    @classmethod
+    def choose_apex(cls, design: ExportDesign, moved_counts: int, top_counts: int,
+                    pair_counts: int, sum_V: float) -> FixedFormat:
+        """The apex regulator's, from the largest stroke change a sample [counts], rail count
+        at an apex and sum of the stroke's counts at a plateau's ends [counts] and summed
+        height error times its gain [V] a simulation observed (each times :data:`MARGIN`;
+        the sum at least the saturation)."""
+        vmax = design.volts_max
+        top, pair = (max(1, math.ceil(MARGIN * c)) for c in (top_counts, pair_counts))
+        terms = _apex_terms(design)
+        total = max(MARGIN * sum_V, vmax)
+        volts = max(vmax, abs(terms["APEX_VOLTS"]) + abs(terms["VOLTS_PER_TOP"]) * top
+                    + abs(terms["VOLTS_PER_PAIR"]) * pair + total)
+        if _frac_bits(volts) < MIN_FRAC_BITS:
+            raise ValueError(f"sensors: the hop's voltage terms reach {volts:.3g} V (the "
+                             "observed readings times the margin), which leaves "
+                             f"{_frac_bits(volts)} fractional bits in an int32_t (the fixed "
+                             f"variant needs {MIN_FRAC_BITS})")
+        moved = max(1, math.ceil(MARGIN * moved_counts))
+        return cls(_frac_bits(volts), 0, moved, {"volts_V": volts, "top_counts": top,
+                                                 "pair_counts": pair, "sum_V": total})
+
     def constants(self, design: ExportDesign) -> dict[str, tuple[Scaled, int, int]]:
         """The products' constants: ``(scaled, x_frac, out_frac)`` by name."""
         fv, fi, law = self.volts_frac, self.amperes_frac, design.law
         products = {"DUTY_PER_VOLT": (design.pwm_top / design.volts_max, fv, 0)}
+        if design.regulator is not None:
+            terms = _apex_terms(design)
+            products.update({name: (terms[name], 0, fv) for name in _APEX_PRODUCTS})
         servo, adc = law.servo, law.sensors.adc
         if servo is not None and adc is not None:
             a = servo.model_pole
@@ -132,6 +170,10 @@ class FixedFormat:
         """The constants that are levels, ``value * 2^F`` rounded, and what each is."""
         fv, fi, law = self.volts_frac, self.amperes_frac, design.law
         values = {"VOLTS_MAX": (round(design.volts_max * 2**fv), f"the saturation [V, Q.{fv}]")}
+        if design.regulator is not None:
+            terms = _apex_terms(design)
+            values.update({name: (round(terms[name] * 2**fv), f"{what} [V, Q.{fv}]")
+                           for name, what in _APEX_LEVELS.items()})
         servo, adc = law.servo, law.sensors.adc
         if servo is not None and adc is not None:
             stiction = STICTION_N if servo.stiction_feedforward else (0.0, 0.0)
@@ -147,19 +189,35 @@ class FixedFormat:
                                     f"stiction fed forward / Kf, q2' > 0 [A, Q.{fi}]")})
         return values
 
+    def command_error_bound(self, design: ExportDesign) -> dict[str, float]:
+        """:meth:`command_error_bound_V` by name: ``per_run`` (``c0``) and ``per_sample`` or,
+        for the apex regulator, ``per_apex`` (``c1``) [V]."""
+        c0, c1 = self.command_error_bound_V(design)
+        return {"per_run": c0, "per_apex" if design.regulator is not None else "per_sample": c1}
+
     def command_error_bound_V(self, design: ExportDesign) -> tuple[float, float]:
-        """``(c0, c1)``: the command's error is within ``c0 + c1 n`` volts at the ``n``-th
-        sample after reset (see the module docstring)."""
+        """``(c0, c1)``: the command's error is within ``c0 + c1 n`` volts ``n`` samples after
+        reset, or for the apex regulator ``n`` apexes after init (see the module
+        docstring)."""
         servo = design.law.servo
         lsb_v, lsb_i = 2.0**-self.volts_frac, 2.0**-self.amperes_frac
-        if servo is None:
-            return (0.5 * lsb_v + 1e-12, 0.0)
         c = self.constants(design)
         b = self.bounds
 
         def quantised(name: str, signal: float) -> float:
             scaled, x, out = c[name]
             return scaled.error(x, out) * signal
+
+        if design.regulator is not None:
+            # a hop's voltage: APEX_VOLTS's and VOLTS_MAX's roundings, two products'; an
+            # update of W: SUM_AT_ZERO's rounding, two products'
+            top, pair = b["top_counts"], b["pair_counts"]
+            return (2.0 * lsb_v + quantised("VOLTS_PER_TOP", top)
+                    + quantised("VOLTS_PER_PAIR", pair) + 1e-12,
+                    1.5 * lsb_v + quantised("SUM_PER_TOP", top)
+                    + quantised("SUM_PER_PAIR", pair) + 1e-12)
+        if servo is None:
+            return (0.5 * lsb_v + 1e-12, 0.0)
 
         level = 0.5 * lsb_i  # each level's rounding
         current = 0.5 * lsb_i + level + quantised("AMPS_PER_CODE", 2**16)
@@ -176,6 +234,33 @@ class FixedFormat:
               + quantised("GAIN_ERROR", b["amperes_A"])
               + quantised("GAIN_INTEGRAL", b["integral_A"]) + 1e-12)
         return (float(c0), abs(float(servo.gains[1])) * error)
+
+
+#: The apex regulator's products, each a count times volts [V/count] (:func:`_apex_terms`).
+_APEX_PRODUCTS = ("VOLTS_PER_TOP", "VOLTS_PER_PAIR", "SUM_PER_TOP", "SUM_PER_PAIR")
+#: Its levels, and what each is.
+_APEX_LEVELS = {"APEX_VOLTS": "the hop's voltage at top = pair = 0",
+                "NOMINAL_VOLTS": "the voltage of the requested orbit",
+                "SUM_AT_ZERO": "W's change at top = pair = 0"}
+
+
+def _apex_terms(design: ExportDesign) -> dict[str, float]:
+    """The apex regulator's heights folded into its gains (see the module docstring), in
+    volts and volts a count."""
+    regulator = design.regulator
+    assert regulator is not None
+    c = {name: float(value) for name, (_, value, _) in design.constants().items()}
+    height = c["RAIL_STEP"], c["APEX_HEIGHT"], c["GAIN_HEIGHT"], c["ROW_HEIGHT"]
+    stroke = c["STROKE_STEP"], c["APEX_STROKE"], c["GAIN_STROKE"], c["ROW_STROKE"]
+    # a reading's height at zero counts less the orbit's: the count's middle, less the apex
+    offset = [0.5 * step - apex for step, apex, _, _ in (height, stroke)]
+    gain_sum = c["GAIN_SUM"]
+    return {"APEX_VOLTS": c["NOMINAL_VOLTS"] - height[2] * offset[0] - stroke[2] * offset[1],
+            "NOMINAL_VOLTS": c["NOMINAL_VOLTS"],
+            "VOLTS_PER_TOP": height[2] * height[0], "VOLTS_PER_PAIR": 0.5 * stroke[2] * stroke[0],
+            "SUM_PER_TOP": gain_sum * height[3] * height[0],
+            "SUM_PER_PAIR": 0.5 * gain_sum * stroke[3] * stroke[0],
+            "SUM_AT_ZERO": gain_sum * (height[3] * offset[0] + stroke[3] * offset[1])}
 
 
 def header(design: ExportDesign, fmt: FixedFormat) -> str:
@@ -214,15 +299,37 @@ _SERVO = """\
 """
 
 
+#: The servo's stroke change a sample, saturated where its formats hold (C text).
+_SATURATE_MOVED = ("    moved = moved > MOVED_MAX ? MOVED_MAX : "
+                   "(moved < -MOVED_MAX ? -MOVED_MAX : moved);\n")
+
+#: The regulator's update in fixed point (C text; see the module docstring).
+_APEX_UPDATE = """\
+            int32_t pair = sat32((int64_t)state->first + state->last);
+            int32_t hop = sat32((int64_t)APEX_VOLTS
+                                - mul_q(state->top, VOLTS_PER_TOP, VOLTS_PER_TOP_SHIFT)
+                                - mul_q(pair, VOLTS_PER_PAIR, VOLTS_PER_PAIR_SHIFT)
+                                - state->integral);
+            state->hop_volts = hop < 0 ? 0 : (hop > VOLTS_MAX ? VOLTS_MAX : hop);
+            saturated = state->hop_volts != hop;
+            state->integral = sat32((int64_t)state->integral
+                                    + mul_q(state->top, SUM_PER_TOP, SUM_PER_TOP_SHIFT)
+                                    + mul_q(pair, SUM_PER_PAIR, SUM_PER_PAIR_SHIFT)
+                                    + SUM_AT_ZERO);
+"""
+
+
 def source(design: ExportDesign, fmt: FixedFormat) -> str:
     """``<prefix>_controller.c``, integer only."""
     pre, servo = design.prefix, design.law.servo is not None
+    regulator = design.regulator is not None
     floats = design.constants()
     ints = {name: c for name, c in floats.items() if c[0] != "float"}
     lines = [f"static const {ctype} {name} = {_literal(ctype, value)};  /* {what} */"
              for name, (ctype, value, what) in ints.items()]
-    lines.append(f"static const int32_t MOVED_MAX = {fmt.moved_max};  /* the stroke's change "
-                 "a sample saturates here [counts] */")
+    if servo:  # (the others read the stroke's change only for its sign)
+        lines.append(f"static const int32_t MOVED_MAX = {fmt.moved_max};  /* the stroke's "
+                     "change a sample saturates here [counts] */")
     for name, (value, what) in fmt.levels(design).items():
         lines.append(f"static const int32_t {name} = {value};  /* {what} */")
     for name, (scaled, x, out) in fmt.constants(design).items():
@@ -231,8 +338,14 @@ def source(design: ExportDesign, fmt: FixedFormat) -> str:
         lines.append(f"static const unsigned {name}_SHIFT = {scaled.shift}u;")
     declarations = ("    int32_t reference = 0, current, emf, error, feedforward, unsaturated;\n"
                     "    uint16_t code;\n" if servo else "")
-    body = _SERVO if servo else "    volts = direction * VOLTS_MAX;\n"
-    reset = ("    state->integral = 0;\n    state->model_current = 0;\n" if servo else "")
+    if servo:
+        body, reset = _SERVO, "    state->integral = 0;\n    state->model_current = 0;\n"
+    elif regulator:
+        body = (_APEX_SEARCH.format(update=_APEX_UPDATE)
+                + "    volts = direction * state->hop_volts;\n")
+        reset = _apex_reset("NOMINAL_VOLTS", "0")
+    else:
+        body, reset = "    volts = direction * VOLTS_MAX;\n", ""
     clamp = ("static int32_t clamp_volts(int32_t v)\n{\n    return v > VOLTS_MAX ? VOLTS_MAX : "
              "(v < -VOLTS_MAX ? -VOLTS_MAX : v);\n}\n\n" if servo else "")
     return f"""\
@@ -247,7 +360,7 @@ static int32_t sat32(int64_t x)
     return x > INT32_MAX ? INT32_MAX : (x < INT32_MIN ? INT32_MIN : (int32_t)x);
 }}
 
-/* round(a k / 2^shift), half away from zero, saturated; shift >= 1 */
+/* round(a k / 2^shift), half away from zero, saturated; 1 <= shift <= 62 */
 static int32_t mul_q(int32_t a, int32_t k, unsigned shift)
 {{
     int64_t p = (int64_t)a * k;
@@ -256,19 +369,18 @@ static int32_t mul_q(int32_t a, int32_t k, unsigned shift)
     return sat32(p < 0 ? -(int64_t)m : (int64_t)m);
 }}
 
-{_lifecycle(pre, clamp, reset)}
-{pre}_command {pre}_step({pre}_state *state, uint32_t encoder_counts, uint16_t adc_code)
+{_lifecycle(pre, clamp, reset, regulator)}
+{_signature(pre)}
 {{
     {pre}_command out;
-    int32_t stroke = counts_between(encoder_counts, ENCODER_ZERO);
-    int32_t moved = state->primed ? counts_between(encoder_counts, state->previous_counts) : 0;
+    int32_t stroke = counts_between(encoder_counts, ENCODER_ZERO, ENCODER_MASK, ENCODER_SIGN);
+    int32_t moved = state->primed ? counts_between(encoder_counts, state->previous_counts,
+                                                   ENCODER_MASK, ENCODER_SIGN) : 0;
     int32_t direction = stroke > THRESHOLD_COUNTS ? 0 : (moved < 0 ? -1 : 1);
     int32_t volts, duty;
     int32_t saturated = 0;
 {declarations}
-    (void)adc_code;
-    moved = moved > MOVED_MAX ? MOVED_MAX : (moved < -MOVED_MAX ? -MOVED_MAX : moved);
-{body}
+{_unread(design)}{_SATURATE_MOVED if servo else ""}{body}
 {_BOOKKEEPING}    duty = mul_q(volts, DUTY_PER_VOLT, DUTY_PER_VOLT_SHIFT);
     out.duty = duty > PWM_TOP ? PWM_TOP : (duty < -PWM_TOP ? -PWM_TOP : duty);
     out.volts = volts;

@@ -10,21 +10,49 @@ with spaces around it, so that :func:`leap_opt.embedded.count.operations` can co
 from __future__ import annotations
 
 import json
+import textwrap
 
 from .design import ExportDesign
 
 
-#: The counter's difference, the same in both variants (C text).
+#: A counter's difference, the same in both variants (C text).
 _COUNTS_BETWEEN = """\
-/* (a - b) modulo the counter's bits, as a two's-complement number (no signed overflow) */
-static int32_t counts_between(uint32_t a, uint32_t b)
+/* (a - b) modulo a counter's bits (its mask and sign bit), as a two's-complement number
+   (no signed overflow) */
+static int32_t counts_between(uint32_t a, uint32_t b, uint32_t mask, uint32_t sign)
 {
-    uint32_t d = (a - b) & ENCODER_MASK;
-    if (d & ENCODER_SIGN) {
-        return (int32_t)(d - ENCODER_SIGN) - (int32_t)(ENCODER_SIGN - 1u) - 1;
+    uint32_t d = (a - b) & mask;
+    if (d & sign) {
+        return (int32_t)(d - sign) - (int32_t)(sign - 1u) - 1;
     }
     return (int32_t)d;
 }
+"""
+
+#: The sampled apex regulator's search for the apex on the rail's counter, the same in both
+#: variants but for its update (C text, ``{update}`` the hop voltage's and the sum's).
+_APEX_SEARCH = """\
+    if (direction != 0) {{
+        state->in_flight = 0u;
+        state->done = 0u;
+    }} else {{
+        int32_t top = counts_between(rail_counts, RAIL_ZERO, RAIL_MASK, RAIL_SIGN);
+        if (!state->in_flight || top > state->top) {{
+            state->rose = state->in_flight;
+            state->in_flight = 1u;
+            state->top = top;
+            state->first = stroke;
+            state->last = stroke;
+        }} else if (top == state->top) {{
+            state->last = stroke;
+        }} else if (state->rose && !state->done) {{
+            /* the torso has left its highest count: the apex was on that plateau */
+{update}            state->done = 1u;
+            if (state->apexes < 0xFFFFFFFFu) {{
+                state->apexes = state->apexes + 1u;
+            }}
+        }}
+    }}
 """
 
 #: The step's last words in both variants, after its law: the sample's counter kept for the
@@ -41,9 +69,11 @@ _BOOKKEEPING = """\
 """
 
 
-def _lifecycle(pre: str, clamp: str, reset: str) -> str:
+def _lifecycle(pre: str, clamp: str, reset: str, regulator: bool) -> str:
     """The C of ``<pre>_reset`` (forgetting the previous sample, then ``reset``: the law's own
-    state) and ``<pre>_init`` (the counts too), after ``clamp`` (a helper, or nothing)."""
+    state) and ``<pre>_init`` (the counts too: the regulator's apexes among them), after
+    ``clamp`` (a helper, or nothing)."""
+    apexes = "    state->apexes = 0u;\n" if regulator else ""
     return f"""\
 {clamp}void {pre}_reset({pre}_state *state)
 {{
@@ -55,9 +85,45 @@ void {pre}_init({pre}_state *state)
 {{
     state->samples = 0u;
     state->saturated = 0u;
-    {pre}_reset(state);
+{apexes}    {pre}_reset(state);
 }}
 """
+
+
+def _apex_reset(nominal: str, zero: str) -> str:
+    """The regulator's part of ``reset`` (C text): the nominal voltage ``nominal``, the sum
+    ``zero``, no flight."""
+    return (f"    state->hop_volts = {nominal};\n    state->integral = {zero};\n"
+            "    state->in_flight = 0u;\n    state->rose = 0u;\n    state->done = 0u;\n"
+            "    state->top = 0;\n    state->first = 0;\n    state->last = 0;\n")
+
+
+#: The regulator's update in float32 (C text): the section's heights read at the plateau, each
+#: at the middle of its count, the stroke at the plateau's middle.
+_APEX_UPDATE = """\
+            float height = ((float)state->top + 0.5f) * RAIL_STEP - APEX_HEIGHT;
+            float lowered = (0.5f * ((float)state->first + (float)state->last) + 0.5f)
+                * STROKE_STEP - APEX_STROKE;
+            float hop = NOMINAL_VOLTS - GAIN_HEIGHT * height - GAIN_STROKE * lowered
+                - GAIN_SUM * state->integral;
+            state->hop_volts = hop < 0.0f ? 0.0f : (hop > VOLTS_MAX ? VOLTS_MAX : hop);
+            saturated = state->hop_volts != hop;
+            state->integral = state->integral + ROW_HEIGHT * height + ROW_STROKE * lowered;
+"""
+
+
+def _signature(pre: str) -> str:
+    """The step's signature, the same for every law (each reads the readings it needs)."""
+    start = f"{pre}_command {pre}_step("
+    return (f"{start}{pre}_state *state, uint32_t encoder_counts, uint16_t adc_code,\n"
+            f"{' ' * len(start)}uint32_t rail_counts)")
+
+
+def _unread(design: ExportDesign) -> str:
+    """The step's ``(void)`` of the readings ``design``'s law does not read (C text)."""
+    unread = [name for name, read in (("adc_code", design.law.servo is not None),
+                                      ("rail_counts", design.regulator is not None)) if not read]
+    return "".join(f"    (void){name};\n" for name in unread)
 
 
 def _float(value: float) -> str:
@@ -90,33 +156,54 @@ def _provenance(design: ExportDesign) -> str:
 def header(design: ExportDesign, fixed: dict[str, int] | None = None) -> str:
     """``<prefix>_controller.h``; ``fixed`` (the fixed-point variant's fractional bits of
     the voltages and the currents, ``{"volts": Fv, "amperes": Fi}``) makes the command's
-    voltage and the state's currents ``int32_t`` in those Q formats."""
+    voltage and the state's numbers ``int32_t`` in those Q formats."""
     pre, up = design.prefix, design.prefix.upper()
     law, sensors = design.law, design.law.sensors
     guard = f"{up}_CONTROLLER_H"
-    fields = "".join(
-        f"    {ctype} {name};  /* {what} */\n" if fixed is None or ctype != "float" else
-        f"    int32_t {name};  /* {what}, Q{31 - fixed['amperes']}.{fixed['amperes']} */\n"
-        for ctype, name, what in design.state_fields())
+    fields = "".join(f"    {ctype} {name};  /* {what} */\n"
+                     for ctype, name, what in design.state_fields(fixed))
     if fixed is None:
         volts = f"    float volts;    /* the command [V], within +-{up}_VOLTS_MAX_V */"
         formats = ""
     else:
         volts = (f"    int32_t volts;  /* the command [V] times 2^{up}_VOLTS_FRAC_BITS, within "
                  f"+-{up}_VOLTS_MAX_V */")
-        formats = (f"\n/* Fixed point: voltages have {fixed['volts']} fractional bits, currents "
-                   f"{fixed['amperes']}. */\n#define {up}_VOLTS_FRAC_BITS {fixed['volts']}\n"
-                   f"#define {up}_AMPERES_FRAC_BITS {fixed['amperes']}\n")
+        formats = (f"\n/* Fixed point: voltages have {fixed['volts']} fractional bits"
+                   + (f", currents {fixed['amperes']}" if law.servo is not None else "")
+                   + f". */\n#define {up}_VOLTS_FRAC_BITS {fixed['volts']}\n"
+                   + (f"#define {up}_AMPERES_FRAC_BITS {fixed['amperes']}\n"
+                      if law.servo is not None else ""))
+    reads = [f"the encoder's counter (its low {up}_ENCODER_BITS bits are read)"]
     adc = sensors.adc
-    current = ("/* No current sensor: the law is the bang-bang voltage, adc_code is not read. */"
-               if law.servo is None or adc is None else
-               f"/* Current sensor into a {adc.bits}-bit ADC, unipolar 0 to {adc.full_scale_V:g} "
-               f"V: {adc.sensitivity_V_A:g} V/A,\n   {adc.zero_current_V:g} V at zero current "
-               f"(codes above {adc.max_code} are read as {adc.max_code}). */\n"
-               f"#define {up}_ADC_BITS {adc.bits}\n"
-               f"#define {up}_ADC_SENSITIVITY_V_A {_float(adc.sensitivity_V_A)}\n"
-               f"#define {up}_ADC_ZERO_CURRENT_V {_float(adc.zero_current_V)}\n"
-               f"#define {up}_ADC_FULL_SCALE_V {_float(adc.full_scale_V)}")
+    if law.servo is None or adc is None:
+        current = "/* No current sensor: adc_code is not read. */"
+    else:
+        reads.append("the ADC's code")
+        current = (f"/* Current sensor into a {adc.bits}-bit ADC, unipolar 0 to "
+                   f"{adc.full_scale_V:g} V: {adc.sensitivity_V_A:g} V/A,\n   "
+                   f"{adc.zero_current_V:g} V at zero current (codes above {adc.max_code} are "
+                   f"read as {adc.max_code}). */\n"
+                   f"#define {up}_ADC_BITS {adc.bits}\n"
+                   f"#define {up}_ADC_SENSITIVITY_V_A {_float(adc.sensitivity_V_A)}\n"
+                   f"#define {up}_ADC_ZERO_CURRENT_V {_float(adc.zero_current_V)}\n"
+                   f"#define {up}_ADC_FULL_SCALE_V {_float(adc.full_scale_V)}")
+    if design.regulator is None:
+        rail = "/* No rail encoder: rail_counts is not read. */"
+    else:
+        reads.append(f"the rail's counter (its low {up}_RAIL_BITS bits)")
+        rail = (f"/* Rail encoder on the torso's height: {sensors.rail_counts_per_m:g} counts/m"
+                f"{' x4 quadrature' if sensors.quadrature else ''} "
+                f"({1e3 * sensors.rail_resolution_m:.6g} mm a count), a\n   "
+                f"{sensors.rail_bits}-bit counter that wraps, reading "
+                f"{sensors.rail_zero_counts} at zero height. */\n"
+                f"#define {up}_RAIL_BITS {sensors.rail_bits}\n"
+                f"#define {up}_RAIL_COUNTS_PER_M {_float(1.0 / sensors.rail_resolution_m)}")
+    read = ", ".join(reads[:-1]) + f" and {reads[-1]}" if len(reads) > 1 else reads[0]
+    step_comment = textwrap.fill(f"/* One sample: {read}; returns the command to hold until "
+                                 "the next sample. */", 92, subsequent_indent="   ")
+    forgets = ("the previous sample, the apex search and the summed height\n   error, and "
+               "sets the hop's voltage back to the nominal" if design.regulator is not None
+               else "the previous sample and the integral")
     return f"""\
 {_provenance(design)}
 #ifndef {guard}
@@ -137,6 +224,8 @@ stroke. */
 
 {current}
 
+{rail}
+
 /* Output: +-{up}_VOLTS_MAX_V at the driver, duty = round(V / VOLTS_MAX * PWM_TOP). */
 #define {up}_VOLTS_MAX_V {_float(design.volts_max)}
 #define {up}_PWM_TOP {design.pwm_top}
@@ -152,11 +241,10 @@ typedef struct {{
 
 /* Once at power-up: every field, the counters too. */
 void {pre}_init({pre}_state *state);
-/* Before a new run: forgets the previous sample and the integral (keeps the counters). */
+/* Before a new run: forgets {forgets} (keeps the counters). */
 void {pre}_reset({pre}_state *state);
-/* One sample: the encoder's counter (its low {up}_ENCODER_BITS bits are read) and the
-   ADC's code; returns the command to hold until the next sample. */
-{pre}_command {pre}_step({pre}_state *state, uint32_t encoder_counts, uint16_t adc_code);
+{step_comment}
+{_signature(pre)};
 
 #endif /* {guard} */
 """
@@ -196,34 +284,40 @@ def source(design: ExportDesign) -> str:
     constants = "".join(f"static const {ctype} {name} = {_literal(ctype, value)};"
                         f"  /* {what} */\n"
                         for name, (ctype, value, what) in design.constants().items())
-    servo = design.law.servo is not None
+    servo, regulator = design.law.servo is not None, design.regulator is not None
     declarations = ("    float current_ref = 0.0f, current, emf, error, feedforward, "
                     "unsaturated;\n    uint16_t code;\n" if servo else "")
-    body = _SERVO_STEP if servo else "    volts = (float)direction * VOLTS_MAX;\n"
     clamp = ("static float clamp_volts(float v)\n{\n    return v > VOLTS_MAX ? VOLTS_MAX : "
              "(v < -VOLTS_MAX ? -VOLTS_MAX : v);\n}\n\n" if servo else "")
-    integral = ("    state->integral = 0.0f;\n    state->model_current = 0.0f;\n"
-                if servo else "")
+    if servo:
+        body = _SERVO_STEP
+        reset = "    state->integral = 0.0f;\n    state->model_current = 0.0f;\n"
+    elif regulator:
+        body = (_APEX_SEARCH.format(update=_APEX_UPDATE)
+                + "    volts = (float)direction * state->hop_volts;\n")
+        reset = _apex_reset("NOMINAL_VOLTS", "0.0f")
+    else:
+        body, reset = "    volts = (float)direction * VOLTS_MAX;\n", ""
     return f"""\
 {_provenance(design)}
 #include "{pre}_controller.h"
 
 {constants}
 {_COUNTS_BETWEEN}
-{_lifecycle(pre, clamp, integral)}
-{pre}_command {pre}_step({pre}_state *state, uint32_t encoder_counts, uint16_t adc_code)
+{_lifecycle(pre, clamp, reset, regulator)}
+{_signature(pre)}
 {{
     {pre}_command out;
-    int32_t stroke = counts_between(encoder_counts, ENCODER_ZERO);
-    int32_t moved = state->primed ? counts_between(encoder_counts, state->previous_counts) : 0;
+    int32_t stroke = counts_between(encoder_counts, ENCODER_ZERO, ENCODER_MASK, ENCODER_SIGN);
+    int32_t moved = state->primed ? counts_between(encoder_counts, state->previous_counts,
+                                                   ENCODER_MASK, ENCODER_SIGN) : 0;
     float rate = (float)moved * RATE_PER_COUNT;
     int32_t direction = stroke > THRESHOLD_COUNTS ? 0 : (moved < 0 ? -1 : 1);
     float volts, scaled;
     int32_t saturated = 0;
 {declarations}
     (void)rate;
-    (void)adc_code;
-{body}
+{_unread(design)}{body}
 {_BOOKKEEPING}    scaled = (volts < 0.0f ? -volts : volts) * DUTY_PER_VOLT + 0.5f;
     out.duty = scaled > (float)PWM_TOP ? PWM_TOP : (int32_t)scaled;
     if (volts < 0.0f) {{

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from ..control.regulator import SampledApexLaw
 from ..control.servo import STICTION_N, SampledLaw
 
 #: The numeric variants an export can write: float32, and integer-only fixed point.
@@ -62,7 +63,8 @@ class ExportDesign:
     Parameters
     ----------
     law : SampledLaw
-        The law (an encoder is needed, and an ADC for the servo).
+        The law (an encoder is needed, and an ADC for the servo; the
+        :class:`~leap_opt.control.regulator.SampledApexLaw` reads the rail's encoder too).
     provenance : Provenance
         Its comment block.
     prefix : str
@@ -92,6 +94,17 @@ class ExportDesign:
             raise ValueError("sensors: the board reads an encoder (stroke_counts_per_m is None)")
         if self.law.servo is not None and sensors.adc is None:
             raise ValueError("sensors: the servo reads the current through an ADC (adc is None)")
+
+    @property
+    def regulator(self) -> SampledApexLaw | None:
+        """The law, if it is the sampled apex regulator."""
+        return self.law if isinstance(self.law, SampledApexLaw) else None
+
+    @property
+    def bound_counts(self) -> str:
+        """What the fixed variant's error bound grows with (the state's counter): the
+        ``samples`` since reset, or for the regulator the ``apexes`` (its hop voltages set)."""
+        return "apexes" if self.regulator is not None else "samples"
 
     @property
     def volts_max(self) -> float:
@@ -125,6 +138,9 @@ class ExportDesign:
                               "the output scaling [PWM counts/V]"),
             "PWM_TOP": ("int32_t", self.pwm_top, "a full-scale duty [PWM counts]"),
         }
+        regulator = self.regulator
+        if regulator is not None:
+            values.update(_regulator_constants(regulator))
         servo = law.servo
         if servo is None:
             return values
@@ -155,16 +171,67 @@ class ExportDesign:
         })
         return values
 
-    def state_fields(self) -> tuple[tuple[str, str, str], ...]:
-        """The state struct's fields: ``(C type, name, what it is)``, 4 bytes each."""
+    def state_fields(self, fixed: dict[str, int] | None = None) -> tuple[tuple[str, str, str],
+                                                                         ...]:
+        """The state struct's fields: ``(C type, name, what it is)``, 4 bytes each. With
+        ``fixed`` (the fixed variant's fractional bits, ``{"volts": Fv, "amperes": Fi}``) the
+        float ones are ``int32_t`` in their Q formats."""
         fields = (("uint32_t", "samples", "steps since init (saturates)"),
                   ("uint32_t", "saturated", "steps whose voltage saturated since init"),
                   ("uint32_t", "primed", "1 once a sample has been read since reset"),
                   ("uint32_t", "previous_counts", "the previous sample's counter"))
+        volts = "" if fixed is None else f", Q{31 - fixed['volts']}.{fixed['volts']}"
+        amperes = "" if fixed is None else f", Q{31 - fixed['amperes']}.{fixed['amperes']}"
+        number = "float" if fixed is None else "int32_t"
+        if self.regulator is not None:
+            integral = ("the summed apex height error [m]" if fixed is None else
+                        f"the summed apex height error times its gain [V{volts}]")
+            return fields + (
+                ("uint32_t", "apexes", "hop voltages set at an apex since init (saturates)"),
+                (number, "hop_volts", f"this hop's voltage magnitude [V{volts}]"),
+                (number, "integral", integral),
+                ("uint32_t", "in_flight", "1 while the stroke is above the flight threshold"),
+                ("uint32_t", "rose", "1 once the rail's count rose in this flight"),
+                ("uint32_t", "done", "1 once this flight's voltage is set"),
+                ("int32_t", "top", "the rail's highest count in this flight [counts]"),
+                ("int32_t", "first", "the stroke at that count's first sample [counts]"),
+                ("int32_t", "last", "the stroke at its last sample so far [counts]"))
         if self.law.servo is None:
             return fields
-        return fields + (("float", "integral", "the summed current error [A]"),
-                         ("float", "model_current", "the reference model's current [A]"))
+        return fields + ((number, "integral", f"the summed current error [A{amperes}]"),
+                         (number, "model_current", f"the reference model's current "
+                          f"[A{amperes}]"))
+
+
+def _regulator_constants(law: SampledApexLaw) -> dict[str, tuple[str, float | int, str]]:
+    """The sampled apex regulator's constants (besides the bang-bang law's): the rail's
+    counter and both encoders' counts, the section's apex heights, the gains."""
+    regulator, sensors = law.regulator, law.sensors
+    assert regulator is not None
+    bits, (height, stroke) = sensors.rail_bits, law.section_reads
+    n_s = len(regulator.section_rows)
+    return {
+        "RAIL_MASK": ("uint32_t", 2**bits - 1, f"the {bits}-bit rail counter's mask"),
+        "RAIL_SIGN": ("uint32_t", 2 ** (bits - 1), "its sign bit"),
+        "RAIL_ZERO": ("uint32_t", sensors.rail_zero_counts,
+                      "the rail counter's reading at zero height [counts]"),
+        "RAIL_STEP": ("float", sensors.rail_resolution_m, "one rail count [m]"),
+        "STROKE_STEP": ("float", sensors.stroke_resolution_m, "one stroke count [m]"),
+        "APEX_HEIGHT": ("float", regulator.apex_section[height],
+                        "the orbit's torso height at the apex [m]"),
+        "APEX_STROKE": ("float", regulator.apex_section[stroke],
+                        "the orbit's stroke at the apex [m]"),
+        "NOMINAL_VOLTS": ("float", regulator.nominal_voltage_V,
+                          "the voltage of the requested orbit [V]"),
+        "GAIN_HEIGHT": ("float", regulator.gains[height], "LQR gain on the torso height [V/m]"),
+        "GAIN_STROKE": ("float", regulator.gains[stroke], "LQR gain on the stroke [V/m]"),
+        "GAIN_SUM": ("float", regulator.gains[n_s],
+                     "LQR gain on the summed apex height error [V/m]"),
+        "ROW_HEIGHT": ("float", regulator.height_row[height],
+                       "the apex height's change with the torso height"),
+        "ROW_STROKE": ("float", regulator.height_row[stroke],
+                       "the apex height's change with the stroke"),
+    }
 
 
 __all__ = ["DEFAULT_PWM_TOP", "ExportDesign", "Provenance", "VARIANTS", "VARIANT_LABELS",

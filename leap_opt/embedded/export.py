@@ -24,60 +24,76 @@ from .sil import CLaw
 
 if TYPE_CHECKING:
     from ..analysis.simulation import SimulationResult
-    from ..control.servo import LawState
     from ..engines.integration import Integration
     from ..io import RunFolder
 
 
 @dataclass
 class Recorder:
-    """A law that records, by sample, ``(encoder counts, ADC code, volts, next state)``."""
+    """A law that records, by sample, ``(encoder counts, ADC code, rail counts, volts, next
+    state)``."""
 
     law: SampledLaw
-    trace: dict[int, tuple[int, int, float, LawState]] = field(default_factory=dict)
+    trace: dict[int, tuple[int, int, int, float, Any]] = field(default_factory=dict)
 
-    def reset(self) -> tuple[int, LawState]:
+    def reset(self) -> tuple[int, Any]:
         """The law's power-up state, at sample 0."""
         return (0, self.law.reset())
 
-    def step(self, state: tuple[int, LawState], encoder_counts: int,
-             adc_code: int) -> tuple[float, tuple[int, LawState]]:
+    def step(self, state: tuple[int, Any], encoder_counts: int, adc_code: int,
+             rail_counts: int = 0) -> tuple[float, tuple[int, Any]]:
         """The law on the readings, recorded."""
         sample, law_state = state
-        volts, law_state = self.law.step(law_state, encoder_counts, adc_code)
-        self.trace[sample] = (encoder_counts, adc_code, volts, law_state)
+        volts, law_state = self.law.step(law_state, encoder_counts, adc_code, rail_counts)
+        self.trace[sample] = (encoder_counts, adc_code, rail_counts, volts, law_state)
         return volts, (sample + 1, law_state)
 
     def fixed_format(self, design: ExportDesign) -> FixedFormat:
-        """The fixed-point formats from the ranges recorded."""
+        """The fixed-point formats from the ranges recorded: the stroke's change a sample,
+        and the servo's integral and reference current [A], or the apex regulator's plateaus
+        (the rail's count, the sum of the stroke's at its ends) and summed height error."""
         bits = design.law.sensors.encoder_bits
         rows = [self.trace[k] for k in sorted(self.trace)]
         moved = max((abs(signed_counts(b[0] - a[0], bits)) for a, b in zip(rows, rows[1:])),
                     default=1)
-        return FixedFormat.choose(design, moved, max(abs(r[3][1][0]) for r in rows),
-                                  max(abs(r[3][1][1]) for r in rows))
+        states = [r[4] for r in rows]
+        if design.regulator is None:
+            return FixedFormat.choose(design, moved, max(abs(s[1][0]) for s in states),
+                                      max(abs(s[1][1]) for s in states))
+        plateaus = [s[3] for s in states if s[3] is not None]
+        gain_sum = float(design.constants()["GAIN_SUM"][1])
+        return FixedFormat.choose_apex(
+            design, moved, max((abs(p[0]) for p in plateaus), default=1),
+            max((abs(p[1] + p[2]) for p in plateaus), default=1),
+            abs(gain_sum) * max(abs(s[2]) for s in states))
 
 
 @dataclass
 class ShadowLaw:
     """The C law in the loop, the Python law run beside it on the same readings: ``trace``
-    holds, by sample, ``(encoder counts, ADC code, C volts, C duty, Python volts)``."""
+    holds, by sample, ``(encoder counts, ADC code, rail counts, C volts, C duty, Python volts,
+    the C state's count of the fixed variant's bound after the step)`` (``bound_counts``, see
+    :attr:`~leap_opt.embedded.design.ExportDesign.bound_counts`)."""
 
     c_law: CLaw
     python_law: SampledLaw
-    trace: dict[int, tuple[int, int, float, int, float]] = field(default_factory=dict)
+    bound_counts: str = "samples"
+    trace: dict[int, tuple[int, int, int, float, int, float, int]] = field(default_factory=dict)
 
-    def reset(self) -> tuple[int, bytes, LawState]:
+    def reset(self) -> tuple[int, bytes, Any]:
         """Both laws' power-up states, at sample 0."""
         return (0, self.c_law.reset(), self.python_law.reset())
 
-    def step(self, state: tuple[int, bytes, LawState], encoder_counts: int,
-             adc_code: int) -> tuple[float, tuple[int, bytes, LawState]]:
+    def step(self, state: tuple[int, bytes, Any], encoder_counts: int, adc_code: int,
+             rail_counts: int = 0) -> tuple[float, tuple[int, bytes, Any]]:
         """Both laws on the readings; the C law's voltage [V]."""
         sample, c_state, python_state = state
-        volts, duty, c_state = self.c_law.command(c_state, encoder_counts, adc_code)
-        python_volts, python_state = self.python_law.step(python_state, encoder_counts, adc_code)
-        self.trace[sample] = (encoder_counts, adc_code, volts, duty, python_volts)
+        volts, duty, c_state = self.c_law.command(c_state, encoder_counts, adc_code,
+                                                  rail_counts)
+        python_volts, python_state = self.python_law.step(python_state, encoder_counts,
+                                                          adc_code, rail_counts)
+        self.trace[sample] = (encoder_counts, adc_code, rail_counts, volts, duty, python_volts,
+                              self.c_law.counters(c_state)[self.bound_counts])
         return volts, (sample + 1, c_state, python_state)
 
 
@@ -110,7 +126,7 @@ class Export:
     source: str
     check: SimulationResult
     reference: SimulationResult
-    trace: dict[int, tuple[int, int, float, int, float]]
+    trace: dict[int, tuple[int, int, int, float, int, float, int]]
 
     @property
     def operations(self) -> dict[str, int]:
@@ -120,7 +136,7 @@ class Export:
     @property
     def largest_command_difference_V(self) -> float:
         """The largest difference of the C and the Python command on the same readings [V]."""
-        return max(abs(row[2] - row[4]) for row in self.trace.values())
+        return max(abs(row[3] - row[5]) for row in self.trace.values())
 
     def summary(self) -> dict[str, Any]:
         """The ``--json`` object (and the manifest's results)."""
@@ -137,9 +153,8 @@ class Export:
                                     "amperes_frac_bits": self.fixed.amperes_frac,
                                     "moved_max_counts": self.fixed.moved_max,
                                     "margin": MARGIN, "ranges": self.fixed.bounds,
-                                    "command_error_bound_V": dict(zip(
-                                        ("per_run", "per_sample"),
-                                        self.fixed.command_error_bound_V(self.design)))}})}
+                                    "command_error_bound_V": self.fixed.command_error_bound(
+                                        self.design)}})}
 
     def report(self) -> str:
         """The human summary."""
@@ -157,28 +172,37 @@ class Export:
             f"{1e3 * s['steady_height_python_m']:.3f} mm (Python): "
             f"{100 * s['steady_height_difference']:+.3f} %"])
 
-    @staticmethod
-    def _bound_note(summary: dict[str, Any]) -> str:
-        """The fixed variant's stated bound at the check's last sample, for the summary."""
-        if "fixed_point" not in summary:
+    def _bound_note(self, summary: dict[str, Any]) -> str:
+        """The fixed variant's stated bound at the check's end, for the summary."""
+        if self.fixed is None:
             return ""
-        bound = summary["fixed_point"]["command_error_bound_V"]
-        last = bound["per_run"] + bound["per_sample"] * summary["check_samples"]
-        return f" (its stated bound there: {last:.2g} V)"
+        count = self.trace[max(self.trace)][6]
+        return (f" (its stated bound there, after {count} {self.design.bound_counts}: "
+                f"{self.bounds()[-1]:.2g} V)")
+
+    def bounds(self) -> list[float]:
+        """The fixed variant's stated bound on the command's error at each sample of the
+        check [V] (:meth:`~leap_opt.embedded.c_fixed.FixedFormat.command_error_bound_V`, at
+        the C state's count)."""
+        assert self.fixed is not None, "the float32 variant states no bound"
+        c0, c1 = self.fixed.command_error_bound_V(self.design)
+        return [c0 + c1 * self.trace[k][6] for k in sorted(self.trace)]
 
     def check_columns(self) -> dict[str, list[Any]]:
         """The check's samples as columns (``check.csv``): the readings, the stroke they
-        stand for [mm], both commands [V] and the C duty."""
+        stand for [mm], both commands [V], the C duty, and the fixed variant's bound [V]."""
         samples = sorted(self.trace)
         rows = [self.trace[k] for k in samples]
         sensors, period = self.design.law.sensors, 1.0 / self.design.law.sample_rate_hz
         return {
             "sample": samples, "time_s": [k * period for k in samples],
             "encoder_counts": [r[0] for r in rows], "adc_code": [r[1] for r in rows],
+            "rail_counts": [r[2] for r in rows],
             "stroke_read_mm": [1e3 * sensors.stroke_resolution_m * signed_counts(
                 r[0] - sensors.encoder_zero_counts, sensors.encoder_bits) for r in rows],
-            "command_c_V": [r[2] for r in rows], "duty_c_counts": [r[3] for r in rows],
-            "command_python_V": [r[4] for r in rows]}
+            "command_c_V": [r[3] for r in rows], "duty_c_counts": [r[4] for r in rows],
+            "command_python_V": [r[5] for r in rows],
+            **({} if self.fixed is None else {"command_error_bound_V": self.bounds()})}
 
     def write(self, run: RunFolder) -> None:
         """The library, its constants, the check's samples and its figure."""
@@ -237,11 +261,11 @@ def export_controller(loop: SampledLoop, controller: str, *, sample_rate_hz: flo
                          f"design was made for ({loop.sample_rate_hz:g} Hz; on the command line "
                          "the problem's sample_rate_hz: design at the board's rate there)")
     design = _export_design(loop, controller, variant, prefix, pwm_top, design_inputs, date)
-    recorder = Recorder(loop.law)
+    recorder = Recorder(design.law)
     reference = _board_run(loop, recorder, check_duration_s, integration)
     fixed = _fixed_format(recorder, design) if variant == "fixed" else None
     with tempfile.TemporaryDirectory(prefix="leap-export-") as folder:
-        shadow = ShadowLaw(CLaw(design, Path(folder), fixed), loop.law)
+        shadow = ShadowLaw(CLaw(design, Path(folder), fixed), design.law, design.bound_counts)
         check = _board_run(loop, shadow, check_duration_s, integration)
     c_law = shadow.c_law  # (its text: what it compiled)
     return Export(design, variant, fixed, c_law.header, c_law.source, check, reference,
@@ -272,7 +296,7 @@ def exported_loop(loop: SampledLoop, controller: str, variant: str, *,
     design = _export_design(loop, controller, variant)
     fixed = None
     if variant == "fixed":
-        recorder = Recorder(loop.law)
+        recorder = Recorder(design.law)
         _board_run(loop, recorder, record_duration_s, integration)
         fixed = _fixed_format(recorder, design)
     law = CLaw(design, fixed=fixed)
@@ -282,8 +306,7 @@ def exported_loop(loop: SampledLoop, controller: str, variant: str, *,
                                **memory(law.source, design)}
     if fixed is not None:
         figures.update(volts_frac_bits=fixed.volts_frac, amperes_frac_bits=fixed.amperes_frac,
-                       command_error_bound_V=dict(zip(("per_run", "per_sample"),
-                                                      fixed.command_error_bound_V(design))))
+                       command_error_bound_V=fixed.command_error_bound(design))
     return _board(loop, law), figures
 
 
@@ -313,9 +336,17 @@ def _export_design(loop: SampledLoop, controller: str, variant: str, prefix: str
         date or _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         dict(design_inputs or {}))
     try:
-        return ExportDesign(loop.law, provenance, prefix, pwm_top, variant)
+        return ExportDesign(_law(loop), provenance, prefix, pwm_top, variant)
     except ValueError as exc:
         raise _refusal(exc) from None
+
+
+def _law(loop: SampledLoop) -> SampledLaw:
+    """The law ``loop``'s board runs: its own (a :class:`BoardLoop`'s) or its
+    :class:`SampledLaw`."""
+    if isinstance(loop, BoardLoop) and isinstance(loop.board_law, SampledLaw):
+        return loop.board_law
+    return loop.law
 
 
 def _fixed_format(recorder: Recorder, design: ExportDesign) -> FixedFormat:

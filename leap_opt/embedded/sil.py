@@ -102,8 +102,10 @@ class CLaw:
         self.prefix = design.prefix
         self.header, self.source = library(design, fixed)
         self.flags = C_FLAGS
+        formats = None if fixed is None else {"volts": fixed.volts_frac,
+                                               "amperes": fixed.amperes_frac}
         #: the state struct's fields, ``(C type, name)``
-        self.fields = tuple((ctype, name) for ctype, name, _ in design.state_fields())
+        self.fields = tuple((ctype, name) for ctype, name, _ in design.state_fields(formats))
         self.fixed_point = fixed is not None
         #: volts a unit of the command's voltage
         self.volts_per_unit = 1.0 if fixed is None else 2.0**-fixed.volts_frac
@@ -114,7 +116,8 @@ class CLaw:
     def _structs(self) -> tuple[Any, Any]:
         """The ctypes structures of the state and of the command."""
         number = ctypes.c_int32 if self.fixed_point else ctypes.c_float
-        kinds = {"uint32_t": ctypes.c_uint32, "float": number}
+        kinds = {"uint32_t": ctypes.c_uint32, "int32_t": ctypes.c_int32,
+                 "float": ctypes.c_float}
         state = type("State", (ctypes.Structure,), {"_fields_": [
             (name, kinds[ctype]) for ctype, name in self.fields]})
         command = type("Command", (ctypes.Structure,), {"_fields_": [
@@ -138,7 +141,7 @@ class CLaw:
             init = getattr(lib, f"{self.prefix}_init")
             init.argtypes, init.restype = [pointer], None
             step = getattr(lib, f"{self.prefix}_step")
-            step.argtypes = [pointer, ctypes.c_uint32, ctypes.c_uint16]
+            step.argtypes = [pointer, ctypes.c_uint32, ctypes.c_uint16, ctypes.c_uint32]
             step.restype = command
             self._bound = (state, init, step)
         return self._bound
@@ -150,23 +153,26 @@ class CLaw:
         init(ctypes.byref(state))
         return bytes(state)
 
-    def command(self, state: bytes, encoder_counts: int,
-                adc_code: int) -> tuple[float, int, bytes]:
+    def command(self, state: bytes, encoder_counts: int, adc_code: int,
+                rail_counts: int = 0) -> tuple[float, int, bytes]:
         """One ``step``: the voltage [V], the PWM duty and the next state."""
         state_type, _, step = self._loaded()
         struct = state_type.from_buffer_copy(state)
-        out = step(ctypes.byref(struct), encoder_counts, adc_code)
+        out = step(ctypes.byref(struct), encoder_counts, adc_code, rail_counts)
         return float(out.volts) * self.volts_per_unit, int(out.duty), bytes(struct)
 
-    def step(self, state: bytes, encoder_counts: int, adc_code: int) -> tuple[float, bytes]:
+    def step(self, state: bytes, encoder_counts: int, adc_code: int,
+             rail_counts: int = 0) -> tuple[float, bytes]:
         """One ``step``: the voltage [V] and the next state."""
-        volts, _, state = self.command(state, encoder_counts, adc_code)
+        volts, _, state = self.command(state, encoder_counts, adc_code, rail_counts)
         return volts, state
 
     def counters(self, state: bytes) -> dict[str, int]:
-        """The state's counters: steps since init and steps that saturated."""
+        """The state's counters: steps since init, steps that saturated, and the apex
+        regulator's apexes (hop voltages set since init)."""
         struct = self._loaded()[0].from_buffer_copy(state)
-        return {"samples": int(struct.samples), "saturated": int(struct.saturated)}
+        return {name: int(getattr(struct, name)) for name in ("samples", "saturated", "apexes")
+                if name in {field for _, field in self.fields}}
 
 
 def _built(files: dict[str, str], folder: Path, name: str, flags: tuple[str, ...]) -> Path:

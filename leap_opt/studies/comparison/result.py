@@ -242,8 +242,10 @@ class Comparison:
                 lines.append(
                     f"  {row.label}: {ops} a step; state {d['state_bytes']} bytes, constants "
                     f"{d['constant_bytes']} bytes" + ("" if bound is None else
-                    f"; the command within {bound['per_run']:.2g} V + {bound['per_sample']:.2g}"
-                    " V a sample of the Python law's"))
+                    f"; the command within {bound['per_run']:.2g} V + "
+                    + " + ".join(f"{v:.2g} V a{'n' if k == 'per_apex' else ''} {k[4:]}"
+                                 for k, v in bound.items() if k != "per_run")
+                    + " of the Python law's"))
         return "\n".join(lines)
 
     def write(self, folder: RunFolder) -> None:

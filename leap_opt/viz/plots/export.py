@@ -35,7 +35,8 @@ def plot_export(export: Export, path: Path) -> None:
     difference = np.abs(columns["command_c_V"] - columns["command_python_V"])
     floor = 1e-9
     bottom.semilogy(time_s, np.maximum(difference, floor), ".", ms=2, color="C2")
-    bottom.set_ylim(floor / 2, max(1e-3, 2 * difference.max()))
+    bound = columns.get("command_error_bound_V", np.zeros(1))
+    bottom.set_ylim(floor / 2, max(1e-3, 2 * difference.max(), 2 * bound.max()))
     bottom.set_ylabel("|C - Python| [V]")
     bottom.set_xlabel("time [s]")
     for ax in (top, middle):
@@ -47,8 +48,7 @@ def plot_export(export: Export, path: Path) -> None:
                   f" checked in the simulator's {design.law.sample_rate_hz:g}-Hz loop",
                   fontsize=10)
     if export.fixed is not None:
-        c0, c1 = export.fixed.command_error_bound_V(design)
-        bottom.plot(time_s, c0 + c1 * np.arange(time_s.size), color="C3", lw=0.8,
-                    label="the stated bound")
+        bottom.step(time_s, columns["command_error_bound_V"], where="post", color="C3",
+                    lw=0.8, label="the stated bound")
         bottom.legend(loc="upper left", bbox_to_anchor=(1.01, 1), fontsize=8)
     fig.savefig(path, dpi=110)
