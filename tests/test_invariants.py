@@ -260,12 +260,22 @@ ENGINES = ("casadi", "compiled")
 
 def environment(engine: str) -> str:
     """What the last digits depend on besides leap-opt's code and the engine: Python and the
-    numerical libraries (and for the compiled engine, the SUNDIALS it is built with). The
-    CasADi engine's servo run moves by 1e-8 between numpy 2.4 on Python 3.11 and numpy 2.5 on
-    3.13, say: numbers are recorded, and compared, per environment."""
+    numerical libraries, the kernels the BLAS picked for this processor (and for the compiled
+    engine, the SUNDIALS it is built with). The CasADi engine's servo run moves by 1e-8
+    between numpy 2.4 on Python 3.11 and numpy 2.5 on 3.13, and by 1e-9 to 1e-7 between
+    OpenBLAS's kernels on one environment (its LQR gains differ in their last bit; 939 of the
+    simulate group's numbers move with ``OPENBLAS_CORETYPE=Sandybridge`` on a Haswell-kernel
+    machine): numbers are recorded, and compared, per environment."""
     from importlib.metadata import version
+
+    import numpy  # noqa: F401  (loads its BLAS, which threadpoolctl then finds)
+    import scipy.linalg  # noqa: F401  (and scipy's)
+    from threadpoolctl import threadpool_info
     parts = [f"Python {sys.version_info.major}.{sys.version_info.minor}",
              *(f"{name} {version(name)}" for name in ("numpy", "scipy", "casadi", "control"))]
+    kernels = sorted({f"{blas['internal_api']} {blas.get('architecture') or '?'}"
+                      for blas in threadpool_info() if blas["user_api"] == "blas"})
+    parts.append(f"BLAS {' + '.join(kernels) or 'none found'}")
     if engine == "compiled":
         from leap_opt.engines.build import find_sundials
         parts.append(f"SUNDIALS {find_sundials().version}")
