@@ -124,9 +124,7 @@ class Sensors:
     @property
     def stroke_resolution_m(self) -> float:
         """One count [m] (0 for an exact stroke)."""
-        if self.stroke_counts_per_m is None:
-            return 0.0
-        return 1.0 / (self.stroke_counts_per_m * (4 if self.quadrature else 1))
+        return _count_length(self.stroke_counts_per_m, self.quadrature)
 
     def stroke_counts(self, q2_m: float) -> int:
         """The stroke in whole counts from its zero, rounded down (an encoder is needed)."""
@@ -148,9 +146,7 @@ class Sensors:
     @property
     def rail_resolution_m(self) -> float:
         """One count of the rail's encoder [m] (0 without one)."""
-        if self.rail_counts_per_m is None:
-            return 0.0
-        return 1.0 / (self.rail_counts_per_m * (4 if self.quadrature else 1))
+        return _count_length(self.rail_counts_per_m, self.quadrature)
 
     def rail_counts(self, q1_m: float) -> int:
         """The board's rail counter at the torso height ``q1_m`` [m]: whole counts from the
@@ -188,6 +184,12 @@ _NOISE_BLOCK = 1024
 
 
 @lru_cache(maxsize=64)
+def _count_length(counts_per_m: float | None, quadrature: bool) -> float:
+    """One count [m] of an encoder of ``counts_per_m`` [counts/m], x4 with ``quadrature``;
+    0 for None (no encoder)."""
+    return 0.0 if counts_per_m is None else 1.0 / (counts_per_m * (4 if quadrature else 1))
+
+
 def _unit_noise(seed: int, block: int) -> np.ndarray:
     """Standard normal draws for the samples ``block * _NOISE_BLOCK`` onwards: a function of
     the seed and the sample alone (a run is repeatable, whatever else was drawn before), drawn

@@ -35,8 +35,8 @@ import math
 from dataclasses import dataclass
 
 from ..control.servo import STICTION_N
-from .c_float import (_APEX_SEARCH, _BOOKKEEPING, _COUNTS_BETWEEN, _apex_reset, _lifecycle,
-                      _literal, _provenance, _signature, _unread)
+from .c_float import (_BOOKKEEPING, _COUNTS_BETWEEN, _law_parts, _lifecycle, _literal,
+                      _provenance, _signature, _unread)
 from .c_float import header as _header
 from .design import ExportDesign
 
@@ -270,11 +270,11 @@ def header(design: ExportDesign, fmt: FixedFormat) -> str:
 
 _SERVO = """\
     if (direction != 0) {
-        reference = direction > 0 ? REFERENCE_MAX : -REFERENCE_MAX;
+        current_ref = direction > 0 ? REFERENCE_MAX : -REFERENCE_MAX;
         if (moved < 0) {
-            reference = sat32((int64_t)reference - STICTION_COMPRESS);
+            current_ref = sat32((int64_t)current_ref - STICTION_COMPRESS);
         } else if (moved > 0) {
-            reference = sat32((int64_t)reference - STICTION_EXTEND);
+            current_ref = sat32((int64_t)current_ref - STICTION_EXTEND);
         }
     }
     code = adc_code > ADC_MAX_CODE ? ADC_MAX_CODE : adc_code;
@@ -282,7 +282,7 @@ _SERVO = """\
                     - ZERO_AMPS);
     emf = mul_q(moved, EMF_PER_COUNT, EMF_PER_COUNT_SHIFT);
     error = sat32((int64_t)current - state->model_current);
-    feedforward = sat32((int64_t)mul_q(reference, RESISTANCE, RESISTANCE_SHIFT) + emf);
+    feedforward = sat32((int64_t)mul_q(current_ref, RESISTANCE, RESISTANCE_SHIFT) + emf);
     unsaturated = sat32((int64_t)feedforward
                         - mul_q(error, GAIN_ERROR, GAIN_ERROR_SHIFT)
                         - mul_q(state->integral, GAIN_INTEGRAL, GAIN_INTEGRAL_SHIFT));
@@ -336,18 +336,7 @@ def source(design: ExportDesign, fmt: FixedFormat) -> str:
         lines.append(f"static const int32_t {name} = {scaled.integer};  /* {scaled.value!r} "
                      f"from {x} to {out} fractional bits */")
         lines.append(f"static const unsigned {name}_SHIFT = {scaled.shift}u;")
-    declarations = ("    int32_t reference = 0, current, emf, error, feedforward, unsaturated;\n"
-                    "    uint16_t code;\n" if servo else "")
-    if servo:
-        body, reset = _SERVO, "    state->integral = 0;\n    state->model_current = 0;\n"
-    elif regulator:
-        body = (_APEX_SEARCH.format(update=_APEX_UPDATE)
-                + "    volts = direction * state->hop_volts;\n")
-        reset = _apex_reset("NOMINAL_VOLTS", "0")
-    else:
-        body, reset = "    volts = direction * VOLTS_MAX;\n", ""
-    clamp = ("static int32_t clamp_volts(int32_t v)\n{\n    return v > VOLTS_MAX ? VOLTS_MAX : "
-             "(v < -VOLTS_MAX ? -VOLTS_MAX : v);\n}\n\n" if servo else "")
+    declarations, clamp, body, reset = _law_parts(design, "int32_t", _SERVO, _APEX_UPDATE)
     return f"""\
 {_provenance(design)}
 #include "{pre}_controller.h"

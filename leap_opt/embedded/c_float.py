@@ -126,6 +126,27 @@ def _unread(design: ExportDesign) -> str:
     return "".join(f"    (void){name};\n" for name in unread)
 
 
+def _law_parts(design: ExportDesign, number: str, servo_step: str,
+               apex_update: str) -> tuple[str, str, str, str]:
+    """The C text of ``design``'s law in one variant, whose numbers are the C type ``number``
+    (``float``, or ``int32_t`` in fixed point): the step's declarations, the clamp helper (or
+    nothing), the law's body (``servo_step`` for the servo, the apex search with
+    ``apex_update`` for the regulator) and its part of ``reset``."""
+    zero = "0.0f" if number == "float" else "0"
+    direction = "(float)direction" if number == "float" else "direction"
+    if design.law.servo is not None:
+        return (f"    {number} current_ref = {zero}, current, emf, error, feedforward, "
+                "unsaturated;\n    uint16_t code;\n",
+                f"static {number} clamp_volts({number} v)\n{{\n    return v > VOLTS_MAX ? "
+                "VOLTS_MAX : (v < -VOLTS_MAX ? -VOLTS_MAX : v);\n}\n\n", servo_step,
+                f"    state->integral = {zero};\n    state->model_current = {zero};\n")
+    if design.regulator is not None:
+        return ("", "", _APEX_SEARCH.format(update=apex_update)
+                + f"    volts = {direction} * state->hop_volts;\n",
+                _apex_reset("NOMINAL_VOLTS", zero))
+    return "", "", f"    volts = {direction} * VOLTS_MAX;\n", ""
+
+
 def _float(value: float) -> str:
     """A float32 literal that rounds from the float64 ``value`` (17 digits, ``f`` suffix)."""
     text = repr(float(value))
@@ -284,27 +305,14 @@ def source(design: ExportDesign) -> str:
     constants = "".join(f"static const {ctype} {name} = {_literal(ctype, value)};"
                         f"  /* {what} */\n"
                         for name, (ctype, value, what) in design.constants().items())
-    servo, regulator = design.law.servo is not None, design.regulator is not None
-    declarations = ("    float current_ref = 0.0f, current, emf, error, feedforward, "
-                    "unsaturated;\n    uint16_t code;\n" if servo else "")
-    clamp = ("static float clamp_volts(float v)\n{\n    return v > VOLTS_MAX ? VOLTS_MAX : "
-             "(v < -VOLTS_MAX ? -VOLTS_MAX : v);\n}\n\n" if servo else "")
-    if servo:
-        body = _SERVO_STEP
-        reset = "    state->integral = 0.0f;\n    state->model_current = 0.0f;\n"
-    elif regulator:
-        body = (_APEX_SEARCH.format(update=_APEX_UPDATE)
-                + "    volts = (float)direction * state->hop_volts;\n")
-        reset = _apex_reset("NOMINAL_VOLTS", "0.0f")
-    else:
-        body, reset = "    volts = (float)direction * VOLTS_MAX;\n", ""
+    declarations, clamp, body, reset = _law_parts(design, "float", _SERVO_STEP, _APEX_UPDATE)
     return f"""\
 {_provenance(design)}
 #include "{pre}_controller.h"
 
 {constants}
 {_COUNTS_BETWEEN}
-{_lifecycle(pre, clamp, reset, regulator)}
+{_lifecycle(pre, clamp, reset, design.regulator is not None)}
 {_signature(pre)}
 {{
     {pre}_command out;
