@@ -197,6 +197,23 @@ def test_a_missing_optimal_problem_file_is_bad_input(tmp_path, write_yaml):
     assert not (tmp_path / "x").exists()
 
 
+@pytest.mark.parametrize("controllers", [["sampled-apex-regulator"],
+                                         ["bang-bang", "sampled-apex-regulator:c-fixed"]])
+def test_a_rail_reader_without_the_rail_encoder_is_bad_input(tmp_path, write_yaml,
+                                                             controllers):
+    """The sampled apex regulator (or its export's row) with ``sensors.rail_encoder: false``:
+    the file and the field, one line, exit 2, before any work."""
+    problem = write_yaml({"name": "x", "controllers": controllers,
+                          "sensors": {"rail_encoder": False}})
+    proc = run("compare-controllers", "--problem", str(problem), "--out", str(tmp_path / "x"),
+               cwd=tmp_path)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert error_lines(proc.stderr) == [
+        f"{problem}: sensors.rail_encoder: is false, but the rail's encoder is read by "
+        f"{controllers[-1]} (set it true, or leave those controllers out)"]
+    assert not (tmp_path / "x").exists()
+
+
 def test_cli_names_the_problem_file_and_field(tmp_path, write_yaml):
     problem = write_yaml({"name": "x", "controllers": ["bang-bang", "lqr"]})
     proc = run("compare-controllers", "--problem", str(problem), cwd=tmp_path)

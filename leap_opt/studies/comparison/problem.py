@@ -109,6 +109,19 @@ class ComparisonProblem(ProblemFile):
     integrator: Integration = field(default_factory=Integration)
     model: str | None = None
 
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        reads_rail = [name for name in self.controllers
+                      if name.partition(":")[0] in RAIL_READERS]
+        if reads_rail and not self.sensors.rail_encoder:
+            raise ValueError("sensors.rail_encoder: is false, but the rail's encoder is read "
+                             f"by {', '.join(reads_rail)} (set it true, or leave those "
+                             "controllers out)")
+
+
+#: The controllers that read the rail's encoder (and their exported rows, ``NAME:c-...``).
+RAIL_READERS = ("sampled-apex-regulator",)
+
 
 def load_comparison_problem(path: str | Path | None = None) -> tuple[ComparisonProblem, Path]:
     """Read and validate a comparison problem (the shipped default when ``path`` is None)."""
