@@ -5,11 +5,12 @@ Usage::
 
     python benchmarks/bench_export.py [--steps N] [--repeats R]
 
-For ``sampled-bang-bang`` and ``servo-bang-bang`` (the default model, the paper's encoder, the
-default ADC), float32 and fixed point (the formats of a typical 5-s run's ranges), it writes
-the library, compiles it with the export's flags (-O2) together
-with a C timing loop, and runs ``step`` N times (default 10 million) on readings that sweep the
-stroke through stance and flight and the ADC through its codes, R times (default 5). It prints
+For ``sampled-bang-bang``, ``servo-bang-bang`` and ``sampled-apex-regulator`` (the default
+model, the paper's encoders, the default ADC; the regulator for 35 mm), float32 and fixed point
+(the formats of a typical 5-s run's ranges), it writes the library, compiles it with the
+export's flags (-O2) together with a C timing loop, and runs ``step`` N times (default 10
+million) on readings that sweep the stroke through stance and flight, the ADC through its codes
+and the rail's counter up and down (an apex a flight), R times (default 5). It prints
 the median nanoseconds per step and the range; what they mean on the board is the operation
 counts' (``leap-opt export`` prints them), not these host numbers.
 """
@@ -23,6 +24,7 @@ import tempfile
 from pathlib import Path
 
 from leap_opt import load_model
+from leap_opt.control.regulator import design_apex_regulator, sampled_apex_regulator
 from leap_opt.control.servo import CurrentAdc, SampledLaw, Sensors, design_current_servo
 from leap_opt.embedded.count import operations
 from leap_opt.embedded.c_fixed import FixedFormat
@@ -46,8 +48,10 @@ int main(int argc, char **argv)
     clock_gettime(CLOCK_MONOTONIC, &t0);
     for (k = 0; k < steps; k++) {
         long phase = k % 400;  /* down and up through 1200 counts, and the ADC across codes */
+        long climb = k % 20;   /* the rail's counter up and down: an apex in every flight */
         uint32_t counts = (uint32_t)(phase < 200 ? 1200 - 6 * phase : 6 * phase - 1200);
-        sink += (float)leap_step(&s, counts, (uint16_t)(2089 + (k * 7) % 823)).duty;
+        uint32_t rail = (uint32_t)(300 + (climb < 10 ? climb : 20 - climb));
+        sink += (float)leap_step(&s, counts, (uint16_t)(2089 + (k * 7) % 823), rail).duty;
     }
     clock_gettime(CLOCK_MONOTONIC, &t1);
     printf("%.3f\n", ((t1.tv_sec - t0.tv_sec) * 1e9 + (t1.tv_nsec - t0.tv_nsec)) / steps);
@@ -63,11 +67,19 @@ def main() -> None:
     args = parser.parse_args()
     model = load_model()
     sensors = Sensors(adc=CurrentAdc())
-    laws = (("sampled-bang-bang", None), ("servo-bang-bang", design_current_servo(model)))
-    for (name, servo), variant in ((law, v) for law in laws for v in VARIANTS):
-        design = ExportDesign(SampledLaw(model, 1000.0, sensors, servo),
-                              Provenance("benchmark", "", name, "", "", {}), variant=variant)
-        fixed = FixedFormat.choose(design, 27, 1.0, 2.2) if variant == "fixed" else None
+    regulator = sampled_apex_regulator(design_apex_regulator(model, 0.035), model, 1000.0,
+                                       sensors).board_law
+    laws = (("sampled-bang-bang", SampledLaw(model, 1000.0, sensors)),
+            ("servo-bang-bang", SampledLaw(model, 1000.0, sensors, design_current_servo(model))),
+            ("sampled-apex-regulator", regulator))
+    for (name, law), variant in ((law, v) for law in laws for v in VARIANTS):
+        design = ExportDesign(law, Provenance("benchmark", "", name, "", "", {}),
+                              variant=variant)
+        fixed = None
+        if variant == "fixed":  # (the ranges of a 5-s run of each)
+            fixed = (FixedFormat.choose_apex(design, 27, 515, 2422, 22.0)
+                     if design.regulator is not None else
+                     FixedFormat.choose(design, 27, 1.0, 2.2))
         with tempfile.TemporaryDirectory() as folder:
             _, c = write_library(design, Path(folder), fixed)
             timer = Path(folder) / "timer.c"

@@ -23,8 +23,9 @@
 # 2. runs the bang-bang law as a sampled loop through the paper's sensors, as voltages and as
 #    force commands through the servo;
 # 3. compares every controller leap-opt has on one hopper: the paper's law, its sampled and
-#    servo-driven forms, the apex-height regulator, and the optimal profile open loop and with
-#    time-varying LQR, on the nominal model, with the model 20 % off, and after a drop.
+#    servo-driven forms, the apex-height regulator (on the exact apex state, and on the board's
+#    encoders at 1 kHz), and the optimal profile open loop and with time-varying LQR, on the
+#    nominal model, with the model 20 % off, and after a drop.
 #
 # Set `LEAP_OPT_QUICK=1` to run a shortened comparison (shorter runs, two sample phases), as CI
 # does.
@@ -206,16 +207,16 @@ if QUICK:
 started = time.perf_counter()
 comparison = compare_controllers(problem, model, problem_path=problem_path, workers=2)
 print(f"{len(comparison.rows)} controllers in {time.perf_counter() - started:.1f} s")
-print(f"{'controller':18} {'height':>7} {'energy':>7} {'copper':>7} {'eff.':>6} {'rms I':>6} "
+print(f"{'controller':24} {'height':>7} {'energy':>7} {'copper':>7} {'eff.':>6} {'rms I':>6} "
       f"{'recovery':>8}   height with the model mismatched [mm]")
-print(f"{'':18} {'[mm]':>7} {'[J/hop]':>7} {'[J/hop]':>7} {'[%]':>6} {'[A]':>6} {'[hops]':>8}   "
+print(f"{'':24} {'[mm]':>7} {'[J/hop]':>7} {'[J/hop]':>7} {'[%]':>6} {'[A]':>6} {'[hops]':>8}   "
       + " ".join(f"{case:>7}" for case in comparison.cases))
 for row in comparison.rows:
     n = row.nominal
     if n is None:
-        print(f"{row.name:18} {row.status}")
+        print(f"{row.name:24} {row.status}")
         continue
-    print(f"{row.name:18} {1000 * n.height_m:7.2f} {n.energy_per_hop_J:7.2f} "
+    print(f"{row.name:24} {1000 * n.height_m:7.2f} {n.energy_per_hop_J:7.2f} "
           f"{n.copper_loss_per_hop_J:7.2f} {100 * n.efficiency:6.1f} {n.rms_current_A:6.2f} "
           f"{str(row.recovery_hops):>8}   "
           + " ".join(f"{1000 * h:7.2f}" for h in row.robustness.values()))
@@ -249,7 +250,9 @@ plt.show()
 # * **The apex regulator** trades height for control: it holds its requested height (90 % of
 #   the bang-bang orbit's) within 0.1 % against `m1`, `b` -20 % and `Kf` +20 %, and
 #   saturates, like every law here, where the supply cannot reach it. After the drop it
-#   undershoots: it is a linear design on the return map, made for small errors.
+#   undershoots: it is a linear design on the return map, made for small errors. On the
+#   board's encoders at 1 kHz (`sampled-apex-regulator`: the apex found on the rail's counter)
+#   it holds the same height, each hop within about a rail count (0.32 mm) of it.
 # * **Sampling at 1 kHz** through the paper's encoder costs nothing measurable (1 % without
 #   quadrature); driving the coil through the current servo raises the hop by 1 to 2 %.
 

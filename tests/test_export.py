@@ -535,7 +535,7 @@ def test_fixed_point_law_recovers_from_the_drop_within_a_hop_of_the_python_law(
     """The comparison's disturbance: after 3 s of hopping the leg is lifted to 80 mm (about
     twice its steady height) and falls; the integer-only law in the loop recovers (every later
     apex within 5 % of its steady height) within one hop of the Python law. Measured: 3 hops
-    each for the bang-bang law and the servo, 4 for the regulator, both laws."""
+    each for the bang-bang law and the servo, 5 for the regulator, both laws."""
     from leap_opt import Lift
     from leap_opt.studies.comparison.metrics import recovery_hops
     loop_servo = servo if law == "servo" else None
@@ -593,11 +593,12 @@ def test_the_apex_regulator_exported_commands_as_the_python_law_and_holds_the_he
         regulator_loop, variant):
     """The board's apex regulator (its rail's and stroke's counters both wrapping in flight)
     exported, 5 s in the simulator's loop with the Python law beside it on the same readings:
-    every command within what float32 rounding explains (float32; measured 4.3e-6 V, the
-    rounding of a 69-V term) or within the bound the export states (fixed, ``c0 + c1 m`` at
-    ``m`` apexes; measured 2.0e-6 V against 1.2e-5 V at the end), the steady height within
-    0.1 % (float32) or 0.5 % (fixed) of the Python law's own loop, and the hop's voltage set
-    at every apex, in C as in Python."""
+    every command within what float32 rounding explains (float32; measured 2.2e-5 V, the
+    roundings of terms up to 69 V and of the sum carried) or within the bound the export states
+    (fixed, ``c0 + c1 m`` at ``m`` apexes; measured 1.2e-6 V against 1.3e-5 V at the end), the
+    steady height within 0.1 % (float32) or 0.5 % (fixed) of the Python law's own loop
+    (measured +0.0005 % and -0.00004 %) and within 1 % of the requested one, and the hop's
+    voltage set at the same samples in C as in Python."""
     export = export_controller(regulator_loop, "test", sample_rate_hz=1000.0, variant=variant,
                                integration=CASADI, check_duration_s=5.0)
     law, trace = export.design.law, export.trace

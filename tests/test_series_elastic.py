@@ -275,5 +275,5 @@ def test_compare_controllers_refuses_the_optimal_ones_and_names_the_others(tmp_p
     assert len(lines) == 1 and "series_elastic.yaml: hopper:" in lines[0]
     assert lines[0].endswith(", which optimal-replay and optimal-tracking need; compare the "
                              "others with --controllers bang-bang,sampled-bang-bang,"
-                             "servo-bang-bang,apex-regulator")
+                             "servo-bang-bang,apex-regulator,sampled-apex-regulator")
     assert not (tmp_path / "c").exists()

@@ -88,11 +88,11 @@ def _run_export(job: Job, args: argparse.Namespace, bar: Bar) -> Outcome:
 
 EXPORT = Command(
     "export", help="a sampled controller as a C99 library for the board, checked in the loop",
-    description="Design a sampled controller (sampled-bang-bang, servo-bang-bang) on the model "
-    "with the problem's sample rate and sensors, write it as a self-contained C99 library "
-    "(float32 or integer-only fixed point; init, reset and step on the encoder's counts and "
-    "the ADC's code, returning "
-    "volts and a PWM duty) with its provenance, count its operations and bytes, and check it: "
-    "compiled with the system compiler and run in the simulator's sampled loop in place of "
-    "the Python law, which runs beside it on the same readings.",
+    description=f"Design a sampled controller ({', '.join(EXPORTABLE)}) on the model with "
+    "the problem's sample rate and sensors, write it as a self-contained C99 library (float32 "
+    "or integer-only fixed point; init, reset and step on the stroke encoder's counts, the "
+    "ADC's code and the rail encoder's counts, returning volts and a PWM duty) with its "
+    "provenance, count its operations and bytes, and check it: compiled with the system "
+    "compiler and run in the simulator's sampled loop in place of the Python law, which runs "
+    "beside it on the same readings.",
     add_arguments=_export_arguments, load=_load_export, run=_run_export)

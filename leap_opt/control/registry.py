@@ -255,12 +255,15 @@ CONTROLLERS: dict[str, ControllerEntry] = {entry.name: entry for entry in (
     ControllerEntry("optimal-replay", "the height-optimal voltage profile (IPOPT) played open "
                     "loop", ("optimal_problem",), _replay, codesign_as="optimal",
                     tolerances=PRECISE_TOLERANCES,
-                    not_exportable="an open-loop voltage profile, a time table the export does "
-                    "not write (not done yet)"),
+                    not_exportable="an open-loop profile on the optimiser's clock from the exact "
+                    "touchdown and lift-off; its board form (the profile on the board's samples, "
+                    "the phases found on the encoders) is not done yet"),
     ControllerEntry("optimal-tracking", "the optimal profile with time-varying LQR along its "
                     "stance", ("optimal_problem",), _tracking,
-                    not_exportable="it reads the exact state along its gain tables, which the "
-                    "board's sensors do not give (not done yet)"),
+                    not_exportable="time-varying LQR on the exact state at the optimiser's nodes "
+                    "(0.04 to 2 ms apart) from the exact touchdown; its board form (the gain "
+                    "tables on the board's samples, the phases found on the encoders, the rates "
+                    "by differences) is not done yet"),
 )}
 #: The controllers' names, in the registry's order.
 CONTROLLER_NAMES = tuple(CONTROLLERS)
