@@ -34,7 +34,7 @@ from __future__ import annotations
 import functools
 from collections.abc import Hashable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, ClassVar
+from typing import TYPE_CHECKING, ClassVar, TypeAlias
 
 import casadi as ca
 import numpy as np
@@ -51,6 +51,14 @@ from ..analysis.orbit import Orbit, periodic_orbit
 
 if TYPE_CHECKING:
     from ..core.system import HybridSystem
+
+    #: The board regulator's state (a name for annotations): the previous sample's stroke
+    #: counter (None before the first), the hop's voltage [V], the summed height error [m], the
+    #: apex plateau so far (the torso's highest count, the stroke's counts at its first and
+    #: last sample, whether the torso rose to it) or None outside a flight, and whether this
+    #: flight's voltage is set.
+    ApexLawState: TypeAlias = tuple[int | None, float, float,
+                                    tuple[int, int, int, bool] | None, bool]
 
 _VOLTAGE_FIELD = "coil.max_voltage_V"
 
@@ -180,12 +188,6 @@ def design_apex_regulator(model: Model, requested_height_m: float,
                          tuple(map(float, np.ravel(gains))), rows, tuple(map(float, height_row)),
                          law_rows)
 
-
-#: The board regulator's state: the previous sample's stroke counter (None before the first),
-#: the hop's voltage [V], the summed height error [m], the apex plateau so far (the torso's
-#: highest count, the stroke's counts at its first and last sample, whether the torso rose to
-#: it) or None outside a flight, and whether this flight's voltage is set.
-ApexLawState = tuple[int | None, float, float, tuple[int, int, int, bool] | None, bool]
 
 
 @dataclass(frozen=True)
