@@ -26,6 +26,9 @@ The designs:
     encoders of ``sensors`` (:class:`~leap_opt.control.regulator.SampledApexLaw`);
 ``optimal-replay``
     the height-optimal profile of ``optimal_problem`` played open loop (:mod:`leap_opt.optimal`);
+``sampled-optimal-replay``
+    that profile on the board's readings at ``sample_rate_hz``, its stance from the touchdown
+    the encoders of ``sensors`` read (:mod:`leap_opt.control.sampled_profile`);
 ``optimal-tracking``
     that profile with time-varying LQR along its stance (:mod:`leap_opt.control.tracking`).
 
@@ -93,7 +96,9 @@ class DesignContext:
             others = [n for n in problem.controllers if n not in optimal]
             need = "needs" if len(optimal) == 1 else "need"
             rest = f"; compare the others with --controllers {','.join(others)}" if others else ""
-            require_transcription(model, f", which {' and '.join(optimal)} {need}{rest}")
+            names = (f"{', '.join(optimal[:-1])} and {optimal[-1]}" if len(optimal) > 1
+                     else optimal[0])
+            require_transcription(model, f", which {names} {need}{rest}")
             located = problem if problem_path is None else dataclasses.replace(
                 problem, source=str(problem_path))
             path = problem.optimal_problem
@@ -218,6 +223,14 @@ def _replay(context: DesignContext) -> tuple[Controller, dict[str, Any]]:
     return hop.controller(), _hop_figures(hop)
 
 
+def _sampled_replay(context: DesignContext) -> tuple[Controller, dict[str, Any]]:
+    from .sampled_profile import sampled_profile
+    hop, problem = context.optimal_hop(), context.problem
+    loop = sampled_profile(hop.controller(), context.model, problem.sample_rate_hz,
+                           problem.sensors.sensors())
+    return loop, {**_hop_figures(hop), "stance_samples": len(loop.board_law.stance_volts_V)}
+
+
 def _tracking(context: DesignContext) -> tuple[Controller, dict[str, Any]]:
     from .tracking import design_profile_tracker
     hop = context.optimal_hop()
@@ -256,14 +269,20 @@ CONTROLLERS: dict[str, ControllerEntry] = {entry.name: entry for entry in (
                     "loop", ("optimal_problem",), _replay, codesign_as="optimal",
                     tolerances=PRECISE_TOLERANCES,
                     not_exportable="an open-loop profile on the optimiser's clock from the exact "
-                    "touchdown and lift-off; its board form (the profile on the board's samples, "
-                    "the phases found on the encoders) is not done yet"),
+                    "touchdown and lift-off; export sampled-optimal-replay, its form on the "
+                    "board's encoders"),
+    # (its tolerances: the replay's and the sampled law's)
+    ControllerEntry("sampled-optimal-replay", "the height-optimal profile on the board's "
+                    "encoders, its stance played a sample at a time from the touchdown they "
+                    "read", ("optimal_problem", "sample_rate_hz", "sensors"), _sampled_replay,
+                    tolerances=PRECISE_TOLERANCES),
     ControllerEntry("optimal-tracking", "the optimal profile with time-varying LQR along its "
                     "stance", ("optimal_problem",), _tracking,
                     not_exportable="time-varying LQR on the exact state at the optimiser's nodes "
-                    "(0.04 to 2 ms apart) from the exact touchdown; its board form (the gain "
-                    "tables on the board's samples, the phases found on the encoders, the rates "
-                    "by differences) is not done yet"),
+                    "(0.04 to 2 ms apart) from the exact touchdown; its board form needs the "
+                    "torso's rate, which the rail's encoder gives by differences only to 0.32 m/s "
+                    "a sample against gains of 28 V per m/s (their median): an observer, not "
+                    "done yet"),
 )}
 #: The controllers' names, in the registry's order.
 CONTROLLER_NAMES = tuple(CONTROLLERS)

@@ -120,7 +120,7 @@ class ComparisonProblem(ProblemFile):
 
 
 #: The controllers that read the rail's encoder (and their exported rows, ``NAME:c-...``).
-RAIL_READERS = ("sampled-apex-regulator",)
+RAIL_READERS = ("sampled-apex-regulator", "sampled-optimal-replay")
 
 
 def load_comparison_problem(path: str | Path | None = None) -> tuple[ComparisonProblem, Path]:
