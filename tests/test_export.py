@@ -6,6 +6,7 @@ loop (software in the loop), their edges under the undefined-behaviour sanitizer
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import subprocess
 from pathlib import Path
@@ -14,6 +15,7 @@ import numpy as np
 import pytest
 
 from leap_opt import Integration, load_model, simulate
+from leap_opt.engines.integration import PRECISE_TOLERANCES
 from leap_opt.errors import SolverError
 from leap_opt.control.regulator import design_apex_regulator, sampled_apex_regulator
 from leap_opt.control.servo import (BoardLoop, CurrentAdc, SampledLaw, SampledLoop, Sensors,
@@ -48,6 +50,17 @@ def model():
 @pytest.fixture(scope="module")
 def servo(model):
     return design_current_servo(model)
+
+
+@pytest.fixture(scope="module")
+def profile_loop(model):
+    """The height-optimal profile's board loop on :data:`RAIL_BOARD` (the comparison's)."""
+    from leap_opt.control.registry import CONTROLLERS, DesignContext
+    from leap_opt.control.sampled_profile import sampled_profile
+    from leap_opt.studies.comparison import load_comparison_problem
+    problem, path = load_comparison_problem()
+    profile, _ = CONTROLLERS["optimal-replay"].design(DesignContext(problem, path, model))
+    return sampled_profile(profile, model, 1000.0, RAIL_BOARD)
 
 
 @pytest.fixture(scope="module")
@@ -265,18 +278,21 @@ def _fixed(design):
 @pytest.mark.parametrize("variant", ["float32", "fixed"])
 @pytest.mark.parametrize("bits", [16, 32])
 def test_every_input_across_its_range_under_the_undefined_behaviour_sanitizer(
-        model, servo, regulator_loop, tmp_path, bits, variant):
-    """The three laws in both variants, compiled with the project's flags and
+        model, servo, regulator_loop, profile_loop, tmp_path, bits, variant):
+    """The four laws in both variants, compiled with the project's flags and
     -fsanitize=undefined (a fault stops the program), driven across the counters' wraps (16-
     and 32-bit counters), every ADC code and the rail's whole range: no undefined behaviour,
     every command within +-Vmax and +-PWM_TOP."""
     sensors = Sensors(adc=CurrentAdc(), encoder_bits=bits, encoder_zero_counts=2**bits - 100,
                       rail_bits=bits, rail_zero_counts=2**bits - 300)
     regulator = regulator_loop.board_law.regulator
-    for law_servo, prefix in ((None, "bb"), (servo, "sv"), (regulator, "ar")):
-        design = (_regulator_design(model, regulator, sensors, prefix, variant)
-                  if law_servo is regulator else _design(model, law_servo, sensors, prefix,
-                                                         variant))
+    profile = dataclasses.replace(profile_loop.board_law, sensors=sensors)
+    designs = {"bb": _design(model, None, sensors, "bb", variant),
+               "sv": _design(model, servo, sensors, "sv", variant),
+               "ar": _regulator_design(model, regulator, sensors, "ar", variant),
+               "pr": ExportDesign(profile, Provenance("test", "", "test", "0", "2026-01-01", {}),
+                                  "pr", variant=variant)}
+    for prefix, design in designs.items():
         fixed = _fixed(design) if variant == "fixed" else None
         _, c = write_library(design, tmp_path, fixed)
         driver = tmp_path / f"{prefix}_driver.c"
@@ -626,6 +642,34 @@ def test_the_apex_regulator_exported_commands_as_the_python_law_and_holds_the_he
     assert export.check.steady_state_height_m == pytest.approx(
         export.reference.steady_state_height_m, rel=1e-3 if variant == "float32" else 5e-3)
     assert export.check.steady_state_height_m == pytest.approx(REQUESTED, rel=0.01)
+
+
+@needs_cc
+@pytest.mark.parametrize("variant", ["float32", "fixed"])
+def test_the_board_replay_exported_commands_as_the_python_law_and_hops_as_high(
+        profile_loop, variant):
+    """The optimal profile on the board (its counters wrapping in flight) exported, 5 s in
+    the loop with the Python law beside it on the same readings: every command within its
+    table entry's float32 rounding (float32) or the bound the export states (fixed: the
+    levels' half unit), the same stance decisions (the integer comparison of the two
+    counters), one table read a step, the steady height within 0.1 % (float32) or 0.5 %
+    (fixed) of the Python law's own loop. At the registry's tolerances for the replays (rtol
+    1e-6, atol 1e-8): at the simulations' (1e-4, 1e-5) the two runs' integration errors part
+    their strokes by a count within the first stance and the heights by 0.3 %, whichever law
+    runs (measured at these: -0.007 % and +0.000 %; commands within 9.5e-7 V and 1.5e-8 V)."""
+    export = export_controller(profile_loop, "test", sample_rate_hz=1000.0, variant=variant,
+                               integration=CASADI.with_tolerances(PRECISE_TOLERANCES),
+                               check_duration_s=5.0)
+    vmax = profile_loop.model.coil.max_voltage_V
+    bounds = (export.bounds() if variant == "fixed" else
+              [ROUNDOFF * vmax] * len(export.trace))
+    for sample, bound in zip(sorted(export.trace), bounds):
+        _, _, _, c_volts, duty, python_volts, _ = export.trace[sample]
+        assert abs(c_volts - python_volts) <= bound, sample
+        assert abs(duty - export.design.duty(c_volts)) <= 1
+    assert export.operations["table_reads"] == 1 and export.operations["divides"] == 0
+    assert export.check.steady_state_height_m == pytest.approx(
+        export.reference.steady_state_height_m, rel=1e-3 if variant == "float32" else 5e-3)
 
 
 @needs_cc

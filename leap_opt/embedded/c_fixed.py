@@ -35,8 +35,8 @@ import math
 from dataclasses import dataclass
 
 from ..control.servo import STICTION_N
-from .c_float import (_BOOKKEEPING, _COUNTS_BETWEEN, _law_parts, _lifecycle, _literal,
-                      _provenance, _signature, _unread)
+from .c_float import (_BOOKKEEPING, _COUNTS_BETWEEN, _law_parts, _lifecycle, _provenance,
+                      _signature, _unread, declaration)
 from .c_float import header as _header
 from .design import ExportDesign
 
@@ -166,14 +166,24 @@ class FixedFormat:
         return {name: (Scaled.of(value, x, out), x, out)
                 for name, (value, x, out) in products.items()}
 
-    def levels(self, design: ExportDesign) -> dict[str, tuple[int, str]]:
-        """The constants that are levels, ``value * 2^F`` rounded, and what each is."""
+    def levels(self, design: ExportDesign) -> dict[str, tuple[int | tuple[int, ...], str]]:
+        """The constants that are levels, ``value * 2^F`` rounded (a table's a tuple), and
+        what each is."""
         fv, fi, law = self.volts_frac, self.amperes_frac, design.law
         values = {"VOLTS_MAX": (round(design.volts_max * 2**fv), f"the saturation [V, Q.{fv}]")}
         if design.regulator is not None:
             terms = _apex_terms(design)
             values.update({name: (round(terms[name] * 2**fv), f"{what} [V, Q.{fv}]")
                            for name, what in _APEX_LEVELS.items()})
+        profile = design.profile
+        if profile is not None:  # (its table is within the saturation: no clamp reads it)
+            del values["VOLTS_MAX"]
+            values.update({
+                "FLIGHT_VOLTS": (round(profile.flight_volts_V * 2**fv),
+                                 f"the flights' voltage [V, Q.{fv}]"),
+                "VOLTS_TABLE": (tuple(round(v * 2**fv) for v in profile.stance_volts_V),
+                                f"the stance's voltage at each sample from the touchdown read "
+                                f"[V, Q.{fv}]")})
         servo, adc = law.servo, law.sensors.adc
         if servo is not None and adc is not None:
             stiction = STICTION_N if servo.stiction_feedforward else (0.0, 0.0)
@@ -325,13 +335,13 @@ def source(design: ExportDesign, fmt: FixedFormat) -> str:
     regulator = design.regulator is not None
     floats = design.constants()
     ints = {name: c for name, c in floats.items() if c[0] != "float"}
-    lines = [f"static const {ctype} {name} = {_literal(ctype, value)};  /* {what} */"
+    lines = [declaration(ctype, name, value, what).rstrip("\n")
              for name, (ctype, value, what) in ints.items()]
     if servo:  # (the others read the stroke's change only for its sign)
         lines.append(f"static const int32_t MOVED_MAX = {fmt.moved_max};  /* the stroke's "
                      "change a sample saturates here [counts] */")
-    for name, (value, what) in fmt.levels(design).items():
-        lines.append(f"static const int32_t {name} = {value};  /* {what} */")
+    lines += [declaration("int32_t", name, value, what).rstrip("\n")
+              for name, (value, what) in fmt.levels(design).items()]
     for name, (scaled, x, out) in fmt.constants(design).items():
         lines.append(f"static const int32_t {name} = {scaled.integer};  /* {scaled.value!r} "
                      f"from {x} to {out} fractional bits */")

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import textwrap
+from typing import Any
 
 from .design import ExportDesign
 
@@ -122,8 +123,31 @@ def _signature(pre: str) -> str:
 def _unread(design: ExportDesign) -> str:
     """The step's ``(void)`` of the readings ``design``'s law does not read (C text)."""
     unread = [name for name, read in (("adc_code", design.law.servo is not None),
-                                      ("rail_counts", design.regulator is not None)) if not read]
+                                      ("rail_counts", design.reads_rail)) if not read]
     return "".join(f"    (void){name};\n" for name in unread)
+
+
+#: A board profile's step, the same in both variants (C text): the foot's height read as the
+#: rail's counts less the stroke's, each at its count's middle, compared in integers (both
+#: sides times 2 and times the other encoder's counts a metre); the stance's table entry a
+#: sample from the touchdown read, the flights' voltage from the lift-off read.
+_PROFILE_STEP = """\
+    top = counts_between(rail_counts, RAIL_ZERO, RAIL_MASK, RAIL_SIGN);
+    rail_side = (2 * (int64_t)top + 1) * STROKE_PER_M;
+    leg_side = (2 * (int64_t)stroke + 1) * RAIL_PER_M;
+    if (!state->in_stance) {
+        if (rail_side <= leg_side) {
+            state->in_stance = 1u;
+            state->stance_sample = 0u;
+        }
+    } else if (rail_side - 2 * (int64_t)LIFT_COUNTS * STROKE_PER_M > leg_side) {
+        state->in_stance = 0u;
+    } else if (state->stance_sample + 1u < TABLE_SIZE) {
+        state->stance_sample = state->stance_sample + 1u;
+    }
+    volts = state->in_stance ? VOLTS_TABLE[state->stance_sample] : FLIGHT_VOLTS;
+    (void)direction;
+"""
 
 
 def _law_parts(design: ExportDesign, number: str, servo_step: str,
@@ -131,7 +155,7 @@ def _law_parts(design: ExportDesign, number: str, servo_step: str,
     """The C text of ``design``'s law in one variant, whose numbers are the C type ``number``
     (``float``, or ``int32_t`` in fixed point): the step's declarations, the clamp helper (or
     nothing), the law's body (``servo_step`` for the servo, the apex search with
-    ``apex_update`` for the regulator) and its part of ``reset``."""
+    ``apex_update`` for the regulator, the table for a profile) and its part of ``reset``."""
     zero = "0.0f" if number == "float" else "0"
     direction = "(float)direction" if number == "float" else "direction"
     if design.law.servo is not None:
@@ -144,6 +168,9 @@ def _law_parts(design: ExportDesign, number: str, servo_step: str,
         return ("", "", _APEX_SEARCH.format(update=apex_update)
                 + f"    volts = {direction} * state->hop_volts;\n",
                 _apex_reset("NOMINAL_VOLTS", zero))
+    if design.profile is not None:
+        return ("    int32_t top;\n    int64_t rail_side, leg_side;\n", "", _PROFILE_STEP,
+                "    state->in_stance = 0u;\n    state->stance_sample = 0u;\n")
     return "", "", f"    volts = {direction} * VOLTS_MAX;\n", ""
 
 
@@ -159,6 +186,16 @@ def _literal(ctype: str, value: float | int) -> str:
     if ctype == "float":
         return _float(float(value))
     return f"{int(value)}u" if ctype.startswith("uint") else str(int(value))
+
+
+def declaration(ctype: str, name: str, value: Any, what: str) -> str:
+    """The C declaration of a constant (a line), or of a table (``value`` a tuple: its
+    entries wrapped at 92 columns under its comment)."""
+    if not isinstance(value, tuple):
+        return f"static const {ctype} {name} = {_literal(ctype, value)};  /* {what} */\n"
+    entries = textwrap.fill(", ".join(_literal(ctype, v) for v in value), 88,
+                            initial_indent="    ", subsequent_indent="    ")
+    return (f"/* {what} */\nstatic const {ctype} {name}[{len(value)}] = {{\n{entries}\n}};\n")
 
 
 def _provenance(design: ExportDesign) -> str:
@@ -208,7 +245,7 @@ def header(design: ExportDesign, fixed: dict[str, int] | None = None) -> str:
                    f"#define {up}_ADC_SENSITIVITY_V_A {_float(adc.sensitivity_V_A)}\n"
                    f"#define {up}_ADC_ZERO_CURRENT_V {_float(adc.zero_current_V)}\n"
                    f"#define {up}_ADC_FULL_SCALE_V {_float(adc.full_scale_V)}")
-    if design.regulator is None:
+    if not design.reads_rail:
         rail = "/* No rail encoder: rail_counts is not read. */"
     else:
         reads.append(f"the rail's counter (its low {up}_RAIL_BITS bits)")
@@ -224,7 +261,8 @@ def header(design: ExportDesign, fixed: dict[str, int] | None = None) -> str:
                                  "the next sample. */", 92, subsequent_indent="   ")
     forgets = ("the previous sample, the apex search and the summed height\n   error, and "
                "sets the hop's voltage back to the nominal" if design.regulator is not None
-               else "the previous sample and the integral")
+               else "the previous sample and the stance (a run starts in flight)"
+               if design.profile is not None else "the previous sample and the integral")
     return f"""\
 {_provenance(design)}
 #ifndef {guard}
@@ -302,8 +340,7 @@ _SERVO_STEP = """\
 def source(design: ExportDesign) -> str:
     """``<prefix>_controller.c``."""
     pre = design.prefix
-    constants = "".join(f"static const {ctype} {name} = {_literal(ctype, value)};"
-                        f"  /* {what} */\n"
+    constants = "".join(declaration(ctype, name, value, what)
                         for name, (ctype, value, what) in design.constants().items())
     declarations, clamp, body, reset = _law_parts(design, "float", _SERVO_STEP, _APEX_UPDATE)
     return f"""\

@@ -67,10 +67,13 @@ def operations(code: str, prefix: str, helpers: tuple[str, ...] = HELPERS) -> di
 
 
 def memory(code: str, design: ExportDesign) -> dict[str, int]:
-    """Bytes of the state struct and of the constants the source declares."""
-    constants = re.findall(r"^static const (\w+) ", _strip_comments(code), flags=re.M)
+    """Bytes of the state struct and of the constants the source declares (a table's
+    entries each)."""
+    constants = re.findall(r"^static const (\w+) \w+(?:\[(\d+)\])?", _strip_comments(code),
+                           flags=re.M)
     return {"state_bytes": sum(SIZES[ctype] for ctype, _, _ in design.state_fields()),
-            "constant_bytes": sum(SIZES[ctype] for ctype in constants)}
+            "constant_bytes": sum(SIZES[ctype] * int(entries or 1)
+                                  for ctype, entries in constants)}
 
 
 __all__ = ["HELPERS", "SIZES", "function_body", "memory", "operations"]

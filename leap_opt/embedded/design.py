@@ -12,6 +12,8 @@ from pathlib import Path
 from typing import Any
 
 from ..control.regulator import SampledApexLaw
+from ..control.sampled_profile import SampledProfileLaw
+from ..control.sensors import Sensors
 from ..control.servo import STICTION_N, SampledLaw
 
 #: The numeric variants an export can write: float32, and integer-only fixed point.
@@ -64,7 +66,9 @@ class ExportDesign:
     ----------
     law : SampledLaw
         The law (an encoder is needed, and an ADC for the servo; the
-        :class:`~leap_opt.control.regulator.SampledApexLaw` reads the rail's encoder too).
+        :class:`~leap_opt.control.regulator.SampledApexLaw` and the
+        :class:`~leap_opt.control.sampled_profile.SampledProfileLaw` read the rail's encoder
+        too).
     provenance : Provenance
         Its comment block.
     prefix : str
@@ -101,6 +105,16 @@ class ExportDesign:
         return self.law if isinstance(self.law, SampledApexLaw) else None
 
     @property
+    def profile(self) -> SampledProfileLaw | None:
+        """The law, if it is a voltage profile on the board's readings."""
+        return self.law if isinstance(self.law, SampledProfileLaw) else None
+
+    @property
+    def reads_rail(self) -> bool:
+        """Whether the law reads the rail's counter."""
+        return self.regulator is not None or self.profile is not None
+
+    @property
     def bound_counts(self) -> str:
         """What the fixed variant's error bound grows with (the state's counter): the
         ``samples`` since reset, or for the regulator the ``apexes`` (its hop voltages set)."""
@@ -117,14 +131,14 @@ class ExportDesign:
         duty = min(int(scaled), self.pwm_top)
         return duty if volts >= 0 else -duty
 
-    def constants(self) -> dict[str, tuple[str, float | int, str]]:
+    def constants(self) -> dict[str, tuple[str, Any, str]]:
         """The baked-in constants by C name (without the prefix): ``(C type, value, what it
-        is, with units)``. Integer ones are exact; the floats are the float64 values the
-        float32 source rounds."""
+        is, with units)``, a table's value a tuple. Integer ones are exact; the floats are the
+        float64 values the float32 source rounds."""
         law, sensors = self.law, self.law.sensors
         bits = sensors.encoder_bits
         step = sensors.stroke_resolution_m
-        values: dict[str, tuple[str, float | int, str]] = {
+        values: dict[str, tuple[str, Any, str]] = {
             "ENCODER_MASK": ("uint32_t", 2**bits - 1, f"the {bits}-bit counter's mask"),
             "ENCODER_SIGN": ("uint32_t", 2 ** (bits - 1), "its sign bit"),
             "ENCODER_ZERO": ("uint32_t", sensors.encoder_zero_counts,
@@ -138,9 +152,14 @@ class ExportDesign:
                               "the output scaling [PWM counts/V]"),
             "PWM_TOP": ("int32_t", self.pwm_top, "a full-scale duty [PWM counts]"),
         }
-        regulator = self.regulator
+        if self.reads_rail:
+            values.update(_rail_constants(sensors))
+        regulator, profile = self.regulator, self.profile
         if regulator is not None:
             values.update(_regulator_constants(regulator))
+        if profile is not None:  # (its table is within the saturation: no clamp reads it)
+            del values["VOLTS_MAX"]
+            values.update(_profile_constants(profile))
         servo = law.servo
         if servo is None:
             return values
@@ -196,6 +215,11 @@ class ExportDesign:
                 ("int32_t", "top", "the rail's highest count in this flight [counts]"),
                 ("int32_t", "first", "the stroke at that count's first sample [counts]"),
                 ("int32_t", "last", "the stroke at its last sample so far [counts]"))
+        if self.profile is not None:
+            return fields + (
+                ("uint32_t", "in_stance", "1 from the touchdown read to the lift-off read"),
+                ("uint32_t", "stance_sample", "the stance's samples since its touchdown "
+                 "(stops at the table's last)"))
         if self.law.servo is None:
             return fields
         return fields + ((number, "integral", f"the summed current error [A{amperes}]"),
@@ -203,18 +227,39 @@ class ExportDesign:
                           f"[A{amperes}]"))
 
 
-def _regulator_constants(law: SampledApexLaw) -> dict[str, tuple[str, float | int, str]]:
-    """The sampled apex regulator's constants (besides the bang-bang law's): the rail's
-    counter and both encoders' counts, the section's apex heights, the gains."""
-    regulator, sensors = law.regulator, law.sensors
-    assert regulator is not None
-    bits, (height, stroke) = sensors.rail_bits, law.section_reads
-    n_s = len(regulator.section_rows)
+def _rail_constants(sensors: Sensors) -> dict[str, tuple[str, Any, str]]:
+    """The rail's counter."""
+    bits = sensors.rail_bits
     return {
         "RAIL_MASK": ("uint32_t", 2**bits - 1, f"the {bits}-bit rail counter's mask"),
         "RAIL_SIGN": ("uint32_t", 2 ** (bits - 1), "its sign bit"),
         "RAIL_ZERO": ("uint32_t", sensors.rail_zero_counts,
-                      "the rail counter's reading at zero height [counts]"),
+                      "the rail counter's reading at zero height [counts]")}
+
+
+def _profile_constants(law: SampledProfileLaw) -> dict[str, tuple[str, Any, str]]:
+    """A board profile's constants (besides the bang-bang law's): both encoders' counts per
+    metre, the lift-off's hysteresis, the stance's table and the flights' voltage."""
+    rail, leg = law.counts_per_m
+    return {
+        "RAIL_PER_M": ("int32_t", rail, "the rail's counts a metre [1/m]"),
+        "STROKE_PER_M": ("int32_t", leg, "the stroke's counts a metre [1/m]"),
+        "LIFT_COUNTS": ("int32_t", law.lift_counts,
+                        "the foot's height that ends a stance [rail counts]"),
+        "TABLE_SIZE": ("uint32_t", len(law.stance_volts_V), "the stance table's entries"),
+        "FLIGHT_VOLTS": ("float", law.flight_volts_V, "the flights' voltage [V]"),
+        "VOLTS_TABLE": ("float", law.stance_volts_V,
+                        "the stance's voltage at each sample from the touchdown read [V]")}
+
+
+def _regulator_constants(law: SampledApexLaw) -> dict[str, tuple[str, Any, str]]:
+    """The sampled apex regulator's constants (besides the bang-bang law's and the rail's
+    counter): both encoders' counts, the section's apex heights, the gains."""
+    regulator, sensors = law.regulator, law.sensors
+    assert regulator is not None
+    height, stroke = law.section_reads
+    n_s = len(regulator.section_rows)
+    return {
         "RAIL_STEP": ("float", sensors.rail_resolution_m, "one rail count [m]"),
         "STROKE_STEP": ("float", sensors.stroke_resolution_m, "one stroke count [m]"),
         "APEX_HEIGHT": ("float", regulator.apex_section[height],

@@ -51,12 +51,15 @@ class Recorder:
     def fixed_format(self, design: ExportDesign) -> FixedFormat:
         """The fixed-point formats from the ranges recorded: the stroke's change a sample,
         and the servo's integral and reference current [A], or the apex regulator's plateaus
-        (the rail's count, the sum of the stroke's at its ends) and summed height error."""
+        (the rail's count, the sum of the stroke's at its ends) and summed height error (a
+        profile has only its table's levels)."""
         bits = design.law.sensors.encoder_bits
         rows = [self.trace[k] for k in sorted(self.trace)]
         moved = max((abs(signed_counts(b[0] - a[0], bits)) for a, b in zip(rows, rows[1:])),
                     default=1)
         states = [r[4] for r in rows]
+        if design.profile is not None:  # (no sums, only the table's levels)
+            return FixedFormat.choose(design, moved, 0.0, 0.0)
         if design.regulator is None:
             return FixedFormat.choose(design, moved, max(abs(s[1][0]) for s in states),
                                       max(abs(s[1][1]) for s in states))
@@ -159,7 +162,8 @@ class Export:
     def report(self) -> str:
         """The human summary."""
         s = self.summary()
-        ops = ", ".join(f"{n} {kind}" for kind, n in s["operations_per_step"].items() if n)
+        ops = ", ".join(f"{n} {kind.replace('_', ' ')}"
+                        for kind, n in s["operations_per_step"].items() if n)
         return "\n".join([
             f"export {s['controller']} ({s['variant']}) at {s['sample_rate_hz']:g} Hz as "
             f"{s['prefix']}_controller.h/.c",
@@ -211,10 +215,18 @@ class Export:
         run.write_text(f"{prefix}_controller.h", self.header)
         run.write_text(f"{prefix}_controller.c", self.source)
         constants = self.design.constants()
+        scalars = {n: c for n, c in constants.items() if not isinstance(c[1], tuple)}
         run.write_csv("constants.csv", {
-            "name": list(constants), "c_type": [c[0] for c in constants.values()],
-            "value": [c[1] for c in constants.values()],
-            "description_with_unit": [c[2] for c in constants.values()]})
+            "name": list(scalars), "c_type": [c[0] for c in scalars.values()],
+            "value": [c[1] for c in scalars.values()],
+            "description_with_unit": [c[2] for c in scalars.values()]})
+        tables = [(n, c) for n, c in constants.items() if isinstance(c[1], tuple)]
+        if tables:  # one row an entry
+            rows = [(n, c, k, v) for n, c in tables for k, v in enumerate(c[1])]
+            run.write_csv("tables.csv", {
+                "name": [r[0] for r in rows], "c_type": [r[1][0] for r in rows],
+                "index": [r[2] for r in rows], "value": [r[3] for r in rows],
+                "description_with_unit": [r[1][2] for r in rows]})
         run.write_csv("check.csv", self.check_columns())
         plot_export(self, run.file("export.png"))
 

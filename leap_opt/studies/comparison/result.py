@@ -236,15 +236,15 @@ class Comparison:
                     f"with R +20 %, {steps['emf_disturbance_1V']} with an unmeasured 1-V "
                     "back-EMF)")
             elif "variant" in d:
-                ops = ", ".join(f"{n} {kind}" for kind, n in d["operations_per_step"].items()
-                                if n)
+                ops = ", ".join(f"{n} {kind.replace('_', ' ')}"
+                                for kind, n in d["operations_per_step"].items() if n)
                 bound = d.get("command_error_bound_V")
                 lines.append(
                     f"  {row.label}: {ops} a step; state {d['state_bytes']} bytes, constants "
                     f"{d['constant_bytes']} bytes" + ("" if bound is None else
-                    f"; the command within {bound['per_run']:.2g} V + "
-                    + " + ".join(f"{v:.2g} V a{'n' if k == 'per_apex' else ''} {k[4:]}"
-                                 for k, v in bound.items() if k != "per_run")
+                    f"; the command within {bound['per_run']:.2g} V"
+                    + "".join(f" + {v:.2g} V a{'n' if k == 'per_apex' else ''} {k[4:]}"
+                              for k, v in bound.items() if k != "per_run" and v)
                     + " of the Python law's"))
         return "\n".join(lines)
 
