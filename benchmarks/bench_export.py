@@ -5,8 +5,9 @@ Usage::
 
     python benchmarks/bench_export.py [--steps N] [--repeats R]
 
-For ``sampled-bang-bang``, ``servo-bang-bang`` and ``sampled-apex-regulator`` (the default
-model, the paper's encoders, the default ADC; the regulator for 35 mm), float32 and fixed point
+For ``sampled-bang-bang``, ``servo-bang-bang``, ``sampled-apex-regulator`` and
+``sampled-optimal-replay`` (the default model, the paper's encoders, the default ADC; the
+regulator for 35 mm, the comparison's optimal hop), float32 and fixed point
 (the formats of a typical 5-s run's ranges), it writes the library, compiles it with the
 export's flags (-O2) together with a C timing loop, and runs ``step`` N times (default 10
 million) on readings that sweep the stroke through stance and flight, the ADC through its codes
@@ -24,12 +25,14 @@ import tempfile
 from pathlib import Path
 
 from leap_opt import load_model
+from leap_opt.control.registry import CONTROLLERS, DesignContext
 from leap_opt.control.regulator import design_apex_regulator, sampled_apex_regulator
 from leap_opt.control.servo import CurrentAdc, SampledLaw, Sensors, design_current_servo
 from leap_opt.embedded.count import operations
 from leap_opt.embedded.c_fixed import FixedFormat
 from leap_opt.embedded.design import VARIANTS, ExportDesign, Provenance
 from leap_opt.embedded.sil import compile_c, library, write_library
+from leap_opt.studies.comparison import load_comparison_problem
 
 TIMER = r"""
 #define _POSIX_C_SOURCE 199309L
@@ -69,9 +72,11 @@ def main() -> None:
     sensors = Sensors(adc=CurrentAdc())
     regulator = sampled_apex_regulator(design_apex_regulator(model, 0.035), model, 1000.0,
                                        sensors).board_law
+    problem, path = load_comparison_problem()
+    replay, _ = CONTROLLERS["sampled-optimal-replay"].design(DesignContext(problem, path, model))
     laws = (("sampled-bang-bang", SampledLaw(model, 1000.0, sensors)),
             ("servo-bang-bang", SampledLaw(model, 1000.0, sensors, design_current_servo(model))),
-            ("sampled-apex-regulator", regulator))
+            ("sampled-apex-regulator", regulator), ("sampled-optimal-replay", replay.board_law))
     for (name, law), variant in ((law, v) for law in laws for v in VARIANTS):
         design = ExportDesign(law, Provenance("benchmark", "", name, "", "", {}),
                               variant=variant)
@@ -91,7 +96,7 @@ def main() -> None:
         ops = operations(library(design, fixed)[1], design.prefix)
         print(f"{name} ({variant}): {statistics.median(times):.1f} ns a step (median of "
               f"{args.repeats}; {min(times):.1f} to {max(times):.1f}); counted: "
-              + ", ".join(f"{n} {kind}" for kind, n in ops.items() if n))
+              + ", ".join(f"{n} {kind.replace('_', ' ')}" for kind, n in ops.items() if n))
 
 
 if __name__ == "__main__":
