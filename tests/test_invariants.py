@@ -266,11 +266,12 @@ def environment(engine: str) -> str:
     OpenBLAS's kernels on one environment (its LQR gains differ in their last bit; 939 of the
     simulate group's numbers move with ``OPENBLAS_CORETYPE=Sandybridge`` on a Haswell-kernel
     machine): numbers are recorded, and compared, per environment."""
+    import importlib
     from importlib.metadata import version
 
-    import numpy  # noqa: F401  (loads its BLAS, which threadpoolctl then finds)
-    import scipy.linalg  # noqa: F401  (and scipy's)
     from threadpoolctl import threadpool_info
+    for module in ("numpy", "scipy.linalg"):  # their BLAS loaded, for threadpoolctl to find
+        importlib.import_module(module)
     parts = [f"Python {sys.version_info.major}.{sys.version_info.minor}",
              *(f"{name} {version(name)}" for name in ("numpy", "scipy", "casadi", "control"))]
     kernels = sorted({f"{blas['internal_api']} {blas.get('architecture') or '?'}"
