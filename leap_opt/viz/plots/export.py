@@ -14,9 +14,10 @@ if TYPE_CHECKING:  # the results' modules are the commands' to import, not the f
 
 
 def plot_export(export: Export, path: Path) -> None:
-    """Three rows over the check run's samples: the stroke [mm] as the encoder read it, the
-    command [V] of the C law (in the loop) and of the Python law beside it, and the absolute
-    difference of the two [V] on a log scale (zeros drawn at the axis' floor)."""
+    """Three rows over the check run's samples: the stroke [mm] as the encoder read it (and the
+    bang-bang law's flight threshold, for the laws that switch on it), the command [V] of the C
+    law (in the loop) and of the Python law beside it, and the absolute difference of the two
+    [V] on a log scale (zeros drawn at the axis' floor)."""
     design = export.design
     columns = {name: np.asarray(values, dtype=float)
                for name, values in export.check_columns().items()}
@@ -24,8 +25,9 @@ def plot_export(export: Export, path: Path) -> None:
     fig = Figure(figsize=(10, 7), layout="constrained")
     top, middle, bottom = fig.subplots(3, 1, sharex=True)
     top.step(time_s, columns["stroke_read_mm"], where="post", lw=0.8, label="stroke read")
-    top.axhline(1e3 * design.law.model.controller.flight_threshold_m, color="C3", lw=0.8,
-                ls="--", label="flight threshold")
+    if design.profile is None:  # (a profile reads the foot's height, not this threshold)
+        top.axhline(1e3 * design.law.model.controller.flight_threshold_m, color="C3", lw=0.8,
+                    ls="--", label="flight threshold")
     top.set_ylabel("stroke [mm]")
     middle.step(time_s, columns["command_c_V"], where="post", lw=0.9,
                 label="C law (in the loop)")
