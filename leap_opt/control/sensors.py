@@ -8,7 +8,7 @@ board sees integers: :meth:`Sensors.encoder_counts` is the hardware counter (it 
 (an Allegro ACS712 into a TI ADS1015 by default), clipped at its rails. The rail's encoder
 (the torso's height on the paper's test rail, 788 counts/m) is a counter of the same kind,
 :meth:`Sensors.rail_counts`, read by the laws that need the height (the sampled apex
-regulator).
+regulator and the sampled optimal replay).
 """
 
 from __future__ import annotations
@@ -183,13 +183,13 @@ class Sensors:
 _NOISE_BLOCK = 1024
 
 
-@lru_cache(maxsize=64)
 def _count_length(counts_per_m: float | None, quadrature: bool) -> float:
     """One count [m] of an encoder of ``counts_per_m`` [counts/m], x4 with ``quadrature``;
     0 for None (no encoder)."""
     return 0.0 if counts_per_m is None else 1.0 / (counts_per_m * (4 if quadrature else 1))
 
 
+@lru_cache(maxsize=64)
 def _unit_noise(seed: int, block: int) -> np.ndarray:
     """Standard normal draws for the samples ``block * _NOISE_BLOCK`` onwards: a function of
     the seed and the sample alone (a run is repeatable, whatever else was drawn before), drawn
