@@ -42,7 +42,7 @@ from scipy.optimize import brentq
 
 from .controllers import OFF, STROKE, BangBang, StateEventController, bang_bang_branch
 from .sensors import RAIL_READS, Sensors
-from .servo import BoardLoop, SampledLaw, signed_counts
+from .servo import BoardLoop, SampledLaw
 from ..errors import InfeasibleError
 from ..core.hopper import shape_of
 from ..hoppers.leap.model import Model, with_fields
@@ -189,7 +189,6 @@ def design_apex_regulator(model: Model, requested_height_m: float,
                          law_rows)
 
 
-
 @dataclass(frozen=True)
 class SampledApexLaw(SampledLaw):
     """The apex regulator on the board's readings (see the module docstring): the sampled
@@ -207,9 +206,7 @@ class SampledApexLaw(SampledLaw):
     def __post_init__(self) -> None:
         if self.regulator is None or self.servo is not None:
             raise ValueError("the sampled apex regulator needs a regulator and no servo")
-        if self.sensors.stroke_resolution_m == 0.0 or self.sensors.rail_resolution_m == 0.0:
-            raise ValueError("sensors: the sampled apex regulator reads the stroke's and the "
-                             "rail's encoders (stroke_counts_per_m, rail_counts_per_m)")
+        self.require_rail("the sampled apex regulator")
 
     def reset(self) -> ApexLawState:
         """At power-up: no sample yet, the nominal voltage, no error summed, no flight."""
@@ -245,13 +242,13 @@ class SampledApexLaw(SampledLaw):
         """One sample on the board's readings (``adc_code`` is not read): the voltage [V] and
         the next state."""
         previous, volts, integral, apex, done = state
-        sensors, step = self.sensors, self.sensors.stroke_resolution_m
+        step = self.sensors.stroke_resolution_m
         stroke, moved = self.stroke_reading(previous, encoder_counts)
         direction = bang_bang_branch(self.model, stroke * step, moved * step / self.period_s)
         if direction != OFF:
             apex, done = None, False
         else:
-            top = signed_counts(rail_counts - sensors.rail_zero_counts, sensors.rail_bits)
+            top = self.rail_reading(rail_counts)
             if apex is None or top > apex[0]:
                 apex = (top, stroke, stroke, apex is not None)
             elif top == apex[0]:
@@ -259,8 +256,8 @@ class SampledApexLaw(SampledLaw):
             elif apex[3] and not done:
                 volts, integral = self.hop_voltage(*apex[:3], integral)
                 done = True
-        counter = encoder_counts % 2**sensors.encoder_bits
-        return direction * volts, (counter, volts, integral, apex, done)
+        return direction * volts, (self.kept_counter(encoder_counts), volts, integral, apex,
+                                   done)
 
 
 def sampled_apex_regulator(regulator: ApexRegulator, model: Model, sample_rate_hz: float,

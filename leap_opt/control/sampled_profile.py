@@ -30,7 +30,7 @@ import numpy as np
 
 from .controllers import HOP_PHASES, VoltageProfile
 from .sensors import Sensors
-from .servo import BoardLoop, SampledLaw, signed_counts
+from .servo import BoardLoop, SampledLaw
 from ..hoppers.leap.model import Model
 
 if TYPE_CHECKING:
@@ -57,9 +57,7 @@ class SampledProfileLaw(SampledLaw):
         sensors = self.sensors
         if self.servo is not None or not self.stance_volts_V:
             raise ValueError("the sampled profile needs its stance's voltages and no servo")
-        if sensors.stroke_resolution_m == 0.0 or sensors.rail_resolution_m == 0.0:
-            raise ValueError("sensors: the sampled profile reads the stroke's and the rail's "
-                             "encoders (stroke_counts_per_m, rail_counts_per_m)")
+        self.require_rail("the sampled profile")
         for name in ("stroke", "rail"):
             if getattr(sensors, f"{name}_counts_per_m") % 1:
                 raise ValueError(f"sensors: {name}_counts_per_m must be a whole number (the "
@@ -90,9 +88,8 @@ class SampledProfileLaw(SampledLaw):
         """One sample on the board's readings (``adc_code`` is not read): the voltage [V] and
         the next state."""
         previous, sample = state
-        sensors = self.sensors
         stroke, _ = self.stroke_reading(previous, encoder_counts)
-        top = signed_counts(rail_counts - sensors.rail_zero_counts, sensors.rail_bits)
+        top = self.rail_reading(rail_counts)
         if sample is None:
             if self.foot_above(top, stroke, 0) <= 0:
                 sample = 0
@@ -101,7 +98,7 @@ class SampledProfileLaw(SampledLaw):
         else:
             sample = min(sample + 1, len(self.stance_volts_V) - 1)
         volts = self.flight_volts_V if sample is None else self.stance_volts_V[sample]
-        return volts, (encoder_counts % 2**sensors.encoder_bits, sample)
+        return volts, (self.kept_counter(encoder_counts), sample)
 
 
 def stance_table(profile: VoltageProfile, period_s: float, max_voltage_V: float) -> np.ndarray:

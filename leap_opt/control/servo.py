@@ -302,13 +302,31 @@ class SampledLaw:
         moved = 0 if previous is None else signed_counts(encoder_counts - previous, bits)
         return signed_counts(encoder_counts - sensors.encoder_zero_counts, bits), moved
 
+    def kept_counter(self, encoder_counts: int) -> int:
+        """The stroke's counter as the state keeps it for the next sample's change (its low
+        ``encoder_bits`` bits)."""
+        return encoder_counts % 2**self.sensors.encoder_bits
+
+    def rail_reading(self, rail_counts: int) -> int:
+        """The torso's height [counts from its zero] the rail's counter reads, through its
+        wrap-around."""
+        sensors = self.sensors
+        return signed_counts(rail_counts - sensors.rail_zero_counts, sensors.rail_bits)
+
+    def require_rail(self, law: str) -> None:
+        """``ValueError`` (``sensors: ...``) unless the sensors have the stroke's and the
+        rail's encoders, which ``law`` (its name) reads."""
+        if self.sensors.stroke_resolution_m == 0.0 or self.sensors.rail_resolution_m == 0.0:
+            raise ValueError(f"sensors: {law} reads the stroke's and the rail's encoders "
+                             "(stroke_counts_per_m, rail_counts_per_m)")
+
     def step(self, state: LawState, encoder_counts: int, adc_code: int,
              rail_counts: int = 0) -> tuple[float, LawState]:
         """One sample on the board's readings: the voltage [V] and the next state.
         ``adc_code`` is read only by the servo (which needs :attr:`Sensors.adc`),
-        ``rail_counts`` by none of these laws."""
+        ``rail_counts`` by none of them (the subclasses that read the height do)."""
         previous, servo_state = state
-        sensors, bits = self.sensors, self.sensors.encoder_bits
+        sensors = self.sensors
         step = sensors.stroke_resolution_m
         stroke, moved = self.stroke_reading(previous, encoder_counts)
         q2, rate = stroke * step, moved * step / self.period_s
@@ -317,7 +335,7 @@ class SampledLaw:
             assert sensors.adc is not None, "the servo reads the current through an ADC"
             current = sensors.adc.current(min(max(adc_code, 0), sensors.adc.max_code))
         volts, _, servo_state = self.command(q2, rate, current, servo_state)
-        return volts, (encoder_counts % 2**bits, servo_state)
+        return volts, (self.kept_counter(encoder_counts), servo_state)
 
 
 class BoardLaw(Protocol):
