@@ -158,6 +158,8 @@ class ControllerEntry:
         :class:`~leap_opt.control.servo.BoardLoop`).
     label : str
         Its name in tables (by default ``name``).
+    reads_rail : bool
+        Whether it reads the rail's encoder (the problem's ``sensors.rail_encoder``).
     """
 
     name: str
@@ -168,6 +170,7 @@ class ControllerEntry:
     tolerances: tuple[float, float] = SIMULATION_TOLERANCES
     not_exportable: str | None = None
     label: str = ""
+    reads_rail: bool = False
 
     def __post_init__(self) -> None:
         if not self.label:
@@ -261,7 +264,8 @@ CONTROLLERS: dict[str, ControllerEntry] = {entry.name: entry for entry in (
                     "export sampled-apex-regulator, its form on the board's encoders"),
     ControllerEntry("sampled-apex-regulator", "the apex regulator sampled on the stroke's and "
                     "the rail's encoders, its apex found on the rail's counts",
-                    ("requested_height_m", "sample_rate_hz", "sensors"), _sampled_regulator),
+                    ("requested_height_m", "sample_rate_hz", "sensors"), _sampled_regulator,
+                    reads_rail=True),
     # an open loop: its steady height drifts with the integration error of ~1500 intervals
     # in 5 s (each a new voltage, so a restart), 0.26 % low at the simulations' tolerances
     # against 0.001 % at these, for 2.4 times the steps (33,000 against 13,500 a 5-s run)
@@ -275,7 +279,7 @@ CONTROLLERS: dict[str, ControllerEntry] = {entry.name: entry for entry in (
     ControllerEntry("sampled-optimal-replay", "the height-optimal profile on the board's "
                     "encoders, its stance played a sample at a time from the touchdown they "
                     "read", ("optimal_problem", "sample_rate_hz", "sensors"), _sampled_replay,
-                    tolerances=PRECISE_TOLERANCES),
+                    tolerances=PRECISE_TOLERANCES, reads_rail=True),
     ControllerEntry("optimal-tracking", "the optimal profile with time-varying LQR along its "
                     "stance", ("optimal_problem",), _tracking,
                     not_exportable="time-varying LQR on the exact state at the optimiser's nodes "

@@ -45,7 +45,7 @@ def _row(entry: ControllerEntry, variant: str) -> ControllerEntry:
         "in the board's loop", entry.options,
         functools.partial(_exported, entry.design, entry.name, variant),
         tolerances=entry.tolerances, not_exportable="it is an export already",
-        label=f"{entry.name} (C, {VARIANT_LABELS[variant]})")
+        label=f"{entry.name} (C, {VARIANT_LABELS[variant]})", reads_rail=entry.reads_rail)
 
 
 #: The exportable controllers' C variants as comparison rows, by name (``NAME:c-VARIANT``).

@@ -48,7 +48,7 @@ class SensorSettings(Config):
     the current is read in amperes); the board's encoder counter's bits and its reading at zero
     stroke (for ``leap-opt export``); the rail's encoder, with the paper's 788 counts/m
     (``rail_encoder`` false: none; x4 with ``quadrature``), its counter's bits and its reading
-    at zero height (read by the sampled apex regulator only)."""
+    at zero height (read by the controllers whose registry entry says ``reads_rail``)."""
 
     encoder: bool = True
     quadrature: bool = True
@@ -111,16 +111,11 @@ class ComparisonProblem(ProblemFile):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        reads_rail = [name for name in self.controllers
-                      if name.partition(":")[0] in RAIL_READERS]
+        reads_rail = [name for name in self.controllers if COMPARABLE[name].reads_rail]
         if reads_rail and not self.sensors.rail_encoder:
             raise ValueError("sensors.rail_encoder: is false, but the rail's encoder is read "
                              f"by {', '.join(reads_rail)} (set it true, or leave those "
                              "controllers out)")
-
-
-#: The controllers that read the rail's encoder (and their exported rows, ``NAME:c-...``).
-RAIL_READERS = ("sampled-apex-regulator", "sampled-optimal-replay")
 
 
 def load_comparison_problem(path: str | Path | None = None) -> tuple[ComparisonProblem, Path]:
