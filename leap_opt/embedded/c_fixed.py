@@ -144,6 +144,12 @@ class FixedFormat:
         return cls(_frac_bits(volts), 0, moved, {"volts_V": volts, "top_counts": top,
                                                  "pair_counts": pair, "sum_V": total})
 
+    @property
+    def fractions(self) -> dict[str, int]:
+        """The fractional bits by signal class, ``{"volts": Fv, "amperes": Fi}`` (what the
+        header's and the state's formats read)."""
+        return {"volts": self.volts_frac, "amperes": self.amperes_frac}
+
     def constants(self, design: ExportDesign) -> dict[str, tuple[Scaled, int, int]]:
         """The products' constants: ``(scaled, x_frac, out_frac)`` by name."""
         fv, fi, law = self.volts_frac, self.amperes_frac, design.law
@@ -275,7 +281,7 @@ def _apex_terms(design: ExportDesign) -> dict[str, float]:
 
 def header(design: ExportDesign, fmt: FixedFormat) -> str:
     """``<prefix>_controller.h`` of the fixed-point variant."""
-    return _header(design, {"volts": fmt.volts_frac, "amperes": fmt.amperes_frac})
+    return _header(design, fmt.fractions)
 
 
 _SERVO = """\

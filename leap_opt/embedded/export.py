@@ -171,12 +171,12 @@ class Export:
             f"  state {s['state_bytes']} bytes, constants {s['constant_bytes']} bytes",
             f"  checked in the loop for {s['check_duration_s']:g} s ({s['check_samples']} "
             f"samples): C and Python within {s['largest_command_difference_V']:.2g} V on the "
-            f"same readings{self._bound_note(s)}",
+            f"same readings{self._bound_note()}",
             f"  steady height {1e3 * s['steady_height_c_m']:.3f} mm (C) against "
             f"{1e3 * s['steady_height_python_m']:.3f} mm (Python): "
             f"{100 * s['steady_height_difference']:+.3f} %"])
 
-    def _bound_note(self, summary: dict[str, Any]) -> str:
+    def _bound_note(self) -> str:
         """The fixed variant's stated bound at the check's end, for the summary."""
         if self.fixed is None:
             return ""

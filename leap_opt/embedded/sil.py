@@ -102,10 +102,12 @@ class CLaw:
         self.prefix = design.prefix
         self.header, self.source = library(design, fixed)
         self.flags = C_FLAGS
-        formats = None if fixed is None else {"volts": fixed.volts_frac,
-                                               "amperes": fixed.amperes_frac}
+        formats = None if fixed is None else fixed.fractions
         #: the state struct's fields, ``(C type, name)``
         self.fields = tuple((ctype, name) for ctype, name, _ in design.state_fields(formats))
+        #: the counters among them (:meth:`counters`)
+        self.counter_names = tuple(name for name in ("samples", "saturated", "apexes")
+                                   if name in {field for _, field in self.fields})
         self.fixed_point = fixed is not None
         #: volts a unit of the command's voltage
         self.volts_per_unit = 1.0 if fixed is None else 2.0**-fixed.volts_frac
@@ -171,8 +173,7 @@ class CLaw:
         """The state's counters: steps since init, steps that saturated, and the apex
         regulator's apexes (hop voltages set since init)."""
         struct = self._loaded()[0].from_buffer_copy(state)
-        return {name: int(getattr(struct, name)) for name in ("samples", "saturated", "apexes")
-                if name in {field for _, field in self.fields}}
+        return {name: int(getattr(struct, name)) for name in self.counter_names}
 
 
 def _built(files: dict[str, str], folder: Path, name: str, flags: tuple[str, ...]) -> Path:
