@@ -1,5 +1,5 @@
-"""Shared fixtures: paths of the shipped files, a helper to write small YAML files, and the
-engines to test.
+"""Shared fixtures: paths of the shipped files, a helper to write small YAML files, the
+engines to test, and the comparison's height-optimal profile.
 
 The CasADi engine runs everywhere. The compiled engine runs where SUNDIALS and a C compiler are
 found; elsewhere its tests are skipped, except under ``CI=true`` on Python >= 3.12, where pip
@@ -61,6 +61,19 @@ def engine(request) -> str:
     if request.param == "compiled":
         require_compiled_engine()
     return request.param
+
+
+@pytest.fixture(scope="module")
+def optimal_replay():
+    """The height-optimal profile the shipped comparison designs (its ``optimal-replay``), on
+    the default model: a :class:`~leap_opt.control.controllers.VoltageProfile`."""
+    from leap_opt import load_model
+    from leap_opt.control.registry import CONTROLLERS, DesignContext
+    from leap_opt.studies.comparison import load_comparison_problem
+    problem, path = load_comparison_problem()
+    profile, _ = CONTROLLERS["optimal-replay"].design(DesignContext(problem, path,
+                                                                    load_model()))
+    return profile
 
 
 @pytest.fixture

@@ -1,8 +1,8 @@
 """Controllers exported as C (issue 22): the board's readings (the encoders' wrapping counters,
 the current sensor's ADC codes), the laws on them (the sampled bang-bang law, the current
-servo, the apex regulator), the exported libraries against the Python laws in the simulator's
-loop (software in the loop), their edges under the undefined-behaviour sanitizer, and
-``leap-opt export``."""
+servo, the apex regulator, the optimal profile), the exported libraries against the Python
+laws in the simulator's loop (software in the loop), their edges under the
+undefined-behaviour sanitizer, and ``leap-opt export``."""
 
 from __future__ import annotations
 
@@ -53,14 +53,10 @@ def servo(model):
 
 
 @pytest.fixture(scope="module")
-def profile_loop(model):
+def profile_loop(model, optimal_replay):
     """The height-optimal profile's board loop on :data:`RAIL_BOARD` (the comparison's)."""
-    from leap_opt.control.registry import CONTROLLERS, DesignContext
     from leap_opt.control.sampled_profile import sampled_profile
-    from leap_opt.studies.comparison import load_comparison_problem
-    problem, path = load_comparison_problem()
-    profile, _ = CONTROLLERS["optimal-replay"].design(DesignContext(problem, path, model))
-    return sampled_profile(profile, model, 1000.0, RAIL_BOARD)
+    return sampled_profile(optimal_replay, model, 1000.0, RAIL_BOARD)
 
 
 @pytest.fixture(scope="module")

@@ -12,10 +12,8 @@ import pytest
 
 from leap_opt import Integration, load_model, simulate
 from leap_opt.control.controllers import VoltageProfile
-from leap_opt.control.registry import CONTROLLERS, DesignContext
 from leap_opt.control.sampled_profile import sampled_profile, stance_table
 from leap_opt.control.sensors import Sensors
-from leap_opt.studies.comparison import load_comparison_problem
 
 PRECISE = Integration(rtol=1e-6, atol=1e-8)  # the replays' own tolerances
 
@@ -25,23 +23,15 @@ def model():
     return load_model()
 
 
-@pytest.fixture(scope="module")
-def replay(model):
-    """The comparison's height-optimal profile (the shipped problem's)."""
-    problem, path = load_comparison_problem()
-    profile, _ = CONTROLLERS["optimal-replay"].design(DesignContext(problem, path, model))
-    return profile
-
-
-def test_the_table_is_the_profile_averaged_over_each_sample_half_a_period_late(replay):
+def test_the_table_is_the_profile_averaged_over_each_sample_half_a_period_late(optimal_replay):
     """Entry j against the profile sampled every 0.1 us over [j + 1/2, j + 3/2] ms after the
     touchdown (its last voltage held past the stance): within that sampling's own error (a
     voltage step placed to 0.1 us: its size times 1e-4 a step); its last entry is the
     first that lies wholly past the stance, and its entries sum to the profile's integral."""
     period = 1e-3
-    table = stance_table(replay, period, 22.2)
-    durations = np.array(replay.durations_s[1])
-    volts = np.array(replay.voltages_V[1])
+    table = stance_table(optimal_replay, period, 22.2)
+    durations = np.array(optimal_replay.durations_s[1])
+    volts = np.array(optimal_replay.voltages_V[1])
     ends = np.cumsum(durations)
     assert (len(table) - 1.5) * period < ends[-1] <= (len(table) - 0.5) * period
     step = 1e-7
@@ -60,11 +50,11 @@ def test_the_table_is_the_profile_averaged_over_each_sample_half_a_period_late(r
         float(durations @ volts - head + beyond * volts[-1]), abs=1e-9)
 
 
-def test_the_foot_is_decided_in_integers_as_in_exact_metres(model, replay):
+def test_the_foot_is_decided_in_integers_as_in_exact_metres(model, optimal_replay):
     """``foot_above`` on the two counters is the sign of the foot's height they stand for
     (each count at its middle, less the lift-off's counts), by exact rational arithmetic,
     over a grid of counts around the ground."""
-    law = sampled_profile(replay, model, 1000.0, Sensors()).board_law
+    law = sampled_profile(optimal_replay, model, 1000.0, Sensors()).board_law
     rail, leg = law.counts_per_m
     for top in range(-40, 400, 7):
         for stroke in range(6 * top - 30, 6 * top + 30):
@@ -74,14 +64,15 @@ def test_the_foot_is_decided_in_integers_as_in_exact_metres(model, replay):
                 assert np.sign(law.foot_above(top, stroke, counts)) == np.sign(exact)
 
 
-def test_the_board_replay_hops_as_the_continuous_one_and_sees_every_touchdown(model, replay):
+def test_the_board_replay_hops_as_the_continuous_one_and_sees_every_touchdown(model,
+                                                                             optimal_replay):
     """On the paper's encoders at 1 kHz: the steady height within 2 % of the continuous
     replay's (measured 41.86 against 42.28 mm, 1.0 % lower: the voltage held a sample, the
     touchdown read up to a sample late); the stance starts within two samples after each
     touchdown (measured 0.10 to 1.01 ms) and ends within five of each lift-off (measured 3.1
     to 4.1 ms: the foot climbs the hysteresis's 2 rail counts; with 1 count or 4 the height
     is the same within 0.01 %)."""
-    loop = sampled_profile(replay, model, 1000.0, Sensors())
+    loop = sampled_profile(optimal_replay, model, 1000.0, Sensors())
     states = []
 
     @dataclasses.dataclass
@@ -96,7 +87,7 @@ def test_the_board_replay_hops_as_the_continuous_one_and_sees_every_touchdown(mo
 
     board = simulate(model, dataclasses.replace(loop, board_law=Watch()), duration=5.0,
                      integration=PRECISE)
-    continuous = simulate(model, replay, duration=5.0, integration=PRECISE)
+    continuous = simulate(model, optimal_replay, duration=5.0, integration=PRECISE)
     assert board.steady_state_height_m == pytest.approx(continuous.steady_state_height_m,
                                                         rel=0.02)
     stance = np.array(states)
