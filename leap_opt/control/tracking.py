@@ -135,34 +135,107 @@ class ProfileTracker:
         return (*branch, volts)
 
 
+#: The tracker's default costs: the voltage correction [V] and the predicted apex's error [m]
+#: counted as one unit (see :func:`design_profile_tracker`).
+DEFAULT_VOLTAGE_SCALE_V, DEFAULT_HEIGHT_SCALE_M = 5.0, 1e-4
+
+
+@dataclass(frozen=True, eq=False)
+class StanceMaps:
+    """The optimiser's stance interval map on an optimal hop's design model, for any
+    intervals: chained (:meth:`states`) and linearised (:meth:`jacobians`). Build it with
+    :meth:`of`.
+
+    Attributes
+    ----------
+    step : casadi.Function
+        ``(x0, u [V], h [s], p) -> x(h)`` (:func:`~leap_opt.optimal.phase_interval`), ``x``
+        the declaration's states, then the interval's energy integrals.
+    parameters : ndarray
+        The design model's parameter entries ``p``.
+    n_x : int
+        The number of the declaration's states.
+    """
+
+    step: ca.Function
+    parameters: np.ndarray
+    n_x: int
+
+    @classmethod
+    def of(cls, model: Model, hop: OptimalHop, substeps: int | None = None) -> StanceMaps:
+        """The maps of ``hop``'s stance on ``model`` with ``hop``'s design, integrated as its
+        optimiser integrated them (with ``substeps``, if given, steps an interval)."""
+        design_model = with_design(model, hop.design)
+        step = phase_interval(design_model, "stance", hop.solver["integrator"],
+                              substeps or hop.solver["substeps"])
+        shape = shape_of(design_model)
+        return cls(step, np.asarray(shape.parameters(design_model), dtype=float).ravel(),
+                   shape.system(0).n_state)
+
+    def _full(self, states: np.ndarray) -> np.ndarray:
+        """``states`` (shape (n_x, n)) with the energy integrals' rows (zero)."""
+        states = np.asarray(states, dtype=float)
+        return np.vstack([states, np.zeros((self.step.size1_in(0) - self.n_x,
+                                            states.shape[1]))])
+
+    def states(self, start: np.ndarray, voltages_V: np.ndarray,
+               durations_s: np.ndarray) -> np.ndarray:
+        """The states (shape (n_x, n + 1)) from ``start`` through ``n`` intervals of the
+        given voltages [V] and lengths [s]."""
+        out = [np.asarray(start, dtype=float)]
+        for volts, duration in zip(voltages_V, durations_s):
+            end = self.step(self._full(out[-1][:, None]), volts, duration, self.parameters)
+            out.append(np.asarray(end, dtype=float).ravel()[:self.n_x])
+        return np.column_stack(out)
+
+    def jacobians(self, starts: np.ndarray, voltages_V: np.ndarray,
+                  durations_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``A_k`` (shape (n, n_x, n_x)) and ``B_k`` (shape (n, n_x)) of the ``n`` intervals
+        from ``starts`` (shape (n_x, n)) under the given voltages [V] and lengths [s], by
+        exact derivatives."""
+        n_x = self.n_x
+        x0, u, h = ca.MX.sym("x0", self.step.size1_in(0)), ca.MX.sym("u"), ca.MX.sym("h")
+        p = ca.MX.sym("p", self.step.size1_in(3))
+        xf = self.step(x0, u, h, p)[:n_x]
+        jacobians = ca.Function("stance_jacobians", [x0, u, h, p],
+                                [ca.jacobian(xf, x0)[:, :n_x], ca.jacobian(xf, u)])
+        n = np.size(durations_s)
+        a, b = jacobians.map(n)(self._full(starts), np.reshape(voltages_V, (1, n)),
+                                np.reshape(durations_s, (1, n)),
+                                np.repeat(self.parameters[:, None], n, axis=1))
+        return np.asarray(a).reshape(n_x, n, n_x).transpose(1, 0, 2), np.asarray(b).T
+
+
 def stance_linearisation(model: Model, hop: OptimalHop) -> tuple[np.ndarray, np.ndarray]:
     """``A_k`` (shape (n, n_x, n_x)) and ``B_k`` (shape (n, n_x)) of the optimal stance's
     interval maps, by exact derivatives of the optimiser's interval integrator (``n_x``: the
     declaration's states)."""
     stance = next(p for p in hop.phases if p.name == "stance")
-    design_model = with_design(model, hop.design)
-    step = phase_interval(design_model, "stance", hop.solver["integrator"],
-                          hop.solver["substeps"])
-    n_x = shape_of(design_model).system(0).n_state
-    n_state = step.size1_in(0)  # the hopper's state, then the interval's energy integrals
-    x0, u, h = ca.MX.sym("x0", n_state), ca.MX.sym("u"), ca.MX.sym("h")
-    p = ca.MX.sym("p", step.size1_in(3))
-    xf = step(x0, u, h, p)[:n_x]
-    jacobians = ca.Function("stance_jacobians", [x0, u, h, p],
-                            [ca.jacobian(xf, x0)[:, :n_x], ca.jacobian(xf, u)])
-    n = stance.durations_s.size
-    starts = np.vstack([stance.nodes[:, :-1], np.zeros((n_state - n_x, n))])
-    a, b = jacobians.map(n)(starts, stance.voltages_V[None, :], stance.durations_s[None, :],
-                            np.repeat(shape_of(design_model).parameters(design_model)[:, None], n,
-                                      axis=1))
-    a = np.asarray(a).reshape(n_x, n, n_x).transpose(1, 0, 2)
-    return a, np.asarray(b).T
+    return StanceMaps.of(model, hop).jacobians(stance.nodes[:, :-1], stance.voltages_V,
+                                               stance.durations_s)
+
+
+def tracking_gains(design_model: Model, a: np.ndarray, b: np.ndarray, end: np.ndarray,
+                   state_scale: Mapping[str, float] | None = None,
+                   voltage_scale: float = DEFAULT_VOLTAGE_SCALE_V,
+                   height_scale_m: float = DEFAULT_HEIGHT_SCALE_M) -> np.ndarray:
+    """The tracker's gains ``K_k`` (shape (n, n_x)) [V per SI unit of each state] on a
+    stance's interval maps ``a``, ``b`` (:meth:`StanceMaps.jacobians`) that end at the
+    lift-off state ``end``, with the costs of :func:`design_profile_tracker` (its
+    parameters)."""
+    plan = hopper_of(design_model).optimal_hop
+    scales = plan.tracking_scales if state_scale is None else state_scale
+    names = shape_of(design_model).system(0).state_names
+    height = apex_height_gradient(design_model, end)
+    q = np.diag(1.0 / np.array([scales[name] for name in names], dtype=float) ** 2)
+    return finite_horizon_lqr(a, b, q, 1.0 / voltage_scale ** 2,
+                              q + np.outer(height, height) / height_scale_m ** 2)
 
 
 def design_profile_tracker(model: Model, hop: OptimalHop,
                            state_scale: Mapping[str, float] | None = None,
-                           voltage_scale: float = 5.0,
-                           height_scale_m: float = 1e-4) -> ProfileTracker:
+                           voltage_scale: float = DEFAULT_VOLTAGE_SCALE_V,
+                           height_scale_m: float = DEFAULT_HEIGHT_SCALE_M) -> ProfileTracker:
     """The time-varying LQR tracker of an optimal hop.
 
     Parameters
@@ -190,15 +263,10 @@ def design_profile_tracker(model: Model, hop: OptimalHop,
     a, b = stance_linearisation(model, hop)
     stance = next(p for p in hop.phases if p.name == "stance")
     design_model = with_design(model, hop.design)
-    plan = hopper_of(model).optimal_hop
-    scales = plan.tracking_scales if state_scale is None else state_scale
-    names = shape_of(design_model).system(0).state_names
-    height = apex_height_gradient(design_model, stance.nodes[:, -1])
-    q = np.diag(1.0 / np.array([scales[name] for name in names], dtype=float) ** 2)
-    gains = finite_horizon_lqr(a, b, q, 1.0 / voltage_scale ** 2,
-                               q + np.outer(height, height) / height_scale_m ** 2)
+    gains = tracking_gains(design_model, a, b, stance.nodes[:, -1], state_scale,
+                           voltage_scale, height_scale_m)
     return ProfileTracker(hop.controller(), stance.nodes.copy(), gains,
-                          float(field_value(design_model, plan.max_input)))
+                          float(field_value(design_model, hopper_of(model).optimal_hop.max_input)))
 
 
 def finite_horizon_lqr(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: float,
