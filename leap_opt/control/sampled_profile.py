@@ -89,16 +89,20 @@ class SampledProfileLaw(SampledLaw):
         the next state."""
         previous, sample = state
         stroke, _ = self.stroke_reading(previous, encoder_counts)
-        top = self.rail_reading(rail_counts)
-        if sample is None:
-            if self.foot_above(top, stroke, 0) <= 0:
-                sample = 0
-        elif self.foot_above(top, stroke, self.lift_counts) > 0:
-            sample = None
-        else:
-            sample = min(sample + 1, len(self.stance_volts_V) - 1)
+        sample = self.stance_sample(sample, self.rail_reading(rail_counts), stroke)
         volts = self.flight_volts_V if sample is None else self.stance_volts_V[sample]
         return volts, (self.kept_counter(encoder_counts), sample)
+
+    def stance_sample(self, sample: int | None, top: int, stroke: int) -> int | None:
+        """The samples since the touchdown read (None in flight) after ``sample`` (the
+        previous one's), the rail read at ``top`` counts and the stroke at ``stroke``: 0 at
+        the touchdown, None from the lift-off, one more a sample in between (up to the
+        table's last entry)."""
+        if sample is None:
+            return 0 if self.foot_above(top, stroke, 0) <= 0 else None
+        if self.foot_above(top, stroke, self.lift_counts) > 0:
+            return None
+        return min(sample + 1, len(self.stance_volts_V) - 1)
 
 
 def stance_table(profile: VoltageProfile, period_s: float, max_voltage_V: float) -> np.ndarray:
