@@ -64,16 +64,21 @@ def engine(request) -> str:
 
 
 @pytest.fixture(scope="module")
-def optimal_replay():
-    """The height-optimal profile the shipped comparison designs (its ``optimal-replay``), on
-    the default model: a :class:`~leap_opt.control.controllers.VoltageProfile`."""
+def comparison_hop():
+    """The height-optimal hop the shipped comparison designs its optimal controllers from, on
+    the default model: an :class:`~leap_opt.optimal.OptimalHop`."""
     from leap_opt import load_model
-    from leap_opt.control.registry import CONTROLLERS, DesignContext
+    from leap_opt.control.registry import DesignContext
     from leap_opt.studies.comparison import load_comparison_problem
     problem, path = load_comparison_problem()
-    profile, _ = CONTROLLERS["optimal-replay"].design(DesignContext(problem, path,
-                                                                    load_model()))
-    return profile
+    return DesignContext(problem, path, load_model()).optimal_hop()
+
+
+@pytest.fixture(scope="module")
+def optimal_replay(comparison_hop):
+    """The comparison's ``optimal-replay``: the profile of :func:`comparison_hop`, a
+    :class:`~leap_opt.control.controllers.VoltageProfile`."""
+    return comparison_hop.controller()
 
 
 @pytest.fixture
