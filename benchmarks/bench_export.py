@@ -5,9 +5,9 @@ Usage::
 
     python benchmarks/bench_export.py [--steps N] [--repeats R]
 
-For ``sampled-bang-bang``, ``servo-bang-bang``, ``sampled-apex-regulator`` and
-``sampled-optimal-replay`` (the default model, the paper's encoders, the default ADC; the
-regulator for 35 mm, the comparison's optimal hop), float32 and fixed point
+For ``sampled-bang-bang``, ``servo-bang-bang``, ``sampled-apex-regulator``,
+``sampled-optimal-replay`` and ``sampled-optimal-tracking`` (the default model, the paper's
+encoders, the default ADC; the regulator for 35 mm, the comparison's optimal hop), float32 and fixed point
 (the formats of a typical 5-s run's ranges), it writes the library, compiles it with the
 export's flags (-O2) together with a C timing loop, and runs ``step`` N times (default 10
 million) on readings that sweep the stroke through stance and flight, the ADC through its codes
@@ -73,10 +73,12 @@ def main() -> None:
     regulator = sampled_apex_regulator(design_apex_regulator(model, 0.035), model, 1000.0,
                                        sensors).board_law
     problem, path = load_comparison_problem()
-    replay, _ = CONTROLLERS["sampled-optimal-replay"].design(DesignContext(problem, path, model))
+    context = DesignContext(problem, path, model)
+    boards = {name: CONTROLLERS[name].design(context)[0].board_law
+              for name in ("sampled-optimal-replay", "sampled-optimal-tracking")}
     laws = (("sampled-bang-bang", SampledLaw(model, 1000.0, sensors)),
             ("servo-bang-bang", SampledLaw(model, 1000.0, sensors, design_current_servo(model))),
-            ("sampled-apex-regulator", regulator), ("sampled-optimal-replay", replay.board_law))
+            ("sampled-apex-regulator", regulator), *boards.items())
     for (name, law), variant in ((law, v) for law in laws for v in VARIANTS):
         design = ExportDesign(law, Provenance("benchmark", "", name, "", "", {}),
                               variant=variant)
@@ -84,6 +86,8 @@ def main() -> None:
         if variant == "fixed":  # (the ranges of a 5-s run of each)
             fixed = (FixedFormat.choose_apex(design, 27, 515, 2422, 22.0)
                      if design.regulator is not None else
+                     FixedFormat.choose_tracking(design, 1200, 100)
+                     if design.tracking is not None else
                      FixedFormat.choose(design, 27, 1.0, 2.2))
         with tempfile.TemporaryDirectory() as folder:
             _, c = write_library(design, Path(folder), fixed)

@@ -60,6 +60,13 @@ def profile_loop(model, optimal_replay):
 
 
 @pytest.fixture(scope="module")
+def tracking_loop(model, comparison_hop):
+    """The optimal hop's board tracker on :data:`RAIL_BOARD` (the comparison's)."""
+    from leap_opt.control.sampled_tracking import sampled_tracker
+    return sampled_tracker(model, comparison_hop, 1000.0, RAIL_BOARD)
+
+
+@pytest.fixture(scope="module")
 def regulator_loop(model):
     """The apex regulator's board loop on :data:`RAIL_BOARD`."""
     return sampled_apex_regulator(design_apex_regulator(model, REQUESTED), model, 1000.0,
@@ -263,10 +270,12 @@ def _regulator_design(model, regulator, sensors=RAIL_BOARD, prefix="leap", varia
 def _fixed(design):
     """Fixed-point formats from a typical run's ranges (27 counts a sample; an integral of
     1 A, the reference model's 2.2 A: a 5-s run's; the regulator's 515 rail counts at an apex,
-    2422 stroke counts summed over a plateau's ends, 22 V summed), as the export takes them
-    from its own."""
+    2422 stroke counts summed over a plateau's ends, 22 V summed; the tracker's 1200 stroke
+    counts, 100 counts of change over its window), as the export takes them from its own."""
     if design.regulator is not None:
         return FixedFormat.choose_apex(design, 27, 515, 2422, 22.0)
+    if design.tracking is not None:
+        return FixedFormat.choose_tracking(design, 1200, 100)
     return FixedFormat.choose(design, 27, 1.0, 2.2)
 
 
@@ -274,8 +283,8 @@ def _fixed(design):
 @pytest.mark.parametrize("variant", ["float32", "fixed"])
 @pytest.mark.parametrize("bits", [16, 32])
 def test_every_input_across_its_range_under_the_undefined_behaviour_sanitizer(
-        model, servo, regulator_loop, profile_loop, tmp_path, bits, variant):
-    """The four laws in both variants, compiled with the project's flags and
+        model, servo, regulator_loop, profile_loop, tracking_loop, tmp_path, bits, variant):
+    """The five laws in both variants, compiled with the project's flags and
     -fsanitize=undefined (a fault stops the program), driven across the counters' wraps (16-
     and 32-bit counters), every ADC code and the rail's whole range: no undefined behaviour,
     every command within +-Vmax and +-PWM_TOP."""
@@ -283,11 +292,13 @@ def test_every_input_across_its_range_under_the_undefined_behaviour_sanitizer(
                       rail_bits=bits, rail_zero_counts=2**bits - 300)
     regulator = regulator_loop.board_law.regulator
     profile = dataclasses.replace(profile_loop.board_law, sensors=sensors)
+    tracking = dataclasses.replace(tracking_loop.board_law, sensors=sensors)
     designs = {"bb": _design(model, None, sensors, "bb", variant),
                "sv": _design(model, servo, sensors, "sv", variant),
                "ar": _regulator_design(model, regulator, sensors, "ar", variant),
-               "pr": ExportDesign(profile, Provenance("test", "", "test", "0", "2026-01-01", {}),
-                                  "pr", variant=variant)}
+               **{prefix: ExportDesign(law, Provenance("test", "", "test", "0", "2026-01-01",
+                                                       {}), prefix, variant=variant)
+                  for prefix, law in (("pr", profile), ("tr", tracking))}}
     for prefix, design in designs.items():
         fixed = _fixed(design) if variant == "fixed" else None
         _, c = write_library(design, tmp_path, fixed)
@@ -666,6 +677,93 @@ def test_the_board_replay_exported_commands_as_the_python_law_and_hops_as_high(
     assert export.operations["table_reads"] == 1 and export.operations["divides"] == 0
     assert export.check.steady_state_height_m == pytest.approx(
         export.reference.steady_state_height_m, rel=1e-3 if variant == "float32" else 5e-3)
+
+
+def _float32_tracking_bound(law, trace):
+    """What float32 rounding explains of the board tracker's commands at each sample of
+    ``trace`` (:attr:`ShadowLaw.trace`) [V], from the Python law's own states: in stance the
+    folded form's three terms (the table's offset, the gains times the stroke and its change:
+    each a float32 constant, a product and a difference, so 8 roundings of each bound it),
+    and the clamp's limit rounded."""
+    offsets, stroke_gains, change_gains = law.folded_tables()
+    vmax, state, bounds = law.model.coil.max_voltage_V, law.reset(), []
+    for sample in sorted(trace):
+        counts, code, rail, *_ = trace[sample]
+        window = state[2]
+        _, state = law.step(state, counts, code, rail)
+        stroke, j = state[2][-1], state[1]
+        bound = ROUNDOFF * vmax
+        if j is not None:
+            change = stroke - window[0] if window else 0
+            bound += 8 * ROUNDOFF * (abs(offsets[j]) + abs(stroke_gains[j] * stroke)
+                                     + abs(change_gains[j] * change))
+        bounds.append(bound)
+    return bounds
+
+
+@needs_cc
+@pytest.mark.parametrize("variant", ["float32", "fixed"])
+def test_the_board_tracker_exported_commands_as_the_python_law_and_hops_as_high(
+        tracking_loop, variant):
+    """The optimal profile's board tracker (its counters wrapping in flight) exported, 5 s in
+    the loop with the Python law beside it on the same readings: every command within what
+    float32 rounding explains of its folded form (float32: terms up to 2e3 V near the
+    lift-off, where the gains on the stroke's change reach 23 V a count) or within the bound
+    the export states (fixed), three table reads a step, the steady height within 0.1 %
+    (float32) or 0.5 % (fixed) of the Python law's own loop."""
+    export = export_controller(tracking_loop, "test", sample_rate_hz=1000.0, variant=variant,
+                               integration=CASADI.with_tolerances(PRECISE_TOLERANCES),
+                               check_duration_s=5.0)
+    law, trace = export.design.law, export.trace
+    if variant == "float32":
+        bounds = _float32_tracking_bound(law, trace)
+    else:
+        c0, c1 = export.fixed.command_error_bound_V(export.design)
+        assert c0 < 1e-3 and c1 == 0  # the bound says something, and does not grow
+        bounds = export.bounds()
+    corrected = 0
+    for sample, bound in zip(sorted(trace), bounds):
+        _, _, _, c_volts, duty, python_volts, _ = trace[sample]
+        assert abs(c_volts - python_volts) <= bound, sample
+        assert abs(duty - export.design.duty(c_volts)) <= 1
+    state = law.reset()
+    for sample in sorted(trace):  # the correction acted: stance commands off the table
+        counts, code, rail, *_ = trace[sample]
+        volts, state = law.step(state, counts, code, rail)
+        corrected += state[1] is not None and abs(volts - law.stance_volts_V[state[1]]) > 0.1
+    assert corrected > 100
+    assert export.operations["table_reads"] == 3 and export.operations["divides"] == 0
+    assert export.check.steady_state_height_m == pytest.approx(
+        export.reference.steady_state_height_m, rel=1e-3 if variant == "float32" else 5e-3)
+
+
+@needs_cc
+@pytest.mark.parametrize("variant", ["float32", "fixed"])
+def test_a_stroke_at_either_end_of_its_counter_saturates_the_tracker_never_wraps(
+        tracking_loop, tmp_path, variant):
+    """Through ctypes, against the Python law on the same integers: in stance, at a sample
+    whose two gains are positive, a 32-bit stroke reading that jumps from 500 counts to the
+    top of its signed range (its change over the window near 2^31, both products beyond
+    int32 in the fixed form) drives the command to -Vmax, and one to the bottom (the rail
+    read low enough to keep the foot down) to +Vmax, never the other way by a wrap."""
+    sensors = Sensors(encoder_bits=32, rail_bits=32)
+    law = dataclasses.replace(tracking_loop.board_law, sensors=sensors)
+    design = ExportDesign(law, Provenance("test", "", "test", "0", "2026-01-01", {}),
+                          variant=variant)
+    c_law = CLaw(design, tmp_path, _fixed(design) if variant == "fixed" else None)
+    vmax = law.model.coil.max_voltage_V
+    sample = next(j for j in range(law.rate_samples, len(law.stance_volts_V))
+                  if law.stroke_gains_V[j] > 0 and law.change_gains_V[j] > 0)
+    for stroke, rail, limit in ((2**31 - 500, 0, -vmax), (-(2**31) + 500, -(2**29), vmax)):
+        readings = [(500, 0)] * sample + [(stroke, rail)]
+        c_state, state = c_law.reset(), law.reset()
+        for counts, rails in readings:
+            volts, duty, c_state = c_law.command(c_state, counts % 2**32, 0, rails % 2**32)
+            python_volts, state = law.step(state, counts % 2**32, 0, rails % 2**32)
+            assert abs(volts - python_volts) <= 1e-6 * vmax
+        assert state[1] == sample  # (the foot on the ground all along)
+        assert python_volts == limit and volts == pytest.approx(limit, rel=1e-6)
+        assert duty == math.copysign(1000, limit)
 
 
 @needs_cc

@@ -81,6 +81,30 @@ class Scaled:
 
 
 @dataclass(frozen=True)
+class ScaledTable:
+    """A table of constants multiplying a ``x_frac``-bit signal into ``out_frac`` bits with
+    one shift: ``mul_q(x, integers[j], shift)``, the shift :class:`Scaled`'s for the
+    largest entry."""
+
+    values: tuple[float, ...]
+    integers: tuple[int, ...]
+    shift: int
+
+    @classmethod
+    def of(cls, values: tuple[float, ...], x_frac: int, out_frac: int) -> ScaledTable:
+        """The integers nearest ``values`` at the shift of the largest (see
+        :meth:`Scaled.of`)."""
+        shift = Scaled.of(max(values, key=abs), x_frac, out_frac).shift
+        scale = 2.0 ** (out_frac - x_frac + shift)
+        return cls(values, tuple(round(v * scale) for v in values), shift)
+
+    def error(self, x_frac: int, out_frac: int) -> float:
+        """The largest entry's quantisation (see :meth:`Scaled.error`)."""
+        return max(Scaled(v, k, self.shift).error(x_frac, out_frac)
+                   for v, k in zip(self.values, self.integers))
+
+
+@dataclass(frozen=True)
 class FixedFormat:
     """The Q formats, the saturation of the stroke's change, and the constants of one
     export (see the module docstring). Build it with :meth:`choose`."""
@@ -144,11 +168,42 @@ class FixedFormat:
         return cls(_frac_bits(volts), 0, moved, {"volts_V": volts, "top_counts": top,
                                                  "pair_counts": pair, "sum_V": total})
 
+    @classmethod
+    def choose_tracking(cls, design: ExportDesign, stroke_counts: int,
+                        change_counts: int) -> FixedFormat:
+        """The board tracker's, from the largest stroke [counts] and change of the stroke over
+        its window [counts] a simulation observed (each times :data:`MARGIN`)."""
+        tracking = design.tracking
+        assert tracking is not None
+        stroke, change = (max(1, math.ceil(MARGIN * c)) for c in (stroke_counts, change_counts))
+        offsets, stroke_gains, change_gains = tracking.folded_tables()
+        volts = max(design.volts_max, abs(tracking.flight_volts_V), max(
+            abs(v) + abs(g) * stroke + abs(h) * change
+            for v, g, h in zip(offsets, stroke_gains, change_gains)))
+        if _frac_bits(volts) < MIN_FRAC_BITS:
+            raise ValueError(f"sensors: the stance's voltage terms reach {volts:.3g} V (the "
+                             "observed readings times the margin), which leaves "
+                             f"{_frac_bits(volts)} fractional bits in an int32_t (the fixed "
+                             f"variant needs {MIN_FRAC_BITS})")
+        return cls(_frac_bits(volts), 0, 1, {"volts_V": volts, "stroke_counts": stroke,
+                                             "change_counts": change})
+
     @property
     def fractions(self) -> dict[str, int]:
         """The fractional bits by signal class, ``{"volts": Fv, "amperes": Fi}`` (what the
         header's and the state's formats read)."""
         return {"volts": self.volts_frac, "amperes": self.amperes_frac}
+
+    def tables(self, design: ExportDesign) -> dict[str, tuple[ScaledTable, int, int]]:
+        """The products' tables (the board tracker's gains): ``(scaled, x_frac, out_frac)``
+        by name."""
+        tracking = design.tracking
+        if tracking is None:
+            return {}
+        _, stroke_gains, change_gains = tracking.folded_tables()
+        fv = self.volts_frac
+        return {"STROKE_GAINS": (ScaledTable.of(stroke_gains, 0, fv), 0, fv),
+                "CHANGE_GAINS": (ScaledTable.of(change_gains, 0, fv), 0, fv)}
 
     def constants(self, design: ExportDesign) -> dict[str, tuple[Scaled, int, int]]:
         """The products' constants: ``(scaled, x_frac, out_frac)`` by name."""
@@ -181,15 +236,20 @@ class FixedFormat:
             terms = _apex_terms(design)
             values.update({name: (round(terms[name] * 2**fv), f"{what} [V, Q.{fv}]")
                            for name, what in _APEX_LEVELS.items()})
-        profile = design.profile
-        if profile is not None:  # (its table is within the saturation: no clamp reads it)
+        profile, tracking = design.profile, design.tracking
+        if profile is not None:
+            values["FLIGHT_VOLTS"] = (round(profile.flight_volts_V * 2**fv),
+                                      f"the flights' voltage [V, Q.{fv}]")
+        if tracking is not None:  # the table's voltages corrected, then clamped
+            values["OFFSET_TABLE"] = (
+                tuple(round(v * 2**fv) for v in tracking.folded_tables()[0]),
+                f"the stance's voltage at each sample from the touchdown read, at zero stroke "
+                f"and change [V, Q.{fv}]")
+        elif profile is not None:  # (its table is within the saturation: no clamp reads it)
             del values["VOLTS_MAX"]
-            values.update({
-                "FLIGHT_VOLTS": (round(profile.flight_volts_V * 2**fv),
-                                 f"the flights' voltage [V, Q.{fv}]"),
-                "VOLTS_TABLE": (tuple(round(v * 2**fv) for v in profile.stance_volts_V),
-                                f"the stance's voltage at each sample from the touchdown read "
-                                f"[V, Q.{fv}]")})
+            values["VOLTS_TABLE"] = (tuple(round(v * 2**fv) for v in profile.stance_volts_V),
+                                     f"the stance's voltage at each sample from the touchdown "
+                                     f"read [V, Q.{fv}]")
         servo, adc = law.servo, law.sensors.adc
         if servo is not None and adc is not None:
             stiction = STICTION_N if servo.stiction_feedforward else (0.0, 0.0)
@@ -232,6 +292,14 @@ class FixedFormat:
                     + quantised("VOLTS_PER_PAIR", pair) + 1e-12,
                     1.5 * lsb_v + quantised("SUM_PER_TOP", top)
                     + quantised("SUM_PER_PAIR", pair) + 1e-12)
+        if design.tracking is not None:
+            # OFFSET_TABLE's rounding, two products' roundings and their tables'
+            # quantisation; the clamp is 1-Lipschitz
+            t = self.tables(design)
+            return (1.5 * lsb_v + sum(t[name][0].error(0, self.volts_frac) * b[signal]
+                                      for name, signal in (("STROKE_GAINS", "stroke_counts"),
+                                                           ("CHANGE_GAINS", "change_counts")))
+                    + 1e-12, 0.0)
         if servo is None:
             return (0.5 * lsb_v + 1e-12, 0.0)
 
@@ -335,6 +403,21 @@ _APEX_UPDATE = """\
 """
 
 
+#: The board tracker's voltage in fixed point (C text; see the module docstring).
+_TRACKING_VOLTS = """\
+    if (state->in_stance) {
+        unclamped = sat32((int64_t)OFFSET_TABLE[state->stance_sample]
+                          - mul_q(stroke, STROKE_GAINS[state->stance_sample], STROKE_GAINS_SHIFT)
+                          - mul_q(sat32(change), CHANGE_GAINS[state->stance_sample],
+                                  CHANGE_GAINS_SHIFT));
+        volts = clamp_volts(unclamped);
+        saturated = volts != unclamped;
+    } else {
+        volts = FLIGHT_VOLTS;
+    }
+"""
+
+
 def source(design: ExportDesign, fmt: FixedFormat) -> str:
     """``<prefix>_controller.c``, integer only."""
     pre, servo = design.prefix, design.law.servo is not None
@@ -352,7 +435,13 @@ def source(design: ExportDesign, fmt: FixedFormat) -> str:
         lines.append(f"static const int32_t {name} = {scaled.integer};  /* {scaled.value!r} "
                      f"from {x} to {out} fractional bits */")
         lines.append(f"static const unsigned {name}_SHIFT = {scaled.shift}u;")
-    declarations, clamp, body, reset = _law_parts(design, "int32_t", _SERVO, _APEX_UPDATE)
+    for name, (table, x, out) in fmt.tables(design).items():
+        what = floats[name][2]
+        lines.append(declaration("int32_t", name, table.integers, f"{what} from {x} to {out} "
+                                 "fractional bits").rstrip("\n"))
+        lines.append(f"static const unsigned {name}_SHIFT = {table.shift}u;")
+    declarations, clamp, body, reset = _law_parts(design, "int32_t", _SERVO, _APEX_UPDATE,
+                                                  _TRACKING_VOLTS)
     return f"""\
 {_provenance(design)}
 #include "{pre}_controller.h"

@@ -127,11 +127,11 @@ def _unread(design: ExportDesign) -> str:
     return "".join(f"    (void){name};\n" for name in unread)
 
 
-#: A board profile's step, the same in both variants (C text): the foot's height read as the
+#: A board profile's stance, the same in both variants (C text): the foot's height read as the
 #: rail's counts less the stroke's, each at its count's middle, compared in integers (both
-#: sides times 2 and times the other encoder's counts a metre); the stance's table entry a
-#: sample from the touchdown read, the flights' voltage from the lift-off read.
-_PROFILE_STEP = """\
+#: sides times 2 and times the other encoder's counts a metre); the stance from the touchdown
+#: read to the lift-off read, its samples counted up to the table's last.
+_STANCE_READ = """\
     top = counts_between(rail_counts, RAIL_ZERO, RAIL_MASK, RAIL_SIGN);
     rail_side = (2 * (int64_t)top + 1) * STROKE_PER_M;
     leg_side = (2 * (int64_t)stroke + 1) * RAIL_PER_M;
@@ -145,31 +145,67 @@ _PROFILE_STEP = """\
     } else if (state->stance_sample + 1u < TABLE_SIZE) {
         state->stance_sample = state->stance_sample + 1u;
     }
-    volts = state->in_stance ? VOLTS_TABLE[state->stance_sample] : FLIGHT_VOLTS;
     (void)direction;
 """
 
+#: The board replay's voltage (C text): the table entry in stance, else the flights'.
+_REPLAY_VOLTS = ("    volts = state->in_stance ? VOLTS_TABLE[state->stance_sample] : "
+                 "FLIGHT_VOLTS;\n")
 
-def _law_parts(design: ExportDesign, number: str, servo_step: str,
-               apex_update: str) -> tuple[str, str, str, str]:
+#: The board tracker's voltage in float32 (C text): the stance's entry corrected by the
+#: stroke and its change, clamped.
+_TRACKING_VOLTS = """\
+    if (state->in_stance) {
+        unclamped = OFFSET_TABLE[state->stance_sample]
+            - STROKE_GAINS[state->stance_sample] * (float)stroke
+            - CHANGE_GAINS[state->stance_sample] * (float)change;
+        volts = clamp_volts(unclamped);
+        saturated = volts != unclamped;
+    } else {
+        volts = FLIGHT_VOLTS;
+    }
+"""
+
+
+def _stroke_window(samples: int) -> str:
+    """The board tracker's window of the stroke's last ``samples`` readings, the same in both
+    variants (C text): filled with the stroke at the first sample after reset, the change
+    over it taken, then shifted by one."""
+    fields = [f"state->stroke_{k}" for k in range(1, samples + 1)]
+    fill = "".join(f"        {name} = stroke;\n" for name in fields)
+    shift = "".join(f"    {new} = {old};\n" for new, old in zip(fields[::-1], fields[-2::-1]))
+    return (f"    if (!state->primed) {{\n{fill}    }}\n"
+            f"    change = (int64_t)stroke - {fields[-1]};\n{shift}    {fields[0]} = stroke;\n")
+
+
+def _law_parts(design: ExportDesign, number: str, servo_step: str, apex_update: str,
+               tracking_volts: str) -> tuple[str, str, str, str]:
     """The C text of ``design``'s law in one variant, whose numbers are the C type ``number``
     (``float``, or ``int32_t`` in fixed point): the step's declarations, the clamp helper (or
     nothing), the law's body (``servo_step`` for the servo, the apex search with
-    ``apex_update`` for the regulator, the table for a profile) and its part of ``reset``."""
+    ``apex_update`` for the regulator, the table for a profile, corrected by
+    ``tracking_volts`` for the tracker) and its part of ``reset``."""
     zero = "0.0f" if number == "float" else "0"
     direction = "(float)direction" if number == "float" else "direction"
+    clamp = (f"static {number} clamp_volts({number} v)\n{{\n    return v > VOLTS_MAX ? "
+             "VOLTS_MAX : (v < -VOLTS_MAX ? -VOLTS_MAX : v);\n}\n\n")
     if design.law.servo is not None:
         return (f"    {number} current_ref = {zero}, current, emf, error, feedforward, "
-                "unsaturated;\n    uint16_t code;\n",
-                f"static {number} clamp_volts({number} v)\n{{\n    return v > VOLTS_MAX ? "
-                "VOLTS_MAX : (v < -VOLTS_MAX ? -VOLTS_MAX : v);\n}\n\n", servo_step,
+                "unsaturated;\n    uint16_t code;\n", clamp, servo_step,
                 f"    state->integral = {zero};\n    state->model_current = {zero};\n")
     if design.regulator is not None:
         return ("", "", _APEX_SEARCH.format(update=apex_update)
                 + f"    volts = {direction} * state->hop_volts;\n",
                 _apex_reset("NOMINAL_VOLTS", zero))
+    tracking = design.tracking
+    if tracking is not None:
+        return ("    int32_t top;\n    int64_t rail_side, leg_side, change;\n"
+                f"    {number} unclamped;\n", clamp,
+                _stroke_window(tracking.rate_samples) + _STANCE_READ + tracking_volts,
+                "    state->in_stance = 0u;\n    state->stance_sample = 0u;\n")
     if design.profile is not None:
-        return ("    int32_t top;\n    int64_t rail_side, leg_side;\n", "", _PROFILE_STEP,
+        return ("    int32_t top;\n    int64_t rail_side, leg_side;\n", "",
+                _STANCE_READ + _REPLAY_VOLTS,
                 "    state->in_stance = 0u;\n    state->stance_sample = 0u;\n")
     return "", "", f"    volts = {direction} * VOLTS_MAX;\n", ""
 
@@ -342,7 +378,8 @@ def source(design: ExportDesign) -> str:
     pre = design.prefix
     constants = "".join(declaration(ctype, name, value, what)
                         for name, (ctype, value, what) in design.constants().items())
-    declarations, clamp, body, reset = _law_parts(design, "float", _SERVO_STEP, _APEX_UPDATE)
+    declarations, clamp, body, reset = _law_parts(design, "float", _SERVO_STEP, _APEX_UPDATE,
+                                                  _TRACKING_VOLTS)
     return f"""\
 {_provenance(design)}
 #include "{pre}_controller.h"

@@ -13,6 +13,7 @@ from typing import Any
 
 from ..control.regulator import SampledApexLaw
 from ..control.sampled_profile import SampledProfileLaw
+from ..control.sampled_tracking import SampledTrackingLaw
 from ..control.sensors import Sensors
 from ..control.servo import STICTION_N, SampledLaw
 
@@ -110,6 +111,11 @@ class ExportDesign:
         return self.law if isinstance(self.law, SampledProfileLaw) else None
 
     @property
+    def tracking(self) -> SampledTrackingLaw | None:
+        """The law, if it is the optimal profile's tracker on the board's readings."""
+        return self.law if isinstance(self.law, SampledTrackingLaw) else None
+
+    @property
     def reads_rail(self) -> bool:
         """Whether the law reads the rail's counter."""
         return self.regulator is not None or self.profile is not None
@@ -157,9 +163,14 @@ class ExportDesign:
         regulator, profile = self.regulator, self.profile
         if regulator is not None:
             values.update(_regulator_constants(regulator))
-        if profile is not None:  # (its table is within the saturation: no clamp reads it)
-            del values["VOLTS_MAX"]
+        if profile is not None:
             values.update(_profile_constants(profile))
+        tracking = self.tracking
+        if tracking is not None:  # the table's voltages corrected, then clamped
+            del values["VOLTS_TABLE"]
+            values.update(_tracking_constants(tracking))
+        elif profile is not None:  # (its table is within the saturation: no clamp reads it)
+            del values["VOLTS_MAX"]
         servo = law.servo
         if servo is None:
             return values
@@ -216,10 +227,14 @@ class ExportDesign:
                 ("int32_t", "first", "the stroke at that count's first sample [counts]"),
                 ("int32_t", "last", "the stroke at its last sample so far [counts]"))
         if self.profile is not None:
+            tracking = self.tracking
+            strokes = () if tracking is None else tuple(
+                ("int32_t", f"stroke_{k}", f"the stroke {k} sample{'s' if k > 1 else ''} "
+                 "before [counts]") for k in range(1, tracking.rate_samples + 1))
             return fields + (
                 ("uint32_t", "in_stance", "1 from the touchdown read to the lift-off read"),
                 ("uint32_t", "stance_sample", "the stance's samples since its touchdown "
-                 "(stops at the table's last)"))
+                 "(stops at the table's last)")) + strokes
         if self.law.servo is None:
             return fields
         return fields + ((number, "integral", f"the summed current error [A{amperes}]"),
@@ -250,6 +265,19 @@ def _profile_constants(law: SampledProfileLaw) -> dict[str, tuple[str, Any, str]
         "FLIGHT_VOLTS": ("float", law.flight_volts_V, "the flights' voltage [V]"),
         "VOLTS_TABLE": ("float", law.stance_volts_V,
                         "the stance's voltage at each sample from the touchdown read [V]")}
+
+
+def _tracking_constants(law: SampledTrackingLaw) -> dict[str, tuple[str, Any, str]]:
+    """The board tracker's tables (besides the board profile's constants), its correction
+    folded in (:meth:`~leap_opt.control.sampled_tracking.SampledTrackingLaw.folded_tables`)."""
+    offsets, stroke_gains, change_gains = law.folded_tables()
+    window = law.rate_samples
+    return {
+        "OFFSET_TABLE": ("float", offsets, "the stance's voltage at each sample from the "
+                         "touchdown read, at zero stroke and change [V]"),
+        "STROKE_GAINS": ("float", stroke_gains, "subtracted times the stroke [V/count]"),
+        "CHANGE_GAINS": ("float", change_gains, f"subtracted times the stroke's change over "
+                         f"{window} sample{'s' if window > 1 else ''} [V/count]")}
 
 
 def _regulator_constants(law: SampledApexLaw) -> dict[str, tuple[str, Any, str]]:

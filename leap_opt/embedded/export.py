@@ -51,13 +51,19 @@ class Recorder:
     def fixed_format(self, design: ExportDesign) -> FixedFormat:
         """The fixed-point formats from the ranges recorded: the stroke's change a sample,
         and the servo's integral and reference current [A], or the apex regulator's plateaus
-        (the rail's count, the sum of the stroke's at its ends) and summed height error (a
-        profile has only its table's levels)."""
+        (the rail's count, the sum of the stroke's at its ends) and summed height error, or
+        the board tracker's stroke and its change over the window (a profile has only its
+        table's levels)."""
         bits = design.law.sensors.encoder_bits
         rows = [self.trace[k] for k in sorted(self.trace)]
         moved = max((abs(signed_counts(b[0] - a[0], bits)) for a, b in zip(rows, rows[1:])),
                     default=1)
         states = [r[4] for r in rows]
+        if design.tracking is not None:  # the stroke and its change over the window
+            windows = [s[2] for s in states]
+            return FixedFormat.choose_tracking(
+                design, max(abs(w[-1]) for w in windows),
+                max((abs(b[-1] - a[0]) for a, b in zip(windows, windows[1:])), default=1))
         if design.profile is not None:  # (no sums, only the table's levels)
             return FixedFormat.choose(design, moved, 0.0, 0.0)
         if design.regulator is None:
