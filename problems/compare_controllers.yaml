@@ -3,12 +3,13 @@
 name: controller comparison
 model: ../models/leap_table1.yaml
 controllers: [bang-bang, sampled-bang-bang, servo-bang-bang, apex-regulator,
-              sampled-apex-regulator, optimal-replay, sampled-optimal-replay, optimal-tracking]
+              sampled-apex-regulator, optimal-replay, sampled-optimal-replay, optimal-tracking,
+              sampled-optimal-tracking]
 duration_s: 5.0            # every run; steady values over its second half
 sample_rate_hz: 1000       # the sampled loops (the paper's hardware ran at 1 kHz)
 # the sampled loops' sensors: the paper's stroke encoder (4724 counts/m, x4 with quadrature),
-# its rail encoder on the torso's height (788 counts/m, x4; read by the sampled apex regulator
-# and the sampled optimal replay)
+# its rail encoder on the torso's height (788 counts/m, x4; read by the sampled apex regulator,
+# the sampled optimal replay and the sampled optimal tracker)
 # and a current sensor with Gaussian noise (standard deviation) and bias
 sensors: {encoder: true, quadrature: true, rail_encoder: true, current_noise_A: 0.01,
           current_bias_A: 0.0, seed: 0}

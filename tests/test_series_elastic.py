@@ -273,8 +273,8 @@ def test_compare_controllers_refuses_the_optimal_ones_and_names_the_others(tmp_p
     lines = [line for line in capsys.readouterr().err.strip().splitlines()
              if not line.startswith("leap-opt: using the CasADi engine")]
     assert len(lines) == 1 and "series_elastic.yaml: hopper:" in lines[0]
-    assert lines[0].endswith(", which optimal-replay, sampled-optimal-replay and "
-                             "optimal-tracking need; compare the "
+    assert lines[0].endswith(", which optimal-replay, sampled-optimal-replay, "
+                             "optimal-tracking and sampled-optimal-tracking need; compare the "
                              "others with --controllers bang-bang,sampled-bang-bang,"
                              "servo-bang-bang,apex-regulator,sampled-apex-regulator")
     assert not (tmp_path / "c").exists()

@@ -30,7 +30,11 @@ The designs:
     that profile on the board's readings at ``sample_rate_hz``, its stance from the touchdown
     the encoders of ``sensors`` read (:mod:`leap_opt.control.sampled_profile`);
 ``optimal-tracking``
-    that profile with time-varying LQR along its stance (:mod:`leap_opt.control.tracking`).
+    that profile with time-varying LQR along its stance (:mod:`leap_opt.control.tracking`);
+``sampled-optimal-tracking``
+    that tracker on the board's readings at ``sample_rate_hz``: the board's replay corrected
+    by time-varying LQR on the stroke and its rate the encoder of ``sensors`` reads
+    (:mod:`leap_opt.control.sampled_tracking`).
 
 Each exportable controller's C variants are comparison rows too, derived from
 :data:`EXPORTABLE` in the layer that exports (:mod:`leap_opt.embedded.rows`).
@@ -242,6 +246,16 @@ def _tracking(context: DesignContext) -> tuple[Controller, dict[str, Any]]:
                      "largest_gains": np.abs(tracker.gains).max(axis=0).tolist()}
 
 
+def _sampled_tracking(context: DesignContext) -> tuple[Controller, dict[str, Any]]:
+    from .sampled_tracking import sampled_tracker
+    hop, problem = context.optimal_hop(), context.problem
+    loop = sampled_tracker(context.model, hop, problem.sample_rate_hz, problem.sensors.sensors())
+    law = loop.board_law
+    return loop, {**_hop_figures(hop), "stance_samples": len(law.stance_volts_V),
+                  "largest_gains_V_per_count": [max(map(abs, law.stroke_gains_V)),
+                                                max(map(abs, law.change_gains_V))]}
+
+
 #: Every controller, by name, in the order comparisons list them.
 CONTROLLERS: dict[str, ControllerEntry] = {entry.name: entry for entry in (
     ControllerEntry("bang-bang", "the paper's bang-bang voltage law, eq (6), in continuous time",
@@ -283,10 +297,13 @@ CONTROLLERS: dict[str, ControllerEntry] = {entry.name: entry for entry in (
     ControllerEntry("optimal-tracking", "the optimal profile with time-varying LQR along its "
                     "stance", ("optimal_problem",), _tracking,
                     not_exportable="time-varying LQR on the exact state at the optimiser's nodes "
-                    "(0.04 to 2 ms apart) from the exact touchdown; its board form needs the "
-                    "torso's rate, which the rail's encoder gives by differences only to 0.32 m/s "
-                    "a sample against gains of 28 V per m/s (their median): an observer, not "
-                    "done yet"),
+                    "(0.04 to 2 ms apart) from the exact touchdown; export "
+                    "sampled-optimal-tracking, its form on the board's encoders"),
+    # (its tolerances: the replay's and the sampled law's)
+    ControllerEntry("sampled-optimal-tracking", "the optimal profile's tracker on the board's "
+                    "encoders: the sampled replay corrected by time-varying LQR on the stroke "
+                    "and its rate", ("optimal_problem", "sample_rate_hz", "sensors"),
+                    _sampled_tracking, tolerances=PRECISE_TOLERANCES, reads_rail=True),
 )}
 #: The controllers' names, in the registry's order.
 CONTROLLER_NAMES = tuple(CONTROLLERS)

@@ -27,8 +27,9 @@ command.
 
 The controllers are those of the registry (:mod:`leap_opt.control.registry`), designed there.
 
-The sampled loops read the stroke and the current through the sensor models; the apex regulator
-and the profile tracker read the exact state (no observer is modelled). A sampled loop's
+The sampled loops read the stroke, the current and the torso's height through the sensor models;
+the apex regulator and the profile tracker read the exact state (their board forms, the sampled
+ones, read the sensors). A sampled loop's
 steady height depends on where its samples fall (a quantised, sampled decision moves by a
 whole sample when the state moves by micrometres), so its nominal run is repeated at
 ``sample_phases`` sample phases and its nominal figures are their means, with the heights'
