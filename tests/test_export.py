@@ -579,6 +579,19 @@ def test_fixed_point_law_recovers_from_the_drop_within_a_hop_of_the_python_law(
     assert None not in recovered and abs(recovered[0] - recovered[1]) <= 1, recovered
 
 
+def _agrees_with_python(export, bounds, duty_counts=1):
+    """Every command of ``export``'s check within its bound (``bounds``, a sample each) of the
+    Python law's on the same readings, its duty the command's within ``duty_counts``, and the
+    steady height within 0.1 % (float32) or 0.5 % (fixed) of the Python law's own loop."""
+    for sample, bound in zip(sorted(export.trace), bounds):
+        _, _, _, c_volts, duty, python_volts, _ = export.trace[sample]
+        assert abs(c_volts - python_volts) <= bound, sample
+        assert abs(duty - export.design.duty(c_volts)) <= duty_counts
+    assert export.check.steady_state_height_m == pytest.approx(
+        export.reference.steady_state_height_m,
+        rel=1e-3 if export.variant == "float32" else 5e-3)
+
+
 def _float32_apex_bound(law, trace):
     """What float32 rounding explains of the regulator's commands at each sample of ``trace``
     (:attr:`ShadowLaw.trace`) [V], from the Python law's own states: the hop's voltage is
@@ -634,10 +647,7 @@ def test_the_apex_regulator_exported_commands_as_the_python_law_and_holds_the_he
         c0, c1 = export.fixed.command_error_bound_V(export.design)
         assert c0 < 1e-4 and c1 < 1e-5  # the bound says something
         bounds = export.bounds()
-    for sample, bound in zip(sorted(trace), bounds):
-        _, _, _, c_volts, duty, python_volts, _ = trace[sample]
-        assert abs(c_volts - python_volts) <= bound, sample
-        assert abs(duty - export.design.duty(c_volts)) <= (0 if variant == "float32" else 1)
+    _agrees_with_python(export, bounds, 0 if variant == "float32" else 1)
     updates, state = 0, law.reset()
     for sample in sorted(trace):  # the C state's count of apexes is the Python law's
         counts, code, rail, *_, c_apexes = trace[sample]
@@ -646,8 +656,6 @@ def test_the_apex_regulator_exported_commands_as_the_python_law_and_holds_the_he
         updates += state[4] and not done
         assert c_apexes == updates, sample
     assert updates >= 12
-    assert export.check.steady_state_height_m == pytest.approx(
-        export.reference.steady_state_height_m, rel=1e-3 if variant == "float32" else 5e-3)
     assert export.check.steady_state_height_m == pytest.approx(REQUESTED, rel=0.01)
 
 
@@ -670,13 +678,8 @@ def test_the_board_replay_exported_commands_as_the_python_law_and_hops_as_high(
     vmax = profile_loop.model.coil.max_voltage_V
     bounds = (export.bounds() if variant == "fixed" else
               [ROUNDOFF * vmax] * len(export.trace))
-    for sample, bound in zip(sorted(export.trace), bounds):
-        _, _, _, c_volts, duty, python_volts, _ = export.trace[sample]
-        assert abs(c_volts - python_volts) <= bound, sample
-        assert abs(duty - export.design.duty(c_volts)) <= 1
+    _agrees_with_python(export, bounds)
     assert export.operations["table_reads"] == 1 and export.operations["divides"] == 0
-    assert export.check.steady_state_height_m == pytest.approx(
-        export.reference.steady_state_height_m, rel=1e-3 if variant == "float32" else 5e-3)
 
 
 def _float32_tracking_bound(law, trace):
@@ -721,20 +724,14 @@ def test_the_board_tracker_exported_commands_as_the_python_law_and_hops_as_high(
         c0, c1 = export.fixed.command_error_bound_V(export.design)
         assert c0 < 1e-3 and c1 == 0  # the bound says something, and does not grow
         bounds = export.bounds()
-    corrected = 0
-    for sample, bound in zip(sorted(trace), bounds):
-        _, _, _, c_volts, duty, python_volts, _ = trace[sample]
-        assert abs(c_volts - python_volts) <= bound, sample
-        assert abs(duty - export.design.duty(c_volts)) <= 1
-    state = law.reset()
+    _agrees_with_python(export, bounds)
+    corrected, state = 0, law.reset()
     for sample in sorted(trace):  # the correction acted: stance commands off the table
         counts, code, rail, *_ = trace[sample]
         volts, state = law.step(state, counts, code, rail)
         corrected += state[1] is not None and abs(volts - law.stance_volts_V[state[1]]) > 0.1
     assert corrected > 100
     assert export.operations["table_reads"] == 3 and export.operations["divides"] == 0
-    assert export.check.steady_state_height_m == pytest.approx(
-        export.reference.steady_state_height_m, rel=1e-3 if variant == "float32" else 5e-3)
 
 
 @needs_cc
