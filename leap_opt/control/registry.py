@@ -276,10 +276,13 @@ CONTROLLERS: dict[str, ControllerEntry] = {entry.name: entry for entry in (
                     "LQR on the return map, to hold an apex height", ("requested_height_m",),
                     _regulator, not_exportable="a continuous-time law on the exact apex state; "
                     "export sampled-apex-regulator, its form on the board's encoders"),
+    # a quantised decision too (the apex on the rail's counts): at the simulations'
+    # tolerances its recovery after the drop counted 4 hops and its mean height 33.40 mm,
+    # at these 5 and 33.42 mm, as at rtol 1e-9 (5, 33.43 mm), at no measurable cost
     ControllerEntry("sampled-apex-regulator", "the apex regulator sampled on the stroke's and "
                     "the rail's encoders, its apex found on the rail's counts",
                     ("requested_height_m", "sample_rate_hz", "sensors"), _sampled_regulator,
-                    reads_rail=True),
+                    tolerances=PRECISE_TOLERANCES, reads_rail=True),
     # an open loop: its steady height drifts with the integration error of ~1500 intervals
     # in 5 s (each a new voltage, so a restart), 0.26 % low at the simulations' tolerances
     # against 0.001 % at these, for 2.4 times the steps (33,000 against 13,500 a 5-s run)
