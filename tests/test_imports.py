@@ -194,7 +194,7 @@ def test_the_figures_import_no_algorithm_at_run_time():
 #: under. ``control`` spans three: the laws the engines run (``controllers``, and the package,
 #: whose ``__init__`` imports nothing) lie below the engines; the servo and the apex regulator
 #: are designed on simulations and orbits, and the board's forms of the laws sit with them; the
-#: tracker and the registry on the optimal hop.
+#: tracker, its board form and the registry on the optimal hop.
 LAYERS = (
     ("leap_opt.errors", "leap_opt.io", "leap_opt.schema", "leap_opt.status"),
     ("leap_opt.core",),
@@ -206,7 +206,8 @@ LAYERS = (
     ("leap_opt.control.servo", "leap_opt.control.regulator",
      "leap_opt.control.sampled_profile"),
     ("leap_opt.optimal",),
-    ("leap_opt.control.tracking", "leap_opt.control.registry"),
+    ("leap_opt.control.tracking", "leap_opt.control.sampled_tracking",
+     "leap_opt.control.registry"),
     ("leap_opt.embedded",),
     ("leap_opt.studies",),
     ("leap_opt.cli",),
