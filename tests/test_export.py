@@ -160,10 +160,14 @@ def test_the_board_loop_hops_as_the_sampled_loop(model, servo, with_servo):
     assert math.isfinite(height) and height > 0.02
 
 
-def _design(model, servo, sensors=BOARD, prefix="leap", variant="float32"):
-    law = SampledLaw(model, 1000.0, sensors, servo)
+def _law_design(law, prefix="leap", variant="float32"):
+    """``law``'s export design, with a test's provenance."""
     return ExportDesign(law, Provenance("test", "", "test", "0", "2026-01-01", {}), prefix,
                         variant=variant)
+
+
+def _design(model, servo, sensors=BOARD, prefix="leap", variant="float32"):
+    return _law_design(SampledLaw(model, 1000.0, sensors, servo), prefix, variant)
 
 
 @needs_cc
@@ -262,9 +266,8 @@ int main(void)
 
 
 def _regulator_design(model, regulator, sensors=RAIL_BOARD, prefix="leap", variant="float32"):
-    law = sampled_apex_regulator(regulator, model, 1000.0, sensors).board_law
-    return ExportDesign(law, Provenance("test", "", "test", "0", "2026-01-01", {}), prefix,
-                        variant=variant)
+    return _law_design(sampled_apex_regulator(regulator, model, 1000.0, sensors).board_law,
+                       prefix, variant)
 
 
 def _fixed(design):
@@ -296,9 +299,8 @@ def test_every_input_across_its_range_under_the_undefined_behaviour_sanitizer(
     designs = {"bb": _design(model, None, sensors, "bb", variant),
                "sv": _design(model, servo, sensors, "sv", variant),
                "ar": _regulator_design(model, regulator, sensors, "ar", variant),
-               **{prefix: ExportDesign(law, Provenance("test", "", "test", "0", "2026-01-01",
-                                                       {}), prefix, variant=variant)
-                  for prefix, law in (("pr", profile), ("tr", tracking))}}
+               "pr": _law_design(profile, "pr", variant),
+               "tr": _law_design(tracking, "tr", variant)}
     for prefix, design in designs.items():
         fixed = _fixed(design) if variant == "fixed" else None
         _, c = write_library(design, tmp_path, fixed)
@@ -552,19 +554,23 @@ def test_the_board_sensors_are_checked_when_the_problem_is_read(capsys, tmp_path
 
 @needs_cc
 @pytest.mark.parametrize("law", ["sampled", pytest.param("servo", marks=pytest.mark.slow),
-                                 pytest.param("regulator", marks=pytest.mark.slow)])
+                                 pytest.param("regulator", marks=pytest.mark.slow),
+                                 pytest.param("tracker", marks=pytest.mark.slow)])
 def test_fixed_point_law_recovers_from_the_drop_within_a_hop_of_the_python_law(
-        model, servo, regulator_loop, tmp_path, law):
+        model, servo, regulator_loop, tracking_loop, tmp_path, law):
     """The comparison's disturbance: after 3 s of hopping the leg is lifted to 80 mm (about
     twice its steady height) and falls; the integer-only law in the loop recovers (every later
     apex within 5 % of its steady height) within one hop of the Python law. Measured: 3 hops
-    each for the bang-bang law and the servo, 5 for the regulator, both laws."""
+    each for the bang-bang law and the servo, 5 for the regulator, 2 for the optimal
+    profile's tracker, both laws."""
     from leap_opt import Lift
     from leap_opt.studies.comparison.metrics import recovery_hops
     loop_servo = servo if law == "servo" else None
-    sensors = RAIL_BOARD if law == "regulator" else BOARD
-    design = (_regulator_design(model, regulator_loop.board_law.regulator)
-              if law == "regulator" else _design(model, loop_servo, variant="fixed"))
+    sensors = RAIL_BOARD if law in ("regulator", "tracker") else BOARD
+    design = (_regulator_design(model, regulator_loop.board_law.regulator, variant="fixed")
+              if law == "regulator" else
+              _law_design(tracking_loop.board_law, variant="fixed") if law == "tracker" else
+              _design(model, loop_servo, variant="fixed"))
     c_law = CLaw(design, tmp_path, _fixed(design))
     recovered = []
     for board_law in (design.law, c_law):
@@ -745,8 +751,7 @@ def test_a_stroke_at_either_end_of_its_counter_saturates_the_tracker_never_wraps
     read low enough to keep the foot down) to +Vmax, never the other way by a wrap."""
     sensors = Sensors(encoder_bits=32, rail_bits=32)
     law = dataclasses.replace(tracking_loop.board_law, sensors=sensors)
-    design = ExportDesign(law, Provenance("test", "", "test", "0", "2026-01-01", {}),
-                          variant=variant)
+    design = _law_design(law, variant=variant)
     c_law = CLaw(design, tmp_path, _fixed(design) if variant == "fixed" else None)
     vmax = law.model.coil.max_voltage_V
     sample = next(j for j in range(law.rate_samples, len(law.stance_volts_V))
