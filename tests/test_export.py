@@ -744,28 +744,29 @@ def test_the_board_tracker_exported_commands_as_the_python_law_and_hops_as_high(
 @pytest.mark.parametrize("variant", ["float32", "fixed"])
 def test_a_stroke_at_either_end_of_its_counter_saturates_the_tracker_never_wraps(
         tracking_loop, tmp_path, variant):
-    """Through ctypes, against the Python law on the same integers: in stance, at a sample
-    whose two gains are positive, a 32-bit stroke reading that jumps from 500 counts to the
-    top of its signed range (its change over the window near 2^31, both products beyond
-    int32 in the fixed form) drives the command to -Vmax, and one to the bottom (the rail
-    read low enough to keep the foot down) to +Vmax, never the other way by a wrap."""
+    """Through ctypes, against the Python law on the same integers: at every sample of the
+    stance (the gains of either sign), a 32-bit stroke reading that jumps from 500 counts to
+    the top of its signed range (its change over the window near 2^31, both products beyond
+    int32 in the fixed form) or to the bottom (the rail read low enough to keep the foot down)
+    drives the command to the limit the Python law gives, never to the other by a wrap or by
+    two saturated products cancelling."""
     sensors = Sensors(encoder_bits=32, rail_bits=32)
     law = dataclasses.replace(tracking_loop.board_law, sensors=sensors)
     design = _law_design(law, variant=variant)
     c_law = CLaw(design, tmp_path, _fixed(design) if variant == "fixed" else None)
     vmax = law.model.coil.max_voltage_V
-    sample = next(j for j in range(law.rate_samples, len(law.stance_volts_V))
-                  if law.stroke_gains_V[j] > 0 and law.change_gains_V[j] > 0)
-    for stroke, rail, limit in ((2**31 - 500, 0, -vmax), (-(2**31) + 500, -(2**29), vmax)):
-        readings = [(500, 0)] * sample + [(stroke, rail)]
-        c_state, state = c_law.reset(), law.reset()
-        for counts, rails in readings:
-            volts, duty, c_state = c_law.command(c_state, counts % 2**32, 0, rails % 2**32)
-            python_volts, state = law.step(state, counts % 2**32, 0, rails % 2**32)
-            assert abs(volts - python_volts) <= 1e-6 * vmax
-        assert state[1] == sample  # (the foot on the ground all along)
-        assert python_volts == limit and volts == pytest.approx(limit, rel=1e-6)
-        assert duty == math.copysign(1000, limit)
+    stance = [j for j in range(len(law.stance_volts_V)) if law.stroke_gains_V[j]]
+    assert any(law.stroke_gains_V[j] * law.change_gains_V[j] < 0 for j in stance)
+    for sample in stance:
+        for stroke, rail in ((2**31 - 500, 0), (-(2**31) + 500, -(2**29))):
+            c_state, state = c_law.reset(), law.reset()
+            for counts, rails in [(500, 0)] * sample + [(stroke, rail)]:
+                volts, duty, c_state = c_law.command(c_state, counts % 2**32, 0, rails % 2**32)
+                python_volts, state = law.step(state, counts % 2**32, 0, rails % 2**32)
+            assert state[1] == sample  # (the foot on the ground all along)
+            assert abs(python_volts) == vmax, sample
+            assert volts == pytest.approx(python_volts, rel=1e-6), (sample, stroke)
+            assert duty == math.copysign(1000, python_volts)
 
 
 @needs_cc

@@ -6,8 +6,9 @@ Q(31-Fi).Fi, ``int32_t``; each F is the most fractional bits that hold the signa
 bound with a bit to spare, the bound taken from the ranges a simulation observed times
 :data:`MARGIN` (the stroke's change a sample, the integral, the reference model's current) and
 from the sensors' own ranges (every ADC code). Every product is an ``int64_t`` rounded half
-away from zero to its format and saturated to ``int32_t`` (``mul_q``); every sum is
-saturated; there is no division at run time (the constants are the designer's, divided
+away from zero to its format (``mul_wide``) and saturated to ``int32_t`` (``mul_q``), but
+where a sum of products is saturated as a whole; every sum is saturated; there is no division
+at run time (the constants are the designer's, divided
 beforehand). The servo's stroke change a sample beyond the observed range times the margin
 saturates there.
 
@@ -27,6 +28,14 @@ the integer ones (the direction, the apex), which both laws share, and the clamp
 1-Lipschitz; so the command's error is within ``c0 + c1 m`` volts ``m`` apexes after init,
 ``c0`` the roundings and quantisation of one hop's voltage and ``c1`` those of one update of
 ``W``, as long as ``top`` and ``pair`` stay in the observed ranges times the margin.
+
+The board tracker's fixed form is its folded map (:meth:`~leap_opt.control.sampled_tracking.
+SampledTrackingLaw.folded_tables`): ``OFFSET_TABLE[j] - STROKE_GAINS[j] stroke -
+CHANGE_GAINS[j] change``, its two products taken in 64 bits and their sum saturated once, so
+that a reading beyond every range gives the limit of the exact sum's sign. Nothing is carried
+from sample to sample (the window holds integers), so its bound is one sample's: the offset's
+rounding, the two products' and the gain tables' quantisation times the stroke's and the
+change's observed ranges times the margin (``c1 = 0``).
 """
 
 from __future__ import annotations
@@ -406,10 +415,13 @@ _APEX_UPDATE = """\
 #: The board tracker's voltage in fixed point (C text; see the module docstring).
 _TRACKING_VOLTS = """\
     if (state->in_stance) {
+        /* the products unsaturated (under 2^62 each: a change under 2^32 times a gain
+           under 2^31), their sum saturated once, so that its sign is the exact one's */
         unclamped = sat32((int64_t)OFFSET_TABLE[state->stance_sample]
-                          - mul_q(stroke, STROKE_GAINS[state->stance_sample], STROKE_GAINS_SHIFT)
-                          - mul_q(sat32(change), CHANGE_GAINS[state->stance_sample],
-                                  CHANGE_GAINS_SHIFT));
+                          - mul_wide(stroke, STROKE_GAINS[state->stance_sample],
+                                     STROKE_GAINS_SHIFT)
+                          - mul_wide(change, CHANGE_GAINS[state->stance_sample],
+                                     CHANGE_GAINS_SHIFT));
         volts = clamp_volts(unclamped);
         saturated = volts != unclamped;
     } else {
@@ -454,13 +466,19 @@ static int32_t sat32(int64_t x)
     return x > INT32_MAX ? INT32_MAX : (x < INT32_MIN ? INT32_MIN : (int32_t)x);
 }}
 
-/* round(a k / 2^shift), half away from zero, saturated; 1 <= shift <= 62 */
-static int32_t mul_q(int32_t a, int32_t k, unsigned shift)
+/* round(a k / 2^shift), half away from zero; |a k| < 2^63, 1 <= shift <= 62 */
+static int64_t mul_wide(int64_t a, int32_t k, unsigned shift)
 {{
-    int64_t p = (int64_t)a * k;
+    int64_t p = a * k;
     uint64_t m = p < 0 ? (uint64_t)(-p) : (uint64_t)p;
     m = (m + ((uint64_t)1 << (shift - 1u))) >> shift;
-    return sat32(p < 0 ? -(int64_t)m : (int64_t)m);
+    return p < 0 ? -(int64_t)m : (int64_t)m;
+}}
+
+/* the same of two int32_t, saturated to int32_t */
+static int32_t mul_q(int32_t a, int32_t k, unsigned shift)
+{{
+    return sat32(mul_wide(a, k, shift));
 }}
 
 {_lifecycle(pre, clamp, reset, regulator)}

@@ -45,7 +45,7 @@ def _count(body: str) -> dict[str, int]:
 
 
 #: The sources' static helpers, counted per call.
-HELPERS = ("counts_between", "clamp_volts", "sat32", "mul_q")
+HELPERS = ("counts_between", "clamp_volts", "sat32", "mul_q", "mul_wide")
 
 
 def operations(code: str, prefix: str, helpers: tuple[str, ...] = HELPERS) -> dict[str, int]:
