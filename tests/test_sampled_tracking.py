@@ -37,7 +37,9 @@ def test_the_nominal_readings_are_the_stance_integrated_in_plain_scipy(model, co
     the reference model (plain ``solve_ivp``, Radau at rtol 1e-10) played the same voltages
     from the optimal touchdown (the flights' until the first sample, half a period in, then
     the table a sample each): within 0.02 counts (measured 0.003; with the optimiser's four
-    steps a sample instead of 64, 0.58). Past the stance the gains are zero."""
+    steps a sample instead of 64, 0.58), the change's over the window from the stop's count
+    before the touchdown (the leg rests there, read at one count). Past the stance the gains
+    are zero."""
     law = tracker.board_law
     stance = next(p for p in comparison_hop.phases if p.name == "stance")
     p = _parameters(model)
@@ -58,7 +60,8 @@ def test_the_nominal_readings_are_the_stance_integrated_in_plain_scipy(model, co
     counts = np.array(strokes) / step
     np.testing.assert_allclose(law.nominal_counts[:steps], counts, rtol=0, atol=0.02)
     window = law.rate_samples
-    before = np.concatenate([np.full(window, stance.nodes[1, 0] / step), counts])
+    resting = np.floor(stance.nodes[1, 0] / step) + 0.5  # the stop's count, at its middle
+    before = np.concatenate([np.full(window, resting), counts])
     np.testing.assert_allclose(law.nominal_change[:steps], before[window:] - before[:steps],
                                rtol=0, atol=0.04)
     assert not any(law.stroke_gains_V[steps:]) and not any(law.change_gains_V[steps:])

@@ -11,7 +11,7 @@ with ``s_j`` the stroke's counts read at sample ``j`` of the stance (``+ 1/2``: 
 middle), ``c_j = s_j - s_(j-w)`` its change over the last ``w`` samples (``rate_samples``),
 and ``s*_j``, ``c*_j`` the same readings of the nominal stance: the table played from the
 optimal touchdown, sample ``j`` taken ``j + 1/2`` periods after it (as the replay's table
-assumes), before the touchdown the leg on its stop. The nominal is integrated with
+assumes), before the touchdown the leg on its stop (read at its count's middle). The nominal is integrated with
 :data:`NOMINAL_SUBSTEPS` steps a sample.
 
 The gains are the tracker's time-varying LQR designed anew on the board's samples: the
@@ -183,11 +183,13 @@ def sampled_tracker(model: Model, hop: OptimalHop, sample_rate_hz: float, sensor
     per_count[1, :steps] = (gains[:, q1_dot] + gains[:, q2_dot]) * step_m / (rate_samples
                                                                               * period)
     # the nominal's readings: the stroke [counts] at each sample and its change over the
-    # window (the leg on its stop before the touchdown); past the stance, gains 0
+    # window; before the touchdown the leg rests on its stop, read at one count whatever the
+    # sample (its middle is what a moving stroke's readings average to); past the stance,
+    # gains 0
     counts = np.full(table.size, nominal[q2, steps - 1] / step_m)
     counts[:steps] = nominal[q2, :steps] / step_m
-    before = np.concatenate([np.full(rate_samples, stance.nodes[q2, 0] / step_m),
-                             counts[:steps]])
+    resting = sensors.stroke_counts(float(stance.nodes[q2, 0])) + 0.5
+    before = np.concatenate([np.full(rate_samples, resting), counts[:steps]])
     change = np.zeros(table.size)
     change[:steps] = before[rate_samples:] - before[:steps]
     law = SampledTrackingLaw(model, sample_rate_hz, sensors, None, replay.stance_volts_V,
