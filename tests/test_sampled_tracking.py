@@ -104,7 +104,7 @@ def test_the_folded_tables_are_the_law(tracker):
 def test_the_board_tracker_holds_the_hop_where_the_board_replay_does_not(model, comparison_hop,
                                                                          tracker):
     """On the paper's encoders at 1 kHz: the nominal steady height within 1 % of the board
-    replay's (measured 41.77 against 41.85 mm; with the rate over one sample 40.65); with the
+    replay's (measured 41.75 against 41.85 mm; with the rate over one sample 40.54); with the
     damping 20 % low or Kf 20 % high (the comparison's cases), where the replay hops 10.6 and
     9.3 mm higher than on the nominal model, the tracker stays within a quarter of that
     (measured +1.1 and +0.4 mm)."""

@@ -33,9 +33,9 @@ finer, and in stance the foot barely moves.
 Why a window of four samples: the rate's quantisation, one count a sample (0.053 m/s), is
 noise that the gains (1 to 2 V a count through most of the stance) turn into voltage, and
 most of the stance sits at the supply's limits, where the clip keeps only the half that
-lowers the hop. On the default model, over one sample the nominal hop is 1.2 mm below the
-same law on encoders a thousand times finer (40.65 against 41.87 mm), over four 0.1 mm
-(41.77); the mismatched runs hardly change (docs/design.md has the table). The window delays
+lowers the hop. On the default model, over one sample the nominal hop is 1.3 mm below the
+same law on encoders a thousand times finer (40.54 against 41.87 mm), over four 0.1 mm
+(41.75); the mismatched runs hardly change (docs/design.md has the table). The window delays
 the rate by 1.5 samples more, which the gains do not model.
 
 What it keeps of the tracker (the comparison's six mismatched models, the steady height's
@@ -72,7 +72,7 @@ if TYPE_CHECKING:
 #: touchdown), for about a second of design.
 NOMINAL_SUBSTEPS = 64
 #: The stroke's samples its rate is read over, by default (see the module docstring: over
-#: one, the quantisation's noise costs 1.2 mm of the nominal hop; over four 0.1 mm).
+#: one, the quantisation's noise costs 1.3 mm of the nominal hop; over four 0.1 mm).
 RATE_SAMPLES = 4
 
 
