@@ -7,11 +7,12 @@ Usage::
 
 For ``sampled-bang-bang``, ``servo-bang-bang``, ``sampled-apex-regulator``,
 ``sampled-optimal-replay`` and ``sampled-optimal-tracking`` (the default model, the paper's
-encoders, the default ADC; the regulator for 35 mm, the comparison's optimal hop), float32 and fixed point
-(the formats of a typical 5-s run's ranges), it writes the library, compiles it with the
-export's flags (-O2) together with a C timing loop, and runs ``step`` N times (default 10
-million) on readings that sweep the stroke through stance and flight, the ADC through its codes
-and the rail's counter up and down (an apex a flight), R times (default 5). It prints
+encoders, the default ADC; the regulator for 35 mm, the comparison's optimal hop), float32
+and fixed point (the formats of a typical 5-s run's ranges), it writes the library, compiles
+it with the export's flags (-O2) together with a C timing loop, and runs ``step`` N times
+(default 10 million) on readings that sweep the stroke through stance and flight, the ADC
+through its codes and the rail's counter up and down (an apex a flight), R times (default
+5). It prints
 the median nanoseconds per step and the range; what they mean on the board is the operation
 counts' (``leap-opt export`` prints them), not these host numbers.
 """

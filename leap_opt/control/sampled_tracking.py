@@ -11,8 +11,8 @@ with ``s_j`` the stroke's counts read at sample ``j`` of the stance (``+ 1/2``: 
 middle), ``c_j = s_j - s_(j-w)`` its change over the last ``w`` samples (``rate_samples``),
 and ``s*_j``, ``c*_j`` the same readings of the nominal stance: the table played from the
 optimal touchdown, sample ``j`` taken ``j + 1/2`` periods after it (as the replay's table
-assumes), before the touchdown the leg on its stop (read at its count's middle). The nominal is integrated with
-:data:`NOMINAL_SUBSTEPS` steps a sample.
+assumes), before the touchdown the leg on its stop (read at its count's middle). The nominal
+is integrated with :data:`NOMINAL_SUBSTEPS` steps a sample.
 
 The gains are the tracker's time-varying LQR designed anew on the board's samples: the
 stance's sample-and-hold maps along the nominal (:class:`~leap_opt.control.tracking.StanceMaps`,

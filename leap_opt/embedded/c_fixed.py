@@ -8,9 +8,8 @@ bound with a bit to spare, the bound taken from the ranges a simulation observed
 from the sensors' own ranges (every ADC code). Every product is an ``int64_t`` rounded half
 away from zero to its format (``mul_wide``) and saturated to ``int32_t`` (``mul_q``), but
 where a sum of products is saturated as a whole; every sum is saturated; there is no division
-at run time (the constants are the designer's, divided
-beforehand). The servo's stroke change a sample beyond the observed range times the margin
-saturates there.
+at run time (the constants are the designer's, divided beforehand). The servo's stroke change
+a sample beyond the observed range times the margin saturates there.
 
 The bound (:meth:`FixedFormat.command_error_bound_V`): against the float64 law on the same
 readings, the command differs by at most ``c0 + c1 n`` volts ``n`` samples after reset, ``c0``
@@ -92,7 +91,7 @@ class Scaled:
 @dataclass(frozen=True)
 class ScaledTable:
     """A table of constants multiplying a ``x_frac``-bit signal into ``out_frac`` bits with
-    one shift: ``mul_q(x, integers[j], shift)``, the shift :class:`Scaled`'s for the
+    one shift: ``mul_wide(x, integers[j], shift)``, the shift :class:`Scaled`'s for the
     largest entry."""
 
     values: tuple[float, ...]
