@@ -197,16 +197,14 @@ def _law_parts(design: ExportDesign, number: str, servo_step: str, apex_update: 
         return ("", "", _APEX_SEARCH.format(update=apex_update)
                 + f"    volts = {direction} * state->hop_volts;\n",
                 _apex_reset("NOMINAL_VOLTS", zero))
-    tracking = design.tracking
-    if tracking is not None:
-        return ("    int32_t top;\n    int64_t rail_side, leg_side, change;\n"
-                f"    {number} unclamped;\n", clamp,
-                _stroke_window(tracking.rate_samples) + _STANCE_READ + tracking_volts,
-                "    state->in_stance = 0u;\n    state->stance_sample = 0u;\n")
     if design.profile is not None:
-        return ("    int32_t top;\n    int64_t rail_side, leg_side;\n", "",
-                _STANCE_READ + _REPLAY_VOLTS,
-                "    state->in_stance = 0u;\n    state->stance_sample = 0u;\n")
+        stance = "    int32_t top;\n    int64_t rail_side, leg_side"
+        reset = "    state->in_stance = 0u;\n    state->stance_sample = 0u;\n"
+        tracking = design.tracking
+        if tracking is None:
+            return f"{stance};\n", "", _STANCE_READ + _REPLAY_VOLTS, reset
+        return (f"{stance}, change;\n    {number} unclamped;\n", clamp,
+                _stroke_window(tracking.rate_samples) + _STANCE_READ + tracking_volts, reset)
     return "", "", f"    volts = {direction} * VOLTS_MAX;\n", ""
 
 

@@ -167,10 +167,11 @@ class ExportDesign:
             values.update(_profile_constants(profile))
         tracking = self.tracking
         if tracking is not None:  # the table's voltages corrected, then clamped
-            del values["VOLTS_TABLE"]
             values.update(_tracking_constants(tracking))
         elif profile is not None:  # (its table is within the saturation: no clamp reads it)
             del values["VOLTS_MAX"]
+            values["VOLTS_TABLE"] = ("float", profile.stance_volts_V, "the stance's voltage "
+                                     "at each sample from the touchdown read [V]")
         servo = law.servo
         if servo is None:
             return values
@@ -253,8 +254,9 @@ def _rail_constants(sensors: Sensors) -> dict[str, tuple[str, Any, str]]:
 
 
 def _profile_constants(law: SampledProfileLaw) -> dict[str, tuple[str, Any, str]]:
-    """A board profile's constants (besides the bang-bang law's): both encoders' counts per
-    metre, the lift-off's hysteresis, the stance's table and the flights' voltage."""
+    """A board profile's constants (besides the bang-bang law's), its tables aside: both
+    encoders' counts per metre, the lift-off's hysteresis, the tables' size and the flights'
+    voltage."""
     rail, leg = law.counts_per_m
     return {
         "RAIL_PER_M": ("int32_t", rail, "the rail's counts a metre [1/m]"),
@@ -262,9 +264,7 @@ def _profile_constants(law: SampledProfileLaw) -> dict[str, tuple[str, Any, str]
         "LIFT_COUNTS": ("int32_t", law.lift_counts,
                         "the foot's height that ends a stance [rail counts]"),
         "TABLE_SIZE": ("uint32_t", len(law.stance_volts_V), "the stance table's entries"),
-        "FLIGHT_VOLTS": ("float", law.flight_volts_V, "the flights' voltage [V]"),
-        "VOLTS_TABLE": ("float", law.stance_volts_V,
-                        "the stance's voltage at each sample from the touchdown read [V]")}
+        "FLIGHT_VOLTS": ("float", law.flight_volts_V, "the flights' voltage [V]")}
 
 
 def _tracking_constants(law: SampledTrackingLaw) -> dict[str, tuple[str, Any, str]]:
