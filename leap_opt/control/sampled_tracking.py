@@ -142,11 +142,13 @@ class SampledTrackingLaw(SampledProfileLaw):
 def sampled_tracker(model: Model, hop: OptimalHop, sample_rate_hz: float, sensors: Sensors,
                     rate_samples: int = RATE_SAMPLES,
                     voltage_scale: float = DEFAULT_VOLTAGE_SCALE_V,
-                    height_scale_m: float = DEFAULT_HEIGHT_SCALE_M) -> BoardLoop:
+                    height_scale_m: float = DEFAULT_HEIGHT_SCALE_M,
+                    nominal_substeps: int = NOMINAL_SUBSTEPS) -> BoardLoop:
     """The optimal ``hop``'s tracker as the board runs it at ``sample_rate_hz`` [Hz] on
     ``sensors`` (the stroke's and the rail's encoders), the stroke's rate read over
     ``rate_samples`` samples: the board's loop of its :class:`SampledTrackingLaw`, with the
-    tracker's costs (see :func:`~leap_opt.control.tracking.design_profile_tracker`).
+    tracker's costs (see :func:`~leap_opt.control.tracking.design_profile_tracker`), its
+    nominal stance integrated with ``nominal_substeps`` ROS2 steps a sample.
 
     Raises
     ------
@@ -167,7 +169,7 @@ def sampled_tracker(model: Model, hop: OptimalHop, sample_rate_hz: float, sensor
     steps = max(1, int(np.searchsorted(times, lift_off)))  # samples within the stance
     starts, ends = times[:steps], np.minimum(times[:steps] + period, lift_off)
     # the nominal stance: the flights' voltage until the first sample, then the table
-    maps = StanceMaps.of(model, hop, NOMINAL_SUBSTEPS)
+    maps = StanceMaps.of(model, hop, nominal_substeps)
     first = maps.states(stance.nodes[:, 0], [replay.flight_volts_V], [0.5 * period])[:, -1]
     nominal = maps.states(first, table[:steps], ends - starts)
     a, b = maps.jacobians(nominal[:, :-1], table[:steps], ends - starts)
